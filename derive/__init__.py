@@ -1,0 +1,1 @@
+"""The symbolic side of ahv-codegen: model, Lie derivatives, control laws and code emission."""

@@ -1,0 +1,79 @@
+"""The files of generated/: computed in memory, then written atomically or compared.
+
+`generated_files` is the whole emission: a mapping from file name to text, a pure function of
+the model table, the templates and the CasADi version, so two runs give the same bytes.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import tempfile
+from pathlib import Path
+
+from .c_emit import casadi_source
+from .model_table import DEFAULT_TABLE, ModelTable
+from .render import render
+from .terms import model_functions
+
+MODEL_BASENAME = "ahv_model"
+TRIM_GUESS = (0.05, 0.2, 0.0)  # alpha [rad], eta [-], delta_e [rad]: Newton start for trim
+TRIM_MAX_ITER = 50
+TRIM_STEP_TOL = 1e-13
+
+
+def generated_files(table: ModelTable = DEFAULT_TABLE) -> dict[str, str]:
+    """Every file of generated/, by name."""
+    digest = table.digest()
+    functions = model_functions(table)
+    source = casadi_source(MODEL_BASENAME, functions)
+    common = dict(source="derive/ (model table, Lie derivatives) and templates/", table_digest=digest)
+    files = {
+        f"{MODEL_BASENAME}.c": render("ahv_model.c.j2", language="c", body=source.body, **common),
+        f"{MODEL_BASENAME}.h": render(
+            "ahv_model.h.j2", language="c", header_name=f"{MODEL_BASENAME}.h",
+            summary="the AHV model and its exact feedback-linearisation terms",
+            functions=functions, guard="AHV_MODEL_H", declarations=source.declarations, **common),
+        "ahv_example.c": render(
+            "ahv_example.c.j2", language="c", V0=repr(table.V0), h0=repr(table.h0),
+            trim_guess=[repr(v) for v in TRIM_GUESS], trim_max_iter=TRIM_MAX_ITER,
+            trim_step_tol=repr(TRIM_STEP_TOL), **common),
+        "Makefile": render("Makefile.j2", language="make", **common),
+    }
+    return files
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="\n") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write(out_dir: Path, files: dict[str, str]) -> list[Path]:
+    """Write files into out_dir, each through a temporary file renamed into place."""
+    written = []
+    for name, text in sorted(files.items()):
+        path = out_dir / name
+        _atomic_write(path, text)
+        written.append(path)
+    return written
+
+
+def differences(out_dir: Path, files: dict[str, str]) -> list[str]:
+    """Unified diffs between what generation gives and what out_dir holds (empty: identical)."""
+    diffs = []
+    for name, text in sorted(files.items()):
+        path = out_dir / name
+        current = path.read_text() if path.exists() else ""
+        if current != text:
+            diff = difflib.unified_diff(current.splitlines(True), text.splitlines(True),
+                                        f"{path} (committed)", f"{name} (regenerated)", n=2)
+            diffs.append("".join(list(diff)[:60]))
+    return diffs

@@ -1,0 +1,142 @@
+"""Compile generated C into a cached shared library that casadi.external can load.
+
+The cache key is the sha256 of everything that goes into the library: the source texts, the
+compiler command and its version banner, and the flags. A library is written under a temporary
+name and renamed into place (os.replace), with a manifest that records the key and the sha256
+of the library's bytes; a library whose manifest does not match (stale, truncated, garbage) is
+rebuilt, never loaded. A per-key file lock makes concurrent builders of one key compile once.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import functools
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+CACHE_ENV = "AHV_CODEGEN_CACHE"
+DEFAULT_FLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared", "-std=c99")
+
+
+class BuildError(RuntimeError):
+    """The compiler is missing or refused the generated code."""
+
+
+@dataclass(frozen=True)
+class LibrarySpec:
+    """What goes into one shared library: its stem, its C sources and the compiler flags."""
+
+    stem: str
+    sources: tuple[Path, ...]
+    flags: tuple[str, ...] = field(default=DEFAULT_FLAGS)
+
+
+def cache_dir() -> Path:
+    """$AHV_CODEGEN_CACHE, else $XDG_CACHE_HOME/ahv-codegen, else ~/.cache/ahv-codegen."""
+    explicit = os.environ.get(CACHE_ENV)
+    if explicit:
+        return Path(explicit).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "ahv-codegen"
+
+
+def compiler_command() -> list[str]:
+    """The C compiler from $CC (default cc), split like a shell would."""
+    return shlex.split(os.environ.get("CC") or "cc")
+
+
+@functools.lru_cache(maxsize=8)
+def _compiler_banner(command: tuple[str, ...]) -> str:
+    try:
+        done = subprocess.run([*command, "--version"], capture_output=True, text=True, check=False)
+    except FileNotFoundError:
+        raise BuildError(f"C compiler {command[0]!r} not found: install one or set CC") from None
+    if done.returncode != 0:
+        raise BuildError(f"C compiler {' '.join(command)!r} does not run: {done.stderr.strip()}")
+    return done.stdout
+
+
+def build_key(spec: LibrarySpec, command: list[str]) -> str:
+    digest = hashlib.sha256()
+    for part in (json.dumps([command, list(spec.flags)]), _compiler_banner(tuple(command))):
+        digest.update(part.encode())
+    for source in spec.sources:
+        digest.update(source.name.encode() + b"\0" + source.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _is_valid(library: Path, manifest: Path, key: str) -> bool:
+    try:
+        record = json.loads(manifest.read_text())
+        return record.get("key") == key and record.get("sha256") == _file_sha256(library)
+    except (OSError, ValueError):
+        return False
+
+
+def _write_private(directory: Path, name: str, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, directory / name)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _compile(spec: LibrarySpec, command: list[str], directory: Path, target: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{target.name}.", suffix=".tmp")
+    os.close(fd)
+    cmd = [*command, *spec.flags, "-o", tmp, *map(str, spec.sources), "-lm"]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            raise BuildError(f"compiling {spec.stem} failed ({' '.join(cmd)}):\n{done.stderr.strip()}")
+        os.chmod(tmp, 0o600)
+        os.replace(tmp, target)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def ensure_library(spec: LibrarySpec) -> Path:
+    """The absolute path of a valid compiled library for spec, compiling it if needed."""
+    for source in spec.sources:
+        if not source.is_file():
+            raise BuildError(f"source {source} does not exist: run `make generate`")
+    command = compiler_command()
+    key = build_key(spec, command)
+    directory = cache_dir()
+    try:
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BuildError(f"cache directory {directory} cannot be created ({exc.strerror}): "
+                         f"set {CACHE_ENV} to a writable folder") from None
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise BuildError(f"cache directory {directory} is not writable: set {CACHE_ENV} "
+                         "to a writable folder")
+    stem = f"{spec.stem}-{key[:20]}"
+    library = (directory / f"{stem}.so").resolve()
+    manifest = directory / f"{stem}.json"
+    if _is_valid(library, manifest, key):
+        return library
+    lock_fd = os.open(directory / f"{stem}.lock", os.O_CREAT | os.O_RDWR, 0o600)
+    try:
+        fcntl.flock(lock_fd, fcntl.LOCK_EX)
+        if not _is_valid(library, manifest, key):
+            _compile(spec, command, directory, library)
+            record = {"key": key, "sha256": _file_sha256(library), "stem": spec.stem,
+                      "sources": [s.name for s in spec.sources], "flags": list(spec.flags)}
+            _write_private(directory, manifest.name, json.dumps(record, indent=1).encode())
+    finally:
+        os.close(lock_fd)
+    return library
