@@ -12,14 +12,13 @@ import tempfile
 from pathlib import Path
 
 from .c_emit import casadi_source
+from .python_emit import MATH_NAMES, python_function
 from .model_table import DEFAULT_TABLE, ModelTable
 from .render import render
 from .terms import model_functions
+from .trim_settings import TRIM_SETTINGS
 
 MODEL_BASENAME = "ahv_model"
-TRIM_GUESS = (0.05, 0.2, 0.0)  # alpha [rad], eta [-], delta_e [rad]: Newton start for trim
-TRIM_MAX_ITER = 50
-TRIM_STEP_TOL = 1e-13
 
 
 def generated_files(table: ModelTable = DEFAULT_TABLE) -> dict[str, str]:
@@ -36,9 +35,12 @@ def generated_files(table: ModelTable = DEFAULT_TABLE) -> dict[str, str]:
             functions=functions, guard="AHV_MODEL_H", declarations=source.declarations, **common),
         "ahv_example.c": render(
             "ahv_example.c.j2", language="c", V0=repr(table.V0), h0=repr(table.h0),
-            trim_guess=[repr(v) for v in TRIM_GUESS], trim_max_iter=TRIM_MAX_ITER,
-            trim_step_tol=repr(TRIM_STEP_TOL), **common),
+            trim_guess=[repr(v) for v in TRIM_SETTINGS.guess],
+            trim_max_iter=TRIM_SETTINGS.max_iter, trim_step_tol=repr(TRIM_SETTINGS.step_tol), **common),
         "Makefile": render("Makefile.j2", language="make", **common),
+        f"{MODEL_BASENAME}_py.py": render(
+            "ahv_model_py.py.j2", language="python", math_names=MATH_NAMES,
+            functions=[python_function(f.function) for f in functions], **common),
     }
     return files
 

@@ -1,0 +1,42 @@
+# ahv-codegen: every target sets up its own virtual environment on first use.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: setup generate check-generated run cruise test test-fast clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+## Rebuild the derivatives and the emitted C (and the Python print of the same functions).
+generate: $(STAMP)
+	$(PY) -m ahv_codegen.derive
+	$(PY) -m ahv_codegen.prebuild
+
+## Regenerate in memory and fail if generated/ differs.
+check-generated: $(STAMP)
+	$(PY) -m ahv_codegen.derive --check
+
+## The main job.
+run: $(STAMP)
+	$(PY) -m ahv_codegen.cruise
+
+## Trim and exact Lie terms at the cruise point.
+cruise: $(STAMP)
+	$(PY) -m ahv_codegen.cruise
+
+## Everything CI runs: generated/ up to date, the whole test suite including slow tests.
+test: check-generated
+	$(PY) -m pytest -q -m "slow or not slow"
+
+## The default (fast) suite only.
+test-fast: $(STAMP)
+	$(PY) -m pytest -q
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,49 @@
+"""Generation is deterministic, matches the committed generated/, and is fast."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ahv_codegen.derive.generate import differences, generated_files
+from ahv_codegen.paths import GENERATED_DIR, PROJECT_ROOT
+
+
+def generate_into(folder: Path) -> float:
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "ahv_codegen.derive", "--out", str(folder)], check=True,
+                   capture_output=True, cwd=PROJECT_ROOT)
+    return time.perf_counter() - start
+
+
+def test_two_generations_are_byte_identical(tmp_path: Path) -> None:
+    generate_into(tmp_path / "a")
+    generate_into(tmp_path / "b")
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "b").iterdir()) and names
+    for name in names:
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+def test_committed_generated_folder_is_up_to_date() -> None:
+    assert differences(GENERATED_DIR, generated_files()) == []
+
+
+def test_check_mode_fails_on_a_stale_file(tmp_path: Path) -> None:
+    generate_into(tmp_path)
+    stale = tmp_path / "ahv_model.h"
+    stale.write_text(stale.read_text().replace("V''' = f_v", "V''' = g_v"))
+    done = subprocess.run([sys.executable, "-m", "ahv_codegen.derive", "--out", str(tmp_path),
+                           "--check"], capture_output=True, text=True, cwd=PROJECT_ROOT)
+    assert done.returncode == 1
+    assert "ahv_model.h" in done.stdout and "make generate" in done.stderr
+
+
+def test_generated_files_carry_the_do_not_edit_preamble_without_timestamps() -> None:
+    for path in GENERATED_DIR.iterdir():
+        if path.is_file() and path.name in generated_files():
+            head = path.read_text().splitlines()[0]
+            assert "do not edit" in head, path.name
+            assert not any(token in path.read_text() for token in (" 2025", " 2026", "UTC")), path.name

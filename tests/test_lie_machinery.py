@@ -1,0 +1,48 @@
+"""The generic Lie machinery: relative degrees verified, wrong outputs rejected, reusable."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from ahv_codegen.derive.ahv_model import build_model
+from ahv_codegen.derive.lie import RelativeDegreeError, lie_tower
+from ahv_codegen.derive.model_table import DEFAULT_TABLE
+
+
+@pytest.fixture(scope="module")
+def ahv():
+    return build_model(DEFAULT_TABLE)
+
+
+def test_ahv_relative_degrees_are_verified(ahv) -> None:
+    velocity = lie_tower("V", ahv.x[0], ahv.x, ahv.f, ahv.G, 3)
+    altitude = lie_tower("h", ahv.x[1], ahv.x, ahv.f, ahv.G, 4)
+    assert velocity.relative_degree == 3 and altitude.relative_degree == 4
+    assert velocity.input_row.shape == (1, 2) and altitude.input_row.shape == (1, 2)
+
+
+@pytest.mark.parametrize("degree", [2, 4])
+def test_velocity_with_a_wrong_degree_is_rejected(ahv, degree: int) -> None:
+    with pytest.raises(RelativeDegreeError, match="'V' has relative degree"):
+        lie_tower("V", ahv.x[0], ahv.x, ahv.f, ahv.G, degree)
+
+
+def test_pitch_rate_is_rejected_as_an_output_of_degree_three(ahv) -> None:
+    with pytest.raises(RelativeDegreeError, match=r"'q' has relative degree 1, not 3"):
+        lie_tower("q", ahv.x[4], ahv.x, ahv.f, ahv.G, 3)
+
+
+def test_a_second_model_reuses_the_machinery() -> None:
+    """A pendulum on a cart-free pivot, x = (theta, omega), u = torque: y = theta has degree 2."""
+    x = ca.SX.sym("x", 2)
+    f = ca.vertcat(x[1], -9.81 * ca.sin(x[0]) - 0.1 * x[1])
+    G = ca.vertcat(0, 2.0)
+    tower = lie_tower("theta", x[0], x, f, G, 2)
+    value = ca.Function("t", [x], [tower.drift_term, tower.input_row])
+    drift, row = value(ca.DM([0.3, -0.2]))
+    assert float(drift) == pytest.approx(-9.81 * np.sin(0.3) + 0.02)
+    assert float(row) == pytest.approx(2.0)
+    with pytest.raises(RelativeDegreeError, match="relative degree 2, not 3"):
+        lie_tower("theta", x[0], x, f, G, 3)
