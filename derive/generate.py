@@ -15,7 +15,9 @@ from .c_emit import casadi_source
 from .python_emit import MATH_NAMES, python_function
 from .model_table import DEFAULT_TABLE, ModelTable
 from .render import render
-from .terms import model_functions
+from .loop_emit import closed_loop_files
+from .loop_layout import DEFAULT_STRUCTURE, Structure
+from .terms import derive, model_functions
 from .trim_settings import TRIM_SETTINGS
 
 MODEL_BASENAME = "ahv_model"
@@ -24,15 +26,17 @@ MODEL_BASENAME = "ahv_model"
 def generated_files(table: ModelTable = DEFAULT_TABLE) -> dict[str, str]:
     """Every file of generated/, by name."""
     digest = table.digest()
-    functions = model_functions(table)
+    derivation = derive(table)
+    functions = model_functions(derivation)
     source = casadi_source(MODEL_BASENAME, functions)
     common = dict(source="derive/ (model table, Lie derivatives) and templates/", table_digest=digest)
     files = {
-        f"{MODEL_BASENAME}.c": render("ahv_model.c.j2", language="c", body=source.body, **common),
+        f"{MODEL_BASENAME}.c": render("c_source.c.j2", language="c", body=source.body, **common),
         f"{MODEL_BASENAME}.h": render(
-            "ahv_model.h.j2", language="c", header_name=f"{MODEL_BASENAME}.h",
+            "c_header.h.j2", language="c", header_name=f"{MODEL_BASENAME}.h",
             summary="the AHV model and its exact feedback-linearisation terms",
-            functions=functions, guard="AHV_MODEL_H", declarations=source.declarations, **common),
+            functions=functions, notes=(), layouts=(), guard="AHV_MODEL_H",
+            declarations=source.declarations, extra_declarations="", **common),
         "ahv_example.c": render(
             "ahv_example.c.j2", language="c", V0=repr(table.V0), h0=repr(table.h0),
             trim_guess=[repr(v) for v in TRIM_SETTINGS.guess],
@@ -42,7 +46,15 @@ def generated_files(table: ModelTable = DEFAULT_TABLE) -> dict[str, str]:
             "ahv_model_py.py.j2", language="python", math_names=MATH_NAMES,
             functions=[python_function(f.function) for f in functions], **common),
     }
+    files.update(closed_loop_files(derivation, DEFAULT_STRUCTURE, common))
     return files
+
+
+def structure_files(structure: Structure, table: ModelTable = DEFAULT_TABLE) -> dict[str, str]:
+    """The closed-loop and controller files of one (non-default) structure."""
+    common = dict(source="derive/ (on demand, for this structure) and templates/",
+                  table_digest=table.digest())
+    return closed_loop_files(derive(table), structure, common)
 
 
 def _atomic_write(path: Path, text: str) -> None:

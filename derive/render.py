@@ -39,3 +39,8 @@ def render(template: str, *, language: str, source: str, table_digest: str, **va
         comment_open=opening, comment_cont=continuation, comment_close=closing,
         source=source, table_digest=table_digest, casadi_version=ca.__version__, **values)
     return text.rstrip("\n") + "\n"
+
+
+def render_plain(template: str) -> str:
+    """A template without preamble values (fragments included verbatim in another file)."""
+    return environment().get_template(template).render().rstrip("\n")

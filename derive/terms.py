@@ -157,7 +157,6 @@ def trim_functions(d: Derivation) -> tuple[EmittedFunction, EmittedFunction]:
     )
 
 
-def model_functions(table: ModelTable) -> tuple[EmittedFunction, ...]:
+def model_functions(d: Derivation) -> tuple[EmittedFunction, ...]:
     """Everything that goes into generated/ahv_model.c, in emission order."""
-    d = derive(table)
     return (dynamics_function(d), lie_function(d), mismatch_function(d), *trim_functions(d))

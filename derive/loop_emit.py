@@ -1,0 +1,151 @@
+"""Emission of the closed loop (step, log, init, rollout driver) and the embeddable controller.
+
+Both are generated per Structure: the default one is committed in generated/, any other is
+generated on demand into the build cache under its hash (see ahv_codegen.loop_library).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .c_emit import casadi_source
+from .controller import ClosedLoop
+from .loop_layout import (RUN_LAYOUT, STEP_METRICS, SUMMARY_FIELDS, Layout, Structure,
+                          controller_param_layout, controller_state_layout, log_columns)
+from .render import render, render_plain
+from .terms import Derivation, EmittedFunction, Port, dense_function
+
+CLOSED_LOOP_BASENAME = "ahv_closed_loop"
+CONTROLLER_BASENAME = "ahv_controller"
+
+_LOOP_NOTES = (
+    "The closed loop of docs/closed-loop.md: sampled RBF-DSC controller (forward Euler, commands "
+    "held over the step), RK4 plant with the true parameters from step k_switch on, RK4 reference "
+    "filters. Loop state xi, parameters P and run vector layouts: the AHV_XI_, AHV_P_ and AHV_RUN_ "
+    "offsets below. The log output is column-major: logged row r is column r, AHV_CL_N_COLS long.",
+)
+_CONTROLLER_NOTES = (
+    "The RBF-DSC controller alone, for a flight computer or a hardware-in-the-loop rig: call "
+    "ahv_ctrl_init once with the first measurement, then ahv_ctrl_step every sample period "
+    "(P[AHV_CP_DT]) with the measured state and the reference, and apply u. Controller state and "
+    "parameter layouts: the AHV_CS_ and AHV_CP_ offsets below.",
+)
+
+
+def layout_doc(title: str, prefix: str, layout: Layout) -> dict:
+    return {"title": title, "prefix": prefix, "size": layout.size,
+            "fields": [{"name": f.name, "offset": layout.offsets[f.name], "size": f.size,
+                        "doc": f.doc} for f in layout.fields]}
+
+
+def _loop_ports(loop: ClosedLoop) -> tuple[Port, ...]:
+    return (Port("xi", loop.state_layout.size, 1, "loop state (AHV_XI_ layout)"),
+            Port("P", loop.param_layout.size, 1, "parameters (AHV_P_ layout)"),
+            Port("t", 1, 1, "time t_k = k dt [s]"),
+            Port("active", 1, 1, "1 from step k_switch on (true parameters apply), else 0"))
+
+
+def closed_loop_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
+    n_xi, n_p = loop.state_layout.size, loop.param_layout.size
+    return (
+        EmittedFunction(loop.step_function(), "One closed-loop step of length P[AHV_P_DT].",
+                        _loop_ports(loop),
+                        (Port("xi_next", n_xi, 1, "loop state at t_k + dt"),
+                         Port("metrics", len(STEP_METRICS), 1,
+                              "at t_k: " + ", ".join(STEP_METRICS)))),
+        EmittedFunction(loop.log_function(), "The logged row at t_k (before the step).",
+                        _loop_ports(loop),
+                        (Port("row", len(log_columns()), 1, ", ".join(log_columns())),)),
+        EmittedFunction(loop.init_function(), "The initial loop state from a trim state.",
+                        (Port("x0", 7, 1, "plant state at t = 0 (a trim)"),
+                         Port("P", n_p, 1, "parameters (AHV_P_ layout)")),
+                        (Port("xi0", n_xi, 1, "reference at x0, weights zero, DSC filters at "
+                                                 "their inputs"),)),
+    )
+
+
+def rollout_doc(loop: ClosedLoop) -> EmittedFunction:
+    """Documentation of the template-rendered driver (its Function is a placeholder)."""
+    s = loop.structure
+    return EmittedFunction(
+        ca.Function("ahv_cl_rollout", [], []),
+        "The whole run in one call: log every run[AHV_RUN_LOG_EVERY] steps, accumulate metrics "
+        "over every step, stop on divergence.",
+        (Port("xi0", loop.state_layout.size, 1, "initial loop state (from ahv_cl_init)"),
+         Port("P", loop.param_layout.size, 1, "parameters (AHV_P_ layout)"),
+         Port("run", RUN_LAYOUT.size, 1, "run vector (AHV_RUN_ layout)"),
+         Port("acc", len(SUMMARY_FIELDS), 1, "accumulators so far, zeros for a fresh run; "
+                                             "a run split into calls passes summary on")),
+        (Port("log", len(log_columns()), s.log_rows, "logged rows, one per column"),
+         Port("xi_final", loop.state_layout.size, 1, "loop state at the last step reached"),
+         Port("summary", len(SUMMARY_FIELDS), 1, ", ".join(SUMMARY_FIELDS) +
+              " (status: 0 ok, 1 non-finite, 2 V <= 0, 3 |alpha|, 4 V envelope, 5 h envelope)")))
+
+
+def controller_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
+    c = loop.controller
+    x, ref = ca.SX.sym("x", 7), ca.SX.sym("ref", 4)
+    cstate = ca.SX.sym("cstate", c.state_layout.size)
+    P = ca.SX.sym("P", c.param_layout.size)
+    law = c.law(x, ref, cstate, P)
+    step = dense_function("ahv_ctrl_step", [x, ref, cstate, P],
+                          [law.u, c.next_state(cstate, law, P[0]), law.u_raw, law.guard],
+                          ["x", "ref", "cstate", "P"], ["u", "cstate_next", "u_raw", "guard"])
+    init = dense_function("ahv_ctrl_init", [x, ref, P], [c.initial_state(x, ref, P)],
+                          ["x", "ref", "P"], ["cstate"])
+    ins = (Port("x", 7, 1, "measured state V, h, gamma, alpha, q, eta, eta_dot (SI)"),
+           Port("ref", 4, 1, "reference V_d [m/s], V_d' [m/s^2], h_d [m], h_d' [m/s]"))
+    cs = Port("cstate", c.state_layout.size, 1, "controller state (AHV_CS_ layout)")
+    cp = Port("P", c.param_layout.size, 1, "controller parameters (AHV_CP_ layout)")
+    return (
+        EmittedFunction(step, "One controller sample: commands now, controller state next.",
+                        (*ins, cs, cp),
+                        (Port("u", 2, 1, "commands eta_c [-], delta_e [rad], saturated"),
+                         Port("cstate_next", c.state_layout.size, 1, "state for the next sample"),
+                         Port("u_raw", 2, 1, "pseudo-controls u_v, u_h [m/s^4]"),
+                         Port("guard", 1, 1, "1 when the ill-conditioned-B guard acted"))),
+        EmittedFunction(init, "The controller state at the first sample.", (*ins, cp),
+                        (Port("cstate", c.state_layout.size, 1,
+                              "weights zero, DSC filters at their inputs"),)),
+    )
+
+
+def _header(basename: str, summary: str, functions, notes, layouts, declarations: str,
+            extra: str, common: dict) -> str:
+    return render("c_header.h.j2", language="c", header_name=f"{basename}.h", summary=summary,
+                  functions=functions, notes=notes, layouts=layouts, guard=f"{basename.upper()}_H",
+                  declarations=declarations, extra_declarations=extra, **common)
+
+
+def closed_loop_files(derivation: Derivation, structure: Structure, common: dict) -> dict[str, str]:
+    """ahv_closed_loop.c/.h and ahv_controller.c/.h for one structure."""
+    loop = ClosedLoop(derivation, structure)
+    functions = closed_loop_functions(loop)
+    source = casadi_source(CLOSED_LOOP_BASENAME, functions)
+    p_dt = loop.param_layout.offsets["dt"]
+    driver = dict(n_xi=loop.state_layout.size, n_p=loop.param_layout.size, n_run=RUN_LAYOUT.size,
+                  n_cols=len(log_columns()), log_rows=structure.log_rows,
+                  n_metrics=len(STEP_METRICS), n_sum=len(SUMMARY_FIELDS), p_dt=p_dt,
+                  run=RUN_LAYOUT.offsets, s={name: i for i, name in enumerate(SUMMARY_FIELDS)})
+    loop_layouts = [layout_doc("Loop state xi", "AHV_XI", loop.state_layout),
+                    layout_doc("Loop parameters P", "AHV_P", loop.param_layout),
+                    layout_doc("Run vector", "AHV_RUN", RUN_LAYOUT)]
+    summary = f"the RBF-DSC closed loop, structure {structure.centres} centres, " \
+              f"{structure.log_rows} log rows (sha256 {structure.digest()[:16]})"
+    files = {
+        f"{CLOSED_LOOP_BASENAME}.c": render("closed_loop.c.j2", language="c", body=source.body,
+                                            **driver, **common),
+        f"{CLOSED_LOOP_BASENAME}.h": _header(
+            CLOSED_LOOP_BASENAME, summary, (*functions, rollout_doc(loop)), _LOOP_NOTES,
+            loop_layouts, source.declarations, render_plain("rollout_driver.h.j2"), common),
+    }
+    ctrl = controller_functions(loop)
+    ctrl_source = casadi_source(CONTROLLER_BASENAME, ctrl)
+    ctrl_layouts = [layout_doc("Controller state", "AHV_CS", controller_state_layout(structure)),
+                    layout_doc("Controller parameters", "AHV_CP", controller_param_layout(structure))]
+    files[f"{CONTROLLER_BASENAME}.c"] = render("c_source.c.j2", language="c",
+                                               body=ctrl_source.body, **common)
+    files[f"{CONTROLLER_BASENAME}.h"] = _header(
+        CONTROLLER_BASENAME, summary.replace("closed loop", "controller"), ctrl, _CONTROLLER_NOTES,
+        ctrl_layouts, ctrl_source.declarations, "", common)
+    return files

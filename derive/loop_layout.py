@@ -1,0 +1,157 @@
+"""Layouts of the closed loop's vectors: loop state, parameter vector, run vector, log row.
+
+Pure data (no CasADi): the SX derivation, the C driver, the numpy reference and the Python
+packing of scenarios all read the same field lists from here, so an offset is never typed twice.
+The structure (centres per RBF net, logged rows) is what changes the generated code; every
+other number is a runtime input in the parameter vector.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+
+#: The seven RBF nets, their inputs (indices into the 7 nominal channel states
+#: z = (V, V', V'', h, h', h'', h''')), as in seed eq. 7: f_v1(x1), f_v2(x1, x2), ...
+NET_NAMES: tuple[str, ...] = ("v1", "v2", "v3", "h1", "h2", "h3", "h4")
+NET_INPUTS: tuple[tuple[int, ...], ...] = ((0,), (0, 1), (1, 2), (3,), (3, 4), (4, 5), (5, 6))
+CHANNEL_STATE_NAMES: tuple[str, ...] = ("V", "V_d1", "V_d2", "h", "h_d1", "h_d2", "h_d3")
+VELOCITY_SURFACES, ALTITUDE_SURFACES = 3, 4
+
+
+@dataclass(frozen=True)
+class Structure:
+    """What is compiled into the closed loop: centres per net and the log buffer's rows."""
+
+    centres: tuple[int, ...] = (9, 25, 25, 9, 25, 25, 25)
+    log_rows: int = 4001
+
+    def __post_init__(self) -> None:
+        if len(self.centres) != len(NET_NAMES) or min(self.centres) < 1:
+            raise ValueError(f"centres must be {len(NET_NAMES)} positive counts, got {self.centres}")
+        if self.log_rows < 2:
+            raise ValueError(f"log_rows must be at least 2, got {self.log_rows}")
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()
+
+
+DEFAULT_STRUCTURE = Structure()
+
+
+@dataclass(frozen=True)
+class Field:
+    name: str
+    size: int
+    doc: str
+
+
+class Layout:
+    """An ordered list of named fields packed into one flat vector."""
+
+    def __init__(self, fields: list[Field]) -> None:
+        self.fields = tuple(fields)
+        self.offsets: dict[str, int] = {}
+        offset = 0
+        for f in self.fields:
+            self.offsets[f.name] = offset
+            offset += f.size
+        self.size = offset
+        self.sizes = {f.name: f.size for f in self.fields}
+
+    def slice(self, name: str) -> slice:
+        start = self.offsets[name]
+        return slice(start, start + self.sizes[name])
+
+
+def controller_state_layout(s: Structure) -> Layout:
+    """The controller's own state: DSC filter outputs and RBF weights."""
+    fields = [Field("filters_v", 2, "DSC filter outputs x2d, x3d (velocity channel)"),
+              Field("filters_h", 3, "DSC filter outputs h2d, h3d, h4d (altitude channel)")]
+    fields += [Field(f"theta_{n}", c, f"RBF weights of net {n}") for n, c in zip(NET_NAMES, s.centres)]
+    return Layout(fields)
+
+
+def loop_state_layout(s: Structure) -> Layout:
+    """The whole loop's state: plant, reference filters, then the controller state."""
+    fields = [Field("x", 7, "plant state V, h, gamma, alpha, q, eta, eta_dot"),
+              Field("ref", 4, "filtered reference V_d, V_d', h_d, h_d'")]
+    return Layout(fields + list(controller_state_layout(s).fields))
+
+
+def controller_param_layout(s: Structure) -> Layout:
+    """Runtime inputs of the controller: gains, RBF centres and widths, limits."""
+    fields = [
+        Field("dt", 1, "controller sample time [s] (Euler step of filters and weights)"),
+        Field("c_v", VELOCITY_SURFACES, "surface gains c1..c3"),
+        Field("c_h", ALTITUDE_SURFACES, "surface gains ch1..ch4"),
+        Field("tau_v", VELOCITY_SURFACES - 1, "DSC filter time constants tau2, tau3 [s]"),
+        Field("tau_h", ALTITUDE_SURFACES - 1, "DSC filter time constants tau_h2..tau_h4 [s]"),
+        Field("damping", len(NET_NAMES), "nonlinear damping gains rho_i^2 / (2 eps), per surface"),
+        Field("use_rbf", 1, "1: RBF terms and adaptation on; 0: off (traditional DSC)"),
+        Field("gamma", len(NET_NAMES), "adaptation gains Gamma_i (Gamma_i = gamma_i I)"),
+        Field("leak", len(NET_NAMES), "sigma-modification eta_i of the adaptive laws"),
+        Field("z_op", 7, "operating point of the channel states (RBF input normalisation)"),
+        Field("z_scale", 7, "scale of the channel states (RBF input normalisation)"),
+        Field("width", len(NET_NAMES), "Gaussian widths b_i (normalised units)"),
+    ]
+    fields += [Field(f"centres_{n}", c * len(ins), f"centres of net {n}, row-major (N x inputs)")
+               for n, c, ins in zip(NET_NAMES, s.centres, NET_INPUTS)]
+    fields += [
+        Field("u_min", 2, "lower input limits eta_c [-], delta_e [rad]"),
+        Field("u_max", 2, "upper input limits eta_c [-], delta_e [rad]"),
+        Field("det_floor", 1, "B guard: |det B| is floored at det_floor * ||B||_F^2"),
+    ]
+    return Layout(fields)
+
+
+def loop_param_layout(s: Structure) -> Layout:
+    """Runtime inputs of the whole loop: the controller's, then plant and reference."""
+    fields = list(controller_param_layout(s).fields) + [
+        Field("p_true", 6, "true uncertainty once switched on (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce)"),
+        Field("ref_cmd", 2, "commanded V [m/s] and h [m] (step inputs of the reference filters)"),
+        Field("ref_filter", 2, "reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2]"),
+        Field("dist_amp", 3, "unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2]"),
+        Field("dist_freq", 3, "their angular frequencies [rad/s]"),
+    ]
+    return Layout(fields)
+
+
+#: The run vector of the compiled rollout (what the driver, not the step, needs).
+RUN_LAYOUT = Layout([
+    Field("k_start", 1, "first step of this call (0, or where the previous chunk stopped)"),
+    Field("k_end", 1, "step at which this call stops"),
+    Field("log_end", 1, "1: also log the row at k_end (the last chunk of a run)"),
+    Field("log_every", 1, "log one row every this many steps (row 0 is the initial state)"),
+    Field("k_switch", 1, "first step at which p_true applies"),
+    Field("V_range", 2, "envelope: V min, max [m/s]"),
+    Field("h_range", 2, "envelope: h min, max [m]"),
+    Field("alpha_max", 1, "envelope: |alpha| limit [rad]"),
+])
+
+#: Per-step outputs of the step function that the driver accumulates into the metrics.
+STEP_METRICS: tuple[str, ...] = ("e_V", "e_h", "eta_c", "delta_e", "b_guard")
+
+
+def log_columns() -> tuple[str, ...]:
+    """Columns of one logged row."""
+    return (("t", "V", "h", "gamma", "alpha", "q", "eta", "eta_dot", "V_ref", "h_ref", "e_V", "e_h",
+             "eta_c", "delta_e", "u_v", "u_h")
+            + tuple(f"rbf_{n}" for n in NET_NAMES)
+            + tuple(f"true_{n}" for n in NET_NAMES)
+            + tuple(f"wnorm_{n}" for n in NET_NAMES)
+            + ("L_v", "L_h", "W_v", "W_h", "b_guard"))
+
+
+#: Accumulators of the rollout driver over every step (not the log): an input and an output,
+#: so a run split into chunks (for a progress bar) gives the same numbers as one call.
+SUMMARY_FIELDS: tuple[str, ...] = (
+    "steps_done", "rows", "status", "fail_step",
+    "sum_e_V2", "sum_e_h2", "sum_e_V2_after", "sum_e_h2_after", "steps_after",
+    "max_abs_V", "max_abs_h", "max_abs_V_after", "max_abs_h_after",
+    "tv_eta_c", "tv_delta_e", "guard_steps", "last_eta_c", "last_delta_e",
+)
+#: status codes of the driver
+STATUS = {0: "ok", 1: "non-finite state", 2: "V <= 0", 3: "|alpha| above limit",
+          4: "V outside envelope", 5: "h outside envelope"}

@@ -1,0 +1,7 @@
+"""`python -m ahv_codegen` is the simulation CLI (`python -m ahv_codegen.sim`)."""
+
+import sys
+
+from .sim import main
+
+sys.exit(main())

@@ -1,0 +1,42 @@
+"""The paper's parameter design rules (seed section 3.3), checked for a scenario's gains.
+
+With the design margin r (scenario key gains.design_r), the proof of Theorem 1 needs
+  c1 >= 3/2 + r, c2 >= 2 + r, c3 >= 1 + r                       (velocity, three surfaces)
+  1/tau_i >= 1/2 + M_i^2 / (2 eps) + r                           (DSC filters)
+  eta_i >= 2 r lambda_max(Gamma_i^-1) = 2 r / gamma_i            (sigma-modification)
+For the altitude channel's four surfaces the same Young's-inequality bookkeeping gives
+  ch1 >= 3/2 + r, ch2 >= 2 + r, ch3 >= 2 + r, ch4 >= 1 + r.
+M_i bounds the filter-error dynamics on the compact set of the proof and is not known before a
+run, so the filter rule is checked in its necessary part 1/tau_i >= 1/2 + r. The rules are
+sufficient conditions: breaking one is a warning, not an error.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .derive.loop_layout import NET_NAMES
+
+VELOCITY_OFFSETS = (1.5, 2.0, 1.0)
+ALTITUDE_OFFSETS = (1.5, 2.0, 2.0, 1.0)
+
+
+def broken_rules(s: dict[str, Any]) -> list[str]:
+    """One sentence per rule the scenario's gains break (empty: all hold)."""
+    g, rbf = s["gains"], s["rbf"]
+    r = g["design_r"]
+    out = []
+    for key, offsets in (("c_v", VELOCITY_OFFSETS), ("c_h", ALTITUDE_OFFSETS)):
+        for i, (c, offset) in enumerate(zip(g[key], offsets)):
+            if c < offset + r:
+                out.append(f"gains.{key}[{i + 1}] = {c:g} breaks c >= {offset:g} + r = {offset + r:g}")
+    for key in ("tau_v", "tau_h"):
+        for i, tau in enumerate(g[key]):
+            if 1 / tau < 0.5 + r:
+                out.append(f"gains.{key}[{i + 2}] = {tau:g} breaks 1/tau >= 1/2 + r = {0.5 + r:g}")
+    if s["controller"] != "dsc":
+        for name, gamma, leak in zip(NET_NAMES, rbf["gamma"], rbf["leak"]):
+            if gamma > 0 and leak < 2 * r / gamma:
+                out.append(f"rbf.leak of net {name} = {leak:g} breaks eta >= 2 r / gamma = "
+                           f"{2 * r / gamma:g}")
+    return out

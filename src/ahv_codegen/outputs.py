@@ -1,0 +1,87 @@
+"""Writing a run's outputs: every file goes to a temporary name first, then all are renamed.
+
+A reader never sees a half-written file; if anything fails before the renames, no output of the
+run is left behind.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import scenario as scenarios
+from .simulate import SimResult
+
+OUTPUT_FILES = ("metrics.json", "timeseries.csv", "timeseries.npz", "scenario.toml")
+
+
+class OutputError(OSError):
+    """The output folder cannot be created or written."""
+
+
+def check_writable(folder: Path) -> None:
+    """Fail early (before any work) when folder cannot hold the outputs."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {folder}: cannot create it ({exc.strerror})") from None
+    if not folder.is_dir():
+        raise OutputError(f"--out {folder}: exists and is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".probe.")
+    except OSError as exc:
+        raise OutputError(f"--out {folder}: not writable ({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def metrics_record(result: SimResult) -> dict:
+    record = dict(result.metrics)
+    d = result.divergence
+    record["divergence"] = None if d is None else {
+        "reason": d.reason, "time": d.time, "step": d.step, "state": d.state.tolist()}
+    return record
+
+
+def _csv_bytes(result: SimResult) -> bytes:
+    buffer = io.StringIO()
+    np.savetxt(buffer, result.log, delimiter=",", fmt="%.17g", header=",".join(result.columns),
+               comments="")
+    return buffer.getvalue().encode()
+
+
+def _npz_bytes(result: SimResult) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, columns=np.array(result.columns),
+             **{name: result.log[:, i] for i, name in enumerate(result.columns)})
+    return buffer.getvalue()
+
+
+def write_outputs(folder: Path, result: SimResult) -> list[Path]:
+    """metrics.json, timeseries.csv/.npz and scenario.toml, renamed into place together."""
+    contents = {
+        "metrics.json": (json.dumps(metrics_record(result), indent=2) + "\n").encode(),
+        "timeseries.csv": _csv_bytes(result),
+        "timeseries.npz": _npz_bytes(result),
+        "scenario.toml": scenarios.dumps(result.scenario).encode(),
+    }
+    staged: list[tuple[str, Path]] = []
+    try:
+        for name, data in contents.items():
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+            staged.append((tmp, folder / name))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            os.chmod(tmp, 0o644)
+        for tmp, final in staged:
+            os.replace(tmp, final)
+    except BaseException:
+        for tmp, _ in staged:
+            Path(tmp).unlink(missing_ok=True)
+        raise
+    return [final for _, final in staged]

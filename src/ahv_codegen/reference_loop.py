@@ -1,0 +1,328 @@
+"""Pure-numpy reference of the closed loop of docs/closed-loop.md, with no CasADi anywhere.
+
+It has two jobs: to cross-check the compiled CasADi loop, which is written separately from the
+same document, and to be the speed baseline that loop is measured against. The model functions
+come from the emitted straight-line Python print of ahv_model.c (floats in, lists out), so
+nothing here shares code with the SX derivation except the layouts.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from types import ModuleType
+
+import numpy as np
+
+from .derive.loop_layout import (NET_INPUTS, NET_NAMES, STEP_METRICS, Structure,
+                                 loop_param_layout, loop_state_layout)
+from .paths import GENERATED_DIR
+
+#: What the emitted Python model raises where the C would return inf or nan.
+ARITHMETIC_FAULTS = (ZeroDivisionError, OverflowError, ValueError)
+_NOMINAL = (0.0,) * 6  # p = 0: all the controller ever sees
+
+
+def _load_model() -> ModuleType:
+    """Import generated/ahv_model_py.py by path: it is a generated file, not a package module."""
+    path = GENERATED_DIR / "ahv_model_py.py"
+    spec = importlib.util.spec_from_file_location("ahv_model_py", path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load the emitted Python model {path}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_MODEL = _load_model()
+
+
+@dataclass
+class ReferenceRun:
+    """A reference rollout: what the compiled rollout is compared against."""
+
+    states: np.ndarray  # (n_recorded, n_xi): xi at steps 0, every, 2 every, ... (row 0 = xi0)
+    metrics: np.ndarray  # (steps_done, len(STEP_METRICS)): one row per completed step
+    steps_done: int
+    failed: str | None  # None, or why the run stopped early
+
+
+class _Indices:
+    """Where each field sits in xi and P for one structure, plus the stacked-RBF bookkeeping.
+
+    All seven nets are evaluated as one array of centres (the order of the theta blocks), so a
+    step costs a handful of numpy calls, not seven times as many.
+    """
+
+    def __init__(self, structure: Structure) -> None:
+        xl, pl = loop_state_layout(structure), loop_param_layout(structure)
+        self.n_xi, self.n_p = xl.size, pl.size
+        self.x, self.ref = xl.slice("x"), xl.slice("ref")
+        self.filters_v, self.filters_h = xl.slice("filters_v"), xl.slice("filters_h")
+        self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in NET_NAMES)]  # v1..h4 in order
+        self.p = {f.name: pl.slice(f.name) for f in pl.fields}
+        counts = np.array(structure.centres)
+        self.net_of_row = np.repeat(np.arange(len(NET_NAMES)), counts)
+        self.starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        # inputs[r, j]: index into the padded normalised state (7 channel states, then a 0 that
+        # pads single-input nets, whose padded centre coordinate is 0 too)
+        self.n_pad = max(len(ins) for ins in NET_INPUTS)
+        self.inputs = np.array([ins + (7,) * (self.n_pad - len(ins))
+                                for ins, count in zip(NET_INPUTS, structure.centres)
+                                for _ in range(count)])
+
+
+@functools.lru_cache(maxsize=None)
+def _indices(structure: Structure) -> _Indices:
+    return _Indices(structure)
+
+
+@dataclass(frozen=True)
+class _Params:
+    """P unpacked once per run: Python floats for the scalar laws, per-centre arrays for nets."""
+
+    dt: float
+    c_v: list[float]
+    c_h: list[float]
+    tau_v: list[float]
+    tau_h: list[float]
+    damping: list[float]
+    use_rbf: float
+    rate: np.ndarray  # use_rbf * gamma_i, per centre
+    leak: np.ndarray  # leak_i, per centre
+    z_op: np.ndarray
+    z_scale: np.ndarray
+    centres: np.ndarray  # (n_centres, n_pad), padded with 0
+    two_b2: np.ndarray  # 2 b_i^2, per centre
+    u_min: list[float]
+    u_max: list[float]
+    det_floor: float
+    p_true: list[float]
+    ref_cmd: list[float]
+    a1: float
+    a0: float
+    dist_amp: list[float]
+    dist_freq: list[float]
+
+
+def _params(P: np.ndarray, structure: Structure) -> _Params:
+    idx = _indices(structure)
+    P = np.asarray(P, dtype=float)
+    if P.shape != (idx.n_p,):
+        raise ValueError(f"P must have shape ({idx.n_p},) for {structure}, got {P.shape}")
+    field = {name: P[s] for name, s in idx.p.items()}
+    centres = np.zeros((len(idx.inputs), idx.n_pad))
+    for n, ins, start, count in zip(NET_NAMES, NET_INPUTS, idx.starts, structure.centres):
+        centres[start:start + count, :len(ins)] = field[f"centres_{n}"].reshape(count, len(ins))
+    use_rbf = float(field["use_rbf"][0])
+    width = field["width"][idx.net_of_row]
+    return _Params(
+        dt=float(field["dt"][0]), c_v=field["c_v"].tolist(), c_h=field["c_h"].tolist(),
+        tau_v=field["tau_v"].tolist(), tau_h=field["tau_h"].tolist(),
+        damping=field["damping"].tolist(), use_rbf=use_rbf,
+        rate=use_rbf * field["gamma"][idx.net_of_row], leak=field["leak"][idx.net_of_row],
+        z_op=field["z_op"].copy(), z_scale=field["z_scale"].copy(), centres=centres,
+        two_b2=2.0 * (width * width), u_min=field["u_min"].tolist(),
+        u_max=field["u_max"].tolist(), det_floor=float(field["det_floor"][0]),
+        p_true=field["p_true"].tolist(), ref_cmd=field["ref_cmd"].tolist(),
+        a1=float(field["ref_filter"][0]), a0=float(field["ref_filter"][1]),
+        dist_amp=field["dist_amp"].tolist(), dist_freq=field["dist_freq"].tolist())
+
+
+def _features(z: Sequence[float], prm: _Params, idx: _Indices) -> np.ndarray:
+    """phi of all nets, stacked in theta order (seed eq. 9 on the normalised channel states)."""
+    zt = np.zeros(8)
+    zt[:7] = (np.asarray(z) - prm.z_op) / prm.z_scale
+    d = zt[idx.inputs] - prm.centres
+    return np.exp(-(d * d).sum(axis=1) / prm.two_b2)
+
+
+def rbf_features(z: Sequence[float], P: np.ndarray, structure: Structure) -> np.ndarray:
+    """phi_i of every net at channel states z (7), concatenated v1..h4 like the theta blocks."""
+    return _features(z, _params(P, structure), _indices(structure))
+
+
+def _law(fhat: float, k: float, s: float, f: float, target_dot: float, c: float) -> float:
+    """-fhat - k s - f + target' - c s: a virtual control (f = 0) or the channel input u."""
+    return -fhat - k * s - f + target_dot - c * s
+
+
+def _channel(z: Sequence[float], y_d: float, y_d_dot: float, filters: Sequence[float],
+             fhat: Sequence[float], k: Sequence[float], c: Sequence[float],
+             tau: Sequence[float], f: float) -> tuple[list[float], list[float], float]:
+    """Surfaces, DSC filter derivatives and input u of one channel (steps 3 and 4).
+
+    Velocity and altitude are the same chain, of 3 and 4 surfaces: one function for both.
+    """
+    s = [z[0] - y_d]
+    target_dot = y_d_dot
+    filter_dots = []
+    for i, x_d in enumerate(filters):
+        target_dot = (_law(fhat[i], k[i], s[i], 0.0, target_dot, c[i]) - x_d) / tau[i]
+        filter_dots.append(target_dot)
+        s.append(z[i + 1] - x_d)
+    n = len(filters)
+    return s, filter_dots, _law(fhat[n], k[n], s[n], f, target_dot, c[n])
+
+
+def _initial_filters(z: Sequence[float], y_d: float, y_d_dot: float, k: Sequence[float],
+                     c: Sequence[float]) -> list[float]:
+    """DSC filters started at their inputs, in order (seed eq. 21).
+
+    theta = 0, so fhat = 0; each filter then has zero derivative, which is the target' the
+    next virtual control sees.
+    """
+    filters = []
+    s, target_dot = z[0] - y_d, y_d_dot
+    for i in range(len(z) - 1):
+        x_d = _law(0.0, k[i], s, 0.0, target_dot, c[i])
+        filters.append(x_d)
+        s, target_dot = z[i + 1] - x_d, 0.0
+    return filters
+
+
+def allocate(uv: float, uh: float, B: Sequence[float], det_floor: float,
+             u_min: Sequence[float], u_max: Sequence[float]) -> tuple[float, float, float]:
+    """(eta_c, delta_e, guard) solving B u = (u_v, u_h), det floored, then saturated (step 6).
+
+    B is column-major (b11, b21, b12, b22), as ahv_lie returns it. guard is 1.0 when the floor
+    replaced det, else 0.0.
+    """
+    b11, b21, b12, b22 = B
+    det = b11 * b22 - b12 * b21
+    floor = det_floor * (b11 * b11 + b12 * b12 + b21 * b21 + b22 * b22)
+    guard = 0.0
+    if abs(det) < floor:
+        det, guard = (floor if det >= 0.0 else -floor), 1.0
+    eta_c = (b22 * uv - b12 * uh) / det
+    delta_e = (-b21 * uv + b11 * uh) / det
+    return (min(max(eta_c, u_min[0]), u_max[0]), min(max(delta_e, u_min[1]), u_max[1]), guard)
+
+
+def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: float,
+               prm: _Params) -> list[float]:
+    """The true plant: model at p plus the unmodeled additive terms d(t) (step 8)."""
+    xdot = _MODEL.ahv_dynamics(x, u, p)[0]
+    (a_v, a_g, a_q), (w_v, w_g, w_q) = prm.dist_amp, prm.dist_freq
+    d_gamma = a_g * math.sin(w_g * t)
+    xdot[0] += a_v * math.sin(w_v * t)
+    xdot[2] += d_gamma
+    xdot[3] -= d_gamma
+    xdot[4] += a_q * math.sin(w_q * t)
+    return xdot
+
+
+def _ref_rhs(r: Sequence[float], prm: _Params) -> list[float]:
+    """Both reference filters y'' = a0 (cmd - y) - a1 y' on (V_d, V_d', h_d, h_d') (step 9)."""
+    v_cmd, h_cmd = prm.ref_cmd
+    return [r[1], prm.a0 * (v_cmd - r[0]) - prm.a1 * r[1],
+            r[3], prm.a0 * (h_cmd - r[2]) - prm.a1 * r[3]]
+
+
+def _rk4(rhs: Callable[[list[float], float], list[float]], x: list[float], t: float,
+         dt: float) -> list[float]:
+    """One classical RK4 step, stages at t, t + dt/2, t + dt/2, t + dt."""
+    half = dt / 2
+    k1 = rhs(x, t)
+    k2 = rhs([a + half * b for a, b in zip(x, k1)], t + half)
+    k3 = rhs([a + half * b for a, b in zip(x, k2)], t + half)
+    k4 = rhs([a + dt * b for a, b in zip(x, k3)], t + dt)
+    sixth = dt / 6
+    return [a + sixth * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+
+
+def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float,
+          active: bool) -> tuple[np.ndarray, tuple[float, float, float, float, float]]:
+    """Steps 1-10 of docs/closed-loop.md on an unpacked P."""
+    x, ref = xi[idx.x].tolist(), xi[idx.ref].tolist()
+    filters_v, filters_h = xi[idx.filters_v].tolist(), xi[idx.filters_h].tolist()
+    theta = xi[idx.theta]
+    yv, yh, f, B = _MODEL.ahv_lie(x, _NOMINAL)
+    phi = _features(yv + yh, prm, idx)
+    fhat = (prm.use_rbf * np.add.reduceat(theta * phi, idx.starts)).tolist()
+    k = prm.damping
+    s_v, dots_v, uv = _channel(yv, ref[0], ref[1], filters_v, fhat[:3], k[:3], prm.c_v,
+                               prm.tau_v, f[0])
+    s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[3:], k[3:], prm.c_h,
+                               prm.tau_h, f[1])
+    theta_dot = prm.rate * (phi * np.array(s_v + s_h)[idx.net_of_row] - prm.leak * theta)
+    eta_c, delta_e, guard = allocate(uv, uh, B, prm.det_floor, prm.u_min, prm.u_max)
+    u = (eta_c, delta_e)
+    p = prm.p_true if active else _NOMINAL
+    dt = prm.dt
+    xi_next = np.empty(idx.n_xi)
+    xi_next[idx.x] = _rk4(lambda xs, ts: _plant_rhs(xs, u, p, ts, prm), x, t, dt)
+    xi_next[idx.ref] = _rk4(lambda rs, _ts: _ref_rhs(rs, prm), ref, t, dt)
+    xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
+    xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
+    xi_next[idx.theta] = theta + dt * theta_dot
+    return xi_next, (s_v[0], s_h[0], eta_c, delta_e, guard)
+
+
+def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:
+    xi = np.asarray(xi, dtype=float)
+    if xi.shape != (idx.n_xi,):
+        raise ValueError(f"xi must have shape ({idx.n_xi},), got {xi.shape}")
+    return xi
+
+
+def initial_loop_state(x0: np.ndarray, P: np.ndarray, structure: Structure) -> np.ndarray:
+    """xi0 at the trim x0: ref = (V_0, 0, h_0, 0), theta = 0, DSC filters at their inputs."""
+    idx, prm = _indices(structure), _params(P, structure)
+    x = np.asarray(x0, dtype=float).tolist()
+    if len(x) != 7:
+        raise ValueError(f"x0 must be the 7 plant states, got {len(x)}")
+    ref = [x[0], 0.0, x[1], 0.0]
+    yv, yh, _, _ = _MODEL.ahv_lie(x, _NOMINAL)
+    xi = np.zeros(idx.n_xi)
+    xi[idx.x], xi[idx.ref] = x, ref
+    xi[idx.filters_v] = _initial_filters(yv, ref[0], ref[1], prm.damping[:3], prm.c_v)
+    xi[idx.filters_h] = _initial_filters(yh, ref[2], ref[3], prm.damping[3:], prm.c_h)
+    return xi
+
+
+def reference_step(xi: np.ndarray, P: np.ndarray, structure: Structure, t: float,
+                   active: bool) -> tuple[np.ndarray, np.ndarray]:
+    """One closed-loop step from xi at t_k; active = [k >= k_switch]. Returns (xi_next, metrics).
+
+    For comparing single steps; it unpacks P on every call, which run_reference does once.
+    Arithmetic faults of the model (ARITHMETIC_FAULTS) propagate.
+    """
+    idx = _indices(structure)
+    xi_next, row = _step(_checked_state(xi, idx), _params(P, structure), idx, t, active)
+    return xi_next, np.array(row)
+
+
+def run_reference(xi0: np.ndarray, P: np.ndarray, structure: Structure, n_steps: int,
+                  k_switch: int, record_every: int = 1) -> ReferenceRun:
+    """n_steps steps from xi0 at t_k = k dt, stopping at the first non-finite state.
+
+    A step that raises an arithmetic fault or yields a non-finite xi is not counted (steps_done
+    is the number of steps before it) and its metrics row is dropped.
+    """
+    if n_steps < 0 or record_every < 1:
+        raise ValueError(f"need n_steps >= 0 and record_every >= 1, got {n_steps}, {record_every}")
+    idx, prm = _indices(structure), _params(P, structure)
+    xi = _checked_state(xi0, idx)
+    states = np.empty((n_steps // record_every + 1, idx.n_xi))
+    states[0] = xi
+    metrics = np.empty((n_steps, len(STEP_METRICS)))
+    steps_done, failed = 0, None
+    with np.errstate(over="ignore", invalid="ignore"):  # non-finite results are checked below
+        for k in range(n_steps):
+            try:
+                xi, metrics[k] = _step(xi, prm, idx, k * prm.dt, k >= k_switch)
+            except ARITHMETIC_FAULTS as err:
+                failed = f"non-finite state at step {k} ({type(err).__name__}: {err})"
+                break
+            if not np.isfinite(xi).all():
+                failed = f"non-finite state at step {k}"
+                break
+            steps_done = k + 1
+            if steps_done % record_every == 0:
+                states[steps_done // record_every] = xi
+    return ReferenceRun(states=states[:steps_done // record_every + 1],
+                        metrics=metrics[:steps_done], steps_done=steps_done, failed=failed)

@@ -1,0 +1,211 @@
+"""Scenarios: TOML data (never code), validated field by field, resolved over the paper's.
+
+A scenario file lists only what it changes; everything else comes from the shipped `paper`
+scenario (src/ahv_codegen/scenarios/paper.toml), the one place the tuned numbers live. Every
+key is checked against its type and allowed range, unknown keys are errors, and a ScenarioError
+message names the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+CONTROLLERS = ("rbf-dsc", "dsc", "rbf-dsc-nodamp")
+
+
+class ScenarioError(ValueError):
+    """An invalid scenario: the message names the key and what it allows."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """What one key accepts: a number (or a list of `length` numbers) in [lo, hi], or a choice."""
+
+    kind: str  # "float", "int", "str"
+    lo: float = -math.inf
+    hi: float = math.inf
+    length: int = 0  # 0: a scalar; n: a list of n
+    choices: tuple[str, ...] = ()
+    positive: bool = False  # lo is exclusive
+
+    def describe(self) -> str:
+        if self.kind == "str":
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        low = "(" if self.positive else "["
+        span = f"{low}{self.lo:g}, {self.hi:g}]"
+        what = "an integer" if self.kind == "int" else "a number"
+        if self.length:
+            what = f"a list of {self.length} {'integers' if self.kind == 'int' else 'numbers'}"
+            return f"{what}, each in {span}"
+        return f"{what} in {span}"
+
+
+def _f(lo: float, hi: float, n: int = 0, positive: bool = False) -> Rule:
+    return Rule("float", lo, hi, n, positive=positive)
+
+
+SCHEMA: dict[str, dict[str, Rule] | Rule] = {
+    "name": Rule("str", choices=()),
+    "controller": Rule("str", choices=CONTROLLERS),
+    "t_final": _f(0, 1e5, positive=True),
+    "dt": _f(1e-5, 0.05),
+    "log_interval": _f(1e-5, 1e4),
+    "reference": {"dV": _f(-500, 500), "dh": _f(-2000, 2000), "a1": _f(0, 100, positive=True),
+                  "a0": _f(0, 100, positive=True)},
+    "uncertainty": {"delta": _f(0, 0.5), "t_switch": _f(0, 1e5), "signs": _f(-1, 1, 6)},
+    "unmodeled": {"amplitude": _f(-1, 1, 3), "frequency": _f(0, 1e3, 3)},
+    "limits": {"eta_c": _f(0, 5, 2), "delta_e": _f(-1, 1, 2)},
+    "envelope": {"V": _f(0, 1e5, 2), "h": _f(-1e4, 1e6, 2), "alpha_max": _f(0, 1.5, positive=True)},
+    "gains": {"c_v": _f(0, 1e4, 3), "c_h": _f(0, 1e4, 4), "tau_v": _f(0, 10, 2, positive=True),
+              "tau_h": _f(0, 10, 3, positive=True), "epsilon": _f(0, 1e6, positive=True),
+              "rho_v": _f(0, 1e4, 3), "rho_h": _f(0, 1e4, 4), "design_r": _f(0, 1e4, positive=True)},
+    "rbf": {"centres": Rule("int", 1, 400, 7), "span": _f(0, 100, positive=True),
+            "width": _f(0, 100, 7, positive=True), "gamma": _f(0, 1e8, 7),
+            "leak": _f(0, 1e4, 7), "z_scale": _f(0, 1e9, 7, positive=True),
+            "det_floor": _f(0, 1, positive=True)},
+}
+
+
+def _check_value(key: str, rule: Rule, value: Any) -> Any:
+    def bad(detail: str) -> ScenarioError:
+        return ScenarioError(f"{key}: {detail}; expected {rule.describe()}")
+
+    if rule.kind == "str":
+        if not isinstance(value, str):
+            raise bad(f"got {type(value).__name__}")
+        if rule.choices and value not in rule.choices:
+            raise bad(f"got {value!r}")
+        if not value.strip():
+            raise bad("got an empty string")
+        return value
+    items = value if rule.length else [value]
+    if rule.length and (not isinstance(value, list) or len(value) != rule.length):
+        raise bad(f"got {type(value).__name__}" + (f" of length {len(value)}"
+                                                   if isinstance(value, list) else ""))
+    out = []
+    for item in items:
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            raise bad(f"got {type(item).__name__} {item!r}")
+        if rule.kind == "int" and not isinstance(item, int):
+            raise bad(f"got non-integer {item!r}")
+        if not math.isfinite(item):
+            raise bad(f"got non-finite {item!r}")
+        low_ok = item > rule.lo if rule.positive else item >= rule.lo
+        if not (low_ok and item <= rule.hi):
+            raise bad(f"got {item!r}")
+        out.append(int(item) if rule.kind == "int" else float(item))
+    return out if rule.length else out[0]
+
+
+def validate(data: dict[str, Any]) -> dict[str, Any]:
+    """A copy of data with every key checked and numbers normalised; raises ScenarioError."""
+    if not isinstance(data, dict):
+        raise ScenarioError("a scenario must be a TOML table")
+    clean: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in SCHEMA:
+            raise ScenarioError(f"{key}: unknown key; allowed: {', '.join(SCHEMA)}")
+        rule = SCHEMA[key]
+        if isinstance(rule, dict):
+            if not isinstance(value, dict):
+                raise ScenarioError(f"{key}: expected a table [{key}], got {type(value).__name__}")
+            section = {}
+            for sub, sub_value in value.items():
+                if sub not in rule:
+                    raise ScenarioError(f"{key}.{sub}: unknown key; allowed in [{key}]: "
+                                        f"{', '.join(rule)}")
+                section[sub] = _check_value(f"{key}.{sub}", rule[sub], sub_value)
+            clean[key] = section
+        else:
+            clean[key] = _check_value(key, rule, value)
+    return clean
+
+
+def _cross_check(s: dict[str, Any]) -> None:
+    """Constraints between keys."""
+    def ordered(key: str, pair: list[float]) -> None:
+        if not pair[0] < pair[1]:
+            raise ScenarioError(f"{key}: lower limit {pair[0]!r} must be below upper {pair[1]!r}")
+
+    ordered("limits.eta_c", s["limits"]["eta_c"])
+    ordered("limits.delta_e", s["limits"]["delta_e"])
+    ordered("envelope.V", s["envelope"]["V"])
+    ordered("envelope.h", s["envelope"]["h"])
+    if s["dt"] >= s["t_final"]:
+        raise ScenarioError(f"dt: {s['dt']!r} must be below t_final {s['t_final']!r}")
+    if s["log_interval"] < s["dt"]:
+        raise ScenarioError(f"log_interval: {s['log_interval']!r} must be at least dt {s['dt']!r}")
+    for key in ("tau_v", "tau_h"):
+        for tau in s["gains"][key]:
+            if tau < 2 * s["dt"]:
+                raise ScenarioError(f"gains.{key}: {tau!r} is below 2 dt = {2 * s['dt']!r}; the "
+                                    "forward-Euler DSC filter would be unstable")
+    for i, n in enumerate(s["rbf"]["centres"]):
+        if i in (1, 2, 4, 5, 6) and math.isqrt(n) ** 2 != n:
+            raise ScenarioError(f"rbf.centres: entry {i + 1} ({n}) belongs to a two-input net and "
+                                "must be a perfect square (a square grid of centres)")
+    if round(s["t_final"] / s["dt"]) > 10**8:
+        raise ScenarioError(f"t_final: {s['t_final']!r} s at dt {s['dt']!r} s is over 1e8 steps")
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+    for key, value in over.items():
+        if isinstance(value, dict):
+            out[key] = {**out.get(key, {}), **value}
+        else:
+            out[key] = value
+    return out
+
+
+def builtin_names() -> list[str]:
+    folder = resources.files("ahv_codegen") / "scenarios"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def _read_toml(text: str, where: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
+
+
+def _builtin(name: str) -> dict[str, Any]:
+    path = resources.files("ahv_codegen") / "scenarios" / f"{name}.toml"
+    return _read_toml(path.read_text(), f"scenario {name!r}")
+
+
+def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The resolved, validated scenario: a builtin name or a TOML file, over `paper`."""
+    base = validate(_builtin("paper"))
+    text_spec = str(spec)
+    if text_spec in builtin_names():
+        data = _builtin(text_spec)
+    else:
+        path = Path(text_spec)
+        if not path.suffix == ".toml" and not path.exists():
+            raise ScenarioError(f"--scenario: {text_spec!r} is neither a builtin scenario "
+                                f"({', '.join(builtin_names())}) nor a .toml file")
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ScenarioError(f"--scenario: cannot read {text_spec!r} ({exc.strerror})") from None
+        except UnicodeDecodeError:
+            raise ScenarioError(f"--scenario: {text_spec!r} is not UTF-8 text") from None
+        data = _read_toml(text, text_spec)
+    resolved = _merge(base, validate(data))
+    resolved = _merge(resolved, validate(overrides or {}))
+    _cross_check(resolved)
+    return resolved
+
+
+def dumps(scenario: dict[str, Any]) -> str:
+    """The resolved scenario as TOML that `load` accepts back."""
+    return tomli_w.dumps(scenario)

@@ -1,0 +1,120 @@
+"""Run a scenario through the compiled closed loop and return a result object.
+
+The whole run is one casadi.external call into the compiled rollout. Only when a progress bar
+is wanted (a run expected to take over a second, on a terminal) is it split into chunks; the
+driver carries its accumulators across calls, so the numbers are the same either way.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from .derive.model_table import DEFAULT_TABLE
+from .derive.loop_layout import RUN_LAYOUT, STATUS, SUMMARY_FIELDS, log_columns
+from .loop_library import CompiledLoop, load_loop
+from .params import RunInputs, run_inputs
+from .trim import TrimPoint, trim
+
+COLUMNS = log_columns()
+_SUMMARY = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """Why and when a run stopped early."""
+
+    reason: str
+    time: float
+    step: int
+    state: np.ndarray  # plant state x (7) at that step
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """One closed-loop run: the scenario, the logged rows, metrics over every step."""
+
+    scenario: dict[str, Any]
+    trim: TrimPoint
+    log: np.ndarray  # (rows, len(COLUMNS))
+    metrics: dict[str, Any]
+    final_state: np.ndarray  # loop state xi at the last step reached
+    divergence: Divergence | None = None
+    columns: tuple[str, ...] = field(default=COLUMNS)
+
+    def __getitem__(self, column: str) -> np.ndarray:
+        return self.log[:, self.columns.index(column)]
+
+    @property
+    def diverged(self) -> bool:
+        return self.divergence is not None
+
+
+def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, Any]:
+    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators."""
+    a = {name: float(acc[i]) for name, i in _SUMMARY.items()}
+    steps = max(int(a["steps_done"]), 1)
+    after = max(int(a["steps_after"]), 1)
+    duration = steps * s["dt"]
+    return {
+        "rms_V": (a["sum_e_V2"] / steps) ** 0.5, "rms_h": (a["sum_e_h2"] / steps) ** 0.5,
+        "rms_V_after": (a["sum_e_V2_after"] / after) ** 0.5,
+        "rms_h_after": (a["sum_e_h2_after"] / after) ** 0.5,
+        "max_abs_V": a["max_abs_V"], "max_abs_h": a["max_abs_h"],
+        "max_abs_V_after": a["max_abs_V_after"], "max_abs_h_after": a["max_abs_h_after"],
+        "tv_eta_c": a["tv_eta_c"] / duration, "tv_delta_e": a["tv_delta_e"] / duration,
+        "guard_steps": int(a["guard_steps"]),
+        "t_final": s["t_final"], "dt": s["dt"], "steps": int(a["steps_done"]),
+        "controller": s["controller"], "delta": s["uncertainty"]["delta"],
+        "diverged": int(a["status"]) != 0, "wall_seconds": wall,
+    }
+
+
+def _chunks(inputs: RunInputs, chunk_steps: int | None) -> list[tuple[int, int]]:
+    """Step ranges of the calls: one, or pieces aligned to the log interval."""
+    n = inputs.n_steps
+    if not chunk_steps or chunk_steps >= n:
+        return [(0, n)]
+    size = max(inputs.log_every, chunk_steps // inputs.log_every * inputs.log_every)
+    return [(k, min(k + size, n)) for k in range(0, n, size)]
+
+
+def simulate(scenario: dict[str, Any], *, chunk_steps: int | None = None,
+             on_chunk: Callable[[int], None] | None = None) -> SimResult:
+    """Run the resolved scenario; chunk_steps splits it into calls (progress via on_chunk)."""
+    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)  # the paper starts trimmed at cruise
+    inputs = run_inputs(scenario, point.state)
+    loop = load_loop(inputs.structure)
+    return _rollout(loop, inputs, scenario, point, _chunks(inputs, chunk_steps), on_chunk)
+
+
+def _rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: TrimPoint,
+             chunks: list[tuple[int, int]], on_chunk: Callable[[int], None] | None) -> SimResult:
+    start = time.perf_counter()
+    xi = np.asarray(loop.init(inputs.x0, inputs.P)).ravel()
+    acc = np.zeros(len(SUMMARY_FIELDS))
+    run = inputs.run.copy()
+    pieces = []
+    for k_start, k_end in chunks:
+        run[RUN_LAYOUT.slice("k_start")] = k_start
+        run[RUN_LAYOUT.slice("k_end")] = k_end
+        run[RUN_LAYOUT.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
+        log, xi_out, acc_out = loop.rollout(xi, inputs.P, run, acc)
+        acc = np.asarray(acc_out).ravel()
+        xi = np.asarray(xi_out).ravel()
+        pieces.append(np.asarray(log).T[: int(acc[_SUMMARY["rows"]])])
+        if on_chunk:
+            on_chunk(int(acc[_SUMMARY["steps_done"]]) - k_start)
+        if acc[_SUMMARY["status"]]:
+            break
+    wall = time.perf_counter() - start
+    status = int(acc[_SUMMARY["status"]])
+    divergence = None
+    if status:
+        step = int(acc[_SUMMARY["fail_step"]])
+        divergence = Divergence(STATUS[status], step * s["dt"], step, xi[:7].copy())
+    return SimResult(scenario=s, trim=point, log=np.concatenate(pieces), final_state=xi,
+                     metrics=metrics_from(acc, s, wall), divergence=divergence)
