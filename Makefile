@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: setup generate check-generated run cruise test test-fast clean
+.PHONY: setup generate check-generated run compare cruise test test-fast clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,9 +22,13 @@ generate: $(STAMP)
 check-generated: $(STAMP)
 	$(PY) -m ahv_codegen.derive --check
 
-## The main job.
+## The main job: the paper scenario, written to results/paper/.
 run: $(STAMP)
-	$(PY) -m ahv_codegen.cruise
+	$(PY) -m ahv_codegen.sim
+
+## Table 5: three controllers at Delta = 10 % and 20 %.
+compare: $(STAMP)
+	$(PY) -m ahv_codegen.sim --compare
 
 ## Trim and exact Lie terms at the cruise point.
 cruise: $(STAMP)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import time
@@ -42,8 +43,6 @@ def test_check_mode_fails_on_a_stale_file(tmp_path: Path) -> None:
 
 
 def test_generated_files_carry_the_do_not_edit_preamble_without_timestamps() -> None:
-    for path in GENERATED_DIR.iterdir():
-        if path.is_file() and path.name in generated_files():
-            head = path.read_text().splitlines()[0]
-            assert "do not edit" in head, path.name
-            assert not any(token in path.read_text() for token in (" 2025", " 2026", "UTC")), path.name
+    for name, text in generated_files().items():
+        assert "do not edit" in text.splitlines()[0], name
+        assert not re.search(r"\b20[0-9]{2}-[0-9]{2}-[0-9]{2}\b|[0-9]{2}:[0-9]{2}:[0-9]{2}", text), name
