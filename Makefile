@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: setup generate check-generated run compare cruise test test-fast clean
+.PHONY: setup generate check-generated run compare figures campaign bench cruise test test-fast clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,18 @@ run: $(STAMP)
 ## Table 5: three controllers at Delta = 10 % and 20 %.
 compare: $(STAMP)
 	$(PY) -m ahv_codegen.sim --compare
+
+## The paper's figures 1-17 and Table 5 as PNG/PDF with a report (results/report/).
+figures: $(STAMP)
+	$(PY) -m ahv_codegen.report --out results/report
+
+## The 64 sign corners at Delta = 10 % and 20 % (results/campaign/).
+campaign: $(STAMP)
+	$(PY) -m ahv_codegen.campaign --corners --delta 0.1 0.2 --out results/campaign
+
+## Speed of the compiled rollout against per-step calls, numpy and the CasADi VM.
+bench: $(STAMP)
+	$(PY) -m ahv_codegen.bench --json results/bench.json
 
 ## Trim and exact Lie terms at the cruise point.
 cruise: $(STAMP)
