@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .loop_layout import (NET_INPUTS, NET_NAMES, Layout, Structure, controller_param_layout,
+from .loop_layout import (NET_INPUTS, NET_NAMES, Layout, Structure, axis_points,
+                          controller_param_layout,
                           controller_state_layout, loop_param_layout, loop_state_layout)
 from .terms import Derivation, dense_function
 
@@ -62,11 +63,13 @@ class Controller:
         use_rbf = par["use_rbf"]
         phis, fhat = [], []
         for i, name in enumerate(NET_NAMES):
-            n_in = len(NET_INPUTS[i])
-            centres = ca.reshape(par[f"centres_{name}"], n_in, self.structure.centres[i]).T
-            inputs = ca.vertcat(*[zt[j] for j in NET_INPUTS[i]]).T
-            dist2 = ca.sum2((ca.repmat(inputs, centres.shape[0], 1) - centres) ** 2)
-            phi = ca.exp(-dist2 / (2 * par["width"][i] ** 2))
+            inputs = NET_INPUTS[i]
+            n = axis_points(self.structure.centres[i], len(inputs))
+            axes = par[f"axes_{name}"]
+            # one Gaussian factor per axis point, then their tensor product (row-major)
+            factors = [ca.exp(-(zt[j] - axes[a * n:(a + 1) * n]) ** 2 / (2 * par["width"][i] ** 2))
+                       for a, j in enumerate(inputs)]
+            phi = factors[0] if len(factors) == 1 else ca.vec(ca.mtimes(factors[1], factors[0].T))
             phis.append(phi)
             fhat.append(use_rbf * ca.dot(st[f"theta_{name}"], phi))
         damping, c_v, c_h = par["damping"], par["c_v"], par["c_h"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass
 
 #: The seven RBF nets, their inputs (indices into the 7 nominal channel states
@@ -30,6 +31,10 @@ class Structure:
     def __post_init__(self) -> None:
         if len(self.centres) != len(NET_NAMES) or min(self.centres) < 1:
             raise ValueError(f"centres must be {len(NET_NAMES)} positive counts, got {self.centres}")
+        for name, count, inputs in zip(NET_NAMES, self.centres, NET_INPUTS):
+            if len(inputs) == 2 and math.isqrt(count) ** 2 != count:
+                raise ValueError(f"net {name} has two inputs: its {count} centres must form a "
+                                 "square grid (a perfect square)")
         if self.log_rows < 2:
             raise ValueError(f"log_rows must be at least 2, got {self.log_rows}")
 
@@ -38,6 +43,11 @@ class Structure:
 
 
 DEFAULT_STRUCTURE = Structure()
+
+
+def axis_points(count: int, n_inputs: int) -> int:
+    """Grid points per axis of a net with count centres (a tensor grid over its inputs)."""
+    return count if n_inputs == 1 else math.isqrt(count)
 
 
 @dataclass(frozen=True)
@@ -96,7 +106,11 @@ def controller_param_layout(s: Structure) -> Layout:
         Field("z_scale", 7, "scale of the channel states (RBF input normalisation)"),
         Field("width", len(NET_NAMES), "Gaussian widths b_i (normalised units)"),
     ]
-    fields += [Field(f"centres_{n}", c * len(ins), f"centres of net {n}, row-major (N x inputs)")
+    # Centres form a tensor grid per net: centre (a, b) of a two-input net is (axis1[a], axis2[b]),
+    # numbered a * n + b. The Gaussian then factors per axis, exp(-|z - c|^2 / 2b^2) =
+    # exp(-(z1 - c1)^2 / 2b^2) exp(-(z2 - c2)^2 / 2b^2): 2 n exponentials instead of n^2.
+    fields += [Field(f"axes_{n}", axis_points(c, len(ins)) * len(ins),
+                     f"grid axes of net {n}: the coordinates of axis 1, then of axis 2")
                for n, c, ins in zip(NET_NAMES, s.centres, NET_INPUTS)]
     fields += [
         Field("u_min", 2, "lower input limits eta_c [-], delta_e [rad]"),

@@ -24,7 +24,7 @@
  *
  * ahv_cl_step: One closed-loop step of length P[AHV_P_DT].
  *   in  xi[159]: loop state (AHV_XI_ layout)
- *   in  P[345]: parameters (AHV_P_ layout)
+ *   in  P[145]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   out xi_next[159]: loop state at t_k + dt
@@ -32,7 +32,7 @@
  *
  * ahv_cl_log: The logged row at t_k (before the step).
  *   in  xi[159]: loop state (AHV_XI_ layout)
- *   in  P[345]: parameters (AHV_P_ layout)
+ *   in  P[145]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   out row[42]: t, V, h, gamma, alpha, q, eta, eta_dot, V_ref, h_ref, e_V, e_h, eta_c,
@@ -43,13 +43,13 @@
  *
  * ahv_cl_init: The initial loop state from a trim state.
  *   in  x0[7]: plant state at t = 0 (a trim)
- *   in  P[345]: parameters (AHV_P_ layout)
+ *   in  P[145]: parameters (AHV_P_ layout)
  *   out xi0[159]: reference at x0, weights zero, DSC filters at their inputs
  *
  * ahv_cl_rollout: The whole run in one call: log every run[AHV_RUN_LOG_EVERY] steps, accumulate metrics
  *   over every step, stop on divergence.
  *   in  xi0[159]: initial loop state (from ahv_cl_init)
- *   in  P[345]: parameters (AHV_P_ layout)
+ *   in  P[145]: parameters (AHV_P_ layout)
  *   in  run[10]: run vector (AHV_RUN_ layout)
  *   in  acc[18]: accumulators so far, zeros for a fresh run; a run split into calls passes
  *         summary on
@@ -77,8 +77,8 @@
 #define AHV_XI_THETA_H3 109 /* [25] RBF weights of net h3 */
 #define AHV_XI_THETA_H4 134 /* [25] RBF weights of net h4 */
 
-/* Loop parameters P: 345 entries. Offsets of its fields: */
-#define AHV_P_SIZE 345
+/* Loop parameters P: 145 entries. Offsets of its fields: */
+#define AHV_P_SIZE 145
 #define AHV_P_DT 0 /* [1] controller sample time [s] (Euler step of filters and weights) */
 #define AHV_P_C_V 1 /* [3] surface gains c1..c3 */
 #define AHV_P_C_H 4 /* [4] surface gains ch1..ch4 */
@@ -91,21 +91,21 @@
 #define AHV_P_Z_OP 35 /* [7] operating point of the channel states (RBF input normalisation) */
 #define AHV_P_Z_SCALE 42 /* [7] scale of the channel states (RBF input normalisation) */
 #define AHV_P_WIDTH 49 /* [7] Gaussian widths b_i (normalised units) */
-#define AHV_P_CENTRES_V1 56 /* [9] centres of net v1, row-major (N x inputs) */
-#define AHV_P_CENTRES_V2 65 /* [50] centres of net v2, row-major (N x inputs) */
-#define AHV_P_CENTRES_V3 115 /* [50] centres of net v3, row-major (N x inputs) */
-#define AHV_P_CENTRES_H1 165 /* [9] centres of net h1, row-major (N x inputs) */
-#define AHV_P_CENTRES_H2 174 /* [50] centres of net h2, row-major (N x inputs) */
-#define AHV_P_CENTRES_H3 224 /* [50] centres of net h3, row-major (N x inputs) */
-#define AHV_P_CENTRES_H4 274 /* [50] centres of net h4, row-major (N x inputs) */
-#define AHV_P_U_MIN 324 /* [2] lower input limits eta_c [-], delta_e [rad] */
-#define AHV_P_U_MAX 326 /* [2] upper input limits eta_c [-], delta_e [rad] */
-#define AHV_P_DET_FLOOR 328 /* [1] B guard: |det B| is floored at det_floor * ||B||_F^2 */
-#define AHV_P_P_TRUE 329 /* [6] true uncertainty once switched on (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce) */
-#define AHV_P_REF_CMD 335 /* [2] commanded V [m/s] and h [m] (step inputs of the reference filters) */
-#define AHV_P_REF_FILTER 337 /* [2] reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2] */
-#define AHV_P_DIST_AMP 339 /* [3] unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2] */
-#define AHV_P_DIST_FREQ 342 /* [3] their angular frequencies [rad/s] */
+#define AHV_P_AXES_V1 56 /* [9] grid axes of net v1: the coordinates of axis 1, then of axis 2 */
+#define AHV_P_AXES_V2 65 /* [10] grid axes of net v2: the coordinates of axis 1, then of axis 2 */
+#define AHV_P_AXES_V3 75 /* [10] grid axes of net v3: the coordinates of axis 1, then of axis 2 */
+#define AHV_P_AXES_H1 85 /* [9] grid axes of net h1: the coordinates of axis 1, then of axis 2 */
+#define AHV_P_AXES_H2 94 /* [10] grid axes of net h2: the coordinates of axis 1, then of axis 2 */
+#define AHV_P_AXES_H3 104 /* [10] grid axes of net h3: the coordinates of axis 1, then of axis 2 */
+#define AHV_P_AXES_H4 114 /* [10] grid axes of net h4: the coordinates of axis 1, then of axis 2 */
+#define AHV_P_U_MIN 124 /* [2] lower input limits eta_c [-], delta_e [rad] */
+#define AHV_P_U_MAX 126 /* [2] upper input limits eta_c [-], delta_e [rad] */
+#define AHV_P_DET_FLOOR 128 /* [1] B guard: |det B| is floored at det_floor * ||B||_F^2 */
+#define AHV_P_P_TRUE 129 /* [6] true uncertainty once switched on (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce) */
+#define AHV_P_REF_CMD 135 /* [2] commanded V [m/s] and h [m] (step inputs of the reference filters) */
+#define AHV_P_REF_FILTER 137 /* [2] reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2] */
+#define AHV_P_DIST_AMP 139 /* [3] unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2] */
+#define AHV_P_DIST_FREQ 142 /* [3] their angular frequencies [rad/s] */
 
 /* Run vector: 10 entries. Offsets of its fields: */
 #define AHV_RUN_SIZE 10

@@ -25,7 +25,7 @@
  *   in  x[7]: measured state V, h, gamma, alpha, q, eta, eta_dot (SI)
  *   in  ref[4]: reference V_d [m/s], V_d' [m/s^2], h_d [m], h_d' [m/s]
  *   in  cstate[148]: controller state (AHV_CS_ layout)
- *   in  P[329]: controller parameters (AHV_CP_ layout)
+ *   in  P[129]: controller parameters (AHV_CP_ layout)
  *   out u[2]: commands eta_c [-], delta_e [rad], saturated
  *   out cstate_next[148]: state for the next sample
  *   out u_raw[2]: pseudo-controls u_v, u_h [m/s^4]
@@ -34,7 +34,7 @@
  * ahv_ctrl_init: The controller state at the first sample.
  *   in  x[7]: measured state V, h, gamma, alpha, q, eta, eta_dot (SI)
  *   in  ref[4]: reference V_d [m/s], V_d' [m/s^2], h_d [m], h_d' [m/s]
- *   in  P[329]: controller parameters (AHV_CP_ layout)
+ *   in  P[129]: controller parameters (AHV_CP_ layout)
  *   out cstate[148]: weights zero, DSC filters at their inputs
  */
 #ifndef AHV_CONTROLLER_H
@@ -52,8 +52,8 @@
 #define AHV_CS_THETA_H3 98 /* [25] RBF weights of net h3 */
 #define AHV_CS_THETA_H4 123 /* [25] RBF weights of net h4 */
 
-/* Controller parameters: 329 entries. Offsets of its fields: */
-#define AHV_CP_SIZE 329
+/* Controller parameters: 129 entries. Offsets of its fields: */
+#define AHV_CP_SIZE 129
 #define AHV_CP_DT 0 /* [1] controller sample time [s] (Euler step of filters and weights) */
 #define AHV_CP_C_V 1 /* [3] surface gains c1..c3 */
 #define AHV_CP_C_H 4 /* [4] surface gains ch1..ch4 */
@@ -66,16 +66,16 @@
 #define AHV_CP_Z_OP 35 /* [7] operating point of the channel states (RBF input normalisation) */
 #define AHV_CP_Z_SCALE 42 /* [7] scale of the channel states (RBF input normalisation) */
 #define AHV_CP_WIDTH 49 /* [7] Gaussian widths b_i (normalised units) */
-#define AHV_CP_CENTRES_V1 56 /* [9] centres of net v1, row-major (N x inputs) */
-#define AHV_CP_CENTRES_V2 65 /* [50] centres of net v2, row-major (N x inputs) */
-#define AHV_CP_CENTRES_V3 115 /* [50] centres of net v3, row-major (N x inputs) */
-#define AHV_CP_CENTRES_H1 165 /* [9] centres of net h1, row-major (N x inputs) */
-#define AHV_CP_CENTRES_H2 174 /* [50] centres of net h2, row-major (N x inputs) */
-#define AHV_CP_CENTRES_H3 224 /* [50] centres of net h3, row-major (N x inputs) */
-#define AHV_CP_CENTRES_H4 274 /* [50] centres of net h4, row-major (N x inputs) */
-#define AHV_CP_U_MIN 324 /* [2] lower input limits eta_c [-], delta_e [rad] */
-#define AHV_CP_U_MAX 326 /* [2] upper input limits eta_c [-], delta_e [rad] */
-#define AHV_CP_DET_FLOOR 328 /* [1] B guard: |det B| is floored at det_floor * ||B||_F^2 */
+#define AHV_CP_AXES_V1 56 /* [9] grid axes of net v1: the coordinates of axis 1, then of axis 2 */
+#define AHV_CP_AXES_V2 65 /* [10] grid axes of net v2: the coordinates of axis 1, then of axis 2 */
+#define AHV_CP_AXES_V3 75 /* [10] grid axes of net v3: the coordinates of axis 1, then of axis 2 */
+#define AHV_CP_AXES_H1 85 /* [9] grid axes of net h1: the coordinates of axis 1, then of axis 2 */
+#define AHV_CP_AXES_H2 94 /* [10] grid axes of net h2: the coordinates of axis 1, then of axis 2 */
+#define AHV_CP_AXES_H3 104 /* [10] grid axes of net h3: the coordinates of axis 1, then of axis 2 */
+#define AHV_CP_AXES_H4 114 /* [10] grid axes of net h4: the coordinates of axis 1, then of axis 2 */
+#define AHV_CP_U_MIN 124 /* [2] lower input limits eta_c [-], delta_e [rad] */
+#define AHV_CP_U_MAX 126 /* [2] upper input limits eta_c [-], delta_e [rad] */
+#define AHV_CP_DET_FLOOR 128 /* [1] B guard: |det B| is floored at det_floor * ||B||_F^2 */
 
 #ifdef __cplusplus
 extern "C" {

@@ -23,14 +23,11 @@ def x0() -> np.ndarray:
     return trim(4590.288, 33528.0).state
 
 
-def grid_centres(count: int, n_inputs: int) -> np.ndarray:
-    """count centres on a grid in [-2, 2]^n_inputs, row-major (count a perfect square for 2-D)."""
-    if n_inputs == 1:
-        return np.linspace(-2.0, 2.0, count)
-    side = math.isqrt(count)
-    assert side * side == count, f"a 2-D net needs a square number of centres, got {count}"
-    g = np.linspace(-2.0, 2.0, side)
-    return np.array([(a, b) for a in g for b in g]).ravel()
+def grid_axes(count: int, n_inputs: int) -> np.ndarray:
+    """The axes of count centres on a grid in [-2, 2]^n_inputs (count a square for 2-D)."""
+    side = count if n_inputs == 1 else math.isqrt(count)
+    assert side**n_inputs == count, f"a 2-D net needs a square number of centres, got {count}"
+    return np.tile(np.linspace(-2.0, 2.0, side), n_inputs)
 
 
 def loop_params(x0: np.ndarray, structure: Structure = DEFAULT_STRUCTURE, **override) -> np.ndarray:
@@ -43,7 +40,7 @@ def loop_params(x0: np.ndarray, structure: Structure = DEFAULT_STRUCTURE, **over
         u_min=(0.05, -0.349), u_max=(1.5, 0.349), det_floor=1e-6, p_true=(0,) * 6,
         ref_cmd=(V0 + 50, h0 + 50), ref_filter=(0.3, 0.02), dist_amp=(0, 0, 0),
         dist_freq=(0.5, 0.3, 0.7))
-    values |= {f"centres_{n}": grid_centres(c, len(ins))
+    values |= {f"axes_{n}": grid_axes(c, len(ins))
                for n, ins, c in zip(NET_NAMES, NET_INPUTS, structure.centres)}
     values |= override
     layout = loop_param_layout(structure)
@@ -129,18 +126,18 @@ def test_the_guard_floors_a_near_singular_det_with_its_sign(b22: float, sign: fl
 
 def test_rbf_features_are_the_gaussians_of_the_normalised_states(x0: np.ndarray) -> None:
     structure = Structure(centres=(2, 4, 1, 3, 1, 1, 4), log_rows=2)
+    # two-input nets: 2 x 2 grids with axes (axis 1, then axis 2)
     P = loop_params(x0, structure, width=(0.5, 0.7, 1, 1, 1, 1, 0.3),
-                    centres_v2=(0.0, 0.0, 1.0, -1.0, 2.0, 0.5, -0.5, 1.5),
-                    centres_h4=(0.1, 0.2, 0.3, 0.4, -0.5, 0.6, 0.7, -0.8))
+                    axes_v2=(0.0, 2.0, -1.0, 0.5), axes_h4=(0.1, -0.5, 0.2, 0.6))
     zt = np.array([0.3, -1.2, 0.8, -0.4, 1.1, 0.25, -0.6])
     z = np.array([x0[0], 0, 0, x0[1], 0, 0, 0]) + zt * np.array([50, 1, 1, 50, 5, 1, 1])
     phi = rbf_features(z, P, structure)
     assert phi.shape == (sum(structure.centres),)
     v1 = [math.exp(-(0.3 - c) ** 2 / (2 * 0.5**2)) for c in (-2.0, 2.0)]
     v2 = [math.exp(-((0.3 - a) ** 2 + (-1.2 - b) ** 2) / (2 * 0.7**2))
-          for a, b in ((0.0, 0.0), (1.0, -1.0), (2.0, 0.5), (-0.5, 1.5))]
+          for a, b in ((0.0, -1.0), (0.0, 0.5), (2.0, -1.0), (2.0, 0.5))]
     h4 = [math.exp(-((0.25 - a) ** 2 + (-0.6 - b) ** 2) / (2 * 0.3**2))
-          for a, b in ((0.1, 0.2), (0.3, 0.4), (-0.5, 0.6), (0.7, -0.8))]
+          for a, b in ((0.1, 0.2), (0.1, 0.6), (-0.5, 0.2), (-0.5, 0.6))]
     np.testing.assert_allclose(phi[:2], v1, rtol=1e-13)
     np.testing.assert_allclose(phi[2:6], v2, rtol=1e-13)
     np.testing.assert_allclose(phi[-4:], h4, rtol=1e-13)

@@ -6,14 +6,13 @@ typed here.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, RUN_LAYOUT, Layout,
-                                 Structure, loop_param_layout)
+                                 Structure, axis_points, loop_param_layout)
 
 
 @dataclass(frozen=True)
@@ -40,12 +39,11 @@ def pack(layout: Layout, values: dict[str, Any]) -> np.ndarray:
     return vector
 
 
-def centre_grid(count: int, n_inputs: int, span: float) -> np.ndarray:
-    """Centres on a regular grid over [-span, span]^n_inputs, row-major (count, n_inputs)."""
-    per_axis = count if n_inputs == 1 else math.isqrt(count)
+def grid_axes(count: int, n_inputs: int, span: float) -> np.ndarray:
+    """The axes of a regular grid of count centres over [-span, span]^n_inputs, concatenated."""
+    per_axis = axis_points(count, n_inputs)
     axis = np.linspace(-span, span, per_axis) if per_axis > 1 else np.zeros(1)
-    mesh = np.meshgrid(*([axis] * n_inputs), indexing="ij")
-    return np.stack([m.ravel() for m in mesh], axis=1)
+    return np.tile(axis, n_inputs)
 
 
 def step_counts(s: dict[str, Any]) -> tuple[int, int, int]:
@@ -80,7 +78,7 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
         "det_floor": rbf["det_floor"],
     }
     for name, count, inputs in zip(NET_NAMES, rbf["centres"], NET_INPUTS):
-        values[f"centres_{name}"] = centre_grid(count, len(inputs), rbf["span"]).ravel()
+        values[f"axes_{name}"] = grid_axes(count, len(inputs), rbf["span"])
     return values
 
 

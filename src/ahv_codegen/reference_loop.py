@@ -116,7 +116,7 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
     field = {name: P[s] for name, s in idx.p.items()}
     centres = np.zeros((len(idx.inputs), idx.n_pad))
     for n, ins, start, count in zip(NET_NAMES, NET_INPUTS, idx.starts, structure.centres):
-        centres[start:start + count, :len(ins)] = field[f"centres_{n}"].reshape(count, len(ins))
+        centres[start:start + count, :len(ins)] = grid_centres(field[f"axes_{n}"], len(ins))
     use_rbf = float(field["use_rbf"][0])
     width = field["width"][idx.net_of_row]
     return _Params(
@@ -130,6 +130,14 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         p_true=field["p_true"].tolist(), ref_cmd=field["ref_cmd"].tolist(),
         a1=float(field["ref_filter"][0]), a0=float(field["ref_filter"][1]),
         dist_amp=field["dist_amp"].tolist(), dist_freq=field["dist_freq"].tolist())
+
+
+def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
+    """The centres (count, n_inputs) of a tensor grid from its concatenated axes, row-major:
+    centre (a, b) = (axis1[a], axis2[b]) is number a * n + b."""
+    per_axis = np.split(np.asarray(axes, dtype=float), n_inputs)
+    mesh = np.meshgrid(*per_axis, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=1)
 
 
 def _features(z: Sequence[float], prm: _Params, idx: _Indices) -> np.ndarray:

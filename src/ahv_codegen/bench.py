@@ -1,0 +1,200 @@
+"""`python -m ahv_codegen.bench`: the closed loop's speed, four ways, measured in one process.
+
+Workload W: the paper scenario, 200 s at dt = 1 ms (200,000 steps), default structure, rbf-dsc.
+  (a) the compiled rollout, one casadi.external call for the whole run;
+  (b) a Python loop calling the compiled step through casadi.external once per step;
+  (c) the numpy reference loop;
+  (d) the CasADi SX virtual machine per step (the same step function, not code-generated).
+(b)-(d) run a shorter horizon and are reported per step. Each is repeated and the median kept;
+the ratios come from this one run. Also: whole-process time of the sim CLI on W (warm cache),
+generation + compile from a clean cache, and independent runs per second on 1 and 2 workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from statistics import median
+from typing import Any, Callable
+
+import casadi as ca
+import numpy as np
+
+from . import scenario as scenarios
+from .derive.loop_layout import SUMMARY_FIELDS
+from .derive.model_table import DEFAULT_TABLE
+from .loop_library import load_loop
+from .params import RunInputs, run_inputs
+from .paths import PROJECT_ROOT
+from .reference_loop import initial_loop_state, run_reference
+from .trim import trim
+
+
+def _timed(fn: Callable[[], Any], repeats: int) -> float:
+    """Median wall time of fn over repeats."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return median(times)
+
+
+def _workload() -> tuple[dict, RunInputs, np.ndarray]:
+    s = scenarios.load("paper")
+    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
+    inputs = run_inputs(s, point.state)
+    xi0 = np.asarray(load_loop(inputs.structure).init(inputs.x0, inputs.P)).ravel()
+    return s, inputs, xi0
+
+
+def compiled_rollout(inputs: RunInputs, xi0: np.ndarray, repeats: int) -> float:
+    loop = load_loop(inputs.structure)
+    acc = np.zeros(len(SUMMARY_FIELDS))
+    return _timed(lambda: loop.rollout(xi0, inputs.P, inputs.run, acc), repeats) / inputs.n_steps
+
+
+def _python_loop(step: ca.Function, inputs: RunInputs, xi0: np.ndarray, steps: int) -> None:
+    dt = inputs.P[0]
+    xi = ca.DM(xi0)
+    P = ca.DM(inputs.P)
+    for k in range(steps):
+        xi, _ = step(xi, P, k * dt, 1.0 if k >= inputs.k_switch else 0.0)
+
+
+def per_call(inputs: RunInputs, xi0: np.ndarray, steps: int, repeats: int) -> float:
+    step = load_loop(inputs.structure).step
+    return _timed(lambda: _python_loop(step, inputs, xi0, steps), repeats) / steps
+
+
+def symbolic_step() -> ca.Function:
+    """The closed-loop step as an SX Function (the VM evaluates it; nothing is compiled)."""
+    from .derive.controller import ClosedLoop
+    from .derive.loop_layout import DEFAULT_STRUCTURE
+    from .derive.terms import derive
+
+    return ClosedLoop(derive(DEFAULT_TABLE), DEFAULT_STRUCTURE).step_function()
+
+
+def virtual_machine(inputs: RunInputs, xi0: np.ndarray, steps: int, repeats: int,
+                    step: ca.Function) -> float:
+    return _timed(lambda: _python_loop(step, inputs, xi0, steps), repeats) / steps
+
+
+def numpy_loop(inputs: RunInputs, steps: int, repeats: int) -> float:
+    xi0 = initial_loop_state(inputs.x0, inputs.P, inputs.structure)
+    return _timed(lambda: run_reference(xi0, inputs.P, inputs.structure, steps, inputs.k_switch,
+                                        record_every=steps), repeats) / steps
+
+
+def _one_run(_: int) -> float:
+    from .simulate import simulate
+    return simulate(scenarios.load("paper")).metrics["rms_h"]
+
+
+def runs_per_second(workers: int, runs: int) -> float:
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        list(pool.map(_one_run, range(workers)))  # warm: each worker loads the library once
+        start = time.perf_counter()
+        list(pool.map(_one_run, range(runs)))
+        return runs / (time.perf_counter() - start)
+
+
+def cli_seconds() -> float:
+    """Whole-process wall time of `python -m ahv_codegen.sim` on W (warm cache)."""
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-m", "ahv_codegen.sim", "--quiet", "--out", out]
+        subprocess.run(cmd, check=True, capture_output=True)  # warm the caches
+        return _timed(lambda: subprocess.run(cmd, check=True, capture_output=True), 3)
+
+
+def generate_from_clean_seconds() -> float:
+    """`make generate` from clean: emit every file, then compile into an empty cache."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "AHV_CODEGEN_CACHE": str(Path(tmp) / "cache")}
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "ahv_codegen.derive", "--out", str(Path(tmp) / "g")],
+                       check=True, capture_output=True, cwd=PROJECT_ROOT, env=env)
+        subprocess.run([sys.executable, "-m", "ahv_codegen.prebuild"], check=True,
+                       capture_output=True, cwd=PROJECT_ROOT, env=env)
+        return time.perf_counter() - start
+
+
+def operation_counts(step: ca.Function) -> tuple[int, int]:
+    ops = Counter(step.instruction_id(k) for k in range(step.n_instructions()))
+    return step.n_instructions(), ops[ca.OP_EXP]
+
+
+def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int) -> dict:
+    _, inputs, xi0 = _workload()
+    vm_step = symbolic_step()
+    a = compiled_rollout(inputs, xi0, repeats)
+    b = per_call(inputs, xi0, short_steps, max(1, repeats // 2))
+    c = numpy_loop(inputs, numpy_steps, max(1, repeats // 2))
+    d = virtual_machine(inputs, xi0, numpy_steps, max(1, repeats // 2), vm_step)
+    n_ops, n_exp = operation_counts(vm_step)
+    return {
+        "workload": "paper scenario, 200 s at dt = 1 ms, default structure, rbf-dsc",
+        "steps": inputs.n_steps,
+        "compiled_us_per_step": a * 1e6, "percall_us_per_step": b * 1e6,
+        "numpy_us_per_step": c * 1e6, "vm_us_per_step": d * 1e6,
+        "percall_over_compiled": b / a, "numpy_over_compiled": c / a, "vm_over_compiled": d / a,
+        "n_instructions": n_ops, "n_exp": n_exp, "compiled_ns_per_op": a * 1e9 / n_ops,
+        "compiled_run_seconds": a * inputs.n_steps,
+        "sim_cli_seconds": cli_seconds(),
+        "generate_from_clean_seconds": generate_from_clean_seconds(),
+        "runs_per_second_1_worker": runs_per_second(1, parallel_runs),
+        "runs_per_second_2_workers": runs_per_second(2, parallel_runs),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def table(r: dict) -> str:
+    rows = [("(a) compiled rollout, one call", r["compiled_us_per_step"], 1.0),
+            ("(b) compiled step, one call per step", r["percall_us_per_step"], r["percall_over_compiled"]),
+            ("(c) numpy reference", r["numpy_us_per_step"], r["numpy_over_compiled"]),
+            ("(d) CasADi SX virtual machine", r["vm_us_per_step"], r["vm_over_compiled"])]
+    lines = [f"{'':40}{'us/step':>10}{'x (a)':>10}"]
+    lines += [f"{name:40}{us:10.3f}{ratio:10.1f}" for name, us, ratio in rows]
+    lines += [f"step function: {r['n_instructions']} operations ({r['n_exp']} exp), "
+              f"{r['compiled_ns_per_op']:.2f} ns per operation in (a)",
+              f"W in (a): {r['compiled_run_seconds']:.3f} s; sim CLI on W, whole process: "
+              f"{r['sim_cli_seconds']:.2f} s; generate + compile from clean: "
+              f"{r['generate_from_clean_seconds']:.2f} s",
+              f"independent runs of W: {r['runs_per_second_1_worker']:.2f} /s on 1 worker, "
+              f"{r['runs_per_second_2_workers']:.2f} /s on 2 workers ({r['cpu_count']} cores)"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m ahv_codegen.bench", description=__doc__.split("\n")[0])
+    p.add_argument("--json", type=Path, help="also write the numbers to this file")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--short-steps", type=int, default=20_000, help="horizon of (b)")
+    p.add_argument("--numpy-steps", type=int, default=2_000, help="horizon of (c) and (d)")
+    p.add_argument("--parallel-runs", type=int, default=16)
+    args = p.parse_args(argv)
+    if min(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs) < 1:
+        print("error: --repeats, --short-steps, --numpy-steps and --parallel-runs must be >= 1",
+              file=sys.stderr)
+        return 2
+    result = measure(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs)
+    print(table(result))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.json.with_name(f".{args.json.name}.tmp")
+        tmp.write_text(json.dumps(result, indent=2) + "\n")
+        os.replace(tmp, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
