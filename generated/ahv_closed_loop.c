@@ -7327,6 +7327,12 @@ static const casadi_int ahv_cl_rollout_s_sum[3] = {AHV_CL_N_SUMMARY, 1, 1};
 
 static casadi_int ahv_cl_max(casadi_int a, casadi_int b) { return a > b ? a : b; }
 
+/* A run-vector count: finite, whole and within [0, 2^53], else -1 (never an undefined cast). */
+static long long ahv_cl_count(casadi_real v) {
+  if (!(v >= 0 && v <= 9007199254740992.0) || v != (casadi_real)(long long)v) return -1;
+  return (long long)v;
+}
+
 static int ahv_cl_all_finite(const casadi_real* v, casadi_int n) {
   casadi_int i;
   for (i = 0; i < n; ++i)
@@ -7355,12 +7361,12 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
   long long k, k_start, k_end, log_every, k_switch, rows = 0;
   int status = 0, log_end, i;
   if (!arg[0] || !P || !run) return 1;
-  k_start = (long long)run[0];
-  k_end = (long long)run[1];
+  k_start = ahv_cl_count(run[0]);
+  k_end = ahv_cl_count(run[1]);
   log_end = run[2] != 0;
-  log_every = (long long)run[3];
-  k_switch = (long long)run[4];
-  if (k_start < 0 || k_end < k_start || log_every < 1) return 1;
+  log_every = ahv_cl_count(run[3]);
+  k_switch = ahv_cl_count(run[4]);
+  if (k_start < 0 || k_end < k_start || log_every < 1 || k_switch < 0) return 1;
   for (i = 0; i < AHV_CL_N_SUMMARY; ++i) acc[i] = arg[3] ? arg[3][i] : 0;
   acc[1] = 0;
   for (i = 0; i < AHV_CL_N_XI; ++i) xa[i] = arg[0][i];

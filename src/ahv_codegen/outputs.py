@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import signal
 import tempfile
 from pathlib import Path
 
@@ -78,8 +79,13 @@ def write_outputs(folder: Path, result: SimResult) -> list[Path]:
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
             os.chmod(tmp, 0o644)
-        for tmp, final in staged:
-            os.replace(tmp, final)
+        # no signal between the renames: the set of outputs is complete or absent
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            for tmp, final in staged:
+                os.replace(tmp, final)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
     except BaseException:
         for tmp, _ in staged:
             Path(tmp).unlink(missing_ok=True)

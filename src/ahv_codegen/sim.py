@@ -1,12 +1,14 @@
 """`python -m ahv_codegen.sim`: run a closed-loop scenario and write its numbers and time series.
 
 Exit codes: 0 done, 2 bad input (one line on stderr, nothing written), 3 the run diverged
-(outputs written up to the divergence), 1 the toolchain failed (e.g. no C compiler).
+(outputs written up to the divergence), 1 the toolchain failed (e.g. no C compiler), 130 and
+143 interrupted by SIGINT or SIGTERM (no outputs of the run are left: they are complete or absent).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 from typing import Any, NoReturn
@@ -30,6 +32,23 @@ PROGRESS_STEPS = 400_000
 
 class InputError(ValueError):
     """Bad command-line input: exit code 2."""
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived: stop, write nothing more, exit 128 + signal number."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.exit_code = 128 + signum
+
+
+def _raise_interrupted(signum: int, _frame) -> None:
+    raise Interrupted(signum)
+
+
+def install_signal_handlers() -> None:
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _raise_interrupted)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -124,6 +143,16 @@ def compare(base: dict[str, Any], quiet: bool) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    install_signal_handlers()
+    try:
+        return _main(argv)
+    except Interrupted as stop:
+        print(f"interrupted by signal {stop.exit_code - 128}: no outputs written",
+              file=sys.stderr)
+        return stop.exit_code
+
+
+def _main(argv: list[str] | None) -> int:
     args = parser().parse_args(argv)
     try:
         s = scenarios.load(args.scenario, overrides_from(args))
