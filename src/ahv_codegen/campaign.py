@@ -1,0 +1,686 @@
+"""`python -m ahv_codegen.campaign`: robustness sweeps of the closed loop over the uncertainty box.
+
+What to run is a CampaignSpec (flags, or a TOML file with the same keys); it expands into one
+RunSpec per run, the cartesian product deltas x controllers x t_switches x uncertainty points,
+with the points varying fastest:
+
+    run = ((i_delta * n_controllers + i_controller) * n_t_switches + i_t_switch) * n_points
+          + i_point
+
+The points are the 64 sign corners (corner c has sign -1 on parameter j, in the order d_m, d_S,
+d_rho, d_Iyy, d_cbar, d_ce, when bit 5 - j of c is set: corner 0 is all +Delta, the paper
+scenario's default, corner 63 all -Delta), then the random samples: sample j is uniform in the
+box, p = Delta * u with u ~ U[-1, 1]^6 drawn from default_rng(SeedSequence(seed, spawn_key=(j,))),
+which is child j of SeedSequence(seed).spawn(). So run k is the same whatever the number of
+workers or the runs already done, and sample j is the same point at every Delta, controller and
+switch time (paired comparisons).
+
+`execute(specs, executor)` fans the runs out over any concurrent.futures executor: a process
+pool (the default, --workers) or a Dask cluster (--scheduler, through Client.get_executor). The
+per-run function `run_one` is top-level and returns a plain dict, so both can ship it.
+
+The output folder DIR:
+
+    DIR/campaign.toml     the resolved definition; `--campaign DIR/campaign.toml` reruns it
+    DIR/runs/000123.json  one file per run: its definition, metrics and divergence
+    DIR/summary.csv       one row per run, sorted by run (no wall-clock column: reproducible)
+    DIR/summary.json      aggregates: worst case, percentiles, divergences ("timing" aside)
+    DIR/plots/*.png       histograms of rms_V / rms_h, trajectories of the worst runs
+    DIR/.campaign.lock    held while a campaign process writes DIR (one at a time)
+
+Every file is written to a temporary name and renamed into place, so a run file is complete
+or absent. Rerunning the same command into DIR resumes: finished runs are skipped. A DIR whose
+campaign.toml records a different definition is refused (exit 2): a campaign's results never
+mix with another's; choose another --out, or delete DIR to start over.
+
+Exit codes: 0 done (runs that diverge are results, counted in the summary), 2 bad input (one
+line on stderr, nothing written; also a DIR holding another campaign, or --scheduler without
+dask.distributed installed or reachable), 1 a run failed or the toolchain failed (finished runs
+are kept: rerun to resume), 130 interrupted (Ctrl-C; rerun to resume).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import fcntl
+import itertools
+import json
+import os
+import signal
+import sys
+import threading
+import time
+import tomllib
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Mapping, NoReturn, Sequence
+
+import tomli_w
+
+from . import scenario as scenarios
+from .campaign_summary import (SERIES_COLUMNS, atomic_write, print_table, write_plots,
+                               write_summary, worst_runs)
+
+PARAMS = ("m", "S", "rho", "Iyy", "cbar", "ce")  # the order of p (and signs)
+N_CORNERS = 2 ** len(PARAMS)
+RUNS_DIR = "runs"
+DEFINITION_FILE = "campaign.toml"
+LOCK_FILE = ".campaign.lock"
+KEYS = ("scenario", "delta", "controller", "t_switch", "t_final", "corners", "samples", "seed")
+MAX_SAMPLES = 10**7
+
+
+class CampaignError(ValueError):
+    """A bad campaign definition, flag or output folder: the message names it (exit 2)."""
+
+
+class RunFailed(RuntimeError):
+    """A run raised (not diverged: raised) on a worker (exit 1)."""
+
+
+# --------------------------------------------------------------------------- uncertainty points
+
+def corner_signs(corner: int) -> tuple[float, ...]:
+    """Signs of corner c: -1 on parameter j when bit (5 - j) of c is set, else +1."""
+    if not 0 <= corner < N_CORNERS:
+        raise ValueError(f"corner {corner} is not in 0..{N_CORNERS - 1}")
+    n = len(PARAMS)
+    return tuple(-1.0 if corner >> (n - 1 - j) & 1 else 1.0 for j in range(n))
+
+
+def sample_signs(seed: int, sample: int) -> tuple[float, ...]:
+    """Sample j of seed s: u ~ U[-1, 1]^6 from child j of SeedSequence(s) (p = Delta * u)."""
+    import numpy as np
+
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(sample,)))
+    return tuple(float(v) for v in rng.uniform(-1.0, 1.0, len(PARAMS)))
+
+
+def signs_label(signs: Sequence[float]) -> str:
+    """'+-++-+' for a corner."""
+    return "".join("+" if s > 0 else "-" for s in signs)
+
+
+# --------------------------------------------------------------------------- one run
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One closed-loop run: its index, its point in the campaign and the base scenario."""
+
+    index: int
+    kind: str  # "corner" or "sample"
+    point: int  # corner number 0..63, or sample number
+    delta: float
+    controller: str
+    t_switch: float
+    signs: tuple[float, ...]  # p = delta * signs
+    base: Mapping[str, Any] = field(compare=False, repr=False)
+
+    @property
+    def p(self) -> list[float]:
+        return [self.delta * s for s in self.signs]
+
+    @property
+    def overrides(self) -> dict[str, Any]:
+        """The scenario keys this run sets over the campaign's base scenario."""
+        return {"controller": self.controller,
+                "uncertainty": {"delta": self.delta, "t_switch": self.t_switch,
+                                "signs": list(self.signs)}}
+
+    def scenario(self) -> dict[str, Any]:
+        """The resolved scenario of this run."""
+        s = copy.deepcopy(dict(self.base))
+        for key, value in self.overrides.items():
+            s[key] = {**s[key], **value} if isinstance(value, dict) else value
+        return s
+
+    def definition(self) -> dict[str, Any]:
+        """What identifies the run (JSON-ready): stored in its run file, checked on resume."""
+        return {"run": self.index, "kind": self.kind, "point": self.point,
+                "label": signs_label(self.signs) if self.kind == "corner" else "",
+                "delta": self.delta, "controller": self.controller, "t_switch": self.t_switch,
+                "signs": list(self.signs), "p": self.p}
+
+    def describe(self) -> str:
+        what = (f"corner {self.point} ({signs_label(self.signs)})" if self.kind == "corner"
+                else f"sample {self.point}")
+        return (f"run {self.index}: {what}, Delta = {self.delta:g}, {self.controller}, "
+                f"t_switch = {self.t_switch:g} s")
+
+
+def run_one(spec: RunSpec) -> dict[str, Any]:
+    """Simulate one run; a plain, JSON-ready dict (runs on processes and Dask workers alike)."""
+    from .outputs import metrics_record
+    from .simulate import simulate
+
+    record = metrics_record(simulate(spec.scenario()))
+    divergence = record.pop("divergence")
+    return {"run": spec.index, "definition": spec.definition(), "metrics": record,
+            "divergence": divergence}
+
+
+def run_series(spec: RunSpec) -> dict[str, Any]:
+    """Simulate one run again and return the time series the plots need (numpy arrays)."""
+    from .simulate import simulate
+
+    result = simulate(spec.scenario())
+    return {"run": spec.index, "series": {c: result[c].copy() for c in SERIES_COLUMNS}}
+
+
+# --------------------------------------------------------------------------- the campaign
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """What to run. Build it with CampaignSpec.create (validates) or from_toml."""
+
+    scenario: Mapping[str, Any]  # the resolved base scenario (t_final applied)
+    deltas: tuple[float, ...]
+    controllers: tuple[str, ...]
+    t_switches: tuple[float, ...]
+    corners: bool = False
+    samples: int = 0
+    seed: int = 0
+
+    @classmethod
+    def create(cls, *, scenario: str | Path | Mapping[str, Any] = "paper",
+               delta: float | Sequence[float] | None = None,
+               controller: str | Sequence[str] | None = None,
+               t_switch: float | Sequence[float] | None = None, t_final: float | None = None,
+               corners: bool = False, samples: int = 0, seed: int = 0) -> CampaignSpec:
+        """Validate and resolve; defaults (delta, controller, t_switch) come from the scenario."""
+        raw = {"scenario": scenario, "delta": delta, "controller": controller,
+               "t_switch": t_switch, "t_final": t_final, "corners": corners, "samples": samples,
+               "seed": seed}
+        raw = {k: (str(v) if isinstance(v, Path) else v) for k, v in raw.items() if v is not None}
+        return _resolve(_normalise(raw, _plain), _plain)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> CampaignSpec:
+        return _resolve(*_read_campaign_file(Path(path)))
+
+    @property
+    def points(self) -> list[tuple[str, int, tuple[float, ...]]]:
+        corners = [("corner", c, corner_signs(c)) for c in range(N_CORNERS)] if self.corners else []
+        return corners + [("sample", j, sample_signs(self.seed, j)) for j in range(self.samples)]
+
+    def runs(self) -> list[RunSpec]:
+        """Every run, in index order (deltas x controllers x t_switches x points)."""
+        product = itertools.product(self.deltas, self.controllers, self.t_switches, self.points)
+        return [RunSpec(k, kind, point, d, c, t, signs, self.scenario)
+                for k, (d, c, t, (kind, point, signs)) in enumerate(product)]
+
+    def __len__(self) -> int:
+        n_points = (N_CORNERS if self.corners else 0) + self.samples
+        return len(self.deltas) * len(self.controllers) * len(self.t_switches) * n_points
+
+    def definition(self) -> dict[str, Any]:
+        """The resolved definition (campaign.toml): load it back with from_toml."""
+        return {"delta": list(self.deltas), "controller": list(self.controllers),
+                "t_switch": list(self.t_switches), "t_final": self.scenario["t_final"],
+                "corners": self.corners, "samples": self.samples, "seed": self.seed,
+                "scenario": copy.deepcopy(dict(self.scenario))}
+
+    def toml(self) -> str:
+        return ("# The resolved definition of this campaign (python -m ahv_codegen.campaign).\n"
+                "# Resuming into this folder needs the same definition; rerun it with\n"
+                "# --campaign <this file>. [scenario] is the resolved base scenario.\n"
+                + tomli_w.dumps(self.definition()))
+
+
+# --------------------------------------------------------------------------- validation
+
+def _plain(key: str) -> str:
+    return key
+
+
+def _listed(value: Any, key: str, where: Callable[[str], str]) -> list[Any]:
+    items = value if isinstance(value, (list, tuple)) else [value]
+    if not items:
+        raise CampaignError(f"{where(key)}: an empty list; give at least one value")
+    return list(items)
+
+
+def _check_scenario_key(key: str, piece: dict[str, Any], where: Callable[[str], str]) -> Any:
+    try:
+        clean = scenarios.validate(piece)
+    except scenarios.ScenarioError as exc:
+        raise CampaignError(f"{where(key)}: {exc}") from None
+    value = next(iter(clean.values()))
+    return next(iter(value.values())) if isinstance(value, dict) else value
+
+
+def _no_duplicates(values: list[Any], key: str, where: Callable[[str], str]) -> tuple[Any, ...]:
+    for i, v in enumerate(values):
+        if v in values[:i]:
+            raise CampaignError(f"{where(key)}: {v!r} is given twice")
+    return tuple(values)
+
+
+def _integer(value: Any, key: str, where: Callable[[str], str], lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise CampaignError(f"{where(key)}: got {value!r}; expected an integer in [{lo}, {hi}]")
+    return value
+
+
+#: The list keys, each value checked as the scenario key it sets.
+_LIST_KEYS: dict[str, Callable[[Any], dict[str, Any]]] = {
+    "delta": lambda v: {"uncertainty": {"delta": v}},
+    "controller": lambda v: {"controller": v},
+    "t_switch": lambda v: {"uncertainty": {"t_switch": v}},
+}
+
+
+def _normalise(raw: Mapping[str, Any], where: Callable[[str], str]) -> dict[str, Any]:
+    """Check each key given (types, ranges, duplicates); cross-key checks come in _resolve."""
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in KEYS:
+            raise CampaignError(f"{where(key)}: unknown key; allowed: {', '.join(KEYS)}")
+        if key == "scenario":
+            if not isinstance(value, (str, dict)) or (isinstance(value, str) and not value.strip()):
+                raise CampaignError(f"{where(key)}: got {type(value).__name__} {value!r}; expected "
+                                    "a builtin scenario name, a .toml file or a [scenario] table")
+            out[key] = value
+        elif key in _LIST_KEYS:
+            checked = [_check_scenario_key(key, _LIST_KEYS[key](v), where)
+                       for v in _listed(value, key, where)]
+            out[key] = _no_duplicates(checked, key, where)
+        elif key == "t_final":
+            out[key] = _check_scenario_key(key, {"t_final": value}, where)
+        elif key == "corners":
+            if not isinstance(value, bool):
+                raise CampaignError(f"{where(key)}: got {value!r}; expected true or false")
+            out[key] = value
+        elif key == "samples":
+            out[key] = _integer(value, key, where, 0, MAX_SAMPLES)
+        elif key == "seed":
+            out[key] = _integer(value, key, where, 0, 2**63 - 1)
+    return out
+
+
+def _resolve(values: Mapping[str, Any], where: Callable[[str], str]) -> CampaignSpec:
+    """The CampaignSpec of normalised values: the base scenario, defaults, cross-key checks."""
+    source = values.get("scenario", "paper")
+    t_final = values.get("t_final")
+    extra = {"t_final": t_final} if t_final is not None else {}
+    try:
+        if isinstance(source, dict):
+            base = scenarios.load("paper", {**source, **extra})
+        else:
+            base = scenarios.load(source, extra)
+    except scenarios.ScenarioError as exc:
+        text = str(exc).removeprefix("--scenario: ")
+        raise CampaignError(f"{where('scenario')}: {text}") from None
+    unc = base["uncertainty"]
+    spec = CampaignSpec(scenario=base,
+                        deltas=tuple(values.get("delta", (unc["delta"],))),
+                        controllers=tuple(values.get("controller", (base["controller"],))),
+                        t_switches=tuple(values.get("t_switch", (unc["t_switch"],))),
+                        corners=values.get("corners", False), samples=values.get("samples", 0),
+                        seed=values.get("seed", 0))
+    for t in spec.t_switches:
+        if t >= base["t_final"]:
+            raise CampaignError(f"{where('t_switch')}: {t!r} is not below t_final "
+                                f"{base['t_final']!r}: the uncertainty would never switch on")
+    if not spec.corners and not spec.samples:
+        raise CampaignError(f"{where('corners')}: nothing to run: ask for the sign corners "
+                            "(--corners, corners = true) and/or random samples (--samples N)")
+    return spec
+
+
+def _read_campaign_file(path: Path) -> tuple[dict[str, Any], Callable[[str], str]]:
+    """The normalised values of a campaign TOML file and the namer of its keys."""
+    def where(key: str) -> str:
+        return f"--campaign {path}: {key}"
+
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise CampaignError(f"--campaign: cannot read {str(path)!r} ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise CampaignError(f"--campaign: {str(path)!r} is not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"--campaign {path}: not valid TOML ({exc})") from None
+    values = _normalise(data, where)
+    source = values.get("scenario")
+    if isinstance(source, str) and source not in scenarios.builtin_names():
+        if not Path(source).is_absolute():  # a path in the file is relative to the file
+            values["scenario"] = str(path.parent / source)
+    return values, where
+
+
+# --------------------------------------------------------------------------- the output folder
+
+def run_path(out: Path, index: int) -> Path:
+    return out / RUNS_DIR / f"{index:06d}.json"
+
+
+def _normal_toml(data: Mapping[str, Any]) -> dict[str, Any]:
+    return tomllib.loads(tomli_w.dumps(dict(data)))
+
+
+@contextlib.contextmanager
+def folder_lock(out: Path) -> Iterator[None]:
+    """Create DIR and hold DIR/.campaign.lock: one campaign process writes a folder at a time
+    (the lock goes with the process, SIGKILL included)."""
+    from .outputs import OutputError, check_writable
+
+    try:
+        check_writable(out)
+    except OutputError as exc:
+        raise CampaignError(str(exc)) from None
+    fd = os.open(out / LOCK_FILE, os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise CampaignError(f"--out {out}: another campaign process is writing it") from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def prepare_folder(out: Path, spec: CampaignSpec) -> None:
+    """Check a resumed DIR holds this campaign, or record the definition in a new one."""
+    recorded = out / DEFINITION_FILE
+    if recorded.exists():
+        try:
+            old = tomllib.loads(recorded.read_text())
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            raise CampaignError(f"--out {out}: {DEFINITION_FILE} is unreadable; remove the "
+                                "folder or choose another --out") from None
+        new = _normal_toml(spec.definition())
+        if old != new:
+            keys = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+            raise CampaignError(f"--out {out}: holds another campaign (differs in "
+                                f"{', '.join(keys)}); resume it with --campaign "
+                                f"{recorded}, or choose another --out")
+    elif (out / RUNS_DIR).exists() and any((out / RUNS_DIR).iterdir()):
+        raise CampaignError(f"--out {out}: has {RUNS_DIR}/ but no {DEFINITION_FILE}; not a "
+                            "campaign folder this tool can resume")
+    else:
+        atomic_write(recorded, spec.toml().encode())
+    (out / RUNS_DIR).mkdir(exist_ok=True)
+    for stale in (out / RUNS_DIR).glob(".*.tmp"):  # left by a writer killed mid-write
+        stale.unlink(missing_ok=True)
+
+
+def finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[int, dict[str, Any]]:
+    """The records already in DIR/runs, checked against their definitions."""
+    done: dict[int, dict[str, Any]] = {}
+    for spec in specs:
+        path = run_path(out, spec.index)
+        try:
+            record = json.loads(path.read_text())
+        except FileNotFoundError:
+            continue
+        except (OSError, ValueError):
+            print(f"warning: {path} is unreadable; running it again", file=sys.stderr)
+            continue
+        if record.get("definition") != _json_normal(spec.definition()):
+            raise CampaignError(f"--out {out}: {path.name} does not belong to this campaign "
+                                f"(expected {spec.describe()})")
+        done[spec.index] = record
+    return done
+
+
+def write_record(out: Path, record: dict[str, Any]) -> None:
+    atomic_write(run_path(out, record["run"]), (json.dumps(record, indent=1) + "\n").encode())
+
+
+def _json_normal(value: Any) -> Any:
+    return json.loads(json.dumps(value))
+
+
+# --------------------------------------------------------------------------- execution
+
+def execute(specs: Iterable[RunSpec], executor: Executor, *, window: int = 64,
+            on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Run every spec on executor (at most `window` in flight); the records, sorted by run.
+
+    on_record is called in this process as each run finishes (write it, tick a bar). A run that
+    raises cancels the rest and raises RunFailed; diverged runs are ordinary records.
+    """
+    pending = iter(specs)
+    running: dict[Future, RunSpec] = {}
+    records: list[dict[str, Any]] = []
+
+    def fill() -> None:
+        for spec in itertools.islice(pending, max(0, window - len(running))):
+            running[executor.submit(run_one, spec)] = spec
+
+    try:
+        fill()
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                spec = running.pop(future)
+                try:
+                    record = _json_normal(future.result())
+                except Exception as exc:
+                    raise RunFailed(f"{spec.describe()} failed: "
+                                    f"{type(exc).__name__}: {exc}".splitlines()[0]) from exc
+                records.append(record)
+                if on_record:
+                    on_record(record)
+            fill()
+    finally:
+        for future in running:
+            future.cancel()
+    return sorted(records, key=lambda r: r["run"])
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(1)  # the campaign process died (e.g. SIGKILL): do not linger as an orphan
+
+
+def _worker_init(parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the campaign process's to handle
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
+    """The default executor: `workers` spawned processes (default os.cpu_count()), reused."""
+    import multiprocessing
+
+    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+
+
+def dask_client(address: str) -> Any:
+    """A dask.distributed Client on the scheduler at address (dask imported only here)."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise CampaignError("--scheduler: needs dask.distributed, which is not installed: "
+                            "pip install 'ahv-codegen[dask]'") from None
+    try:
+        return Client(address, timeout="10s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CampaignError(f"--scheduler: cannot connect to {address!r} ({text})") from None
+
+
+@dataclass
+class CampaignResult:
+    """A finished campaign: every record (sorted by run), the summary and the files written."""
+
+    spec: CampaignSpec
+    records: list[dict[str, Any]]
+    summary: dict[str, Any]
+    new_runs: int
+    wall_seconds: float
+    files: list[Path]
+
+
+def run_campaign(spec: CampaignSpec, out: str | Path, executor: Executor | Any = None, *,
+                 workers: int | None = None, plots: bool = True, progress: bool = False,
+                 window: int | None = None) -> CampaignResult:
+    """Run (or resume) spec into out; executor: a concurrent.futures Executor, a dask Client,
+    or None for a process pool of `workers` processes (created and shut down here)."""
+    out = Path(out)
+    with folder_lock(out):
+        return _run_locked(spec, out, executor, workers, plots, progress, window)
+
+
+def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers: int | None,
+                plots: bool, progress: bool, window: int | None) -> CampaignResult:
+    from tqdm import tqdm
+
+    start = time.perf_counter()
+    specs = spec.runs()
+    prepare_folder(out, spec)
+    done = finished_runs(out, specs)
+    todo = [s for s in specs if s.index not in done]
+    owned = executor is None
+    label = "dask" if hasattr(executor, "get_executor") else None
+    if owned:
+        parallel = workers or os.cpu_count() or 1
+        parallel = max(1, min(parallel, max(len(todo), 2 if plots else 1)))
+        executor = process_pool(parallel)
+        label = f"{parallel} process" + ("es" if parallel > 1 else "")
+    elif hasattr(executor, "get_executor"):  # a dask Client
+        parallel = max(1, sum(executor.nthreads().values()))
+        label = f"dask ({parallel} threads)"
+        executor = executor.get_executor(pure=False)
+    else:
+        parallel = getattr(executor, "_max_workers", 16)
+        label = label or type(executor).__name__
+    try:
+        with tqdm(total=len(specs), initial=len(done), unit="run", disable=not progress,
+                  file=sys.stderr, desc="campaign") as bar:
+            def on_record(record: dict[str, Any]) -> None:
+                write_record(out, record)
+                bar.update(1)
+
+            fresh = execute(todo, executor, window=window or max(32, 4 * parallel),
+                            on_record=on_record)
+        run_wall = time.perf_counter() - start
+        records = sorted([*done.values(), *fresh], key=lambda r: r["run"])
+        timing = {"wall_seconds": run_wall, "new_runs": len(fresh), "resumed_runs": len(done),
+                  "executor": label,
+                  "runs_per_second": len(fresh) / run_wall if fresh and run_wall > 0 else None,
+                  "run_wall_seconds_total": sum(r["metrics"]["wall_seconds"] for r in records)}
+        summary, files = write_summary(out, spec.definition(), records, timing)
+        if plots:
+            wanted = worst_runs(summary)
+            series = {r["run"]: r["series"] for r in
+                      (f.result() for f in [executor.submit(run_series, specs[k]) for k in wanted])}
+            files += write_plots(out, records, summary, series)
+    finally:
+        if owned:
+            executor.shutdown(wait=True, cancel_futures=True)
+    return CampaignResult(spec, records, summary, len(fresh), time.perf_counter() - start, files)
+
+
+# --------------------------------------------------------------------------- command line
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m ahv_codegen.campaign",
+                description="Robustness sweeps of the RBF-DSC closed loop over the uncertainty "
+                            "box: runs = deltas x controllers x t-switches x (corners + samples).")
+    p.add_argument("--campaign", type=Path, metavar="FILE",
+                   help="a campaign TOML file (keys: scenario, delta, controller, t_switch, "
+                        "t_final, corners, samples, seed); flags override its keys")
+    p.add_argument("--scenario", help="base scenario: builtin name or TOML file (default: paper)")
+    p.add_argument("--corners", action="store_true", default=None,
+                   help="the 64 sign corners of the six uncertainties")
+    p.add_argument("--samples", type=int, metavar="N", help="N random points in the box")
+    p.add_argument("--seed", type=int, help="seed of the random samples (default 0)")
+    p.add_argument("--delta", type=float, nargs="+", help="Delta value(s), e.g. 0.1 0.2")
+    p.add_argument("--controller", nargs="+", help=f"of {', '.join(scenarios.CONTROLLERS)}")
+    p.add_argument("--t-switch", type=float, nargs="+",
+                   help="switch time(s) of the uncertainty [s]")
+    p.add_argument("--t-final", type=float, help="run length [s]")
+    p.add_argument("--workers", type=int, help="worker processes (default: os.cpu_count())")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on this Dask scheduler instead (needs ahv-codegen[dask])")
+    p.add_argument("--out", type=Path, help="output folder (default: results/campaign)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots (and re-runs)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    return p
+
+
+_FLAG_KEYS = {"scenario": "scenario", "corners": "corners", "samples": "samples", "seed": "seed",
+              "delta": "delta", "controller": "controller", "t_switch": "t_switch",
+              "t_final": "t_final"}
+
+
+def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
+    """The campaign of the flags over the --campaign file; errors name the flag or the key."""
+    file_values, file_where = (_read_campaign_file(args.campaign) if args.campaign
+                               else ({}, _plain))
+    flags = {key: getattr(args, attr) for attr, key in _FLAG_KEYS.items()
+             if getattr(args, attr) is not None}
+
+    def flag_where(key: str) -> str:
+        return "--" + key.replace("_", "-")
+
+    values = {**file_values, **_normalise(flags, flag_where)}
+
+    def where(key: str) -> str:
+        if key in flags or not args.campaign:
+            return flag_where(key)
+        return file_where(key)
+
+    return _resolve(values, where)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    client = None
+    try:
+        if args.workers is not None and args.workers < 1:
+            raise CampaignError(f"--workers: got {args.workers}; expected an integer >= 1")
+        if args.workers is not None and args.scheduler:
+            raise CampaignError("--workers: not with --scheduler (the cluster has its workers)")
+        spec = spec_from_args(args)
+        out = args.out or Path("results") / "campaign"
+        if args.scheduler:
+            client = dask_client(args.scheduler)
+        result = run_campaign(spec, out, client, workers=args.workers, plots=not args.no_plots,
+                              progress=not args.quiet and sys.stderr.isatty())
+    except CampaignError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: finished runs are kept; rerun the same command to resume",
+              file=sys.stderr)
+        return 130
+    except Exception as exc:  # a run or the toolchain failed; finished runs are kept
+        from .build import BuildError
+
+        if not isinstance(exc, (RunFailed, BuildError, OSError)):
+            raise
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"error: {text}; finished runs are kept, rerun to resume", file=sys.stderr)
+        return 1
+    finally:
+        if client is not None:
+            client.close()
+    if not args.quiet:
+        try:
+            print(print_table(result.summary, out, plots=not args.no_plots), flush=True)
+        except BrokenPipeError:  # e.g. `| head -1`: the results are on disk, nothing is lost
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0
+
+
+if __name__ == "__main__":
+    # Import the package module, so that what the workers unpickle is ahv_codegen.campaign.*,
+    # not __main__.* (a Dask worker has no such __main__).
+    from ahv_codegen.campaign import main as _main
+
+    sys.exit(_main())
