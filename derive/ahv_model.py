@@ -24,11 +24,6 @@ class SymbolicModel:
     f: ca.SX  # drift, (n, 1)
     G: ca.SX  # input matrix, (n, m)
 
-    def split_at(self, p_value: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """(f, G) with the parameters replaced, e.g. by zeros for the nominal model."""
-        f, G = ca.substitute([self.f, self.G], [self.p], [p_value])
-        return f, G
-
 
 def forces(x: ca.SX, u: ca.SX, p: ca.SX, t: ModelTable) -> dict[str, ca.SX]:
     """Aerodynamic forces, moment and gravity at (x, u, p)."""

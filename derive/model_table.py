@@ -19,7 +19,6 @@ from dataclasses import asdict, dataclass, field
 STATE_NAMES: tuple[str, ...] = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
 STATE_UNITS: tuple[str, ...] = ("m/s", "m", "rad", "rad", "rad/s", "-", "1/s")
 INPUT_NAMES: tuple[str, ...] = ("eta_c", "delta_e")
-INPUT_UNITS: tuple[str, ...] = ("-", "rad")
 PARAM_NAMES: tuple[str, ...] = ("d_m", "d_S", "d_rho", "d_Iyy", "d_cbar", "d_ce")
 
 

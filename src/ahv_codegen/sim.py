@@ -19,6 +19,7 @@ from . import scenario as scenarios
 from .build import BuildError
 from .design_rules import broken_rules
 from .outputs import OutputError, check_writable, write_outputs
+from .params import step_counts
 from .simulate import SimResult, simulate
 from .trim import TrimError
 
@@ -97,8 +98,6 @@ def overrides_from(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run_one(s: dict[str, Any], quiet: bool) -> SimResult:
-    from .params import step_counts
-
     n_steps = step_counts(s)[0]
     if quiet or not sys.stderr.isatty() or n_steps < PROGRESS_STEPS:
         return simulate(s)
