@@ -27,12 +27,12 @@ class OutputError(OSError):
 
 def check_writable(folder: Path) -> None:
     """Fail early (before any work) when folder cannot hold the outputs."""
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"--out {folder}: exists and is not a folder")
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"--out {folder}: cannot create it ({exc.strerror})") from None
-    if not folder.is_dir():
-        raise OutputError(f"--out {folder}: exists and is not a folder")
     try:
         fd, probe = tempfile.mkstemp(dir=folder, prefix=".probe.")
     except OSError as exc:
