@@ -29,7 +29,8 @@ class ControlLaw:
     u_raw: ca.SX  # (2) pseudo-controls u_v, u_h
     guard: ca.SX  # 1 when the B guard acted
     filters_dot: ca.SX  # (5) DSC filter derivatives
-    theta_dot: list[ca.SX]  # per net
+    phis: list[ca.SX]  # per net: the Gaussian features
+    learning: list[tuple[ca.SX, ca.SX]]  # per net: (gain, decay), theta' = gain phi - decay theta
     rbf: ca.SX  # (7) RBF outputs fhat_i
     surfaces: ca.SX  # (7) s1..s3, sh1..sh4
     filter_errors: ca.SX  # (5) y_i = x_id - xbar_i
@@ -96,9 +97,10 @@ class Controller:
         sh, fdot_h, ferr_h, u_h = chain([z[3], z[4], z[5], z[6]], ref[2], ref[3], c_h,
                                         par["tau_h"], st["filters_h"], 3, f_h, 3)
         surfaces = sv + sh
-        theta_dot = [use_rbf * par["gamma"][i] * (phis[i] * surfaces[i]
-                                                 - par["leak"][i] * st[f"theta_{n}"])
-                     for i, n in enumerate(NET_NAMES)]
+        # theta_i' = use_rbf gamma_i (phi_i s_i - leak_i theta_i): kept as two scalars per net,
+        # so the update costs two multiplications and an addition per centre
+        learning = [(use_rbf * par["gamma"][i] * surfaces[i],
+                     use_rbf * par["gamma"][i] * par["leak"][i]) for i in range(len(NET_NAMES))]
         det = b11 * b22 - b12 * b21
         floor = par["det_floor"] * (b11**2 + b12**2 + b21**2 + b22**2)
         guarded = ca.fabs(det) < floor
@@ -106,7 +108,7 @@ class Controller:
         raw = ca.vertcat((b22 * u_v - b12 * u_h) / det_used, (-b21 * u_v + b11 * u_h) / det_used)
         u = ca.fmin(ca.fmax(raw, par["u_min"]), par["u_max"])
         return ControlLaw(u=u, u_raw=ca.vertcat(u_v, u_h), guard=guarded,
-                          filters_dot=ca.vertcat(*fdot_v, *fdot_h), theta_dot=theta_dot,
+                          filters_dot=ca.vertcat(*fdot_v, *fdot_h), phis=phis, learning=learning,
                           rbf=ca.vertcat(*fhat), surfaces=ca.vertcat(*surfaces),
                           filter_errors=ca.vertcat(*ferr_v, *ferr_h))
 
@@ -127,8 +129,13 @@ class Controller:
         return cstate
 
     def next_state(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
-        """Forward-Euler update of filters and weights (the layout's order)."""
-        return cstate + dt * ca.vertcat(law.filters_dot, *law.theta_dot)
+        """Forward-Euler update of filters and weights (the layout's order):
+        theta + dt (gain phi - decay theta) = (1 - dt decay) theta + (dt gain) phi."""
+        st = _fields(cstate, self.state_layout)
+        filters = ca.vertcat(st["filters_v"], st["filters_h"]) + dt * law.filters_dot
+        weights = [(1 - dt * decay) * st[f"theta_{name}"] + (dt * gain) * phi
+                   for name, phi, (gain, decay) in zip(NET_NAMES, law.phis, law.learning)]
+        return ca.vertcat(filters, *weights)
 
 
 class ClosedLoop:
@@ -158,23 +165,25 @@ class ClosedLoop:
         d = a * ca.sin(w * t)
         return ca.vertcat(d[0], 0, d[1], -d[1], d[2], 0, 0)
 
-    def _field(self, x: ca.SX, ref: ca.SX, u: ca.SX, p: ca.SX, t: ca.SX) -> tuple[ca.SX, ca.SX]:
+    def _field(self, x: ca.SX, ref: ca.SX, u: ca.SX, p: ca.SX, d: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """Plant (with the held unmodeled terms d) and reference filter derivatives."""
         a1, a0 = self.par["ref_filter"][0], self.par["ref_filter"][1]
         cmd = self.par["ref_cmd"]
         ref_dot = ca.vertcat(ref[1], a0 * (cmd[0] - ref[0]) - a1 * ref[1],
                              ref[3], a0 * (cmd[1] - ref[2]) - a1 * ref[3])
-        return self.plant(x, u, p) + self._disturbance(t), ref_dot
+        return self.plant(x, u, p) + d, ref_dot
 
     def step_function(self) -> ca.Function:
         """(xi_k, P, t_k, active) -> (xi_{k+1}, metrics row)."""
         dt = self.par["dt"]
         u = self.law.u
         p = self.active * self.par["p_true"]
-        x, ref, t = self.x, self.ref, self.t
-        k1 = self._field(x, ref, u, p, t)
-        k2 = self._field(x + dt / 2 * k1[0], ref + dt / 2 * k1[1], u, p, t + dt / 2)
-        k3 = self._field(x + dt / 2 * k2[0], ref + dt / 2 * k2[1], u, p, t + dt / 2)
-        k4 = self._field(x + dt * k3[0], ref + dt * k3[1], u, p, t + dt)
+        x, ref = self.x, self.ref
+        d = self._disturbance(self.t)  # sampled at t_k and held over the step, like u
+        k1 = self._field(x, ref, u, p, d)
+        k2 = self._field(x + dt / 2 * k1[0], ref + dt / 2 * k1[1], u, p, d)
+        k3 = self._field(x + dt / 2 * k2[0], ref + dt / 2 * k2[1], u, p, d)
+        k4 = self._field(x + dt * k3[0], ref + dt * k3[1], u, p, d)
         x_next = x + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         ref_next = ref + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         c_next = self.controller.next_state(self.cstate, self.law, dt)
@@ -190,7 +199,7 @@ class ClosedLoop:
         p = self.active * self.par["p_true"]
         z_nominal = ca.substitute(self.derivation.nominal_channel_states, m.x, x)
         grad = ca.jacobian(z_nominal, x)
-        f_true = self._field(x, ref, law.u, p, self.t)[0]
+        f_true = self._field(x, ref, law.u, p, self._disturbance(self.t))[0]
         f_nominal = self.plant(x, law.u, ca.SX.zeros(6))
         true_terms = ca.mtimes(grad, f_true - f_nominal)
         st = _fields(self.cstate, self.controller.state_layout)

@@ -64,9 +64,16 @@ class Derivation:
 
 def dense_function(name: str, inputs: list[ca.SX], outputs: list[ca.SX],
                    input_names: list[str], output_names: list[str]) -> ca.Function:
-    """A Function whose outputs are dense: the C contract is dense column-major buffers, and
-    CasADi would otherwise write only the structural nonzeros of a sparse output."""
-    return ca.Function(name, inputs, [ca.densify(o) for o in outputs], input_names, output_names)
+    """A Function whose outputs are dense (the C contract is dense column-major buffers; CasADi
+    would otherwise write only the structural nonzeros) and share common subexpressions: one
+    cse over all outputs together, so a term two outputs need is computed once."""
+    dense = [ca.densify(o) for o in outputs]
+    joint = ca.cse(ca.vertcat(*[ca.vec(o) for o in dense]))
+    parts, offset = [], 0
+    for o in dense:
+        parts.append(ca.reshape(joint[offset:offset + o.numel()], o.shape))
+        offset += o.numel()
+    return ca.Function(name, inputs, parts, input_names, output_names)
 
 
 def derive(table: ModelTable) -> Derivation:

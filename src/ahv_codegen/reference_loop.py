@@ -212,7 +212,7 @@ def allocate(uv: float, uh: float, B: Sequence[float], det_floor: float,
 
 def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: float,
                prm: _Params) -> list[float]:
-    """The true plant: model at p plus the unmodeled additive terms d(t) (step 8)."""
+    """The true plant: model at p plus the unmodeled additive terms d(t_k) (step 8)."""
     xdot = _MODEL.ahv_dynamics(x, u, p)[0]
     (a_v, a_g, a_q), (w_v, w_g, w_q) = prm.dist_amp, prm.dist_freq
     d_gamma = a_g * math.sin(w_g * t)
@@ -262,7 +262,8 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float,
     p = prm.p_true if active else _NOMINAL
     dt = prm.dt
     xi_next = np.empty(idx.n_xi)
-    xi_next[idx.x] = _rk4(lambda xs, ts: _plant_rhs(xs, u, p, ts, prm), x, t, dt)
+    # the unmodeled terms are sampled at t_k and held over the step, like the commands
+    xi_next[idx.x] = _rk4(lambda xs, _ts: _plant_rhs(xs, u, p, t, prm), x, t, dt)
     xi_next[idx.ref] = _rk4(lambda rs, _ts: _ref_rhs(rs, prm), ref, t, dt)
     xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
