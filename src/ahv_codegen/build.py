@@ -21,7 +21,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 CACHE_ENV = "AHV_CODEGEN_CACHE"
-DEFAULT_FLAGS: tuple[str, ...] = ("-O2", "-fPIC", "-shared", "-std=c99")
+# Chosen by measurement (make bench, W on this 2-core machine, 11 interleaved repeats): -O1 1.36,
+# -O2 1.27, -O3 1.23, -O2 -march=native 1.23, -O2 -fno-math-errno 1.21 us/step. Beyond -O2 the
+# differences are within the noise; -fno-math-errno is free (nothing reads errno) and
+# -march=native would tie the cached library to one CPU.
+DEFAULT_FLAGS: tuple[str, ...] = ("-O2", "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
 
 
 class BuildError(RuntimeError):
