@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from . import scenario as scenarios
+from .atomic import write_atomic
 from .derive.loop_layout import SUMMARY_FIELDS
 from .derive.model_table import DEFAULT_TABLE
 from .loop_library import load_loop
@@ -190,9 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     print(table(result))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.json.with_name(f".{args.json.name}.tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        os.replace(tmp, args.json)
+        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
     return 0
 
 

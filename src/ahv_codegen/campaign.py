@@ -56,13 +56,15 @@ import tomllib
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Mapping, NoReturn, Sequence
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import tomli_w
 
 from . import scenario as scenarios
-from .campaign_summary import (SERIES_COLUMNS, atomic_write, print_table, write_plots,
+from .atomic import write_atomic
+from .campaign_summary import (SERIES_COLUMNS, print_table, write_plots,
                                write_summary, worst_runs)
+from .cli import OneLineParser
 
 PARAMS = ("m", "S", "rho", "Iyy", "cbar", "ce")  # the order of p (and signs)
 N_CORNERS = 2 ** len(PARAMS)
@@ -402,7 +404,7 @@ def prepare_folder(out: Path, spec: CampaignSpec) -> None:
         raise CampaignError(f"--out {out}: has {RUNS_DIR}/ but no {DEFINITION_FILE}; not a "
                             "campaign folder this tool can resume")
     else:
-        atomic_write(recorded, spec.toml().encode())
+        write_atomic(recorded, spec.toml().encode())
     (out / RUNS_DIR).mkdir(exist_ok=True)
     for stale in (out / RUNS_DIR).glob(".*.tmp"):  # left by a writer killed mid-write
         stale.unlink(missing_ok=True)
@@ -428,7 +430,7 @@ def finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[int, dict[str, An
 
 
 def write_record(out: Path, record: dict[str, Any]) -> None:
-    atomic_write(run_path(out, record["run"]), (json.dumps(record, indent=1) + "\n").encode())
+    write_atomic(run_path(out, record["run"]), (json.dumps(record, indent=1) + "\n").encode())
 
 
 def _json_normal(value: Any) -> Any:
@@ -581,14 +583,8 @@ def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers
 
 # --------------------------------------------------------------------------- command line
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m ahv_codegen.campaign",
+    p = OneLineParser(prog="python -m ahv_codegen.campaign",
                 description="Robustness sweeps of the RBF-DSC closed loop over the uncertainty "
                             "box: runs = deltas x controllers x t-switches x (corners + samples).")
     p.add_argument("--campaign", type=Path, metavar="FILE",

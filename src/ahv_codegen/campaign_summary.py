@@ -12,10 +12,10 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping, Sequence
+
+from .atomic import write_atomic
 
 PARAM_COLUMNS = ("p_m", "p_S", "p_rho", "p_Iyy", "p_cbar", "p_ce")
 METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
@@ -26,19 +26,6 @@ CSV_COLUMNS = (*DEFINITION_COLUMNS, *PARAM_COLUMNS, *METRICS, "steps", "diverged
 PERCENTILES = (50, 90, 99)
 SERIES_COLUMNS = ("t", "V", "h", "V_ref", "h_ref", "e_V", "e_h", "eta_c", "delta_e", "alpha")
 GROUP_KEYS = ("delta", "controller", "t_switch")
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write data to a temporary name beside path, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _cell(value: Any) -> str:
@@ -122,8 +109,8 @@ def write_summary(out: Path, definition: Mapping[str, Any], records: Sequence[Ma
                   timing: Mapping[str, Any]) -> tuple[dict[str, Any], list[Path]]:
     summary = {**aggregates(definition, records), "timing": dict(timing)}
     files = [out / "summary.csv", out / "summary.json"]
-    atomic_write(files[0], summary_csv(records).encode())
-    atomic_write(files[1], (json.dumps(summary, indent=2) + "\n").encode())
+    write_atomic(files[0], summary_csv(records).encode())
+    write_atomic(files[1], (json.dumps(summary, indent=2) + "\n").encode())
     return summary, files
 
 
@@ -142,7 +129,7 @@ def worst_runs(summary: Mapping[str, Any]) -> list[int]:
 def _save(fig: Any, path: Path) -> Path:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110)
-    atomic_write(path, buffer.getvalue())
+    write_atomic(path, buffer.getvalue())
     return path
 
 

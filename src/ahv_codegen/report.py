@@ -15,18 +15,19 @@ import argparse
 import io
 import sys
 from pathlib import Path
-from typing import NoReturn
 
 from matplotlib import rc_context
 from matplotlib.figure import Figure
 
 from . import scenario as scenarios
+from .atomic import write_atomic
 from .build import BuildError
+from .cli import OneLineParser
 from .derive.loop_layout import NET_NAMES
 from .figures import FIGURES, NET_LABEL, STYLE, VARIANT_LABELS, pct
 from .outputs import OutputError, check_writable
 from .report_data import (CONTROLLERS, DELTAS, NET_TERMS, VARIANT_DELTA, VELOCITY_NETS,
-                          ReportData, approx_errors, compute, run_key, write_atomic)
+                          ReportData, approx_errors, compute, run_key)
 from .sim import PAPER_NAMES, PAPER_TABLE5
 from .trim import TrimError
 
@@ -165,14 +166,8 @@ def write_report(out: Path, data: ReportData,
     return written + [path]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m ahv_codegen.report",
+    p = OneLineParser(prog="python -m ahv_codegen.report",
                 description="Run (or reuse) the paper scenario's runs and write the figures "
                             "(PNG, PDF) and report.md.")
     p.add_argument("--out", type=Path, default=Path("results/report"),

@@ -19,8 +19,6 @@ import hashlib
 import io
 import json
 import math
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +27,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import scenario as scenarios
+from .atomic import write_atomic
 from .derive.loop_layout import (NET_INPUTS, NET_NAMES, RUN_LAYOUT, SUMMARY_FIELDS, Structure,
                                  axis_points, loop_state_layout)
 from .derive.model_table import DEFAULT_TABLE
@@ -65,19 +64,6 @@ NET_TERMS = {
     "v1": ("V'", "m/s²"), "v2": ("V''", "m/s³"), "v3": ("V'''", "m/s⁴"),
     "h1": ("h'", "m/s"), "h2": ("h''", "m/s²"), "h3": ("h'''", "m/s³"), "h4": ("h''''", "m/s⁴"),
 }
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write data to a temporary file beside path, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def scaled_count(count: int, n_inputs: int, factor: float) -> int:

@@ -11,12 +11,13 @@ import argparse
 import signal
 import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from tqdm import tqdm
 
 from . import scenario as scenarios
 from .build import BuildError
+from .cli import OneLineParser
 from .design_rules import broken_rules
 from .outputs import OutputError, check_writable, write_outputs
 from .params import step_counts
@@ -52,14 +53,8 @@ def install_signal_handlers() -> None:
         signal.signal(signum, _raise_interrupted)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m ahv_codegen.sim",
+    p = OneLineParser(prog="python -m ahv_codegen.sim",
                 description="Run the RBF-DSC closed loop on the AHV (default: the paper scenario).")
     p.add_argument("--scenario", default="paper",
                    help=f"builtin name ({', '.join(scenarios.builtin_names())}) or a TOML file")
