@@ -187,7 +187,7 @@ class ClosedLoop:
         x_next = x + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         ref_next = ref + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         c_next = self.controller.next_state(self.cstate, self.law, dt)
-        metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], u, self.law.guard)
+        metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], u, self.law.guard, self.law.u_raw)
         return dense_function("ahv_cl_step", [self.xi, self.P, self.t, self.active],
                               [ca.vertcat(x_next, ref_next, c_next), metrics],
                               ["xi", "P", "t", "active"], ["xi_next", "metrics"])

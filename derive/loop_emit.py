@@ -126,6 +126,8 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
     driver = dict(n_xi=loop.state_layout.size, n_p=loop.param_layout.size, n_run=RUN_LAYOUT.size,
                   n_cols=len(log_columns()), log_rows=structure.log_rows,
                   n_metrics=len(STEP_METRICS), n_sum=len(SUMMARY_FIELDS), p_dt=p_dt,
+                  n_plant_ref=loop.state_layout.offsets["filters_v"],
+                  m_u_raw=STEP_METRICS.index("u_v"),
                   run=RUN_LAYOUT.offsets, s={name: i for i, name in enumerate(SUMMARY_FIELDS)})
     loop_layouts = [layout_doc("Loop state xi", "AHV_XI", loop.state_layout),
                     layout_doc("Loop parameters P", "AHV_P", loop.param_layout),

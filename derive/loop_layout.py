@@ -145,7 +145,10 @@ RUN_LAYOUT = Layout([
 ])
 
 #: Per-step outputs of the step function that the driver accumulates into the metrics.
-STEP_METRICS: tuple[str, ...] = ("e_V", "e_h", "eta_c", "delta_e", "b_guard")
+#: u_v, u_h (before allocation and saturation) are finite exactly when the controller state the
+#: step started from is (every weight and filter reaches them), so the driver checks those two
+#: and the plant and reference states instead of all of the loop state.
+STEP_METRICS: tuple[str, ...] = ("e_V", "e_h", "eta_c", "delta_e", "b_guard", "u_v", "u_h")
 
 
 def log_columns() -> tuple[str, ...]:

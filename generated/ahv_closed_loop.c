@@ -44,7 +44,6 @@ extern "C" {
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
-#define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -103,11 +102,10 @@ CASADI_SYMBOL_EXPORT int ahv_closed_loop_casadi_real_size(void) { return (int) s
 static const casadi_int casadi_s0[3] = {159, 1, 1};
 static const casadi_int casadi_s1[3] = {145, 1, 1};
 static const casadi_int casadi_s2[3] = {1, 1, 1};
-static const casadi_int casadi_s3[3] = {5, 1, 1};
+static const casadi_int casadi_s3[3] = {7, 1, 1};
 static const casadi_int casadi_s4[3] = {42, 1, 1};
-static const casadi_int casadi_s5[3] = {7, 1, 1};
 
-/* ahv_cl_step:(xi[159],P[145],t,active)->(xi_next[159],metrics[5]) */
+/* ahv_cl_step:(xi[159],P[145],t,active)->(xi_next[159],metrics[7]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -1982,8 +1980,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a051=(a073*a051);
   a086=casadi_sq(a063);
   a385=(a026*a086);
-  a191=(a029*a063);
-  a385=(a385+a191);
+  a167=(a029*a063);
+  a385=(a385+a167);
   a385=(a385+a030);
   a385=(a066*a385);
   a051=(a051-a385);
@@ -1994,16 +1992,16 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a043=(a043+a059);
   a385=(a042*a043);
   a385=(a038+a385);
-  a191=sin(a385);
-  a390=(a065*a191);
-  a051=(a051-a390);
+  a167=sin(a385);
+  a027=(a065*a167);
+  a051=(a051-a027);
   a051=(a051+a041);
-  a390=(2.*a051);
-  a025=(a025+a390);
-  a191=(a061*a191);
-  a390=(a001*a191);
-  a390=(a005+a390);
-  a006=(a390/a006);
+  a027=(2.*a051);
+  a025=(a025+a027);
+  a167=(a061*a167);
+  a027=(a001*a167);
+  a027=(a005+a027);
+  a006=(a027/a006);
   a006=(-a006);
   a006=exp(a006);
   a004=(a004*a006);
@@ -2078,14 +2076,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a026=(a003*a026);
   a073=(a073-a026);
   a073=(a073/a032);
-  a034=(a034+a390);
+  a034=(a034+a027);
   a034=casadi_sq(a034);
   a033=(a033/a034);
   a060=(a060+a059);
   a034=(a001*a060);
   a034=(a038+a034);
-  a390=sin(a034);
-  a026=(a033*a390);
+  a027=sin(a034);
+  a026=(a033*a027);
   a073=(a073-a026);
   a073=(a073+a041);
   a025=(a025+a073);
@@ -2094,10 +2092,10 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][0]=a000;
   a064=(2.*a064);
   a044=(a044+a064);
-  a191=(2.*a191);
-  a044=(a044+a191);
-  a390=(a051*a390);
-  a044=(a044+a390);
+  a167=(2.*a167);
+  a044=(a044+a167);
+  a027=(a051*a027);
+  a044=(a044+a027);
   a044=(a002*a044);
   a005=(a005+a044);
   if (res[0]!=0) res[0][1]=a005;
@@ -2947,6 +2945,8 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[1]!=0) res[1][2]=a114;
   if (res[1]!=0) res[1][3]=a186;
   if (res[1]!=0) res[1][4]=a019;
+  if (res[1]!=0) res[1][5]=a191;
+  if (res[1]!=0) res[1][6]=a390;
   return 0;
 }
 
@@ -5918,7 +5918,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_init_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_init_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s3;
     case 1: return casadi_s1;
     default: return 0;
   }
@@ -5958,13 +5958,18 @@ CASADI_SYMBOL_EXPORT int ahv_cl_init_work_bytes(casadi_int *sz_arg, casadi_int* 
  * Outputs: log[42x4001] one column per logged row (rows past `rows` untouched),
  *          xi_final[159] last loop state reached, summary[18] accumulators after the call.
  * Every step is checked: a non-finite loop state, V <= 0, |alpha| above the limit or leaving
- * the V or h envelope stops the run with a status code (summary[2]) and the failing step. */
+ * the V or h envelope stops the run with a status code (summary[2]) and the failing step. The
+ * finiteness check reads the plant and reference states and the pseudo-controls u_v, u_h
+ * (finite exactly when the controller state the step started from is): a controller state
+ * that turns non-finite is caught one step later, and the last state is checked in full. */
 #define AHV_CL_N_XI 159
+#define AHV_CL_N_PLANT_REF 11 /* x and ref lead the loop state */
+#define AHV_CL_M_U_RAW 5 /* u_v, u_h in the step's metrics */
 #define AHV_CL_N_P 145
 #define AHV_CL_N_RUN 10
 #define AHV_CL_N_COLS 42
 #define AHV_CL_LOG_ROWS 4001
-#define AHV_CL_N_METRICS 5
+#define AHV_CL_N_METRICS 7
 #define AHV_CL_N_SUMMARY 18
 #define AHV_CL_P_DT 0
 
@@ -6063,7 +6068,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
     swap = xa;
     xa = xb;
     xb = swap;
-    if (!ahv_cl_all_finite(xa, AHV_CL_N_XI)) status = 1;
+    if (!ahv_cl_all_finite(xa, AHV_CL_N_PLANT_REF) || !ahv_cl_all_finite(m + AHV_CL_M_U_RAW, 2)) status = 1;
     else if (xa[0] <= 0) status = 2;
     else if (xa[3] > run[9] || -xa[3] > run[9]) status = 3;
     else if (xa[0] < run[5] || xa[0] > run[5 + 1]) status = 4;
@@ -6072,6 +6077,10 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
       acc[3] = (casadi_real)(k + 1);
       break;
     }
+  }
+  if (!status && !ahv_cl_all_finite(xa, AHV_CL_N_XI)) {
+    status = 1;
+    acc[3] = acc[0];
   }
   acc[1] = (casadi_real)rows;
   acc[2] = (casadi_real)status;

@@ -28,7 +28,7 @@
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   out xi_next[159]: loop state at t_k + dt
- *   out metrics[5]: at t_k: e_V, e_h, eta_c, delta_e, b_guard
+ *   out metrics[7]: at t_k: e_V, e_h, eta_c, delta_e, b_guard, u_v, u_h
  *
  * ahv_cl_log: The logged row at t_k (before the step).
  *   in  xi[159]: loop state (AHV_XI_ layout)

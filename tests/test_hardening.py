@@ -184,3 +184,22 @@ def test_an_unwritable_cache_gives_exit_1_with_one_line(tmp_path: Path) -> None:
                            str(tmp_path / "out")], capture_output=True, text=True, env=env)
     assert done.returncode == 1
     assert len(done.stderr.strip().splitlines()) == 1 and "AHV_CODEGEN_CACHE" in done.stderr
+
+
+def test_a_non_finite_controller_state_stops_the_run() -> None:
+    """A NaN weight that the saturated commands would hide is still caught, one step later."""
+    from ahv_codegen.loop_library import load_loop
+    from ahv_codegen.params import run_inputs
+    from ahv_codegen.derive.loop_layout import SUMMARY_FIELDS, loop_state_layout
+
+    s = scenarios.load("paper", {"t_final": 1.0})
+    point = simulate(scenarios.load("paper", {"t_final": 0.01})).trim
+    inputs = run_inputs(s, point.state)
+    loop = load_loop(inputs.structure)
+    xi0 = np.asarray(loop.init(inputs.x0, inputs.P)).ravel()
+    for value in (np.nan, np.inf):
+        bad = xi0.copy()
+        bad[loop_state_layout(inputs.structure).slice("theta_h2")][3] = value
+        _, _, acc = loop.rollout(bad, inputs.P, inputs.run, np.zeros(len(SUMMARY_FIELDS)))
+        summary = dict(zip(SUMMARY_FIELDS, np.asarray(acc).ravel()))
+        assert summary["status"] == 1 and summary["fail_step"] <= 2, (value, summary)

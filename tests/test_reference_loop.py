@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from ahv_codegen.derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, Structure,
-                                            loop_param_layout, loop_state_layout)
+from ahv_codegen.derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, STEP_METRICS,
+                                            Structure, loop_param_layout, loop_state_layout)
 from ahv_codegen.reference_loop import (allocate, initial_loop_state, rbf_features,
                                         reference_step, run_reference)
 from ahv_codegen.trim import trim
@@ -167,7 +167,7 @@ def test_a_diverging_run_stops_at_the_first_non_finite_state(x0: np.ndarray) -> 
     assert run.failed == (f"non-finite state at step {run.steps_done} "
                           "(OverflowError: math range error)")
     assert 0 < run.steps_done < 100
-    assert run.metrics.shape == (run.steps_done, 5)
+    assert run.metrics.shape == (run.steps_done, len(STEP_METRICS))
     assert run.states.shape[0] == run.steps_done // 3 + 1 and np.all(np.isfinite(run.states))
 
 
@@ -177,7 +177,7 @@ def test_a_model_fault_at_the_first_step_is_reported(x0: np.ndarray) -> None:
     xi0[0] = 0.0  # V = 0: the model divides by V
     run = run_reference(xi0, P, DEFAULT_STRUCTURE, 10, NEVER)
     assert run.steps_done == 0 and run.failed.startswith("non-finite state at step 0")
-    assert run.metrics.shape == (0, 5) and run.states.shape == (1, xi0.size)
+    assert run.metrics.shape == (0, len(STEP_METRICS)) and run.states.shape == (1, xi0.size)
 
 
 def test_the_unmodeled_terms_enter_V_gamma_and_q_and_leave_the_pitch_rate(x0: np.ndarray) -> None:

@@ -243,7 +243,7 @@ def _rk4(rhs: Callable[[list[float], float], list[float]], x: list[float], t: fl
 
 
 def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float,
-          active: bool) -> tuple[np.ndarray, tuple[float, float, float, float, float]]:
+          active: bool) -> tuple[np.ndarray, tuple[float, ...]]:
     """Steps 1-10 of docs/closed-loop.md on an unpacked P."""
     x, ref = xi[idx.x].tolist(), xi[idx.ref].tolist()
     filters_v, filters_h = xi[idx.filters_v].tolist(), xi[idx.filters_h].tolist()
@@ -268,7 +268,7 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float,
     xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
     xi_next[idx.theta] = theta + dt * theta_dot
-    return xi_next, (s_v[0], s_h[0], eta_c, delta_e, guard)
+    return xi_next, (s_v[0], s_h[0], eta_c, delta_e, guard, uv, uh)
 
 
 def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:
