@@ -1,4 +1,4 @@
-"""Independent sympy derivation of the AHV model in /work/shared/model-spec.md.
+"""Independent sympy derivation of the AHV model in the project's model spec (shared/model-spec.md).
 
 Nothing here is imported from the project (``ahv_codegen`` / ``derive``): the constants and
 equations are re-typed from the spec so that a cross-check against the compiled C also checks
