@@ -8,13 +8,13 @@ import time
 from pathlib import Path
 
 from .generate import differences, generated_files, write
-from .render import PROJECT_ROOT
+from ..paths import GENERATED_DIR
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ahv_codegen.derive",
                                      description="Derive the AHV model terms and emit C.")
-    parser.add_argument("--out", type=Path, default=PROJECT_ROOT / "generated",
+    parser.add_argument("--out", type=Path, default=GENERATED_DIR,
                         help="output folder (default: generated/)")
     parser.add_argument("--check", action="store_true",
                         help="regenerate in memory and fail if --out differs")

@@ -7,16 +7,15 @@ the model table, the templates and the CasADi version, so two runs give the same
 from __future__ import annotations
 
 import difflib
-import os
-import tempfile
 from pathlib import Path
 
+from ..atomic import write_atomic
 from .c_emit import casadi_source
-from .python_emit import MATH_NAMES, python_function
-from .model_table import DEFAULT_TABLE, ModelTable
-from .render import render
 from .loop_emit import closed_loop_files
 from .loop_layout import DEFAULT_STRUCTURE, Structure
+from .model_table import DEFAULT_TABLE, ModelTable
+from .python_emit import MATH_NAMES, python_function
+from .render import render
 from .terms import derive, model_functions
 from .trim_settings import TRIM_SETTINGS
 
@@ -57,25 +56,13 @@ def structure_files(structure: Structure, table: ModelTable = DEFAULT_TABLE) -> 
     return closed_loop_files(derive(table), structure, common)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="\n") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write(out_dir: Path, files: dict[str, str]) -> list[Path]:
     """Write files into out_dir, each through a temporary file renamed into place."""
     written = []
     for name, text in sorted(files.items()):
         path = out_dir / name
-        _atomic_write(path, text)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, text.encode())
         written.append(path)
     return written
 

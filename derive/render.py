@@ -5,13 +5,13 @@ StrictUndefined: a template that names a value nobody passed is an error, never 
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import jinja2
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+from ..paths import PROJECT_ROOT
+
 TEMPLATE_DIR = PROJECT_ROOT / "templates"
 
 _COMMENTS = {
