@@ -36,6 +36,10 @@ class ControlLaw:
     filter_errors: ca.SX  # (5) y_i = x_id - xbar_i
 
 
+#: Nominal terms at x: z (7), f_v, f_h, then B column-major (b11, b21, b12, b22).
+N_TERMS = 13
+
+
 class Controller:
     """Builds the control law for one structure over a derivation of the model."""
 
@@ -54,25 +58,58 @@ class Controller:
         # one Function for the nominal terms, so CasADi emits them once and the step calls it
         self.nominal_terms = ca.Function("ahv_nominal_terms", [m.x], [ca.cse(nominal)])
 
-    def law(self, x: ca.SX, ref: ca.SX, cstate: ca.SX, P: ca.SX) -> ControlLaw:
+    def axis_factors(self, zt: ca.SX, P: ca.SX) -> list[list[ca.SX]]:
+        """Per net, one Gaussian factor per grid-axis point: exp(-(zt_j - c)^2 / (2 b^2))."""
         par = _fields(P, self.param_layout)
-        st = _fields(cstate, self.state_layout)
-        terms = self.nominal_terms(x)
-        z, f_v, f_h = terms[:7], terms[7], terms[8]
-        b11, b21, b12, b22 = terms[9], terms[10], terms[11], terms[12]
-        zt = (z - par["z_op"]) / par["z_scale"]
-        use_rbf = par["use_rbf"]
-        phis, fhat = [], []
+        nets = []
         for i, name in enumerate(NET_NAMES):
             inputs = NET_INPUTS[i]
             n = axis_points(self.structure.centres[i], len(inputs))
             axes = par[f"axes_{name}"]
-            # one Gaussian factor per axis point, then their tensor product (row-major)
-            factors = [ca.exp(-(zt[j] - axes[a * n:(a + 1) * n]) ** 2 / (2 * par["width"][i] ** 2))
-                       for a, j in enumerate(inputs)]
-            phi = factors[0] if len(factors) == 1 else ca.vec(ca.mtimes(factors[1], factors[0].T))
-            phis.append(phi)
-            fhat.append(use_rbf * ca.dot(st[f"theta_{name}"], phi))
+            scale = 1 / (2 * par["width"][i] ** 2)  # one division per net, not per point
+            nets.append([ca.exp(-(zt[j] - axes[a * n:(a + 1) * n]) ** 2 * scale)
+                         for a, j in enumerate(inputs)])
+        return nets
+
+    @staticmethod
+    def features(factors: list[ca.SX]) -> ca.SX:
+        """phi of one net: its factors' tensor product, centre (a, b) at a n + b."""
+        return factors[0] if len(factors) == 1 else ca.vec(ca.mtimes(factors[1], factors[0].T))
+
+    @staticmethod
+    def net_dot(theta: ca.SX, factors: list[ca.SX]) -> ca.SX:
+        """theta . phi, summed per grid row: sum_a f0[a] (sum_b theta[a n + b] f1[b]). Short
+        independent sums instead of one chain of n^2 additions (templates/rbf_kernel.c.j2 sums
+        in the same order)."""
+        if len(factors) == 1:
+            return ca.dot(theta, factors[0])
+        f0, f1 = factors
+        n = f0.numel()
+        return sum(f0[a] * ca.dot(theta[a * n:(a + 1) * n], f1) for a in range(n))
+
+    def normalised(self, terms: ca.SX, P: ca.SX) -> ca.SX:
+        """zt = (z - z_op) / z_scale, the RBF inputs, from the nominal terms."""
+        par = _fields(P, self.param_layout)
+        return (terms[:7] - par["z_op"]) / par["z_scale"]
+
+    def law(self, x: ca.SX, ref: ca.SX, cstate: ca.SX, P: ca.SX) -> ControlLaw:
+        terms = self.nominal_terms(x)
+        factors = self.axis_factors(self.normalised(terms, P), P)
+        st = _fields(cstate, self.state_layout)
+        dots = ca.vertcat(*[self.net_dot(st[f"theta_{name}"], f)
+                            for name, f in zip(NET_NAMES, factors)])
+        return self.law_from(terms, dots, [self.features(f) for f in factors], ref, cstate, P)
+
+    def law_from(self, terms: ca.SX, dots: ca.SX, phis: list[ca.SX], ref: ca.SX, cstate: ca.SX,
+                 P: ca.SX) -> ControlLaw:
+        """The law given the nominal terms and the nets' dot products theta_i . phi_i (what the
+        staged rollout computes outside CasADi, see templates/rbf_kernel.c.j2)."""
+        par = _fields(P, self.param_layout)
+        st = _fields(cstate, self.state_layout)
+        z, f_v, f_h = terms[:7], terms[7], terms[8]
+        b11, b21, b12, b22 = terms[9], terms[10], terms[11], terms[12]
+        use_rbf = par["use_rbf"]
+        fhat = [use_rbf * dots[i] for i in range(len(NET_NAMES))]
         damping, c_v, c_h = par["damping"], par["c_v"], par["c_h"]
 
         def chain(states, y_d, y_d_dot, gains, taus, filters, nets, drift, first):
@@ -128,14 +165,25 @@ class Controller:
                 cstate[offset] = cstate[offset] - law.filter_errors[offset - first]
         return cstate
 
-    def next_state(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
-        """Forward-Euler update of filters and weights (the layout's order):
-        theta + dt (gain phi - decay theta) = (1 - dt decay) theta + (dt gain) phi."""
+    def next_filters(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
+        """Forward-Euler update of the DSC filters."""
         st = _fields(cstate, self.state_layout)
-        filters = ca.vertcat(st["filters_v"], st["filters_h"]) + dt * law.filters_dot
-        weights = [(1 - dt * decay) * st[f"theta_{name}"] + (dt * gain) * phi
-                   for name, phi, (gain, decay) in zip(NET_NAMES, law.phis, law.learning)]
-        return ca.vertcat(filters, *weights)
+        return ca.vertcat(st["filters_v"], st["filters_h"]) + dt * law.filters_dot
+
+    @staticmethod
+    def weight_factors(law: ControlLaw, dt: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
+        """Per net (keep, learn): theta + dt (gain phi - decay theta) = keep theta + learn phi."""
+        return [(1 - dt * decay, dt * gain) for gain, decay in law.learning]
+
+    def next_weights(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
+        """Forward-Euler update of the RBF weights, all nets in the layout's order."""
+        st = _fields(cstate, self.state_layout)
+        return ca.vertcat(*[keep * st[f"theta_{name}"] + learn * phi for name, phi, (keep, learn)
+                            in zip(NET_NAMES, law.phis, self.weight_factors(law, dt))])
+
+    def next_state(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
+        """Forward-Euler update of filters and weights (the layout's order)."""
+        return ca.vertcat(self.next_filters(cstate, law, dt), self.next_weights(cstate, law, dt))
 
 
 class ClosedLoop:
@@ -173,24 +221,50 @@ class ClosedLoop:
                              ref[3], a0 * (cmd[1] - ref[2]) - a1 * ref[3])
         return self.plant(x, u, p) + d, ref_dot
 
-    def step_function(self) -> ca.Function:
-        """(xi_k, P, t_k, active) -> (xi_{k+1}, metrics row)."""
+    def _advance(self, law: ControlLaw) -> tuple[ca.SX, ca.SX]:
+        """Plant and reference by RK4 with the held commands, DSC filters by Euler, metrics."""
         dt = self.par["dt"]
-        u = self.law.u
         p = self.active * self.par["p_true"]
         x, ref = self.x, self.ref
         d = self._disturbance(self.t)  # sampled at t_k and held over the step, like u
-        k1 = self._field(x, ref, u, p, d)
-        k2 = self._field(x + dt / 2 * k1[0], ref + dt / 2 * k1[1], u, p, d)
-        k3 = self._field(x + dt / 2 * k2[0], ref + dt / 2 * k2[1], u, p, d)
-        k4 = self._field(x + dt * k3[0], ref + dt * k3[1], u, p, d)
+        k1 = self._field(x, ref, law.u, p, d)
+        k2 = self._field(x + dt / 2 * k1[0], ref + dt / 2 * k1[1], law.u, p, d)
+        k3 = self._field(x + dt / 2 * k2[0], ref + dt / 2 * k2[1], law.u, p, d)
+        k4 = self._field(x + dt * k3[0], ref + dt * k3[1], law.u, p, d)
         x_next = x + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         ref_next = ref + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        c_next = self.controller.next_state(self.cstate, self.law, dt)
-        metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], u, self.law.guard, self.law.u_raw)
+        head = ca.vertcat(x_next, ref_next, self.controller.next_filters(self.cstate, law, dt))
+        metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], law.u, law.guard, law.u_raw)
+        return head, metrics
+
+    def step_function(self) -> ca.Function:
+        """(xi_k, P, t_k, active) -> (xi_{k+1}, metrics row)."""
+        head, metrics = self._advance(self.law)
+        weights = self.controller.next_weights(self.cstate, self.law, self.par["dt"])
         return dense_function("ahv_cl_step", [self.xi, self.P, self.t, self.active],
-                              [ca.vertcat(x_next, ref_next, c_next), metrics],
+                              [ca.vertcat(head, weights), metrics],
                               ["xi", "P", "t", "active"], ["xi_next", "metrics"])
+
+    def terms_function(self) -> ca.Function:
+        """Stage 1 of the staged step: (xi_k, P) -> (nominal terms, normalised channel states)."""
+        terms = self.controller.nominal_terms(self.x)
+        return dense_function("ahv_cl_terms", [self.xi, self.P],
+                              [terms, self.controller.normalised(terms, self.P)],
+                              ["xi", "P"], ["terms", "zt"])
+
+    def advance_function(self) -> ca.Function:
+        """Stage 2: (xi_k, P, t_k, active, terms, dots) -> (xi_{k+1} up to the weights, metrics,
+        the (keep, learn) factors of each net's weight update)."""
+        terms, dots = ca.SX.sym("terms", N_TERMS), ca.SX.sym("dots", len(NET_NAMES))
+        law = self.controller.law_from(terms, dots, [], self.ref, self.cstate, self.P)
+        head, metrics = self._advance(law)
+        factors = ca.vertcat(*[ca.vertcat(keep, learn) for keep, learn
+                               in self.controller.weight_factors(law, self.par["dt"])])
+        return dense_function("ahv_cl_advance",
+                              [self.xi, self.P, self.t, self.active, terms, dots],
+                              [head, metrics, factors],
+                              ["xi", "P", "t", "active", "terms", "dots"],
+                              ["head_next", "metrics", "factors"])
 
     def log_function(self) -> ca.Function:
         """(xi_k, P, t_k, active) -> one logged row (loop_layout.log_columns)."""

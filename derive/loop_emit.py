@@ -6,12 +6,16 @@ generated on demand into the build cache under its hash (see ahv_codegen.loop_li
 
 from __future__ import annotations
 
+import re
+
 import casadi as ca
 
 from .c_emit import casadi_source
-from .controller import ClosedLoop
-from .loop_layout import (RUN_LAYOUT, STEP_METRICS, SUMMARY_FIELDS, Layout, Structure,
-                          controller_param_layout, controller_state_layout, log_columns)
+from .controller import N_TERMS, ClosedLoop
+from .math_constants import math_constants
+from .loop_layout import (NET_INPUTS, NET_NAMES, RUN_LAYOUT, STEP_METRICS, SUMMARY_FIELDS, Layout,
+                          Structure, axis_points, controller_param_layout,
+                          controller_state_layout, log_columns)
 from .render import render, render_plain
 from .terms import Derivation, EmittedFunction, Port, dense_function
 
@@ -61,7 +65,46 @@ def closed_loop_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
                          Port("P", n_p, 1, "parameters (AHV_P_ layout)")),
                         (Port("xi0", n_xi, 1, "reference at x0, weights zero, DSC filters at "
                                                  "their inputs"),)),
+        EmittedFunction(loop.terms_function(), "Stage 1 of the rollout's step: nominal terms "
+                        "and RBF inputs.", _loop_ports(loop)[:2],
+                        (Port("terms", N_TERMS, 1, "z (7), f_v, f_h, B column-major"),
+                         Port("zt", 7, 1, "normalised channel states (the RBF inputs)"))),
+        EmittedFunction(loop.advance_function(), "Stage 2 of the rollout's step, given the "
+                        "nets' dot products: all of xi_next but the weights.",
+                        (*_loop_ports(loop),
+                         Port("terms", N_TERMS, 1, "from ahv_cl_terms"),
+                         Port("dots", len(NET_NAMES), 1, "theta_i . phi_i per net")),
+                        (Port("head_next", _n_head(loop), 1, "xi_next up to the first weight"),
+                         Port("metrics", len(STEP_METRICS), 1, "as ahv_cl_step's"),
+                         Port("factors", 2 * len(NET_NAMES), 1,
+                              "per net: theta_next = keep theta + learn phi (keep, learn)"))),
     )
+
+
+def libm_calls_to_fast_math(body: str) -> str:
+    """CasADi's sin and cos calls in the closed loop go to templates/fast_math.c.j2's versions
+    (libm beyond their polynomial range): CasADi's printer has no hook for its math calls, and
+    its output names no other identifier sin or cos."""
+    return re.sub(r"\b(sin|cos)\(", r"ahv_cl_\1(", body)
+
+
+def _n_head(loop: ClosedLoop) -> int:
+    return loop.state_layout.offsets[f"theta_{NET_NAMES[0]}"]
+
+
+def kernel_values(loop: ClosedLoop) -> dict:
+    """What templates/rbf_kernel.c.j2 needs: every net's offsets, all of them compile-time."""
+    xi, par = loop.state_layout.offsets, loop.param_layout.offsets
+    nets, factors, phi = [], 0, 0
+    for i, (name, size, inputs) in enumerate(zip(NET_NAMES, loop.structure.centres, NET_INPUTS)):
+        n = axis_points(size, len(inputs))
+        axes = [dict(input=j, points=par[f"axes_{name}"] + a * n, factors=factors + a * n)
+                for a, j in enumerate(inputs)]
+        nets.append(dict(name=name, n=n, size=size, theta=xi[f"theta_{name}"], phi=phi,
+                         width=par["width"] + i, axes=axes))
+        factors += n * len(inputs)
+        phi += size
+    return dict(nets=nets, n_axis=factors, n_phi=phi, math=math_constants())
 
 
 def rollout_doc(loop: ClosedLoop) -> EmittedFunction:
@@ -122,12 +165,13 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
     loop = ClosedLoop(derivation, structure)
     functions = closed_loop_functions(loop)
     source = casadi_source(CLOSED_LOOP_BASENAME, functions)
+    body = libm_calls_to_fast_math(source.body)
     p_dt = loop.param_layout.offsets["dt"]
     driver = dict(n_xi=loop.state_layout.size, n_p=loop.param_layout.size, n_run=RUN_LAYOUT.size,
                   n_cols=len(log_columns()), log_rows=structure.log_rows,
                   n_metrics=len(STEP_METRICS), n_sum=len(SUMMARY_FIELDS), p_dt=p_dt,
                   n_plant_ref=loop.state_layout.offsets["filters_v"],
-                  m_u_raw=STEP_METRICS.index("u_v"),
+                  m_u_raw=STEP_METRICS.index("u_v"), n_terms=N_TERMS, n_head=_n_head(loop),
                   run=RUN_LAYOUT.offsets, s={name: i for i, name in enumerate(SUMMARY_FIELDS)})
     loop_layouts = [layout_doc("Loop state xi", "AHV_XI", loop.state_layout),
                     layout_doc("Loop parameters P", "AHV_P", loop.param_layout),
@@ -135,8 +179,8 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
     summary = f"the RBF-DSC closed loop, structure {structure.centres} centres, " \
               f"{structure.log_rows} log rows (sha256 {structure.digest()[:16]})"
     files = {
-        f"{CLOSED_LOOP_BASENAME}.c": render("closed_loop.c.j2", language="c", body=source.body,
-                                            **driver, **common),
+        f"{CLOSED_LOOP_BASENAME}.c": render("closed_loop.c.j2", language="c", body=body,
+                                            **driver, **kernel_values(loop), **common),
         f"{CLOSED_LOOP_BASENAME}.h": _header(
             CLOSED_LOOP_BASENAME, summary, (*functions, rollout_doc(loop)), _LOOP_NOTES,
             loop_layouts, source.declarations, render_plain("rollout_driver.h.j2"), common),

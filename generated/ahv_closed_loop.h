@@ -46,6 +46,24 @@
  *   in  P[145]: parameters (AHV_P_ layout)
  *   out xi0[159]: reference at x0, weights zero, DSC filters at their inputs
  *
+ * ahv_cl_terms: Stage 1 of the rollout's step: nominal terms and RBF inputs.
+ *   in  xi[159]: loop state (AHV_XI_ layout)
+ *   in  P[145]: parameters (AHV_P_ layout)
+ *   out terms[13]: z (7), f_v, f_h, B column-major
+ *   out zt[7]: normalised channel states (the RBF inputs)
+ *
+ * ahv_cl_advance: Stage 2 of the rollout's step, given the nets' dot products: all of xi_next but the
+ *   weights.
+ *   in  xi[159]: loop state (AHV_XI_ layout)
+ *   in  P[145]: parameters (AHV_P_ layout)
+ *   in  t[1]: time t_k = k dt [s]
+ *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
+ *   in  terms[13]: from ahv_cl_terms
+ *   in  dots[7]: theta_i . phi_i per net
+ *   out head_next[16]: xi_next up to the first weight
+ *   out metrics[7]: as ahv_cl_step's
+ *   out factors[14]: per net: theta_next = keep theta + learn phi (keep, learn)
+ *
  * ahv_cl_rollout: The whole run in one call: log every run[AHV_RUN_LOG_EVERY] steps, accumulate metrics
  *   over every step, stop on divergence.
  *   in  xi0[159]: initial loop state (from ahv_cl_init)
@@ -184,6 +202,42 @@ int ahv_cl_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define ahv_cl_init_SZ_RES 1
 #define ahv_cl_init_SZ_IW 0
 #define ahv_cl_init_SZ_W 0
+int ahv_cl_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int ahv_cl_terms_checkout(void);
+void ahv_cl_terms_release(int mem);
+void ahv_cl_terms_incref(void);
+void ahv_cl_terms_decref(void);
+casadi_int ahv_cl_terms_n_in(void);
+casadi_int ahv_cl_terms_n_out(void);
+casadi_real ahv_cl_terms_default_in(casadi_int i);
+const char* ahv_cl_terms_name_in(casadi_int i);
+const char* ahv_cl_terms_name_out(casadi_int i);
+const casadi_int* ahv_cl_terms_sparsity_in(casadi_int i);
+const casadi_int* ahv_cl_terms_sparsity_out(casadi_int i);
+int ahv_cl_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int ahv_cl_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define ahv_cl_terms_SZ_ARG 2
+#define ahv_cl_terms_SZ_RES 2
+#define ahv_cl_terms_SZ_IW 0
+#define ahv_cl_terms_SZ_W 0
+int ahv_cl_advance(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int ahv_cl_advance_checkout(void);
+void ahv_cl_advance_release(int mem);
+void ahv_cl_advance_incref(void);
+void ahv_cl_advance_decref(void);
+casadi_int ahv_cl_advance_n_in(void);
+casadi_int ahv_cl_advance_n_out(void);
+casadi_real ahv_cl_advance_default_in(casadi_int i);
+const char* ahv_cl_advance_name_in(casadi_int i);
+const char* ahv_cl_advance_name_out(casadi_int i);
+const casadi_int* ahv_cl_advance_sparsity_in(casadi_int i);
+const casadi_int* ahv_cl_advance_sparsity_out(casadi_int i);
+int ahv_cl_advance_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int ahv_cl_advance_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define ahv_cl_advance_SZ_ARG 6
+#define ahv_cl_advance_SZ_RES 3
+#define ahv_cl_advance_SZ_IW 0
+#define ahv_cl_advance_SZ_W 0
 void ahv_closed_loop_casadi_version(int* major, int* minor, int* patch);
 int ahv_closed_loop_casadi_int_size(void);
 int ahv_closed_loop_casadi_real_size(void);

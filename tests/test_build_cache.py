@@ -14,8 +14,8 @@ from ahv_codegen.build import BuildError, LibrarySpec, ensure_library
 from ahv_codegen.paths import GENERATED_DIR
 
 WRAPPER = """#!/bin/sh
-# a compiler that logs each real compile, to count them
-case "$1" in --version) ;; *) echo compile >> "{log}" ;; esac
+# a compiler that logs each real compile (not --version or the -### listing), to count them
+case " $* " in *" --version "*|*" -### "*) ;; *) echo compile >> "{log}" ;; esac
 exec gcc "$@"
 """
 

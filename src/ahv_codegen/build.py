@@ -21,11 +21,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 CACHE_ENV = "AHV_CODEGEN_CACHE"
-# Chosen by measurement (make bench, W on this 2-core machine, 11 interleaved repeats): -O1 1.36,
-# -O2 1.27, -O3 1.23, -O2 -march=native 1.23, -O2 -fno-math-errno 1.21 us/step. Beyond -O2 the
-# differences are within the noise; -fno-math-errno is free (nothing reads errno) and
-# -march=native would tie the cached library to one CPU.
-DEFAULT_FLAGS: tuple[str, ...] = ("-O2", "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
+# Chosen by measurement (W through the staged rollout, interleaved repeats, minimum of 4, on this
+# 2-core machine): -O2 1.36, -O3 1.27, -O3 -march=native 0.79, + -ffp-contract=fast
+# -freciprocal-math 0.59-0.65 us/step. -march=native vectorises the RBF kernel (and gives the
+# straight-line CasADi code more registers); -ffp-contract=fast fuses multiply-adds (ISO C mode
+# would not) and -freciprocal-math turns repeated divisions by one value into one reciprocal:
+# both change results by rounding only (the loop still agrees with numpy to 1e-9, the model
+# with sympy to 1e-11). -fno-math-errno: nothing reads errno. Neither -ffast-math nor
+# -ffinite-math-only: NaN and Inf must keep their meaning for the divergence checks. The CPU the
+# flags resolve to is part of the cache key (see _target_banner).
+DEFAULT_FLAGS: tuple[str, ...] = ("-O3", "-march=native", "-ffp-contract=fast", "-freciprocal-math",
+                                  "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
 
 
 class BuildError(RuntimeError):
@@ -66,9 +72,24 @@ def _compiler_banner(command: tuple[str, ...]) -> str:
     return done.stdout
 
 
+@functools.lru_cache(maxsize=8)
+def _target_banner(command: tuple[str, ...], flags: tuple[str, ...]) -> str:
+    """The target options the flags resolve to (what -march=native means on this CPU), from the
+    compiler driver's -### listing; "" for a compiler that cannot print it."""
+    try:
+        done = subprocess.run([*command, *flags, "-###", "-x", "c", "-c", os.devnull, "-o", os.devnull],
+                              capture_output=True, text=True, check=False)
+    except OSError:
+        return ""
+    tokens = [t.strip('"') for line in done.stderr.splitlines() if line.startswith(" ")
+              for t in line.split()]
+    return " ".join(t for t in tokens if t.startswith(("-m", "+", "-target")))
+
+
 def build_key(spec: LibrarySpec, command: list[str]) -> str:
     digest = hashlib.sha256()
-    for part in (json.dumps([command, list(spec.flags)]), _compiler_banner(tuple(command))):
+    for part in (json.dumps([command, list(spec.flags)]), _compiler_banner(tuple(command)),
+                 _target_banner(tuple(command), spec.flags)):
         digest.update(part.encode())
     for source in spec.sources:
         digest.update(source.name.encode() + b"\0" + source.read_bytes() + b"\0")
