@@ -7789,7 +7789,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
   casadi_real dt = P[AHV_CL_P_DT];
   casadi_real e;
   casadi_real acc[AHV_CL_N_SUMMARY];
-  long long k, k_start, k_end, log_every, k_switch, rows = 0;
+  long long k, k_start, k_end, log_every, k_switch, next_log, rows = 0;
   int status = 0, log_end, i;
   if (!arg[0] || !P || !run) return 1;
   k_start = ahv_cl_count(run[0]);
@@ -7807,14 +7807,18 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
   sub_arg[3] = act;
   sub_arg[4] = terms;
   sub_arg[5] = dots;
+  next_log = (k_start + log_every - 1) / log_every * log_every; /* first multiple >= k_start */
   for (k = k_start; k <= k_end; ++k) {
     *tk = (casadi_real)k * dt;
     *act = k >= k_switch ? 1 : 0;
     sub_arg[0] = xa;
-    if (log && k % log_every == 0 && (k < k_end || log_end) && rows < AHV_CL_LOG_ROWS) {
-      sub_res[0] = log + rows * AHV_CL_N_COLS;
-      if (ahv_cl_log(sub_arg, sub_res, iw, sub_w, 0)) return 1;
-      ++rows;
+    if (k == next_log) { /* every log_every steps, counted without a division per step */
+      next_log += log_every;
+      if (log && (k < k_end || log_end) && rows < AHV_CL_LOG_ROWS) {
+        sub_res[0] = log + rows * AHV_CL_N_COLS;
+        if (ahv_cl_log(sub_arg, sub_res, iw, sub_w, 0)) return 1;
+        ++rows;
+      }
     }
     if (k == k_end) break;
     /* the step of ahv_cl_step, staged: CasADi terms, RBF features, CasADi advance, weights */

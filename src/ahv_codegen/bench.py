@@ -5,8 +5,8 @@ Workload W: the paper scenario, 200 s at dt = 1 ms (200,000 steps), default stru
   (b) a Python loop calling the compiled step through casadi.external once per step;
   (c) the numpy reference loop;
   (d) the CasADi SX virtual machine per step (the same step function, not code-generated).
-(b)-(d) run a shorter horizon and are reported per step. Each is repeated and the median kept;
-the ratios come from this one run. Also: whole-process time of the sim CLI on W (warm cache),
+(b)-(d) run a shorter horizon and are reported per step. The four take turns in each of
+--repeats rounds and the median of each is kept; the ratios come from this one run. Also: whole-process time of the sim CLI on W (warm cache),
 generation + compile from a clean cache, and independent runs per second on 1 and 2 workers.
 """
 
@@ -39,14 +39,16 @@ from .reference_loop import initial_loop_state, run_reference
 from .trim import trim
 
 
-def _timed(fn: Callable[[], Any], repeats: int) -> float:
-    """Median wall time of fn over repeats."""
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return median(times)
+def _interleaved(ways: dict[str, Callable[[], Any]], rounds: int) -> dict[str, float]:
+    """Median wall time of each way over rounds, the ways taking turns within every round, so a
+    slow spell of a shared machine lands on all of them alike and the ratios stay meaningful."""
+    times: dict[str, list[float]] = {name: [] for name in ways}
+    for _ in range(rounds):
+        for name, fn in ways.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: median(t) for name, t in times.items()}
 
 
 def _workload() -> tuple[dict, RunInputs, np.ndarray]:
@@ -57,10 +59,11 @@ def _workload() -> tuple[dict, RunInputs, np.ndarray]:
     return s, inputs, xi0
 
 
-def compiled_rollout(inputs: RunInputs, xi0: np.ndarray, repeats: int) -> float:
+def compiled_rollout(inputs: RunInputs, xi0: np.ndarray) -> Callable[[], Any]:
+    """(a): the whole of W in one call."""
     loop = load_loop(inputs.structure)
     acc = np.zeros(len(SUMMARY_FIELDS))
-    return _timed(lambda: loop.rollout(xi0, inputs.P, inputs.run, acc), repeats) / inputs.n_steps
+    return lambda: loop.rollout(xi0, inputs.P, inputs.run, acc)
 
 
 def _python_loop(step: ca.Function, inputs: RunInputs, xi0: np.ndarray, steps: int) -> None:
@@ -71,9 +74,9 @@ def _python_loop(step: ca.Function, inputs: RunInputs, xi0: np.ndarray, steps: i
         xi, _ = step(xi, P, k * dt, 1.0 if k >= inputs.k_switch else 0.0)
 
 
-def per_call(inputs: RunInputs, xi0: np.ndarray, steps: int, repeats: int) -> float:
-    step = load_loop(inputs.structure).step
-    return _timed(lambda: _python_loop(step, inputs, xi0, steps), repeats) / steps
+def per_call(inputs: RunInputs, xi0: np.ndarray, steps: int, step: ca.Function) -> Callable[[], Any]:
+    """(b) with the compiled step, (d) with the SX step: a Python loop, one call per step."""
+    return lambda: _python_loop(step, inputs, xi0, steps)
 
 
 def symbolic_step() -> ca.Function:
@@ -85,15 +88,11 @@ def symbolic_step() -> ca.Function:
     return ClosedLoop(derive(DEFAULT_TABLE), DEFAULT_STRUCTURE).step_function()
 
 
-def virtual_machine(inputs: RunInputs, xi0: np.ndarray, steps: int, repeats: int,
-                    step: ca.Function) -> float:
-    return _timed(lambda: _python_loop(step, inputs, xi0, steps), repeats) / steps
-
-
-def numpy_loop(inputs: RunInputs, steps: int, repeats: int) -> float:
+def numpy_loop(inputs: RunInputs, steps: int) -> Callable[[], Any]:
+    """(c): the numpy reference loop."""
     xi0 = initial_loop_state(inputs.x0, inputs.P, inputs.structure)
-    return _timed(lambda: run_reference(xi0, inputs.P, inputs.structure, steps, inputs.k_switch,
-                                        record_every=steps), repeats) / steps
+    return lambda: run_reference(xi0, inputs.P, inputs.structure, steps, inputs.k_switch,
+                                 record_every=steps)
 
 
 def _one_run(_: int) -> float:
@@ -114,7 +113,8 @@ def cli_seconds() -> float:
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, "-m", "ahv_codegen.sim", "--quiet", "--out", out]
         subprocess.run(cmd, check=True, capture_output=True)  # warm the caches
-        return _timed(lambda: subprocess.run(cmd, check=True, capture_output=True), 3)
+        return _interleaved({"cli": lambda: subprocess.run(cmd, check=True, capture_output=True)},
+                            3)["cli"]
 
 
 def generate_from_clean_seconds() -> float:
@@ -137,10 +137,15 @@ def operation_counts(step: ca.Function) -> tuple[int, int]:
 def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int) -> dict:
     _, inputs, xi0 = _workload()
     vm_step = symbolic_step()
-    a = compiled_rollout(inputs, xi0, repeats)
-    b = per_call(inputs, xi0, short_steps, max(1, repeats // 2))
-    c = numpy_loop(inputs, numpy_steps, max(1, repeats // 2))
-    d = virtual_machine(inputs, xi0, numpy_steps, max(1, repeats // 2), vm_step)
+    ways = {"a": compiled_rollout(inputs, xi0),
+            "b": per_call(inputs, xi0, short_steps, load_loop(inputs.structure).step),
+            "c": numpy_loop(inputs, numpy_steps),
+            "d": per_call(inputs, xi0, numpy_steps, vm_step)}
+    for fn in ways.values():  # warm: first calls, caches, allocator
+        fn()
+    seconds = _interleaved(ways, repeats)
+    a, b = seconds["a"] / inputs.n_steps, seconds["b"] / short_steps
+    c, d = seconds["c"] / numpy_steps, seconds["d"] / numpy_steps
     n_ops, n_exp = operation_counts(vm_step)
     return {
         "workload": "paper scenario, 200 s at dt = 1 ms, default structure, rbf-dsc",

@@ -14,6 +14,7 @@ import functools
 import hashlib
 import json
 import os
+import platform
 import shlex
 import subprocess
 import tempfile
@@ -23,15 +24,19 @@ from pathlib import Path
 CACHE_ENV = "AHV_CODEGEN_CACHE"
 # Chosen by measurement (W through the staged rollout, interleaved repeats, minimum of 4, on this
 # 2-core machine): -O2 1.36, -O3 1.27, -O3 -march=native 0.79, + -ffp-contract=fast
-# -freciprocal-math 0.59-0.65 us/step. -march=native vectorises the RBF kernel (and gives the
-# straight-line CasADi code more registers); -ffp-contract=fast fuses multiply-adds (ISO C mode
-# would not) and -freciprocal-math turns repeated divisions by one value into one reciprocal:
-# both change results by rounding only (the loop still agrees with numpy to 1e-9, the model
-# with sympy to 1e-11). -fno-math-errno: nothing reads errno. Neither -ffast-math nor
-# -ffinite-math-only: NaN and Inf must keep their meaning for the divergence checks. The CPU the
-# flags resolve to is part of the cache key (see _target_banner).
-DEFAULT_FLAGS: tuple[str, ...] = ("-O3", "-march=native", "-ffp-contract=fast", "-freciprocal-math",
-                                  "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
+# -freciprocal-math 0.59-0.65, + -mprefer-vector-width=256 0.57-0.58 us/step. -march=native
+# vectorises the RBF kernel and gives the straight-line CasADi code more registers;
+# -ffp-contract=fast fuses multiply-adds (ISO C mode would not) and -freciprocal-math turns
+# repeated divisions by one value into one reciprocal: both change results by rounding only (the
+# loop still agrees with numpy to 1e-9, the model with sympy to 1e-11). 256-bit vectors beat
+# 512-bit ones on AVX-512 machines (x86 only; other targets lack the option). -fno-math-errno:
+# nothing reads errno. Neither -ffast-math nor -ffinite-math-only: NaN and Inf must keep their
+# meaning for the divergence checks. The CPU the flags resolve to is part of the cache key
+# (see _target_banner).
+_X86 = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
+DEFAULT_FLAGS: tuple[str, ...] = (
+    "-O3", "-march=native", *(("-mprefer-vector-width=256",) if _X86 else ()),
+    "-ffp-contract=fast", "-freciprocal-math", "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
 
 
 class BuildError(RuntimeError):
