@@ -6,6 +6,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -29,7 +30,9 @@ def render_harness(folder: Path) -> Path:
     point = trim(4590.288, 33528.0)
     s = scenarios.load("paper")
     inputs = run_inputs(s, point.state)
-    xi0 = np.asarray(load_loop(inputs.structure).init(point.state, inputs.P)).ravel()
+    loop = load_loop(inputs.structure)
+    xi0 = np.asarray(loop.init(point.state, inputs.P)).ravel()
+    terms0 = np.asarray(ca.external("ahv_cl_terms", str(loop.library))(xi0, inputs.P)[0]).ravel()
     run = pack(RUN_LAYOUT, {"k_start": 0, "k_end": 300, "log_end": 1, "log_every": 7,
                             "k_switch": 100, "V_range": [3500, 6000], "h_range": [25000, 45000],
                             "alpha_max": 0.5})
@@ -37,7 +40,7 @@ def render_harness(folder: Path) -> Path:
         seed=20261214, x0=c_array(point.state), u0=c_array(point.input), xi0=c_array(xi0),
         n_xi=len(xi0), P=c_array(inputs.P), n_p=len(inputs.P), run=c_array(run),
         n_run=len(run), z0=c_array([point.alpha, point.eta, point.delta_e]),
-        vh0=c_array([point.V, point.h]))
+        vh0=c_array([point.V, point.h]), terms0=c_array(terms0), n_terms=len(terms0))
     path = folder / "harness.c"
     path.write_text(text)
     return path
@@ -58,7 +61,7 @@ def test_generated_c_is_clean_under_asan_and_ubsan(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr[-4000:]
     assert "runtime error" not in done.stderr and "AddressSanitizer" not in done.stderr
     lines = done.stdout.splitlines()
-    assert len(lines) == 27
+    assert len(lines) == 33
     # typical inputs give finite outputs everywhere, and no call reports an error
     for line in lines:
         if " mode 0:" in line:
