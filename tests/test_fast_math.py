@@ -10,7 +10,7 @@ import mpmath
 import numpy as np
 import pytest
 
-from ahv_codegen.build import DEFAULT_FLAGS
+from ahv_codegen.build import default_flags
 from ahv_codegen.paths import GENERATED_DIR
 
 HARNESS = """
@@ -31,7 +31,7 @@ QUARTER_PI = math.pi / 4  # the double below pi/4: the polynomials' range ends t
 def binary(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("fast_math")
     (folder / "harness.c").write_text(HARNESS)
-    flags = [f for f in DEFAULT_FLAGS if f not in ("-shared", "-fPIC")]  # as the library is built
+    flags = [f for f in default_flags() if f not in ("-shared", "-fPIC")]  # as the library is built
     done = subprocess.run(["gcc", *flags, "-I", str(GENERATED_DIR), str(folder / "harness.c"),
                            "-o", str(folder / "fast_math"), "-lm"], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr

@@ -14,7 +14,6 @@ import functools
 import hashlib
 import json
 import os
-import platform
 import shlex
 import subprocess
 import tempfile
@@ -29,14 +28,13 @@ CACHE_ENV = "AHV_CODEGEN_CACHE"
 # -ffp-contract=fast fuses multiply-adds (ISO C mode would not) and -freciprocal-math turns
 # repeated divisions by one value into one reciprocal: both change results by rounding only (the
 # loop still agrees with numpy to 1e-9, the model with sympy to 1e-11). 256-bit vectors beat
-# 512-bit ones on AVX-512 machines (x86 only; other targets lack the option). -fno-math-errno:
-# nothing reads errno. Neither -ffast-math nor -ffinite-math-only: NaN and Inf must keep their
-# meaning for the divergence checks. The CPU the flags resolve to is part of the cache key
-# (see _target_banner).
-_X86 = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686")
-DEFAULT_FLAGS: tuple[str, ...] = (
-    "-O3", "-march=native", *(("-mprefer-vector-width=256",) if _X86 else ()),
-    "-ffp-contract=fast", "-freciprocal-math", "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
+# 512-bit ones on AVX-512 machines. -fno-math-errno: nothing reads errno. Neither -ffast-math nor
+# -ffinite-math-only: NaN and Inf must keep their meaning for the divergence checks.
+BASE_FLAGS: tuple[str, ...] = ("-O3", "-ffp-contract=fast", "-freciprocal-math",
+                               "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
+#: Used where the compiler takes them for this target (-mprefer-vector-width is x86 only). The
+#: CPU they resolve to is part of the cache key (see _target_banner).
+TUNING_FLAGS: tuple[str, ...] = ("-march=native", "-mprefer-vector-width=256")
 
 
 class BuildError(RuntimeError):
@@ -49,7 +47,7 @@ class LibrarySpec:
 
     stem: str
     sources: tuple[Path, ...]
-    flags: tuple[str, ...] = field(default=DEFAULT_FLAGS)
+    flags: tuple[str, ...] = field(default_factory=lambda: default_flags())
 
 
 def cache_dir() -> Path:
@@ -77,14 +75,36 @@ def _compiler_banner(command: tuple[str, ...]) -> str:
     return done.stdout
 
 
+def _driver_listing(command: tuple[str, ...], flags: tuple[str, ...]) -> subprocess.CompletedProcess | None:
+    """The compiler driver's -### listing for flags (what it would run; nothing is compiled)."""
+    try:
+        return subprocess.run([*command, *flags, "-###", "-x", "c", "-c", os.devnull, "-o", os.devnull],
+                              capture_output=True, text=True, check=False)
+    except OSError:
+        return None
+
+
+@functools.lru_cache(maxsize=8)
+def _accepted_tuning(command: tuple[str, ...]) -> tuple[str, ...]:
+    accepted = []
+    for flag in TUNING_FLAGS:
+        done = _driver_listing(command, (flag,))
+        if done is not None and done.returncode == 0:
+            accepted.append(flag)
+    return tuple(accepted)
+
+
+def default_flags() -> tuple[str, ...]:
+    """BASE_FLAGS with the tuning flags the compiler ($CC) accepts, after -O3."""
+    return (BASE_FLAGS[0], *_accepted_tuning(tuple(compiler_command())), *BASE_FLAGS[1:])
+
+
 @functools.lru_cache(maxsize=8)
 def _target_banner(command: tuple[str, ...], flags: tuple[str, ...]) -> str:
     """The target options the flags resolve to (what -march=native means on this CPU), from the
     compiler driver's -### listing; "" for a compiler that cannot print it."""
-    try:
-        done = subprocess.run([*command, *flags, "-###", "-x", "c", "-c", os.devnull, "-o", os.devnull],
-                              capture_output=True, text=True, check=False)
-    except OSError:
+    done = _driver_listing(command, flags)
+    if done is None:
         return ""
     tokens = [t.strip('"') for line in done.stderr.splitlines() if line.startswith(" ")
               for t in line.split()]
