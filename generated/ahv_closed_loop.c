@@ -59,13 +59,13 @@ static casadi_real ahv_cl_sin(casadi_real x) {
   if (!(x >= -0x1.921fb54442d18p-1 && x <= 0x1.921fb54442d18p-1)) return sin(x);
   z = x * x;
   p = 0x1.952c77030ad4ap-49;
-  p = p * z + -0x1.ae7f3e733b81fp-41;
+  p = p * z - 0x1.ae7f3e733b81fp-41;
   p = p * z + 0x1.6124613a86d09p-33;
-  p = p * z + -0x1.ae64567f544e4p-26;
+  p = p * z - 0x1.ae64567f544e4p-26;
   p = p * z + 0x1.71de3a556c734p-19;
-  p = p * z + -0x1.a01a01a01a01ap-13;
+  p = p * z - 0x1.a01a01a01a01ap-13;
   p = p * z + 0x1.1111111111111p-7;
-  p = p * z + -0x1.5555555555555p-3;
+  p = p * z - 0x1.5555555555555p-3;
   return x + x * z * p;
 }
 
@@ -75,11 +75,11 @@ static casadi_real ahv_cl_cos(casadi_real x) {
   if (!(x >= -0x1.921fb54442d18p-1 && x <= 0x1.921fb54442d18p-1)) return cos(x);
   z = x * x;
   p = 0x1.ae7f3e733b81fp-45;
-  p = p * z + -0x1.93974a8c07c9dp-37;
+  p = p * z - 0x1.93974a8c07c9dp-37;
   p = p * z + 0x1.1eed8eff8d898p-29;
-  p = p * z + -0x1.27e4fb7789f5cp-22;
+  p = p * z - 0x1.27e4fb7789f5cp-22;
   p = p * z + 0x1.a01a01a01a01ap-16;
-  p = p * z + -0x1.6c16c16c16c17p-10;
+  p = p * z - 0x1.6c16c16c16c17p-10;
   p = p * z + 0x1.5555555555555p-5;
   h = 0.5 * z;
   w = 1 - h;
