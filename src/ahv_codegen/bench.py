@@ -12,7 +12,6 @@ generation + compile from a clean cache, and independent runs per second on 1 an
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -30,6 +29,7 @@ import numpy as np
 
 from . import scenario as scenarios
 from .atomic import write_atomic
+from .cli import OneLineParser
 from .derive.loop_layout import SUMMARY_FIELDS
 from .derive.model_table import DEFAULT_TABLE
 from .loop_library import load_loop
@@ -180,22 +180,35 @@ def table(r: dict) -> str:
     return "\n".join(lines)
 
 
+def _json_target_error(path: Path) -> str | None:
+    """Why the JSON could not be written to path, checked before the minute of measuring."""
+    if path.is_dir():
+        return f"--json {path} is a directory"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"--json {path}: cannot create its folder ({exc.strerror})"
+    if not os.access(path.parent, os.W_OK | os.X_OK):
+        return f"--json {path}: its folder is not writable"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m ahv_codegen.bench", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="python -m ahv_codegen.bench", description=__doc__.split("\n")[0])
     p.add_argument("--json", type=Path, help="also write the numbers to this file")
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--repeats", type=int, default=5, help="rounds in which the four ways take turns")
     p.add_argument("--short-steps", type=int, default=20_000, help="horizon of (b)")
     p.add_argument("--numpy-steps", type=int, default=2_000, help="horizon of (c) and (d)")
     p.add_argument("--parallel-runs", type=int, default=16)
     args = p.parse_args(argv)
     if min(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs) < 1:
-        print("error: --repeats, --short-steps, --numpy-steps and --parallel-runs must be >= 1",
-              file=sys.stderr)
-        return 2
+        p.error("--repeats, --short-steps, --numpy-steps and --parallel-runs must be >= 1")
+    problem = args.json and _json_target_error(args.json)
+    if problem:
+        p.error(problem)
     result = measure(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs)
     print(table(result))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
     return 0
 

@@ -1,0 +1,47 @@
+"""`python -m ahv_codegen.bench` runs all four ways and writes every key the speed issue names
+(a smoke test on tiny horizons: the suite never times anything)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+KEYS = ("compiled_us_per_step", "percall_us_per_step", "numpy_us_per_step", "vm_us_per_step",
+        "percall_over_compiled", "numpy_over_compiled", "vm_over_compiled", "n_instructions",
+        "n_exp", "compiled_ns_per_op", "sim_cli_seconds", "generate_from_clean_seconds",
+        "runs_per_second_1_worker", "runs_per_second_2_workers")
+
+
+@pytest.mark.slow
+def test_bench_writes_every_number_and_consistent_ratios(tmp_path: Path) -> None:
+    out = tmp_path / "sub" / "bench.json"
+    done = subprocess.run([sys.executable, "-m", "ahv_codegen.bench", "--json", str(out),
+                           "--repeats", "1", "--short-steps", "20", "--numpy-steps", "20",
+                           "--parallel-runs", "2"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(out.read_text())
+    assert all(math.isfinite(result[k]) and result[k] > 0 for k in KEYS)
+    a = result["compiled_us_per_step"]
+    assert result["percall_over_compiled"] == pytest.approx(result["percall_us_per_step"] / a)
+    assert result["numpy_over_compiled"] == pytest.approx(result["numpy_us_per_step"] / a)
+    assert result["compiled_ns_per_op"] == pytest.approx(a * 1e3 / result["n_instructions"])
+    assert result["n_exp"] < result["n_instructions"]
+    assert "(a) compiled rollout" in done.stdout and "x (a)" in done.stdout
+
+
+@pytest.mark.parametrize("args", [["--repeats", "0"], ["--repeats", "abc"],
+                                  ["--numpy-steps", "-3"], ["--json", "{tmp}"],
+                                  ["--json", "{tmp}/file/bench.json"]])
+def test_bad_arguments_are_one_line_and_exit_2(tmp_path: Path, args: list[str]) -> None:
+    (tmp_path / "file").write_text("")
+    args = [a.format(tmp=tmp_path) for a in args]
+    done = subprocess.run([sys.executable, "-m", "ahv_codegen.bench", *args],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert args[0] in done.stderr and "Traceback" not in done.stderr
+    assert done.stdout == "" and sorted(p.name for p in tmp_path.iterdir()) == ["file"]
