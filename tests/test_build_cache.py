@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from ahv_codegen.build import BASE_FLAGS, BuildError, LibrarySpec, default_flags, ensure_library
+from ahv_codegen.build import (BASE_FLAGS, TUNING_FLAGS, BuildError, LibrarySpec, default_flags,
+                               ensure_library)
 from ahv_codegen.paths import GENERATED_DIR
 
 WRAPPER = """#!/bin/sh
@@ -127,13 +128,13 @@ def test_tuning_flags_the_compiler_refuses_are_left_out(tmp_path: Path,
     """A compiler without -march=native or -mprefer-vector-width (another target, an old
     compiler) still gets the portable flags; one that takes both gets both, after -O3."""
     picky, lenient = tmp_path / "picky-cc.sh", tmp_path / "lenient-cc.sh"
-    picky.write_text('#!/bin/sh\ncase " $* " in *" -march=native "*|*" -mprefer-vector-width=256 "*) '
-                     'echo "error: unsupported option" >&2; exit 1 ;; esac\nexec gcc "$@"\n')
+    refused = "|".join(f'*" {flag} "*' for flag in TUNING_FLAGS)
+    picky.write_text(f'#!/bin/sh\ncase " $* " in {refused}) echo "error: unsupported option" >&2; '
+                     'exit 1 ;; esac\nexec gcc "$@"\n')
     lenient.write_text('#!/bin/sh\ncase " $* " in *" -### "*) exit 0 ;; esac\nexec gcc "$@"\n')
     for script in (picky, lenient):
         script.chmod(0o755)
     monkeypatch.setenv("CC", str(picky))
     assert default_flags() == BASE_FLAGS
     monkeypatch.setenv("CC", str(lenient))
-    assert default_flags() == (BASE_FLAGS[0], "-march=native", "-mprefer-vector-width=256",
-                               *BASE_FLAGS[1:])
+    assert default_flags() == (BASE_FLAGS[0], *TUNING_FLAGS, *BASE_FLAGS[1:])
