@@ -13,7 +13,7 @@ import casadi as ca
 from .c_emit import casadi_source
 from .controller import N_TERMS, ClosedLoop
 from .math_constants import math_constants
-from .loop_layout import (NET_INPUTS, NET_NAMES, RUN_LAYOUT, STEP_METRICS, SUMMARY_FIELDS, Layout,
+from .loop_layout import (CHANNEL_STATE_NAMES, NET_INPUTS, NET_NAMES, RUN_LAYOUT, STEP_METRICS, SUMMARY_FIELDS, Layout,
                           Structure, axis_points, controller_param_layout,
                           controller_state_layout, log_columns)
 from .render import render, render_plain
@@ -171,7 +171,7 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
                   n_cols=len(log_columns()), log_rows=structure.log_rows,
                   n_metrics=len(STEP_METRICS), n_sum=len(SUMMARY_FIELDS), p_dt=p_dt,
                   n_plant_ref=loop.state_layout.offsets["filters_v"],
-                  m_u_raw=STEP_METRICS.index("u_v"), n_terms=N_TERMS, n_head=_n_head(loop),
+                  m_u_raw=STEP_METRICS.index("u_v"), n_terms=N_TERMS, n_zt=len(CHANNEL_STATE_NAMES),
                   run=RUN_LAYOUT.offsets, s={name: i for i, name in enumerate(SUMMARY_FIELDS)})
     loop_layouts = [layout_doc("Loop state xi", "AHV_XI", loop.state_layout),
                     layout_doc("Loop parameters P", "AHV_P", loop.param_layout),

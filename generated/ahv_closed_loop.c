@@ -18,7 +18,7 @@
  * e^r by its Taylor polynomial of degree 13, 2^k as two exact powers of two so a result
  * in the subnormal range is rounded once. x is clamped to [-746, 710] first (e^x rounds to 0 or
  * overflows to +inf beyond); a NaN passes through the polynomial. */
-static casadi_real ahv_rbf_exp(casadi_real x) {
+static casadi_real ahv_cl_exp(casadi_real x) {
   const casadi_real shift = 0x1.8p52; /* adding it rounds to an integer, held in the low bits */
   casadi_real k, half, r, p, s1, s2;
   uint64_t bits;
@@ -7628,7 +7628,7 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
     d = zt[6] - P[119 + a];
     g[63 + a] = -(d * d) * w;
   }
-  for (a = 0; a < AHV_RBF_N_AXIS; ++a) g[a] = ahv_rbf_exp(g[a]);
+  for (a = 0; a < AHV_RBF_N_AXIS; ++a) g[a] = ahv_cl_exp(g[a]);
   /* net v1: 9 centres, weights xi[16..24] */
   sum = 0;
   for (a = 0; a < 9; ++a) {
@@ -7740,7 +7740,7 @@ static void ahv_rbf_update(const casadi_real* AHV_RESTRICT xi, const casadi_real
 #define AHV_CL_LOG_ROWS 4001
 #define AHV_CL_N_METRICS 7
 #define AHV_CL_N_TERMS 13
-#define AHV_CL_N_HEAD 16 /* ahv_cl_advance writes xi_next up to here, the kernel the rest */
+#define AHV_CL_N_ZT 7 /* normalised channel states, the RBF inputs */
 #define AHV_CL_N_SUMMARY 18
 #define AHV_CL_P_DT 0
 
@@ -7780,7 +7780,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
   casadi_real* act = tk + 1;
   casadi_real* terms = act + 1;
   casadi_real* zt = terms + AHV_CL_N_TERMS;
-  casadi_real* dots = zt + 7; /* zt: the 7 channel states */
+  casadi_real* dots = zt + AHV_CL_N_ZT;
   casadi_real* factors = dots + AHV_RBF_N_NETS;
   casadi_real* g = factors + 2 * AHV_RBF_N_NETS;
   casadi_real* phi = g + AHV_RBF_N_AXIS;
@@ -7946,7 +7946,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout_work(casadi_int* sz_arg, casadi_int* sz_
   if (sz_res) *sz_res = 3 + r[0];
   if (sz_iw) *sz_iw = i[0];
   if (sz_w)
-    *sz_w = 2 * AHV_CL_N_XI + AHV_CL_N_METRICS + 2 + AHV_CL_N_TERMS + 7 + 3 * AHV_RBF_N_NETS +
+    *sz_w = 2 * AHV_CL_N_XI + AHV_CL_N_METRICS + 2 + AHV_CL_N_TERMS + AHV_CL_N_ZT + 3 * AHV_RBF_N_NETS +
             AHV_RBF_N_AXIS + AHV_RBF_N_PHI + w[0];
   return 0;
 }

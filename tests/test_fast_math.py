@@ -20,7 +20,7 @@ int main(int argc, char** argv) {
   double x;
   char f = argv[1][0];
   while (scanf("%la", &x) == 1)
-    printf("%a\\n", f == 'e' ? ahv_rbf_exp(x) : f == 's' ? ahv_cl_sin(x) : ahv_cl_cos(x));
+    printf("%a\\n", f == 'e' ? ahv_cl_exp(x) : f == 's' ? ahv_cl_sin(x) : ahv_cl_cos(x));
   return 0;
 }
 """

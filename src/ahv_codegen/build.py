@@ -77,6 +77,7 @@ def _compiler_banner(command: tuple[str, ...]) -> str:
     return done.stdout
 
 
+@functools.lru_cache(maxsize=16)
 def _driver_listing(command: tuple[str, ...], flags: tuple[str, ...]) -> subprocess.CompletedProcess | None:
     """The compiler driver's -### listing for flags (what it would run; nothing is compiled)."""
     try:
@@ -86,22 +87,28 @@ def _driver_listing(command: tuple[str, ...], flags: tuple[str, ...]) -> subproc
         return None
 
 
+def _accepts(command: tuple[str, ...], flags: tuple[str, ...]) -> bool:
+    done = _driver_listing(command, flags)
+    return done is not None and done.returncode == 0
+
+
+def _with_tuning(tuning: tuple[str, ...]) -> tuple[str, ...]:
+    return (BASE_FLAGS[0], *tuning, *BASE_FLAGS[1:])
+
+
 @functools.lru_cache(maxsize=8)
 def _accepted_tuning(command: tuple[str, ...]) -> tuple[str, ...]:
-    accepted = []
-    for flag in TUNING_FLAGS:
-        done = _driver_listing(command, (flag,))
-        if done is not None and done.returncode == 0:
-            accepted.append(flag)
-    return tuple(accepted)
+    """All of TUNING_FLAGS in one listing (the one _target_banner then reuses), else each alone."""
+    if _accepts(command, _with_tuning(TUNING_FLAGS)):
+        return TUNING_FLAGS
+    return tuple(flag for flag in TUNING_FLAGS if _accepts(command, (flag,)))
 
 
 def default_flags() -> tuple[str, ...]:
     """BASE_FLAGS with the tuning flags the compiler ($CC) accepts, after -O3."""
-    return (BASE_FLAGS[0], *_accepted_tuning(tuple(compiler_command())), *BASE_FLAGS[1:])
+    return _with_tuning(_accepted_tuning(tuple(compiler_command())))
 
 
-@functools.lru_cache(maxsize=8)
 def _target_banner(command: tuple[str, ...], flags: tuple[str, ...]) -> str:
     """The target options the flags resolve to (what -march=native means on this CPU), from the
     compiler driver's -### listing; "" for a compiler that cannot print it."""
