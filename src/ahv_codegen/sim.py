@@ -162,7 +162,7 @@ def _main(argv: list[str] | None) -> int:
     except (scenarios.ScenarioError, InputError, TrimError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except BuildError as exc:
+    except (BuildError, OSError) as exc:  # toolchain or I/O (outputs.WriteError): one line
         print(f"error: {exc}", file=sys.stderr)
         return 1
     if not args.quiet:
