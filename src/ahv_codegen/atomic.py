@@ -2,19 +2,44 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from pathlib import Path
 
 
+class WriteError(OSError):
+    """A file cannot be written (a full disk, no permission). The message is one line: the
+    path, what happened and what to do; the commands print it and exit 1."""
+
+
+def describe(path: Path | str, exc: OSError, elsewhere: str = "write elsewhere") -> str:
+    """'<path>: <what happened>; <what to do>' for an OSError met on path; elsewhere says how to
+    go around it (e.g. 'choose another --out')."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        todo = f"free space on that disk or {elsewhere}"
+    elif exc.errno == errno.EROFS:
+        todo = f"the file system is read-only: {elsewhere}"
+    elif exc.errno in (errno.EACCES, errno.EPERM):
+        todo = f"ask the owner of that folder for access or {elsewhere}"
+    else:
+        todo = elsewhere
+    return f"{path}: {exc.strerror or exc}; {todo}"
+
+
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write data to a temporary name beside path, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    """Write data to a temporary name beside path, then rename it into place; an OSError is a
+    WriteError naming path, and no temporary file is left."""
+    tmp = None
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as exc:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, WriteError):
+            raise WriteError(describe(path, exc)) from None
         raise

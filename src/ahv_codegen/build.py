@@ -5,10 +5,15 @@ compiler command and its version banner, and the flags. A library is written und
 name and renamed into place (os.replace), with a manifest that records the key and the sha256
 of the library's bytes; a library whose manifest does not match (stale, truncated, garbage) is
 rebuilt, never loaded. A per-key file lock makes concurrent builders of one key compile once.
+Files follow the cache folder: owner-only, or group-readable in a group-writable folder (a folder
+every user can write is refused). Temporary files that a killed builder left are swept after an
+hour. Every OSError is a one-line CacheError naming the path and what to do.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import fcntl
 import functools
 import hashlib
@@ -16,9 +21,14 @@ import json
 import os
 import shlex
 import subprocess
+import stat
 import tempfile
+import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from .atomic import WriteError, describe
 
 CACHE_ENV = "AHV_CODEGEN_CACHE"
 # Chosen by measurement (W through the staged rollout, interleaved repeats, minimum of 4, on this
@@ -39,8 +49,17 @@ TUNING_FLAGS: tuple[str, ...] = ("-march=native", "-mprefer-vector-width=256",
                                  "-fno-semantic-interposition")
 
 
+#: A temporary file of the cache older than this (seconds) and not locked is swept away.
+STALE_SECONDS = 3600.0
+
+
 class BuildError(RuntimeError):
     """The compiler is missing or refused the generated code."""
+
+
+class CacheError(BuildError):
+    """The cache cannot be read or written (a full disk, another user's files): one line naming
+    the path, what happened and what to do."""
 
 
 @dataclass(frozen=True)
@@ -142,26 +161,122 @@ def _is_valid(library: Path, manifest: Path, key: str) -> bool:
         return False
 
 
-def _write_private(directory: Path, name: str, data: bytes) -> None:
+def file_access(directory: Path) -> tuple[int, int]:
+    """The mode and group of the files the cache writes, from its folder: group-readable files of
+    the folder's group in a group-writable (shared) folder, owner-only files else. A folder every
+    user can write is refused: anyone could plant a library there that this process would load."""
+    st = directory.stat()
+    if st.st_mode & stat.S_IWOTH:
+        raise CacheError(f"{directory}: writable by every user (mode {st.st_mode & 0o7777:o}), so "
+                         f"anyone could plant a library that would be loaded; set {CACHE_ENV} to a "
+                         "folder of your own, or share one with a group (chgrp GROUP; chmod 2770)")
+    return (0o640, st.st_gid) if st.st_mode & stat.S_IWGRP else (0o600, -1)
+
+
+def _share(target: int | str | Path, access: tuple[int, int], directory: bool = False) -> None:
+    """Give a file (or, with directory, a folder: searchable, and its group kept by new files)
+    the access of the cache."""
+    mode, group = access
+    if directory:
+        mode = 0o2750 if group != -1 else 0o700
+    os.chmod(target, mode)
+    if group != -1:
+        os.chown(target, -1, group)
+
+
+@contextlib.contextmanager
+def cache_io(path: Path) -> Iterator[None]:
+    """Turn an OSError met on path into a one-line CacheError naming it and what to do."""
+    try:
+        yield
+    except WriteError:  # already one line naming its file
+        raise
+    except OSError as exc:
+        raise CacheError(describe(path, exc, f"set {CACHE_ENV} to another folder")) from None
+
+
+def open_cache() -> tuple[Path, tuple[int, int]]:
+    """The cache folder (made owner-only if missing, its stale temporary files swept) and the
+    access of its files (see file_access)."""
+    directory = cache_dir()
+    try:
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CacheError(f"cache directory {directory} cannot be created ({exc.strerror}): "
+                         f"set {CACHE_ENV} to a writable folder") from None
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise CacheError(f"cache directory {directory} is not writable: set {CACHE_ENV} "
+                         "to a writable folder")
+    access = file_access(directory)
+    sweep(directory, access)
+    return directory, access
+
+
+def make_cache_dir(*parts: str) -> tuple[Path, tuple[int, int]]:
+    """cache_dir() / parts..., each folder made with the access of the cache, and that access."""
+    folder, access = open_cache()
+    for part in parts:
+        folder = folder / part
+        with cache_io(folder):
+            try:
+                folder.mkdir()
+            except FileExistsError:
+                continue
+            _share(folder, access, directory=True)
+    return folder, access
+
+
+@contextlib.contextmanager
+def locked(path: Path, access: tuple[int, int], wait: bool = True) -> Iterator[None]:
+    """Hold an exclusive flock on path (created with the cache's access), released on exit;
+    BlockingIOError at once if not wait and another process holds it."""
+    fd = os.open(path, os.O_RDONLY | os.O_CREAT, access[0])
+    try:
+        if os.fstat(fd).st_uid == os.geteuid():
+            _share(fd, access)
+        fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        yield
+    finally:
+        os.close(fd)
+
+
+def sweep(directory: Path, access: tuple[int, int]) -> None:
+    """Remove the temporary files older than STALE_SECONDS whose key is not locked: what a
+    builder killed mid-compile left (a live builder holds its key's lock)."""
+    cutoff = time.time() - STALE_SECONDS
+    for tmp in directory.glob(".*.tmp"):
+        lock = directory / f"{tmp.name[1:].split('.', 1)[0]}.lock"
+        try:
+            if tmp.stat().st_mtime < cutoff:
+                with locked(lock, access, wait=False):
+                    tmp.unlink()
+        except OSError:  # locked, gone, or another user's: left for its owner
+            continue
+
+
+def _write(directory: Path, name: str, data: bytes, access: tuple[int, int]) -> None:
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        _share(tmp, access)
         os.replace(tmp, directory / name)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
-def _compile(spec: LibrarySpec, command: list[str], directory: Path, target: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{target.name}.", suffix=".tmp")
+def _compile(spec: LibrarySpec, command: list[str], target: Path, access: tuple[int, int]) -> None:
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     os.close(fd)
     cmd = [*command, *spec.flags, "-o", tmp, *map(str, spec.sources), "-lm"]
     try:
         done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if done.returncode != 0 and os.strerror(errno.ENOSPC) in done.stderr:  # a full cache
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         if done.returncode != 0:
             raise BuildError(f"compiling {spec.stem} failed ({' '.join(cmd)}):\n{done.stderr.strip()}")
-        os.chmod(tmp, 0o600)
+        _share(tmp, access)
         os.replace(tmp, target)
     finally:
         Path(tmp).unlink(missing_ok=True)
@@ -174,28 +289,23 @@ def ensure_library(spec: LibrarySpec) -> Path:
             raise BuildError(f"source {source} does not exist: run `make generate`")
     command = compiler_command()
     key = build_key(spec, command)
-    directory = cache_dir()
-    try:
-        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-    except OSError as exc:
-        raise BuildError(f"cache directory {directory} cannot be created ({exc.strerror}): "
-                         f"set {CACHE_ENV} to a writable folder") from None
-    if not os.access(directory, os.W_OK | os.X_OK):
-        raise BuildError(f"cache directory {directory} is not writable: set {CACHE_ENV} "
-                         "to a writable folder")
+    directory, access = open_cache()
     stem = f"{spec.stem}-{key[:20]}"
     library = (directory / f"{stem}.so").resolve()
     manifest = directory / f"{stem}.json"
     if _is_valid(library, manifest, key):
         return library
-    lock_fd = os.open(directory / f"{stem}.lock", os.O_CREAT | os.O_RDWR, 0o600)
-    try:
-        fcntl.flock(lock_fd, fcntl.LOCK_EX)
+    lock = directory / f"{stem}.lock"
+    with cache_io(lock), locked(lock, access):
         if not _is_valid(library, manifest, key):
-            _compile(spec, command, directory, library)
+            with cache_io(library):
+                _compile(spec, command, library, access)
             record = {"key": key, "sha256": _file_sha256(library), "stem": spec.stem,
                       "sources": [s.name for s in spec.sources], "flags": list(spec.flags)}
-            _write_private(directory, manifest.name, json.dumps(record, indent=1).encode())
-    finally:
-        os.close(lock_fd)
+            try:
+                with cache_io(manifest):
+                    _write(directory, manifest.name, json.dumps(record, indent=1).encode(), access)
+            except CacheError:
+                library.unlink(missing_ok=True)  # never a library without its manifest
+                raise
     return library

@@ -8,16 +8,14 @@ then is the symbolic side imported: the default path never builds an SX expressi
 
 from __future__ import annotations
 
-import fcntl
 import functools
 import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
 
-from .build import BuildError, LibrarySpec, cache_dir, ensure_library
+from .build import BuildError, LibrarySpec, cache_io, ensure_library, locked, make_cache_dir
 from .derive.loop_layout import (DEFAULT_STRUCTURE, Structure, loop_param_layout,
                                  loop_state_layout)
 from .derive.model_table import DEFAULT_TABLE
@@ -38,23 +36,20 @@ def generation_key(structure: Structure) -> str:
 
 
 def loop_source(structure: Structure) -> Path:
-    """The C source of the closed loop for structure, generating it if needed."""
+    """The C source of the closed loop for structure, generating it if needed (into a folder with
+    the cache's access: another user of a group-shared cache reads what one user generated)."""
     if structure == DEFAULT_STRUCTURE:
         return GENERATED_DIR / f"{BASENAME}.c"
-    folder = cache_dir() / "generated" / generation_key(structure)[:20]
+    folder, access = make_cache_dir("generated", generation_key(structure)[:20])
     source = folder / f"{BASENAME}.c"
-    if source.exists():
-        return source
-    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-    lock_fd = os.open(folder / ".lock", os.O_CREAT | os.O_RDWR, 0o600)
-    try:
-        fcntl.flock(lock_fd, fcntl.LOCK_EX)
-        if not source.exists():
-            from .derive.generate import structure_files, write  # symbolic side, on demand only
+    with cache_io(folder):
+        if source.exists():
+            return source
+        with locked(folder / ".lock", access):
+            if not source.exists():
+                from .derive.generate import structure_files, write  # symbolic side, on demand
 
-            write(folder, structure_files(structure))
-    finally:
-        os.close(lock_fd)
+                write(folder, structure_files(structure))
     return source
 
 

@@ -1,7 +1,8 @@
 """Writing a run's outputs: every file goes to a temporary name first, then all are renamed.
 
 A reader never sees a half-written file; if anything fails before the renames, no output of the
-run is left behind.
+run is left behind. A folder that cannot hold the outputs is an OutputError before any work (bad
+input, exit 2); a write that fails on the way out (a full disk) is a WriteError (exit 1).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import scenario as scenarios
+from .atomic import WriteError, describe
 from .simulate import SimResult
 
 OUTPUT_FILES = ("metrics.json", "timeseries.csv", "timeseries.npz", "scenario.toml")
@@ -72,10 +74,12 @@ def write_outputs(folder: Path, result: SimResult) -> list[Path]:
         "scenario.toml": scenarios.dumps(result.scenario).encode(),
     }
     staged: list[tuple[str, Path]] = []
+    current = folder
     try:
         for name, data in contents.items():
+            current = folder / name
             fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
-            staged.append((tmp, folder / name))
+            staged.append((tmp, current))
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
             os.chmod(tmp, 0o644)
@@ -83,11 +87,14 @@ def write_outputs(folder: Path, result: SimResult) -> list[Path]:
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         try:
             for tmp, final in staged:
+                current = final
                 os.replace(tmp, final)
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-    except BaseException:
+    except BaseException as exc:
         for tmp, _ in staged:
             Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):  # e.g. a full disk: one line, nothing of the run left
+            raise WriteError(describe(current, exc, "choose another --out")) from None
         raise
     return [final for _, final in staged]

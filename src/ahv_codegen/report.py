@@ -6,7 +6,8 @@ simulate); (2) plot: one function per figure (figures.py); (3) write: each figur
 PDF and DIR/report.md, every file to a temporary name first and renamed into place.
 
 Exit codes: 0 done, 2 bad input (one line on stderr), 3 a run diverged (the report is written
-and says which), 1 the toolchain failed (e.g. no C compiler).
+and says which), 1 the toolchain failed or a file could not be written (one line), 130 / 143
+SIGINT / SIGTERM (a compile in flight is ended with its temporary file; finished runs are kept).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from .figures import FIGURES, NET_LABEL, STYLE, VARIANT_LABELS, pct
 from .outputs import OutputError, check_writable
 from .report_data import (CONTROLLERS, DELTAS, NET_TERMS, VARIANT_DELTA, VELOCITY_NETS,
                           ReportData, approx_errors, compute, run_key)
-from .sim import PAPER_NAMES, PAPER_TABLE5
+from .sim import PAPER_NAMES, PAPER_TABLE5, Interrupted, install_signal_handlers
 from .trim import TrimError
 
 FORMATS = ("png", "pdf")
@@ -178,6 +179,15 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    install_signal_handlers()  # SIGTERM too ends a compile in flight (its temporary file removed)
+    try:
+        return _main(argv)
+    except Interrupted as stop:
+        print(f"interrupted by signal {stop.exit_code - 128}", file=sys.stderr)
+        return stop.exit_code
+
+
+def _main(argv: list[str] | None) -> int:
     args = parser().parse_args(argv)
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
     try:
@@ -187,11 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     except (scenarios.ScenarioError, TrimError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        print(f"error: cannot write the report in {args.out} ({exc.strerror or exc})",
-              file=sys.stderr)
-        return 2
-    except BuildError as exc:
+    except (BuildError, OSError) as exc:  # the toolchain or a write (a full disk): one line
         print(f"error: {exc}", file=sys.stderr)
         return 1
     if not args.quiet:

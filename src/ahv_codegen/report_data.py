@@ -27,7 +27,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import scenario as scenarios
-from .atomic import write_atomic
+from .atomic import WriteError, describe, write_atomic
 from .derive.loop_layout import (NET_INPUTS, NET_NAMES, RUN_LAYOUT, SUMMARY_FIELDS, Structure,
                                  axis_points, loop_state_layout)
 from .derive.model_table import DEFAULT_TABLE
@@ -330,7 +330,10 @@ def compute(cache: Path | None, overrides: dict[str, Any] | None = None, *, fres
     """Run (or read back from cache) every run of the report; cache=None caches nothing."""
     base, specs = plan(overrides)
     if cache is not None:
-        cache.mkdir(parents=True, exist_ok=True)
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise WriteError(describe(cache, exc, "choose another --out")) from None
     runs: dict[str, Run] = {}
     for key, controller, delta, variant, s, replay in specs:
         path = cache / f"{cache_key(s, replay)}.npz" if cache is not None else None
