@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .loop_layout import (NET_INPUTS, NET_NAMES, Layout, Structure, axis_points,
+from .loop_layout import (NET_INPUTS, NET_NAMES, NOISE_CHANNELS, Layout, Structure, axis_points,
                           controller_param_layout,
                           controller_state_layout, loop_param_layout, loop_state_layout)
 from .terms import Derivation, dense_function
@@ -26,6 +26,7 @@ class ControlLaw:
     """Everything the controller computes at one sample, as SX of its inputs."""
 
     u: ca.SX  # (2) saturated commands eta_c, delta_e
+    saturated: ca.SX  # (2) 1 where the allocated command was outside its position limits
     u_raw: ca.SX  # (2) pseudo-controls u_v, u_h
     guard: ca.SX  # 1 when the B guard acted
     filters_dot: ca.SX  # (5) DSC filter derivatives
@@ -144,7 +145,8 @@ class Controller:
         det_used = ca.if_else(guarded, ca.if_else(det < 0, -floor, floor), det)
         raw = ca.vertcat((b22 * u_v - b12 * u_h) / det_used, (-b21 * u_v + b11 * u_h) / det_used)
         u = ca.fmin(ca.fmax(raw, par["u_min"]), par["u_max"])
-        return ControlLaw(u=u, u_raw=ca.vertcat(u_v, u_h), guard=guarded,
+        saturated = ca.logic_or(raw < par["u_min"], raw > par["u_max"])
+        return ControlLaw(u=u, saturated=saturated, u_raw=ca.vertcat(u_v, u_h), guard=guarded,
                           filters_dot=ca.vertcat(*fdot_v, *fdot_h), phis=phis, learning=learning,
                           rbf=ca.vertcat(*fhat), surfaces=ca.vertcat(*surfaces),
                           filter_errors=ca.vertcat(*ferr_v, *ferr_h))
@@ -187,7 +189,8 @@ class Controller:
 
 
 class ClosedLoop:
-    """The whole loop: reference filters, controller, plant (RK4), per-step metrics and log."""
+    """The whole loop: sensors, reference filters, controller, actuators, plant (RK4), per-step
+    metrics and log."""
 
     def __init__(self, derivation: Derivation, structure: Structure) -> None:
         self.derivation = derivation
@@ -201,12 +204,43 @@ class ClosedLoop:
         self.P = ca.SX.sym("P", self.param_layout.size)
         self.t = ca.SX.sym("t")
         self.active = ca.SX.sym("active")
-        n_c = self.controller.state_layout.size
-        self.x = self.xi[0:7]
-        self.ref = self.xi[7:11]
-        self.cstate = self.xi[11:11 + n_c]
+        self.noise = ca.SX.sym("noise", len(NOISE_CHANNELS))
+        self.fields = _fields(self.xi, self.state_layout)
+        self.x, self.ref, self.act = self.fields["x"], self.fields["ref"], self.fields["act"]
+        first = self.state_layout.offsets["filters_v"]
+        self.cstate = self.xi[first:first + self.controller.state_layout.size]
         self.par = _fields(self.P, self.param_layout)
-        self.law = self.controller.law(self.x, self.ref, self.cstate, self.P)
+        self.y = self.measured()
+        self.law = self.controller.law(self.y, self.ref, self.cstate, self.P)
+
+    def measured(self) -> ca.SX:
+        """What the controller reads: the plant state delay_measurement steps ago (the current one
+        without delay) plus sensor noise sigma_j n_j on V, h, gamma, alpha, q (in a structure
+        with noise; without, the noise input is unused)."""
+        delay = self.structure.delay_measurement
+        seen = self.fields["meas_buf"][7 * (delay - 1):] if delay else self.x
+        if not self.structure.noise:
+            return seen
+        noise = self.par["noise_sigma"] * self.noise
+        return seen + ca.vertcat(noise, ca.SX.zeros(7 - len(NOISE_CHANNELS)))
+
+    def actuate(self, u_cmd: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """(what the plant receives, next actuator state, next command buffer) from the
+        controller's saturated command: command delay, elevator lag, then rate limits."""
+        delay = self.structure.delay_command
+        buf = self.fields["cmd_buf"] if delay else None
+        arriving = buf[2 * (delay - 1):] if delay else u_cmd
+        gain, rate = self.par["lag_gain"], self.par["rate_step"]
+        eta_last, lag_state, de_last = self.act[0], self.act[1], self.act[2]
+
+        def limited(value: ca.SX, last: ca.SX, step: ca.SX) -> ca.SX:
+            return ca.if_else(step > 0, last + ca.fmin(ca.fmax(value - last, -step), step), value)
+
+        lagged = ca.if_else(gain < 1, lag_state + gain * (arriving[1] - lag_state), arriving[1])
+        u = ca.vertcat(limited(arriving[0], eta_last, rate[0]), limited(lagged, de_last, rate[1]))
+        act_next = ca.vertcat(u[0], lagged, u[1])
+        buf_next = ca.vertcat(u_cmd, buf[:2 * (delay - 1)]) if delay else ca.SX(0, 1)
+        return u, act_next, buf_next
 
     def _disturbance(self, t: ca.SX) -> ca.SX:
         a, w = self.par["dist_amp"], self.par["dist_freq"]
@@ -222,59 +256,73 @@ class ClosedLoop:
         return self.plant(x, u, p) + d, ref_dot
 
     def _advance(self, law: ControlLaw) -> tuple[ca.SX, ca.SX]:
-        """Plant and reference by RK4 with the held commands, DSC filters by Euler, metrics."""
+        """Plant and reference by RK4 with the held plant inputs, actuators and delay buffers,
+        DSC filters by Euler, metrics."""
         dt = self.par["dt"]
         p = self.active * self.par["p_true"]
         x, ref = self.x, self.ref
+        u, act_next, cmd_next = self.actuate(law.u)
         d = self._disturbance(self.t)  # sampled at t_k and held over the step, like u
-        k1 = self._field(x, ref, law.u, p, d)
-        k2 = self._field(x + dt / 2 * k1[0], ref + dt / 2 * k1[1], law.u, p, d)
-        k3 = self._field(x + dt / 2 * k2[0], ref + dt / 2 * k2[1], law.u, p, d)
-        k4 = self._field(x + dt * k3[0], ref + dt * k3[1], law.u, p, d)
+        k1 = self._field(x, ref, u, p, d)
+        k2 = self._field(x + dt / 2 * k1[0], ref + dt / 2 * k1[1], u, p, d)
+        k3 = self._field(x + dt / 2 * k2[0], ref + dt / 2 * k2[1], u, p, d)
+        k4 = self._field(x + dt * k3[0], ref + dt * k3[1], u, p, d)
         x_next = x + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         ref_next = ref + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        head = ca.vertcat(x_next, ref_next, self.controller.next_filters(self.cstate, law, dt))
-        metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], law.u, law.guard, law.u_raw)
+        delay = self.structure.delay_measurement
+        meas_next = (ca.vertcat(x, self.fields["meas_buf"][:7 * (delay - 1)]) if delay
+                     else ca.SX(0, 1))
+        head = ca.vertcat(x_next, ref_next, act_next, meas_next, cmd_next,
+                          self.controller.next_filters(self.cstate, law, dt))
+        metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], u, law.guard, law.u_raw, law.u,
+                             law.saturated)
         return head, metrics
 
+    def _inputs(self) -> tuple[list[ca.SX], list[str]]:
+        """The leading inputs every stage takes (one argument array serves them all)."""
+        return [self.xi, self.P, self.t, self.active, self.noise], ["xi", "P", "t", "active",
+                                                                    "noise"]
+
     def step_function(self) -> ca.Function:
-        """(xi_k, P, t_k, active) -> (xi_{k+1}, metrics row)."""
+        """(xi_k, P, t_k, active, noise_k) -> (xi_{k+1}, metrics row)."""
         head, metrics = self._advance(self.law)
         weights = self.controller.next_weights(self.cstate, self.law, self.par["dt"])
-        return dense_function("ahv_cl_step", [self.xi, self.P, self.t, self.active],
-                              [ca.vertcat(head, weights), metrics],
-                              ["xi", "P", "t", "active"], ["xi_next", "metrics"])
+        inputs, names = self._inputs()
+        return dense_function("ahv_cl_step", inputs, [ca.vertcat(head, weights), metrics],
+                              names, ["xi_next", "metrics"])
 
     def terms_function(self) -> ca.Function:
-        """Stage 1 of the staged step: (xi_k, P) -> (nominal terms, normalised channel states)."""
-        terms = self.controller.nominal_terms(self.x)
-        return dense_function("ahv_cl_terms", [self.xi, self.P],
+        """Stage 1 of the staged step: (xi_k, P, t_k, active, noise_k) -> (nominal terms at the
+        measured state, normalised channel states)."""
+        terms = self.controller.nominal_terms(self.y)
+        inputs, names = self._inputs()
+        return dense_function("ahv_cl_terms", inputs,
                               [terms, self.controller.normalised(terms, self.P)],
-                              ["xi", "P"], ["terms", "zt"])
+                              names, ["terms", "zt"])
 
     def advance_function(self) -> ca.Function:
-        """Stage 2: (xi_k, P, t_k, active, terms, dots) -> (xi_{k+1} up to the weights, metrics,
-        the (keep, learn) factors of each net's weight update)."""
+        """Stage 2: (xi_k, P, t_k, active, noise_k, terms, dots) -> (xi_{k+1} up to the weights,
+        metrics, the (keep, learn) factors of each net's weight update)."""
         terms, dots = ca.SX.sym("terms", N_TERMS), ca.SX.sym("dots", len(NET_NAMES))
         law = self.controller.law_from(terms, dots, [], self.ref, self.cstate, self.P)
         head, metrics = self._advance(law)
         factors = ca.vertcat(*[ca.vertcat(keep, learn) for keep, learn
                                in self.controller.weight_factors(law, self.par["dt"])])
-        return dense_function("ahv_cl_advance",
-                              [self.xi, self.P, self.t, self.active, terms, dots],
-                              [head, metrics, factors],
-                              ["xi", "P", "t", "active", "terms", "dots"],
+        inputs, names = self._inputs()
+        return dense_function("ahv_cl_advance", [*inputs, terms, dots],
+                              [head, metrics, factors], [*names, "terms", "dots"],
                               ["head_next", "metrics", "factors"])
 
     def log_function(self) -> ca.Function:
-        """(xi_k, P, t_k, active) -> one logged row (loop_layout.log_columns)."""
+        """(xi_k, P, t_k, active, noise_k) -> one logged row (loop_layout.log_columns)."""
         m = self.derivation.model
         law, x, ref = self.law, self.x, self.ref
+        u = self.actuate(law.u)[0]
         p = self.active * self.par["p_true"]
         z_nominal = ca.substitute(self.derivation.nominal_channel_states, m.x, x)
         grad = ca.jacobian(z_nominal, x)
-        f_true = self._field(x, ref, law.u, p, self._disturbance(self.t))[0]
-        f_nominal = self.plant(x, law.u, ca.SX.zeros(6))
+        f_true = self._field(x, ref, u, p, self._disturbance(self.t))[0]
+        f_nominal = self.plant(x, u, ca.SX.zeros(6))
         true_terms = ca.mtimes(grad, f_true - f_nominal)
         st = _fields(self.cstate, self.controller.state_layout)
         thetas = [st[f"theta_{n}"] for n in NET_NAMES]
@@ -284,15 +332,19 @@ class ClosedLoop:
         s, y = law.surfaces, law.filter_errors
         L_v = (ca.sumsqr(s[0:3]) + ca.sumsqr(y[0:2])) / 2
         L_h = (ca.sumsqr(s[3:7]) + ca.sumsqr(y[2:5])) / 2
-        row = ca.vertcat(self.t, x, ref[0], ref[2], x[0] - ref[0], x[1] - ref[2], law.u, law.u_raw,
-                         law.rbf, true_terms, wnorm, L_v, L_h, sum(energy[0:3]),
+        row = ca.vertcat(self.t, x, ref[0], ref[2], x[0] - ref[0], x[1] - ref[2], u, law.u,
+                         law.u_raw, law.rbf, true_terms, wnorm, L_v, L_h, sum(energy[0:3]),
                          sum(energy[3:7]), law.guard)
-        return dense_function("ahv_cl_log", [self.xi, self.P, self.t, self.active], [row],
-                              ["xi", "P", "t", "active"], ["row"])
+        inputs, names = self._inputs()
+        return dense_function("ahv_cl_log", inputs, [row], names, ["row"])
 
     def init_function(self) -> ca.Function:
-        """(x0, P) -> xi0: reference at x0, weights zero, DSC filters at their inputs."""
-        x0 = ca.SX.sym("x0", 7)
+        """(x0, u0, P) -> xi0: reference at x0, actuators and delay buffers holding the trim
+        (x0, u0) as if flown so before t = 0, weights zero, DSC filters at their inputs."""
+        x0, u0 = ca.SX.sym("x0", 7), ca.SX.sym("u0", 2)
         ref0 = ca.vertcat(x0[0], 0, x0[1], 0)
-        xi0 = ca.vertcat(x0, ref0, self.controller.initial_state(x0, ref0, self.P))
-        return dense_function("ahv_cl_init", [x0, self.P], [xi0], ["x0", "P"], ["xi0"])
+        s = self.structure
+        xi0 = ca.vertcat(x0, ref0, u0[0], u0[1], u0[1],
+                         ca.repmat(x0, s.delay_measurement, 1), ca.repmat(u0, s.delay_command, 1),
+                         self.controller.initial_state(x0, ref0, self.P))
+        return dense_function("ahv_cl_init", [x0, u0, self.P], [xi0], ["x0", "u0", "P"], ["xi0"])

@@ -13,7 +13,8 @@ import casadi as ca
 from .c_emit import casadi_source
 from .controller import N_TERMS, ClosedLoop
 from .math_constants import math_constants
-from .loop_layout import (CHANNEL_STATE_NAMES, NET_INPUTS, NET_NAMES, RUN_LAYOUT, STEP_METRICS, SUMMARY_FIELDS, Layout,
+from .loop_layout import (CHANNEL_STATE_NAMES, NET_INPUTS, NET_NAMES, NOISE_CHANNELS, RUN_LAYOUT,
+                          STEP_METRICS, SUMMARY_FIELDS, Layout,
                           Structure, axis_points, controller_param_layout,
                           controller_state_layout, log_columns)
 from .render import render, render_plain
@@ -46,7 +47,9 @@ def _loop_ports(loop: ClosedLoop) -> tuple[Port, ...]:
     return (Port("xi", loop.state_layout.size, 1, "loop state (AHV_XI_ layout)"),
             Port("P", loop.param_layout.size, 1, "parameters (AHV_P_ layout)"),
             Port("t", 1, 1, "time t_k = k dt [s]"),
-            Port("active", 1, 1, "1 from step k_switch on (true parameters apply), else 0"))
+            Port("active", 1, 1, "1 from step k_switch on (true parameters apply), else 0"),
+            Port("noise", len(NOISE_CHANNELS), 1, "standard normal samples of step k, scaled by "
+                 "P's noise_sigma: the sensor noise on " + ", ".join(NOISE_CHANNELS)))
 
 
 def closed_loop_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
@@ -62,11 +65,13 @@ def closed_loop_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
                         (Port("row", len(log_columns()), 1, ", ".join(log_columns())),)),
         EmittedFunction(loop.init_function(), "The initial loop state from a trim state.",
                         (Port("x0", 7, 1, "plant state at t = 0 (a trim)"),
+                         Port("u0", 2, 1, "trim inputs eta_c, delta_e (actuators and command "
+                                          "history before t = 0)"),
                          Port("P", n_p, 1, "parameters (AHV_P_ layout)")),
                         (Port("xi0", n_xi, 1, "reference at x0, weights zero, DSC filters at "
                                                  "their inputs"),)),
         EmittedFunction(loop.terms_function(), "Stage 1 of the rollout's step: nominal terms "
-                        "and RBF inputs.", _loop_ports(loop)[:2],
+                        "and RBF inputs at the measured state.", _loop_ports(loop),
                         (Port("terms", N_TERMS, 1, "z (7), f_v, f_h, B column-major"),
                          Port("zt", 7, 1, "normalised channel states (the RBF inputs)"))),
         EmittedFunction(loop.advance_function(), "Stage 2 of the rollout's step, given the "
@@ -170,7 +175,8 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
     driver = dict(n_xi=loop.state_layout.size, n_p=loop.param_layout.size, n_run=RUN_LAYOUT.size,
                   n_cols=len(log_columns()), log_rows=structure.log_rows,
                   n_metrics=len(STEP_METRICS), n_sum=len(SUMMARY_FIELDS), p_dt=p_dt,
-                  n_plant_ref=loop.state_layout.offsets["filters_v"],
+                  n_plant_ref=loop.state_layout.offsets["act"], n_noise=len(NOISE_CHANNELS),
+                  m={name: i for i, name in enumerate(STEP_METRICS)},
                   m_u_raw=STEP_METRICS.index("u_v"), n_terms=N_TERMS, n_zt=len(CHANNEL_STATE_NAMES),
                   run=RUN_LAYOUT.offsets, s={name: i for i, name in enumerate(SUMMARY_FIELDS)})
     loop_layouts = [layout_doc("Loop state xi", "AHV_XI", loop.state_layout),

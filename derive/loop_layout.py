@@ -19,14 +19,22 @@ NET_NAMES: tuple[str, ...] = ("v1", "v2", "v3", "h1", "h2", "h3", "h4")
 NET_INPUTS: tuple[tuple[int, ...], ...] = ((0,), (0, 1), (1, 2), (3,), (3, 4), (4, 5), (5, 6))
 CHANNEL_STATE_NAMES: tuple[str, ...] = ("V", "V_d1", "V_d2", "h", "h_d1", "h_d2", "h_d3")
 VELOCITY_SURFACES, ALTITUDE_SURFACES = 3, 4
+#: Measured channels that can carry sensor noise (the first five plant states, in this order).
+NOISE_CHANNELS: tuple[str, ...] = ("V", "h", "gamma", "alpha", "q")
 
 
 @dataclass(frozen=True)
 class Structure:
-    """What is compiled into the closed loop: centres per net and the log buffer's rows."""
+    """What is compiled into the closed loop: centres per net, the log buffer's rows, the
+    lengths of the transport delays in steps (their buffers are part of the loop state) and
+    whether the measurement carries noise (without, the controller reads the plant state itself,
+    and the loop computes exactly what it did before noise existed)."""
 
     centres: tuple[int, ...] = (9, 25, 25, 9, 25, 25, 25)
     log_rows: int = 4001
+    delay_measurement: int = 0
+    delay_command: int = 0
+    noise: bool = False
 
     def __post_init__(self) -> None:
         if len(self.centres) != len(NET_NAMES) or min(self.centres) < 1:
@@ -37,6 +45,9 @@ class Structure:
                                  "square grid (a perfect square)")
         if self.log_rows < 2:
             raise ValueError(f"log_rows must be at least 2, got {self.log_rows}")
+        if min(self.delay_measurement, self.delay_command) < 0:
+            raise ValueError("delays must be whole numbers of steps >= 0, got "
+                             f"{self.delay_measurement}, {self.delay_command}")
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()
@@ -86,7 +97,15 @@ def controller_state_layout(s: Structure) -> Layout:
 def loop_state_layout(s: Structure) -> Layout:
     """The whole loop's state: plant, reference filters, then the controller state."""
     fields = [Field("x", 7, "plant state V, h, gamma, alpha, q, eta, eta_dot"),
-              Field("ref", 4, "filtered reference V_d, V_d', h_d, h_d'")]
+              Field("ref", 4, "filtered reference V_d, V_d', h_d, h_d'"),
+              Field("act", 3, "actuators: last eta_c applied, elevator lag state, last delta_e "
+                              "applied")]
+    if s.delay_measurement:
+        fields.append(Field("meas_buf", 7 * s.delay_measurement,
+                            "true plant states of the last steps, newest first (measurement delay)"))
+    if s.delay_command:
+        fields.append(Field("cmd_buf", 2 * s.delay_command,
+                            "commands of the last steps, newest first (command delay)"))
     return Layout(fields + list(controller_state_layout(s).fields))
 
 
@@ -128,6 +147,10 @@ def loop_param_layout(s: Structure) -> Layout:
         Field("ref_filter", 2, "reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2]"),
         Field("dist_amp", 3, "unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2]"),
         Field("dist_freq", 3, "their angular frequencies [rad/s]"),
+        Field("noise_sigma", len(NOISE_CHANNELS), "standard deviations of the measurement noise "
+                                                  "on V, h, gamma, alpha, q (SI)"),
+        Field("lag_gain", 1, "elevator lag per step 1 - exp(-bandwidth dt); 1: no lag"),
+        Field("rate_step", 2, "largest change per step of eta_c, delta_e; 0: no rate limit"),
     ]
     return Layout(fields)
 
@@ -142,19 +165,26 @@ RUN_LAYOUT = Layout([
     Field("V_range", 2, "envelope: V min, max [m/s]"),
     Field("h_range", 2, "envelope: h min, max [m]"),
     Field("alpha_max", 1, "envelope: |alpha| limit [rad]"),
+    Field("noise_on", 1, "1: draw measurement noise each step (0: the noise input is zero)"),
+    Field("noise_seed", 1, "seed of the noise, a whole number in [0, 2^53]"),
+    Field("k_final", 1, "first step of the final window (lost-track check)"),
+    Field("k_osc", 1, "first step of the oscillation windows (after the switch)"),
+    Field("osc_sample", 1, "steps between samples of delta_e in the oscillation measure"),
+    Field("osc_window", 1, "samples per oscillation window"),
 ])
 
 #: Per-step outputs of the step function that the driver accumulates into the metrics.
 #: u_v, u_h (before allocation and saturation) are finite exactly when the controller state the
 #: step started from is (every weight and filter reaches them), so the driver checks those two
 #: and the plant and reference states instead of all of the loop state.
-STEP_METRICS: tuple[str, ...] = ("e_V", "e_h", "eta_c", "delta_e", "b_guard", "u_v", "u_h")
+STEP_METRICS: tuple[str, ...] = ("e_V", "e_h", "eta_c", "delta_e", "b_guard", "u_v", "u_h",
+                                 "eta_c_cmd", "delta_e_cmd", "sat_eta_c", "sat_delta_e")
 
 
 def log_columns() -> tuple[str, ...]:
     """Columns of one logged row."""
     return (("t", "V", "h", "gamma", "alpha", "q", "eta", "eta_dot", "V_ref", "h_ref", "e_V", "e_h",
-             "eta_c", "delta_e", "u_v", "u_h")
+             "eta_c", "delta_e", "eta_c_cmd", "delta_e_cmd", "u_v", "u_h")
             + tuple(f"rbf_{n}" for n in NET_NAMES)
             + tuple(f"true_{n}" for n in NET_NAMES)
             + tuple(f"wnorm_{n}" for n in NET_NAMES)
@@ -168,6 +198,8 @@ SUMMARY_FIELDS: tuple[str, ...] = (
     "sum_e_V2", "sum_e_h2", "sum_e_V2_after", "sum_e_h2_after", "steps_after",
     "max_abs_V", "max_abs_h", "max_abs_V_after", "max_abs_h_after",
     "tv_eta_c", "tv_delta_e", "guard_steps", "last_eta_c", "last_delta_e",
+    "sat_eta_c_steps", "sat_delta_e_steps", "max_abs_V_final", "max_abs_h_final",
+    "osc_phase", "osc_last", "osc_tv", "osc_count", "osc_max", "osc_windows",
 )
 #: status codes of the driver
 STATUS = {0: "ok", 1: "non-finite state", 2: "V <= 0", 3: "|alpha| above limit",

@@ -3,7 +3,7 @@
  * CasADi 3.8.2.
  */
 /*
- * ahv_closed_loop.h: the RBF-DSC closed loop, structure (9, 25, 25, 9, 25, 25, 25) centres, 4001 log rows (sha256 e1307c1f214b9134)
+ * ahv_closed_loop.h: the RBF-DSC closed loop, structure (9, 25, 25, 9, 25, 25, 25) centres, 4001 log rows (sha256 459e9f6e95eb321a)
  *
  * Every function uses CasADi's generated-function convention:
  *   int NAME(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -23,80 +23,95 @@
  * AHV_CL_N_COLS long.
  *
  * ahv_cl_step: One closed-loop step of length P[AHV_P_DT].
- *   in  xi[159]: loop state (AHV_XI_ layout)
- *   in  P[145]: parameters (AHV_P_ layout)
+ *   in  xi[162]: loop state (AHV_XI_ layout)
+ *   in  P[153]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
- *   out xi_next[159]: loop state at t_k + dt
- *   out metrics[7]: at t_k: e_V, e_h, eta_c, delta_e, b_guard, u_v, u_h
+ *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
+ *         on V, h, gamma, alpha, q
+ *   out xi_next[162]: loop state at t_k + dt
+ *   out metrics[11]: at t_k: e_V, e_h, eta_c, delta_e, b_guard, u_v, u_h, eta_c_cmd, delta_e_cmd,
+ *         sat_eta_c, sat_delta_e
  *
  * ahv_cl_log: The logged row at t_k (before the step).
- *   in  xi[159]: loop state (AHV_XI_ layout)
- *   in  P[145]: parameters (AHV_P_ layout)
+ *   in  xi[162]: loop state (AHV_XI_ layout)
+ *   in  P[153]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
- *   out row[42]: t, V, h, gamma, alpha, q, eta, eta_dot, V_ref, h_ref, e_V, e_h, eta_c,
- *         delta_e, u_v, u_h, rbf_v1, rbf_v2, rbf_v3, rbf_h1, rbf_h2, rbf_h3, rbf_h4,
- *         true_v1, true_v2, true_v3, true_h1, true_h2, true_h3, true_h4, wnorm_v1,
- *         wnorm_v2, wnorm_v3, wnorm_h1, wnorm_h2, wnorm_h3, wnorm_h4, L_v, L_h, W_v,
- *         W_h, b_guard
+ *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
+ *         on V, h, gamma, alpha, q
+ *   out row[44]: t, V, h, gamma, alpha, q, eta, eta_dot, V_ref, h_ref, e_V, e_h, eta_c,
+ *         delta_e, eta_c_cmd, delta_e_cmd, u_v, u_h, rbf_v1, rbf_v2, rbf_v3, rbf_h1,
+ *         rbf_h2, rbf_h3, rbf_h4, true_v1, true_v2, true_v3, true_h1, true_h2, true_h3,
+ *         true_h4, wnorm_v1, wnorm_v2, wnorm_v3, wnorm_h1, wnorm_h2, wnorm_h3, wnorm_h4,
+ *         L_v, L_h, W_v, W_h, b_guard
  *
  * ahv_cl_init: The initial loop state from a trim state.
  *   in  x0[7]: plant state at t = 0 (a trim)
- *   in  P[145]: parameters (AHV_P_ layout)
- *   out xi0[159]: reference at x0, weights zero, DSC filters at their inputs
+ *   in  u0[2]: trim inputs eta_c, delta_e (actuators and command history before t = 0)
+ *   in  P[153]: parameters (AHV_P_ layout)
+ *   out xi0[162]: reference at x0, weights zero, DSC filters at their inputs
  *
- * ahv_cl_terms: Stage 1 of the rollout's step: nominal terms and RBF inputs.
- *   in  xi[159]: loop state (AHV_XI_ layout)
- *   in  P[145]: parameters (AHV_P_ layout)
+ * ahv_cl_terms: Stage 1 of the rollout's step: nominal terms and RBF inputs at the measured state.
+ *   in  xi[162]: loop state (AHV_XI_ layout)
+ *   in  P[153]: parameters (AHV_P_ layout)
+ *   in  t[1]: time t_k = k dt [s]
+ *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
+ *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
+ *         on V, h, gamma, alpha, q
  *   out terms[13]: z (7), f_v, f_h, B column-major
  *   out zt[7]: normalised channel states (the RBF inputs)
  *
  * ahv_cl_advance: Stage 2 of the rollout's step, given the nets' dot products: all of xi_next but the
  *   weights.
- *   in  xi[159]: loop state (AHV_XI_ layout)
- *   in  P[145]: parameters (AHV_P_ layout)
+ *   in  xi[162]: loop state (AHV_XI_ layout)
+ *   in  P[153]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
+ *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
+ *         on V, h, gamma, alpha, q
  *   in  terms[13]: from ahv_cl_terms
  *   in  dots[7]: theta_i . phi_i per net
- *   out head_next[16]: xi_next up to the first weight
- *   out metrics[7]: as ahv_cl_step's
+ *   out head_next[19]: xi_next up to the first weight
+ *   out metrics[11]: as ahv_cl_step's
  *   out factors[14]: per net: theta_next = keep theta + learn phi (keep, learn)
  *
  * ahv_cl_rollout: The whole run in one call: log every run[AHV_RUN_LOG_EVERY] steps, accumulate metrics
  *   over every step, stop on divergence.
- *   in  xi0[159]: initial loop state (from ahv_cl_init)
- *   in  P[145]: parameters (AHV_P_ layout)
- *   in  run[10]: run vector (AHV_RUN_ layout)
- *   in  acc[18]: accumulators so far, zeros for a fresh run; a run split into calls passes
+ *   in  xi0[162]: initial loop state (from ahv_cl_init)
+ *   in  P[153]: parameters (AHV_P_ layout)
+ *   in  run[16]: run vector (AHV_RUN_ layout)
+ *   in  acc[28]: accumulators so far, zeros for a fresh run; a run split into calls passes
  *         summary on
- *   out log[42x4001]: logged rows, one per column
- *   out xi_final[159]: loop state at the last step reached
- *   out summary[18]: steps_done, rows, status, fail_step, sum_e_V2, sum_e_h2, sum_e_V2_after,
+ *   out log[44x4001]: logged rows, one per column
+ *   out xi_final[162]: loop state at the last step reached
+ *   out summary[28]: steps_done, rows, status, fail_step, sum_e_V2, sum_e_h2, sum_e_V2_after,
  *         sum_e_h2_after, steps_after, max_abs_V, max_abs_h, max_abs_V_after,
- *         max_abs_h_after, tv_eta_c, tv_delta_e, guard_steps, last_eta_c, last_delta_e
- *         (status: 0 ok, 1 non-finite, 2 V <= 0, 3 |alpha|, 4 V envelope, 5 h envelope)
+ *         max_abs_h_after, tv_eta_c, tv_delta_e, guard_steps, last_eta_c, last_delta_e,
+ *         sat_eta_c_steps, sat_delta_e_steps, max_abs_V_final, max_abs_h_final,
+ *         osc_phase, osc_last, osc_tv, osc_count, osc_max, osc_windows (status: 0 ok, 1
+ *         non-finite, 2 V <= 0, 3 |alpha|, 4 V envelope, 5 h envelope)
  */
 #ifndef AHV_CLOSED_LOOP_H
 #define AHV_CLOSED_LOOP_H
 
-/* Loop state xi: 159 entries. Offsets of its fields: */
-#define AHV_XI_SIZE 159
+/* Loop state xi: 162 entries. Offsets of its fields: */
+#define AHV_XI_SIZE 162
 #define AHV_XI_X 0 /* [7] plant state V, h, gamma, alpha, q, eta, eta_dot */
 #define AHV_XI_REF 7 /* [4] filtered reference V_d, V_d', h_d, h_d' */
-#define AHV_XI_FILTERS_V 11 /* [2] DSC filter outputs x2d, x3d (velocity channel) */
-#define AHV_XI_FILTERS_H 13 /* [3] DSC filter outputs h2d, h3d, h4d (altitude channel) */
-#define AHV_XI_THETA_V1 16 /* [9] RBF weights of net v1 */
-#define AHV_XI_THETA_V2 25 /* [25] RBF weights of net v2 */
-#define AHV_XI_THETA_V3 50 /* [25] RBF weights of net v3 */
-#define AHV_XI_THETA_H1 75 /* [9] RBF weights of net h1 */
-#define AHV_XI_THETA_H2 84 /* [25] RBF weights of net h2 */
-#define AHV_XI_THETA_H3 109 /* [25] RBF weights of net h3 */
-#define AHV_XI_THETA_H4 134 /* [25] RBF weights of net h4 */
+#define AHV_XI_ACT 11 /* [3] actuators: last eta_c applied, elevator lag state, last delta_e applied */
+#define AHV_XI_FILTERS_V 14 /* [2] DSC filter outputs x2d, x3d (velocity channel) */
+#define AHV_XI_FILTERS_H 16 /* [3] DSC filter outputs h2d, h3d, h4d (altitude channel) */
+#define AHV_XI_THETA_V1 19 /* [9] RBF weights of net v1 */
+#define AHV_XI_THETA_V2 28 /* [25] RBF weights of net v2 */
+#define AHV_XI_THETA_V3 53 /* [25] RBF weights of net v3 */
+#define AHV_XI_THETA_H1 78 /* [9] RBF weights of net h1 */
+#define AHV_XI_THETA_H2 87 /* [25] RBF weights of net h2 */
+#define AHV_XI_THETA_H3 112 /* [25] RBF weights of net h3 */
+#define AHV_XI_THETA_H4 137 /* [25] RBF weights of net h4 */
 
-/* Loop parameters P: 145 entries. Offsets of its fields: */
-#define AHV_P_SIZE 145
+/* Loop parameters P: 153 entries. Offsets of its fields: */
+#define AHV_P_SIZE 153
 #define AHV_P_DT 0 /* [1] controller sample time [s] (Euler step of filters and weights) */
 #define AHV_P_C_V 1 /* [3] surface gains c1..c3 */
 #define AHV_P_C_H 4 /* [4] surface gains ch1..ch4 */
@@ -124,9 +139,12 @@
 #define AHV_P_REF_FILTER 137 /* [2] reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2] */
 #define AHV_P_DIST_AMP 139 /* [3] unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2] */
 #define AHV_P_DIST_FREQ 142 /* [3] their angular frequencies [rad/s] */
+#define AHV_P_NOISE_SIGMA 145 /* [5] standard deviations of the measurement noise on V, h, gamma, alpha, q (SI) */
+#define AHV_P_LAG_GAIN 150 /* [1] elevator lag per step 1 - exp(-bandwidth dt); 1: no lag */
+#define AHV_P_RATE_STEP 151 /* [2] largest change per step of eta_c, delta_e; 0: no rate limit */
 
-/* Run vector: 10 entries. Offsets of its fields: */
-#define AHV_RUN_SIZE 10
+/* Run vector: 16 entries. Offsets of its fields: */
+#define AHV_RUN_SIZE 16
 #define AHV_RUN_K_START 0 /* [1] first step of this call (0, or where the previous chunk stopped) */
 #define AHV_RUN_K_END 1 /* [1] step at which this call stops */
 #define AHV_RUN_LOG_END 2 /* [1] 1: also log the row at k_end (the last chunk of a run) */
@@ -135,6 +153,12 @@
 #define AHV_RUN_V_RANGE 5 /* [2] envelope: V min, max [m/s] */
 #define AHV_RUN_H_RANGE 7 /* [2] envelope: h min, max [m] */
 #define AHV_RUN_ALPHA_MAX 9 /* [1] envelope: |alpha| limit [rad] */
+#define AHV_RUN_NOISE_ON 10 /* [1] 1: draw measurement noise each step (0: the noise input is zero) */
+#define AHV_RUN_NOISE_SEED 11 /* [1] seed of the noise, a whole number in [0, 2^53] */
+#define AHV_RUN_K_FINAL 12 /* [1] first step of the final window (lost-track check) */
+#define AHV_RUN_K_OSC 13 /* [1] first step of the oscillation windows (after the switch) */
+#define AHV_RUN_OSC_SAMPLE 14 /* [1] steps between samples of delta_e in the oscillation measure */
+#define AHV_RUN_OSC_WINDOW 15 /* [1] samples per oscillation window */
 
 #ifdef __cplusplus
 extern "C" {
@@ -162,7 +186,7 @@ const casadi_int* ahv_cl_step_sparsity_in(casadi_int i);
 const casadi_int* ahv_cl_step_sparsity_out(casadi_int i);
 int ahv_cl_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ahv_cl_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ahv_cl_step_SZ_ARG 4
+#define ahv_cl_step_SZ_ARG 5
 #define ahv_cl_step_SZ_RES 2
 #define ahv_cl_step_SZ_IW 0
 #define ahv_cl_step_SZ_W 0
@@ -180,7 +204,7 @@ const casadi_int* ahv_cl_log_sparsity_in(casadi_int i);
 const casadi_int* ahv_cl_log_sparsity_out(casadi_int i);
 int ahv_cl_log_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ahv_cl_log_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ahv_cl_log_SZ_ARG 4
+#define ahv_cl_log_SZ_ARG 5
 #define ahv_cl_log_SZ_RES 1
 #define ahv_cl_log_SZ_IW 0
 #define ahv_cl_log_SZ_W 0
@@ -198,7 +222,7 @@ const casadi_int* ahv_cl_init_sparsity_in(casadi_int i);
 const casadi_int* ahv_cl_init_sparsity_out(casadi_int i);
 int ahv_cl_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ahv_cl_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ahv_cl_init_SZ_ARG 2
+#define ahv_cl_init_SZ_ARG 3
 #define ahv_cl_init_SZ_RES 1
 #define ahv_cl_init_SZ_IW 0
 #define ahv_cl_init_SZ_W 0
@@ -216,7 +240,7 @@ const casadi_int* ahv_cl_terms_sparsity_in(casadi_int i);
 const casadi_int* ahv_cl_terms_sparsity_out(casadi_int i);
 int ahv_cl_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ahv_cl_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ahv_cl_terms_SZ_ARG 2
+#define ahv_cl_terms_SZ_ARG 5
 #define ahv_cl_terms_SZ_RES 2
 #define ahv_cl_terms_SZ_IW 0
 #define ahv_cl_terms_SZ_W 0
@@ -234,7 +258,7 @@ const casadi_int* ahv_cl_advance_sparsity_in(casadi_int i);
 const casadi_int* ahv_cl_advance_sparsity_out(casadi_int i);
 int ahv_cl_advance_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int ahv_cl_advance_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define ahv_cl_advance_SZ_ARG 6
+#define ahv_cl_advance_SZ_ARG 7
 #define ahv_cl_advance_SZ_RES 3
 #define ahv_cl_advance_SZ_IW 0
 #define ahv_cl_advance_SZ_W 0

@@ -20,8 +20,8 @@ OVERRIDES = {"t_final": 20.0, "uncertainty": {"t_switch": 8.0},
 def runs(request):
     s = scenarios.load("paper", {**OVERRIDES, "controller": request.param})
     compiled = simulate(s)
-    inputs = run_inputs(s, compiled.trim.state)
-    xi0 = initial_loop_state(inputs.x0, inputs.P, inputs.structure)
+    inputs = run_inputs(s, compiled.trim.state, compiled.trim.input)
+    xi0 = initial_loop_state(inputs.x0, inputs.u0, inputs.P, inputs.structure)
     reference = run_reference(xi0, inputs.P, inputs.structure, inputs.n_steps, inputs.k_switch,
                               record_every=inputs.log_every)
     return compiled, reference, inputs
@@ -35,8 +35,8 @@ def relative_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def test_initial_loop_states_agree(runs) -> None:
     compiled, _, inputs = runs
-    xi0_c = np.asarray(load_loop(inputs.structure).init(inputs.x0, inputs.P)).ravel()
-    xi0_n = initial_loop_state(inputs.x0, inputs.P, inputs.structure)
+    xi0_c = np.asarray(load_loop(inputs.structure).init(inputs.x0, inputs.u0, inputs.P)).ravel()
+    xi0_n = initial_loop_state(inputs.x0, inputs.u0, inputs.P, inputs.structure)
     np.testing.assert_allclose(xi0_c, xi0_n, rtol=1e-12, atol=1e-12)
 
 

@@ -22,9 +22,10 @@ def test_staged_rollout_equals_stepping_ahv_cl_step(controller: str) -> None:
                                  "uncertainty": {"t_switch": 1.0},
                                  "unmodeled": {"amplitude": [0.01, 2e-5, 1e-4],
                                                "frequency": [0.5, 0.3, 0.7]}})
-    inputs = run_inputs(s, trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0).state)
+    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
+    inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure)
-    xi0 = np.asarray(loop.init(inputs.x0, inputs.P)).ravel()
+    xi0 = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
     steps, k_switch, run = inputs.n_steps, inputs.k_switch, inputs.run
     assert (steps, k_switch) == (3000, 1000)
     _, xi_rollout, summary = loop.rollout(xi0, inputs.P, run, np.zeros(len(SUMMARY_FIELDS)))
@@ -34,11 +35,12 @@ def test_staged_rollout_equals_stepping_ahv_cl_step(controller: str) -> None:
 
     dt, xi, sum_e_h2 = inputs.P[0], xi0, 0.0
     for k in range(steps):
-        xi_next, metrics = loop.step(xi, inputs.P, k * dt, 1.0 if k >= k_switch else 0.0)
+        xi_next, metrics = loop.step(xi, inputs.P, k * dt, 1.0 if k >= k_switch else 0.0,
+                                     np.zeros(5))
         sum_e_h2 += float(metrics[1]) ** 2
         xi = np.asarray(xi_next).ravel()
     scale = np.maximum(np.abs(xi), 1e-6)
     assert np.max(np.abs(xi_rollout - xi) / scale) <= 1e-10
     if controller == "rbf-dsc":
-        assert np.max(np.abs(xi[16:])) > 1e-6  # the weights did move: the kernel was exercised
+        assert np.max(np.abs(xi[-inputs.structure.centres[-1]:])) > 1e-6  # the weights did move: the kernel was exercised
     np.testing.assert_allclose(summary[SUMMARY_FIELDS.index("sum_e_h2")], sum_e_h2, rtol=1e-10)

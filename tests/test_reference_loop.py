@@ -23,6 +23,11 @@ def x0() -> np.ndarray:
     return trim(4590.288, 33528.0).state
 
 
+@pytest.fixture(scope="module")
+def u0() -> np.ndarray:
+    return trim(4590.288, 33528.0).input
+
+
 def grid_axes(count: int, n_inputs: int) -> np.ndarray:
     """The axes of count centres on a grid in [-2, 2]^n_inputs (count a square for 2-D)."""
     side = count if n_inputs == 1 else math.isqrt(count)
@@ -39,7 +44,7 @@ def loop_params(x0: np.ndarray, structure: Structure = DEFAULT_STRUCTURE, **over
         z_op=(V0, 0, 0, h0, 0, 0, 0), z_scale=(50, 1, 1, 50, 5, 1, 1), width=(0.5,) * 7,
         u_min=(0.05, -0.349), u_max=(1.5, 0.349), det_floor=1e-6, p_true=(0,) * 6,
         ref_cmd=(V0 + 50, h0 + 50), ref_filter=(0.3, 0.02), dist_amp=(0, 0, 0),
-        dist_freq=(0.5, 0.3, 0.7))
+        dist_freq=(0.5, 0.3, 0.7), noise_sigma=(0,) * 5, lag_gain=1, rate_step=(0, 0))
     values |= {f"axes_{n}": grid_axes(c, len(ins))
                for n, ins, c in zip(NET_NAMES, NET_INPUTS, structure.centres)}
     values |= override
@@ -61,9 +66,9 @@ def test_the_module_does_not_import_casadi() -> None:
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
-def test_trim_with_zero_command_is_an_equilibrium_of_the_loop(x0: np.ndarray) -> None:
+def test_trim_with_zero_command_is_an_equilibrium_of_the_loop(x0: np.ndarray, u0: np.ndarray) -> None:
     P = loop_params(x0, ref_cmd=(x0[0], x0[1]))
-    run = run_reference(initial_loop_state(x0, P, DEFAULT_STRUCTURE), P, DEFAULT_STRUCTURE,
+    run = run_reference(initial_loop_state(x0, u0, P, DEFAULT_STRUCTURE), P, DEFAULT_STRUCTURE,
                         300, NEVER, record_every=50)
     assert run.failed is None and run.steps_done == 300 and run.states.shape[0] == 7
     x = loop_state_layout(DEFAULT_STRUCTURE).slice("x")
@@ -72,10 +77,10 @@ def test_trim_with_zero_command_is_an_equilibrium_of_the_loop(x0: np.ndarray) ->
     assert not run.metrics[:, 4].any()
 
 
-def test_the_first_step_leaves_the_initial_dsc_filters_unchanged(x0: np.ndarray) -> None:
+def test_the_first_step_leaves_the_initial_dsc_filters_unchanged(x0: np.ndarray, u0: np.ndarray) -> None:
     """Filters start at their inputs (seed eq. 21), so every filter derivative at step 0 is 0."""
     P = loop_params(x0)
-    xi0 = initial_loop_state(x0, P, DEFAULT_STRUCTURE)
+    xi0 = initial_loop_state(x0, u0, P, DEFAULT_STRUCTURE)
     xi1, _ = reference_step(xi0, P, DEFAULT_STRUCTURE, 0.0, False)
     layout = loop_state_layout(DEFAULT_STRUCTURE)
     for name in ("filters_v", "filters_h"):
@@ -84,9 +89,9 @@ def test_the_first_step_leaves_the_initial_dsc_filters_unchanged(x0: np.ndarray)
     assert tuple(xi0[layout.slice("ref")]) == (x0[0], 0.0, x0[1], 0.0)
 
 
-def test_plain_dsc_tracks_the_filtered_50_step(x0: np.ndarray) -> None:
+def test_plain_dsc_tracks_the_filtered_50_step(x0: np.ndarray, u0: np.ndarray) -> None:
     P = plain_dsc(x0)
-    run = run_reference(initial_loop_state(x0, P, DEFAULT_STRUCTURE), P, DEFAULT_STRUCTURE,
+    run = run_reference(initial_loop_state(x0, u0, P, DEFAULT_STRUCTURE), P, DEFAULT_STRUCTURE,
                         5000, NEVER, record_every=1000)
     assert run.failed is None
     e_v, e_h = np.abs(run.metrics[:, 0]), np.abs(run.metrics[:, 1])
@@ -102,13 +107,13 @@ def test_allocation_inverts_B_inside_the_limits(seed: int) -> None:
     B = np.array([[3325.9, -70.53], [157.94, 670.65]]) * (1 + 0.3 * rng.standard_normal((2, 2)))
     u = rng.uniform(-1, 1, 2)
     uv, uh = B @ u
-    eta_c, delta_e, guard = allocate(uv, uh, B.ravel(order="F"), 1e-6, (-10, -10), (10, 10))
+    eta_c, delta_e, guard, _ = allocate(uv, uh, B.ravel(order="F"), 1e-6, (-10, -10), (10, 10))
     assert guard == 0.0
     np.testing.assert_allclose(B @ (eta_c, delta_e), (uv, uh), rtol=1e-12, atol=1e-9)
 
 
 def test_allocation_saturates_each_input() -> None:
-    eta_c, delta_e, _ = allocate(100.0, -100.0, (1.0, 0.0, 0.0, 1.0), 1e-6, (0.05, -0.349),
+    eta_c, delta_e, _, _ = allocate(100.0, -100.0, (1.0, 0.0, 0.0, 1.0), 1e-6, (0.05, -0.349),
                                  (1.5, 0.349))
     assert (eta_c, delta_e) == (1.5, -0.349)
 
@@ -118,7 +123,7 @@ def test_the_guard_floors_a_near_singular_det_with_its_sign(b22: float, sign: fl
     b11, b12, b21 = 1.0, 2.0, 1.0
     floor = 1e-6 * (b11**2 + b12**2 + b21**2 + b22**2)
     uv, uh = 1e-7, 3e-7
-    eta_c, delta_e, guard = allocate(uv, uh, (b11, b21, b12, b22), 1e-6, (-1e9, -1e9), (1e9, 1e9))
+    eta_c, delta_e, guard, _ = allocate(uv, uh, (b11, b21, b12, b22), 1e-6, (-1e9, -1e9), (1e9, 1e9))
     assert guard == 1.0
     assert eta_c == pytest.approx((b22 * uv - b12 * uh) / (sign * floor), rel=1e-12)
     assert delta_e == pytest.approx((-b21 * uv + b11 * uh) / (sign * floor), rel=1e-12)
@@ -143,9 +148,9 @@ def test_rbf_features_are_the_gaussians_of_the_normalised_states(x0: np.ndarray)
     np.testing.assert_allclose(phi[-4:], h4, rtol=1e-13)
 
 
-def test_run_matches_repeated_steps_and_switches_p_at_k_switch(x0: np.ndarray) -> None:
+def test_run_matches_repeated_steps_and_switches_p_at_k_switch(x0: np.ndarray, u0: np.ndarray) -> None:
     P = loop_params(x0, p_true=(0.2, -0.2, 0.2, 0.2, -0.2, 0.2), dist_amp=(0.01, 1e-4, 1e-3))
-    xi0 = initial_loop_state(x0, P, DEFAULT_STRUCTURE)
+    xi0 = initial_loop_state(x0, u0, P, DEFAULT_STRUCTURE)
     run = run_reference(xi0, P, DEFAULT_STRUCTURE, 7, k_switch=3, record_every=3)
     states, rows = [xi0], []
     for k in range(7):
@@ -160,9 +165,9 @@ def test_run_matches_repeated_steps_and_switches_p_at_k_switch(x0: np.ndarray) -
     assert not np.array_equal(switched.states[4], nominal.states[4])
 
 
-def test_a_diverging_run_stops_at_the_first_non_finite_state(x0: np.ndarray) -> None:
+def test_a_diverging_run_stops_at_the_first_non_finite_state(x0: np.ndarray, u0: np.ndarray) -> None:
     P = loop_params(x0, dt=0.2)  # far too coarse a step: the loop blows up
-    run = run_reference(initial_loop_state(x0, P, DEFAULT_STRUCTURE), P, DEFAULT_STRUCTURE,
+    run = run_reference(initial_loop_state(x0, u0, P, DEFAULT_STRUCTURE), P, DEFAULT_STRUCTURE,
                         100, NEVER, record_every=3)
     assert run.failed == (f"non-finite state at step {run.steps_done} "
                           "(OverflowError: math range error)")
@@ -171,22 +176,22 @@ def test_a_diverging_run_stops_at_the_first_non_finite_state(x0: np.ndarray) -> 
     assert run.states.shape[0] == run.steps_done // 3 + 1 and np.all(np.isfinite(run.states))
 
 
-def test_a_model_fault_at_the_first_step_is_reported(x0: np.ndarray) -> None:
+def test_a_model_fault_at_the_first_step_is_reported(x0: np.ndarray, u0: np.ndarray) -> None:
     P = loop_params(x0)
-    xi0 = initial_loop_state(x0, P, DEFAULT_STRUCTURE)
+    xi0 = initial_loop_state(x0, u0, P, DEFAULT_STRUCTURE)
     xi0[0] = 0.0  # V = 0: the model divides by V
     run = run_reference(xi0, P, DEFAULT_STRUCTURE, 10, NEVER)
     assert run.steps_done == 0 and run.failed.startswith("non-finite state at step 0")
     assert run.metrics.shape == (0, len(STEP_METRICS)) and run.states.shape == (1, xi0.size)
 
 
-def test_the_unmodeled_terms_enter_V_gamma_and_q_and_leave_the_pitch_rate(x0: np.ndarray) -> None:
+def test_the_unmodeled_terms_enter_V_gamma_and_q_and_leave_the_pitch_rate(x0: np.ndarray, u0: np.ndarray) -> None:
     """Around t = pi/2 with w = 1, d(t) ~ amp over one step: V, gamma, q move by ~amp dt, while
     gamma + alpha (pitch attitude) integrates q alone: it moves by only ~amp_q dt^2 / 2."""
     amp = np.array([0.01, 1e-3, 1e-2])
     P = loop_params(x0, dist_freq=(1, 1, 1))
     P_d = loop_params(x0, dist_freq=(1, 1, 1), dist_amp=amp)
-    xi0 = initial_loop_state(x0, P, DEFAULT_STRUCTURE)
+    xi0 = initial_loop_state(x0, u0, P, DEFAULT_STRUCTURE)
     plain, _ = reference_step(xi0, P, DEFAULT_STRUCTURE, math.pi / 2, False)
     disturbed, _ = reference_step(xi0, P_d, DEFAULT_STRUCTURE, math.pi / 2, False)
     delta = disturbed[:7] - plain[:7]

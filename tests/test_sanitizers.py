@@ -29,10 +29,10 @@ def c_array(values) -> str:
 def render_harness(folder: Path) -> Path:
     point = trim(4590.288, 33528.0)
     s = scenarios.load("paper")
-    inputs = run_inputs(s, point.state)
+    inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure)
-    xi0 = np.asarray(loop.init(point.state, inputs.P)).ravel()
-    terms0 = np.asarray(ca.external("ahv_cl_terms", str(loop.library))(xi0, inputs.P)[0]).ravel()
+    xi0 = np.asarray(loop.init(point.state, point.input, inputs.P)).ravel()
+    terms0 = np.asarray(ca.external("ahv_cl_terms", str(loop.library))(xi0, inputs.P, 1.0, 1.0, np.zeros(5))[0]).ravel()
     run = pack(RUN_LAYOUT, {"k_start": 0, "k_end": 300, "log_end": 1, "log_every": 7,
                             "k_switch": 100, "V_range": [3500, 6000], "h_range": [25000, 45000],
                             "alpha_max": 0.5})

@@ -30,7 +30,7 @@ import numpy as np
 from . import scenario as scenarios
 from .atomic import write_atomic
 from .cli import OneLineParser
-from .derive.loop_layout import SUMMARY_FIELDS
+from .derive.loop_layout import NOISE_CHANNELS, SUMMARY_FIELDS
 from .derive.model_table import DEFAULT_TABLE
 from .loop_library import load_loop
 from .params import RunInputs, run_inputs
@@ -54,8 +54,8 @@ def _interleaved(ways: dict[str, Callable[[], Any]], rounds: int) -> dict[str, f
 def _workload() -> tuple[dict, RunInputs, np.ndarray]:
     s = scenarios.load("paper")
     point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
-    inputs = run_inputs(s, point.state)
-    xi0 = np.asarray(load_loop(inputs.structure).init(inputs.x0, inputs.P)).ravel()
+    inputs = run_inputs(s, point.state, point.input)
+    xi0 = np.asarray(load_loop(inputs.structure).init(inputs.x0, inputs.u0, inputs.P)).ravel()
     return s, inputs, xi0
 
 
@@ -70,8 +70,9 @@ def _python_loop(step: ca.Function, inputs: RunInputs, xi0: np.ndarray, steps: i
     dt = inputs.P[0]
     xi = ca.DM(xi0)
     P = ca.DM(inputs.P)
+    quiet = ca.DM.zeros(len(NOISE_CHANNELS))
     for k in range(steps):
-        xi, _ = step(xi, P, k * dt, 1.0 if k >= inputs.k_switch else 0.0)
+        xi, _ = step(xi, P, k * dt, 1.0 if k >= inputs.k_switch else 0.0, quiet)
 
 
 def per_call(inputs: RunInputs, xi0: np.ndarray, steps: int, step: ca.Function) -> Callable[[], Any]:
@@ -90,7 +91,7 @@ def symbolic_step() -> ca.Function:
 
 def numpy_loop(inputs: RunInputs, steps: int) -> Callable[[], Any]:
     """(c): the numpy reference loop."""
-    xi0 = initial_loop_state(inputs.x0, inputs.P, inputs.structure)
+    xi0 = initial_loop_state(inputs.x0, inputs.u0, inputs.P, inputs.structure)
     return lambda: run_reference(xi0, inputs.P, inputs.structure, steps, inputs.k_switch,
                                  record_every=steps)
 

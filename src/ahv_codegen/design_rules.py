@@ -26,17 +26,19 @@ def broken_rules(s: dict[str, Any]) -> list[str]:
     g, rbf = s["gains"], s["rbf"]
     r = g["design_r"]
     out = []
-    for key, offsets in (("c_v", VELOCITY_OFFSETS), ("c_h", ALTITUDE_OFFSETS)):
+    for key, offsets, symbol in (("c_v", VELOCITY_OFFSETS, "c"), ("c_h", ALTITUDE_OFFSETS, "ch")):
         for i, (c, offset) in enumerate(zip(g[key], offsets)):
             if c < offset + r:
-                out.append(f"gains.{key}[{i + 1}] = {c:g} breaks c >= {offset:g} + r = {offset + r:g}")
-    for key in ("tau_v", "tau_h"):
+                out.append(f"gains.{key}[{i}] ({symbol}{i + 1}) = {c:g} breaks "
+                           f"c >= {offset:g} + r = {offset + r:g}")
+    for key, symbol in (("tau_v", "tau"), ("tau_h", "tau_h")):
         for i, tau in enumerate(g[key]):
             if 1 / tau < 0.5 + r:
-                out.append(f"gains.{key}[{i + 2}] = {tau:g} breaks 1/tau >= 1/2 + r = {0.5 + r:g}")
+                out.append(f"gains.{key}[{i}] ({symbol}{i + 2}) = {tau:g} breaks "
+                           f"1/tau >= 1/2 + r = {0.5 + r:g}")
     if s["controller"] != "dsc":
         for name, gamma, leak in zip(NET_NAMES, rbf["gamma"], rbf["leak"]):
             if gamma > 0 and leak < 2 * r / gamma:
-                out.append(f"rbf.leak of net {name} = {leak:g} breaks eta >= 2 r / gamma = "
+                out.append(f"rbf.leak[{NET_NAMES.index(name)}] (net {name}) = {leak:g} breaks eta >= 2 r / gamma = "
                            f"{2 * r / gamma:g}")
     return out

@@ -6,13 +6,14 @@ typed here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, RUN_LAYOUT, Layout,
-                                 Structure, axis_points, loop_param_layout)
+from .derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, NOISE_CHANNELS,
+                                 RUN_LAYOUT, Layout, Structure, axis_points, loop_param_layout)
 
 
 @dataclass(frozen=True)
@@ -23,6 +24,7 @@ class RunInputs:
     P: np.ndarray
     run: np.ndarray
     x0: np.ndarray
+    u0: np.ndarray
     n_steps: int
     log_every: int
     k_switch: int
@@ -46,19 +48,36 @@ def grid_axes(count: int, n_inputs: int, span: float) -> np.ndarray:
     return np.tile(axis, n_inputs)
 
 
+def steps(seconds: float, dt: float) -> int:
+    """A duration on the integer step grid (scenario validation makes it a whole number)."""
+    return round(seconds / dt)
+
+
 def step_counts(s: dict[str, Any]) -> tuple[int, int, int]:
     """(n_steps, log_every, k_switch) on the integer step grid."""
-    n_steps = round(s["t_final"] / s["dt"])
-    log_every = max(1, round(s["log_interval"] / s["dt"]))
-    k_switch = round(s["uncertainty"]["t_switch"] / s["dt"])
+    n_steps = steps(s["t_final"], s["dt"])
+    log_every = max(1, steps(s["log_interval"], s["dt"]))
+    k_switch = steps(s["uncertainty"]["t_switch"], s["dt"])
     return n_steps, log_every, k_switch
 
 
 def structure_of(s: dict[str, Any]) -> Structure:
-    """The compiled structure a scenario needs: its centres, and enough log rows."""
+    """The compiled structure a scenario needs: its centres, enough log rows, its delays."""
     n_steps, log_every, _ = step_counts(s)
     rows = max(DEFAULT_STRUCTURE.log_rows, n_steps // log_every + 1)
-    return Structure(centres=tuple(s["rbf"]["centres"]), log_rows=rows)
+    return Structure(centres=tuple(s["rbf"]["centres"]), log_rows=rows,
+                     delay_measurement=steps(s["delay"]["measurement"], s["dt"]),
+                     delay_command=steps(s["delay"]["command"], s["dt"]),
+                     noise=any(s["noise"][c] > 0 for c in NOISE_CHANNELS))
+
+
+def condition_values(s: dict[str, Any]) -> dict[str, Any]:
+    """The sensor and actuator fields of P: noise sigmas, elevator lag, rate limits per step."""
+    act, dt = s["actuators"], s["dt"]
+    return {"noise_sigma": [s["noise"][c] for c in NOISE_CHANNELS],
+            "lag_gain": -math.expm1(-act["delta_e_bandwidth"] * dt)
+            if act["delta_e_bandwidth"] > 0 else 1.0,
+            "rate_step": [act["eta_c_rate"] * dt, act["delta_e_rate"] * dt]}
 
 
 def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
@@ -82,8 +101,8 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     return values
 
 
-def run_inputs(s: dict[str, Any], x0: np.ndarray) -> RunInputs:
-    """P, run vector and structure for scenario s started at the trim state x0."""
+def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
+    """P, run vector and structure for scenario s started at the trim (x0, u0)."""
     structure = structure_of(s)
     n_steps, log_every, k_switch = step_counts(s)
     ref, unc, env = s["reference"], s["uncertainty"], s["envelope"]
@@ -93,10 +112,20 @@ def run_inputs(s: dict[str, Any], x0: np.ndarray) -> RunInputs:
         "ref_cmd": [x0[0] + ref["dV"], x0[1] + ref["dh"]],
         "ref_filter": [ref["a1"], ref["a0"]],
         "dist_amp": s["unmodeled"]["amplitude"], "dist_freq": s["unmodeled"]["frequency"],
+        **condition_values(s),
     })
+    track, dt = s["track"], s["dt"]
+    osc_sample = steps(track["osc_sample"], dt)
+    osc_window = round(track["osc_window"] / track["osc_sample"])
     run = pack(RUN_LAYOUT, {"k_start": 0, "k_end": n_steps, "log_end": 1,
                             "log_every": log_every, "k_switch": k_switch,
                             "V_range": env["V"], "h_range": env["h"],
-                            "alpha_max": env["alpha_max"]})
-    return RunInputs(structure, pack(loop_param_layout(structure), values), run, x0,
-                     n_steps, log_every, k_switch)
+                            "alpha_max": env["alpha_max"],
+                            "noise_on": 1.0 if any(values["noise_sigma"]) else 0.0,
+                            "noise_seed": s["noise"]["seed"],
+                            "k_final": max(0, n_steps - steps(track["final_window"], dt)),
+                            # the first window after the switch is its re-trim transient
+                            "k_osc": k_switch + osc_sample * osc_window,
+                            "osc_sample": osc_sample, "osc_window": osc_window})
+    return RunInputs(structure, pack(loop_param_layout(structure), values), run,
+                     np.asarray(x0, float), np.asarray(u0, float), n_steps, log_every, k_switch)

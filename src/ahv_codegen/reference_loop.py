@@ -17,9 +17,10 @@ from types import ModuleType
 
 import numpy as np
 
-from .derive.loop_layout import (NET_INPUTS, NET_NAMES, STEP_METRICS, Structure,
+from .derive.loop_layout import (NET_INPUTS, NET_NAMES, NOISE_CHANNELS, STEP_METRICS, Structure,
                                  loop_param_layout, loop_state_layout)
 from .paths import GENERATED_DIR
+from .sensor_noise import noise_key, standard_normals
 
 #: What the emitted Python model raises where the C would return inf or nan.
 ARITHMETIC_FAULTS = (ZeroDivisionError, OverflowError, ValueError)
@@ -60,7 +61,11 @@ class _Indices:
     def __init__(self, structure: Structure) -> None:
         xl, pl = loop_state_layout(structure), loop_param_layout(structure)
         self.n_xi, self.n_p = xl.size, pl.size
-        self.x, self.ref = xl.slice("x"), xl.slice("ref")
+        self.x, self.ref, self.act = xl.slice("x"), xl.slice("ref"), xl.slice("act")
+        self.delay_meas, self.delay_cmd = structure.delay_measurement, structure.delay_command
+        self.noise = structure.noise
+        self.meas_buf = xl.slice("meas_buf") if self.delay_meas else slice(0, 0)
+        self.cmd_buf = xl.slice("cmd_buf") if self.delay_cmd else slice(0, 0)
         self.filters_v, self.filters_h = xl.slice("filters_v"), xl.slice("filters_h")
         self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in NET_NAMES)]  # v1..h4 in order
         self.p = {f.name: pl.slice(f.name) for f in pl.fields}
@@ -106,6 +111,9 @@ class _Params:
     a0: float
     dist_amp: list[float]
     dist_freq: list[float]
+    noise_sigma: list[float]
+    lag_gain: float
+    rate_step: list[float]
 
 
 def _params(P: np.ndarray, structure: Structure) -> _Params:
@@ -129,7 +137,9 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         u_max=field["u_max"].tolist(), det_floor=float(field["det_floor"][0]),
         p_true=field["p_true"].tolist(), ref_cmd=field["ref_cmd"].tolist(),
         a1=float(field["ref_filter"][0]), a0=float(field["ref_filter"][1]),
-        dist_amp=field["dist_amp"].tolist(), dist_freq=field["dist_freq"].tolist())
+        dist_amp=field["dist_amp"].tolist(), dist_freq=field["dist_freq"].tolist(),
+        noise_sigma=field["noise_sigma"].tolist(), lag_gain=float(field["lag_gain"][0]),
+        rate_step=field["rate_step"].tolist())
 
 
 def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
@@ -193,11 +203,13 @@ def _initial_filters(z: Sequence[float], y_d: float, y_d_dot: float, k: Sequence
 
 
 def allocate(uv: float, uh: float, B: Sequence[float], det_floor: float,
-             u_min: Sequence[float], u_max: Sequence[float]) -> tuple[float, float, float]:
-    """(eta_c, delta_e, guard) solving B u = (u_v, u_h), det floored, then saturated (step 6).
+             u_min: Sequence[float], u_max: Sequence[float]
+             ) -> tuple[float, float, float, tuple[float, float]]:
+    """(eta_c, delta_e, guard, saturated) solving B u = (u_v, u_h), det floored, then saturated
+    (step 6).
 
     B is column-major (b11, b21, b12, b22), as ahv_lie returns it. guard is 1.0 when the floor
-    replaced det, else 0.0.
+    replaced det, else 0.0; saturated[i] is 1.0 where command i was outside its limits.
     """
     b11, b21, b12, b22 = B
     det = b11 * b22 - b12 * b21
@@ -207,7 +219,10 @@ def allocate(uv: float, uh: float, B: Sequence[float], det_floor: float,
         det, guard = (floor if det >= 0.0 else -floor), 1.0
     eta_c = (b22 * uv - b12 * uh) / det
     delta_e = (-b21 * uv + b11 * uh) / det
-    return (min(max(eta_c, u_min[0]), u_max[0]), min(max(delta_e, u_min[1]), u_max[1]), guard)
+    raw = (eta_c, delta_e)
+    saturated = tuple(float(v < lo or v > hi) for v, lo, hi in zip(raw, u_min, u_max))
+    return (min(max(eta_c, u_min[0]), u_max[0]), min(max(delta_e, u_min[1]), u_max[1]), guard,
+            saturated)
 
 
 def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: float,
@@ -242,13 +257,41 @@ def _rk4(rhs: Callable[[list[float], float], list[float]], x: list[float], t: fl
     return [a + sixth * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
 
-def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float,
-          active: bool) -> tuple[np.ndarray, tuple[float, ...]]:
+def _measured(xi: np.ndarray, prm: _Params, idx: _Indices, noise: Sequence[float]) -> list[float]:
+    """What the controller reads: x delay steps ago (buffer newest first), plus sensor noise."""
+    seen = (xi[idx.meas_buf][-7:] if idx.delay_meas else xi[idx.x]).tolist()
+    if idx.noise:
+        for j, (sigma, n) in enumerate(zip(prm.noise_sigma, noise)):
+            seen[j] += sigma * n
+    return seen
+
+
+def _rate_limited(value: float, last: float, step: float) -> float:
+    return last + min(max(value - last, -step), step) if step > 0 else value
+
+
+def actuators(u_cmd: Sequence[float], xi: np.ndarray, prm: _Params, idx: _Indices
+              ) -> tuple[tuple[float, float], list[float], list[float]]:
+    """(plant input, next actuator state, next command buffer): the saturated command through
+    the command delay, the elevator's first-order lag, then the rate limits."""
+    eta_last, lag_state, de_last = xi[idx.act].tolist()
+    buf = xi[idx.cmd_buf].tolist()
+    arriving = buf[-2:] if idx.delay_cmd else list(u_cmd)
+    lagged = (lag_state + prm.lag_gain * (arriving[1] - lag_state) if prm.lag_gain < 1
+              else arriving[1])
+    u = (_rate_limited(arriving[0], eta_last, prm.rate_step[0]),
+         _rate_limited(lagged, de_last, prm.rate_step[1]))
+    buf_next = (list(u_cmd) + buf[:-2]) if idx.delay_cmd else []
+    return u, [u[0], lagged, u[1]], buf_next
+
+
+def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
+          noise: Sequence[float]) -> tuple[np.ndarray, tuple[float, ...]]:
     """Steps 1-10 of docs/closed-loop.md on an unpacked P."""
     x, ref = xi[idx.x].tolist(), xi[idx.ref].tolist()
     filters_v, filters_h = xi[idx.filters_v].tolist(), xi[idx.filters_h].tolist()
     theta = xi[idx.theta]
-    yv, yh, f, B = _MODEL.ahv_lie(x, _NOMINAL)
+    yv, yh, f, B = _MODEL.ahv_lie(_measured(xi, prm, idx, noise), _NOMINAL)
     phi = _features(yv + yh, prm, idx)
     fhat = (prm.use_rbf * np.add.reduceat(theta * phi, idx.starts)).tolist()
     k = prm.damping
@@ -257,18 +300,21 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float,
     s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[3:], k[3:], prm.c_h,
                                prm.tau_h, f[1])
     theta_dot = prm.rate * (phi * np.array(s_v + s_h)[idx.net_of_row] - prm.leak * theta)
-    eta_c, delta_e, guard = allocate(uv, uh, B, prm.det_floor, prm.u_min, prm.u_max)
-    u = (eta_c, delta_e)
+    eta_c, delta_e, guard, saturated = allocate(uv, uh, B, prm.det_floor, prm.u_min, prm.u_max)
+    u, act_next, cmd_next = actuators((eta_c, delta_e), xi, prm, idx)
     p = prm.p_true if active else _NOMINAL
     dt = prm.dt
     xi_next = np.empty(idx.n_xi)
     # the unmodeled terms are sampled at t_k and held over the step, like the commands
     xi_next[idx.x] = _rk4(lambda xs, _ts: _plant_rhs(xs, u, p, t, prm), x, t, dt)
     xi_next[idx.ref] = _rk4(lambda rs, _ts: _ref_rhs(rs, prm), ref, t, dt)
+    xi_next[idx.act] = act_next
+    xi_next[idx.meas_buf] = (x + xi[idx.meas_buf].tolist()[:-7]) if idx.delay_meas else []
+    xi_next[idx.cmd_buf] = cmd_next
     xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
     xi_next[idx.theta] = theta + dt * theta_dot
-    return xi_next, (s_v[0], s_h[0], eta_c, delta_e, guard, uv, uh)
+    return xi_next, (s_v[0], s_h[0], u[0], u[1], guard, uv, uh, eta_c, delta_e, *saturated)
 
 
 def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:
@@ -278,36 +324,45 @@ def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:
     return xi
 
 
-def initial_loop_state(x0: np.ndarray, P: np.ndarray, structure: Structure) -> np.ndarray:
-    """xi0 at the trim x0: ref = (V_0, 0, h_0, 0), theta = 0, DSC filters at their inputs."""
+def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
+                       structure: Structure) -> np.ndarray:
+    """xi0 at the trim (x0, u0): ref = (V_0, 0, h_0, 0), actuators and delay buffers holding the
+    trim as if flown so before t = 0, theta = 0, DSC filters at their inputs."""
     idx, prm = _indices(structure), _params(P, structure)
     x = np.asarray(x0, dtype=float).tolist()
-    if len(x) != 7:
-        raise ValueError(f"x0 must be the 7 plant states, got {len(x)}")
+    u = np.asarray(u0, dtype=float).tolist()
+    if len(x) != 7 or len(u) != 2:
+        raise ValueError(f"x0 must be the 7 plant states and u0 the 2 inputs, got {len(x)}, "
+                         f"{len(u)}")
     ref = [x[0], 0.0, x[1], 0.0]
     yv, yh, _, _ = _MODEL.ahv_lie(x, _NOMINAL)
     xi = np.zeros(idx.n_xi)
-    xi[idx.x], xi[idx.ref] = x, ref
+    xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[0], u[1], u[1]]
+    xi[idx.meas_buf] = x * idx.delay_meas
+    xi[idx.cmd_buf] = u * idx.delay_cmd
     xi[idx.filters_v] = _initial_filters(yv, ref[0], ref[1], prm.damping[:3], prm.c_v)
     xi[idx.filters_h] = _initial_filters(yh, ref[2], ref[3], prm.damping[3:], prm.c_h)
     return xi
 
 
 def reference_step(xi: np.ndarray, P: np.ndarray, structure: Structure, t: float,
-                   active: bool) -> tuple[np.ndarray, np.ndarray]:
-    """One closed-loop step from xi at t_k; active = [k >= k_switch]. Returns (xi_next, metrics).
+                   active: bool, noise: Sequence[float] = (0.0,) * len(NOISE_CHANNELS)
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """One closed-loop step from xi at t_k; active = [k >= k_switch]; noise the standard normal
+    samples of the step. Returns (xi_next, metrics).
 
     For comparing single steps; it unpacks P on every call, which run_reference does once.
     Arithmetic faults of the model (ARITHMETIC_FAULTS) propagate.
     """
     idx = _indices(structure)
-    xi_next, row = _step(_checked_state(xi, idx), _params(P, structure), idx, t, active)
+    xi_next, row = _step(_checked_state(xi, idx), _params(P, structure), idx, t, active, noise)
     return xi_next, np.array(row)
 
 
 def run_reference(xi0: np.ndarray, P: np.ndarray, structure: Structure, n_steps: int,
-                  k_switch: int, record_every: int = 1) -> ReferenceRun:
-    """n_steps steps from xi0 at t_k = k dt, stopping at the first non-finite state.
+                  k_switch: int, record_every: int = 1, noise_seed: int = 0) -> ReferenceRun:
+    """n_steps steps from xi0 at t_k = k dt, stopping at the first non-finite state; with the
+    sensor noise of noise_seed in a structure with noise (sensor_noise, as the driver draws it).
 
     A step that raises an arithmetic fault or yields a non-finite xi is not counted (steps_done
     is the number of steps before it) and its metrics row is dropped.
@@ -320,10 +375,12 @@ def run_reference(xi0: np.ndarray, P: np.ndarray, structure: Structure, n_steps:
     states[0] = xi
     metrics = np.empty((n_steps, len(STEP_METRICS)))
     steps_done, failed = 0, None
+    key, quiet = noise_key(noise_seed), (0.0,) * len(NOISE_CHANNELS)
     with np.errstate(over="ignore", invalid="ignore"):  # non-finite results are checked below
         for k in range(n_steps):
             try:
-                xi, metrics[k] = _step(xi, prm, idx, k * prm.dt, k >= k_switch)
+                noise = standard_normals(key, k) if idx.noise else quiet
+                xi, metrics[k] = _step(xi, prm, idx, k * prm.dt, k >= k_switch, noise)
             except ARITHMETIC_FAULTS as err:
                 failed = f"non-finite state at step {k} ({type(err).__name__}: {err})"
                 break

@@ -17,6 +17,8 @@ from typing import Any
 
 import tomli_w
 
+from .derive.model_table import DEFAULT_TABLE
+
 CONTROLLERS = ("rbf-dsc", "dsc", "rbf-dsc-nodamp")
 
 
@@ -66,6 +68,16 @@ SCHEMA: dict[str, dict[str, Rule] | Rule] = {
     "gains": {"c_v": _f(0, 1e4, 3), "c_h": _f(0, 1e4, 4), "tau_v": _f(0, 10, 2, positive=True),
               "tau_h": _f(0, 10, 3, positive=True), "epsilon": _f(0, 1e6, positive=True),
               "rho_v": _f(0, 1e4, 3), "rho_h": _f(0, 1e4, 4), "design_r": _f(0, 1e4, positive=True)},
+    "initial": {"V": _f(0, 1e5, positive=True), "h": _f(-1e4, 1e6)},
+    "actuators": {"delta_e_bandwidth": _f(0, 1e6), "delta_e_rate": _f(0, 1e3),
+                  "eta_c_rate": _f(0, 1e3)},
+    "delay": {"measurement": _f(0, 1), "command": _f(0, 1)},
+    "noise": {"seed": Rule("int", 0, 2**53), "V": _f(0, 100), "h": _f(0, 1e3),
+              "gamma": _f(0, 0.1), "alpha": _f(0, 0.1), "q": _f(0, 1)},
+    "track": {"peak_V": _f(0, 1e5, positive=True), "peak_h": _f(0, 1e6, positive=True),
+              "final_V": _f(0, 1e5, positive=True), "final_h": _f(0, 1e6, positive=True),
+              "final_window": _f(0, 1e5, positive=True), "osc_delta_e": _f(0, 100, positive=True),
+              "osc_window": _f(0, 1e4, positive=True), "osc_sample": _f(0, 100, positive=True)},
     "rbf": {"centres": Rule("int", 1, 400, 7), "span": _f(0, 100, positive=True),
             "width": _f(0, 100, 7, positive=True), "gamma": _f(0, 1e8, 7),
             "leak": _f(0, 1e4, 7), "z_scale": _f(0, 1e9, 7, positive=True),
@@ -142,6 +154,18 @@ def _cross_check(s: dict[str, Any]) -> None:
         raise ScenarioError(f"dt: {s['dt']!r} must be below t_final {s['t_final']!r}")
     if s["log_interval"] < s["dt"]:
         raise ScenarioError(f"log_interval: {s['log_interval']!r} must be at least dt {s['dt']!r}")
+    for key, value in (("t_final", s["t_final"]), ("log_interval", s["log_interval"]),
+                       ("delay.measurement", s["delay"]["measurement"]),
+                       ("delay.command", s["delay"]["command"]),
+                       ("track.osc_sample", s["track"]["osc_sample"])):
+        _whole_multiple(key, value, s["dt"], "dt", "steps")
+    _whole_multiple("track.osc_window", s["track"]["osc_window"], s["track"]["osc_sample"],
+                    "track.osc_sample", "samples")
+    for axis in ("V", "h"):
+        low, high = s["envelope"][axis]
+        if not low <= s["initial"][axis] <= high:
+            raise ScenarioError(f"initial.{axis}: {s['initial'][axis]!r} is outside "
+                                f"envelope.{axis} [{low!r}, {high!r}]")
     for key in ("tau_v", "tau_h"):
         for tau in s["gains"][key]:
             if tau < 2 * s["dt"]:
@@ -153,6 +177,14 @@ def _cross_check(s: dict[str, Any]) -> None:
                                 "must be a perfect square (a square grid of centres)")
     if round(s["t_final"] / s["dt"]) > 10**8:
         raise ScenarioError(f"t_final: {s['t_final']!r} s at dt {s['dt']!r} s is over 1e8 steps")
+
+
+def _whole_multiple(key: str, value: float, unit: float, unit_key: str, what: str) -> None:
+    """value must be a whole number of units (to rounding), else the run would silently differ."""
+    n = round(value / unit)
+    if abs(n * unit - value) > 1e-9 * max(abs(value), unit):
+        raise ScenarioError(f"{key}: {value!r} is not a whole number of {what} of {unit_key} = "
+                            f"{unit!r} (nearest: {n} {what} = {n * unit!r})")
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -200,8 +232,13 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
         except UnicodeDecodeError:
             raise ScenarioError(f"--scenario: {text_spec!r} is not UTF-8 text") from None
         data = _read_toml(text, text_spec)
+        if isinstance(data, dict) and "name" not in data:  # never over another scenario's results
+            data["name"] = path.stem
     resolved = _merge(base, validate(data))
     resolved = _merge(resolved, validate(overrides or {}))
+    # the flight condition the loop starts trimmed at: the model table's cruise point by default
+    resolved["initial"] = {"V": DEFAULT_TABLE.V0, "h": DEFAULT_TABLE.h0,
+                           **resolved.get("initial", {})}
     _cross_check(resolved)
     return resolved
 

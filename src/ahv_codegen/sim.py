@@ -8,6 +8,7 @@ Exit codes: 0 done, 2 bad input (one line on stderr, nothing written), 3 the run
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ from typing import Any
 from tqdm import tqdm
 
 from . import scenario as scenarios
+from .atomic import write_atomic
 from .build import BuildError
 from .cli import OneLineParser
 from .design_rules import broken_rules
@@ -65,7 +67,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output folder (default: results/<scenario name>)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--compare", action="store_true",
-                   help="run rbf-dsc, dsc and rbf-dsc-nodamp at 10 %% and 20 %% (Table 5)")
+                   help="run rbf-dsc, dsc and rbf-dsc-nodamp at 10 %% and 20 %% (Table 5; at "
+                        "--delta only if given; with --out also compare.txt and compare.json)")
     return p
 
 
@@ -101,39 +104,61 @@ def run_one(s: dict[str, Any], quiet: bool) -> SimResult:
         return simulate(s, chunk_steps=PROGRESS_STEPS // 8, on_chunk=bar.update)
 
 
+def fmt(value: float | None, spec: str = "12.4g") -> str:
+    """A metric for the console: 'n/a' where it has no data (JSON null)."""
+    if value is not None:
+        return format(value, spec)
+    width = spec.split(".")[0]
+    return format("n/a", f">{width}" if width else "")
+
+
 def summary_table(result: SimResult) -> str:
     m = result.metrics
     paper = PAPER_TABLE5.get(m["controller"]) if abs(m["delta"] - 0.2) < 1e-12 else None
-    lines = [f"{result.scenario['name']}: {m['controller']}, Delta = {m['delta']:.0%}, "
+    lines = [f"{result.scenario['name']}: {m['controller']}, Delta = {m['delta']:g}, "
              f"{m['t_final']:g} s at dt = {m['dt']:g} s, {m['steps']} steps, "
-             f"{m['wall_seconds']:.2f} s wall",
-             f"{'':22}{'V [m/s]':>12}{'h [m]':>12}",
-             f"{'RMS error, whole run':22}{m['rms_V']:12.4g}{m['rms_h']:12.4g}",
-             f"{'RMS error, after switch':22}{m['rms_V_after']:12.4g}{m['rms_h_after']:12.4g}",
-             f"{'max |error|':22}{m['max_abs_V']:12.4g}{m['max_abs_h']:12.4g}"]
+             f"{m['wall_seconds']:.2f} s wall, status {m['status']}",
+             f"{'':24}{'V [m/s]':>12}{'h [m]':>12}",
+             f"{'RMS error, whole run':24}{fmt(m['rms_V'])}{fmt(m['rms_h'])}",
+             f"{'RMS error, after switch':24}{fmt(m['rms_V_after'])}{fmt(m['rms_h_after'])}",
+             f"{'max |error|':24}{fmt(m['max_abs_V'])}{fmt(m['max_abs_h'])}",
+             f"{'max |error|, final':24}{fmt(m['max_abs_V_final'])}{fmt(m['max_abs_h_final'])}"]
     if paper:
-        lines.append(f"{'paper Table 5 (RMS)':22}{paper[0]:12.4g}{paper[1]:12.4g}")
-    lines.append(f"controls: total variation {m['tv_eta_c']:.4g} /s (eta_c), "
-                 f"{m['tv_delta_e']:.4g} rad/s (delta_e)")
+        lines.append(f"{'paper Table 5 (RMS)':24}{paper[0]:12.4g}{paper[1]:12.4g}")
+    lines.append(f"controls: total variation {fmt(m['tv_eta_c'], '.4g')} /s (eta_c), "
+                 f"{fmt(m['tv_delta_e'], '.4g')} rad/s (delta_e); at a limit "
+                 f"{fmt(m['sat_eta_c'], '.3%')} (eta_c), {fmt(m['sat_delta_e'], '.3%')} (delta_e) "
+                 f"of the steps; oscillation of delta_e {fmt(m['osc_delta_e'], '.3g')} rad/s")
     return "\n".join(lines)
 
 
-def compare(base: dict[str, Any], quiet: bool) -> str:
-    """Table-5-style comparison: three controllers at Delta = 10 % and 20 %."""
+COMPARED = ("dsc", "rbf-dsc-nodamp", "rbf-dsc")
+
+
+def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tuple[str, list]:
+    """Table-5-style comparison: the three controllers at each Delta; (table, metrics list)."""
     rows = [f"{'controller':18}{'Delta':>7}{'rms_V':>10}{'rms_h':>10}{'rms_V_after':>13}"
-            f"{'rms_h_after':>13}{'max|e_V|':>10}{'max|e_h|':>10}   paper (Table 5, 20 %)"]
-    for delta in (0.1, 0.2):
-        for controller in ("dsc", "rbf-dsc-nodamp", "rbf-dsc"):
+            f"{'rms_h_after':>13}{'max|e_V|':>10}{'max|e_h|':>10}  status     paper (Table 5, 20 %)"]
+    records = []
+    for delta in deltas:
+        for controller in COMPARED:
             s = {**base, "controller": controller,
                  "uncertainty": {**base["uncertainty"], "delta": delta}}
             m = run_one(s, quiet).metrics
-            paper = PAPER_TABLE5[controller] if delta == 0.2 else None
+            records.append(m)
+            paper = PAPER_TABLE5[controller] if abs(delta - 0.2) < 1e-12 else None
             note = f"{paper[0]:.3f} / {paper[1]:.3f}  {PAPER_NAMES[controller]}" if paper else ""
-            flag = "  DIVERGED" if m["diverged"] else ""
-            rows.append(f"{controller:18}{delta:>7.0%}{m['rms_V']:10.4f}{m['rms_h']:10.4f}"
-                        f"{m['rms_V_after']:13.4f}{m['rms_h_after']:13.4f}{m['max_abs_V']:10.4f}"
-                        f"{m['max_abs_h']:10.4f}   {note}{flag}")
-    return "\n".join(rows)
+            rows.append(f"{controller:18}{delta:>7g}{fmt(m['rms_V'], '10.4f')}"
+                        f"{fmt(m['rms_h'], '10.4f')}{fmt(m['rms_V_after'], '13.4f')}"
+                        f"{fmt(m['rms_h_after'], '13.4f')}{fmt(m['max_abs_V'], '10.4f')}"
+                        f"{fmt(m['max_abs_h'], '10.4f')}  {m['status']:11}{note}")
+    return "\n".join(rows), records
+
+
+def write_compare(out: Path, table: str, records: list) -> None:
+    """compare.txt (the table) and compare.json (every run's metrics), each renamed into place."""
+    write_atomic(out / "compare.txt", (table + "\n").encode())
+    write_atomic(out / "compare.json", (json.dumps(records, indent=2) + "\n").encode())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,10 +174,20 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     args = parser().parse_args(argv)
     try:
+        if args.compare and args.controller:
+            raise InputError("--controller: not with --compare, which runs "
+                             + ", ".join(COMPARED))
         s = scenarios.load(args.scenario, overrides_from(args))
         out = args.out or Path("results") / s["name"]
         if args.compare:
-            print(compare(s, args.quiet))
+            if args.out:
+                check_writable(out)
+            table, records = compare(s, args.quiet, (s["uncertainty"]["delta"],)
+                                     if args.delta is not None else (0.1, 0.2))
+            print(table)
+            if args.out:
+                write_compare(out, table, records)
+                print(f"wrote {out}/compare.txt, compare.json")
             return 0
         check_writable(out)
         for rule in broken_rules(s):

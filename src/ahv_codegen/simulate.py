@@ -13,7 +13,6 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .derive.model_table import DEFAULT_TABLE
 from .derive.loop_layout import RUN_LAYOUT, STATUS, SUMMARY_FIELDS, log_columns
 from .loop_library import CompiledLoop, load_loop
 from .params import RunInputs, run_inputs
@@ -53,24 +52,58 @@ class SimResult:
         return self.divergence is not None
 
 
+#: Metrics that need samples after the uncertainty switch: None (JSON null) without any.
+AFTER_SWITCH = ("rms_V_after", "rms_h_after", "max_abs_V_after", "max_abs_h_after")
+#: A run's status, worst first: what the campaign and margin classify by.
+STATUSES = ("diverged", "lost", "oscillating", "ok")
+
+
 def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, Any]:
-    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators."""
+    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators.
+
+    A metric without data is None, never 0: the after-switch ones of a run that stopped before
+    the switch, osc_delta_e without a whole window after it, all of them for a run with no step.
+    """
     a = {name: float(acc[i]) for name, i in _SUMMARY.items()}
-    steps = max(int(a["steps_done"]), 1)
-    after = max(int(a["steps_after"]), 1)
+    steps, after = int(a["steps_done"]), int(a["steps_after"])
+    track = s["track"]
+
+    def ratio(value: float, count: int) -> float | None:
+        return value / count if count else None
+
+    def rms(total: float, count: int) -> float | None:
+        return (total / count) ** 0.5 if count else None
+
     duration = steps * s["dt"]
-    return {
-        "rms_V": (a["sum_e_V2"] / steps) ** 0.5, "rms_h": (a["sum_e_h2"] / steps) ** 0.5,
-        "rms_V_after": (a["sum_e_V2_after"] / after) ** 0.5,
-        "rms_h_after": (a["sum_e_h2_after"] / after) ** 0.5,
-        "max_abs_V": a["max_abs_V"], "max_abs_h": a["max_abs_h"],
+    windows = int(a["osc_windows"])
+    osc = a["osc_max"] / track["osc_window"] if windows else None
+    diverged = int(a["status"]) != 0
+    lost = not diverged and steps > 0 and (
+        a["max_abs_V"] > track["peak_V"] or a["max_abs_h"] > track["peak_h"]
+        or a["max_abs_V_final"] > track["final_V"] or a["max_abs_h_final"] > track["final_h"])
+    oscillating = osc is not None and osc > track["osc_delta_e"]
+    status = "diverged" if diverged else "lost" if lost else "oscillating" if oscillating else "ok"
+    out = {
+        "rms_V": rms(a["sum_e_V2"], steps), "rms_h": rms(a["sum_e_h2"], steps),
+        "rms_V_after": rms(a["sum_e_V2_after"], after),
+        "rms_h_after": rms(a["sum_e_h2_after"], after),
+        "max_abs_V": a["max_abs_V"] if steps else None,
+        "max_abs_h": a["max_abs_h"] if steps else None,
         "max_abs_V_after": a["max_abs_V_after"], "max_abs_h_after": a["max_abs_h_after"],
-        "tv_eta_c": a["tv_eta_c"] / duration, "tv_delta_e": a["tv_delta_e"] / duration,
+        "tv_eta_c": ratio(a["tv_eta_c"], duration), "tv_delta_e": ratio(a["tv_delta_e"], duration),
+        "sat_eta_c": ratio(a["sat_eta_c_steps"], steps),
+        "sat_delta_e": ratio(a["sat_delta_e_steps"], steps),
+        "osc_delta_e": osc, "max_abs_V_final": a["max_abs_V_final"] if steps else None,
+        "max_abs_h_final": a["max_abs_h_final"] if steps else None,
         "guard_steps": int(a["guard_steps"]),
-        "t_final": s["t_final"], "dt": s["dt"], "steps": int(a["steps_done"]),
+        "t_final": s["t_final"], "dt": s["dt"], "steps": steps,
         "controller": s["controller"], "delta": s["uncertainty"]["delta"],
-        "diverged": int(a["status"]) != 0, "wall_seconds": wall,
+        "diverged": diverged, "lost_track": lost, "oscillating": oscillating, "status": status,
+        "wall_seconds": wall,
     }
+    if not after:
+        out.update(dict.fromkeys(AFTER_SWITCH))
+    return out
 
 
 def _chunks(inputs: RunInputs, chunk_steps: int | None) -> list[tuple[int, int]]:
@@ -85,8 +118,9 @@ def _chunks(inputs: RunInputs, chunk_steps: int | None) -> list[tuple[int, int]]
 def simulate(scenario: dict[str, Any], *, chunk_steps: int | None = None,
              on_chunk: Callable[[int], None] | None = None) -> SimResult:
     """Run the resolved scenario; chunk_steps splits it into calls (progress via on_chunk)."""
-    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)  # the paper starts trimmed at cruise
-    inputs = run_inputs(scenario, point.state)
+    start = scenario["initial"]  # the paper starts trimmed at cruise, the default
+    point = trim(start["V"], start["h"])
+    inputs = run_inputs(scenario, point.state, point.input)
     loop = load_loop(inputs.structure)
     return _rollout(loop, inputs, scenario, point, _chunks(inputs, chunk_steps), on_chunk)
 
@@ -94,7 +128,7 @@ def simulate(scenario: dict[str, Any], *, chunk_steps: int | None = None,
 def _rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: TrimPoint,
              chunks: list[tuple[int, int]], on_chunk: Callable[[int], None] | None) -> SimResult:
     start = time.perf_counter()
-    xi = np.asarray(loop.init(inputs.x0, inputs.P)).ravel()
+    xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
     acc = np.zeros(len(SUMMARY_FIELDS))
     run = inputs.run.copy()
     pieces = []
