@@ -105,12 +105,13 @@ def test_the_run_function_is_picklable_and_a_run_is_the_same_wherever_it_runs() 
         on_processes = execute(list(reversed(runs[1:])), pool)
     with ThreadPoolExecutor(1) as threads:  # the same runs in another order, in this process
         in_process = execute(runs, threads)
-    strip = [{**r, "metrics": {k: v for k, v in r["metrics"].items() if k != "wall_seconds"}}
-             for r in in_process]
+    strip = [{**r, "metrics": {k: v for k, v in r["metrics"].items() if k != "wall_seconds"},
+              "checksum": None} for r in in_process]  # the checksum covers wall_seconds
     assert [r["run"] for r in on_processes] == [1, 2, 3]  # sorted by run
     for r in on_processes:
+        assert r["checksum"] == campaign.checksum(r)
         r["metrics"].pop("wall_seconds")
-        assert r == strip[r["run"]]
+        assert {**r, "checksum": None} == strip[r["run"]]
 
 
 # --------------------------------------------------------------------------- outputs
@@ -127,11 +128,14 @@ def test_a_campaign_writes_run_files_and_a_sorted_summary(reference: Path) -> No
     assert [int(r["run"]) for r in rows] == list(range(64))
     summary = json.loads((reference / "summary.json").read_text())
     assert summary["runs"] == 64 and summary["diverged"] == 0 and summary["diverged_runs"] == []
-    for name in METRICS:
+    present = [name for name in METRICS if name in record["metrics"]]
+    assert set(summary["metrics"]) == set(present)  # a metric the records lack is not invented
+    for name in present:
         agg = summary["metrics"][name]
         column = [float(r[name]) for r in rows]
         assert agg["worst"] == max(column) and column[agg["worst_run"]] == agg["worst"]
         assert min(column) <= agg["p50"] <= agg["p90"] <= agg["p99"] <= agg["worst"]
+        assert column[agg["p50_run"]] == agg["p50"] and agg["runs"] == 64
     assert summary["groups"][0]["runs"] == 64 and summary["groups"][0]["controller"] == "rbf-dsc"
     assert not (reference / "plots").exists()  # --no-plots
     again = CampaignSpec.from_toml(reference / "campaign.toml")
@@ -157,8 +161,13 @@ def test_diverged_runs_are_results_counted_in_the_summary_and_plotted(tmp_path: 
     for name in ("hist_rms.png", "worst_rms_V.png", "worst_rms_h.png", "first_diverged.png"):
         assert (out / "plots" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     kept = [float(r["rms_h"]) for r in rows if r["diverged"] == "0"]
-    assert summary["metrics"]["rms_h"]["worst"] == max(kept)
-    assert "diverged: run" in capsys.readouterr().out
+    rms_h = summary["metrics"]["rms_h"]
+    assert rms_h["worst"] == "diverged" and rms_h["worst_run"] == stop["run"]  # counted, worst
+    assert rms_h["worst_not_diverged"] == max(kept) and rms_h["mean"] == "diverged"
+    assert rms_h["runs"] == 64 and rms_h["diverged"] == summary["diverged"]
+    assert all(r["status"] == ("diverged" if r["diverged"] == "1" else "ok") for r in rows)
+    out_text = capsys.readouterr().out
+    assert "diverged: run" in out_text and "0.2 " in out_text and "20%" not in out_text
 
 
 # --------------------------------------------------------------------------- resume
@@ -402,3 +411,231 @@ def test_runspec_scenarios_are_valid_scenarios() -> None:
 
     r: RunSpec = CampaignSpec.create(samples=1, controller="dsc", t_final=20, t_switch=8).runs()[0]
     assert scenarios.load("paper", {**r.overrides, "t_final": 20.0}) == r.scenario()
+
+
+# --------------------------------------------------------------------------- honest aggregates
+
+def _record(run: int, *, delta: float = 0.2, signs=(1.0,) * 6, diverged: bool = False,
+            **metrics) -> dict:
+    """A run record built by hand (a unit test of the aggregation, no simulation)."""
+    base = {name: 0.01 * (run + 1) for name in METRICS[:10]}
+    base.update(guard_steps=0, t_final=20.0, dt=0.001, steps=20_000, controller="rbf-dsc",
+                delta=delta, diverged=diverged, wall_seconds=0.1)
+    base.update(metrics)
+    definition = {"run": run, "kind": "corner", "point": run, "label": "", "delta": delta,
+                  "controller": "rbf-dsc", "t_switch": 8.0, "signs": list(signs),
+                  "p": [delta * s for s in signs]}
+    stop = {"reason": "|alpha| above limit", "time": 9.5, "step": 9500, "state": []} \
+        if diverged else None
+    return campaign.sealed({"run": run, "definition": definition, "metrics": base,
+                            "divergence": stop})
+
+
+DEFINITION = {"scenario": {"name": "paper"}, "delta": [0.2]}
+
+
+def test_worst_cases_and_percentiles_count_diverged_and_lost_runs() -> None:
+    from ahv_codegen.campaign_summary import aggregates
+
+    records = [_record(0, rms_h=0.1, status="ok"), _record(1, rms_h=0.2, status="ok"),
+               _record(2, rms_h=5.0, status="lost", lost_track=True),
+               _record(3, rms_h=0.3, status="oscillating", oscillating=True, osc_delta_e=0.5),
+               _record(4, rms_h=0.001, diverged=True, status="diverged")]
+    s = aggregates(DEFINITION, records)
+    h = s["metrics"]["rms_h"]
+    # the diverged run ranks above every finished one, whatever its number
+    assert h["worst"] == "diverged" and h["worst_run"] == 4 and h["worst_status"] == "diverged"
+    assert h["p99"] == "diverged" and h["p99_run"] == 4 and h["mean"] == "diverged"
+    assert h["p90"] == "diverged"  # order statistic ceil(0.9 * 4) = 4: the diverged run
+    assert h["p50"] == 0.3 and h["p50_run"] == 3  # sorted 0.1, 0.2, 0.3, 5.0, inf
+    assert h["worst_not_diverged"] == 5.0 and h["worst_not_diverged_run"] == 2  # lost counts
+    assert h["mean_not_diverged"] == pytest.approx((0.1 + 0.2 + 5.0 + 0.3) / 4)
+    assert h["runs"] == 5 and h["diverged"] == 1 and h["null_runs"] == []
+    assert s["status_counts"] == {"ok": 2, "oscillating": 1, "lost": 1, "diverged": 1}
+    assert [e["run"] for e in s["diverged_runs"]] == [4]
+    assert s["diverged_runs"][0]["reason"] == "|alpha| above limit"
+    assert s["diverged_runs"][0]["time"] == 9.5
+    assert [e["run"] for e in s["lost_runs"]] == [2] and s["lost_runs"][0]["max_abs_h"] == 0.03
+    assert s["oscillating_runs"] == [{"run": 3, "case": s["oscillating_runs"][0]["case"],
+                                      "p": [0.2] * 6, "osc_delta_e": 0.5}]
+    assert s["metrics"]["osc_delta_e"]["worst"] == "diverged"
+    assert s["metrics"]["osc_delta_e"]["null_runs"] == [0, 1, 2]  # absent there: no data
+    assert s["groups"][0]["status_counts"] == s["status_counts"]
+    assert s["groups"][0]["lost_runs"] == [2] and s["groups"][0]["oscillating_runs"] == [3]
+
+
+def test_null_metrics_are_reported_as_null_never_as_zero_nor_averaged() -> None:
+    from ahv_codegen.campaign_summary import aggregates, summary_csv
+
+    records = [_record(0, rms_h_after=None, osc_delta_e=None, status="ok"),
+               _record(1, rms_h_after=0.4, osc_delta_e=0.01, status="ok")]
+    s = aggregates(DEFINITION, records)
+    after = s["metrics"]["rms_h_after"]
+    assert after["null_runs"] == [0] and after["runs"] == 1
+    assert after["worst"] == after["p50"] == after["mean"] == 0.4  # not (0 + 0.4) / 2
+    rows = list(csv.DictReader(summary_csv(records).splitlines()))
+    assert rows[0]["rms_h_after"] == "" and rows[1]["rms_h_after"] == "0.4"
+    assert rows[0]["osc_delta_e"] == "" and rows[0]["status"] == "ok"
+    everything_null = aggregates(DEFINITION, records[:1])["metrics"]["osc_delta_e"]
+    assert everything_null["worst"] is None and everything_null["null_runs"] == [0]
+
+
+def test_records_without_the_status_metrics_are_read_as_diverged_or_ok() -> None:
+    from ahv_codegen.campaign_summary import aggregates, status, summary_csv
+
+    old = [_record(0), _record(1, diverged=True)]  # no status, sat_*, osc_delta_e keys
+    assert [status(r) for r in old] == ["ok", "diverged"]
+    s = aggregates(DEFINITION, old)
+    assert "sat_eta_c" not in s["metrics"] and "osc_delta_e" not in s["metrics"]
+    assert s["status_counts"] == {"ok": 1, "oscillating": 0, "lost": 0, "diverged": 1}
+    rows = list(csv.DictReader(summary_csv(old).splitlines()))
+    assert [r["status"] for r in rows] == ["ok", "diverged"] and rows[0]["sat_eta_c"] == ""
+
+
+def test_delta_is_printed_with_enough_digits_everywhere() -> None:
+    from ahv_codegen.campaign_summary import aggregates, describe, print_table
+
+    records = [_record(0, delta=0.185), _record(1, delta=0.18)]
+    records[1]["definition"]["run"] = records[1]["run"] = 1
+    s = aggregates({"scenario": {"name": "paper"}}, records)
+    s["timing"] = {"runs_per_second": 2.0, "new_runs": 2, "resumed_runs": 0,
+                   "wall_seconds": 1.0, "executor": "test"}
+    table = print_table(s, Path("x"))
+    assert " 0.185 " in table and " 0.18 " in table and "%" not in table
+    assert "Delta = 0.185" in describe(records[0])
+
+
+def test_corners_differing_only_by_swapped_S_and_rho_are_reported_identical() -> None:
+    from ahv_codegen.campaign_summary import aggregates, print_table
+
+    spec = CampaignSpec.create(corners=True, delta=0.2, t_final=20, t_switch=8)
+    records = [_record(r.index, signs=r.signs) for r in spec.runs()]
+    for r in records:
+        r["definition"]["label"] = campaign.signs_label(r["definition"]["signs"])
+    s = aggregates(DEFINITION, records)
+    pairs = [c["runs"] for c in s["identical_corners"]]
+    assert len(pairs) == 16 and all(len(p) == 2 for p in pairs)
+    for a, b in pairs:  # S is bit 4, rho bit 3: the pair differs in both, nothing else
+        assert a ^ b == 0b011000 and corner_signs(a)[1] != corner_signs(a)[2]
+    assert s["groups"][0]["distinct_models"] == 48
+    assert [c["labels"] for c in s["identical_corners"]][0] == ["++-+++", "+-++++"]
+    s["timing"] = {"runs_per_second": None, "new_runs": 0, "resumed_runs": 64,
+                   "wall_seconds": 1.0, "executor": "test"}
+    assert "identical corners (the same run" in print_table(s, Path("x"))
+    zero = aggregates(DEFINITION, [_record(r.index, delta=0.0, signs=r.signs)
+                                   for r in spec.runs()])
+    assert [len(c["runs"]) for c in zero["identical_corners"]] == [64]  # Delta 0: one model
+
+
+def test_identical_corners_run_alike(reference: Path) -> None:
+    """The claim itself: S and rho swapped give the same run (to rounding of the product)."""
+    summary = json.loads((reference / "summary.json").read_text())
+    assert len(summary["identical_corners"]) == 16
+    for c in summary["identical_corners"]:
+        assert c["largest_relative_metric_difference"] < 1e-6, c
+        assert len(set(c["statuses"])) == 1
+
+
+# --------------------------------------------------------------------------- trusted records
+
+def _sound(out_runs: Path) -> dict:
+    return json.loads((out_runs / "000001.json").read_text())
+
+
+def _dropped_metric(r: dict) -> dict:
+    del r["metrics"]["rms_h"]
+    return r
+
+
+def _set(r: dict, key: str, value) -> dict:
+    r["metrics"][key] = value
+    return r
+
+
+MALFORMED = {
+    "a list": lambda r: [1, 2, 3],
+    "null": lambda r: None,
+    "an empty object": lambda r: {},
+    "a metric deleted": _dropped_metric,
+    "a metric set to a string": lambda r: _set(r, "rms_h", "0.1"),
+    "a metric edited to a plausible number": lambda r: _set(r, "rms_h", 123.0),
+    "a count set to a float": lambda r: _set(r, "steps", 3000.5),
+    "a bad status": lambda r: _set(r, "status", "fine"),
+    "diverged flipped": lambda r: _set(r, "diverged", True),
+    "no checksum": lambda r: {k: v for k, v in r.items() if k != "checksum"},
+    "checksum recomputed on another run number": lambda r: campaign.sealed(
+        {**{k: v for k, v in r.items() if k != "checksum"}, "run": 7}),
+    "a string": lambda r: "hello",
+}
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory) -> Path:
+    """Two samples of 3 s: the campaign the malformed-record tests damage (copies of it)."""
+    out = tmp_path_factory.mktemp("small") / "c"
+    assert main(["--samples", "2", "--t-final", "3", "--t-switch", "1", "--workers", "1",
+                 "--out", str(out), "--quiet", "--no-plots"]) == 0
+    return out
+
+
+@pytest.mark.parametrize("case", MALFORMED)
+def test_a_malformed_run_record_is_run_again_with_one_warning(case: str, small: Path, tmp_path,
+                                                               capsys) -> None:
+    import shutil
+
+    out = tmp_path / "c"
+    shutil.copytree(small, out)
+    path = out / "runs" / "000001.json"
+    damaged = MALFORMED[case](_sound(out / "runs"))
+    path.write_text(json.dumps(damaged))
+    spec = CampaignSpec.from_toml(out / "campaign.toml")
+    done = campaign.finished_runs(out, spec.runs())
+    assert sorted(done) == [0]  # the damaged one is not trusted
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(path) in err[0] and "running it again" in err[0], err
+
+
+def test_an_edited_record_is_recomputed_and_the_summary_restored(small: Path, tmp_path,
+                                                                 capsys) -> None:
+    import shutil
+
+    out = tmp_path / "c"
+    shutil.copytree(small, out)
+    path = out / "runs" / "000001.json"
+    sound = _sound(out / "runs")
+    path.write_text(json.dumps(_set(_sound(out / "runs"), "rms_h", 123.0)))
+    assert main(["--campaign", str(out / "campaign.toml"), "--out", str(out), "--quiet",
+                 "--no-plots"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "checksum does not match" in err[0] and str(path) in err[0]
+    again = json.loads(path.read_text())
+    assert campaign.record_problem(again) is None
+    assert {**again["metrics"], "wall_seconds": 0} == {**sound["metrics"], "wall_seconds": 0}
+    assert (out / "summary.csv").read_bytes() == (small / "summary.csv").read_bytes()
+    assert "123.0" not in (out / "summary.csv").read_text()
+
+
+def test_a_sound_record_of_another_campaign_is_refused(small: Path, tmp_path, capsys) -> None:
+    import shutil
+
+    out = tmp_path / "c"
+    shutil.copytree(small, out)
+    other = tmp_path / "other"
+    assert main(["--samples", "2", "--t-final", "3", "--t-switch", "1", "--seed", "5",
+                 "--workers", "1", "--out", str(other), "--quiet", "--no-plots"]) == 0
+    foreign = other / "runs" / "000001.json"
+    assert campaign.record_problem(json.loads(foreign.read_text())) is None  # sound
+    shutil.copy(foreign, out / "runs" / "000001.json")
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert main(["--campaign", str(out / "campaign.toml"), "--out", str(out), "--quiet",
+                 "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "000001.json does not belong to this campaign" in err[0], err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+
+def test_every_run_file_carries_a_checksum_of_its_content(small: Path) -> None:
+    for path in sorted((small / "runs").glob("*.json")):
+        record = json.loads(path.read_text())
+        assert record["checksum"] == campaign.checksum(record)
+        assert len(record["checksum"]) == 64 and campaign.record_problem(record) is None

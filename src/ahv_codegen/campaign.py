@@ -22,16 +22,20 @@ per-run function `run_one` is top-level and returns a plain dict, so both can sh
 The output folder DIR:
 
     DIR/campaign.toml     the resolved definition; `--campaign DIR/campaign.toml` reruns it
-    DIR/runs/000123.json  one file per run: its definition, metrics and divergence
+    DIR/runs/000123.json  one file per run: its definition, metrics, divergence and checksum
     DIR/summary.csv       one row per run, sorted by run (no wall-clock column: reproducible)
     DIR/summary.json      aggregates: worst case, percentiles, divergences ("timing" aside)
     DIR/plots/*.png       histograms of rms_V / rms_h, trajectories of the worst runs
     DIR/.campaign.lock    held while a campaign process writes DIR (one at a time)
 
 Every file is written to a temporary name and renamed into place, so a run file is complete
-or absent. Rerunning the same command into DIR resumes: finished runs are skipped. A DIR whose
-campaign.toml records a different definition is refused (exit 2): a campaign's results never
-mix with another's; choose another --out, or delete DIR to start over.
+or absent. Rerunning the same command into DIR resumes: finished runs are skipped. A run file
+carries the sha256 of the canonical JSON (sorted keys, no spaces) of its definition, metrics and
+divergence; on resume a file that does not parse, breaks the record schema (RECORD_KEYS,
+REQUIRED_METRICS, OPTIONAL_METRICS) or its checksum is run again, with one warning line naming
+it, whatever it holds. A sound file of another campaign, and a DIR whose campaign.toml records a
+different definition, are refused (exit 2): a campaign's results never mix with another's;
+choose another --out, or delete DIR to start over.
 
 Exit codes: 0 done (runs that diverge are results, counted in the summary), 2 bad input (one
 line on stderr, nothing written; also a DIR holding another campaign, or --scheduler without
@@ -62,7 +66,7 @@ import tomli_w
 
 from . import scenario as scenarios
 from .atomic import write_atomic
-from .campaign_summary import (SERIES_COLUMNS, print_table, write_plots,
+from .campaign_summary import (SERIES_COLUMNS, STATUSES, print_table, write_plots,
                                write_summary, worst_runs)
 from .cli import OneLineParser
 
@@ -160,8 +164,87 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
 
     record = metrics_record(simulate(spec.scenario()))
     divergence = record.pop("divergence")
-    return {"run": spec.index, "definition": spec.definition(), "metrics": record,
-            "divergence": divergence}
+    return sealed({"run": spec.index, "definition": spec.definition(), "metrics": record,
+                   "divergence": divergence})
+
+
+# --------------------------------------------------------------------------- run records
+
+RECORD_KEYS = frozenset({"run", "definition", "metrics", "divergence", "checksum"})
+DEFINITION_KEYS = frozenset({"run", "kind", "point", "label", "delta", "controller", "t_switch",
+                             "signs", "p"})
+_NUMBER, _OR_NULL, _INT, _BOOL, _STR = "a number", "a number or null", "an integer", "a bool", \
+    "a string"
+#: The metrics a record must have, by type; the checksum covers every other key too.
+REQUIRED_METRICS = {
+    **dict.fromkeys(("rms_V", "rms_h", "max_abs_V", "max_abs_h", "tv_eta_c", "tv_delta_e",
+                     "t_final", "dt", "delta", "wall_seconds"), _NUMBER),
+    **dict.fromkeys(("rms_V_after", "rms_h_after", "max_abs_V_after", "max_abs_h_after"),
+                    _OR_NULL),
+    "guard_steps": _INT, "steps": _INT, "diverged": _BOOL, "controller": _STR,
+}
+#: Metrics of the newer loop: absent from older records, typed when present.
+OPTIONAL_METRICS = {"sat_eta_c": _NUMBER, "sat_delta_e": _NUMBER, "osc_delta_e": _OR_NULL,
+                    "oscillating": _BOOL, "lost_track": _BOOL, "status": _STR}
+
+
+def _is(value: Any, kind: str) -> bool:
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return {_NUMBER: number, _OR_NULL: number or value is None,
+            _INT: isinstance(value, int) and not isinstance(value, bool),
+            _BOOL: isinstance(value, bool), _STR: isinstance(value, str)}[kind]
+
+
+def checksum(record: Mapping[str, Any]) -> str:
+    """sha256 of the canonical JSON (sorted keys, no spaces) of definition, metrics, divergence."""
+    import hashlib
+
+    body = {k: record[k] for k in ("definition", "metrics", "divergence")}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def sealed(record: dict[str, Any]) -> dict[str, Any]:
+    """The record with its checksum (what a run file holds)."""
+    return {**record, "checksum": checksum(_json_normal(record))}
+
+
+def _schema_problem(record: Any) -> str | None:
+    if not isinstance(record, dict):
+        return f"holds a JSON {type(record).__name__}, not a run record"
+    if set(record) != RECORD_KEYS:
+        keys = sorted(set(record) ^ RECORD_KEYS)
+        return f"keys {', '.join(keys)} missing or unexpected"
+    d, m, stop = record["definition"], record["metrics"], record["divergence"]
+    if not isinstance(d, dict) or set(d) != DEFINITION_KEYS:
+        return "definition is not a run definition"
+    if not _is(record["run"], _INT) or record["run"] != d["run"]:
+        return "run is not the definition's run number"
+    if not isinstance(m, dict):
+        return "metrics is not an object"
+    for key, kind in [*REQUIRED_METRICS.items(), *OPTIONAL_METRICS.items()]:
+        if (key in REQUIRED_METRICS or key in m) and not _is(m.get(key, ...), kind):
+            return f"metrics.{key}: " + (f"got {m[key]!r}; expected {kind}" if key in m
+                                         else "missing")
+    if "status" in m and m["status"] not in STATUSES:
+        return f"metrics.status: got {m['status']!r}; expected one of {', '.join(STATUSES)}"
+    if stop is not None and not (isinstance(stop, dict) and isinstance(stop.get("reason"), str)
+                                 and _is(stop.get("time"), _NUMBER)):
+        return "divergence is neither null nor a reason and a time"
+    if m["diverged"] != (stop is not None) or ("status" in m and
+                                               (m["status"] == "diverged") != m["diverged"]):
+        return "diverged, status and divergence disagree"
+    if not isinstance(record["checksum"], str):
+        return "checksum is not a string"
+    return None
+
+
+def record_problem(record: Any) -> str | None:
+    """Why a parsed run file cannot be trusted (schema, then checksum), or None."""
+    problem = _schema_problem(record)
+    if problem is None and record["checksum"] != checksum(record):
+        problem = "checksum does not match its content (edited or damaged)"
+    return problem
 
 
 def run_series(spec: RunSpec) -> dict[str, Any]:
@@ -191,13 +274,16 @@ class CampaignSpec:
                delta: float | Sequence[float] | None = None,
                controller: str | Sequence[str] | None = None,
                t_switch: float | Sequence[float] | None = None, t_final: float | None = None,
-               corners: bool = False, samples: int = 0, seed: int = 0) -> CampaignSpec:
-        """Validate and resolve; defaults (delta, controller, t_switch) come from the scenario."""
+               corners: bool = False, samples: int = 0, seed: int = 0,
+               where: Callable[[str], str] | None = None) -> CampaignSpec:
+        """Validate and resolve; defaults (delta, controller, t_switch) come from the scenario.
+        where(key) names a key in error messages (default: the key itself)."""
         raw = {"scenario": scenario, "delta": delta, "controller": controller,
                "t_switch": t_switch, "t_final": t_final, "corners": corners, "samples": samples,
                "seed": seed}
         raw = {k: (str(v) if isinstance(v, Path) else v) for k, v in raw.items() if v is not None}
-        return _resolve(_normalise(raw, _plain), _plain)
+        where = where or _plain
+        return _resolve(_normalise(raw, where), where)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> CampaignSpec:
@@ -411,7 +497,8 @@ def prepare_folder(out: Path, spec: CampaignSpec) -> None:
 
 
 def finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[int, dict[str, Any]]:
-    """The records already in DIR/runs, checked against their definitions."""
+    """The records already in DIR/runs: a record that is unreadable, breaks the schema or its
+    checksum is run again (one warning line); a sound one of another campaign is refused."""
     done: dict[int, dict[str, Any]] = {}
     for spec in specs:
         path = run_path(out, spec.index)
@@ -422,7 +509,11 @@ def finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[int, dict[str, An
         except (OSError, ValueError):
             print(f"warning: {path} is unreadable; running it again", file=sys.stderr)
             continue
-        if record.get("definition") != _json_normal(spec.definition()):
+        problem = record_problem(record)
+        if problem:
+            print(f"warning: {path}: {problem}; running it again", file=sys.stderr)
+            continue
+        if record["definition"] != _json_normal(spec.definition()):
             raise CampaignError(f"--out {out}: {path.name} does not belong to this campaign "
                                 f"(expected {spec.describe()})")
         done[spec.index] = record
@@ -634,6 +725,25 @@ def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
     return _resolve(values, where)
 
 
+def failure_exit(exc: BaseException) -> int | None:
+    """Print the one line for a campaign command's failure and return its exit code (2 bad
+    input, 130 interrupted, 1 a run or the toolchain failed); None: not ours, re-raise."""
+    from .build import BuildError
+
+    if isinstance(exc, CampaignError):
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if isinstance(exc, KeyboardInterrupt):
+        print("interrupted: finished runs are kept; rerun the same command to resume",
+              file=sys.stderr)
+        return 130
+    if isinstance(exc, (RunFailed, BuildError, OSError)):  # finished runs are kept
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"error: {text}; finished runs are kept, rerun to resume", file=sys.stderr)
+        return 1
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     client = None
@@ -648,21 +758,11 @@ def main(argv: list[str] | None = None) -> int:
             client = dask_client(args.scheduler)
         result = run_campaign(spec, out, client, workers=args.workers, plots=not args.no_plots,
                               progress=not args.quiet and sys.stderr.isatty())
-    except CampaignError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: finished runs are kept; rerun the same command to resume",
-              file=sys.stderr)
-        return 130
-    except Exception as exc:  # a run or the toolchain failed; finished runs are kept
-        from .build import BuildError
-
-        if not isinstance(exc, (RunFailed, BuildError, OSError)):
+    except BaseException as exc:
+        code = failure_exit(exc)
+        if code is None:
             raise
-        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"error: {text}; finished runs are kept, rerun to resume", file=sys.stderr)
-        return 1
+        return code
     finally:
         if client is not None:
             client.close()

@@ -3,8 +3,16 @@
 Everything here is computed from the run records alone (the JSON of DIR/runs/*.json), sorted by
 run, so a resumed campaign summarises exactly like an uninterrupted one. Wall-clock numbers are
 kept out of summary.csv and sit under "timing" in summary.json, the one part that varies.
-Aggregates (worst case, percentiles, mean) are over the runs that did not diverge; diverged runs
-are counted and listed with their reason and time.
+
+Aggregates never drop a failure: worst cases and percentiles are over every run, a diverged run
+ranking above every finished run in every metric (reported as the string "diverged" with its
+run: JSON has no infinity); lost and oscillating runs count with their numbers, and each kind is
+listed separately. A null metric (no data, e.g. after the switch in a run that never reached it)
+is reported as null and listed, never counted as 0 nor averaged. Percentiles are order
+statistics with the index rounded up (numpy's "higher"), so each is one run's value.
+
+A record may predate the status metrics (status, sat_*, osc_delta_e): its status is then
+"diverged" if it diverged else "ok", and its missing metrics are absent, not invented.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -19,13 +28,33 @@ from .atomic import write_atomic
 
 PARAM_COLUMNS = ("p_m", "p_S", "p_rho", "p_Iyy", "p_cbar", "p_ce")
 METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
-           "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps")
+           "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps",
+           "sat_eta_c", "sat_delta_e", "osc_delta_e")
+STATUSES = ("ok", "oscillating", "lost", "diverged")  # from best to worst
 DEFINITION_COLUMNS = ("run", "kind", "point", "label", "delta", "controller", "t_switch")
-CSV_COLUMNS = (*DEFINITION_COLUMNS, *PARAM_COLUMNS, *METRICS, "steps", "diverged",
+CSV_COLUMNS = (*DEFINITION_COLUMNS, *PARAM_COLUMNS, *METRICS, "steps", "status", "diverged",
                "diverged_reason", "diverged_time")
 PERCENTILES = (50, 90, 99)
 SERIES_COLUMNS = ("t", "V", "h", "V_ref", "h_ref", "e_V", "e_h", "eta_c", "delta_e", "alpha")
 GROUP_KEYS = ("delta", "controller", "t_switch")
+LOST_METRICS = ("max_abs_V", "max_abs_h", "max_abs_V_after", "max_abs_h_after", "rms_V_after",
+                "rms_h_after")
+DIVERGED = "diverged"  # how a value that ranks as +infinity is written
+IDENTICAL_NOTE = "S and rho enter the model only as the product (1 + d_S)(1 + d_rho)"
+
+
+def status(record: Mapping[str, Any]) -> str:
+    """The run's status; a record without one is "diverged" if it diverged, else "ok"."""
+    m = record["metrics"]
+    given = m.get("status")
+    if given in STATUSES:
+        return given
+    return "diverged" if m["diverged"] else "ok"
+
+
+def model_key(p: Sequence[float]) -> tuple[float, ...]:
+    """What the model sees of p: S and rho only as their product (derive/ahv_model.py)."""
+    return (p[0], (1 + p[1]) * (1 + p[2]), *p[3:])
 
 
 def _cell(value: Any) -> str:
@@ -38,8 +67,9 @@ def _cell(value: Any) -> str:
 
 def csv_row(record: Mapping[str, Any]) -> list[str]:
     d, m, stop = record["definition"], record["metrics"], record["divergence"]
-    values = [d[k] for k in DEFINITION_COLUMNS] + list(d["p"]) + [m[k] for k in METRICS]
-    values += [m["steps"], m["diverged"], stop and stop["reason"], stop and stop["time"]]
+    values = [d[k] for k in DEFINITION_COLUMNS] + list(d["p"]) + [m.get(k) for k in METRICS]
+    values += [m["steps"], status(record), m["diverged"], stop and stop["reason"],
+               stop and stop["time"]]
     return [_cell(v) for v in values]
 
 
@@ -59,29 +89,108 @@ def describe(record: Mapping[str, Any]) -> str:
     return f"{what}, Delta = {d['delta']:g}, {d['controller']}, t_switch = {d['t_switch']:g} s"
 
 
-def metric_aggregates(records: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
-    """Worst (max) with its run, percentiles and mean of each metric over non-diverged runs."""
-    import numpy as np
+# --------------------------------------------------------------------------- aggregates
 
-    kept = [r for r in records if not r["metrics"]["diverged"]]
-    if not kept:
-        return None
-    out = {}
-    for name in METRICS:
-        values = np.array([float(r["metrics"][name]) for r in kept])
-        worst = int(np.argmax(values))  # the first of equal maxima: the lowest run
-        out[name] = {"worst": float(values[worst]), "worst_run": kept[worst]["run"],
-                     "worst_case": describe(kept[worst]),
-                     **{f"p{q}": float(v) for q, v in zip(PERCENTILES,
-                                                          np.percentile(values, PERCENTILES))},
-                     "mean": float(values.mean())}
+def _rank_value(record: Mapping[str, Any], name: str) -> float | None:
+    """+inf for a diverged run, None for no data, else the metric."""
+    if status(record) == "diverged":
+        return math.inf
+    value = record["metrics"].get(name)
+    return None if value is None else float(value)
+
+
+def _shown(value: float) -> float | str:
+    return DIVERGED if value == math.inf else value
+
+
+def _metric(records: Sequence[Mapping[str, Any]], name: str) -> dict[str, Any]:
+    """Worst with its run, percentiles with their runs and the means of one metric."""
+    ranked = [(v, r) for r in records if (v := _rank_value(r, name)) is not None]
+    nulls = [r["run"] for r in records if _rank_value(r, name) is None]
+    out: dict[str, Any] = {"runs": len(ranked), "null_runs": nulls}
+    if not ranked:
+        return {**out, "worst": None, "worst_run": None}
+    # ascending value, equal values by descending run: the last is the worst, the lowest run
+    ranked.sort(key=lambda vr: (vr[0], -vr[1]["run"]))
+    worst_value, worst = ranked[-1]
+    out.update({"worst": _shown(worst_value), "worst_run": worst["run"],
+                "worst_case": describe(worst), "worst_status": status(worst)})
+    n = len(ranked)
+    for q in PERCENTILES:
+        value, record = ranked[math.ceil((n - 1) * q / 100)]
+        out[f"p{q}"], out[f"p{q}_run"] = _shown(value), record["run"]
+    finite = [(v, r) for v, r in ranked if v != math.inf]
+    out["diverged"] = n - len(finite)
+    out["mean"] = sum(v for v, _ in finite) / n if len(finite) == n else DIVERGED
+    out["mean_not_diverged"] = sum(v for v, _ in finite) / len(finite) if finite else None
+    if finite:
+        out["worst_not_diverged"], last = finite[-1][0], finite[-1][1]
+        out["worst_not_diverged_run"] = last["run"]
     return out
 
 
-def _diverged(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    return [{"run": r["run"], "case": describe(r), "reason": r["divergence"]["reason"],
-             "time": r["divergence"]["time"], "p": r["definition"]["p"]}
-            for r in records if r["metrics"]["diverged"]]
+def metric_aggregates(records: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """Each metric present in a record, over every run (diverged = worst, null = listed)."""
+    if not records:
+        return None
+    present = [name for name in METRICS if any(name in r["metrics"] for r in records)]
+    return {name: _metric(records, name) for name in present}
+
+
+def _entry(record: Mapping[str, Any]) -> dict[str, Any]:
+    return {"run": record["run"], "case": describe(record), "p": record["definition"]["p"]}
+
+
+def failed_runs(records: Sequence[Mapping[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Diverged (reason, time), lost (the error metrics) and oscillating (osc_delta_e) runs."""
+    out: dict[str, list[dict[str, Any]]] = {"diverged": [], "lost": [], "oscillating": []}
+    for r in records:
+        kind, m = status(r), r["metrics"]
+        if kind == "diverged":
+            stop = r["divergence"] or {}
+            out[kind].append({**_entry(r), "reason": stop.get("reason"), "time": stop.get("time")})
+        elif kind == "lost":
+            out[kind].append({**_entry(r), **{k: m.get(k) for k in LOST_METRICS}})
+        elif kind == "oscillating":
+            out[kind].append({**_entry(r), "osc_delta_e": m.get("osc_delta_e")})
+    return out
+
+
+def identical_classes(records: Sequence[Mapping[str, Any]]) -> list[list[Mapping[str, Any]]]:
+    """Runs of one group whose models are the same (p differing only where the model cannot
+    tell: S and rho swapped), two or more to a class, by lowest run."""
+    classes: dict[tuple, list[Mapping[str, Any]]] = {}
+    for r in sorted(records, key=lambda r: r["run"]):
+        d = r["definition"]
+        key = (*(d[k] for k in GROUP_KEYS), model_key(d["p"]))
+        classes.setdefault(key, []).append(r)
+    return [rs for rs in classes.values() if len(rs) > 1]
+
+
+def _largest_difference(records: Sequence[Mapping[str, Any]]) -> float | None:
+    """The largest relative difference of a metric between runs of one class (rounding only
+    if the model really is the same)."""
+    worst = 0.0
+    for name in METRICS:
+        values = [r["metrics"].get(name) for r in records]
+        if any(v is None for v in values):
+            continue
+        lo, hi = min(values), max(values)
+        if math.isfinite(lo) and math.isfinite(hi) and hi != lo:
+            worst = max(worst, (hi - lo) / max(abs(lo), abs(hi)))
+    return worst
+
+
+def identical_corners(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    return [{"runs": [r["run"] for r in rs], "labels": [r["definition"]["label"] for r in rs],
+             "statuses": [status(r) for r in rs],
+             "largest_relative_metric_difference": _largest_difference(rs)}
+            for rs in identical_classes(records)]
+
+
+def _counts(records: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    kinds = [status(r) for r in records]
+    return {s: kinds.count(s) for s in STATUSES}
 
 
 def aggregates(definition: Mapping[str, Any], records: Sequence[Mapping[str, Any]]
@@ -93,15 +202,27 @@ def aggregates(definition: Mapping[str, Any], records: Sequence[Mapping[str, Any
         groups.setdefault(tuple(r["definition"][k] for k in GROUP_KEYS), []).append(r)
     campaign = {k: v for k, v in definition.items() if k != "scenario"}
     campaign["scenario"] = definition["scenario"]["name"]
-    diverged = _diverged(records)
+    failed = failed_runs(records)
+    same = identical_corners(records)
+
+    def group(key: tuple, rs: list) -> dict[str, Any]:
+        f = failed_runs(rs)
+        return {**dict(zip(GROUP_KEYS, key)), "runs": len(rs), "status_counts": _counts(rs),
+                "diverged": len(f["diverged"]),
+                **{f"{k}_runs": [e["run"] for e in v] for k, v in f.items()},
+                "distinct_models": len(rs) - sum(len(c) - 1 for c in identical_classes(rs)),
+                "metrics": metric_aggregates(rs)}
+
     return {
-        "campaign": campaign, "runs": len(records), "diverged": len(diverged),
-        "diverged_runs": diverged,
-        "metrics_over": "runs that did not diverge; worst = largest",
+        "campaign": campaign, "runs": len(records), "status_counts": _counts(records),
+        "diverged": len(failed["diverged"]),
+        **{f"{k}_runs": v for k, v in failed.items()},
+        "identical_corners": same, "identical_corners_note": IDENTICAL_NOTE,
+        "metrics_over": ("every run; a diverged run ranks above every finished run "
+                         "(\"diverged\"); null = no data, listed in null_runs, not ranked; "
+                         "percentiles: order statistics, index rounded up; worst = largest"),
         "metrics": metric_aggregates(records),
-        "groups": [{**dict(zip(GROUP_KEYS, key)), "runs": len(rs), "diverged": len(_diverged(rs)),
-                    "diverged_runs": [d["run"] for d in _diverged(rs)],
-                    "metrics": metric_aggregates(rs)} for key, rs in groups.items()],
+        "groups": [group(key, rs) for key, rs in groups.items()],
     }
 
 
@@ -116,14 +237,22 @@ def write_summary(out: Path, definition: Mapping[str, Any], records: Sequence[Ma
 
 # --------------------------------------------------------------------------- plots
 
+def _plot_cases(summary: Mapping[str, Any]) -> list[tuple[str, int, str]]:
+    """(file, run, why): the worst finished rms_V / rms_h and the first run of each failure."""
+    cases = []
+    for m in ("rms_V", "rms_h"):
+        run = (summary["metrics"] or {}).get(m, {}).get("worst_not_diverged_run")
+        if run is not None:
+            cases.append((f"worst_{m}.png", run, f"worst {m} (not diverged)"))
+    for kind in ("diverged", "lost", "oscillating"):
+        if summary[f"{kind}_runs"]:
+            cases.append((f"first_{kind}.png", summary[f"{kind}_runs"][0]["run"], f"first {kind}"))
+    return cases
+
+
 def worst_runs(summary: Mapping[str, Any]) -> list[int]:
-    """The runs whose trajectories are plotted: worst rms_V, worst rms_h, first diverged."""
-    wanted = []
-    if summary["metrics"]:
-        wanted += [summary["metrics"][m]["worst_run"] for m in ("rms_V", "rms_h")]
-    if summary["diverged_runs"]:
-        wanted.append(summary["diverged_runs"][0]["run"])
-    return list(dict.fromkeys(wanted))
+    """The runs whose trajectories are plotted."""
+    return list(dict.fromkeys(run for _, run, _ in _plot_cases(summary)))
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -135,7 +264,7 @@ def _save(fig: Any, path: Path) -> Path:
 
 def _histograms(records: Sequence[Mapping[str, Any]], plt: Any, np: Any) -> Any:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
-    kept = [r for r in records if not r["metrics"]["diverged"]]
+    kept = [r for r in records if status(r) != "diverged"]
     groups: dict[tuple, list] = {}
     for r in kept:
         groups.setdefault(tuple(r["definition"][k] for k in GROUP_KEYS), []).append(r)
@@ -149,14 +278,15 @@ def _histograms(records: Sequence[Mapping[str, Any]], plt: Any, np: Any) -> Any:
             bins = 30
         for (delta, controller, t_switch), rs in groups.items():
             ax.hist([r["metrics"][name] for r in rs], bins=bins, histtype="step", linewidth=1.5,
-                    label=f"{controller}, Delta = {delta:.0%}, t_s = {t_switch:g} s")
+                    label=f"{controller}, Delta = {delta:g}, t_s = {t_switch:g} s")
         ax.set_xlabel(f"{name} [{unit}]")
         ax.set_ylabel("runs")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    if groups:
+        axes[0].legend(fontsize=8)
     n_div = len(records) - len(kept)
     fig.suptitle(f"RMS tracking errors of {len(kept)} runs" +
-                 (f" ({n_div} diverged runs not shown)" if n_div else ""))
+                 (f" ({n_div} diverged runs not shown: they rank worst)" if n_div else ""))
     return fig
 
 
@@ -173,7 +303,9 @@ def _trajectory(record: Mapping[str, Any], series: Mapping[str, Any], why: str, 
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     m = record["metrics"]
-    note = f"; diverged: {record['divergence']['reason']}" if m["diverged"] else ""
+    kind = status(record)
+    note = f"; diverged: {record['divergence']['reason']}" if m["diverged"] else (
+        f"; {kind}" if kind != "ok" else "")
     fig.suptitle(f"{why}: run {record['run']}, {describe(record)}\nrms_V = {m['rms_V']:.4g} m/s, "
                  f"rms_h = {m['rms_h']:.4g} m{note}", fontsize=10)
     return fig
@@ -192,13 +324,7 @@ def write_plots(out: Path, records: Sequence[Mapping[str, Any]], summary: Mappin
     folder.mkdir(exist_ok=True)
     by_run = {r["run"]: r for r in records}
     figures = [("hist_rms.png", _histograms(records, plt, np))]
-    cases = []
-    if summary["metrics"]:
-        cases += [(f"worst_{m}.png", summary["metrics"][m]["worst_run"], f"worst {m}")
-                  for m in ("rms_V", "rms_h")]
-    if summary["diverged_runs"]:
-        cases.append(("first_diverged.png", summary["diverged_runs"][0]["run"], "first diverged"))
-    for name, run, why in cases:
+    for name, run, why in _plot_cases(summary):
         figures.append((name, _trajectory(by_run[run], series[run], why, plt, np)))
     files = []
     for name, fig in figures:
@@ -207,30 +333,61 @@ def write_plots(out: Path, records: Sequence[Mapping[str, Any]], summary: Mappin
     return files
 
 
+# --------------------------------------------------------------------------- console
+
+def shown(value: Any, width: int = 0) -> str:
+    """A metric on the console: 4 significant digits, "diverged", or "n/a" for no data."""
+    text = "n/a" if value is None else value if isinstance(value, str) else f"{value:.4g}"
+    return f"{text:>{width}}"
+
+
+def _failure_lines(summary: Mapping[str, Any]) -> list[str]:
+    lines = []
+    for kind in ("diverged", "lost", "oscillating"):
+        entries = summary[f"{kind}_runs"]
+        for e in entries[:10]:
+            if kind == "diverged":
+                why = f"{e['reason']} at t = {shown(e['time'])} s"
+            elif kind == "lost":
+                why = (f"max |e_V| after switch {shown(e['max_abs_V_after'])} m/s, "
+                       f"max |e_h| after switch {shown(e['max_abs_h_after'])} m")
+            else:
+                why = f"osc_delta_e = {shown(e['osc_delta_e'])} rad/s"
+            lines.append(f"{kind}: run {e['run']} ({e['case']}): {why}")
+        if len(entries) > 10:
+            lines.append(f"... and {len(entries) - 10} more {kind} (summary.json)")
+    return lines
+
+
+def _identical_line(summary: Mapping[str, Any]) -> list[str]:
+    same = summary["identical_corners"]
+    if not same:
+        return []
+    shown_pairs = ", ".join("=".join(map(str, c["runs"])) for c in same[:4])
+    more = f", ... ({len(same)} classes in summary.json)" if len(same) > 4 else ""
+    return [f"identical corners (the same run: {IDENTICAL_NOTE}): runs {shown_pairs}{more}"]
+
+
 def print_table(summary: Mapping[str, Any], out: Path, plots: bool = True) -> str:
-    """The stdout report: one line per group, worst cases with their runs."""
+    """The stdout report: one line per group, worst cases with their runs, every failure."""
     t = summary["timing"]
+    c = summary["status_counts"]
     rate = f", {t['runs_per_second']:.2f} runs/s" if t["runs_per_second"] else ""
     lines = [f"campaign {out}: {summary['runs']} runs ({t['new_runs']} run now, "
              f"{t['resumed_runs']} already done) in {t['wall_seconds']:.1f} s on "
-             f"{t['executor']}{rate}; {summary['diverged']} diverged",
-             f"{'controller':16}{'Delta':>7}{'t_switch':>10}{'runs':>6}{'div.':>6}"
-             f"{'worst rms_V':>13}{'(run)':>8}{'worst rms_h':>13}{'(run)':>8}"
-             f"{'p99 rms_V':>11}{'p99 rms_h':>11}"]
+             f"{t['executor']}{rate}; {c['diverged']} diverged, {c['lost']} lost, "
+             f"{c['oscillating']} oscillating",
+             f"{'controller':16}{'Delta':>8}{'t_switch':>10}{'runs':>6}{'models':>7}{'div.':>6}"
+             f"{'lost':>6}{'osc.':>6}{'worst rms_V':>13}{'(run)':>7}{'worst rms_h':>13}"
+             f"{'(run)':>7}{'p99 rms_V':>11}{'p99 rms_h':>11}"]
     for g in summary["groups"]:
-        m = g["metrics"]
-        if m:
-            tail = (f"{m['rms_V']['worst']:13.4g}{m['rms_V']['worst_run']:8d}"
-                    f"{m['rms_h']['worst']:13.4g}{m['rms_h']['worst_run']:8d}"
-                    f"{m['rms_V']['p99']:11.4g}{m['rms_h']['p99']:11.4g}")
-        else:
-            tail = "   (every run diverged)"
-        lines.append(f"{g['controller']:16}{g['delta']:>7.0%}{g['t_switch']:>10g}{g['runs']:>6}"
-                     f"{g['diverged']:>6}{tail}")
-    for d in summary["diverged_runs"][:10]:
-        lines.append(f"diverged: run {d['run']} ({d['case']}): {d['reason']} at t = "
-                     f"{d['time']:.6g} s")
-    if len(summary["diverged_runs"]) > 10:
-        lines.append(f"... and {len(summary['diverged_runs']) - 10} more (summary.json)")
+        m, gc = g["metrics"], g["status_counts"]
+        tail = (f"{shown(m['rms_V']['worst'], 13)}{m['rms_V']['worst_run']:7d}"
+                f"{shown(m['rms_h']['worst'], 13)}{m['rms_h']['worst_run']:7d}"
+                f"{shown(m['rms_V']['p99'], 11)}{shown(m['rms_h']['p99'], 11)}")
+        lines.append(f"{g['controller']:16}{g['delta']:>8g}{g['t_switch']:>10g}{g['runs']:>6}"
+                     f"{g['distinct_models']:>7}{gc['diverged']:>6}{gc['lost']:>6}"
+                     f"{gc['oscillating']:>6}{tail}")
+    lines += _failure_lines(summary) + _identical_line(summary)
     lines.append(f"wrote {out}/summary.csv, summary.json, runs/" + (", plots/" if plots else ""))
     return "\n".join(lines)
