@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -194,12 +195,64 @@ def test_a_non_finite_controller_state_stops_the_run() -> None:
 
     s = scenarios.load("paper", {"t_final": 1.0})
     point = simulate(scenarios.load("paper", {"t_final": 0.01})).trim
-    inputs = run_inputs(s, point.state)
+    inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure)
-    xi0 = np.asarray(loop.init(inputs.x0, inputs.P)).ravel()
+    xi0 = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
     for value in (np.nan, np.inf):
         bad = xi0.copy()
         bad[loop_state_layout(inputs.structure).slice("theta_h2")][3] = value
         _, _, acc = loop.rollout(bad, inputs.P, inputs.run, np.zeros(len(SUMMARY_FIELDS)))
         summary = dict(zip(SUMMARY_FIELDS, np.asarray(acc).ravel()))
         assert summary["status"] == 1 and summary["fail_step"] <= 2, (value, summary)
+
+
+#: Each ordered pair of the schema, the right way round in the paper scenario.
+ORDERED = {"limits.eta_c": [0.05, 1.5], "limits.delta_e": [-0.349, 0.349],
+           "envelope.V": [3500.0, 6000.0], "envelope.h": [25000.0, 45000.0]}
+
+
+@pytest.mark.parametrize("key", ORDERED)
+@pytest.mark.parametrize("how", ["crossed", "equal"])
+def test_a_crossed_or_empty_range_exits_2_naming_its_key(key: str, how: str, tmp_path: Path,
+                                                         capsys) -> None:
+    section, name = key.split(".")
+    lo, hi = ORDERED[key]
+    path = tmp_path / "crossed.toml"
+    path.write_text(tomli_w.dumps({"t_final": 1.0,
+                                   section: {name: [hi, lo] if how == "crossed" else [lo, lo]}}))
+    out = tmp_path / "out"
+    assert main(["--scenario", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {key}: lower limit"), err
+    assert not out.exists()
+
+
+#: Runs that leave the envelope on each side, or the alpha limit: the overrides, the reason
+#: and what the state at the stop must show. Cruise is V = 4590.288 m/s, h = 33528 m with alpha
+#: 0.0475 rad; the reference steps are +-50 (m/s, m), the alpha limit is passed climbing.
+LEAVING = {
+    "h above": ({"envelope": {"h": [25000.0, 33540.0]}}, "h outside envelope",
+                lambda x: x[1] > 33540.0),
+    "h below": ({"reference": {"dh": -50.0}, "envelope": {"h": [33516.0, 45000.0]}},
+                "h outside envelope", lambda x: x[1] < 33516.0),
+    "V above": ({"envelope": {"V": [3500.0, 4600.0]}}, "V outside envelope",
+                lambda x: x[0] > 4600.0),
+    "V below": ({"reference": {"dV": -50.0}, "envelope": {"V": [4588.0, 6000.0]}},
+                "V outside envelope", lambda x: x[0] < 4588.0),
+    "alpha above": ({"envelope": {"alpha_max": 0.05}}, "|alpha| above limit",
+                    lambda x: abs(x[3]) > 0.05),
+}
+
+
+@pytest.mark.parametrize("case", LEAVING)
+def test_leaving_the_envelope_exits_3_with_the_reason(case: str, tmp_path: Path, capsys) -> None:
+    overrides, reason, outside = LEAVING[case]
+    path = tmp_path / "edge.toml"
+    path.write_text(tomli_w.dumps({"t_final": 30.0, **overrides}))
+    out = tmp_path / "out"
+    assert main(["--scenario", str(path), "--out", str(out), "--quiet"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"diverged: {reason} at t = "), err
+    stop = json.loads((out / "metrics.json").read_text())["divergence"]
+    assert stop["reason"] == reason and 0 < stop["time"] < 30.0
+    assert outside(stop["state"]), stop
