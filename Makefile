@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: setup generate check-generated run compare figures campaign bench cruise test test-fast clean
+.PHONY: setup generate check-generated run compare figures campaign margin bench cruise test test-fast clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,10 @@ figures: $(STAMP)
 ## The 64 sign corners at Delta = 10 % and 20 % (results/campaign/).
 campaign: $(STAMP)
 	$(PY) -m ahv_codegen.campaign --corners --delta 0.1 0.2 --out results/campaign
+
+## The robustness margin of rbf-dsc over the 64 corners, with the trim ceiling (results/margin/).
+margin: $(STAMP)
+	$(PY) -m ahv_codegen.margin --controller rbf-dsc --out results/margin/rbf-dsc
 
 ## Speed of the compiled rollout against per-step calls, numpy and the CasADi VM.
 bench: $(STAMP)

@@ -103,8 +103,32 @@ def test_concurrent_builders_of_one_key_all_succeed_with_one_compile(
 
 def test_cache_files_are_private(cache: Path, tmp_path: Path) -> None:
     library = ensure_library(model_copy(tmp_path))
-    assert library.stat().st_mode & 0o077 == 0
-    assert library.with_suffix(".json").stat().st_mode & 0o077 == 0
+    for path in (library, library.with_suffix(".json"), library.with_suffix(".lock")):
+        assert path.stat().st_mode & 0o077 == 0, path
+
+
+def test_cache_files_follow_a_group_shared_folder(cache: Path, tmp_path: Path) -> None:
+    """A group-writable cache folder (chmod 2770): its group reads the files, nobody else."""
+    cache.mkdir()
+    cache.chmod(0o2770)
+    library = ensure_library(model_copy(tmp_path))
+    for path in (library, library.with_suffix(".json"), library.with_suffix(".lock")):
+        assert path.stat().st_mode & 0o777 == 0o640, path
+        assert path.stat().st_gid == cache.stat().st_gid, path
+
+
+@pytest.mark.parametrize("mode", [0o1777, 0o777])
+def test_a_cache_folder_every_user_can_write_is_refused(cache: Path, tmp_path: Path,
+                                                        mode: int) -> None:
+    """Anyone could plant a library there (with a matching manifest) that would be loaded."""
+    cache.mkdir()
+    cache.chmod(mode)
+    with pytest.raises(BuildError) as info:
+        ensure_library(model_copy(tmp_path))
+    message = str(info.value)
+    assert "\n" not in message and message.startswith(f"{cache}: writable by every user")
+    assert "set AHV_CODEGEN_CACHE" in message and "chmod 2770" in message
+    assert list(cache.iterdir()) == []
 
 
 def test_a_missing_compiler_is_a_clear_error(cache: Path, tmp_path: Path,
