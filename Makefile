@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: setup generate check-generated run compare figures campaign margin bench cruise test test-fast clean
+.PHONY: setup generate check-generated run compare figures campaign margin bench cruise fmu test test-fast clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -49,6 +49,10 @@ bench: $(STAMP)
 ## Trim and exact Lie terms at the cruise point.
 cruise: $(STAMP)
 	$(PY) -m ahv_codegen.cruise
+
+## The FMUs (plant: FMI 2.0 Model Exchange and Co-Simulation in one) into dist/.
+fmu: $(STAMP)
+	$(PY) -m ahv_codegen.fmu --out dist
 
 ## Everything CI runs: generated/ up to date, the whole test suite including slow tests.
 test: check-generated

@@ -1,0 +1,136 @@
+"""What the plant FMU exposes: variables from the model's tables, structure from exact sparsity.
+
+Names and units come from derive/ (the state table and the documented ports of the emitted
+functions), the default initial state from the trim at the cruise point, the dependencies from
+the structural sparsity of the emitted CasADi functions' Jacobians. Nothing here is typed twice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from ..derive.loop_layout import CHANNEL_STATE_NAMES
+from ..derive.model_table import DEFAULT_TABLE, INPUT_NAMES, PARAM_NAMES, STATE_NAMES, STATE_UNITS, ModelTable
+from ..derive.terms import EmittedFunction, derive, dynamics_function, lie_function
+from ..scenario import SCHEMA
+from .variables import Unknown, VariableTable, named_units, per_second, unit_after
+
+#: The largest relative uncertainty a scenario may ask for (delta times a sign).
+_P_BOUND = SCHEMA["uncertainty"]["delta"].hi * max(abs(SCHEMA["uncertainty"]["signs"].lo),
+                                                  abs(SCHEMA["uncertainty"]["signs"].hi))
+
+
+@dataclass(frozen=True)
+class PlantStructure:
+    """The variable table and the three ModelStructure lists of the plant."""
+
+    table: VariableTable
+    outputs: tuple[Unknown, ...]
+    derivatives: tuple[Unknown, ...]
+    initial_unknowns: tuple[Unknown, ...]
+    lie_sizes: tuple[int, ...]  # rows of each ahv_lie output (yv, yh, f, B), for the C buffers
+    lie_rows: tuple[int, ...]  # for each Lie output variable, its row in those outputs stacked
+
+
+def _rows_depending(jac: ca.Sparsity) -> list[list[int]]:
+    """Per row of a Jacobian sparsity, the columns with a structural non-zero."""
+    rows: list[list[int]] = [[] for _ in range(jac.size1())]
+    for r, c in zip(*jac.get_triplet()):
+        rows[r].append(c)
+    return [sorted(r) for r in rows]
+
+
+def _jacobian_rows(fn: EmittedFunction, wrt: tuple[int, ...]) -> list[list[int]]:
+    """Rows of d(all outputs stacked) / d(inputs wrt stacked) of an emitted function."""
+    f = fn.function
+    symbols = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    outputs = f.call(symbols)
+    stacked = ca.vertcat(*[ca.vec(o) for o in outputs])
+    return _rows_depending(ca.jacobian(stacked, ca.vertcat(*[symbols[i] for i in wrt])).sparsity())
+
+
+def _lie_variables(lie: EmittedFunction) -> tuple[list[dict], list[int]]:
+    """Output variables of ahv_lie that are not plant states, and their rows in its outputs.
+
+    The channel states take CHANNEL_STATE_NAMES (V and h are the states themselves, so they are
+    not repeated); f and B take the names their port documentation gives, B in CasADi's
+    column-major storage order.
+    """
+    items, rows, row = [], [], 0
+    channel = iter(CHANNEL_STATE_NAMES)
+    for port in lie.outputs:
+        pairs = named_units(port.doc)
+        if len(pairs) != port.rows * port.cols:
+            raise ValueError(f"ahv_lie output {port.name}: its documentation names {len(pairs)} "
+                             f"entries, the port has {port.rows * port.cols}")
+        if port.cols > 1:  # a matrix documented row by row as b11, b12, ...: column-major order
+            pairs = [pairs[r * port.cols + c] for c in range(port.cols) for r in range(port.rows)]
+        for k, (doc_name, unit) in enumerate(pairs):
+            name = next(channel) if port.name in ("yv", "yh") else doc_name
+            if name not in STATE_NAMES:
+                items.append(dict(name=name, causality="output", variability="continuous",
+                                  initial="calculated", unit=unit, kind="output",
+                                  description=f"{doc_name}, output {port.name}[{k}] of ahv_lie"))
+                rows.append(row + k)
+        row += port.rows * port.cols
+    return items, rows
+
+
+def plant_structure(table: ModelTable, x0: list[float], u0: list[float], max_step: float) -> PlantStructure:
+    """Variables and model structure of the plant FMU with initial state x0 and inputs u0."""
+    d = derive(table)
+    dyn, lie = dynamics_function(d), lie_function(d)
+    input_pairs = [(n, unit_after(dyn.inputs[1].doc, n)) for n in INPUT_NAMES]
+    t = VariableTable()
+    t.add_group("x", [dict(name=n, causality="output", variability="continuous", initial="calculated",
+                           unit=u, kind="state", description=f"plant state {n} (starts at {n}_0)")
+                      for n, u in zip(STATE_NAMES, STATE_UNITS)])
+    t.add_group("dx", [dict(name=f"der({n})", causality="local", variability="continuous",
+                            initial="calculated", unit=per_second(u), derivative_of=i,
+                            kind="derivative", description=f"time derivative of {n}")
+                       for i, (n, u) in enumerate(zip(STATE_NAMES, STATE_UNITS))])
+    t.add_group("u", [dict(name=n, causality="input", variability="continuous", initial=None,
+                           unit=u, start=s, kind="input",
+                           description=f"{n}, held over each co-simulation step (start: trim)")
+                      for (n, u), s in zip(input_pairs, u0)])
+    t.add_group("p", [dict(name=n, causality="parameter", variability="tunable", initial="exact",
+                           unit=None, start=0.0, min=-_P_BOUND, max=_P_BOUND, kind="tunable",
+                           description=f"relative uncertainty {n} (0 = nominal)")
+                      for n in PARAM_NAMES])
+    t.add_group("x0", [dict(name=f"{n}_0", causality="parameter", variability="fixed", initial="exact",
+                            unit=u, start=s, kind="fixed",
+                            description=f"initial {n} (default: level-flight trim at cruise)")
+                       for n, u, s in zip(STATE_NAMES, STATE_UNITS, x0)])
+    t.add_group("max_step", [dict(name="rk4_max_step", causality="parameter", variability="fixed",
+                                  initial="exact", unit="s", start=max_step, min=0.0, kind="fixed",
+                                  description="co-simulation: longest RK4 substep inside doStep")])
+    lie_items, lie_rows = _lie_variables(lie)
+    t.add_group("lie", lie_items)
+    return PlantStructure(t, *_model_structure(t, dyn, lie, lie_rows), lie_sizes=tuple(
+        p.rows * p.cols for p in lie.outputs), lie_rows=tuple(lie_rows))
+
+
+def _model_structure(t: VariableTable, dyn: EmittedFunction, lie: EmittedFunction,
+                     lie_rows: list[int]) -> tuple[tuple[Unknown, ...], ...]:
+    """Outputs, Derivatives and InitialUnknowns with dependencies from the Jacobian sparsity."""
+    x, dx, u, p, x0 = (t.vrs(g) for g in ("x", "dx", "u", "p", "x0"))
+    # Columns of the Jacobians: ahv_dynamics(x, u, p) and ahv_lie(x, p), inputs stacked.
+    run_dyn, init_dyn = [*x, *u], [*x0, *u, *p]
+    run_lie, init_lie = x, [*x0, *p]
+    dyn_rows = _jacobian_rows(dyn, (0, 1, 2))
+    lie_all = _jacobian_rows(lie, (0, 1))
+    n_x, n_u = len(x), len(u)
+
+    def pick(cols: list[int], columns: list[int], limit: int) -> tuple[int, ...]:
+        return tuple(sorted(columns[c] for c in cols if c < limit))
+
+    derivatives = tuple(Unknown(v, pick(r, run_dyn, n_x + n_u)) for v, r in zip(dx, dyn_rows))
+    lie_vrs = t.vrs("lie")
+    outputs = tuple([Unknown(v, (v,)) for v in x]
+                    + [Unknown(v, pick(lie_all[row], run_lie, n_x)) for v, row in zip(lie_vrs, lie_rows)])
+    initial = ([Unknown(v, (s,)) for v, s in zip(x, x0)]
+               + [Unknown(v, pick(r, init_dyn, len(init_dyn))) for v, r in zip(dx, dyn_rows)]
+               + [Unknown(v, pick(lie_all[row], init_lie, len(init_lie))) for v, row in zip(lie_vrs, lie_rows)])
+    return outputs, derivatives, tuple(sorted(initial, key=lambda k: k.vr))

@@ -1,0 +1,399 @@
+"""The plant FMU: FMI tools validate it, it exports only the FMI API, it refuses bad use through
+the logger, and driven by the compiled closed loop's logged commands it reproduces its states."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+from ctypes import c_double
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+from fmpy.fmi2 import (FMU2Model, FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,  # noqa: E402
+                       fmi2CallbackLoggerTYPE)
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from ahv_codegen import scenario  # noqa: E402
+from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
+from ahv_codegen.simulate import simulate  # noqa: E402
+
+STATE = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
+FMI2_ERROR, FMI2_DISCARD = 3, 2
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def plant(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("dist")
+    assert fmu_main(["--out", str(out)]) == 0
+    return out / "ahv_plant.fmu"
+
+
+@pytest.fixture(scope="module")
+def unzipped(plant: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return Path(extract(str(plant), str(tmp_path_factory.mktemp("unzipped"))))
+
+
+@pytest.fixture(scope="module")
+def loop20() -> dict[str, np.ndarray]:
+    """The compiled closed loop over 20 s, every step logged (row k: state at t_k, commands over step k)."""
+    r = simulate(scenario.load("paper", {"t_final": 20.0, "log_interval": 0.001}))
+    assert not r.diverged
+    return {"x": np.column_stack([r[c] for c in STATE]),
+            "u": np.column_stack([r["eta_c"], r["delta_e"]]), "t": np.asarray(r["t"])}
+
+
+class Recorder:
+    """fmi2 callbacks whose logger keeps every (status, category, message)."""
+
+    def __init__(self) -> None:
+        self.messages: list[tuple[int, str, str]] = []
+        self._logger = fmi2CallbackLoggerTYPE(
+            lambda env, name, status, category, message: self.messages.append(
+                (status, category.decode(), message.decode())))
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = self._logger
+        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self.callbacks.freeMemory = defaultCallbacks.freeMemory
+
+    def errors(self) -> list[str]:
+        return [m for status, _, m in self.messages if status >= FMI2_DISCARD]
+
+
+def _vr(unzipped: Path) -> dict[str, int]:
+    return {v.name: v.valueReference for v in read_model_description(str(unzipped)).modelVariables}
+
+
+def _slave(unzipped: Path, recorder: Recorder | None = None, guid: str | None = None,
+           kind: type = FMU2Slave):
+    md = read_model_description(str(unzipped))
+    fmu = kind(guid=guid or md.guid, unzipDirectory=str(unzipped), modelIdentifier="ahv_plant",
+               instanceName="plant")
+    fmu.instantiate(callbacks=recorder.callbacks if recorder else None)
+    return fmu
+
+
+def _initialised(unzipped: Path, x0: np.ndarray, recorder: Recorder | None = None, kind: type = FMU2Slave):
+    vr = _vr(unzipped)
+    fmu = _slave(unzipped, recorder, kind=kind)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([vr[f"{n}_0"] for n in STATE], [float(v) for v in x0])
+    fmu.exitInitializationMode()
+    return fmu
+
+
+def _replay(unzipped: Path, x: np.ndarray, u: np.ndarray, k0: int, k1: int, dt: float) -> np.ndarray:
+    """The CS FMU from the logged state at step k0, driven by the logged commands to step k1."""
+    vr = _vr(unzipped)
+    fmu = _initialised(unzipped, x[k0])
+    states, inputs = [vr[n] for n in STATE], [vr["eta_c"], vr["delta_e"]]
+    out = [x[k0]]
+    for k in range(k0, k1):
+        fmu.setReal(inputs, [float(v) for v in u[k]])
+        fmu.doStep(k * dt, dt)
+        out.append(fmu.getReal(states))
+    fmu.terminate()
+    fmu.freeInstance()
+    return np.array(out)
+
+
+# ---- validators ---------------------------------------------------------------------------
+
+
+def test_fmpy_validate_reports_no_problem(plant: Path) -> None:
+    assert validate_fmu(str(plant)) == []
+
+
+def _fmutool_check(fmu: Path) -> subprocess.CompletedProcess:
+    tool = shutil.which("fmutool", path=str(BIN)) or shutil.which("fmutool")
+    assert tool, "fmutool (fmu-manipulation-toolbox) is not installed"
+    return subprocess.run([tool, "-input", str(fmu), "-check"], capture_output=True, text=True)
+
+
+def test_fmutool_check_reports_no_problem(plant: Path) -> None:
+    done = _fmutool_check(plant)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "ERROR" not in done.stdout + done.stderr
+
+
+def _corrupted(plant: Path, tmp_path: Path, change) -> Path:
+    target = tmp_path / "corrupted.fmu"
+    with zipfile.ZipFile(plant) as src, zipfile.ZipFile(target, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                text = data.decode()
+                changed = change(text)
+                assert changed != text, "the corruption did not apply"
+                data = changed.encode()
+            dst.writestr(item, data)
+    return target
+
+
+CORRUPTIONS = {
+    # an input without its start value
+    "missing start": lambda t: re.sub(r'(name="eta_c".*?<Real[^>]*?) start="[^"]*"', r"\1", t, count=1, flags=re.S),
+    # an output declared a parameter (continuous parameters do not exist; Outputs then lists a non-output)
+    "wrong causality": lambda t: re.sub(r'(name="f_v"[^>]*?)causality="output"', r'\1causality="parameter"', t),
+}
+
+
+@pytest.mark.parametrize("corruption", sorted(CORRUPTIONS))
+def test_a_corrupted_model_description_fails_both_validators(plant: Path, tmp_path: Path, corruption: str) -> None:
+    bad = _corrupted(plant, tmp_path, CORRUPTIONS[corruption])
+    assert validate_fmu(str(bad)), "fmpy validate accepted a corrupted modelDescription.xml"
+    done = _fmutool_check(bad)
+    assert done.returncode != 0 and "ERROR" in done.stdout + done.stderr
+
+
+# ---- the binary ---------------------------------------------------------------------------
+
+
+def test_the_binary_exports_exactly_the_fmi_api(unzipped: Path) -> None:
+    header = (unzipped / "sources" / "fmi2Functions.h").read_text()
+    api = set(re.findall(r"FMI2_Export\s+\w+TYPE\s+(\w+);", header))
+    assert len(api) > 40  # common, Model Exchange and Co-Simulation functions
+    (binary,) = (unzipped / "binaries").glob("*/ahv_plant.*")
+    listing = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True, check=True)
+    exported = {line.split()[-1] for line in listing.stdout.splitlines()
+                if line.split() and line.split()[-2] in "TtDdBbRrWwVvi"}
+    assert exported == api
+
+
+# ---- bad use ------------------------------------------------------------------------------
+
+
+def test_a_wrong_guid_is_refused_with_a_logged_message(unzipped: Path) -> None:
+    rec = Recorder()
+    with pytest.raises(Exception, match="instantiate"):
+        _slave(unzipped, rec, guid="{00000000-1111-2222-3333-444444444444}")
+    assert any("GUID" in m and "00000000-1111" in m for m in rec.errors()), rec.messages
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_a_non_finite_input_is_an_error_with_a_logged_message(unzipped: Path, bad: float) -> None:
+    rec, vr = Recorder(), _vr(unzipped)
+    fmu = _initialised(unzipped, np.array([4590.288, 33528.0, 0, 0.04, 0, 0.2, 0]), rec)
+    before = fmu.getReal([vr["delta_e"]])
+    with pytest.raises(FMICallException) as err:
+        fmu.setReal([vr["delta_e"]], [bad])
+    assert err.value.status == FMI2_ERROR
+    assert any("delta_e" in m and "not finite" in m for m in rec.errors()), rec.messages
+    assert fmu.getReal([vr["delta_e"]]) == before  # the value was not taken
+    fmu.freeInstance()
+
+
+@pytest.mark.parametrize("name, value", [("d_m", 0.9), ("d_rho", -1.5), ("rk4_max_step", 0.0)])
+def test_an_out_of_range_parameter_is_an_error_with_a_logged_message(unzipped: Path, name: str, value: float) -> None:
+    rec, vr = Recorder(), _vr(unzipped)
+    fmu = _slave(unzipped, rec)
+    with pytest.raises(FMICallException) as err:
+        fmu.setReal([vr[name]], [value])
+    assert err.value.status == FMI2_ERROR
+    assert any(name in m for m in rec.errors()), rec.messages
+    fmu.freeInstance()
+
+
+def test_a_non_finite_state_in_do_step_is_discard_and_keeps_the_last_state(unzipped: Path) -> None:
+    rec, vr = Recorder(), _vr(unzipped)
+    fmu = _initialised(unzipped, np.array([4590.288, 33528.0, 0, 0.04, 0, 0.2, 0]), rec)
+    states = [vr[n] for n in STATE]
+    fmu.doStep(0.0, 0.001)
+    before = fmu.getReal(states)
+    fmu.setReal([vr["eta_c"]], [1e300])  # finite, but the engine's eta'' = wn^2 eta_c overflows
+    with pytest.raises(FMICallException) as err:
+        fmu.doStep(0.001, 0.001)
+    assert err.value.status == FMI2_DISCARD
+    assert any("non-finite" in m for m in rec.errors()), rec.messages
+    assert fmu.getReal(states) == before
+    fmu.freeInstance()
+
+
+def test_a_fixed_parameter_cannot_change_after_initialisation(unzipped: Path) -> None:
+    rec, vr = Recorder(), _vr(unzipped)
+    fmu = _initialised(unzipped, np.array([4590.288, 33528.0, 0, 0.04, 0, 0.2, 0]), rec)
+    with pytest.raises(FMICallException):
+        fmu.setReal([vr["V_0"]], [4000.0])
+    assert any("V_0" in m and "fixed" in m for m in rec.errors()), rec.messages
+    fmu.freeInstance()
+
+
+# ---- the model structure is the model's --------------------------------------------------
+
+
+def test_declared_dependencies_contain_every_dependency_a_perturbation_shows(unzipped: Path, loop20) -> None:
+    """Perturb each state and input of the ME FMU: whatever derivative or output moves must be
+    declared as depending on it (the declared structure is from the exact Jacobian sparsity)."""
+    md = read_model_description(str(unzipped))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    declared = {(u.variable.valueReference, d.valueReference) for u in md.outputs + md.derivatives
+                for d in (u.dependencies or [])}
+    unknowns = [u.variable.valueReference for u in md.outputs + md.derivatives]
+    x, u = loop20["x"][5000], loop20["u"][5000]
+    fmu = _initialised(unzipped, x, kind=FMU2Model)
+    fmu.enterContinuousTimeMode()
+    inputs = [vr["eta_c"], vr["delta_e"]]
+
+    def evaluate(xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+        fmu.setContinuousStates((c_double * len(xs))(*map(float, xs)), len(xs))
+        fmu.setReal(inputs, [float(v) for v in us])
+        return np.array(fmu.getReal(unknowns))
+
+    base = evaluate(x, u)
+    moved = 0
+    knowns = [(vr[n], i, None) for i, n in enumerate(STATE)] + [(vr[n], None, j) for j, n in enumerate(("eta_c", "delta_e"))]
+    for known, i, j in knowns:
+        xs, us = x.copy(), u.copy()
+        if i is not None:
+            xs[i] += 1e-6 * max(1.0, abs(xs[i]))
+        else:
+            us[j] += 1e-6
+        changed = np.flatnonzero(evaluate(xs, us) != base)
+        moved += len(changed)
+        for c in changed:
+            assert (unknowns[c], known) in declared, f"{md.modelVariables[unknowns[c]].name} moves with {known}"
+    assert moved > 2 * len(knowns)  # the probe did move things
+    fmu.freeInstance()
+
+
+# ---- reproduces the compiled closed loop -------------------------------------------------
+
+
+def test_cs_driven_by_the_logged_commands_reproduces_the_closed_loop(unzipped: Path, loop20) -> None:
+    """Each 1 ms doStep is the loop's plant step (one RK4 step, inputs held). Over 20 s in two
+    windows of 10 s, each started from the logged state through the initial-state parameters,
+    every state agrees to 1e-9 of its range. (Run as one 20 s window the open-loop plant's
+    unstable altitude mode amplifies rounding differences by about e^(0.64 t): gamma reaches
+    6.5e-9 at 20 s, V and h stay below 1e-12; checked below for V and h.)"""
+    x, u, dt = loop20["x"], loop20["u"], 0.001
+    n = len(x) - 1
+    half = n // 2
+    replay = np.vstack([_replay(unzipped, x, u, 0, half, dt), _replay(unzipped, x, u, half, n, dt)[1:]])
+    scale = np.abs(x).max(axis=0)
+    worst = np.abs(replay - x).max(axis=0) / scale
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    assert worst.max() > 0  # a different implementation of the same step: rounding shows
+    whole = _replay(unzipped, x, u, 0, n, dt)
+    worst_whole = np.abs(whole - x).max(axis=0) / scale
+    assert worst_whole[0] <= 1e-9 and worst_whole[1] <= 1e-9, dict(zip(STATE, worst_whole))
+
+
+# ---- the command -------------------------------------------------------------------------
+
+
+def _cli(args: list[str], capsys: pytest.CaptureFixture) -> tuple[int, str]:
+    """The command in-process: (exit code, stderr)."""
+    try:
+        code = fmu_main(args)
+    except SystemExit as e:  # argparse's own errors
+        code = e.code
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, names", [
+    (["--model", "curved"], "--model"),
+    (["--fmi", "4"], "--fmi"),
+    (["--colour", "red"], "--colour"),
+    ([], "--out"),
+])
+def test_bad_arguments_are_one_line_exit_2_and_write_nothing(tmp_path: Path, capsys, args: list[str], names: str) -> None:
+    out = tmp_path / "out"
+    code, err = _cli((["--out", str(out)] if names != "--out" else []) + args, capsys)
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and names in err, err
+    assert "Traceback" not in err
+    assert not out.exists()
+
+
+def test_an_out_that_is_a_file_is_refused(tmp_path: Path, capsys) -> None:
+    target = tmp_path / "file"
+    target.write_text("keep")
+    code, err = _cli(["--out", str(target)], capsys)
+    assert code == 2 and "--out" in err and len(err.strip().splitlines()) == 1
+    assert target.read_text() == "keep"
+
+
+def test_the_build_is_deterministic_and_the_guid_is_the_content_hash(plant: Path, tmp_path: Path) -> None:
+    assert fmu_main(["--out", str(tmp_path)]) == 0
+    assert (tmp_path / "ahv_plant.fmu").read_bytes() == plant.read_bytes()
+    with zipfile.ZipFile(plant) as zf:
+        names = zf.namelist()
+        text = zf.read("modelDescription.xml").decode()
+        source = zf.read("sources/ahv_plant.c").decode()
+    guid = read_model_description(str(plant)).guid
+    assert f'#define GUID "{guid}"' in source
+    assert not re.search(r"20\d\d-\d\d-\d\d", text + source)  # no timestamps
+    assert "binaries/linux64/ahv_plant.so" in names or any(n.startswith("binaries/") for n in names)
+
+
+# ---- slow --------------------------------------------------------------------------------
+
+
+def _held_input_signal(t: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """fmpy's input table for commands held over each step (a step at every t_k)."""
+    tt = np.repeat(t, 2)[1:-1]
+    sig = np.zeros(len(tt), dtype=[("time", float), ("eta_c", float), ("delta_e", float)])
+    sig["time"], sig["eta_c"], sig["delta_e"] = tt, np.repeat(u[:-1, 0], 2), np.repeat(u[:-1, 1], 2)
+    return sig
+
+
+def _me_window(unzipped: Path, loop: dict, k0: int, k1: int, rtol: float) -> np.ndarray:
+    """The ME FMU under fmpy's CVode from the logged state at step k0 to k1, commands held."""
+    from fmpy import simulate_fmu
+
+    x, u, t = loop["x"], loop["u"], loop["t"]
+    res = simulate_fmu(str(unzipped), fmi_type="ModelExchange", stop_time=float(t[k1] - t[k0]),
+                       input=_held_input_signal(t[k0:k1 + 1] - t[k0], u[k0:k1 + 1]),
+                       relative_tolerance=rtol, output_interval=float(t[1] - t[0]), output=list(STATE),
+                       start_values={f"{n}_0": float(v) for n, v in zip(STATE, x[k0])})
+    res = res[np.r_[res["time"][1:] != res["time"][:-1], True]]  # the row after each input step
+    assert np.allclose(res["time"], t[k0:k1 + 1] - t[k0])
+    return np.column_stack([res[n] for n in STATE])
+
+
+@pytest.mark.slow
+def test_me_under_cvode_reproduces_the_closed_loop_to_the_integrators_tolerance(unzipped: Path, loop20) -> None:
+    """CVode restarts at every command step (1 ms) and keeps each restart's error within
+    rtol |x| + atol (fmpy: atol = rtol x nominal, nominal 1), so over W steps from a logged state
+    the ME solution is within W (rtol |x| + atol) of the log (the loop's RK4 at 1 ms is ~1e-9
+    of the range from the exact flow, below that). Windows of 1 s, restarted from the log,
+    because the open-loop plant's unstable mode would amplify any error over 20 s."""
+    x, window, rtol = loop20["x"], 1000, 1e-10
+    worst = 0.0
+    for k0 in range(0, len(x) - 1, window):
+        me = _me_window(unzipped, loop20, k0, k0 + window, rtol)
+        bound = window * rtol * (np.abs(x[k0:k0 + window + 1]) + 1.0)
+        worst = max(worst, float((np.abs(me - x[k0:k0 + window + 1]) / bound).max()))
+    assert worst <= 1.0, worst
+    # and the distance is the integrator's: a looser tolerance gives a proportionally larger one
+    loose = _me_window(unzipped, loop20, 0, window, 100 * rtol)
+    tight = _me_window(unzipped, loop20, 0, window, rtol)
+    assert np.abs(loose - x[:window + 1]).max(axis=0)[-1] > 10 * np.abs(tight - x[:window + 1]).max(axis=0)[-1]
+
+
+@pytest.mark.slow
+def test_an_fmu_rebuilt_from_its_sources_gives_the_same_results(plant: Path, unzipped: Path, tmp_path: Path, loop20) -> None:
+    from fmpy.build import build_platform_binary
+
+    rebuilt = Path(extract(str(plant), str(tmp_path / "rebuilt")))
+    shutil.rmtree(rebuilt / "binaries")
+    build_platform_binary(str(rebuilt))
+    assert list((rebuilt / "binaries").glob("*/ahv_plant.*"))
+    x, u = loop20["x"], loop20["u"]
+    n = 3000
+    ours = _replay(unzipped, x, u, 0, n, 0.001)
+    theirs = _replay(rebuilt, x, u, 0, n, 0.001)
+    scale = np.abs(x).max(axis=0)
+    assert np.all(np.abs(theirs - ours).max(axis=0) / scale <= 1e-12)
+    listing = subprocess.run(["nm", "-D", "--defined-only", str(next((rebuilt / "binaries").glob("*/ahv_plant.*")))],
+                             capture_output=True, text=True, check=True).stdout
+    assert not re.search(r"\bahv_(dynamics|lie|model)", listing)  # the model stays hidden whatever the flags
