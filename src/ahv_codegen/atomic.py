@@ -21,7 +21,7 @@ def describe(path: Path | str, exc: OSError, elsewhere: str = "write elsewhere")
     elif exc.errno == errno.EROFS:
         todo = f"the file system is read-only: {elsewhere}"
     elif exc.errno in (errno.EACCES, errno.EPERM):
-        todo = f"ask the owner of that folder for access or {elsewhere}"
+        todo = f"ask its owner for access or {elsewhere}"
     else:
         todo = elsewhere
     return f"{path}: {exc.strerror or exc}; {todo}"
