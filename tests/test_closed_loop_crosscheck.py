@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ahv_codegen import scenario as scenarios
+from ahv_codegen.derive.loop_layout import STEP_METRICS
 from ahv_codegen.loop_library import load_loop
 from ahv_codegen.params import run_inputs
 from ahv_codegen.reference_loop import initial_loop_state, run_reference
@@ -14,16 +15,26 @@ from ahv_codegen.simulate import simulate
 # exercise every path within 20 s: the reference step, the parameter switch, the unmodeled terms
 OVERRIDES = {"t_final": 20.0, "uncertainty": {"t_switch": 8.0},
              "unmodeled": {"amplitude": [0.01, 2e-5, 1e-4], "frequency": [0.5, 0.3, 0.7]}}
+#: every condition of a flight-control test on at once: another trim point, sensor noise,
+#: elevator lag, both rate limits, both delays. Mild enough that rbf-dsc stays bounded for the
+#: 20 s (its DSC filters differentiate the measurement three times: realistic noise makes it
+#: diverge, and so does a 1-2 rad/s elevator rate limit after the switch), so every step compares.
+CONDITIONS = {"initial": {"V": 4200.0, "h": 31000.0},
+              "noise": {"seed": 7, "V": 1e-6, "h": 1e-7, "gamma": 1e-9, "alpha": 1e-9, "q": 1e-9},
+              "actuators": {"delta_e_bandwidth": 50.0, "delta_e_rate": 3.0, "eta_c_rate": 0.5},
+              "delay": {"measurement": 0.01, "command": 0.003}}
 
 
-@pytest.fixture(scope="module", params=["rbf-dsc", "dsc"])
+@pytest.fixture(scope="module", params=["rbf-dsc", "dsc", "rbf-dsc+conditions"])
 def runs(request):
-    s = scenarios.load("paper", {**OVERRIDES, "controller": request.param})
+    controller, _, conditions = request.param.partition("+")
+    s = scenarios.load("paper", {**OVERRIDES, "controller": controller,
+                                 **(CONDITIONS if conditions else {})})
     compiled = simulate(s)
     inputs = run_inputs(s, compiled.trim.state, compiled.trim.input)
     xi0 = initial_loop_state(inputs.x0, inputs.u0, inputs.P, inputs.structure)
     reference = run_reference(xi0, inputs.P, inputs.structure, inputs.n_steps, inputs.k_switch,
-                              record_every=inputs.log_every)
+                              record_every=inputs.log_every, noise_seed=s["noise"]["seed"])
     return compiled, reference, inputs
 
 
@@ -59,6 +70,19 @@ def test_final_loop_state_agrees(runs) -> None:
     assert np.max(err / scale) <= 1e-9
 
 
+def test_the_conditions_act(runs) -> None:
+    """The run with every condition on is not the ideal loop in disguise: the plant's elevator
+    lags the command, the rate limit binds at least once, the sensors are noisy."""
+    compiled, reference, inputs = runs
+    if not compiled.scenario["noise"]["V"]:
+        pytest.skip("the ideal loop")
+    assert inputs.structure.noise and inputs.structure.delay_measurement == 10
+    de, de_cmd = compiled["delta_e"], compiled["delta_e_cmd"]
+    assert np.max(np.abs(de - de_cmd)) > 1e-4
+    step = np.abs(np.diff(reference.metrics[:, STEP_METRICS.index("delta_e")]))
+    assert np.isclose(step.max(), 3.0 * 1e-3, rtol=1e-9)  # 3 rad/s at 1 ms, reached
+
+
 def test_metrics_agree(runs) -> None:
     compiled, reference, inputs = runs
     e = reference.metrics
@@ -68,3 +92,33 @@ def test_metrics_agree(runs) -> None:
     tv = np.abs(np.diff(e[:, 2:4], axis=0)).sum(axis=0) / (inputs.n_steps * compiled.scenario["dt"])
     np.testing.assert_allclose([compiled.metrics["tv_eta_c"], compiled.metrics["tv_delta_e"]], tv,
                                rtol=1e-7)
+
+
+def test_after_switch_and_saturation_metrics_agree(runs) -> None:
+    """From step k_switch on, inclusive: one step more or less moves these numbers."""
+    compiled, reference, inputs = runs
+    m, after = compiled.metrics, reference.metrics[inputs.k_switch:]
+    assert len(after) == inputs.n_steps - inputs.k_switch > 0
+    np.testing.assert_allclose([m["rms_V_after"], m["rms_h_after"]],
+                               np.sqrt(np.mean(after[:, :2] ** 2, axis=0)), rtol=1e-9)
+    np.testing.assert_allclose([m["max_abs_V_after"], m["max_abs_h_after"]],
+                               np.abs(after[:, :2]).max(axis=0), rtol=1e-9)
+    sat = [STEP_METRICS.index("sat_eta_c"), STEP_METRICS.index("sat_delta_e")]
+    np.testing.assert_array_equal([m["sat_eta_c"], m["sat_delta_e"]],
+                                  reference.metrics[:, sat].mean(axis=0))
+
+
+def test_oscillation_measure_agrees(runs) -> None:
+    """osc_delta_e: delta_e sampled every osc_sample s from one window after the switch on, the
+    largest total variation over whole windows of osc_window s, per second."""
+    compiled, reference, inputs = runs
+    track, dt = compiled.scenario["track"], compiled.scenario["dt"]
+    sample, per_window = round(track["osc_sample"] / dt), round(track["osc_window"] / track["osc_sample"])
+    k_osc = inputs.k_switch + sample * per_window
+    de = reference.metrics[k_osc::sample, STEP_METRICS.index("delta_e")]
+    d = np.abs(np.diff(de))
+    windows = len(d) // per_window
+    assert windows >= 1
+    worst = d[:windows * per_window].reshape(windows, per_window).sum(axis=1).max()
+    np.testing.assert_allclose(compiled.metrics["osc_delta_e"], worst / track["osc_window"],
+                               rtol=1e-9)

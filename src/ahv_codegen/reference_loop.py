@@ -314,7 +314,9 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
     xi_next[idx.theta] = theta + dt * theta_dot
-    return xi_next, (s_v[0], s_h[0], u[0], u[1], guard, uv, uh, eta_c, delta_e, *saturated)
+    # tracking errors of the true state (the controller's surfaces see the measured one)
+    return xi_next, (x[0] - ref[0], x[1] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
+                     *saturated)
 
 
 def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:
