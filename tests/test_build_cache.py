@@ -108,12 +108,14 @@ def test_cache_files_are_private(cache: Path, tmp_path: Path) -> None:
 
 
 def test_cache_files_follow_a_group_shared_folder(cache: Path, tmp_path: Path) -> None:
-    """A group-writable cache folder (chmod 2770): its group reads the files, nobody else."""
+    """A group-writable cache folder (chmod 2770): its group reads the files (and may take the
+    lock), nobody else."""
     cache.mkdir()
     cache.chmod(0o2770)
     library = ensure_library(model_copy(tmp_path))
-    for path in (library, library.with_suffix(".json"), library.with_suffix(".lock")):
-        assert path.stat().st_mode & 0o777 == 0o640, path
+    for suffix, mode in ((".so", 0o640), (".json", 0o640), (".lock", 0o660)):
+        path = library.with_suffix(suffix)
+        assert path.stat().st_mode & 0o777 == mode, path
         assert path.stat().st_gid == cache.stat().st_gid, path
 
 

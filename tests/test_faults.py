@@ -268,8 +268,9 @@ def test_a_group_shared_cache_serves_a_second_user_without_a_compile(
     monkeypatch.setenv("AHV_CODEGEN_CACHE", str(shared))
     spec = tiny_spec(shared.parent)
     library = ensure_library(spec)
-    for path in (library, library.with_suffix(".json"), library.with_suffix(".lock")):
-        assert (path.stat().st_mode & 0o777, path.stat().st_gid) == (0o640, other_user.gid), path
+    for suffix, mode in ((".so", 0o640), (".json", 0o640), (".lock", 0o660)):
+        path = library.with_suffix(suffix)
+        assert (path.stat().st_mode & 0o777, path.stat().st_gid) == (mode, other_user.gid), path
     built = library.stat().st_mtime_ns
     done = other_user.run(BUILD_TINY.format(source=str(spec.sources[0])), shared)
     assert done.returncode == 0, done.stderr

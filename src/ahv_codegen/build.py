@@ -161,26 +161,27 @@ def _is_valid(library: Path, manifest: Path, key: str) -> bool:
         return False
 
 
-def file_access(directory: Path) -> tuple[int, int]:
-    """The mode and group of the files the cache writes, from its folder: group-readable files of
-    the folder's group in a group-writable (shared) folder, owner-only files else. A folder every
-    user can write is refused: anyone could plant a library there that this process would load."""
+#: The modes of what the cache writes: (owner-only, group-shared). Lock files are opened for
+#: writing (flock on NFS needs it), so they are group-writable in a shared cache.
+MODES = {"file": (0o600, 0o640), "lock": (0o600, 0o660), "folder": (0o700, 0o2750)}
+
+
+def cache_group(directory: Path) -> int | None:
+    """The group that shares the cache folder's files: its own group if the folder is
+    group-writable, None (owner-only files) else. A folder every user can write is refused:
+    anyone could plant a library there that this process would load."""
     st = directory.stat()
     if st.st_mode & stat.S_IWOTH:
         raise CacheError(f"{directory}: writable by every user (mode {st.st_mode & 0o7777:o}), so "
                          f"anyone could plant a library that would be loaded; set {CACHE_ENV} to a "
                          "folder of your own, or share one with a group (chgrp GROUP; chmod 2770)")
-    return (0o640, st.st_gid) if st.st_mode & stat.S_IWGRP else (0o600, -1)
+    return st.st_gid if st.st_mode & stat.S_IWGRP else None
 
 
-def _share(target: int | str | Path, access: tuple[int, int], directory: bool = False) -> None:
-    """Give a file (or, with directory, a folder: searchable, and its group kept by new files)
-    the access of the cache."""
-    mode, group = access
-    if directory:
-        mode = 0o2750 if group != -1 else 0o700
-    os.chmod(target, mode)
-    if group != -1:
+def _share(target: int | str | Path, group: int | None, kind: str = "file") -> None:
+    """Give a file, lock or folder of the cache its mode (MODES) and the sharing group."""
+    os.chmod(target, MODES[kind][group is not None])
+    if group is not None:
         os.chown(target, -1, group)
 
 
@@ -195,9 +196,9 @@ def cache_io(path: Path) -> Iterator[None]:
         raise CacheError(describe(path, exc, f"set {CACHE_ENV} to another folder")) from None
 
 
-def open_cache() -> tuple[Path, tuple[int, int]]:
+def open_cache() -> tuple[Path, int | None]:
     """The cache folder (made owner-only if missing, its stale temporary files swept) and the
-    access of its files (see file_access)."""
+    group that shares its files (see cache_group)."""
     directory = cache_dir()
     try:
         directory.mkdir(mode=0o700, parents=True, exist_ok=True)
@@ -207,14 +208,14 @@ def open_cache() -> tuple[Path, tuple[int, int]]:
     if not os.access(directory, os.W_OK | os.X_OK):
         raise CacheError(f"cache directory {directory} is not writable: set {CACHE_ENV} "
                          "to a writable folder")
-    access = file_access(directory)
-    sweep(directory, access)
-    return directory, access
+    group = cache_group(directory)
+    sweep(directory, group)
+    return directory, group
 
 
-def make_cache_dir(*parts: str) -> tuple[Path, tuple[int, int]]:
-    """cache_dir() / parts..., each folder made with the access of the cache, and that access."""
-    folder, access = open_cache()
+def make_cache_dir(*parts: str) -> tuple[Path, int | None]:
+    """cache_dir() / parts..., each folder made shared like the cache, and the sharing group."""
+    folder, group = open_cache()
     for part in parts:
         folder = folder / part
         with cache_io(folder):
@@ -222,25 +223,25 @@ def make_cache_dir(*parts: str) -> tuple[Path, tuple[int, int]]:
                 folder.mkdir()
             except FileExistsError:
                 continue
-            _share(folder, access, directory=True)
-    return folder, access
+            _share(folder, group, "folder")
+    return folder, group
 
 
 @contextlib.contextmanager
-def locked(path: Path, access: tuple[int, int], wait: bool = True) -> Iterator[None]:
-    """Hold an exclusive flock on path (created with the cache's access), released on exit;
+def locked(path: Path, group: int | None, wait: bool = True) -> Iterator[None]:
+    """Hold an exclusive flock on path (made shared like the cache), released on exit;
     BlockingIOError at once if not wait and another process holds it."""
-    fd = os.open(path, os.O_RDONLY | os.O_CREAT, access[0])
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, MODES["lock"][0])
     try:
         if os.fstat(fd).st_uid == os.geteuid():
-            _share(fd, access)
+            _share(fd, group, "lock")
         fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
         yield
     finally:
         os.close(fd)
 
 
-def sweep(directory: Path, access: tuple[int, int]) -> None:
+def sweep(directory: Path, group: int | None) -> None:
     """Remove the temporary files older than STALE_SECONDS whose key is not locked: what a
     builder killed mid-compile left (a live builder holds its key's lock)."""
     cutoff = time.time() - STALE_SECONDS
@@ -248,25 +249,25 @@ def sweep(directory: Path, access: tuple[int, int]) -> None:
         lock = directory / f"{tmp.name[1:].split('.', 1)[0]}.lock"
         try:
             if tmp.stat().st_mtime < cutoff:
-                with locked(lock, access, wait=False):
+                with locked(lock, group, wait=False):
                     tmp.unlink()
         except OSError:  # locked, gone, or another user's: left for its owner
             continue
 
 
-def _write(directory: Path, name: str, data: bytes, access: tuple[int, int]) -> None:
+def _write(directory: Path, name: str, data: bytes, group: int | None) -> None:
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-        _share(tmp, access)
+        _share(tmp, group)
         os.replace(tmp, directory / name)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
-def _compile(spec: LibrarySpec, command: list[str], target: Path, access: tuple[int, int]) -> None:
+def _compile(spec: LibrarySpec, command: list[str], target: Path, group: int | None) -> None:
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     os.close(fd)
     cmd = [*command, *spec.flags, "-o", tmp, *map(str, spec.sources), "-lm"]
@@ -276,7 +277,7 @@ def _compile(spec: LibrarySpec, command: list[str], target: Path, access: tuple[
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         if done.returncode != 0:
             raise BuildError(f"compiling {spec.stem} failed ({' '.join(cmd)}):\n{done.stderr.strip()}")
-        _share(tmp, access)
+        _share(tmp, group)
         os.replace(tmp, target)
     finally:
         Path(tmp).unlink(missing_ok=True)
@@ -289,22 +290,22 @@ def ensure_library(spec: LibrarySpec) -> Path:
             raise BuildError(f"source {source} does not exist: run `make generate`")
     command = compiler_command()
     key = build_key(spec, command)
-    directory, access = open_cache()
+    directory, group = open_cache()
     stem = f"{spec.stem}-{key[:20]}"
     library = (directory / f"{stem}.so").resolve()
     manifest = directory / f"{stem}.json"
     if _is_valid(library, manifest, key):
         return library
     lock = directory / f"{stem}.lock"
-    with cache_io(lock), locked(lock, access):
+    with cache_io(lock), locked(lock, group):
         if not _is_valid(library, manifest, key):
             with cache_io(library):
-                _compile(spec, command, library, access)
+                _compile(spec, command, library, group)
             record = {"key": key, "sha256": _file_sha256(library), "stem": spec.stem,
                       "sources": [s.name for s in spec.sources], "flags": list(spec.flags)}
             try:
                 with cache_io(manifest):
-                    _write(directory, manifest.name, json.dumps(record, indent=1).encode(), access)
+                    _write(directory, manifest.name, json.dumps(record, indent=1).encode(), group)
             except CacheError:
                 library.unlink(missing_ok=True)  # never a library without its manifest
                 raise

@@ -36,16 +36,16 @@ def generation_key(structure: Structure) -> str:
 
 
 def loop_source(structure: Structure) -> Path:
-    """The C source of the closed loop for structure, generating it if needed (into a folder with
-    the cache's access: another user of a group-shared cache reads what one user generated)."""
+    """The C source of the closed loop for structure, generating it if needed (into a folder
+    shared like the cache: another user of a group-shared cache reads what one user generated)."""
     if structure == DEFAULT_STRUCTURE:
         return GENERATED_DIR / f"{BASENAME}.c"
-    folder, access = make_cache_dir("generated", generation_key(structure)[:20])
+    folder, group = make_cache_dir("generated", generation_key(structure)[:20])
     source = folder / f"{BASENAME}.c"
     with cache_io(folder):
         if source.exists():
             return source
-        with locked(folder / ".lock", access):
+        with locked(folder / ".lock", group):
             if not source.exists():
                 from .derive.generate import structure_files, write  # symbolic side, on demand
 
