@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from ahv_codegen.build import (STALE_SECONDS, BuildError, CacheError, LibrarySpec, build_key,
+from ahv_codegen.build import (STALE_SECONDS, CacheError, LibrarySpec, build_key,
                                compiler_command, ensure_library)
 from ahv_codegen.paths import PROJECT_ROOT
 from ahv_codegen.sim import main
