@@ -322,6 +322,7 @@ def test_an_out_that_is_a_file_is_refused(tmp_path: Path, capsys) -> None:
     assert target.read_text() == "keep"
 
 
+@pytest.mark.slow
 def test_the_build_is_deterministic_and_the_guid_is_the_content_hash(plant: Path, tmp_path: Path) -> None:
     assert fmu_main(["--out", str(tmp_path)]) == 0
     assert (tmp_path / "ahv_plant.fmu").read_bytes() == plant.read_bytes()

@@ -63,6 +63,7 @@ def _texts(s: PlantStructure, guid: str, table: ModelTable, stop_time: float, st
             derivatives=s.derivatives, initial_unknowns=s.initial_unknowns, **common),
         f"sources/{IDENTIFIER}.c": render(
             "plant_fmi2.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
+            model_includes=["ahv_model.h", "ahv_model.c"],
             lie_total=row, lie_rows=s.lie_rows, lie_offsets=offsets, **common),
     }
 
