@@ -14,7 +14,8 @@ import pytest
 KEYS = ("compiled_us_per_step", "percall_us_per_step", "numpy_us_per_step", "vm_us_per_step",
         "percall_over_compiled", "numpy_over_compiled", "vm_over_compiled", "n_instructions",
         "n_exp", "compiled_ns_per_op", "sim_cli_seconds", "generate_from_clean_seconds",
-        "runs_per_second_1_worker", "runs_per_second_2_workers")
+        "runs_per_second_1_worker", "runs_per_second_2_workers", "conditions_us_per_step",
+        "conditions_over_compiled")
 
 
 @pytest.mark.slow
@@ -29,6 +30,7 @@ def test_bench_writes_every_number_and_consistent_ratios(tmp_path: Path) -> None
     a = result["compiled_us_per_step"]
     assert result["percall_over_compiled"] == pytest.approx(result["percall_us_per_step"] / a)
     assert result["numpy_over_compiled"] == pytest.approx(result["numpy_us_per_step"] / a)
+    assert result["conditions_over_compiled"] == pytest.approx(result["conditions_us_per_step"] / a)
     assert result["compiled_ns_per_op"] == pytest.approx(a * 1e3 / result["n_instructions"])
     assert result["n_exp"] < result["n_instructions"]
     assert "(a) compiled rollout" in done.stdout and "x (a)" in done.stdout

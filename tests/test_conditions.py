@@ -221,3 +221,31 @@ def test_a_late_switch_does_not_dilute_the_oscillation_measure() -> None:
     assert late.metrics["osc_delta_e"] > 0.6 * early.metrics["osc_delta_e"]
     assert late.metrics["osc_delta_e"] > 5 * late.scenario["track"]["osc_delta_e"]
     assert quiet.metrics["osc_delta_e"] < 0.1 * late.metrics["osc_delta_e"]
+
+
+def test_the_conditions_table_runs_each_condition_and_says_how_it_went(tmp_path: Path,
+                                                                        monkeypatch, capsys) -> None:
+    from ahv_codegen import conditions
+
+    monkeypatch.setattr(conditions, "CONDITIONS", {
+        "short": {"t_final": 2.0},
+        "leaves the h envelope": {"t_final": 5.0, "envelope": {"h": [25000.0, 33530.0]}}})
+    assert conditions.main(["--controller", "dsc", "rbf-dsc", "--workers", "1",
+                            "--out", str(tmp_path)]) == 0
+    records = json.loads((tmp_path / "conditions.json").read_text())
+    assert [(r["condition"], r["controller"], r["status"]) for r in records] == [
+        ("short", "dsc", "ok"), ("short", "rbf-dsc", "ok"),
+        ("leaves the h envelope", "dsc", "diverged"), ("leaves the h envelope", "rbf-dsc", "diverged")]
+    table = (tmp_path / "conditions.md").read_text()
+    assert table == capsys.readouterr().out
+    assert table.count("diverged at") == 2 and "h outside envelope" in table
+
+
+@pytest.mark.parametrize("args", [["--controller", "pid"], ["--delta", "0.9"], ["--workers", "0"],
+                                  ["--scenario", "nowhere.toml"]])
+def test_the_conditions_table_refuses_bad_arguments_in_one_line(args, capsys) -> None:
+    from ahv_codegen import conditions
+
+    assert conditions.main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ")

@@ -4,7 +4,9 @@ Workload W: the paper scenario, 200 s at dt = 1 ms (200,000 steps), default stru
   (a) the compiled rollout, one casadi.external call for the whole run;
   (b) a Python loop calling the compiled step through casadi.external once per step;
   (c) the numpy reference loop;
-  (d) the CasADi SX virtual machine per step (the same step function, not code-generated).
+  (d) the CasADi SX virtual machine per step (the same step function, not code-generated);
+  (e) as (a), with the conditions of a flight-control test on: sensor noise on every channel,
+      a 50 rad/s elevator lag, rate limits and a 10 ms measurement delay.
 (b)-(d) run a shorter horizon and are reported per step. The four take turns in each of
 --repeats rounds and the median of each is kept; the ratios come from this one run. Also: whole-process time of the sim CLI on W (warm cache),
 generation + compile from a clean cache, and independent runs per second on 1 and 2 workers.
@@ -51,8 +53,16 @@ def _interleaved(ways: dict[str, Callable[[], Any]], rounds: int) -> dict[str, f
     return {name: median(t) for name, t in times.items()}
 
 
-def _workload() -> tuple[dict, RunInputs, np.ndarray]:
-    s = scenarios.load("paper")
+#: (e): noise on every channel, a 20 ms elevator lag, rate limits and a 10 ms measurement delay;
+#: the noise small enough (its cost does not depend on the standard deviations) and the rate
+#: limits loose enough that rbf-dsc completes W
+CONDITIONS = {"noise": {"seed": 1, "V": 1e-6, "h": 1e-7, "gamma": 1e-9, "alpha": 1e-9, "q": 1e-9},
+              "actuators": {"delta_e_bandwidth": 50.0, "delta_e_rate": 5.0, "eta_c_rate": 1.0},
+              "delay": {"measurement": 0.01}}
+
+
+def _workload(overrides: dict | None = None) -> tuple[dict, RunInputs, np.ndarray]:
+    s = scenarios.load("paper", overrides)
     point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
     inputs = run_inputs(s, point.state, point.input)
     xi0 = np.asarray(load_loop(inputs.structure).init(inputs.x0, inputs.u0, inputs.P)).ravel()
@@ -60,10 +70,16 @@ def _workload() -> tuple[dict, RunInputs, np.ndarray]:
 
 
 def compiled_rollout(inputs: RunInputs, xi0: np.ndarray) -> Callable[[], Any]:
-    """(a): the whole of W in one call."""
+    """(a), (e): the whole of W in one call."""
     loop = load_loop(inputs.structure)
     acc = np.zeros(len(SUMMARY_FIELDS))
     return lambda: loop.rollout(xi0, inputs.P, inputs.run, acc)
+
+
+def steps_done(inputs: RunInputs, xi0: np.ndarray) -> int:
+    """Steps the rollout of inputs completes (all of them unless it diverges)."""
+    summary = np.asarray(compiled_rollout(inputs, xi0)()[2]).ravel()
+    return int(summary[SUMMARY_FIELDS.index("steps_done")])
 
 
 def _python_loop(step: ca.Function, inputs: RunInputs, xi0: np.ndarray, steps: int) -> None:
@@ -137,8 +153,9 @@ def operation_counts(step: ca.Function) -> tuple[int, int]:
 
 def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int) -> dict:
     _, inputs, xi0 = _workload()
+    _, inputs_e, xi0_e = _workload(CONDITIONS)
     vm_step = symbolic_step()
-    ways = {"a": compiled_rollout(inputs, xi0),
+    ways = {"a": compiled_rollout(inputs, xi0), "e": compiled_rollout(inputs_e, xi0_e),
             "b": per_call(inputs, xi0, short_steps, load_loop(inputs.structure).step),
             "c": numpy_loop(inputs, numpy_steps),
             "d": per_call(inputs, xi0, numpy_steps, vm_step)}
@@ -147,6 +164,7 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
     seconds = _interleaved(ways, repeats)
     a, b = seconds["a"] / inputs.n_steps, seconds["b"] / short_steps
     c, d = seconds["c"] / numpy_steps, seconds["d"] / numpy_steps
+    e = seconds["e"] / steps_done(inputs_e, xi0_e)
     n_ops, n_exp = operation_counts(vm_step)
     return {
         "workload": "paper scenario, 200 s at dt = 1 ms, default structure, rbf-dsc",
@@ -154,6 +172,7 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
         "compiled_us_per_step": a * 1e6, "percall_us_per_step": b * 1e6,
         "numpy_us_per_step": c * 1e6, "vm_us_per_step": d * 1e6,
         "percall_over_compiled": b / a, "numpy_over_compiled": c / a, "vm_over_compiled": d / a,
+        "conditions_us_per_step": e * 1e6, "conditions_over_compiled": e / a,
         "n_instructions": n_ops, "n_exp": n_exp, "compiled_ns_per_op": a * 1e9 / n_ops,
         "compiled_run_seconds": a * inputs.n_steps,
         "sim_cli_seconds": cli_seconds(),
@@ -168,9 +187,11 @@ def table(r: dict) -> str:
     rows = [("(a) compiled rollout, one call", r["compiled_us_per_step"], 1.0),
             ("(b) compiled step, one call per step", r["percall_us_per_step"], r["percall_over_compiled"]),
             ("(c) numpy reference", r["numpy_us_per_step"], r["numpy_over_compiled"]),
-            ("(d) CasADi SX virtual machine", r["vm_us_per_step"], r["vm_over_compiled"])]
+            ("(d) CasADi SX virtual machine", r["vm_us_per_step"], r["vm_over_compiled"]),
+            ("(e) as (a), noise, lag, rates, delays on", r["conditions_us_per_step"],
+             r["conditions_over_compiled"])]
     lines = [f"{'':40}{'us/step':>10}{'x (a)':>10}"]
-    lines += [f"{name:40}{us:10.3f}{ratio:10.1f}" for name, us, ratio in rows]
+    lines += [f"{name:40}{us:10.3f}{ratio:10.2f}" for name, us, ratio in rows]
     lines += [f"step function: {r['n_instructions']} operations ({r['n_exp']} exp), "
               f"{r['compiled_ns_per_op']:.2f} ns per operation in (a)",
               f"W in (a): {r['compiled_run_seconds']:.3f} s; sim CLI on W, whole process: "
