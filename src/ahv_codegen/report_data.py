@@ -240,9 +240,9 @@ def snapshot_steps(n_steps: int, log_every: int, k_switch: int, dt: float) -> li
 def replay_weights(s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """(times, loop states) at the snapshot steps of a chunked rollout of scenario s."""
     point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
-    inputs = run_inputs(s, point.state)
+    inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure)
-    xi = np.asarray(loop.init(inputs.x0, inputs.P)).ravel()
+    xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
     acc = np.zeros(len(SUMMARY_FIELDS))
     run = inputs.run.copy()
     steps = snapshot_steps(inputs.n_steps, inputs.log_every, inputs.k_switch, s["dt"])
