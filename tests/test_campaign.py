@@ -456,6 +456,7 @@ def test_worst_cases_and_percentiles_count_diverged_and_lost_runs() -> None:
     assert s["diverged_runs"][0]["reason"] == "|alpha| above limit"
     assert s["diverged_runs"][0]["time"] == 9.5
     assert [e["run"] for e in s["lost_runs"]] == [2] and s["lost_runs"][0]["max_abs_h"] == 0.03
+    assert s["lost_runs"][0]["max_abs_h_final"] is None  # not in this record: no data, not 0
     assert s["oscillating_runs"] == [{"run": 3, "case": s["oscillating_runs"][0]["case"],
                                       "p": [0.2] * 6, "osc_delta_e": 0.5}]
     assert s["metrics"]["osc_delta_e"]["worst"] == "diverged"

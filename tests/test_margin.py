@@ -73,7 +73,7 @@ def test_the_first_failure_is_the_worst_then_the_earliest() -> None:
     fail = [m._failure(r) for r in m._worst_first(records)]
     assert fail[0] == {"corner": 9, "label": "x", "status": "diverged",
                        "reason": "|alpha| above limit", "time": 4.0}
-    assert "900.0" in fail[2]["reason"] and "0.3" in fail[3]["reason"]
+    assert fail[2]["reason"].endswith("max_abs_V 1, max_abs_h 900") and "= 0.3 rad/s" in fail[3]["reason"]
     first = m.first_failure(0.2, fail)
     assert first["delta"] == 0.2 and first["corner"] == 9 and first["status"] == "diverged"
     assert [c["corner"] for c in first["identical_corners"]] == [9, 17]  # S and rho swapped

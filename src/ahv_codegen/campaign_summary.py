@@ -11,8 +11,9 @@ listed separately. A null metric (no data, e.g. after the switch in a run that n
 is reported as null and listed, never counted as 0 nor averaged. Percentiles are order
 statistics with the index rounded up (numpy's "higher"), so each is one run's value.
 
-A record may predate the status metrics (status, sat_*, osc_delta_e): its status is then
-"diverged" if it diverged else "ok", and its missing metrics are absent, not invented.
+A record may predate the status metrics (status, sat_*, osc_delta_e, max_abs_*_final): its
+status is then "diverged" if it diverged else "ok", and its missing metrics are absent, not
+invented.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from .atomic import write_atomic
 PARAM_COLUMNS = ("p_m", "p_S", "p_rho", "p_Iyy", "p_cbar", "p_ce")
 METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
            "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps",
-           "sat_eta_c", "sat_delta_e", "osc_delta_e")
+           "max_abs_V_final", "max_abs_h_final", "sat_eta_c", "sat_delta_e", "osc_delta_e")
 STATUSES = ("ok", "oscillating", "lost", "diverged")  # from best to worst
 DEFINITION_COLUMNS = ("run", "kind", "point", "label", "delta", "controller", "t_switch")
 CSV_COLUMNS = (*DEFINITION_COLUMNS, *PARAM_COLUMNS, *METRICS, "steps", "status", "diverged",
@@ -37,8 +38,8 @@ CSV_COLUMNS = (*DEFINITION_COLUMNS, *PARAM_COLUMNS, *METRICS, "steps", "status",
 PERCENTILES = (50, 90, 99)
 SERIES_COLUMNS = ("t", "V", "h", "V_ref", "h_ref", "e_V", "e_h", "eta_c", "delta_e", "alpha")
 GROUP_KEYS = ("delta", "controller", "t_switch")
-LOST_METRICS = ("max_abs_V", "max_abs_h", "max_abs_V_after", "max_abs_h_after", "rms_V_after",
-                "rms_h_after")
+LOST_METRICS = ("max_abs_V", "max_abs_h", "max_abs_V_final", "max_abs_h_final", "rms_V_after",
+                "rms_h_after")  # the errors a lost-track bound is set on ([track] peak_*, final_*)
 DIVERGED = "diverged"  # how a value that ranks as +infinity is written
 IDENTICAL_NOTE = "S and rho enter the model only as the product (1 + d_S)(1 + d_rho)"
 
@@ -349,8 +350,9 @@ def _failure_lines(summary: Mapping[str, Any]) -> list[str]:
             if kind == "diverged":
                 why = f"{e['reason']} at t = {shown(e['time'])} s"
             elif kind == "lost":
-                why = (f"max |e_V| after switch {shown(e['max_abs_V_after'])} m/s, "
-                       f"max |e_h| after switch {shown(e['max_abs_h_after'])} m")
+                why = (f"max |e_V| {shown(e['max_abs_V'])} m/s, max |e_h| "
+                       f"{shown(e['max_abs_h'])} m; in the final window "
+                       f"{shown(e['max_abs_V_final'])} m/s, {shown(e['max_abs_h_final'])} m")
             else:
                 why = f"osc_delta_e = {shown(e['osc_delta_e'])} rad/s"
             lines.append(f"{kind}: run {e['run']} ({e['case']}): {why}")

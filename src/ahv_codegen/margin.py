@@ -34,7 +34,7 @@ from typing import Any, Callable, Mapping, Sequence
 from .atomic import write_atomic
 from .campaign import (N_CORNERS, CampaignError, CampaignSpec, corner_signs, failure_exit,
                        process_pool, run_campaign, signs_label)
-from .campaign_summary import STATUSES, model_key, status
+from .campaign_summary import LOST_METRICS, STATUSES, model_key, shown, status
 from .cli import OneLineParser
 
 DEFAULT_BRACKET = (0.0, 0.45)
@@ -139,10 +139,10 @@ def _failure(record: Mapping[str, Any]) -> dict[str, Any]:
     if kind == "diverged":
         reason, time = (stop or {}).get("reason"), (stop or {}).get("time")
     elif kind == "lost":
-        reason, time = (f"tracking error above the bound (max |e_V| {m.get('max_abs_V')} m/s, "
-                        f"max |e_h| {m.get('max_abs_h')} m)"), None
+        reason, time = ("tracking error above the bound: " + ", ".join(
+            f"{k} {shown(m.get(k))}" for k in LOST_METRICS if k in m)), None
     else:
-        reason, time = f"osc_delta_e = {m.get('osc_delta_e')} rad/s above the bound", None
+        reason, time = f"osc_delta_e = {shown(m.get('osc_delta_e'))} rad/s above the bound", None
     d = record["definition"]
     return {"corner": d["point"], "label": d["label"], "status": kind, "reason": reason,
             "time": time}
