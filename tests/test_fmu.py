@@ -3,10 +3,13 @@ the logger, and driven by the compiled closed loop's logged commands it reproduc
 
 from __future__ import annotations
 
+import atexit
+import functools
 import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import zipfile
 from ctypes import c_double
 from pathlib import Path
@@ -30,11 +33,18 @@ FMI2_ERROR, FMI2_DISCARD = 3, 2
 BIN = Path(sys.executable).parent
 
 
-@pytest.fixture(scope="module")
-def plant(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("dist")
+@functools.lru_cache(maxsize=1)
+def built() -> Path:
+    """`python -m ahv_codegen.fmu --out DIR` once per test session (test_fmu_controller uses it too)."""
+    out = Path(tempfile.mkdtemp(prefix="ahv-fmu-test-"))
+    atexit.register(shutil.rmtree, out, True)
     assert fmu_main(["--out", str(out)]) == 0
-    return out / "ahv_plant.fmu"
+    return out
+
+
+@pytest.fixture(scope="module")
+def plant() -> Path:
+    return built() / "ahv_plant.fmu"
 
 
 @pytest.fixture(scope="module")
@@ -329,7 +339,7 @@ def test_the_build_is_deterministic_and_the_guid_is_the_content_hash(plant: Path
     with zipfile.ZipFile(plant) as zf:
         names = zf.namelist()
         text = zf.read("modelDescription.xml").decode()
-        source = zf.read("sources/ahv_plant.c").decode()
+        source = zf.read("sources/ahv_plant_fmu.c").decode()
     guid = read_model_description(str(plant)).guid
     assert f'#define GUID "{guid}"' in source
     assert not re.search(r"20\d\d-\d\d-\d\d", text + source)  # no timestamps

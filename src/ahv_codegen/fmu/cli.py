@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 from ..build import BuildError
 from ..cli import OneLineParser
 from .archive import write_fmu
-from .plant_fmu import Fmu, plant_fmu
+from ..scenario import ScenarioError, load
+from .controller_fmu import controller_fmu
+from .package import Fmu
+from .plant_fmu import plant_fmu
 
 MODELS = ("default",)
 FMI_VERSIONS = (2, 3)
@@ -21,11 +25,13 @@ PROG = "python -m ahv_codegen.fmu"
 
 
 def _parser() -> OneLineParser:
-    p = OneLineParser(prog=PROG, description="Export the AHV plant as an FMU (FMI 2.0: Model "
-                      "Exchange and Co-Simulation in one FMU).")
+    p = OneLineParser(prog=PROG, description="Export the AHV plant (FMI 2.0 Model Exchange and "
+                      "Co-Simulation in one FMU) and the RBF-DSC controller (FMI 2.0 Co-Simulation) as FMUs.")
     p.add_argument("--out", required=True, type=Path, help="directory to write the FMUs into")
     p.add_argument("--fmi", type=int, default=2, choices=FMI_VERSIONS, help="FMI version (default 2)")
     p.add_argument("--model", default="default", help="model to export (only 'default' exists)")
+    p.add_argument("--scenario", default="paper", help="scenario (builtin name or TOML file) whose "
+                   "gains, widths and rates the controller's parameters start from (default: paper)")
     return p
 
 
@@ -34,9 +40,12 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-def build_all(fmi: int) -> list[Fmu]:
-    """Every FMU of one FMI version, in memory."""
-    return [plant_fmu(fmi_version=fmi)]
+def build_all(fmi: int, scenario: dict[str, Any]) -> list[Fmu]:
+    """Every FMU of one FMI version, in memory (the controller exists in FMI 2 only)."""
+    fmus = [plant_fmu(fmi_version=fmi)]
+    if fmi == 2:
+        fmus.append(controller_fmu(scenario))
+    return fmus
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,7 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.out.exists() and not args.out.is_dir():
         return _fail(2, f"--out: {args.out} exists and is not a directory")
     try:
-        fmus = build_all(args.fmi)
+        s = load(args.scenario)
+    except ScenarioError as e:
+        return _fail(2, str(e) if str(e).startswith("--scenario") else f"--scenario: {e}")
+    try:
+        fmus = build_all(args.fmi, s)
     except ValueError as e:
         return _fail(2, f"--fmi {args.fmi}: {e}")
     except BuildError as e:

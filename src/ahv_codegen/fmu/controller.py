@@ -1,0 +1,150 @@
+"""What the controller FMU exposes: the sampled RBF-DSC of generated/ahv_controller.c.
+
+Inputs the measured state and the filtered reference, outputs the commands (held over the
+next sample), parameters one scalar per entry of the controller's parameter vector. Every size
+and offset comes from derive/loop_layout.py's layouts and the generated header's documented
+ports (which must agree: a controller generated for another layout is refused).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..build import BuildError
+from ..derive.loop_layout import Layout, Structure, controller_param_layout, controller_state_layout, loop_state_layout
+from ..derive.model_table import INPUT_NAMES, STATE_NAMES, STATE_UNITS
+from ..derive.terms import ALTITUDE_DEGREE, VELOCITY_DEGREE
+from ..params import controller_values, pack
+from ..scenario import SCHEMA
+from .units import parse_unit
+from .variables import Unknown, VariableTable, named_units, per_second, unit_after
+
+_PORT = re.compile(r"^\s*\*\s+(in|out)\s+(\w+)\[(\d+)(?:x(\d+))?\]:(.*)$", re.M)
+
+
+@dataclass(frozen=True)
+class Port:
+    """One port of a generated function as its header documents it (first doc line only)."""
+
+    direction: str
+    name: str
+    size: int
+    doc: str
+
+
+@dataclass(frozen=True)
+class ControllerStructure:
+    """Variables, outputs and the port order of ahv_ctrl_step / ahv_ctrl_init."""
+
+    table: VariableTable
+    outputs: tuple[Unknown, ...]
+    step_ports: tuple[Port, ...]
+    init_ports: tuple[Port, ...]
+    p_dt: int  # offset of the sample time in the parameter vector
+    cstate_size: int
+
+
+def header_ports(header: str, function: str) -> tuple[Port, ...]:
+    """The documented ports of one function in a generated header, in order."""
+    block = re.search(rf"^ \* {function}: .*?(?=^ \*\s*$|^ \*/)", header, re.S | re.M)
+    if not block:
+        raise BuildError(f"the controller header documents no function {function}")
+    return tuple(Port(d, n, int(r) * int(c or 1), doc.strip()) for d, n, r, c, doc in _PORT.findall(block.group(0)))
+
+
+def port_indices(ports: tuple[Port, ...], direction: str) -> dict[str, int]:
+    """Position of each input (or output) port in the CasADi arg (or res) array."""
+    return {p.name: i for i, p in enumerate(q for q in ports if q.direction == direction)}
+
+
+def _check_sizes(ports: tuple[Port, ...], expected: dict[str, int], function: str) -> None:
+    have = {p.name: p.size for p in ports}
+    wrong = {n: (have.get(n), size) for n, size in expected.items() if have.get(n) != size}
+    if wrong:
+        detail = ", ".join(f"{n} has {h} entries, the layout {e}" for n, (h, e) in wrong.items())
+        raise BuildError(f"the generated controller does not match derive/loop_layout.py ({function}: "
+                         f"{detail}); regenerate it")
+
+
+def _field_units(doc: str, size: int) -> list[str | None]:
+    """Per entry of a parameter field, the unit its documentation gives (one for all, or one each)."""
+    units = []
+    for text in re.findall(r"\[([^\[\]]+)\]", doc):
+        try:
+            units.append(parse_unit(text).name)
+        except ValueError:
+            units.append("-" if text.strip() == "-" else None)
+    if len(units) == 1:
+        return units * size
+    return units if len(units) == size else [None] * size
+
+
+def _entry_name(field: str, size: int, i: int) -> str:
+    return field if size == 1 else f"{field}[{i + 1}]"
+
+
+def _reference_variables(port: Port) -> list[dict]:
+    """The filtered reference as its port documents it (V_d [m/s], V_d' [m/s^2], ...), a prime
+    written _dot in the variable name."""
+    items = []
+    for n, unit in named_units(port.doc):
+        primes = len(n) - len(n.rstrip("'"))
+        items.append(dict(name=n.rstrip("'") + "_dot" * primes, causality="input", variability="continuous",
+                          initial=None, unit=unit, kind="input", description=f"filtered reference {n}"))
+    if len(items) != port.size:
+        raise BuildError(f"the controller's reference port documents {len(items)} entries, not {port.size}")
+    return items
+
+
+def controller_structure(s: dict[str, Any], structure: Structure, header: str,
+                         x0: np.ndarray, u0: np.ndarray) -> ControllerStructure:
+    """Variables of the controller FMU for scenario s, started at the trim (x0, u0)."""
+    cs, cp = controller_state_layout(structure), controller_param_layout(structure)
+    step, init = header_ports(header, "ahv_ctrl_step"), header_ports(header, "ahv_ctrl_init")
+    loop = loop_state_layout(structure)
+    sizes = {"x": len(STATE_NAMES), "ref": loop.sizes["ref"], "cstate": cs.size, "P": cp.size,
+             "u": len(INPUT_NAMES)}
+    _check_sizes(step, {k: v for k, v in sizes.items() if k != "cstate"} | {"cstate_next": cs.size}, "ahv_ctrl_step")
+    _check_sizes(init, {"x": sizes["x"], "ref": sizes["ref"], "P": sizes["P"], "cstate": cs.size}, "ahv_ctrl_init")
+    P = pack(cp, controller_values(s, x0))
+    t = VariableTable()
+    t.add_group("x", [dict(name=n, causality="input", variability="continuous", initial=None, unit=u,
+                           start=float(v), kind="input", description=f"measured {n}")
+                      for n, u, v in zip(STATE_NAMES, STATE_UNITS, x0)])
+    ports = {p.name: p for p in step}
+    ref = _reference_variables(ports["ref"])
+    ref_start = [x0[0], 0.0, x0[1], 0.0]  # the loop's reference starts at the trim, at rest
+    t.add_group("ref", [item | dict(start=float(v)) for item, v in zip(ref, ref_start)])
+    t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact",
+                           unit=u, start=float(v), kind="fixed",
+                           description=f"command {n} of the last sample, held (start: trim)")
+                      for n, v in zip(INPUT_NAMES, u0) for u in [unit_after(ports["u"].doc, n)]])
+    velocity_unit, altitude_unit = STATE_UNITS[0], STATE_UNITS[1]
+    for _ in range(VELOCITY_DEGREE):
+        velocity_unit = per_second(velocity_unit)
+    for _ in range(ALTITUDE_DEGREE):
+        altitude_unit = per_second(altitude_unit)
+    t.add_group("u_raw", [dict(name=n, causality="output", variability="continuous", initial="exact",
+                               unit=u, start=0.0, kind="fixed",
+                               description=f"pseudo-control {n} of the last sample (before allocation)")
+                          for n, u in (("u_v", velocity_unit), ("u_h", altitude_unit))])
+    t.add_group("guard", [dict(name="b_guard", causality="output", variability="continuous", initial="exact",
+                               unit=None, start=0.0, kind="fixed",
+                               description="1 when the ill-conditioned-B guard acted in the last sample")])
+    dt_rule = SCHEMA["dt"]
+    params = []
+    for f in cp.fields:
+        for i, unit in enumerate(_field_units(f.doc, f.size)):
+            params.append(dict(
+                name=_entry_name(f.name, f.size, i), causality="parameter",
+                variability="fixed" if f.name == "dt" else "tunable", initial="exact", unit=unit,
+                start=float(P[cp.offsets[f.name] + i]), kind="fixed" if f.name == "dt" else "tunable",
+                min=dt_rule.lo if f.name == "dt" else None, max=dt_rule.hi if f.name == "dt" else None,
+                description=f.doc if f.size == 1 else f"{f.doc} ({i + 1} of {f.size})"))
+    t.add_group("p", params)
+    outputs = tuple(Unknown(v, ()) for g in ("u", "u_raw", "guard") for v in t.vrs(g))
+    return ControllerStructure(t, outputs, step, init, cp.offsets["dt"], cs.size)

@@ -1,0 +1,58 @@
+"""From an FMU's rendered texts and fixed sources to its archive members, GUID and binary.
+
+The GUID is a hash of everything in the FMU but itself (sources, description), so two builds of
+the same model give the same GUID, and a binary from another build is refused at instantiate.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import uuid
+from dataclasses import dataclass
+from typing import Callable
+
+from .binary import compile_binary, platform_folder
+from .headers import fmi_headers
+
+_PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
+#: The log categories every FMU of the project declares (the wrappers use exactly these two).
+LOG_CATEGORIES = (("logStatusError", "errors and discarded steps: bad use of the API, invalid values"),
+                  ("logAll", "everything else (with fmi2SetDebugLogging on)"))
+
+
+@dataclass(frozen=True)
+class Fmu:
+    """An FMU's archive members (path -> bytes) and its GUID."""
+
+    identifier: str
+    guid: str
+    files: dict[str, bytes]
+
+
+def wrapper_name(identifier: str) -> str:
+    """The FMU's own C file in sources/ (the FMI wrapper that includes the emitted code)."""
+    return f"{identifier}_fmu.c"
+
+
+def content_guid(parts: dict[str, bytes]) -> str:
+    """A UUID-shaped GUID from the sha256 of the named parts."""
+    digest = hashlib.sha256()
+    for name in sorted(parts):
+        digest.update(name.encode() + b"\0" + hashlib.sha256(parts[name]).digest())
+    return "{" + str(uuid.UUID(bytes=digest.digest()[:16])) + "}"
+
+
+def assemble(identifier: str, texts: Callable[[str], dict[str, str]], model_sources: dict[str, bytes],
+             fmi_version: int = 2) -> Fmu:
+    """texts(guid) gives modelDescription.xml and sources/<wrapper_name>; model_sources are the
+    emitted C files it includes (by name). Returns the FMU with its compiled binary."""
+    headers = fmi_headers(fmi_version)
+    fixed = {f"sources/{n}": data for n, data in model_sources.items()}
+    fixed |= {f"sources/{h.name}": h.read_bytes() for h in headers}
+    guid = content_guid(fixed | {k: v.encode() for k, v in texts(_PLACEHOLDER).items()})
+    files = fixed | {k: v.encode() for k, v in texts(guid).items()}
+    sources = {k.removeprefix("sources/"): v for k, v in files.items() if k.startswith("sources/")}
+    folder, suffix = platform_folder(fmi_version)
+    files[f"binaries/{folder}/{identifier}{suffix}"] = compile_binary(
+        sources, (wrapper_name(identifier),), headers[0].parent)
+    return Fmu(identifier, guid, files)
