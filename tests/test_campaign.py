@@ -435,7 +435,7 @@ DEFINITION = {"scenario": {"name": "paper"}, "delta": [0.2]}
 
 
 def test_worst_cases_and_percentiles_count_diverged_and_lost_runs() -> None:
-    from ahv_codegen.campaign_summary import aggregates
+    from ahv_codegen.campaign_summary import aggregates, print_table
 
     records = [_record(0, rms_h=0.1, status="ok"), _record(1, rms_h=0.2, status="ok"),
                _record(2, rms_h=5.0, status="lost", lost_track=True),
@@ -463,6 +463,12 @@ def test_worst_cases_and_percentiles_count_diverged_and_lost_runs() -> None:
     assert s["metrics"]["osc_delta_e"]["null_runs"] == [0, 1, 2]  # absent there: no data
     assert s["groups"][0]["status_counts"] == s["status_counts"]
     assert s["groups"][0]["lost_runs"] == [2] and s["groups"][0]["oscillating_runs"] == [3]
+    s["timing"] = {"runs_per_second": None, "new_runs": 5, "resumed_runs": 0,
+                   "wall_seconds": 1.0, "executor": "test"}
+    table = print_table(s, Path("x"))
+    assert "1 diverged, 1 lost, 1 oscillating" in table
+    assert "diverged: run 4 (" in table and "at t = 9.5 s" in table
+    assert "lost: run 2 (" in table and "oscillating: run 3 (" in table and "= 0.5 rad/s" in table
 
 
 def test_null_metrics_are_reported_as_null_never_as_zero_nor_averaged() -> None:

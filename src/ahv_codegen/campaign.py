@@ -24,7 +24,9 @@ The output folder DIR:
     DIR/campaign.toml     the resolved definition; `--campaign DIR/campaign.toml` reruns it
     DIR/runs/000123.json  one file per run: its definition, metrics, divergence and checksum
     DIR/summary.csv       one row per run, sorted by run (no wall-clock column: reproducible)
-    DIR/summary.json      aggregates: worst case, percentiles, divergences ("timing" aside)
+    DIR/summary.json      aggregates over every run (a diverged run ranks worst; see
+                          campaign_summary), the diverged, lost and oscillating runs, the
+                          identical corners (S and rho swapped); "timing" aside
     DIR/plots/*.png       histograms of rms_V / rms_h, trajectories of the worst runs
     DIR/.campaign.lock    held while a campaign process writes DIR (one at a time)
 
