@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .loop_layout import (NET_INPUTS, NET_NAMES, NOISE_CHANNELS, Layout, Structure, axis_points,
+from .loop_layout import (NET_INPUTS, NET_NAMES, NOISE_CHANNELS, VELOCITY_SURFACES, Layout,
+                          Structure, axis_points,
                           controller_param_layout,
                           controller_state_layout, loop_param_layout, loop_state_layout)
 from .terms import Derivation, dense_function
@@ -25,6 +26,7 @@ def _fields(vector: ca.SX, layout: Layout) -> dict[str, ca.SX]:
 class ControlLaw:
     """Everything the controller computes at one sample, as SX of its inputs."""
 
+    terms: ca.SX  # (13) the nominal terms the law was computed from
     u: ca.SX  # (2) saturated commands eta_c, delta_e
     saturated: ca.SX  # (2) 1 where the allocated command was outside its position limits
     u_raw: ca.SX  # (2) pseudo-controls u_v, u_h
@@ -32,6 +34,8 @@ class ControlLaw:
     filters_dot: ca.SX  # (5) DSC filter derivatives
     phis: list[ca.SX]  # per net: the Gaussian features
     learning: list[tuple[ca.SX, ca.SX]]  # per net: (gain, decay), theta' = gain phi - decay theta
+    dots: ca.SX  # (3 nets) theta_i . phi_i, |theta_i|^2, |phi_i|^2
+    theta_max: ca.SX  # (nets) weight norm bounds, 0: none
     rbf: ca.SX  # (7) RBF outputs fhat_i
     surfaces: ca.SX  # (7) s1..s3, sh1..sh4
     filter_errors: ca.SX  # (5) y_i = x_id - xbar_i
@@ -97,14 +101,17 @@ class Controller:
         terms = self.nominal_terms(x)
         factors = self.axis_factors(self.normalised(terms, P), P)
         st = _fields(cstate, self.state_layout)
-        dots = ca.vertcat(*[self.net_dot(st[f"theta_{name}"], f)
-                            for name, f in zip(NET_NAMES, factors)])
+        thetas = [st[f"theta_{name}"] for name in NET_NAMES]
+        dots = ca.vertcat(*[self.net_dot(th, f) for th, f in zip(thetas, factors)],
+                          *[ca.sumsqr(th) for th in thetas],
+                          *[ca.sumsqr(self.features(f)) for f in factors])
         return self.law_from(terms, dots, [self.features(f) for f in factors], ref, cstate, P)
 
     def law_from(self, terms: ca.SX, dots: ca.SX, phis: list[ca.SX], ref: ca.SX, cstate: ca.SX,
                  P: ca.SX) -> ControlLaw:
-        """The law given the nominal terms and the nets' dot products theta_i . phi_i (what the
-        staged rollout computes outside CasADi, see templates/rbf_kernel.c.j2)."""
+        """The law given the nominal terms, the nets' dot products theta_i . phi_i and the
+        squared norms |theta_i|^2, |phi_i|^2 (dots, 3 per net: what the staged rollout computes
+        outside CasADi, see templates/rbf_kernel.c.j2)."""
         par = _fields(P, self.param_layout)
         st = _fields(cstate, self.state_layout)
         z, f_v, f_h = terms[:7], terms[7], terms[8]
@@ -135,21 +142,53 @@ class Controller:
         sh, fdot_h, ferr_h, u_h = chain([z[3], z[4], z[5], z[6]], ref[2], ref[3], c_h,
                                         par["tau_h"], st["filters_h"], 3, f_h, 3)
         surfaces = sv + sh
-        # theta_i' = use_rbf gamma_i (phi_i s_i - leak_i theta_i): kept as two scalars per net,
-        # so the update costs two multiplications and an addition per centre
-        learning = [(use_rbf * par["gamma"][i] * surfaces[i],
-                     use_rbf * par["gamma"][i] * par["leak"][i]) for i in range(len(NET_NAMES))]
         det = b11 * b22 - b12 * b21
         floor = par["det_floor"] * (b11**2 + b12**2 + b21**2 + b22**2)
         guarded = ca.fabs(det) < floor
         det_used = ca.if_else(guarded, ca.if_else(det < 0, -floor, floor), det)
         raw = ca.vertcat((b22 * u_v - b12 * u_h) / det_used, (-b21 * u_v + b11 * u_h) / det_used)
-        u = ca.fmin(ca.fmax(raw, par["u_min"]), par["u_max"])
-        saturated = ca.logic_or(raw < par["u_min"], raw > par["u_max"])
-        return ControlLaw(u=u, saturated=saturated, u_raw=ca.vertcat(u_v, u_h), guard=guarded,
+        u_min, u_max = par["u_min"], par["u_max"]
+        u = ca.fmin(ca.fmax(raw, u_min), u_max)
+        saturated = ca.logic_or(raw < u_min, raw > u_max)
+        # priority allocation: with one input at a limit, the other solves its own row with it
+        eta_alt = ca.fmin(ca.fmax((u_v - b12 * u[1]) / b11, u_min[0]), u_max[0])
+        de_alt = ca.fmin(ca.fmax((u_h - b21 * u[0]) / b22, u_min[1]), u_max[1])
+        only = [ca.logic_and(saturated[i], ca.logic_not(saturated[1 - i])) for i in range(2)]
+        u = ca.vertcat(ca.if_else(ca.logic_and(par["priority"] > 0, only[1]), eta_alt, u[0]),
+                       ca.if_else(ca.logic_and(par["priority"] > 0, only[0]), de_alt, u[1]))
+        learning = [self.adaptation(i, surfaces[i], dots[i], dots[len(NET_NAMES) + i],
+                                    saturated[0 if i < VELOCITY_SURFACES else 1], par)
+                    for i in range(len(NET_NAMES))]
+        return ControlLaw(terms=terms, u=u, saturated=saturated, u_raw=ca.vertcat(u_v, u_h), guard=guarded,
                           filters_dot=ca.vertcat(*fdot_v, *fdot_h), phis=phis, learning=learning,
+                          dots=dots, theta_max=par["theta_max"],
                           rbf=ca.vertcat(*fhat), surfaces=ca.vertcat(*surfaces),
                           filter_errors=ca.vertcat(*ferr_v, *ferr_h))
+
+    @staticmethod
+    def adaptation(i: int, s: ca.SX, dot: ca.SX, norm2: ca.SX, saturated: ca.SX,
+                   par: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
+        """(gain, decay) of net i: theta' = gain phi - decay theta, two scalars per net, so the
+        update costs two multiplications and an addition per centre.
+
+        The paper's law is gain = use_rbf gamma s, decay = use_rbf gamma leak (sigma
+        modification). The robust tools, each off at 0: no adaptation while the channel's input
+        is at a limit (sat_hold) or while |s| is within the dead zone; the smooth projection of
+        Lavretsky and Wise, Proj(theta, y) = y - f (theta . y) theta / |theta|^2 where f > 0 and
+        theta . y > 0, with f = ((1 + eps) |theta|^2 - theta_max^2) / (eps theta_max^2), which
+        only adds to the decay and keeps |theta| <= theta_max.
+        """
+        gamma = par["use_rbf"] * par["gamma"][i]
+        gain, decay = gamma * s, gamma * par["leak"][i]
+        frozen = ca.logic_or(ca.logic_and(par["sat_hold"] > 0, saturated),
+                             ca.fabs(s) < par["dead_zone"][i])
+        gain, decay = ca.if_else(frozen, 0, gain), ca.if_else(frozen, 0, decay)
+        bound2, eps = par["theta_max"][i] ** 2, par["proj_eps"]
+        f = ((1 + eps) * norm2 - bound2) / (eps * bound2)
+        outward = gain * dot - decay * norm2  # theta . y with y = gain phi - decay theta
+        active = ca.logic_and(par["theta_max"][i] > 0, ca.logic_and(f > 0, outward > 0))
+        decay = ca.if_else(active, decay + f * outward / norm2, decay)
+        return gain, decay
 
     def initial_state(self, x: ca.SX, ref: ca.SX, P: ca.SX) -> ca.SX:
         """Weights zero and each DSC filter at its input (seed eq. 21: x_id(0) = xbar_i(0)).
@@ -174,8 +213,25 @@ class Controller:
 
     @staticmethod
     def weight_factors(law: ControlLaw, dt: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
-        """Per net (keep, learn): theta + dt (gain phi - decay theta) = keep theta + learn phi."""
-        return [(1 - dt * decay, dt * gain) for gain, decay in law.learning]
+        """Per net (keep, learn): theta + dt (gain phi - decay theta) = keep theta + learn phi.
+
+        With a norm bound, the sampled-data side of the projection: the step never reverses
+        theta (keep >= 0, which a large projection decay times dt could) and ends inside the
+        ball |theta| <= theta_max, by scaling both factors by r = min(1, theta_max / |trial|),
+        |trial|^2 = keep^2 |theta|^2 + 2 keep learn theta . phi + learn^2 |phi|^2.
+        """
+        n = len(law.learning)
+        out = []
+        for i, (gain, decay) in enumerate(law.learning):
+            keep, learn = 1 - dt * decay, dt * gain
+            bound = law.theta_max[i]
+            kept = ca.fmax(keep, 0)
+            trial2 = (kept * kept * law.dots[n + i] + 2 * kept * learn * law.dots[i]
+                      + learn * learn * law.dots[2 * n + i])
+            r = ca.if_else(trial2 > bound * bound, bound / ca.sqrt(trial2), 1)
+            on = bound > 0
+            out.append((ca.if_else(on, r * kept, keep), ca.if_else(on, r * learn, learn)))
+        return out
 
     def next_weights(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
         """Forward-Euler update of the RBF weights, all nets in the layout's order."""
@@ -275,8 +331,13 @@ class ClosedLoop:
         head = ca.vertcat(x_next, ref_next, act_next, meas_next, cmd_next,
                           self.controller.next_filters(self.cstate, law, dt))
         metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], u, law.guard, law.u_raw, law.u,
-                             law.saturated)
+                             law.saturated, self.off_grid(law))
         return head, metrics
+
+    def off_grid(self, law: ControlLaw) -> ca.SX:
+        """1 when an RBF input is beyond the grid's edge (P.grid_edge, normalised units)."""
+        zt = self.controller.normalised(law.terms, self.P)
+        return ca.mmax(ca.fabs(zt)) > self.par["grid_edge"]
 
     def _inputs(self) -> tuple[list[ca.SX], list[str]]:
         """The leading inputs every stage takes (one argument array serves them all)."""
@@ -303,7 +364,7 @@ class ClosedLoop:
     def advance_function(self) -> ca.Function:
         """Stage 2: (xi_k, P, t_k, active, noise_k, terms, dots) -> (xi_{k+1} up to the weights,
         metrics, the (keep, learn) factors of each net's weight update)."""
-        terms, dots = ca.SX.sym("terms", N_TERMS), ca.SX.sym("dots", len(NET_NAMES))
+        terms, dots = ca.SX.sym("terms", N_TERMS), ca.SX.sym("dots", 3 * len(NET_NAMES))
         law = self.controller.law_from(terms, dots, [], self.ref, self.cstate, self.P)
         head, metrics = self._advance(law)
         factors = ca.vertcat(*[ca.vertcat(keep, learn) for keep, learn

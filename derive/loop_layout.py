@@ -135,6 +135,12 @@ def controller_param_layout(s: Structure) -> Layout:
         Field("u_min", 2, "lower input limits eta_c [-], delta_e [rad]"),
         Field("u_max", 2, "upper input limits eta_c [-], delta_e [rad]"),
         Field("det_floor", 1, "B guard: |det B| is floored at det_floor * ||B||_F^2"),
+        # the robust controller's tools (docs/closed-loop.md, "Robust adaptation"); all off = 0
+        Field("theta_max", len(NET_NAMES), "weight norm bounds of the smooth projection; 0: none"),
+        Field("proj_eps", 1, "projection band: it acts from |theta| = theta_max / sqrt(1 + eps)"),
+        Field("dead_zone", len(NET_NAMES), "no adaptation of net i while |s_i| < dead_zone[i]"),
+        Field("sat_hold", 1, "1: a channel's nets do not adapt while its input is at a limit"),
+        Field("priority", 1, "1: with one input at a limit, the other is solved from its own row"),
     ]
     return Layout(fields)
 
@@ -151,6 +157,7 @@ def loop_param_layout(s: Structure) -> Layout:
                                                   "on V, h, gamma, alpha, q (SI)"),
         Field("lag_gain", 1, "elevator lag per step 1 - exp(-bandwidth dt); 1: no lag"),
         Field("rate_step", 2, "largest change per step of eta_c, delta_e; 0: no rate limit"),
+        Field("grid_edge", 1, "|zt_j| beyond this counts as an RBF input off its grid"),
     ]
     return Layout(fields)
 
@@ -178,7 +185,8 @@ RUN_LAYOUT = Layout([
 #: step started from is (every weight and filter reaches them), so the driver checks those two
 #: and the plant and reference states instead of all of the loop state.
 STEP_METRICS: tuple[str, ...] = ("e_V", "e_h", "eta_c", "delta_e", "b_guard", "u_v", "u_h",
-                                 "eta_c_cmd", "delta_e_cmd", "sat_eta_c", "sat_delta_e")
+                                 "eta_c_cmd", "delta_e_cmd", "sat_eta_c", "sat_delta_e",
+                                 "off_grid")
 
 
 def log_columns() -> tuple[str, ...]:
@@ -198,7 +206,7 @@ SUMMARY_FIELDS: tuple[str, ...] = (
     "sum_e_V2", "sum_e_h2", "sum_e_V2_after", "sum_e_h2_after", "steps_after",
     "max_abs_V", "max_abs_h", "max_abs_V_after", "max_abs_h_after",
     "tv_eta_c", "tv_delta_e", "guard_steps", "last_eta_c", "last_delta_e",
-    "sat_eta_c_steps", "sat_delta_e_steps", "max_abs_V_final", "max_abs_h_final",
+    "sat_eta_c_steps", "sat_delta_e_steps", "off_grid_steps", "max_abs_V_final", "max_abs_h_final",
     "osc_phase", "osc_last", "osc_tv", "osc_count", "osc_max", "osc_windows",
 )
 #: status codes of the driver

@@ -24,18 +24,18 @@
  *
  * ahv_cl_step: One closed-loop step of length P[AHV_P_DT].
  *   in  xi[162]: loop state (AHV_XI_ layout)
- *   in  P[153]: parameters (AHV_P_ layout)
+ *   in  P[171]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
  *         on V, h, gamma, alpha, q
  *   out xi_next[162]: loop state at t_k + dt
- *   out metrics[11]: at t_k: e_V, e_h, eta_c, delta_e, b_guard, u_v, u_h, eta_c_cmd, delta_e_cmd,
- *         sat_eta_c, sat_delta_e
+ *   out metrics[12]: at t_k: e_V, e_h, eta_c, delta_e, b_guard, u_v, u_h, eta_c_cmd, delta_e_cmd,
+ *         sat_eta_c, sat_delta_e, off_grid
  *
  * ahv_cl_log: The logged row at t_k (before the step).
  *   in  xi[162]: loop state (AHV_XI_ layout)
- *   in  P[153]: parameters (AHV_P_ layout)
+ *   in  P[171]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
@@ -49,12 +49,12 @@
  * ahv_cl_init: The initial loop state from a trim state.
  *   in  x0[7]: plant state at t = 0 (a trim)
  *   in  u0[2]: trim inputs eta_c, delta_e (actuators and command history before t = 0)
- *   in  P[153]: parameters (AHV_P_ layout)
+ *   in  P[171]: parameters (AHV_P_ layout)
  *   out xi0[162]: reference at x0, weights zero, DSC filters at their inputs
  *
  * ahv_cl_terms: Stage 1 of the rollout's step: nominal terms and RBF inputs at the measured state.
  *   in  xi[162]: loop state (AHV_XI_ layout)
- *   in  P[153]: parameters (AHV_P_ layout)
+ *   in  P[171]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
@@ -65,32 +65,32 @@
  * ahv_cl_advance: Stage 2 of the rollout's step, given the nets' dot products: all of xi_next but the
  *   weights.
  *   in  xi[162]: loop state (AHV_XI_ layout)
- *   in  P[153]: parameters (AHV_P_ layout)
+ *   in  P[171]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
  *         on V, h, gamma, alpha, q
  *   in  terms[13]: from ahv_cl_terms
- *   in  dots[7]: theta_i . phi_i per net
+ *   in  dots[21]: theta_i . phi_i per net, then |theta_i|^2, then |phi_i|^2
  *   out head_next[19]: xi_next up to the first weight
- *   out metrics[11]: as ahv_cl_step's
+ *   out metrics[12]: as ahv_cl_step's
  *   out factors[14]: per net: theta_next = keep theta + learn phi (keep, learn)
  *
  * ahv_cl_rollout: The whole run in one call: log every run[AHV_RUN_LOG_EVERY] steps, accumulate metrics
  *   over every step, stop on divergence.
  *   in  xi0[162]: initial loop state (from ahv_cl_init)
- *   in  P[153]: parameters (AHV_P_ layout)
+ *   in  P[171]: parameters (AHV_P_ layout)
  *   in  run[16]: run vector (AHV_RUN_ layout)
- *   in  acc[28]: accumulators so far, zeros for a fresh run; a run split into calls passes
+ *   in  acc[29]: accumulators so far, zeros for a fresh run; a run split into calls passes
  *         summary on
  *   out log[44x4001]: logged rows, one per column
  *   out xi_final[162]: loop state at the last step reached
- *   out summary[28]: steps_done, rows, status, fail_step, sum_e_V2, sum_e_h2, sum_e_V2_after,
+ *   out summary[29]: steps_done, rows, status, fail_step, sum_e_V2, sum_e_h2, sum_e_V2_after,
  *         sum_e_h2_after, steps_after, max_abs_V, max_abs_h, max_abs_V_after,
  *         max_abs_h_after, tv_eta_c, tv_delta_e, guard_steps, last_eta_c, last_delta_e,
- *         sat_eta_c_steps, sat_delta_e_steps, max_abs_V_final, max_abs_h_final,
- *         osc_phase, osc_last, osc_tv, osc_count, osc_max, osc_windows (status: 0 ok, 1
- *         non-finite, 2 V <= 0, 3 |alpha|, 4 V envelope, 5 h envelope)
+ *         sat_eta_c_steps, sat_delta_e_steps, off_grid_steps, max_abs_V_final,
+ *         max_abs_h_final, osc_phase, osc_last, osc_tv, osc_count, osc_max, osc_windows
+ *         (status: 0 ok, 1 non-finite, 2 V <= 0, 3 |alpha|, 4 V envelope, 5 h envelope)
  */
 #ifndef AHV_CLOSED_LOOP_H
 #define AHV_CLOSED_LOOP_H
@@ -110,8 +110,8 @@
 #define AHV_XI_THETA_H3 112 /* [25] RBF weights of net h3 */
 #define AHV_XI_THETA_H4 137 /* [25] RBF weights of net h4 */
 
-/* Loop parameters P: 153 entries. Offsets of its fields: */
-#define AHV_P_SIZE 153
+/* Loop parameters P: 171 entries. Offsets of its fields: */
+#define AHV_P_SIZE 171
 #define AHV_P_DT 0 /* [1] controller sample time [s] (Euler step of filters and weights) */
 #define AHV_P_C_V 1 /* [3] surface gains c1..c3 */
 #define AHV_P_C_H 4 /* [4] surface gains ch1..ch4 */
@@ -134,14 +134,20 @@
 #define AHV_P_U_MIN 124 /* [2] lower input limits eta_c [-], delta_e [rad] */
 #define AHV_P_U_MAX 126 /* [2] upper input limits eta_c [-], delta_e [rad] */
 #define AHV_P_DET_FLOOR 128 /* [1] B guard: |det B| is floored at det_floor * ||B||_F^2 */
-#define AHV_P_P_TRUE 129 /* [6] true uncertainty once switched on (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce) */
-#define AHV_P_REF_CMD 135 /* [2] commanded V [m/s] and h [m] (step inputs of the reference filters) */
-#define AHV_P_REF_FILTER 137 /* [2] reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2] */
-#define AHV_P_DIST_AMP 139 /* [3] unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2] */
-#define AHV_P_DIST_FREQ 142 /* [3] their angular frequencies [rad/s] */
-#define AHV_P_NOISE_SIGMA 145 /* [5] standard deviations of the measurement noise on V, h, gamma, alpha, q (SI) */
-#define AHV_P_LAG_GAIN 150 /* [1] elevator lag per step 1 - exp(-bandwidth dt); 1: no lag */
-#define AHV_P_RATE_STEP 151 /* [2] largest change per step of eta_c, delta_e; 0: no rate limit */
+#define AHV_P_THETA_MAX 129 /* [7] weight norm bounds of the smooth projection; 0: none */
+#define AHV_P_PROJ_EPS 136 /* [1] projection band: it acts from |theta| = theta_max / sqrt(1 + eps) */
+#define AHV_P_DEAD_ZONE 137 /* [7] no adaptation of net i while |s_i| < dead_zone[i] */
+#define AHV_P_SAT_HOLD 144 /* [1] 1: a channel's nets do not adapt while its input is at a limit */
+#define AHV_P_PRIORITY 145 /* [1] 1: with one input at a limit, the other is solved from its own row */
+#define AHV_P_P_TRUE 146 /* [6] true uncertainty once switched on (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce) */
+#define AHV_P_REF_CMD 152 /* [2] commanded V [m/s] and h [m] (step inputs of the reference filters) */
+#define AHV_P_REF_FILTER 154 /* [2] reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2] */
+#define AHV_P_DIST_AMP 156 /* [3] unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2] */
+#define AHV_P_DIST_FREQ 159 /* [3] their angular frequencies [rad/s] */
+#define AHV_P_NOISE_SIGMA 162 /* [5] standard deviations of the measurement noise on V, h, gamma, alpha, q (SI) */
+#define AHV_P_LAG_GAIN 167 /* [1] elevator lag per step 1 - exp(-bandwidth dt); 1: no lag */
+#define AHV_P_RATE_STEP 168 /* [2] largest change per step of eta_c, delta_e; 0: no rate limit */
+#define AHV_P_GRID_EDGE 170 /* [1] |zt_j| beyond this counts as an RBF input off its grid */
 
 /* Run vector: 16 entries. Offsets of its fields: */
 #define AHV_RUN_SIZE 16

@@ -25,7 +25,7 @@
  *   in  x[7]: measured state V, h, gamma, alpha, q, eta, eta_dot (SI)
  *   in  ref[4]: reference V_d [m/s], V_d' [m/s^2], h_d [m], h_d' [m/s]
  *   in  cstate[148]: controller state (AHV_CS_ layout)
- *   in  P[129]: controller parameters (AHV_CP_ layout)
+ *   in  P[146]: controller parameters (AHV_CP_ layout)
  *   out u[2]: commands eta_c [-], delta_e [rad], saturated
  *   out cstate_next[148]: state for the next sample
  *   out u_raw[2]: pseudo-controls u_v, u_h [m/s^4]
@@ -34,7 +34,7 @@
  * ahv_ctrl_init: The controller state at the first sample.
  *   in  x[7]: measured state V, h, gamma, alpha, q, eta, eta_dot (SI)
  *   in  ref[4]: reference V_d [m/s], V_d' [m/s^2], h_d [m], h_d' [m/s]
- *   in  P[129]: controller parameters (AHV_CP_ layout)
+ *   in  P[146]: controller parameters (AHV_CP_ layout)
  *   out cstate[148]: weights zero, DSC filters at their inputs
  */
 #ifndef AHV_CONTROLLER_H
@@ -52,8 +52,8 @@
 #define AHV_CS_THETA_H3 98 /* [25] RBF weights of net h3 */
 #define AHV_CS_THETA_H4 123 /* [25] RBF weights of net h4 */
 
-/* Controller parameters: 129 entries. Offsets of its fields: */
-#define AHV_CP_SIZE 129
+/* Controller parameters: 146 entries. Offsets of its fields: */
+#define AHV_CP_SIZE 146
 #define AHV_CP_DT 0 /* [1] controller sample time [s] (Euler step of filters and weights) */
 #define AHV_CP_C_V 1 /* [3] surface gains c1..c3 */
 #define AHV_CP_C_H 4 /* [4] surface gains ch1..ch4 */
@@ -76,6 +76,11 @@
 #define AHV_CP_U_MIN 124 /* [2] lower input limits eta_c [-], delta_e [rad] */
 #define AHV_CP_U_MAX 126 /* [2] upper input limits eta_c [-], delta_e [rad] */
 #define AHV_CP_DET_FLOOR 128 /* [1] B guard: |det B| is floored at det_floor * ||B||_F^2 */
+#define AHV_CP_THETA_MAX 129 /* [7] weight norm bounds of the smooth projection; 0: none */
+#define AHV_CP_PROJ_EPS 136 /* [1] projection band: it acts from |theta| = theta_max / sqrt(1 + eps) */
+#define AHV_CP_DEAD_ZONE 137 /* [7] no adaptation of net i while |s_i| < dead_zone[i] */
+#define AHV_CP_SAT_HOLD 144 /* [1] 1: a channel's nets do not adapt while its input is at a limit */
+#define AHV_CP_PRIORITY 145 /* [1] 1: with one input at a limit, the other is solved from its own row */
 
 #ifdef __cplusplus
 extern "C" {

@@ -13,7 +13,7 @@ from ahv_codegen.reference_loop import initial_loop_state, run_reference
 from ahv_codegen.simulate import simulate
 
 # exercise every path within 20 s: the reference step, the parameter switch, the unmodeled terms
-OVERRIDES = {"t_final": 20.0, "uncertainty": {"t_switch": 8.0},
+OVERRIDES = {"t_final": 20.0, "uncertainty": {"t_switch": 8.0}, "track": {"osc_settle": 2.0},
              "unmodeled": {"amplitude": [0.01, 2e-5, 1e-4], "frequency": [0.5, 0.3, 0.7]}}
 #: every condition of a flight-control test on at once: another trim point, sensor noise,
 #: elevator lag, both rate limits, both delays. Mild enough that rbf-dsc stays bounded for the
@@ -25,11 +25,18 @@ CONDITIONS = {"initial": {"V": 4200.0, "h": 31000.0},
               "delay": {"measurement": 0.01, "command": 0.003}}
 
 
-@pytest.fixture(scope="module", params=["rbf-dsc", "dsc", "rbf-dsc+conditions"])
+#: rbf-dsc-robust with every tool acting: a -50 m/s step pins the throttle at its floor (priority
+#: allocation, adaptation held), weight bounds small enough that the projection binds, a dead zone
+ROBUST = {**CONDITIONS, "reference": {"dV": -50.0, "dh": 200.0},
+          "robust": {"theta_max": [0.05] * 7, "dead_zone": [1e-4] * 7}}
+
+
+@pytest.fixture(scope="module", params=["rbf-dsc", "dsc", "rbf-dsc+conditions",
+                                        "rbf-dsc-robust+robust"])
 def runs(request):
-    controller, _, conditions = request.param.partition("+")
+    controller, _, extra = request.param.partition("+")
     s = scenarios.load("paper", {**OVERRIDES, "controller": controller,
-                                 **(CONDITIONS if conditions else {})})
+                                 **{"": {}, "conditions": CONDITIONS, "robust": ROBUST}[extra]})
     compiled = simulate(s)
     inputs = run_inputs(s, compiled.trim.state, compiled.trim.input)
     xi0 = initial_loop_state(inputs.x0, inputs.u0, inputs.P, inputs.structure)
@@ -54,6 +61,9 @@ def test_initial_loop_states_agree(runs) -> None:
 def test_plant_states_agree_within_1e_9_over_20_s(runs) -> None:
     compiled, reference, _ = runs
     assert reference.failed is None and not compiled.diverged
+    if compiled.scenario["controller"] == "rbf-dsc-robust":  # every tool did act
+        assert compiled.metrics["sat_eta_c"] > 0.5 and compiled.metrics["rbf_off_grid"] > 0
+        assert max(compiled[f"wnorm_{n}"].max() for n in ("v1", "h4")) >= 0.05 * (1 - 1e-9)
     x_compiled = np.column_stack([compiled[c] for c in
                                   ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")])
     x_reference = reference.states[:, :7]
@@ -114,11 +124,12 @@ def test_oscillation_measure_agrees(runs) -> None:
     compiled, reference, inputs = runs
     track, dt = compiled.scenario["track"], compiled.scenario["dt"]
     sample, per_window = round(track["osc_sample"] / dt), round(track["osc_window"] / track["osc_sample"])
-    k_osc = inputs.k_switch + sample * per_window
+    k_osc = inputs.k_switch + round(track["osc_settle"] / dt)
     de = reference.metrics[k_osc::sample, STEP_METRICS.index("delta_e")]
     d = np.abs(np.diff(de))
     windows = len(d) // per_window
     assert windows >= 1
     worst = d[:windows * per_window].reshape(windows, per_window).sum(axis=1).max()
+    # differences of delta_e samples: rounding of the commands shows at 1e-9 of a quiet window
     np.testing.assert_allclose(compiled.metrics["osc_delta_e"], worst / track["osc_window"],
-                               rtol=1e-9)
+                               rtol=1e-6)

@@ -71,19 +71,46 @@ def structure_of(s: dict[str, Any]) -> Structure:
                      noise=any(s["noise"][c] > 0 for c in NOISE_CHANNELS))
 
 
+ROBUST = "rbf-dsc-robust"
+
+
+def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:
+    """The robust tools' fields of P: the scenario's [robust] keys, or all off (0)."""
+    if r is None:
+        return {"theta_max": 0.0, "proj_eps": 1.0, "dead_zone": 0.0, "sat_hold": 0.0,
+                "priority": 0.0}
+    return {"theta_max": r["theta_max"], "proj_eps": r["proj_eps"], "dead_zone": r["dead_zone"],
+            "sat_hold": float(r["sat_hold"]), "priority": float(r["priority"])}
+
+
+def rbf_scales(s: dict[str, Any]) -> list[float]:
+    """z_scale following the reference: the velocity channel's scales grow with |dV| beyond the
+    step the base scales are tuned for (robust.scale_step), the altitude channel's with |dh|, so
+    the reference's range spans the same part of the grid whatever the step."""
+    z = list(s["rbf"]["z_scale"])
+    if not s["robust"]["follow_reference"]:
+        return z
+    step_v, step_h = s["robust"]["scale_step"]
+    kv = max(1.0, abs(s["reference"]["dV"]) / step_v)
+    kh = max(1.0, abs(s["reference"]["dh"]) / step_h)
+    return [v * kv for v in z[:3]] + [h * kh for h in z[3:]]
+
+
 def condition_values(s: dict[str, Any]) -> dict[str, Any]:
     """The sensor and actuator fields of P: noise sigmas, elevator lag, rate limits per step."""
     act, dt = s["actuators"], s["dt"]
     return {"noise_sigma": [s["noise"][c] for c in NOISE_CHANNELS],
             "lag_gain": -math.expm1(-act["delta_e_bandwidth"] * dt)
             if act["delta_e_bandwidth"] > 0 else 1.0,
-            "rate_step": [act["eta_c_rate"] * dt, act["delta_e_rate"] * dt]}
+            "rate_step": [act["eta_c_rate"] * dt, act["delta_e_rate"] * dt],
+            "grid_edge": s["rbf"]["span"] + max(s["rbf"]["width"])}
 
 
 def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     """The controller's parameter fields (names of controller_param_layout)."""
     g, rbf, ref = s["gains"], s["rbf"], s["reference"]
-    damped = s["controller"] == "rbf-dsc"
+    robust = s["controller"] == ROBUST
+    damped = s["controller"] in ("rbf-dsc", ROBUST)
     rho = np.array(g["rho_v"] + g["rho_h"])
     values: dict[str, Any] = {
         "dt": s["dt"], "c_v": g["c_v"], "c_h": g["c_h"], "tau_v": g["tau_v"], "tau_h": g["tau_h"],
@@ -91,10 +118,11 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
         "use_rbf": 0.0 if s["controller"] == "dsc" else 1.0,
         "gamma": rbf["gamma"], "leak": rbf["leak"],
         "z_op": [x0[0] + ref["dV"] / 2, 0, 0, x0[1] + ref["dh"] / 2, 0, 0, 0],
-        "z_scale": rbf["z_scale"], "width": rbf["width"],
+        "z_scale": rbf_scales(s) if robust else rbf["z_scale"], "width": rbf["width"],
         "u_min": [s["limits"]["eta_c"][0], s["limits"]["delta_e"][0]],
         "u_max": [s["limits"]["eta_c"][1], s["limits"]["delta_e"][1]],
         "det_floor": rbf["det_floor"],
+        **robust_values(s["robust"] if robust else None),
     }
     for name, count, inputs in zip(NET_NAMES, rbf["centres"], NET_INPUTS):
         values[f"axes_{name}"] = grid_axes(count, len(inputs), rbf["span"])
@@ -124,8 +152,8 @@ def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
                             "noise_on": 1.0 if any(values["noise_sigma"]) else 0.0,
                             "noise_seed": s["noise"]["seed"],
                             "k_final": max(0, n_steps - steps(track["final_window"], dt)),
-                            # the first window after the switch is its re-trim transient
-                            "k_osc": k_switch + osc_sample * osc_window,
+                            # the re-trim after the switch is not an oscillation
+                            "k_osc": k_switch + steps(track["osc_settle"], dt),
                             "osc_sample": osc_sample, "osc_window": osc_window})
     return RunInputs(structure, pack(loop_param_layout(structure), values), run,
                      np.asarray(x0, float), np.asarray(u0, float), n_steps, log_every, k_switch)

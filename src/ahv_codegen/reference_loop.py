@@ -96,8 +96,6 @@ class _Params:
     tau_h: list[float]
     damping: list[float]
     use_rbf: float
-    rate: np.ndarray  # use_rbf * gamma_i, per centre
-    leak: np.ndarray  # leak_i, per centre
     z_op: np.ndarray
     z_scale: np.ndarray
     centres: np.ndarray  # (n_centres, n_pad), padded with 0
@@ -114,6 +112,14 @@ class _Params:
     noise_sigma: list[float]
     lag_gain: float
     rate_step: list[float]
+    grid_edge: float
+    net_rate: list[float]  # use_rbf * gamma_i, per net
+    net_leak: list[float]
+    theta_max: list[float]
+    proj_eps: float
+    dead_zone: list[float]
+    sat_hold: bool
+    priority: bool
 
 
 def _params(P: np.ndarray, structure: Structure) -> _Params:
@@ -131,7 +137,6 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         dt=float(field["dt"][0]), c_v=field["c_v"].tolist(), c_h=field["c_h"].tolist(),
         tau_v=field["tau_v"].tolist(), tau_h=field["tau_h"].tolist(),
         damping=field["damping"].tolist(), use_rbf=use_rbf,
-        rate=use_rbf * field["gamma"][idx.net_of_row], leak=field["leak"][idx.net_of_row],
         z_op=field["z_op"].copy(), z_scale=field["z_scale"].copy(), centres=centres,
         two_b2=2.0 * (width * width), u_min=field["u_min"].tolist(),
         u_max=field["u_max"].tolist(), det_floor=float(field["det_floor"][0]),
@@ -139,7 +144,11 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         a1=float(field["ref_filter"][0]), a0=float(field["ref_filter"][1]),
         dist_amp=field["dist_amp"].tolist(), dist_freq=field["dist_freq"].tolist(),
         noise_sigma=field["noise_sigma"].tolist(), lag_gain=float(field["lag_gain"][0]),
-        rate_step=field["rate_step"].tolist())
+        rate_step=field["rate_step"].tolist(), grid_edge=float(field["grid_edge"][0]),
+        net_rate=(use_rbf * field["gamma"]).tolist(), net_leak=field["leak"].tolist(),
+        theta_max=field["theta_max"].tolist(), proj_eps=float(field["proj_eps"][0]),
+        dead_zone=field["dead_zone"].tolist(), sat_hold=bool(field["sat_hold"][0] > 0),
+        priority=bool(field["priority"][0] > 0))
 
 
 def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
@@ -150,11 +159,16 @@ def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
     return np.stack([m.ravel() for m in mesh], axis=1)
 
 
-def _features(z: Sequence[float], prm: _Params, idx: _Indices) -> np.ndarray:
-    """phi of all nets, stacked in theta order (seed eq. 9 on the normalised channel states)."""
+def _normalised(z: Sequence[float], prm: _Params) -> np.ndarray:
+    """zt (7) and a padding 0: the RBF inputs."""
     zt = np.zeros(8)
     zt[:7] = (np.asarray(z) - prm.z_op) / prm.z_scale
-    d = zt[idx.inputs] - prm.centres
+    return zt
+
+
+def _features(z: Sequence[float], prm: _Params, idx: _Indices) -> np.ndarray:
+    """phi of all nets, stacked in theta order (seed eq. 9 on the normalised channel states)."""
+    d = _normalised(z, prm)[idx.inputs] - prm.centres
     return np.exp(-(d * d).sum(axis=1) / prm.two_b2)
 
 
@@ -266,6 +280,48 @@ def _measured(xi: np.ndarray, prm: _Params, idx: _Indices, noise: Sequence[float
     return seen
 
 
+def prioritised(eta_c: float, delta_e: float, saturated: Sequence[float], uv: float, uh: float,
+                B: Sequence[float], prm: _Params) -> tuple[float, float]:
+    """With priority allocation and exactly one input at a limit, the other input solves its
+    own channel's row of B u = (u_v, u_h) with the limited one held."""
+    if not prm.priority or saturated[0] == saturated[1]:
+        return eta_c, delta_e
+    b11, b21, b12, b22 = B
+    if saturated[0]:
+        return eta_c, min(max((uh - b21 * eta_c) / b22, prm.u_min[1]), prm.u_max[1])
+    return min(max((uv - b12 * delta_e) / b11, prm.u_min[0]), prm.u_max[0]), delta_e
+
+
+def adaptation(i: int, s: float, dot: float, norm2: float, saturated: bool,
+               prm: _Params) -> tuple[float, float]:
+    """(gain, decay) of net i, theta_i' = gain phi_i - decay theta_i: sigma modification, held
+    while the channel's input is at a limit (sat_hold) or |s| within the dead zone, and the
+    smooth projection onto |theta_i| <= theta_max_i (docs/closed-loop.md)."""
+    gain, decay = prm.net_rate[i] * s, prm.net_rate[i] * prm.net_leak[i]
+    if (prm.sat_hold and saturated) or abs(s) < prm.dead_zone[i]:
+        return 0.0, 0.0
+    bound = prm.theta_max[i]
+    if bound > 0:
+        f = ((1 + prm.proj_eps) * norm2 - bound * bound) / (prm.proj_eps * bound * bound)
+        outward = gain * dot - decay * norm2
+        if f > 0 and outward > 0:
+            decay += f * outward / norm2
+    return gain, decay
+
+
+def weight_factors(gain: float, decay: float, dt: float, bound: float, dot: float, norm2: float,
+                   phi2: float) -> tuple[float, float]:
+    """(keep, learn), theta_next = keep theta + learn phi: forward Euler, and with a norm bound
+    the step never reverses theta and ends inside |theta| <= bound (scaled back radially)."""
+    keep, learn = 1 - dt * decay, dt * gain
+    if bound <= 0:
+        return keep, learn
+    keep = max(keep, 0.0)
+    trial2 = keep * keep * norm2 + 2 * keep * learn * dot + learn * learn * phi2
+    r = bound / math.sqrt(trial2) if trial2 > bound * bound else 1.0
+    return r * keep, r * learn
+
+
 def _rate_limited(value: float, last: float, step: float) -> float:
     return last + min(max(value - last, -step), step) if step > 0 else value
 
@@ -293,14 +349,25 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     theta = xi[idx.theta]
     yv, yh, f, B = _MODEL.ahv_lie(_measured(xi, prm, idx, noise), _NOMINAL)
     phi = _features(yv + yh, prm, idx)
-    fhat = (prm.use_rbf * np.add.reduceat(theta * phi, idx.starts)).tolist()
+    dots = np.add.reduceat(theta * phi, idx.starts).tolist()
+    norms2 = np.add.reduceat(theta * theta, idx.starts).tolist()
+    fhat = [prm.use_rbf * d for d in dots]
     k = prm.damping
     s_v, dots_v, uv = _channel(yv, ref[0], ref[1], filters_v, fhat[:3], k[:3], prm.c_v,
                                prm.tau_v, f[0])
     s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[3:], k[3:], prm.c_h,
                                prm.tau_h, f[1])
-    theta_dot = prm.rate * (phi * np.array(s_v + s_h)[idx.net_of_row] - prm.leak * theta)
     eta_c, delta_e, guard, saturated = allocate(uv, uh, B, prm.det_floor, prm.u_min, prm.u_max)
+    eta_c, delta_e = prioritised(eta_c, delta_e, saturated, uv, uh, B, prm)
+    surfaces = s_v + s_h
+    learning = np.array([adaptation(i, surfaces[i], dots[i], norms2[i],
+                                    bool(saturated[0 if i < len(s_v) else 1]), prm)
+                         for i in range(len(NET_NAMES))])
+    phis2 = np.add.reduceat(phi * phi, idx.starts).tolist()
+    factors = np.array([weight_factors(g, d, prm.dt, prm.theta_max[i], dots[i], norms2[i],
+                                       phis2[i]) for i, (g, d) in enumerate(learning)])
+    keep, learn = factors[idx.net_of_row, 0], factors[idx.net_of_row, 1]
+    off_grid = float(np.abs(_normalised(yv + yh, prm)[:7]).max() > prm.grid_edge)
     u, act_next, cmd_next = actuators((eta_c, delta_e), xi, prm, idx)
     p = prm.p_true if active else _NOMINAL
     dt = prm.dt
@@ -313,10 +380,10 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     xi_next[idx.cmd_buf] = cmd_next
     xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
-    xi_next[idx.theta] = theta + dt * theta_dot
+    xi_next[idx.theta] = keep * theta + learn * phi
     # tracking errors of the true state (the controller's surfaces see the measured one)
     return xi_next, (x[0] - ref[0], x[1] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
-                     *saturated)
+                     *saturated, off_grid)
 
 
 def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:

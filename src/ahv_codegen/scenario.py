@@ -19,7 +19,7 @@ import tomli_w
 
 from .derive.model_table import DEFAULT_TABLE
 
-CONTROLLERS = ("rbf-dsc", "dsc", "rbf-dsc-nodamp")
+CONTROLLERS = ("rbf-dsc", "dsc", "rbf-dsc-nodamp", "rbf-dsc-robust")
 
 
 class ScenarioError(ValueError):
@@ -30,7 +30,7 @@ class ScenarioError(ValueError):
 class Rule:
     """What one key accepts: a number (or a list of `length` numbers) in [lo, hi], or a choice."""
 
-    kind: str  # "float", "int", "str"
+    kind: str  # "float", "int", "str", "bool"
     lo: float = -math.inf
     hi: float = math.inf
     length: int = 0  # 0: a scalar; n: a list of n
@@ -40,6 +40,8 @@ class Rule:
     def describe(self) -> str:
         if self.kind == "str":
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "bool":
+            return "true or false"
         low = "(" if self.positive else "["
         span = f"{low}{self.lo:g}, {self.hi:g}]"
         what = "an integer" if self.kind == "int" else "a number"
@@ -77,7 +79,11 @@ SCHEMA: dict[str, dict[str, Rule] | Rule] = {
     "track": {"peak_V": _f(0, 1e5, positive=True), "peak_h": _f(0, 1e6, positive=True),
               "final_V": _f(0, 1e5, positive=True), "final_h": _f(0, 1e6, positive=True),
               "final_window": _f(0, 1e5, positive=True), "osc_delta_e": _f(0, 100, positive=True),
+              "osc_settle": _f(0, 1e5),
               "osc_window": _f(0, 1e4, positive=True), "osc_sample": _f(0, 100, positive=True)},
+    "robust": {"theta_max": _f(0, 1e6, 7), "proj_eps": _f(0, 10, positive=True),
+               "dead_zone": _f(0, 1e6, 7), "sat_hold": Rule("bool"), "priority": Rule("bool"),
+               "follow_reference": Rule("bool"), "scale_step": _f(0, 1e4, 2, positive=True)},
     "rbf": {"centres": Rule("int", 1, 400, 7), "span": _f(0, 100, positive=True),
             "width": _f(0, 100, 7, positive=True), "gamma": _f(0, 1e8, 7),
             "leak": _f(0, 1e4, 7), "z_scale": _f(0, 1e9, 7, positive=True),
@@ -89,6 +95,10 @@ def _check_value(key: str, rule: Rule, value: Any) -> Any:
     def bad(detail: str) -> ScenarioError:
         return ScenarioError(f"{key}: {detail}; expected {rule.describe()}")
 
+    if rule.kind == "bool":
+        if not isinstance(value, bool):
+            raise bad(f"got {type(value).__name__} {value!r}")
+        return value
     if rule.kind == "str":
         if not isinstance(value, str):
             raise bad(f"got {type(value).__name__}")
@@ -157,7 +167,8 @@ def _cross_check(s: dict[str, Any]) -> None:
     for key, value in (("t_final", s["t_final"]), ("log_interval", s["log_interval"]),
                        ("delay.measurement", s["delay"]["measurement"]),
                        ("delay.command", s["delay"]["command"]),
-                       ("track.osc_sample", s["track"]["osc_sample"])):
+                       ("track.osc_sample", s["track"]["osc_sample"]),
+                       ("track.osc_settle", s["track"]["osc_settle"])):
         _whole_multiple(key, value, s["dt"], "dt", "steps")
     _whole_multiple("track.osc_window", s["track"]["osc_window"], s["track"]["osc_sample"],
                     "track.osc_sample", "samples")

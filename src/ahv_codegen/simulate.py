@@ -93,6 +93,7 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
         "tv_eta_c": ratio(a["tv_eta_c"], duration), "tv_delta_e": ratio(a["tv_delta_e"], duration),
         "sat_eta_c": ratio(a["sat_eta_c_steps"], steps),
         "sat_delta_e": ratio(a["sat_delta_e_steps"], steps),
+        "rbf_off_grid": ratio(a["off_grid_steps"], steps),
         "osc_delta_e": osc, "max_abs_V_final": a["max_abs_V_final"] if steps else None,
         "max_abs_h_final": a["max_abs_h_final"] if steps else None,
         "guard_steps": int(a["guard_steps"]),

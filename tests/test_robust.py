@@ -1,0 +1,111 @@
+"""rbf-dsc-robust: each robust tool does what it is there for, and fails its test when off."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ahv_codegen import scenario as scenarios
+from ahv_codegen.derive.loop_layout import NET_NAMES
+from ahv_codegen.simulate import simulate
+
+ROBUST = "rbf-dsc-robust"
+EVERY_STEP = {"log_interval": 0.001}
+OFF = {"theta_max": [0.0] * 7, "dead_zone": [0.0] * 7, "sat_hold": False, "priority": False,
+       "follow_reference": False}
+
+
+def run(robust: dict | None = None, **overrides):
+    s = scenarios.load("paper", {"controller": ROBUST, **overrides})
+    if robust:
+        s["robust"] = {**s["robust"], **robust}
+    return simulate(s)
+
+
+#: forced adaptation: gains a thousand times the tuned ones, large unmodeled terms, so the
+#: weights grow fast
+FORCED = dict(t_final=4.0, **EVERY_STEP, uncertainty={"t_switch": 1.0},
+              unmodeled={"amplitude": [0.05, 1e-4, 5e-4], "frequency": [2.0, 3.0, 5.0]},
+              rbf={"gamma": [1e4] * 7, "leak": [0.0] * 7})
+
+
+def test_the_projection_keeps_every_weight_norm_inside_its_bound() -> None:
+    bound = 0.3
+    held = run({"theta_max": [bound] * 7}, **FORCED)
+    free = run({"theta_max": [0.0] * 7}, **FORCED)
+    assert not held.diverged
+    norms = np.column_stack([held[f"wnorm_{n}"] for n in NET_NAMES])
+    assert norms.max() <= bound * (1 + 1e-12)
+    reached = [n for n in NET_NAMES if held[f"wnorm_{n}"].max() >= bound * (1 - 1e-6)]
+    assert len(reached) >= 3, reached  # the bound is what stopped them
+    unbounded = np.column_stack([free[f"wnorm_{n}"] for n in NET_NAMES])
+    assert np.nanmax(unbounded) > 3 * bound  # without the projection they would go beyond
+
+
+def test_adaptation_pauses_while_the_channels_input_is_at_a_limit() -> None:
+    """A -50 m/s step pins the throttle at its floor: with sat_hold the velocity nets keep
+    their weights exactly over every saturated step; without, they keep adapting."""
+    args = dict(t_final=12.0, **EVERY_STEP, reference={"dV": -50.0, "dh": 0.0})
+    floor = scenarios.load("paper")["limits"]["eta_c"][0]
+
+    def moved_while_saturated(r) -> float:
+        at_floor = r["eta_c_cmd"][:-1] == floor
+        assert at_floor.sum() > 1000  # saturated for over a second
+        return max(np.abs(np.diff(r[f"wnorm_{n}"]))[at_floor].max() for n in ("v1", "v2", "v3"))
+
+    held = run({"sat_hold": True}, **args)
+    free = run({"sat_hold": False}, **args)
+    assert moved_while_saturated(held) == 0.0
+    assert moved_while_saturated(free) > 1e-6
+
+
+def test_saturation_awareness_lets_the_vehicle_follow_a_50_m_s_deceleration() -> None:
+    """The throttle's floor allows about 1.3 m/s^2 of deceleration, the reference asks more:
+    without the tools against wind-up (adaptation held, projection) the loop diverges; either one
+    keeps it bounded; all of them with the priority allocation keep altitude within 0.1 m."""
+    step = {"reference": {"dV": -50.0, "dh": 0.0}}
+    bounds = {"theta_max": scenarios.load("paper")["robust"]["theta_max"]}
+    full = run(**step)
+    assert full.metrics["status"] == "ok" and full.metrics["sat_eta_c"] > 0.1
+    assert full.metrics["max_abs_h"] < 0.1
+    assert run(OFF, **step).diverged
+    assert run({**OFF, "priority": True}, **step).diverged
+    for one in ({"sat_hold": True}, bounds):
+        alone = run({**OFF, **one}, **step)
+        assert alone.metrics["status"] == "ok", one
+        assert alone.metrics["max_abs_h"] > full.metrics["max_abs_h"]
+
+
+def test_priority_allocation_meets_the_altitude_row_with_the_throttle_held() -> None:
+    from ahv_codegen.reference_loop import prioritised
+
+    class P:
+        priority, u_min, u_max = True, (0.05, -0.35), (1.5, 0.35)
+
+    B = (3325.9, 157.94, -70.53, 670.65)  # column-major b11, b21, b12, b22
+    uv, uh = -500.0, 20.0
+    eta, de = prioritised(0.05, 0.01, (1.0, 0.0), uv, uh, B, P)
+    assert eta == 0.05 and B[1] * eta + B[3] * de == pytest.approx(uh)
+    P.priority = False
+    assert prioritised(0.05, 0.01, (1.0, 0.0), uv, uh, B, P) == (0.05, 0.01)
+
+
+def test_scales_that_follow_the_reference_keep_a_200_m_step_on_the_grid() -> None:
+    args = dict(reference={"dV": 0.0, "dh": 200.0})
+    following = run(**args)
+    fixed = run({"follow_reference": False}, **args)
+    assert following.metrics["rbf_off_grid"] < 0.5 * fixed.metrics["rbf_off_grid"]
+    assert following.metrics["rms_h_after"] < 0.5 * fixed.metrics["rms_h_after"]
+
+
+def test_the_dead_zone_stops_adaptation_within_it() -> None:
+    r = run({"dead_zone": [1e6] * 7}, t_final=3.0, uncertainty={"t_switch": 1.0})
+    assert all(r[f"wnorm_{n}"].max() == 0.0 for n in NET_NAMES)
+    assert run(t_final=3.0, uncertainty={"t_switch": 1.0})["wnorm_v1"].max() > 0
+
+
+def test_with_every_tool_off_it_is_the_papers_controller() -> None:
+    s = {"t_final": 20.0, "uncertainty": {"t_switch": 8.0}}
+    robust = run(OFF, **s)
+    paper = simulate(scenarios.load("paper", s))
+    np.testing.assert_array_equal(robust.log, paper.log)
