@@ -240,3 +240,28 @@ def test_the_module_cli_exits_2_without_a_traceback(tmp_path: Path) -> None:
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.strip().splitlines() == ["error: --tol: got -1.0; expected a positive number"]
     assert not (tmp_path / "m").exists()
+
+
+def test_ctrl_c_exits_130_keeps_the_finished_runs_and_writes_no_margin(tmp_path: Path) -> None:
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "m"
+    proc = subprocess.Popen([sys.executable, "-m", "ahv_codegen.margin", "--controller",
+                             "rbf-dsc", "--workers", "1", "--out", str(out)], cwd=PROJECT_ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)  # its own group, as a terminal's job
+    try:
+        end = time.monotonic() + 60
+        while not list(out.glob("runs_delta_*/runs/*.json")) and time.monotonic() < end:
+            assert proc.poll() is None, proc.stderr.read().decode()
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=30) == 130
+        err = proc.stderr.read().decode().strip().splitlines()
+        assert err == ["interrupted: finished runs are kept; rerun the same command to resume"]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert list(out.glob("runs_delta_*/runs/*.json")) and not (out / "margin.json").exists()

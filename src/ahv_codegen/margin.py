@@ -234,7 +234,7 @@ def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) ->
              f" ({len(failures)} of {N_CORNERS} corners without a trim)", quiet)
         return not failures
 
-    result = _bisect_and_say(holds, *TRIM_BRACKET, tol, "trim", quiet)
+    result = _bisect_and_say(holds, *TRIM_BRACKET, tol, "trim", quiet, "trim ceiling")
     at = tried.get(result.hi, []) if result.hi is not None else []
     return {**_outcome(result, "trim ceiling", "delta_ceiling"), "V": V, "h": h,
             "failures_at_upper_bound": at,
@@ -242,10 +242,10 @@ def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) ->
 
 
 def _bisect_and_say(holds: Callable[[float], bool], lo: float, hi: float, tol: float,
-                    what: str, quiet: bool) -> Bisection:
+                    what: str, quiet: bool, name: str = "margin") -> Bisection:
     result = bisect(holds, lo, hi, tol,
                     lambda a, b: _say(f"{what}: bracket [{a:g}, {b:g}]", quiet))
-    _say(f"{what}: {result.statement(what)}", quiet)
+    _say(f"{what}: {result.statement(name)}", quiet)
     return result
 
 
