@@ -44,8 +44,9 @@ def content_guid(parts: dict[str, bytes]) -> str:
 
 def assemble(identifier: str, texts: Callable[[str], dict[str, str]], model_sources: dict[str, bytes],
              fmi_version: int = 2) -> Fmu:
-    """texts(guid) gives modelDescription.xml and sources/<wrapper_name>; model_sources are the
-    emitted C files it includes (by name). Returns the FMU with its compiled binary."""
+    """texts(guid) gives modelDescription.xml and sources/<wrapper_name> (and for FMI 3
+    sources/buildDescription.xml); model_sources are the emitted C files the wrapper includes.
+    Returns the FMU with its compiled binary."""
     headers = fmi_headers(fmi_version)
     fixed = {f"sources/{n}": data for n, data in model_sources.items()}
     fixed |= {f"sources/{h.name}": h.read_bytes() for h in headers}

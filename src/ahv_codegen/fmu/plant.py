@@ -78,8 +78,10 @@ def _lie_variables(lie: EmittedFunction) -> tuple[list[dict], list[int]]:
     return items, rows
 
 
-def plant_structure(table: ModelTable, x0: list[float], u0: list[float], max_step: float) -> PlantStructure:
-    """Variables and model structure of the plant FMU with initial state x0 and inputs u0."""
+def plant_structure(table: ModelTable, x0: list[float], u0: list[float], max_step: float,
+                    with_time: bool = False) -> PlantStructure:
+    """Variables and model structure of the plant FMU with initial state x0 and inputs u0 (and
+    the independent variable time, which FMI 3 requires, last)."""
     d = derive(table)
     dyn, lie = dynamics_function(d), lie_function(d)
     input_pairs = [(n, unit_after(dyn.inputs[1].doc, n)) for n in INPUT_NAMES]
@@ -108,6 +110,9 @@ def plant_structure(table: ModelTable, x0: list[float], u0: list[float], max_ste
                                   description="co-simulation: longest RK4 substep inside doStep")])
     lie_items, lie_rows = _lie_variables(lie)
     t.add_group("lie", lie_items)
+    if with_time:
+        t.add_group("time", [dict(name="time", causality="independent", variability="continuous",
+                                  initial=None, unit="s", kind="time", description="simulation time")])
     return PlantStructure(t, *_model_structure(t, dyn, lie, lie_rows), lie_sizes=tuple(
         p.rows * p.cols for p in lie.outputs), lie_rows=tuple(lie_rows))
 

@@ -1,4 +1,4 @@
-"""The plant FMU: the emitted model (generated/ahv_model.c) behind the FMI 2 API, ME and CS."""
+"""The plant FMU: the emitted model (generated/ahv_model.c) behind the FMI 2 or 3 API, ME and CS."""
 
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ DESCRIPTION = ("Air-breathing hypersonic vehicle (NASA generic winged cone, Mach
                "longitudinal model with its feedback-linearisation terms")
 
 
-def _texts(s: PlantStructure, guid: str, table: ModelTable, stop_time: float, step: float) -> dict[str, str]:
+def _texts(s: PlantStructure, guid: str, table: ModelTable, stop_time: float, step: float,
+           fmi_version: int) -> dict[str, str]:
     t = s.table
     common = dict(source="derive/ (model table, Lie derivatives) and templates/fmu/",
                   table_digest=table.digest(), identifier=IDENTIFIER, guid=guid,
@@ -27,26 +28,31 @@ def _texts(s: PlantStructure, guid: str, table: ModelTable, stop_time: float, st
     for size in s.lie_sizes:
         offsets.append(row)
         row += size
-    return {
+    texts = {
         "modelDescription.xml": render(
-            "modelDescription2.xml.j2", model_name=IDENTIFIER, tool_version=metadata.version("ahv-codegen"),
+            f"modelDescription{fmi_version}.xml.j2", model_name=IDENTIFIER, tool_version=metadata.version("ahv-codegen"),
             description=DESCRIPTION, model_exchange=True, variable_step=True,
             compiled_sources=[wrapper_name(IDENTIFIER)], units=t.units(), log_categories=LOG_CATEGORIES,
             stop_time=repr(stop_time), step_size=repr(step), outputs=s.outputs,
             derivatives=s.derivatives, initial_unknowns=s.initial_unknowns, **common),
         f"sources/{wrapper_name(IDENTIFIER)}": render(
-            "plant_fmi2.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
+            f"plant_fmi{fmi_version}.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
             model_includes=list(MODEL_SOURCES[::-1]), lie_total=row, lie_rows=s.lie_rows,
             lie_offsets=offsets, **common),
     }
+    if fmi_version == 3:
+        texts["sources/buildDescription.xml"] = render(
+            "buildDescription.xml.j2", identifier=IDENTIFIER, compiled_sources=[wrapper_name(IDENTIFIER)])
+    return texts
 
 
 def plant_fmu(table: ModelTable = DEFAULT_TABLE, fmi_version: int = 2) -> Fmu:
     """Build the plant FMU in memory: trim, structure, texts, GUID, binary."""
-    if fmi_version != 2:
-        raise ValueError(f"FMI {fmi_version} of the plant is not available yet")
+    if fmi_version not in (2, 3):
+        raise ValueError(f"FMI {fmi_version} does not exist (2 or 3)")
     paper = scenario.load("paper")
     point = trim(table.V0, table.h0)
-    s = plant_structure(table, list(point.state), list(point.input), paper["dt"])
+    s = plant_structure(table, list(point.state), list(point.input), paper["dt"], with_time=fmi_version == 3)
     sources = {n: (GENERATED_DIR / n).read_bytes() for n in MODEL_SOURCES}
-    return assemble(IDENTIFIER, lambda guid: _texts(s, guid, table, paper["t_final"], paper["dt"]), sources)
+    return assemble(IDENTIFIER, lambda guid: _texts(s, guid, table, paper["t_final"], paper["dt"], fmi_version),
+                    sources, fmi_version)

@@ -1,0 +1,132 @@
+"""The plant as an FMI 3.0 FMU (`--fmi 3`): validators accept it, it exports exactly the FMI 3
+API, it refuses bad use through the logger, and its Co-Simulation step is the loop's plant step."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fmpy")
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi3 import FMU3Slave  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+from test_fmu import STATE, _fmutool_check  # noqa: E402
+
+from ahv_codegen import scenario  # noqa: E402
+from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
+from ahv_codegen.simulate import simulate  # noqa: E402
+
+FMI3_DISCARD, FMI3_ERROR = 2, 3
+
+
+@pytest.fixture(scope="module")
+def plant3(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("dist3")
+    assert fmu_main(["--out", str(out), "--fmi", "3"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["ahv_plant.fmu"]  # the controller is FMI 2 only
+    return out / "ahv_plant.fmu"
+
+
+@pytest.fixture(scope="module")
+def unzipped3(plant3: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return Path(extract(str(plant3), str(tmp_path_factory.mktemp("unzipped3"))))
+
+
+class Log:
+    """An FMI 3 logMessage callback that keeps (status, category, message)."""
+
+    def __init__(self) -> None:
+        self.messages: list[tuple[int, str, str]] = []
+
+    def __call__(self, env, status, category, message) -> None:
+        self.messages.append((status, category.decode(), message.decode()))
+
+    def errors(self) -> list[str]:
+        return [m for s, _, m in self.messages if s >= FMI3_DISCARD]
+
+
+def _slave(unzipped: Path, log: Log | None = None, token: str | None = None) -> tuple[FMU3Slave, dict[str, int]]:
+    md = read_model_description(str(unzipped))
+    fmu = FMU3Slave(guid=token or md.guid, unzipDirectory=str(unzipped), modelIdentifier="ahv_plant",
+                    instanceName="plant3")
+    fmu.instantiate(logMessage=log)
+    return fmu, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def test_validators_report_no_problem(plant3: Path) -> None:
+    assert validate_fmu(str(plant3)) == []
+    done = _fmutool_check(plant3)
+    assert done.returncode == 0 and "ERROR" not in done.stdout + done.stderr, done.stdout + done.stderr
+    md = read_model_description(str(plant3))
+    assert md.fmiVersion == "3.0" and md.modelExchange and md.coSimulation
+    assert len(md.derivatives) == len(STATE)
+
+
+def test_the_binary_exports_exactly_the_fmi3_api(unzipped3: Path) -> None:
+    header = (unzipped3 / "sources" / "fmi3Functions.h").read_text()
+    api = set(re.findall(r"FMI3_Export\s+\w+TYPE\s+(\w+);", header))
+    assert len(api) > 70
+    (binary,) = (unzipped3 / "binaries").glob("*/ahv_plant.*")
+    listing = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True, check=True)
+    assert {line.split()[-1] for line in listing.stdout.splitlines() if line.strip()} == api
+
+
+def test_a_wrong_instantiation_token_and_a_nan_input_are_errors_with_logged_messages(unzipped3: Path) -> None:
+    log = Log()
+    with pytest.raises(Exception, match="instantiate"):
+        _slave(unzipped3, log, token="{00000000-1111-2222-3333-444444444444}")
+    assert any("00000000-1111" in m for m in log.errors()), log.messages
+    log = Log()
+    fmu, vr = _slave(unzipped3, log)
+    fmu.enterInitializationMode(startTime=0.0)
+    fmu.exitInitializationMode()
+    with pytest.raises(Exception) as err:
+        fmu.setFloat64([vr["eta_c"]], [float("nan")])
+    assert getattr(err.value, "status", None) == FMI3_ERROR
+    assert any("eta_c" in m and "not finite" in m for m in log.errors()), log.messages
+    fmu.freeInstance()
+
+
+def test_cs_driven_by_the_logged_commands_reproduces_the_closed_loop(unzipped3: Path) -> None:
+    r = simulate(scenario.load("paper", {"t_final": 5.0, "log_interval": 0.001}))
+    x = np.column_stack([r[c] for c in STATE])
+    u = np.column_stack([r["eta_c"], r["delta_e"]])
+    fmu, vr = _slave(unzipped3)
+    fmu.enterInitializationMode(startTime=0.0)
+    fmu.setFloat64([vr[f"{n}_0"] for n in STATE], [float(v) for v in x[0]])
+    fmu.exitInitializationMode()
+    states, inputs, dt = [vr[n] for n in STATE], [vr["eta_c"], vr["delta_e"]], 0.001
+    out = [x[0]]
+    for k in range(len(x) - 1):
+        fmu.setFloat64(inputs, [float(v) for v in u[k]])
+        _, _, _, last = fmu.doStep(k * dt, dt)
+        out.append(fmu.getFloat64(states))
+    assert last == pytest.approx((len(x) - 1) * dt)
+    assert fmu.getFloat64([vr["time"]])[0] == pytest.approx(last)
+    fmu.freeInstance()
+    worst = np.abs(np.array(out) - x).max(axis=0) / np.abs(x).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+
+
+@pytest.mark.slow
+def test_an_fmi3_fmu_rebuilt_from_its_sources_gives_the_same_model_exchange_results(plant3: Path, tmp_path: Path) -> None:
+    """fmpy compiles it from sources/buildDescription.xml; ME under CVode, both binaries alike."""
+    from fmpy import simulate_fmu
+    from fmpy.build import build_platform_binary
+
+    rebuilt = Path(extract(str(plant3), str(tmp_path / "rebuilt")))
+    shutil.rmtree(rebuilt / "binaries")
+    build_platform_binary(str(rebuilt))
+    start = {"eta_c": 0.3, "delta_e": -0.01}
+    results = [simulate_fmu(str(d), fmi_type="ModelExchange", stop_time=2.0, output_interval=0.01,
+                            start_values=start, relative_tolerance=1e-10, output=["V", "h", "q"])
+               for d in (Path(extract(str(plant3), str(tmp_path / "ours"))), rebuilt)]
+    for name in ("V", "h", "q"):
+        assert np.array_equal(results[0][name], results[1][name]) or \
+            np.allclose(results[0][name], results[1][name], rtol=1e-12, atol=0)
+    assert results[0]["V"][-1] > results[0]["V"][0]  # more throttle than trim: it accelerates
