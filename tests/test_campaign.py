@@ -132,10 +132,16 @@ def test_a_campaign_writes_run_files_and_a_sorted_summary(reference: Path) -> No
     assert set(summary["metrics"]) == set(present)  # a metric the records lack is not invented
     for name in present:
         agg = summary["metrics"][name]
-        column = [float(r[name]) for r in rows]
-        assert agg["worst"] == max(column) and column[agg["worst_run"]] == agg["worst"]
-        assert min(column) <= agg["p50"] <= agg["p90"] <= agg["p99"] <= agg["worst"]
-        assert column[agg["p50_run"]] == agg["p50"] and agg["runs"] == 64
+        column = [float(r[name]) if r[name] else None for r in rows]  # empty cell: no data
+        assert agg["null_runs"] == [k for k, v in enumerate(column) if v is None]
+        values = [v for v in column if v is not None]
+        assert agg["runs"] == len(values)
+        if not values:
+            assert agg["worst"] is None
+            continue
+        assert agg["worst"] == max(values) and column[agg["worst_run"]] == agg["worst"]
+        assert min(values) <= agg["p50"] <= agg["p90"] <= agg["p99"] <= agg["worst"]
+        assert column[agg["p50_run"]] == agg["p50"]
     assert summary["groups"][0]["runs"] == 64 and summary["groups"][0]["controller"] == "rbf-dsc"
     assert not (reference / "plots").exists()  # --no-plots
     again = CampaignSpec.from_toml(reference / "campaign.toml")

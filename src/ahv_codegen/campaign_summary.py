@@ -30,7 +30,8 @@ from .atomic import write_atomic
 PARAM_COLUMNS = ("p_m", "p_S", "p_rho", "p_Iyy", "p_cbar", "p_ce")
 METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
            "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps",
-           "max_abs_V_final", "max_abs_h_final", "sat_eta_c", "sat_delta_e", "osc_delta_e")
+           "max_abs_V_final", "max_abs_h_final", "sat_eta_c", "sat_delta_e", "osc_delta_e",
+           "rbf_off_grid")
 STATUSES = ("ok", "oscillating", "lost", "diverged")  # from best to worst
 DEFINITION_COLUMNS = ("run", "kind", "point", "label", "delta", "controller", "t_switch")
 CSV_COLUMNS = (*DEFINITION_COLUMNS, *PARAM_COLUMNS, *METRICS, "steps", "status", "diverged",
