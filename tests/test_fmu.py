@@ -228,6 +228,26 @@ def test_a_non_finite_state_in_do_step_is_discard_and_keeps_the_last_state(unzip
     fmu.freeInstance()
 
 
+def test_a_step_a_few_ulp_off_one_substep_is_one_rk4_step_of_exactly_the_substep(unzipped: Path) -> None:
+    """Masters that count time in nanoseconds pass 1.002 - 1.001 s for a 1 ms step: the same
+    RK4 step as 0.001 s exactly (a second substep, or a substep a few ulp long, would not be)."""
+    vr = _vr(unzipped)
+    x0 = np.array([4590.288, 33528.0, 0.001, 0.04, 0.002, 0.2, 0.1])
+    step = 1.002 - 1.001
+    assert step != 0.001
+    results = []
+    for h in (0.001, step, 0.0005):
+        fmu = _initialised(unzipped, x0)
+        fmu.setReal([vr["eta_c"], vr["delta_e"]], [0.5, 0.1])
+        fmu.doStep(1.001, h)
+        if h == 0.0005:
+            fmu.doStep(1.0015, h)
+        results.append(fmu.getReal([vr[n] for n in STATE]))
+        fmu.freeInstance()
+    assert results[0] == results[1]
+    assert results[0] != results[2]  # two half steps differ: the probe is sensitive to the substeps
+
+
 def test_a_fixed_parameter_cannot_change_after_initialisation(unzipped: Path) -> None:
     rec, vr = Recorder(), _vr(unzipped)
     fmu = _initialised(unzipped, np.array([4590.288, 33528.0, 0, 0.04, 0, 0.2, 0]), rec)

@@ -1,4 +1,4 @@
-"""`python -m ahv_codegen.fmu --out DIR`: build the FMUs and write them into DIR.
+"""`python -m ahv_codegen.fmu --out DIR`: build the FMUs (and the SSP of both) into DIR.
 
 Everything is built in memory first; only then is DIR created and each FMU written under a
 temporary name and renamed into place. Bad arguments: one line on stderr, exit code 2, nothing
@@ -18,6 +18,8 @@ from ..scenario import ScenarioError, load
 from .controller_fmu import controller_fmu
 from .package import Fmu
 from .plant_fmu import plant_fmu
+from .ssp import NAME as SSP_NAME
+from .ssp import ssp_files
 
 MODELS = ("default",)
 FMI_VERSIONS = (2, 3)
@@ -64,12 +66,15 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(2, f"--fmi {args.fmi}: {e}")
     except BuildError as e:
         return _fail(1, str(e).splitlines()[0])
+    outputs = {f"{fmu.identifier}.fmu": fmu.files for fmu in fmus}
+    if len(fmus) == 2:
+        outputs[f"{SSP_NAME}.ssp"] = ssp_files(*fmus, step=s["dt"], stop_time=s["t_final"])
     try:
         args.out.mkdir(parents=True, exist_ok=True)
-        for fmu in fmus:
-            write_fmu(args.out / f"{fmu.identifier}.fmu", fmu.files)
+        for name, files in outputs.items():
+            write_fmu(args.out / name, files)
     except OSError as e:
         return _fail(2, f"--out: cannot write into {args.out}: {e.strerror or e}")
-    for fmu in fmus:
-        print(args.out / f"{fmu.identifier}.fmu")
+    for name in outputs:
+        print(args.out / name)
     return 0
