@@ -303,7 +303,7 @@ def test_cs_driven_by_the_logged_commands_reproduces_the_closed_loop(unzipped: P
     windows of 10 s, each started from the logged state through the initial-state parameters,
     every state agrees to 1e-9 of its range. (Run as one 20 s window the open-loop plant's
     unstable altitude mode amplifies rounding differences by about e^(0.64 t): gamma reaches
-    6.5e-9 at 20 s, V and h stay below 1e-12; checked below for V and h.)"""
+    about 7e-9 at 20 s, V and h stay below 1e-12; checked below for V and h.)"""
     x, u, dt = loop20["x"], loop20["u"], 0.001
     n = len(x) - 1
     half = n // 2
@@ -312,9 +312,11 @@ def test_cs_driven_by_the_logged_commands_reproduces_the_closed_loop(unzipped: P
     worst = np.abs(replay - x).max(axis=0) / scale
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
     assert worst.max() > 0  # a different implementation of the same step: rounding shows
+    print(f"two windows: {dict(zip(STATE, worst))}")
     whole = _replay(unzipped, x, u, 0, n, dt)
     worst_whole = np.abs(whole - x).max(axis=0) / scale
     assert worst_whole[0] <= 1e-9 and worst_whole[1] <= 1e-9, dict(zip(STATE, worst_whole))
+    print(f"one window: {dict(zip(STATE, worst_whole))}")
 
 
 # ---- the command -------------------------------------------------------------------------
