@@ -32,6 +32,7 @@ class ControlLaw:
     u_raw: ca.SX  # (2) pseudo-controls u_v, u_h
     guard: ca.SX  # 1 when the B guard acted
     filters_dot: ca.SX  # (5) DSC filter derivatives
+    kappa_next: ca.SX  # (2) input-gain estimates at the next sample
     phis: list[ca.SX]  # per net: the Gaussian features
     learning: list[tuple[ca.SX, ca.SX]]  # per net: (gain, decay), theta' = gain phi - decay theta
     dots: ca.SX  # (3 nets) theta_i . phi_i, |theta_i|^2, |phi_i|^2
@@ -146,13 +147,20 @@ class Controller:
         floor = par["det_floor"] * (b11**2 + b12**2 + b21**2 + b22**2)
         guarded = ca.fabs(det) < floor
         det_used = ca.if_else(guarded, ca.if_else(det < 0, -floor, floor), det)
-        raw = ca.vertcat((b22 * u_v - b12 * u_h) / det_used, (-b21 * u_v + b11 * u_h) / det_used)
+        # adaptive allocation: kappa scales each channel's feedback part v = x_nd' - (c + k) s of
+        # its pseudo-control u = v - fhat - f (the part that sets the loop's gain; the trim part
+        # is the nets' and the drift's), estimating the inverse of the input gain the channel
+        # meets (1 with the nominal B)
+        kappa = st["gain_est"]
+        v_fb = (u_v + f_v + fhat[2], u_h + f_h + fhat[6])
+        a_v, a_h = u_v + (kappa[0] - 1) * v_fb[0], u_h + (kappa[1] - 1) * v_fb[1]
+        raw = ca.vertcat((b22 * a_v - b12 * a_h) / det_used, (-b21 * a_v + b11 * a_h) / det_used)
         u_min, u_max = par["u_min"], par["u_max"]
         u = ca.fmin(ca.fmax(raw, u_min), u_max)
         saturated = ca.logic_or(raw < u_min, raw > u_max)
         # priority allocation: with one input at a limit, the other solves its own row with it
-        eta_alt = ca.fmin(ca.fmax((u_v - b12 * u[1]) / b11, u_min[0]), u_max[0])
-        de_alt = ca.fmin(ca.fmax((u_h - b21 * u[0]) / b22, u_min[1]), u_max[1])
+        eta_alt = ca.fmin(ca.fmax((a_v - b12 * u[1]) / b11, u_min[0]), u_max[0])
+        de_alt = ca.fmin(ca.fmax((a_h - b21 * u[0]) / b22, u_min[1]), u_max[1])
         only = [ca.logic_and(saturated[i], ca.logic_not(saturated[1 - i])) for i in range(2)]
         u = ca.vertcat(ca.if_else(ca.logic_and(par["priority"] > 0, only[1]), eta_alt, u[0]),
                        ca.if_else(ca.logic_and(par["priority"] > 0, only[0]), de_alt, u[1]))
@@ -160,7 +168,10 @@ class Controller:
                                     saturated[0 if i < VELOCITY_SURFACES else 1], par)
                     for i in range(len(NET_NAMES))]
         return ControlLaw(terms=terms, u=u, saturated=saturated, u_raw=ca.vertcat(u_v, u_h), guard=guarded,
-                          filters_dot=ca.vertcat(*fdot_v, *fdot_h), phis=phis, learning=learning,
+                          filters_dot=ca.vertcat(*fdot_v, *fdot_h),
+                          kappa_next=self.kappa_update(kappa, (sv[-1], sh[-1]), v_fb,
+                                                       saturated, par),
+                          phis=phis, learning=learning,
                           dots=dots, theta_max=par["theta_max"],
                           rbf=ca.vertcat(*fhat), surfaces=ca.vertcat(*surfaces),
                           filter_errors=ca.vertcat(*ferr_v, *ferr_h))
@@ -190,6 +201,22 @@ class Controller:
         decay = ca.if_else(active, decay + f * outward / norm2, decay)
         return gain, decay
 
+    @staticmethod
+    def kappa_update(kappa: ca.SX, last: tuple[ca.SX, ca.SX], pseudo: tuple[ca.SX, ca.SX],
+                     saturated: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+        """kappa_i' = -rate_i s_i v_i (the Lyapunov law of an unknown input gain, with s_i the
+        channel's last surface and v_i the feedback part of its pseudo-control), held while the
+        channel's input is at a limit (with sat_hold), projected onto [kappa_min, kappa_max]
+        after the Euler step."""
+        rate, (low, high) = par["kappa_rate"], (par["kappa_range"][0], par["kappa_range"][1])
+        out = []
+        for i in range(2):
+            held = ca.logic_and(par["sat_hold"] > 0, saturated[i])
+            step = ca.if_else(held, 0, -par["dt"] * rate[i] * last[i] * pseudo[i])
+            out.append(ca.if_else(rate[i] > 0, ca.fmin(ca.fmax(kappa[i] + step, low), high),
+                                  kappa[i]))
+        return ca.vertcat(*out)
+
     def initial_state(self, x: ca.SX, ref: ca.SX, P: ca.SX) -> ca.SX:
         """Weights zero and each DSC filter at its input (seed eq. 21: x_id(0) = xbar_i(0)).
 
@@ -198,6 +225,7 @@ class Controller:
         """
         layout = self.state_layout
         cstate = ca.SX.zeros(layout.size)
+        cstate[layout.slice("gain_est")] = 1  # the nominal B
         first = layout.offsets["filters_v"]
         for name in ("filters_v", "filters_h"):
             for k in range(layout.sizes[name]):
@@ -207,9 +235,10 @@ class Controller:
         return cstate
 
     def next_filters(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
-        """Forward-Euler update of the DSC filters."""
+        """Forward-Euler update of the DSC filters, then the input-gain estimates."""
         st = _fields(cstate, self.state_layout)
-        return ca.vertcat(st["filters_v"], st["filters_h"]) + dt * law.filters_dot
+        return ca.vertcat(ca.vertcat(st["filters_v"], st["filters_h"]) + dt * law.filters_dot,
+                          law.kappa_next)
 
     @staticmethod
     def weight_factors(law: ControlLaw, dt: ca.SX) -> list[tuple[ca.SX, ca.SX]]:

@@ -89,7 +89,8 @@ class Layout:
 def controller_state_layout(s: Structure) -> Layout:
     """The controller's own state: DSC filter outputs and RBF weights."""
     fields = [Field("filters_v", 2, "DSC filter outputs x2d, x3d (velocity channel)"),
-              Field("filters_h", 3, "DSC filter outputs h2d, h3d, h4d (altitude channel)")]
+              Field("filters_h", 3, "DSC filter outputs h2d, h3d, h4d (altitude channel)"),
+              Field("gain_est", 2, "input-gain estimates kappa_v, kappa_h (1 = the nominal B)")]
     fields += [Field(f"theta_{n}", c, f"RBF weights of net {n}") for n, c in zip(NET_NAMES, s.centres)]
     return Layout(fields)
 
@@ -141,6 +142,8 @@ def controller_param_layout(s: Structure) -> Layout:
         Field("dead_zone", len(NET_NAMES), "no adaptation of net i while |s_i| < dead_zone[i]"),
         Field("sat_hold", 1, "1: a channel's nets do not adapt while its input is at a limit"),
         Field("priority", 1, "1: with one input at a limit, the other is solved from its own row"),
+        Field("kappa_rate", 2, "adaptation rates of the input-gain estimates; 0: kappa stays 1"),
+        Field("kappa_range", 2, "projection of both input-gain estimates onto [min, max]"),
     ]
     return Layout(fields)
 

@@ -23,19 +23,19 @@
  * AHV_CL_N_COLS long.
  *
  * ahv_cl_step: One closed-loop step of length P[AHV_P_DT].
- *   in  xi[162]: loop state (AHV_XI_ layout)
- *   in  P[171]: parameters (AHV_P_ layout)
+ *   in  xi[164]: loop state (AHV_XI_ layout)
+ *   in  P[175]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
  *         on V, h, gamma, alpha, q
- *   out xi_next[162]: loop state at t_k + dt
+ *   out xi_next[164]: loop state at t_k + dt
  *   out metrics[12]: at t_k: e_V, e_h, eta_c, delta_e, b_guard, u_v, u_h, eta_c_cmd, delta_e_cmd,
  *         sat_eta_c, sat_delta_e, off_grid
  *
  * ahv_cl_log: The logged row at t_k (before the step).
- *   in  xi[162]: loop state (AHV_XI_ layout)
- *   in  P[171]: parameters (AHV_P_ layout)
+ *   in  xi[164]: loop state (AHV_XI_ layout)
+ *   in  P[175]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
@@ -49,12 +49,12 @@
  * ahv_cl_init: The initial loop state from a trim state.
  *   in  x0[7]: plant state at t = 0 (a trim)
  *   in  u0[2]: trim inputs eta_c, delta_e (actuators and command history before t = 0)
- *   in  P[171]: parameters (AHV_P_ layout)
- *   out xi0[162]: reference at x0, weights zero, DSC filters at their inputs
+ *   in  P[175]: parameters (AHV_P_ layout)
+ *   out xi0[164]: reference at x0, weights zero, DSC filters at their inputs
  *
  * ahv_cl_terms: Stage 1 of the rollout's step: nominal terms and RBF inputs at the measured state.
- *   in  xi[162]: loop state (AHV_XI_ layout)
- *   in  P[171]: parameters (AHV_P_ layout)
+ *   in  xi[164]: loop state (AHV_XI_ layout)
+ *   in  P[175]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
@@ -64,27 +64,27 @@
  *
  * ahv_cl_advance: Stage 2 of the rollout's step, given the nets' dot products: all of xi_next but the
  *   weights.
- *   in  xi[162]: loop state (AHV_XI_ layout)
- *   in  P[171]: parameters (AHV_P_ layout)
+ *   in  xi[164]: loop state (AHV_XI_ layout)
+ *   in  P[175]: parameters (AHV_P_ layout)
  *   in  t[1]: time t_k = k dt [s]
  *   in  active[1]: 1 from step k_switch on (true parameters apply), else 0
  *   in  noise[5]: standard normal samples of step k, scaled by P's noise_sigma: the sensor noise
  *         on V, h, gamma, alpha, q
  *   in  terms[13]: from ahv_cl_terms
  *   in  dots[21]: theta_i . phi_i per net, then |theta_i|^2, then |phi_i|^2
- *   out head_next[19]: xi_next up to the first weight
+ *   out head_next[21]: xi_next up to the first weight
  *   out metrics[12]: as ahv_cl_step's
  *   out factors[14]: per net: theta_next = keep theta + learn phi (keep, learn)
  *
  * ahv_cl_rollout: The whole run in one call: log every run[AHV_RUN_LOG_EVERY] steps, accumulate metrics
  *   over every step, stop on divergence.
- *   in  xi0[162]: initial loop state (from ahv_cl_init)
- *   in  P[171]: parameters (AHV_P_ layout)
+ *   in  xi0[164]: initial loop state (from ahv_cl_init)
+ *   in  P[175]: parameters (AHV_P_ layout)
  *   in  run[16]: run vector (AHV_RUN_ layout)
  *   in  acc[29]: accumulators so far, zeros for a fresh run; a run split into calls passes
  *         summary on
  *   out log[44x4001]: logged rows, one per column
- *   out xi_final[162]: loop state at the last step reached
+ *   out xi_final[164]: loop state at the last step reached
  *   out summary[29]: steps_done, rows, status, fail_step, sum_e_V2, sum_e_h2, sum_e_V2_after,
  *         sum_e_h2_after, steps_after, max_abs_V, max_abs_h, max_abs_V_after,
  *         max_abs_h_after, tv_eta_c, tv_delta_e, guard_steps, last_eta_c, last_delta_e,
@@ -95,23 +95,24 @@
 #ifndef AHV_CLOSED_LOOP_H
 #define AHV_CLOSED_LOOP_H
 
-/* Loop state xi: 162 entries. Offsets of its fields: */
-#define AHV_XI_SIZE 162
+/* Loop state xi: 164 entries. Offsets of its fields: */
+#define AHV_XI_SIZE 164
 #define AHV_XI_X 0 /* [7] plant state V, h, gamma, alpha, q, eta, eta_dot */
 #define AHV_XI_REF 7 /* [4] filtered reference V_d, V_d', h_d, h_d' */
 #define AHV_XI_ACT 11 /* [3] actuators: last eta_c applied, elevator lag state, last delta_e applied */
 #define AHV_XI_FILTERS_V 14 /* [2] DSC filter outputs x2d, x3d (velocity channel) */
 #define AHV_XI_FILTERS_H 16 /* [3] DSC filter outputs h2d, h3d, h4d (altitude channel) */
-#define AHV_XI_THETA_V1 19 /* [9] RBF weights of net v1 */
-#define AHV_XI_THETA_V2 28 /* [25] RBF weights of net v2 */
-#define AHV_XI_THETA_V3 53 /* [25] RBF weights of net v3 */
-#define AHV_XI_THETA_H1 78 /* [9] RBF weights of net h1 */
-#define AHV_XI_THETA_H2 87 /* [25] RBF weights of net h2 */
-#define AHV_XI_THETA_H3 112 /* [25] RBF weights of net h3 */
-#define AHV_XI_THETA_H4 137 /* [25] RBF weights of net h4 */
+#define AHV_XI_GAIN_EST 19 /* [2] input-gain estimates kappa_v, kappa_h (1 = the nominal B) */
+#define AHV_XI_THETA_V1 21 /* [9] RBF weights of net v1 */
+#define AHV_XI_THETA_V2 30 /* [25] RBF weights of net v2 */
+#define AHV_XI_THETA_V3 55 /* [25] RBF weights of net v3 */
+#define AHV_XI_THETA_H1 80 /* [9] RBF weights of net h1 */
+#define AHV_XI_THETA_H2 89 /* [25] RBF weights of net h2 */
+#define AHV_XI_THETA_H3 114 /* [25] RBF weights of net h3 */
+#define AHV_XI_THETA_H4 139 /* [25] RBF weights of net h4 */
 
-/* Loop parameters P: 171 entries. Offsets of its fields: */
-#define AHV_P_SIZE 171
+/* Loop parameters P: 175 entries. Offsets of its fields: */
+#define AHV_P_SIZE 175
 #define AHV_P_DT 0 /* [1] controller sample time [s] (Euler step of filters and weights) */
 #define AHV_P_C_V 1 /* [3] surface gains c1..c3 */
 #define AHV_P_C_H 4 /* [4] surface gains ch1..ch4 */
@@ -139,15 +140,17 @@
 #define AHV_P_DEAD_ZONE 137 /* [7] no adaptation of net i while |s_i| < dead_zone[i] */
 #define AHV_P_SAT_HOLD 144 /* [1] 1: a channel's nets do not adapt while its input is at a limit */
 #define AHV_P_PRIORITY 145 /* [1] 1: with one input at a limit, the other is solved from its own row */
-#define AHV_P_P_TRUE 146 /* [6] true uncertainty once switched on (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce) */
-#define AHV_P_REF_CMD 152 /* [2] commanded V [m/s] and h [m] (step inputs of the reference filters) */
-#define AHV_P_REF_FILTER 154 /* [2] reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2] */
-#define AHV_P_DIST_AMP 156 /* [3] unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2] */
-#define AHV_P_DIST_FREQ 159 /* [3] their angular frequencies [rad/s] */
-#define AHV_P_NOISE_SIGMA 162 /* [5] standard deviations of the measurement noise on V, h, gamma, alpha, q (SI) */
-#define AHV_P_LAG_GAIN 167 /* [1] elevator lag per step 1 - exp(-bandwidth dt); 1: no lag */
-#define AHV_P_RATE_STEP 168 /* [2] largest change per step of eta_c, delta_e; 0: no rate limit */
-#define AHV_P_GRID_EDGE 170 /* [1] |zt_j| beyond this counts as an RBF input off its grid */
+#define AHV_P_KAPPA_RATE 146 /* [2] adaptation rates of the input-gain estimates; 0: kappa stays 1 */
+#define AHV_P_KAPPA_RANGE 148 /* [2] projection of both input-gain estimates onto [min, max] */
+#define AHV_P_P_TRUE 150 /* [6] true uncertainty once switched on (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce) */
+#define AHV_P_REF_CMD 156 /* [2] commanded V [m/s] and h [m] (step inputs of the reference filters) */
+#define AHV_P_REF_FILTER 158 /* [2] reference filter y'' + a1 y' + a0 y = a0 cmd: a1 [1/s], a0 [1/s^2] */
+#define AHV_P_DIST_AMP 160 /* [3] unmodeled additive terms on V' [m/s^2], gamma' [rad/s], q' [rad/s^2] */
+#define AHV_P_DIST_FREQ 163 /* [3] their angular frequencies [rad/s] */
+#define AHV_P_NOISE_SIGMA 166 /* [5] standard deviations of the measurement noise on V, h, gamma, alpha, q (SI) */
+#define AHV_P_LAG_GAIN 171 /* [1] elevator lag per step 1 - exp(-bandwidth dt); 1: no lag */
+#define AHV_P_RATE_STEP 172 /* [2] largest change per step of eta_c, delta_e; 0: no rate limit */
+#define AHV_P_GRID_EDGE 174 /* [1] |zt_j| beyond this counts as an RBF input off its grid */
 
 /* Run vector: 16 entries. Offsets of its fields: */
 #define AHV_RUN_SIZE 16

@@ -24,36 +24,37 @@
  * ahv_ctrl_step: One controller sample: commands now, controller state next.
  *   in  x[7]: measured state V, h, gamma, alpha, q, eta, eta_dot (SI)
  *   in  ref[4]: reference V_d [m/s], V_d' [m/s^2], h_d [m], h_d' [m/s]
- *   in  cstate[148]: controller state (AHV_CS_ layout)
- *   in  P[146]: controller parameters (AHV_CP_ layout)
+ *   in  cstate[150]: controller state (AHV_CS_ layout)
+ *   in  P[150]: controller parameters (AHV_CP_ layout)
  *   out u[2]: commands eta_c [-], delta_e [rad], saturated
- *   out cstate_next[148]: state for the next sample
+ *   out cstate_next[150]: state for the next sample
  *   out u_raw[2]: pseudo-controls u_v, u_h [m/s^4]
  *   out guard[1]: 1 when the ill-conditioned-B guard acted
  *
  * ahv_ctrl_init: The controller state at the first sample.
  *   in  x[7]: measured state V, h, gamma, alpha, q, eta, eta_dot (SI)
  *   in  ref[4]: reference V_d [m/s], V_d' [m/s^2], h_d [m], h_d' [m/s]
- *   in  P[146]: controller parameters (AHV_CP_ layout)
- *   out cstate[148]: weights zero, DSC filters at their inputs
+ *   in  P[150]: controller parameters (AHV_CP_ layout)
+ *   out cstate[150]: weights zero, DSC filters at their inputs
  */
 #ifndef AHV_CONTROLLER_H
 #define AHV_CONTROLLER_H
 
-/* Controller state: 148 entries. Offsets of its fields: */
-#define AHV_CS_SIZE 148
+/* Controller state: 150 entries. Offsets of its fields: */
+#define AHV_CS_SIZE 150
 #define AHV_CS_FILTERS_V 0 /* [2] DSC filter outputs x2d, x3d (velocity channel) */
 #define AHV_CS_FILTERS_H 2 /* [3] DSC filter outputs h2d, h3d, h4d (altitude channel) */
-#define AHV_CS_THETA_V1 5 /* [9] RBF weights of net v1 */
-#define AHV_CS_THETA_V2 14 /* [25] RBF weights of net v2 */
-#define AHV_CS_THETA_V3 39 /* [25] RBF weights of net v3 */
-#define AHV_CS_THETA_H1 64 /* [9] RBF weights of net h1 */
-#define AHV_CS_THETA_H2 73 /* [25] RBF weights of net h2 */
-#define AHV_CS_THETA_H3 98 /* [25] RBF weights of net h3 */
-#define AHV_CS_THETA_H4 123 /* [25] RBF weights of net h4 */
+#define AHV_CS_GAIN_EST 5 /* [2] input-gain estimates kappa_v, kappa_h (1 = the nominal B) */
+#define AHV_CS_THETA_V1 7 /* [9] RBF weights of net v1 */
+#define AHV_CS_THETA_V2 16 /* [25] RBF weights of net v2 */
+#define AHV_CS_THETA_V3 41 /* [25] RBF weights of net v3 */
+#define AHV_CS_THETA_H1 66 /* [9] RBF weights of net h1 */
+#define AHV_CS_THETA_H2 75 /* [25] RBF weights of net h2 */
+#define AHV_CS_THETA_H3 100 /* [25] RBF weights of net h3 */
+#define AHV_CS_THETA_H4 125 /* [25] RBF weights of net h4 */
 
-/* Controller parameters: 146 entries. Offsets of its fields: */
-#define AHV_CP_SIZE 146
+/* Controller parameters: 150 entries. Offsets of its fields: */
+#define AHV_CP_SIZE 150
 #define AHV_CP_DT 0 /* [1] controller sample time [s] (Euler step of filters and weights) */
 #define AHV_CP_C_V 1 /* [3] surface gains c1..c3 */
 #define AHV_CP_C_H 4 /* [4] surface gains ch1..ch4 */
@@ -81,6 +82,8 @@
 #define AHV_CP_DEAD_ZONE 137 /* [7] no adaptation of net i while |s_i| < dead_zone[i] */
 #define AHV_CP_SAT_HOLD 144 /* [1] 1: a channel's nets do not adapt while its input is at a limit */
 #define AHV_CP_PRIORITY 145 /* [1] 1: with one input at a limit, the other is solved from its own row */
+#define AHV_CP_KAPPA_RATE 146 /* [2] adaptation rates of the input-gain estimates; 0: kappa stays 1 */
+#define AHV_CP_KAPPA_RANGE 148 /* [2] projection of both input-gain estimates onto [min, max] */
 
 #ifdef __cplusplus
 extern "C" {

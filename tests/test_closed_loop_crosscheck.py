@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ahv_codegen import scenario as scenarios
-from ahv_codegen.derive.loop_layout import STEP_METRICS
+from ahv_codegen.derive.loop_layout import STEP_METRICS, loop_state_layout
 from ahv_codegen.loop_library import load_loop
 from ahv_codegen.params import run_inputs
 from ahv_codegen.reference_loop import initial_loop_state, run_reference
@@ -26,9 +26,11 @@ CONDITIONS = {"initial": {"V": 4200.0, "h": 31000.0},
 
 
 #: rbf-dsc-robust with every tool acting: a -50 m/s step pins the throttle at its floor (priority
-#: allocation, adaptation held), weight bounds small enough that the projection binds, a dead zone
+#: allocation, adaptation held), weight bounds small enough that the projection binds, a dead
+#: zone, both input-gain estimates adapting (slowly: faster ones diverge under these conditions)
 ROBUST = {**CONDITIONS, "reference": {"dV": -50.0, "dh": 200.0},
-          "robust": {"theta_max": [0.05] * 7, "dead_zone": [1e-4] * 7}}
+          "robust": {"theta_max": [0.05] * 7, "dead_zone": [1e-4] * 7,
+                     "kappa_rate": [1e-4, 1e-3]}}
 
 
 @pytest.fixture(scope="module", params=["rbf-dsc", "dsc", "rbf-dsc+conditions",
@@ -59,11 +61,13 @@ def test_initial_loop_states_agree(runs) -> None:
 
 
 def test_plant_states_agree_within_1e_9_over_20_s(runs) -> None:
-    compiled, reference, _ = runs
+    compiled, reference, inputs = runs
     assert reference.failed is None and not compiled.diverged
     if compiled.scenario["controller"] == "rbf-dsc-robust":  # every tool did act
         assert compiled.metrics["sat_eta_c"] > 0.5 and compiled.metrics["rbf_off_grid"] > 0
         assert max(compiled[f"wnorm_{n}"].max() for n in ("v1", "h4")) >= 0.05 * (1 - 1e-9)
+        kappa = loop_state_layout(inputs.structure).slice("gain_est")
+        assert np.all(compiled.final_state[kappa] != 1.0)
     x_compiled = np.column_stack([compiled[c] for c in
                                   ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")])
     x_reference = reference.states[:, :7]

@@ -45,7 +45,8 @@ def loop_params(x0: np.ndarray, structure: Structure = DEFAULT_STRUCTURE, **over
         u_min=(0.05, -0.349), u_max=(1.5, 0.349), det_floor=1e-6, p_true=(0,) * 6,
         ref_cmd=(V0 + 50, h0 + 50), ref_filter=(0.3, 0.02), dist_amp=(0, 0, 0),
         dist_freq=(0.5, 0.3, 0.7), noise_sigma=(0,) * 5, lag_gain=1, rate_step=(0, 0),
-        grid_edge=1e9, theta_max=(0,) * 7, proj_eps=1, dead_zone=(0,) * 7, sat_hold=0, priority=0)
+        grid_edge=1e9, theta_max=(0,) * 7, proj_eps=1, dead_zone=(0,) * 7, sat_hold=0, priority=0,
+        kappa_rate=(0, 0), kappa_range=(1, 1))
     values |= {f"axes_{n}": grid_axes(c, len(ins))
                for n, ins, c in zip(NET_NAMES, NET_INPUTS, structure.centres)}
     values |= override

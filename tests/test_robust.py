@@ -12,7 +12,7 @@ from ahv_codegen.simulate import simulate
 ROBUST = "rbf-dsc-robust"
 EVERY_STEP = {"log_interval": 0.001}
 OFF = {"theta_max": [0.0] * 7, "dead_zone": [0.0] * 7, "sat_hold": False, "priority": False,
-       "follow_reference": False}
+       "follow_reference": False, "kappa_rate": [0.0, 0.0]}
 
 
 def run(robust: dict | None = None, **overrides):
@@ -109,3 +109,21 @@ def test_with_every_tool_off_it_is_the_papers_controller() -> None:
     robust = run(OFF, **s)
     paper = simulate(scenarios.load("paper", s))
     np.testing.assert_array_equal(robust.log, paper.log)
+
+
+def test_the_input_gain_estimate_damps_the_weak_elevator_corner() -> None:
+    """Corner (+--+--) at Delta = 20 %: the elevator meets about a fifth of the nominal input gain
+    (eig of B_true B_nominal^-1: 0.53, 0.18) and the altitude loop rings for a minute after the
+    switch; the adaptive allocation raises its gain estimate and the ringing is gone."""
+    from ahv_codegen.derive.loop_layout import loop_state_layout
+    from ahv_codegen.params import structure_of
+
+    corner = {"uncertainty": {"delta": 0.2, "signs": [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]}}
+    fixed = run({"kappa_rate": [0.0, 0.0]}, **corner)
+    adapted = run(**corner)
+    assert fixed.metrics["status"] == "oscillating"
+    assert adapted.metrics["status"] == "ok"
+    assert adapted.metrics["osc_delta_e"] < 0.01 * fixed.metrics["osc_delta_e"]
+    kappa = adapted.final_state[loop_state_layout(structure_of(adapted.scenario)).slice("gain_est")]
+    low, high = adapted.scenario["robust"]["kappa_range"]
+    assert kappa[0] == 1.0 and 2.0 < kappa[1] <= high  # velocity rate 0: its estimate stays 1

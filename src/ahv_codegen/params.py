@@ -78,9 +78,10 @@ def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:
     """The robust tools' fields of P: the scenario's [robust] keys, or all off (0)."""
     if r is None:
         return {"theta_max": 0.0, "proj_eps": 1.0, "dead_zone": 0.0, "sat_hold": 0.0,
-                "priority": 0.0}
+                "priority": 0.0, "kappa_rate": 0.0, "kappa_range": [1.0, 1.0]}
     return {"theta_max": r["theta_max"], "proj_eps": r["proj_eps"], "dead_zone": r["dead_zone"],
-            "sat_hold": float(r["sat_hold"]), "priority": float(r["priority"])}
+            "sat_hold": float(r["sat_hold"]), "priority": float(r["priority"]),
+            "kappa_rate": r["kappa_rate"], "kappa_range": r["kappa_range"]}
 
 
 def rbf_scales(s: dict[str, Any]) -> list[float]:

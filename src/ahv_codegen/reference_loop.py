@@ -67,6 +67,7 @@ class _Indices:
         self.meas_buf = xl.slice("meas_buf") if self.delay_meas else slice(0, 0)
         self.cmd_buf = xl.slice("cmd_buf") if self.delay_cmd else slice(0, 0)
         self.filters_v, self.filters_h = xl.slice("filters_v"), xl.slice("filters_h")
+        self.gain_est = xl.slice("gain_est")
         self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in NET_NAMES)]  # v1..h4 in order
         self.p = {f.name: pl.slice(f.name) for f in pl.fields}
         counts = np.array(structure.centres)
@@ -120,6 +121,8 @@ class _Params:
     dead_zone: list[float]
     sat_hold: bool
     priority: bool
+    kappa_rate: list[float]
+    kappa_range: list[float]
 
 
 def _params(P: np.ndarray, structure: Structure) -> _Params:
@@ -148,7 +151,8 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         net_rate=(use_rbf * field["gamma"]).tolist(), net_leak=field["leak"].tolist(),
         theta_max=field["theta_max"].tolist(), proj_eps=float(field["proj_eps"][0]),
         dead_zone=field["dead_zone"].tolist(), sat_hold=bool(field["sat_hold"][0] > 0),
-        priority=bool(field["priority"][0] > 0))
+        priority=bool(field["priority"][0] > 0), kappa_rate=field["kappa_rate"].tolist(),
+        kappa_range=field["kappa_range"].tolist())
 
 
 def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
@@ -322,6 +326,20 @@ def weight_factors(gain: float, decay: float, dt: float, bound: float, dot: floa
     return r * keep, r * learn
 
 
+def kappa_next(kappa: Sequence[float], last: Sequence[float], pseudo: Sequence[float],
+               saturated: Sequence[float], prm: _Params) -> list[float]:
+    """The input-gain estimates after one Euler step of kappa_i' = -rate_i s_i u_i (held at a
+    limit with sat_hold), projected onto kappa_range."""
+    out = []
+    for i in range(2):
+        if prm.kappa_rate[i] <= 0:
+            out.append(kappa[i])
+            continue
+        step = 0.0 if (prm.sat_hold and saturated[i]) else -prm.dt * prm.kappa_rate[i] * last[i] * pseudo[i]
+        out.append(min(max(kappa[i] + step, prm.kappa_range[0]), prm.kappa_range[1]))
+    return out
+
+
 def _rate_limited(value: float, last: float, step: float) -> float:
     return last + min(max(value - last, -step), step) if step > 0 else value
 
@@ -357,8 +375,12 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
                                prm.tau_v, f[0])
     s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[3:], k[3:], prm.c_h,
                                prm.tau_h, f[1])
-    eta_c, delta_e, guard, saturated = allocate(uv, uh, B, prm.det_floor, prm.u_min, prm.u_max)
-    eta_c, delta_e = prioritised(eta_c, delta_e, saturated, uv, uh, B, prm)
+    kappa = xi[idx.gain_est].tolist()
+    # adaptive allocation: kappa scales the feedback part v = u + f + fhat of each pseudo-control
+    v_fb = (uv + f[0] + fhat[2], uh + f[1] + fhat[6])
+    av, ah = uv + (kappa[0] - 1) * v_fb[0], uh + (kappa[1] - 1) * v_fb[1]
+    eta_c, delta_e, guard, saturated = allocate(av, ah, B, prm.det_floor, prm.u_min, prm.u_max)
+    eta_c, delta_e = prioritised(eta_c, delta_e, saturated, av, ah, B, prm)
     surfaces = s_v + s_h
     learning = np.array([adaptation(i, surfaces[i], dots[i], norms2[i],
                                     bool(saturated[0 if i < len(s_v) else 1]), prm)
@@ -380,6 +402,7 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     xi_next[idx.cmd_buf] = cmd_next
     xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
+    xi_next[idx.gain_est] = kappa_next(kappa, (s_v[-1], s_h[-1]), v_fb, saturated, prm)
     xi_next[idx.theta] = keep * theta + learn * phi
     # tracking errors of the true state (the controller's surfaces see the measured one)
     return xi_next, (x[0] - ref[0], x[1] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
@@ -407,6 +430,7 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
     yv, yh, _, _ = _MODEL.ahv_lie(x, _NOMINAL)
     xi = np.zeros(idx.n_xi)
     xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[0], u[1], u[1]]
+    xi[idx.gain_est] = 1.0
     xi[idx.meas_buf] = x * idx.delay_meas
     xi[idx.cmd_buf] = u * idx.delay_cmd
     xi[idx.filters_v] = _initial_filters(yv, ref[0], ref[1], prm.damping[:3], prm.c_v)

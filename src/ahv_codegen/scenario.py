@@ -83,7 +83,8 @@ SCHEMA: dict[str, dict[str, Rule] | Rule] = {
               "osc_window": _f(0, 1e4, positive=True), "osc_sample": _f(0, 100, positive=True)},
     "robust": {"theta_max": _f(0, 1e6, 7), "proj_eps": _f(0, 10, positive=True),
                "dead_zone": _f(0, 1e6, 7), "sat_hold": Rule("bool"), "priority": Rule("bool"),
-               "follow_reference": Rule("bool"), "scale_step": _f(0, 1e4, 2, positive=True)},
+               "follow_reference": Rule("bool"), "scale_step": _f(0, 1e4, 2, positive=True),
+               "kappa_rate": _f(0, 1e6, 2), "kappa_range": _f(0, 1e3, 2, positive=True)},
     "rbf": {"centres": Rule("int", 1, 400, 7), "span": _f(0, 100, positive=True),
             "width": _f(0, 100, 7, positive=True), "gamma": _f(0, 1e8, 7),
             "leak": _f(0, 1e4, 7), "z_scale": _f(0, 1e9, 7, positive=True),
@@ -160,6 +161,10 @@ def _cross_check(s: dict[str, Any]) -> None:
     ordered("limits.delta_e", s["limits"]["delta_e"])
     ordered("envelope.V", s["envelope"]["V"])
     ordered("envelope.h", s["envelope"]["h"])
+    low, high = s["robust"]["kappa_range"]
+    if not low <= 1 <= high:
+        raise ScenarioError(f"robust.kappa_range: [{low!r}, {high!r}] must hold 1 (the nominal "
+                            "B, where the estimates start)")
     if s["dt"] >= s["t_final"]:
         raise ScenarioError(f"dt: {s['dt']!r} must be below t_final {s['t_final']!r}")
     if s["log_interval"] < s["dt"]:
