@@ -18,7 +18,8 @@ from ahv_codegen.paths import PROJECT_ROOT
 
 # A tight alpha limit: the lift-deficit corners leave it soon after the switch, more of them the
 # larger Delta; 3 s runs with the switch at 1 s keep each campaign of 64 corners about a second.
-TOY = "name = \"toy\"\nt_final = 3.0\n[uncertainty]\nt_switch = 1.0\n[envelope]\nalpha_max = 0.055\n"
+TOY = ("name = \"toy\"\nt_final = 3.0\n[uncertainty]\nt_switch = 1.0\n"
+       "[envelope]\nalpha_max = 0.055\n")
 
 
 def run_main(argv: list[str]) -> int:
@@ -73,7 +74,8 @@ def test_the_first_failure_is_the_worst_then_the_earliest() -> None:
     fail = [m._failure(r) for r in m._worst_first(records)]
     assert fail[0] == {"corner": 9, "label": "x", "status": "diverged",
                        "reason": "|alpha| above limit", "time": 4.0}
-    assert fail[2]["reason"].endswith("max_abs_V 1, max_abs_h 900") and "= 0.3 rad/s" in fail[3]["reason"]
+    assert fail[2]["reason"].endswith("max_abs_V 1, max_abs_h 900")
+    assert "= 0.3 rad/s" in fail[3]["reason"]
     first = m.first_failure(0.2, fail)
     assert first["delta"] == 0.2 and first["corner"] == 9 and first["status"] == "diverged"
     assert [c["corner"] for c in first["identical_corners"]] == [9, 17]  # S and rho swapped
@@ -196,6 +198,8 @@ BAD = {
     "unknown scenario": (["--controller", "dsc", "--scenario", "nonesuch"], "--scenario:"),
     "tol zero": (["--controller", "dsc", "--tol", "0"], "--tol: got 0.0"),
     "tol nan": (["--controller", "dsc", "--tol", "nan"], "--tol: got nan"),
+    "tol tiny": (["--controller", "dsc", "--tol", "1e-9"],
+                 "--tol: got 1e-09; expected a number >= 1e-06"),
     "tol not a number": (["--controller", "dsc", "--tol", "fine"], "--tol"),
     "bracket reversed": (["--controller", "dsc", "--bracket", "0.3", "0.2"], "--bracket: got"),
     "bracket too wide": (["--controller", "dsc", "--bracket", "0", "0.7"], "--bracket: got"),
@@ -238,7 +242,8 @@ def test_the_module_cli_exits_2_without_a_traceback(tmp_path: Path) -> None:
                            "--tol", "-1", "--out", str(tmp_path / "m")], capture_output=True,
                           text=True, cwd=PROJECT_ROOT, timeout=120)
     assert done.returncode == 2 and "Traceback" not in done.stderr
-    assert done.stderr.strip().splitlines() == ["error: --tol: got -1.0; expected a positive number"]
+    assert done.stderr.strip().splitlines() == [
+        "error: --tol: got -1.0; expected a number >= 1e-06"]
     assert not (tmp_path / "m").exists()
 
 

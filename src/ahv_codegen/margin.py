@@ -39,6 +39,7 @@ from .cli import OneLineParser
 
 DEFAULT_BRACKET = (0.0, 0.45)
 DEFAULT_TOL = 0.005
+MIN_TOL = 1e-6  # finer is below what a corner's status can resolve (and the Delta rounding)
 TRIM_BRACKET = (0.0, 0.5)  # the range of uncertainty.delta
 MARGIN_FILE = "margin.json"
 
@@ -71,8 +72,8 @@ def _flag(key: str) -> str:
 def check(config: MarginConfig) -> CampaignSpec:
     """Every argument, before anything is written; the campaign of the bracket's low end."""
     lo, hi = config.bracket
-    if not (math.isfinite(config.tol) and config.tol > 0):
-        raise CampaignError(f"--tol: got {config.tol!r}; expected a positive number")
+    if not (math.isfinite(config.tol) and config.tol >= MIN_TOL):
+        raise CampaignError(f"--tol: got {config.tol!r}; expected a number >= {MIN_TOL:g}")
     if not (math.isfinite(lo) and math.isfinite(hi) and TRIM_BRACKET[0] <= lo < hi
             <= TRIM_BRACKET[1]):
         raise CampaignError(f"--bracket: got {lo!r} {hi!r}; expected LO < HI in "
@@ -117,7 +118,7 @@ def bisect(holds: Callable[[float], bool], lo: float, hi: float, tol: float,
     result = Bisection(lo, hi, [[lo, hi]])
     on_bracket(lo, hi)
     while hi - lo > tol:
-        mid = (lo + hi) / 2
+        mid = round((lo + hi) / 2, 12)  # no 0.18281250000000002: clean folder names
         if holds(mid):
             lo = mid
         else:
