@@ -652,3 +652,15 @@ def test_every_run_file_carries_a_checksum_of_its_content(small: Path) -> None:
         record = json.loads(path.read_text())
         assert record["checksum"] == campaign.checksum(record)
         assert len(record["checksum"]) == 64 and campaign.record_problem(record) is None
+
+
+def test_a_record_with_non_finite_numbers_survives_its_round_trip(tmp_path: Path) -> None:
+    record = _record(3, diverged=True, rms_h=float("inf"), status="diverged")
+    record["divergence"]["state"] = [float("nan"), 1.0, -0.0]
+    record = campaign.sealed({k: v for k, v in record.items() if k != "checksum"})
+    (tmp_path / "runs").mkdir()
+    campaign.write_record(tmp_path, record)
+    again = json.loads(campaign.run_path(tmp_path, 3).read_text())
+    assert campaign.record_problem(again) is None  # NaN and -0.0 hash as written
+    again["divergence"]["state"][2] = 0.0
+    assert "checksum" in campaign.record_problem(again)
