@@ -38,7 +38,7 @@ def built() -> Path:
     """`python -m ahv_codegen.fmu --out DIR` once per test session (test_fmu_controller uses it too)."""
     out = Path(tempfile.mkdtemp(prefix="ahv-fmu-test-"))
     atexit.register(shutil.rmtree, out, True)
-    assert fmu_main(["--out", str(out)]) == 0
+    assert fmu_main(["--out", str(out), "--fmus", "plant", "controller"]) == 0
     return out
 
 
@@ -335,6 +335,8 @@ def _cli(args: list[str], capsys: pytest.CaptureFixture) -> tuple[int, str]:
     (["--model", "curved"], "--model"),
     (["--fmi", "4"], "--fmi"),
     (["--colour", "red"], "--colour"),
+    (["--fmi", "3", "--fmus", "controller"], "--fmus"),
+    (["--fmus", "everything"], "--fmus"),
     ([], "--out"),
 ])
 def test_bad_arguments_are_one_line_exit_2_and_write_nothing(tmp_path: Path, capsys, args: list[str], names: str) -> None:
@@ -356,8 +358,9 @@ def test_an_out_that_is_a_file_is_refused(tmp_path: Path, capsys) -> None:
 
 @pytest.mark.slow
 def test_the_build_is_deterministic_and_the_guid_is_the_content_hash(plant: Path, tmp_path: Path) -> None:
-    assert fmu_main(["--out", str(tmp_path)]) == 0
+    assert fmu_main(["--out", str(tmp_path), "--fmus", "plant", "controller"]) == 0
     assert (tmp_path / "ahv_plant.fmu").read_bytes() == plant.read_bytes()
+    assert (tmp_path / "ahv_loop.ssp").read_bytes() == (plant.parent / "ahv_loop.ssp").read_bytes()
     with zipfile.ZipFile(plant) as zf:
         names = zf.namelist()
         text = zf.read("modelDescription.xml").decode()

@@ -28,7 +28,7 @@ FMI3_DISCARD, FMI3_ERROR = 2, 3
 def plant3(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("dist3")
     assert fmu_main(["--out", str(out), "--fmi", "3"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["ahv_plant.fmu"]  # the controller is FMI 2 only
+    assert sorted(p.name for p in out.iterdir()) == ["ahv_plant.fmu"]  # controller and loop: FMI 2 only
     return out / "ahv_plant.fmu"
 
 

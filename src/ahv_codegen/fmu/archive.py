@@ -2,12 +2,14 @@
 
 Fixed timestamps and permissions, names sorted: the same inputs give the same bytes. The archive
 is written under a temporary name beside the target and renamed into place, so a reader sees
-the old FMU or the new one, never half of one.
+the old FMU or the new one, never half of one (a set of them: all renamed after all are written).
 """
 
 from __future__ import annotations
 
 import io
+import os
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -30,3 +32,23 @@ def zip_bytes(files: dict[str, bytes]) -> bytes:
 
 def write_fmu(path: Path, files: dict[str, bytes]) -> None:
     write_atomic(path, zip_bytes(files))
+
+
+def write_archives(out_dir: Path, archives: dict[str, dict[str, bytes]]) -> list[Path]:
+    """Each archive (file name -> members) under a temporary name in out_dir first, then all
+    renamed into place: a failure leaves none of them new, half-written or stray."""
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for name, files in archives.items():
+            fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{name}.", suffix=".tmp")
+            staged.append((Path(tmp), out_dir / name))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(zip_bytes(files))
+            os.chmod(tmp, 0o644)
+        for tmp, target in staged:
+            os.replace(tmp, target)
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+    return [target for _, target in staged]

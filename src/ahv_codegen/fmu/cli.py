@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from ..build import BuildError
 from ..cli import OneLineParser
-from .archive import write_fmu
+from .archive import write_archives
 from ..scenario import ScenarioError, load
+from .closed_loop_fmu import closed_loop_fmu
 from .controller_fmu import controller_fmu
 from .package import Fmu
 from .plant_fmu import plant_fmu
@@ -27,11 +28,13 @@ PROG = "python -m ahv_codegen.fmu"
 
 
 def _parser() -> OneLineParser:
-    p = OneLineParser(prog=PROG, description="Export the AHV plant (FMI 2.0 Model Exchange and "
-                      "Co-Simulation in one FMU) and the RBF-DSC controller (FMI 2.0 Co-Simulation) as FMUs.")
+    p = OneLineParser(prog=PROG, description="Export the AHV plant (Model Exchange and Co-Simulation "
+                      "in one FMU), the RBF-DSC controller and the closed loop (Co-Simulation) as FMUs.")
     p.add_argument("--out", required=True, type=Path, help="directory to write the FMUs into")
     p.add_argument("--fmi", type=int, default=2, choices=FMI_VERSIONS, help="FMI version (default 2)")
     p.add_argument("--model", default="default", help="model to export (only 'default' exists)")
+    p.add_argument("--fmus", nargs="+", choices=list(BUILDERS), default=list(BUILDERS),
+                   help="which FMUs to build (default: all; plant and controller also give the SSP)")
     p.add_argument("--scenario", default="paper", help="scenario (builtin name or TOML file) whose "
                    "gains, widths and rates the controller's parameters start from (default: paper)")
     return p
@@ -42,12 +45,17 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-def build_all(fmi: int, scenario: dict[str, Any]) -> list[Fmu]:
-    """Every FMU of one FMI version, in memory (the controller exists in FMI 2 only)."""
-    fmus = [plant_fmu(fmi_version=fmi)]
-    if fmi == 2:
-        fmus.append(controller_fmu(scenario))
-    return fmus
+BUILDERS: dict[str, Callable[[int, dict[str, Any]], Fmu]] = {
+    "plant": lambda fmi, s: plant_fmu(fmi_version=fmi),
+    "controller": lambda fmi, s: controller_fmu(s),
+    "closed_loop": lambda fmi, s: closed_loop_fmu(s),
+}
+FMI2_ONLY = ("controller", "closed_loop")
+
+
+def build_all(fmi: int, scenario: dict[str, Any], which: list[str]) -> dict[str, Fmu]:
+    """The chosen FMUs of one FMI version, in memory (controller and closed loop: FMI 2 only)."""
+    return {name: BUILDERS[name](fmi, scenario) for name in which if fmi == 2 or name not in FMI2_ONLY}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,25 +64,28 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(2, f"--model: unknown model {args.model!r} (available: {', '.join(MODELS)})")
     if args.out.exists() and not args.out.is_dir():
         return _fail(2, f"--out: {args.out} exists and is not a directory")
+    if args.fmi != 2 and all(name in FMI2_ONLY for name in args.fmus):
+        return _fail(2, f"--fmus: {', '.join(args.fmus)} exist in FMI 2 only (--fmi 3 builds the plant)")
     try:
         s = load(args.scenario)
     except ScenarioError as e:
         return _fail(2, str(e) if str(e).startswith("--scenario") else f"--scenario: {e}")
     try:
-        fmus = build_all(args.fmi, s)
+        fmus = build_all(args.fmi, s, args.fmus)
+    except ScenarioError as e:
+        return _fail(2, str(e))
     except ValueError as e:
         return _fail(2, f"--fmi {args.fmi}: {e}")
     except BuildError as e:
         return _fail(1, str(e).splitlines()[0])
-    outputs = {f"{fmu.identifier}.fmu": fmu.files for fmu in fmus}
-    if len(fmus) == 2:
-        outputs[f"{SSP_NAME}.ssp"] = ssp_files(*fmus, step=s["dt"], stop_time=s["t_final"])
+    outputs = {f"{fmu.identifier}.fmu": fmu.files for fmu in fmus.values()}
+    if "plant" in fmus and "controller" in fmus:
+        outputs[f"{SSP_NAME}.ssp"] = ssp_files(fmus["plant"], fmus["controller"], step=s["dt"], stop_time=s["t_final"])
     try:
         args.out.mkdir(parents=True, exist_ok=True)
-        for name, files in outputs.items():
-            write_fmu(args.out / name, files)
+        written = write_archives(args.out, outputs)
     except OSError as e:
         return _fail(2, f"--out: cannot write into {args.out}: {e.strerror or e}")
-    for name in outputs:
-        print(args.out / name)
+    for path in written:
+        print(path)
     return 0

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -87,6 +87,27 @@ def _entry_name(field: str, size: int, i: int) -> str:
     return field if size == 1 else f"{field}[{i + 1}]"
 
 
+def parameter_entries(layout: Layout, values: np.ndarray, inputs: dict[str, Callable[[int], dict]] | None = None) -> list[dict]:
+    """One variable per entry of a parameter vector, named after its layout field (`c_v[2]`),
+    started at values; the sample time dt is fixed (within the scenario schema's bounds), the rest
+    tunable. Fields in inputs become what inputs[field](entry) gives (an input variable) instead."""
+    dt_rule, items = SCHEMA["dt"], []
+    for f in layout.fields:
+        for i, unit in enumerate(_field_units(f.doc, f.size)):
+            start = float(values[layout.offsets[f.name] + i])
+            if inputs and f.name in inputs:
+                items.append(inputs[f.name](i) | dict(start=start))
+                continue
+            fixed = f.name == "dt"
+            items.append(dict(
+                name=_entry_name(f.name, f.size, i), causality="parameter",
+                variability="fixed" if fixed else "tunable", initial="exact", unit=unit, start=start,
+                kind="fixed" if fixed else "tunable", min=dt_rule.lo if fixed else None,
+                max=dt_rule.hi if fixed else None,
+                description=f.doc if f.size == 1 else f"{f.doc} ({i + 1} of {f.size})"))
+    return items
+
+
 def _reference_variables(port: Port) -> list[dict]:
     """The filtered reference as its port documents it (V_d [m/s], V_d' [m/s^2], ...), a prime
     written _dot in the variable name."""
@@ -135,16 +156,6 @@ def controller_structure(s: dict[str, Any], structure: Structure, header: str,
     t.add_group("guard", [dict(name="b_guard", causality="output", variability="continuous", initial="exact",
                                unit=None, start=0.0, kind="fixed",
                                description="1 when the ill-conditioned-B guard acted in the last sample")])
-    dt_rule = SCHEMA["dt"]
-    params = []
-    for f in cp.fields:
-        for i, unit in enumerate(_field_units(f.doc, f.size)):
-            params.append(dict(
-                name=_entry_name(f.name, f.size, i), causality="parameter",
-                variability="fixed" if f.name == "dt" else "tunable", initial="exact", unit=unit,
-                start=float(P[cp.offsets[f.name] + i]), kind="fixed" if f.name == "dt" else "tunable",
-                min=dt_rule.lo if f.name == "dt" else None, max=dt_rule.hi if f.name == "dt" else None,
-                description=f.doc if f.size == 1 else f"{f.doc} ({i + 1} of {f.size})"))
-    t.add_group("p", params)
+    t.add_group("p", parameter_entries(cp, P))
     outputs = tuple(Unknown(v, ()) for g in ("u", "u_raw", "guard") for v in t.vrs(g))
     return ControllerStructure(t, outputs, step, init, cp.offsets["dt"], cs.size)

@@ -8,7 +8,6 @@ structure (generated/ is never written).
 
 from __future__ import annotations
 
-from importlib import metadata
 from typing import Any
 
 from .. import scenario as scenarios
@@ -19,7 +18,7 @@ from ..derive.model_table import DEFAULT_TABLE
 from ..paths import GENERATED_DIR
 from ..trim import trim
 from .controller import ControllerStructure, controller_structure, port_indices
-from .package import LOG_CATEGORIES, Fmu, assemble, wrapper_name
+from .package import Fmu, assemble, cosimulation_description, wrapper_name
 from .render import render
 
 IDENTIFIER = "ahv_controller"
@@ -42,12 +41,9 @@ def _texts(c: ControllerStructure, guid: str, s: dict[str, Any]) -> dict[str, st
                   table_digest=DEFAULT_TABLE.digest(), identifier=IDENTIFIER, guid=guid,
                   variables=t.variables)
     return {
-        "modelDescription.xml": render(
-            "modelDescription2.xml.j2", model_name=IDENTIFIER, tool_version=metadata.version("ahv-codegen"),
-            description=DESCRIPTION, model_exchange=False, variable_step=False,
-            compiled_sources=[wrapper_name(IDENTIFIER)], units=t.units(), log_categories=LOG_CATEGORIES,
-            stop_time=repr(s["t_final"]), step_size=repr(s["dt"]), outputs=c.outputs,
-            derivatives=(), initial_unknowns=(), **common),
+        "modelDescription.xml": cosimulation_description(
+            IDENTIFIER, DESCRIPTION, t, c.outputs, s, source=common["source"], table_digest=common["table_digest"],
+            guid=guid),
         f"sources/{wrapper_name(IDENTIFIER)}": render(
             "controller_fmi2.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
             model_includes=[f"{CONTROLLER_BASENAME}.h", f"{CONTROLLER_BASENAME}.c"],

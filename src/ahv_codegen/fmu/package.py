@@ -9,10 +9,13 @@ from __future__ import annotations
 import hashlib
 import uuid
 from dataclasses import dataclass
-from typing import Callable
+from importlib import metadata
+from typing import Any, Callable
 
 from .binary import compile_binary, platform_folder
 from .headers import fmi_headers
+from .render import render
+from .variables import Unknown, VariableTable
 
 _PLACEHOLDER = "{00000000-0000-0000-0000-000000000000}"
 #: The log categories every FMU of the project declares (the wrappers use exactly these two).
@@ -27,6 +30,17 @@ class Fmu:
     identifier: str
     guid: str
     files: dict[str, bytes]
+
+
+def cosimulation_description(identifier: str, description: str, table: VariableTable,
+                              outputs: tuple[Unknown, ...], s: dict[str, Any], **common: Any) -> str:
+    """modelDescription.xml (FMI 2) of a Co-Simulation-only FMU that steps at the scenario's dt."""
+    return render("modelDescription2.xml.j2", model_name=identifier, tool_version=metadata.version("ahv-codegen"),
+                  description=description, model_exchange=False, variable_step=False,
+                  compiled_sources=[wrapper_name(identifier)], units=table.units(),
+                  log_categories=LOG_CATEGORIES, stop_time=repr(s["t_final"]), step_size=repr(s["dt"]),
+                  outputs=outputs, derivatives=(), initial_unknowns=(), identifier=identifier,
+                  variables=table.variables, **common)
 
 
 def wrapper_name(identifier: str) -> str:

@@ -1,0 +1,79 @@
+"""What the closed-loop FMU exposes: the whole sampled loop of generated/ahv_closed_loop.c.
+
+Parameters are the loop's parameter vector entry by entry (loop_param_layout), except its
+commanded V and h, which are inputs (V_cmd, h_cmd), like the uncertainty switch; outputs are the
+plant states, the tracking errors and the commands. Sizes and offsets come from
+derive/loop_layout.py and are checked against the generated header.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..build import BuildError
+from ..derive.loop_layout import STEP_METRICS, Structure, loop_param_layout, loop_state_layout
+from ..derive.model_table import DEFAULT_TABLE, INPUT_NAMES, STATE_NAMES, STATE_UNITS
+from ..derive.terms import derive, dynamics_function
+from ..params import run_inputs
+from .controller import Port, _check_sizes, header_ports, parameter_entries
+from .variables import Unknown, VariableTable, unit_after
+
+#: The loop parameter field whose entries are inputs, not parameters.
+COMMAND_FIELD = "ref_cmd"
+
+
+@dataclass(frozen=True)
+class LoopStructure:
+    """Variables of the closed-loop FMU and what its C wrapper needs to call ahv_cl_step."""
+
+    table: VariableTable
+    outputs: tuple[Unknown, ...]
+    step_ports: tuple[Port, ...]
+    init_ports: tuple[Port, ...]
+    offsets: dict[str, int]  # x, ref in the loop state; dt in P; eta_c, delta_e in the metrics
+    sizes: dict[str, int]  # xi, P, metrics, noise
+    x0: tuple[float, ...]
+    u0: tuple[float, ...]
+
+
+def loop_structure(s: dict[str, Any], structure: Structure, header: str,
+                   x0: np.ndarray, u0: np.ndarray) -> LoopStructure:
+    """Variables of the closed-loop FMU for scenario s, trimmed at (x0, u0)."""
+    xl, pl = loop_state_layout(structure), loop_param_layout(structure)
+    step, init = header_ports(header, "ahv_cl_step"), header_ports(header, "ahv_cl_init")
+    _check_sizes(step, {"xi": xl.size, "P": pl.size, "xi_next": xl.size, "metrics": len(STEP_METRICS)}, "ahv_cl_step")
+    _check_sizes(init, {"x0": len(STATE_NAMES), "u0": len(INPUT_NAMES), "P": pl.size, "xi0": xl.size}, "ahv_cl_init")
+    noise = {p.name: p.size for p in step}.get("noise", 0)
+    P = run_inputs(s, x0, u0).P
+    input_doc = dynamics_function(derive(DEFAULT_TABLE)).inputs[1].doc
+    input_units = [unit_after(input_doc, n) for n in INPUT_NAMES]
+    t = VariableTable()
+    t.add_group("active", [dict(name="uncertainty_on", causality="input", variability="continuous",
+                                initial=None, unit=None, start=0.0, min=0.0, max=1.0, kind="input",
+                                description="0: nominal plant, 1: the true uncertainty p_true applies")])
+    t.add_group("x", [dict(name=n, causality="output", variability="continuous", initial="exact", unit=u,
+                           start=float(v), kind="output", description=f"plant state {n}")
+                      for n, u, v in zip(STATE_NAMES, STATE_UNITS, x0)])
+    t.add_group("err", [dict(name=f"e_{n}", causality="output", variability="continuous", initial="exact",
+                             unit=u, start=0.0, kind="output", description=f"{n} minus its filtered reference")
+                        for n, u in zip(STATE_NAMES[:2], STATE_UNITS[:2])])
+    t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact", unit=u,
+                           start=float(v), kind="output", description=f"{n} applied over the last step")
+                      for n, u, v in zip(INPUT_NAMES, input_units, u0)])
+    command = {COMMAND_FIELD: lambda i: dict(
+        name=f"{STATE_NAMES[i]}_cmd", causality="input", variability="continuous", initial=None,
+        unit=STATE_UNITS[i], kind="input", description=f"commanded {STATE_NAMES[i]} (the reference filter's input)")}
+    params = parameter_entries(pl, P, command)
+    t.add_group("p", params)
+    outputs = tuple(Unknown(v, ()) for g in ("x", "err", "u") for v in t.vrs(g))
+    offsets = {"x": xl.offsets["x"], "ref": xl.offsets["ref"], "dt": pl.offsets["dt"],
+               "eta_c": STEP_METRICS.index("eta_c"), "delta_e": STEP_METRICS.index("delta_e")}
+    if not noise and structure.noise:
+        raise BuildError("the generated closed loop takes no noise samples, the scenario has sensor noise")
+    return LoopStructure(t, outputs, step, init, offsets,
+                         {"xi": xl.size, "P": pl.size, "metrics": len(STEP_METRICS), "noise": noise},
+                         tuple(map(float, x0)), tuple(map(float, u0)))
+

@@ -1,0 +1,57 @@
+"""The closed-loop FMU: the emitted closed loop (generated/ahv_closed_loop.c) as one FMI 2
+Co-Simulation FMU, parameters from a scenario. Scenarios whose structure (centres, delays,
+noise) differs from the generated loop's are refused: the loop is compiled for one structure."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+from .. import scenario as scenarios
+from ..derive.loop_emit import CLOSED_LOOP_BASENAME
+from ..derive.loop_layout import DEFAULT_STRUCTURE
+from ..derive.model_table import DEFAULT_TABLE
+from ..params import structure_of
+from ..scenario import ScenarioError
+from ..paths import GENERATED_DIR
+from ..trim import trim
+from .closed_loop import LoopStructure, loop_structure
+from .controller import port_indices
+from .package import Fmu, assemble, cosimulation_description, wrapper_name
+from .render import render
+
+IDENTIFIER = "ahv_closed_loop"
+DESCRIPTION = ("The RBF-DSC closed loop of the air-breathing hypersonic vehicle in one FMU: reference "
+               "filters, sampled controller and RK4 plant, one loop step per communication step")
+
+
+def _texts(c: LoopStructure, guid: str, s: dict[str, Any]) -> dict[str, str]:
+    t = c.table
+    common = dict(source="derive/ (loop layouts, closed loop) and templates/fmu/",
+                  table_digest=DEFAULT_TABLE.digest(), identifier=IDENTIFIER, guid=guid, variables=t.variables)
+    return {
+        "modelDescription.xml": cosimulation_description(
+            IDENTIFIER, DESCRIPTION, t, c.outputs, s, source=common["source"], table_digest=common["table_digest"],
+            guid=guid),
+        f"sources/{wrapper_name(IDENTIFIER)}": render(
+            "closed_loop_fmi2.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
+            model_includes=[f"{CLOSED_LOOP_BASENAME}.h", f"{CLOSED_LOOP_BASENAME}.c"],
+            sizes=c.sizes, offsets=c.offsets, x0=c.x0, u0=c.u0,
+            step_in=port_indices(c.step_ports, "in"), step_out=port_indices(c.step_ports, "out"),
+            init_in=port_indices(c.init_ports, "in"), init_out=port_indices(c.init_ports, "out"), **common),
+    }
+
+
+def closed_loop_fmu(s: dict[str, Any] | None = None) -> Fmu:
+    """Build the closed-loop FMU in memory for a resolved scenario (default: paper)."""
+    s = s or scenarios.load("paper")
+    structure = replace(structure_of(s), log_rows=DEFAULT_STRUCTURE.log_rows)
+    if structure != DEFAULT_STRUCTURE:
+        raise ScenarioError("--scenario: its loop structure (RBF centres, delays, noise) is not the one "
+                            "generated/ahv_closed_loop.c is compiled for; leave out the closed loop "
+                            "(--fmus plant controller) or use the default structure")
+    point = trim(s["initial"]["V"], s["initial"]["h"])
+    names = (f"{CLOSED_LOOP_BASENAME}.c", f"{CLOSED_LOOP_BASENAME}.h")
+    sources = {n: (GENERATED_DIR / n).read_bytes() for n in names}
+    c = loop_structure(s, structure, sources[names[1]].decode(), point.state, point.input)
+    return assemble(IDENTIFIER, lambda guid: _texts(c, guid, s), sources)

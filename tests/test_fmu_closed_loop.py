@@ -1,0 +1,72 @@
+"""The closed loop as one FMU: validators accept it, only the FMI API is exported, and stepped by
+fmpy it reproduces `python -m ahv_codegen.sim` (the compiled rollout) for the same scenario."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fmpy")
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi2 import FMU2Slave  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+from test_fmu import STATE, _fmutool_check  # noqa: E402
+
+from ahv_codegen import scenario  # noqa: E402
+from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
+from ahv_codegen.simulate import simulate  # noqa: E402
+
+pytestmark = pytest.mark.slow  # compiling the whole loop takes a while
+
+
+@pytest.fixture(scope="module")
+def loop_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("dist")
+    assert fmu_main(["--out", str(out), "--fmus", "closed_loop"]) == 0
+    return out / "ahv_closed_loop.fmu"
+
+
+def test_validators_report_no_problem_and_only_the_api_is_exported(loop_fmu: Path, tmp_path: Path) -> None:
+    assert validate_fmu(str(loop_fmu)) == []
+    done = _fmutool_check(loop_fmu)
+    assert done.returncode == 0 and "ERROR" not in done.stdout + done.stderr, done.stdout + done.stderr
+    (binary,) = Path(extract(str(loop_fmu), str(tmp_path))).glob("binaries/*/*")
+    listing = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True, check=True)
+    names = {line.split()[-1] for line in listing.stdout.splitlines() if line.strip()}
+    assert names and all(n.startswith("fmi2") for n in names)
+
+
+@pytest.mark.parametrize("overrides", [
+    {"t_final": 20.0},
+    {"t_final": 3.0, "uncertainty": {"t_switch": 1.0}},  # through the switch, driven by the input
+])
+def test_the_fmu_reproduces_the_compiled_loop(loop_fmu: Path, tmp_path: Path, overrides: dict) -> None:
+    s = scenario.load("paper", overrides | {"log_interval": 0.001})
+    r = simulate(s)
+    logged = np.column_stack([r[c] for c in STATE])
+    unzipped = extract(str(loop_fmu), str(tmp_path))
+    md = read_model_description(unzipped)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="ahv_closed_loop", instanceName="loop")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    dt, k_switch = s["dt"], round(s["uncertainty"]["t_switch"] / s["dt"])
+    states, out = [vr[n] for n in STATE], [fmu.getReal([vr[n] for n in STATE])]
+    errors = []
+    for k in range(len(logged) - 1):
+        fmu.setReal([vr["uncertainty_on"]], [1.0 if k >= k_switch else 0.0])
+        fmu.doStep(k * dt, dt)
+        out.append(fmu.getReal(states))
+        errors.append(fmu.getReal([vr["e_V"], vr["e_h"]]))
+    fmu.terminate()
+    fmu.freeInstance()
+    worst = np.abs(np.array(out) - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    e = np.column_stack([r["e_V"], r["e_h"]])[1:]
+    assert np.abs(np.array(errors) - e).max() <= 1e-9 * np.abs(e).max()
+    print(f"worst {dict(zip(STATE, worst))}")
