@@ -70,3 +70,17 @@ def test_the_fmu_reproduces_the_compiled_loop(loop_fmu: Path, tmp_path: Path, ov
     e = np.column_stack([r["e_V"], r["e_h"]])[1:]
     assert np.abs(np.array(errors) - e).max() <= 1e-9 * np.abs(e).max()
     print(f"worst {dict(zip(STATE, worst))}")
+
+
+def test_a_communication_step_of_several_loop_steps_is_those_steps(loop_fmu: Path) -> None:
+    """fmpy's simulate_fmu at 10 ms: each doStep runs ten loop steps, the same as the compiled loop's."""
+    from fmpy import simulate_fmu
+
+    s = scenario.load("paper", {"t_final": 5.0, "log_interval": 0.01})
+    r = simulate(s)
+    res = simulate_fmu(str(loop_fmu), stop_time=5.0, output_interval=0.01, output=list(STATE))
+    assert np.allclose(res["time"], r["t"])
+    for n in STATE:
+        assert np.abs(res[n] - r[n]).max() <= 1e-9 * np.abs(r[n]).max(), n
+    with pytest.raises(Exception):  # 1.5 ms is not a whole number of loop steps
+        simulate_fmu(str(loop_fmu), stop_time=0.003, output_interval=0.0015, output=["V"])
