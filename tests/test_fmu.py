@@ -3,6 +3,7 @@ the logger, and driven by the compiled closed loop's logged commands it reproduc
 
 from __future__ import annotations
 
+import ast
 import atexit
 import functools
 import re
@@ -433,3 +434,80 @@ def test_an_fmu_rebuilt_from_its_sources_gives_the_same_results(plant: Path, unz
     listing = subprocess.run(["nm", "-D", "--defined-only", str(next((rebuilt / "binaries").glob("*/ahv_plant.*")))],
                              capture_output=True, text=True, check=True).stdout
     assert not re.search(r"\bahv_(dynamics|lie|model)", listing)  # the model stays hidden whatever the flags
+
+
+_PROBE = r"""
+import ctypes, re, sys
+lib = ctypes.CDLL(sys.argv[1])
+header = open(sys.argv[2]).read()
+types = open(sys.argv[2].replace("fmi2Functions.h", "fmi2FunctionTypes.h")).read()
+api = re.findall(r"FMI2_Export\s+\w+TYPE\s+(\w+);", header)
+params = {m.group(1): [p.strip() for p in m.group(2).split(",")]
+          for m in re.finditer(r"typedef\s+fmi2Status\s+(\w+)TYPE\s*\(([^)]*)\)", types)}
+skip = {"fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2Instantiate", "fmi2FreeInstance"}
+
+def arguments(name, instance):
+    # instance first; every array or pointer null, every count huge, every real NaN, every enum 0
+    out = [ctypes.c_void_p(instance)]
+    for p in params[name][1:]:
+        if "*" in p or "[]" in p or "fmi2FMUstate " in p:
+            out.append(ctypes.c_void_p(None))
+        elif p.startswith("size_t"):
+            out.append(ctypes.c_size_t(1 << 40))
+        elif p.startswith("fmi2Real"):
+            out.append(ctypes.c_double(float("nan")))
+        else:
+            out.append(ctypes.c_int(0))
+    return out
+
+bad = {}
+for name in api:
+    if name in skip:
+        continue
+    f = getattr(lib, name)
+    f.restype = ctypes.c_int
+    status = f(*arguments(name, None))
+    if status != 3:
+        bad[name] = status
+logger = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p)(
+    lambda *a: None)
+class Callbacks(ctypes.Structure):
+    _fields_ = [("logger", type(logger)), ("allocate", ctypes.c_void_p), ("free", ctypes.c_void_p),
+                ("step_finished", ctypes.c_void_p), ("env", ctypes.c_void_p)]
+cb = Callbacks(logger, None, None, None, None)
+inst = lib.fmi2Instantiate
+inst.restype = ctypes.c_void_p
+inst.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+c = inst(b"probe", int(sys.argv[4]), sys.argv[3].encode(), b"", ctypes.byref(cb), 0, 0)
+assert c, "instantiate failed"
+ok = []
+for name in api:
+    if name in skip:
+        continue
+    f = getattr(lib, name)
+    f.restype = ctypes.c_int
+    if f(*arguments(name, c)) == 0:
+        ok.append(name)
+lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
+lib.fmi2FreeInstance(c)
+print(bad, sorted(ok))
+"""
+
+
+@pytest.mark.parametrize("name, kind", [("ahv_plant", 1), ("ahv_controller", 1)])
+def test_every_api_function_survives_null_and_absurd_arguments(name: str, kind: int, tmp_path: Path) -> None:
+    """Every exported function with a null instance returns fmi2Error; with a live instance, null
+    arrays, huge counts and NaN reals (arguments typed from fmi2FunctionTypes.h) none crashes and
+    none that takes such an argument succeeds."""
+    unzipped = Path(extract(str(built() / f"{name}.fmu"), str(tmp_path)))
+    (binary,) = (unzipped / "binaries").glob("*/*")
+    guid = read_model_description(str(unzipped)).guid
+    done = subprocess.run([sys.executable, "-c", _PROBE, str(binary), str(unzipped / "sources" / "fmi2Functions.h"),
+                           guid, str(kind)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    bad, _, accepted = done.stdout.strip().partition(" ")
+    assert bad == "{}", done.stdout  # every null-instance call was fmi2Error
+    # with null arrays, huge counts and NaN reals only calls without such arguments may succeed
+    assert set(ast.literal_eval(accepted)) <= {"fmi2SetDebugLogging", "fmi2Terminate", "fmi2Reset", "fmi2EnterInitializationMode",
+                                   "fmi2EnterEventMode", "fmi2EnterContinuousTimeMode",
+                                   "fmi2CompletedIntegratorStep", "fmi2ExitInitializationMode"}, accepted
