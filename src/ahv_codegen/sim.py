@@ -67,7 +67,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output folder (default: results/<scenario name>)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--compare", action="store_true",
-                   help="run rbf-dsc, dsc and rbf-dsc-nodamp at 10 %% and 20 %% (Table 5; at "
+                   help="run dsc, rbf-dsc-nodamp, rbf-dsc and rbf-dsc-robust at 10 %% and 20 %% "
+                        "(Table 5; at "
                         "--delta only if given; with --out also compare.txt and compare.json)")
     return p
 
@@ -132,7 +133,7 @@ def summary_table(result: SimResult) -> str:
     return "\n".join(lines)
 
 
-COMPARED = ("dsc", "rbf-dsc-nodamp", "rbf-dsc")
+COMPARED = ("dsc", "rbf-dsc-nodamp", "rbf-dsc", "rbf-dsc-robust")
 
 
 def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tuple[str, list]:
@@ -146,8 +147,10 @@ def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tup
                  "uncertainty": {**base["uncertainty"], "delta": delta}}
             m = run_one(s, quiet).metrics
             records.append(m)
-            paper = PAPER_TABLE5[controller] if abs(delta - 0.2) < 1e-12 else None
+            paper = PAPER_TABLE5.get(controller) if abs(delta - 0.2) < 1e-12 else None
             note = f"{paper[0]:.3f} / {paper[1]:.3f}  {PAPER_NAMES[controller]}" if paper else ""
+            if controller not in PAPER_TABLE5:
+                note = "this project's robust controller (not in the paper)"
             rows.append(f"{controller:18}{delta:>7g}{fmt(m['rms_V'], '10.4f')}"
                         f"{fmt(m['rms_h'], '10.4f')}{fmt(m['rms_V_after'], '13.4f')}"
                         f"{fmt(m['rms_h_after'], '13.4f')}{fmt(m['max_abs_V'], '10.4f')}"
