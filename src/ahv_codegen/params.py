@@ -62,10 +62,9 @@ def step_counts(s: dict[str, Any]) -> tuple[int, int, int]:
 
 
 def structure_of(s: dict[str, Any]) -> Structure:
-    """The compiled structure a scenario needs: its centres, enough log rows, its delays."""
-    n_steps, log_every, _ = step_counts(s)
-    rows = max(DEFAULT_STRUCTURE.log_rows, n_steps // log_every + 1)
-    return Structure(centres=tuple(s["rbf"]["centres"]), log_rows=rows,
+    """The compiled structure a scenario needs: its centres, its delays, noise or not (the log
+    buffer is the default's: a longer run is rolled out in slices that each fill at most it)."""
+    return Structure(centres=tuple(s["rbf"]["centres"]), log_rows=DEFAULT_STRUCTURE.log_rows,
                      delay_measurement=steps(s["delay"]["measurement"], s["dt"]),
                      delay_command=steps(s["delay"]["command"], s["dt"]),
                      noise=any(s["noise"][c] > 0 for c in NOISE_CHANNELS))

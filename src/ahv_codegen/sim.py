@@ -30,7 +30,7 @@ from .trim import TrimError
 PAPER_TABLE5 = {"dsc": (0.089, 0.052), "rbf-dsc-nodamp": (0.078, 0.044), "rbf-dsc": (0.074, 0.038)}
 PAPER_NAMES = {"dsc": "traditional DSC", "rbf-dsc-nodamp": "RBF + DSC of ref. [22]",
                "rbf-dsc": "the paper's RBF-DSC"}
-#: Above this many steps on a terminal, the run is chunked to drive a progress bar (~1 s).
+#: Above this many steps on a terminal, a progress bar follows the run's slices (~1 s).
 PROGRESS_STEPS = 400_000
 
 
@@ -102,7 +102,7 @@ def run_one(s: dict[str, Any], quiet: bool) -> SimResult:
         return simulate(s)
     with tqdm(total=n_steps, unit="step", unit_scale=True, desc=s["controller"],
               file=sys.stderr) as bar:
-        return simulate(s, chunk_steps=PROGRESS_STEPS // 8, on_chunk=bar.update)
+        return simulate(s, on_chunk=bar.update)
 
 
 def fmt(value: float | None, spec: str = "12.4g") -> str:

@@ -1,15 +1,20 @@
 """Run a scenario through the compiled closed loop and return a result object.
 
-The whole run is one casadi.external call into the compiled rollout. Only when a progress bar
-is wanted (a run expected to take over a second, on a terminal) is it split into chunks; the
-driver carries its accumulators across calls, so the numbers are the same either way.
+A run is a few casadi.external calls into the compiled rollout, each a slice of at most
+MAX_SLICE_STEPS steps (about half a second) whose logged rows fit the compiled log buffer. The
+driver carries its accumulators and the loop state across calls, so the numbers are those of
+one call. Between slices Python takes signals: SIGINT and SIGTERM arriving during a slice are
+held (never raised inside a CasADi call) and delivered when it returns, within a second.
 """
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -107,13 +112,41 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
     return out
 
 
+#: The longest slice of a run in one call: about half a second of the compiled rollout.
+MAX_SLICE_STEPS = 800_000
+
+
 def _chunks(inputs: RunInputs, chunk_steps: int | None) -> list[tuple[int, int]]:
-    """Step ranges of the calls: one, or pieces aligned to the log interval."""
-    n = inputs.n_steps
-    if not chunk_steps or chunk_steps >= n:
-        return [(0, n)]
-    size = max(inputs.log_every, chunk_steps // inputs.log_every * inputs.log_every)
-    return [(k, min(k + size, n)) for k in range(0, n, size)]
+    """Step ranges of the calls: slices aligned to the log interval, each short enough to be
+    interrupted within a second and to log no more rows than the compiled buffer holds."""
+    n, every = inputs.n_steps, inputs.log_every
+    size = min(chunk_steps or n, MAX_SLICE_STEPS, (inputs.structure.log_rows - 1) * every)
+    size = max(every, size // every * every)
+    return [(k, min(k + size, n)) for k in range(0, n, size)] or [(0, 0)]
+
+
+@contextlib.contextmanager
+def held_signals() -> Iterator[list[int]]:
+    """SIGINT and SIGTERM noted, not raised, while the body runs (the main thread only); on
+    exit the first one noted goes to the handler that was installed before."""
+    if threading.current_thread() is not threading.main_thread():
+        yield []
+        return
+    noted: list[int] = []
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in previous:
+        signal.signal(sig, lambda signum, _frame: noted.append(signum))
+    try:
+        yield noted
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if noted:
+        handler = previous[noted[0]]
+        if callable(handler):
+            handler(noted[0], None)
+        elif handler == signal.SIG_DFL:
+            signal.raise_signal(noted[0])
 
 
 def simulate(scenario: dict[str, Any], *, chunk_steps: int | None = None,
@@ -133,18 +166,19 @@ def _rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: Tr
     acc = np.zeros(len(SUMMARY_FIELDS))
     run = inputs.run.copy()
     pieces = []
-    for k_start, k_end in chunks:
-        run[RUN_LAYOUT.slice("k_start")] = k_start
-        run[RUN_LAYOUT.slice("k_end")] = k_end
-        run[RUN_LAYOUT.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
-        log, xi_out, acc_out = loop.rollout(xi, inputs.P, run, acc)
-        acc = np.asarray(acc_out).ravel()
-        xi = np.asarray(xi_out).ravel()
-        pieces.append(np.asarray(log).T[: int(acc[_SUMMARY["rows"]])])
-        if on_chunk:
-            on_chunk(int(acc[_SUMMARY["steps_done"]]) - k_start)
-        if acc[_SUMMARY["status"]]:
-            break
+    with held_signals() as noted:
+        for k_start, k_end in chunks:
+            run[RUN_LAYOUT.slice("k_start")] = k_start
+            run[RUN_LAYOUT.slice("k_end")] = k_end
+            run[RUN_LAYOUT.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
+            log, xi_out, acc_out = loop.rollout(xi, inputs.P, run, acc)
+            acc = np.asarray(acc_out).ravel()
+            xi = np.asarray(xi_out).ravel()
+            pieces.append(np.asarray(log).T[: int(acc[_SUMMARY["rows"]])])
+            if on_chunk:
+                on_chunk(int(acc[_SUMMARY["steps_done"]]) - k_start)
+            if acc[_SUMMARY["status"]] or noted:
+                break
     wall = time.perf_counter() - start
     status = int(acc[_SUMMARY["status"]])
     divergence = None
