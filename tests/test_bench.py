@@ -15,7 +15,8 @@ KEYS = ("compiled_us_per_step", "percall_us_per_step", "numpy_us_per_step", "vm_
         "percall_over_compiled", "numpy_over_compiled", "vm_over_compiled", "n_instructions",
         "n_exp", "compiled_ns_per_op", "sim_cli_seconds", "generate_from_clean_seconds",
         "runs_per_second_1_worker", "runs_per_second_2_workers", "conditions_us_per_step",
-        "conditions_over_compiled")
+        "conditions_over_compiled", "long_run_sliced_seconds", "long_run_one_call_seconds",
+        "sliced_over_one_call")
 
 
 @pytest.mark.slow
@@ -23,7 +24,8 @@ def test_bench_writes_every_number_and_consistent_ratios(tmp_path: Path) -> None
     out = tmp_path / "sub" / "bench.json"
     done = subprocess.run([sys.executable, "-m", "ahv_codegen.bench", "--json", str(out),
                            "--repeats", "1", "--short-steps", "20", "--numpy-steps", "20",
-                           "--parallel-runs", "2"], capture_output=True, text=True, timeout=600)
+                           "--parallel-runs", "2", "--long-seconds", "250"], capture_output=True,
+                          text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     result = json.loads(out.read_text())
     assert all(math.isfinite(result[k]) and result[k] > 0 for k in KEYS)

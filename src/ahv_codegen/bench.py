@@ -76,6 +76,22 @@ def compiled_rollout(inputs: RunInputs, xi0: np.ndarray) -> Callable[[], Any]:
     return lambda: loop.rollout(xi0, inputs.P, inputs.run, acc)
 
 
+def long_run_ways(t_final: float = 4000.0) -> dict[str, Callable[[], Any]]:
+    """A long run (the paper scenario for t_final s) in slices of the default log buffer, as
+    every run goes, and in one call into a loop compiled with a buffer for all of its rows."""
+    from dataclasses import replace
+
+    from .simulate import _chunks, _rollout
+
+    s = scenarios.load("paper", {"t_final": t_final})
+    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
+    inputs = run_inputs(s, point.state, point.input)
+    whole = replace(inputs.structure, log_rows=inputs.n_steps // inputs.log_every + 1)
+    sliced, one = load_loop(inputs.structure), load_loop(whole)
+    return {"sliced": lambda: _rollout(sliced, inputs, s, point, _chunks(inputs, None), None),
+            "one": lambda: _rollout(one, inputs, s, point, [(0, inputs.n_steps)], None)}
+
+
 def steps_done(inputs: RunInputs, xi0: np.ndarray) -> int:
     """Steps the rollout of inputs completes (all of them unless it diverges)."""
     summary = np.asarray(compiled_rollout(inputs, xi0)()[2]).ravel()
@@ -151,7 +167,8 @@ def operation_counts(step: ca.Function) -> tuple[int, int]:
     return step.n_instructions(), ops[ca.OP_EXP]
 
 
-def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int) -> dict:
+def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int,
+            long_seconds: float = 4000.0) -> dict:
     _, inputs, xi0 = _workload()
     _, inputs_e, xi0_e = _workload(CONDITIONS)
     vm_step = symbolic_step()
@@ -166,6 +183,10 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
     c, d = seconds["c"] / numpy_steps, seconds["d"] / numpy_steps
     e = seconds["e"] / steps_done(inputs_e, xi0_e)
     n_ops, n_exp = operation_counts(vm_step)
+    long_ways = long_run_ways(long_seconds)
+    for fn in long_ways.values():
+        fn()
+    long_run = _interleaved(long_ways, max(1, repeats // 2))
     return {
         "workload": "paper scenario, 200 s at dt = 1 ms, default structure, rbf-dsc",
         "steps": inputs.n_steps,
@@ -173,6 +194,9 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
         "numpy_us_per_step": c * 1e6, "vm_us_per_step": d * 1e6,
         "percall_over_compiled": b / a, "numpy_over_compiled": c / a, "vm_over_compiled": d / a,
         "conditions_us_per_step": e * 1e6, "conditions_over_compiled": e / a,
+        "long_run_t_final": long_seconds, "long_run_sliced_seconds": long_run["sliced"],
+        "long_run_one_call_seconds": long_run["one"],
+        "sliced_over_one_call": long_run["sliced"] / long_run["one"],
         "n_instructions": n_ops, "n_exp": n_exp, "compiled_ns_per_op": a * 1e9 / n_ops,
         "compiled_run_seconds": a * inputs.n_steps,
         "sim_cli_seconds": cli_seconds(),
@@ -197,6 +221,9 @@ def table(r: dict) -> str:
               f"W in (a): {r['compiled_run_seconds']:.3f} s; sim CLI on W, whole process: "
               f"{r['sim_cli_seconds']:.2f} s; generate + compile from clean: "
               f"{r['generate_from_clean_seconds']:.2f} s",
+              f"a {r['long_run_t_final']:g} s run in slices: {r['long_run_sliced_seconds']:.2f} s, "
+              f"in one call: {r['long_run_one_call_seconds']:.2f} s "
+              f"({r['sliced_over_one_call']:.2f} x)",
               f"independent runs of W: {r['runs_per_second_1_worker']:.2f} /s on 1 worker, "
               f"{r['runs_per_second_2_workers']:.2f} /s on 2 workers ({r['cpu_count']} cores)"]
     return "\n".join(lines)
@@ -222,13 +249,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--short-steps", type=int, default=20_000, help="horizon of (b)")
     p.add_argument("--numpy-steps", type=int, default=2_000, help="horizon of (c) and (d)")
     p.add_argument("--parallel-runs", type=int, default=16)
+    p.add_argument("--long-seconds", type=float, default=4000.0,
+                   help="length of the long run timed in slices and in one call [s]")
     args = p.parse_args(argv)
     if min(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs) < 1:
         p.error("--repeats, --short-steps, --numpy-steps and --parallel-runs must be >= 1")
+    if not 1 <= args.long_seconds <= 1e5:
+        p.error("--long-seconds must be in [1, 1e5]")
     problem = args.json and _json_target_error(args.json)
     if problem:
         p.error(problem)
-    result = measure(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs)
+    result = measure(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs,
+                     args.long_seconds)
     print(table(result))
     if args.json:
         write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
