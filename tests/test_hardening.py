@@ -39,6 +39,8 @@ def bad_values(rule: scenarios.Rule) -> st.SearchStrategy:
                              st.text(max_size=8).filter(lambda v: v not in rule.choices),
                              st.floats(allow_nan=True))
         return st.one_of(st.integers(), st.floats(), st.booleans(), st.just(""))
+    if rule.kind == "bool":
+        return st.one_of(st.integers(), st.floats(), st.text(max_size=5))
     non_finite = st.sampled_from([math.nan, math.inf, -math.inf])
     above = st.floats(min_value=rule.hi, allow_infinity=False, allow_nan=False,
                       exclude_min=True) if math.isfinite(rule.hi) else st.nothing()

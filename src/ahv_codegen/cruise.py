@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from .build import BuildError
 from .derive.model_table import DEFAULT_TABLE
 from .model import load_model
 from .trim import trim
@@ -11,8 +12,12 @@ from .trim import trim
 
 def main() -> int:
     table = DEFAULT_TABLE
-    point = trim(table.V0, table.h0)
-    terms = load_model().lie(point.state)
+    try:
+        point = trim(table.V0, table.h0)
+        terms = load_model().lie(point.state)
+    except (BuildError, OSError) as exc:  # no compiler, a full or foreign cache: one line
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     print(f"trim at V = {table.V0} m/s, h = {table.h0} m, gamma = 0 (nominal model):")
     print(f"  alpha   = {point.alpha:.10g} rad")
     print(f"  eta     = {point.eta:.10g}")

@@ -8,14 +8,18 @@ from __future__ import annotations
 import sys
 import time
 
-from .build import ensure_library
+from .build import BuildError, ensure_library
 from .model import model_library_spec
 
 
 def main() -> int:
     start = time.perf_counter()
-    for spec in (model_library_spec(),):
-        print(f"{spec.stem}: {ensure_library(spec)}")
+    try:
+        for spec in (model_library_spec(),):
+            print(f"{spec.stem}: {ensure_library(spec)}")
+    except (BuildError, OSError) as exc:  # no compiler, a full or foreign cache: one line
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     print(f"compiled in {time.perf_counter() - start:.2f} s")
     return 0
 
