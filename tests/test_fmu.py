@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import atexit
 import functools
+import os
 import re
 import shutil
 import subprocess
@@ -511,3 +512,81 @@ def test_every_api_function_survives_null_and_absurd_arguments(name: str, kind: 
     assert set(ast.literal_eval(accepted)) <= {"fmi2SetDebugLogging", "fmi2Terminate", "fmi2Reset", "fmi2EnterInitializationMode",
                                    "fmi2EnterEventMode", "fmi2EnterContinuousTimeMode",
                                    "fmi2CompletedIntegratorStep", "fmi2ExitInitializationMode"}, accepted
+
+
+_HARNESS = r"""
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c, fmi2String m, ...) {
+    (void)e; (void)n; (void)s; (void)c; (void)m;
+}
+static double pick(unsigned* seed) {  /* finite, extreme and non-finite values */
+    static const double special[] = {0.0, -0.0, 1e308, -1e308, 1e-308, 4.9e-324, 1e20, -1e20, 0.5, 4590.0};
+    *seed = *seed * 1103515245u + 12345u;
+    switch (*seed % 8) {
+    case 0: return NAN;
+    case 1: return (*seed & 256) ? INFINITY : -INFINITY;
+    case 2: case 3: return special[(*seed >> 8) % 10];
+    default: return ((double)(*seed >> 8) / 16777216.0 - 0.5) * 4.0 * pow(10.0, (double)((*seed >> 4) % 8));
+    }
+}
+int main(int argc, char** argv) {
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    unsigned seed = 12345u, n_vars = (unsigned)atoi(argv[2]), k, j;
+    int type;
+    for (type = 0; type < 2; type++) {
+        fmi2Component c = fmi2Instantiate("h", (fmi2Type)type, argv[1], "", &cb, 0, 0);
+        double x[7], dx[7], all[512];
+        fmi2ValueReference vr[512];
+        if (c == NULL) return 2;
+        for (j = 0; j < n_vars && j < 512; j++) vr[j] = j;
+        fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0);
+        fmi2EnterInitializationMode(c);
+        fmi2ExitInitializationMode(c);
+        if (type == fmi2ModelExchange) fmi2EnterContinuousTimeMode(c);
+        for (k = 0; k < 2000; k++) {
+            fmi2ValueReference one = (fmi2ValueReference)(pick(&seed) != 0 ? seed % (n_vars + 3) : 0);
+            double value = pick(&seed);
+            fmi2SetReal(c, &one, 1, &value);
+            if (type == fmi2CoSimulation) {
+                fmi2DoStep(c, k * 1e-3, (k % 50 == 0) ? pick(&seed) : 1e-3, fmi2True);
+            } else {
+                for (j = 0; j < 7; j++) x[j] = pick(&seed);
+                fmi2SetContinuousStates(c, x, 7);
+                fmi2GetDerivatives(c, dx, 7);
+                fmi2GetContinuousStates(c, x, 7);
+            }
+            fmi2GetReal(c, vr, n_vars, all);
+        }
+        fmi2Terminate(c);
+        fmi2FreeInstance(c);
+    }
+    puts("done");
+    return 0;
+}
+"""
+
+
+@pytest.mark.slow
+def test_the_plant_wrapper_is_clean_under_asan_and_ubsan_with_random_extreme_and_non_finite_use(
+        unzipped: Path, tmp_path: Path) -> None:
+    """Both interfaces, 2000 calls each of SetReal on any (also unknown) value reference with
+    NaN, Inf, huge and tiny values, DoStep with such step sizes, ME with such states."""
+    cc = os.environ.get("CC", "cc")
+    harness = tmp_path / "harness.c"
+    harness.write_text(_HARNESS)
+    exe = tmp_path / "harness"
+    md = read_model_description(str(unzipped))
+    build = subprocess.run([cc, "-std=c99", "-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+                            f"-I{unzipped / 'sources'}", str(harness), str(unzipped / "sources" / "ahv_plant_fmu.c"),
+                            "-o", str(exe), "-lm"], capture_output=True, text=True)
+    if build.returncode != 0 and "sanitize" in build.stderr:
+        pytest.skip(f"no sanitizer runtime: {build.stderr.strip().splitlines()[-1]}")
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(exe), md.guid, str(len(md.modelVariables))], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1"})
+    assert run.returncode == 0 and run.stdout.strip() == "done", run.stderr[-3000:]
+    assert "runtime error" not in run.stderr
