@@ -538,7 +538,9 @@ int main(int argc, char** argv) {
     unsigned seed = 12345u, n_vars = (unsigned)atoi(argv[2]), k, j;
     int type;
     for (type = 0; type < 2; type++) {
-        fmi2Component c = fmi2Instantiate("h", (fmi2Type)type, argv[1], "", &cb, 0, 0);
+        fmi2Component c;
+        if (argv[3][type] != 'y') continue;  /* which interfaces the FMU has: ME, CS */
+        c = fmi2Instantiate("h", (fmi2Type)type, argv[1], "", &cb, 0, 0);
         double x[7], dx[7], all[512];
         fmi2ValueReference vr[512];
         if (c == NULL) return 2;
@@ -571,22 +573,24 @@ int main(int argc, char** argv) {
 
 
 @pytest.mark.slow
-def test_the_plant_wrapper_is_clean_under_asan_and_ubsan_with_random_extreme_and_non_finite_use(
-        unzipped: Path, tmp_path: Path) -> None:
-    """Both interfaces, 2000 calls each of SetReal on any (also unknown) value reference with
-    NaN, Inf, huge and tiny values, DoStep with such step sizes, ME with such states."""
+@pytest.mark.parametrize("name, interfaces", [("ahv_plant", "yy"), ("ahv_controller", "ny")])
+def test_the_wrappers_are_clean_under_asan_and_ubsan_with_random_extreme_and_non_finite_use(
+        name: str, interfaces: str, tmp_path: Path) -> None:
+    """Every interface an FMU has, 2000 calls each of SetReal on any (also unknown) value
+    reference with NaN, Inf, huge and tiny values, DoStep with such step sizes, ME with such states."""
+    unzipped = Path(extract(str(built() / f"{name}.fmu"), str(tmp_path / "fmu")))
     cc = os.environ.get("CC", "cc")
     harness = tmp_path / "harness.c"
     harness.write_text(_HARNESS)
     exe = tmp_path / "harness"
     md = read_model_description(str(unzipped))
     build = subprocess.run([cc, "-std=c99", "-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-                            f"-I{unzipped / 'sources'}", str(harness), str(unzipped / "sources" / "ahv_plant_fmu.c"),
+                            f"-I{unzipped / 'sources'}", str(harness), str(unzipped / "sources" / f"{name}_fmu.c"),
                             "-o", str(exe), "-lm"], capture_output=True, text=True)
     if build.returncode != 0 and "sanitize" in build.stderr:
         pytest.skip(f"no sanitizer runtime: {build.stderr.strip().splitlines()[-1]}")
     assert build.returncode == 0, build.stderr
-    run = subprocess.run([str(exe), md.guid, str(len(md.modelVariables))], capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1"})
+    run = subprocess.run([str(exe), md.guid, str(len(md.modelVariables)), interfaces], capture_output=True,
+                         text=True, timeout=300, env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1"})
     assert run.returncode == 0 and run.stdout.strip() == "done", run.stderr[-3000:]
     assert "runtime error" not in run.stderr
