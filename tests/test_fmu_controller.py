@@ -168,3 +168,20 @@ def test_a_bad_scenario_is_one_line_exit_2_and_writes_nothing(tmp_path: Path, ca
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "--scenario" in err, err
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_controller_rebuilt_from_its_sources_gives_the_same_loop(fmus: dict[str, Path], tmp_path: Path) -> None:
+    import shutil
+
+    from fmpy.build import build_platform_binary
+
+    rebuilt = Path(extract(str(fmus["dir"] / "ahv_controller.fmu"), str(tmp_path / "rebuilt")))
+    shutil.rmtree(rebuilt / "binaries")
+    build_platform_binary(str(rebuilt))
+    s = scenario.load("paper", {"t_final": 2.0})
+    ours = _coupled(fmus, s, 2000)
+    theirs = _coupled(fmus | {"ahv_controller": rebuilt}, s, 2000)
+    scale = np.abs(ours["x"]).max(axis=0)
+    assert np.all(np.abs(theirs["x"] - ours["x"]).max(axis=0) <= 1e-12 * scale)
+    assert np.abs(theirs["u"] - ours["u"]).max() <= 1e-12

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from ..derive.loop_layout import CHANNEL_STATE_NAMES
-from ..derive.model_table import DEFAULT_TABLE, INPUT_NAMES, PARAM_NAMES, STATE_NAMES, STATE_UNITS, ModelTable
+from ..derive.model_table import INPUT_NAMES, PARAM_NAMES, STATE_NAMES, STATE_UNITS, ModelTable
 from ..derive.terms import EmittedFunction, derive, dynamics_function, lie_function
 from ..scenario import SCHEMA
 from .variables import Unknown, VariableTable, named_units, per_second, unit_after
