@@ -130,3 +130,58 @@ def test_an_fmi3_fmu_rebuilt_from_its_sources_gives_the_same_model_exchange_resu
         assert np.array_equal(results[0][name], results[1][name]) or \
             np.allclose(results[0][name], results[1][name], rtol=1e-12, atol=0)
     assert results[0]["V"][-1] > results[0]["V"][0]  # more throttle than trim: it accelerates
+
+
+_PROBE3 = r"""
+import ctypes, re, sys
+lib = ctypes.CDLL(sys.argv[1])
+api = re.findall(r"FMI3_Export\s+\w+TYPE\s+(\w+);", open(sys.argv[2]).read())
+types = open(sys.argv[2].replace("fmi3Functions.h", "fmi3FunctionTypes.h")).read()
+params = {m.group(1): [p.strip() for p in m.group(2).split(",")]
+          for m in re.finditer(r"typedef\s+fmi3Status\s+(\w+)TYPE\s*\(([^)]*)\)", types)}
+
+def arguments(name, instance):
+    out = [ctypes.c_void_p(instance)]
+    for p in params[name][1:]:
+        if "*" in p or "[]" in p or p.startswith("fmi3FMUState "):
+            out.append(ctypes.c_void_p(None))
+        elif p.startswith("size_t"):
+            out.append(ctypes.c_size_t(1 << 40))
+        elif p.startswith("fmi3Float64"):
+            out.append(ctypes.c_double(float("nan")))
+        else:
+            out.append(ctypes.c_int(0))
+    return out
+
+status_functions = [n for n in api if n in params]
+bad = {}
+for name in status_functions:
+    f = getattr(lib, name)
+    f.restype = ctypes.c_int
+    if f(*arguments(name, None)) != 3:
+        bad[name] = "not an error"
+log = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p)(lambda *a: None)
+inst = lib.fmi3InstantiateCoSimulation
+inst.restype = ctypes.c_void_p
+c = inst(b"probe", sys.argv[3].encode(), b"", 0, 0, 0, 0, None, ctypes.c_size_t(0), None, log, None)
+assert c, "instantiate failed"
+for name in status_functions:
+    f = getattr(lib, name)
+    f.restype = ctypes.c_int
+    f(*arguments(name, c))
+lib.fmi3FreeInstance.argtypes = [ctypes.c_void_p]
+lib.fmi3FreeInstance(c)
+print(bad)
+"""
+
+
+def test_every_fmi3_function_survives_null_and_absurd_arguments(unzipped3: Path) -> None:
+    """Null instance: fmi3Error from every function returning a status; a live instance with null
+    arrays, huge counts and NaN reals (typed from fmi3FunctionTypes.h): no crash."""
+    import sys
+
+    (binary,) = (unzipped3 / "binaries").glob("*/*")
+    done = subprocess.run([sys.executable, "-c", _PROBE3, str(binary), str(unzipped3 / "sources" / "fmi3Functions.h"),
+                           read_model_description(str(unzipped3)).guid], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "{}", done.stdout
