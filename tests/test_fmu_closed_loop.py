@@ -29,6 +29,29 @@ def loop_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out / "ahv_closed_loop.fmu"
 
 
+def _stepped(fmu_path: Path, tmp_path: Path, s: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The closed-loop FMU stepped n times by dt with the uncertainty switch at k_switch:
+    states (n + 1 rows) and errors after each step."""
+    unzipped = extract(str(fmu_path), str(tmp_path))
+    md = read_model_description(unzipped)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="ahv_closed_loop", instanceName="loop")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    dt, k_switch = s["dt"], round(s["uncertainty"]["t_switch"] / s["dt"])
+    states, out, errors = [vr[n_] for n_ in STATE], [fmu.getReal([vr[n_] for n_ in STATE])], []
+    for k in range(n):
+        fmu.setReal([vr["uncertainty_on"]], [1.0 if k >= k_switch else 0.0])
+        fmu.doStep(k * dt, dt)
+        out.append(fmu.getReal(states))
+        errors.append(fmu.getReal([vr["e_V"], vr["e_h"]]))
+    fmu.terminate()
+    fmu.freeInstance()
+    return np.array(out), np.array(errors)
+
+
 def test_validators_report_no_problem_and_only_the_api_is_exported(loop_fmu: Path, tmp_path: Path) -> None:
     assert validate_fmu(str(loop_fmu)) == []
     done = _fmutool_check(loop_fmu)
@@ -47,24 +70,7 @@ def test_the_fmu_reproduces_the_compiled_loop(loop_fmu: Path, tmp_path: Path, ov
     s = scenario.load("paper", overrides | {"log_interval": 0.001})
     r = simulate(s)
     logged = np.column_stack([r[c] for c in STATE])
-    unzipped = extract(str(loop_fmu), str(tmp_path))
-    md = read_model_description(unzipped)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="ahv_closed_loop", instanceName="loop")
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    dt, k_switch = s["dt"], round(s["uncertainty"]["t_switch"] / s["dt"])
-    states, out = [vr[n] for n in STATE], [fmu.getReal([vr[n] for n in STATE])]
-    errors = []
-    for k in range(len(logged) - 1):
-        fmu.setReal([vr["uncertainty_on"]], [1.0 if k >= k_switch else 0.0])
-        fmu.doStep(k * dt, dt)
-        out.append(fmu.getReal(states))
-        errors.append(fmu.getReal([vr["e_V"], vr["e_h"]]))
-    fmu.terminate()
-    fmu.freeInstance()
+    out, errors = _stepped(loop_fmu, tmp_path, s, len(logged) - 1)
     worst = np.abs(np.array(out) - logged).max(axis=0) / np.abs(logged).max(axis=0)
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
     e = np.column_stack([r["e_V"], r["e_h"]])[1:]
@@ -84,3 +90,17 @@ def test_a_communication_step_of_several_loop_steps_is_those_steps(loop_fmu: Pat
         assert np.abs(res[n] - r[n]).max() <= 1e-9 * np.abs(r[n]).max(), n
     with pytest.raises(Exception):  # 1.5 ms is not a whole number of loop steps
         simulate_fmu(str(loop_fmu), stop_time=0.003, output_interval=0.0015, output=["V"])
+
+
+def test_a_scenario_with_a_command_delay_gets_its_loop_generated_and_reproduced(tmp_path: Path, capsys) -> None:
+    toml = tmp_path / "delayed.toml"
+    toml.write_text("[delay]\ncommand = 0.002\n")
+    assert fmu_main(["--out", str(tmp_path / "out"), "--fmus", "closed_loop", "--scenario", str(toml)]) == 0
+    s = scenario.load(str(toml), {"t_final": 3.0, "log_interval": 0.001})
+    r = simulate(s)
+    logged = np.column_stack([r[c] for c in STATE])
+    out, _ = _stepped(tmp_path / "out" / "ahv_closed_loop.fmu", tmp_path / "x", s, len(logged) - 1)
+    worst = np.abs(out - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    undelayed = simulate(scenario.load("paper", {"t_final": 3.0, "log_interval": 0.001}))
+    assert np.abs(undelayed["q"] - r["q"]).max() > 1e3 * np.abs(out[:, 4] - logged[:, 4]).max()

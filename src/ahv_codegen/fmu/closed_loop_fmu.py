@@ -1,6 +1,7 @@
 """The closed-loop FMU: the emitted closed loop (generated/ahv_closed_loop.c) as one FMI 2
-Co-Simulation FMU, parameters from a scenario. Scenarios whose structure (centres, delays,
-noise) differs from the generated loop's are refused: the loop is compiled for one structure."""
+Co-Simulation FMU, parameters from a scenario. A scenario with other RBF centres or transport
+delays gets its loop generated in memory for that structure (generated/ is never written);
+sensor noise is refused (the FMU would need the rollout's noise samples as inputs)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from dataclasses import replace
 from typing import Any
 
 from .. import scenario as scenarios
+from ..derive.generate import structure_files
 from ..derive.loop_emit import CLOSED_LOOP_BASENAME
 from ..derive.loop_layout import DEFAULT_STRUCTURE
 from ..derive.model_table import DEFAULT_TABLE
@@ -46,12 +48,15 @@ def closed_loop_fmu(s: dict[str, Any] | None = None) -> Fmu:
     """Build the closed-loop FMU in memory for a resolved scenario (default: paper)."""
     s = s or scenarios.load("paper")
     structure = replace(structure_of(s), log_rows=DEFAULT_STRUCTURE.log_rows)
-    if structure != DEFAULT_STRUCTURE:
-        raise ScenarioError("--scenario: its loop structure (RBF centres, delays, noise) is not the one "
-                            "generated/ahv_closed_loop.c is compiled for; leave out the closed loop "
-                            "(--fmus plant controller) or use the default structure")
+    if structure.noise:
+        raise ScenarioError("--scenario: the closed-loop FMU has no sensor noise (its samples would be "
+                            "inputs); set the [noise] deviations to 0 or leave it out (--fmus plant controller)")
     point = trim(s["initial"]["V"], s["initial"]["h"])
     names = (f"{CLOSED_LOOP_BASENAME}.c", f"{CLOSED_LOOP_BASENAME}.h")
-    sources = {n: (GENERATED_DIR / n).read_bytes() for n in names}
+    if structure == DEFAULT_STRUCTURE:
+        sources = {n: (GENERATED_DIR / n).read_bytes() for n in names}
+    else:
+        generated = structure_files(structure)
+        sources = {n: generated[n].encode() for n in names}
     c = loop_structure(s, structure, sources[names[1]].decode(), point.state, point.input)
     return assemble(IDENTIFIER, lambda guid: _texts(c, guid, s), sources)
