@@ -185,3 +185,21 @@ def test_a_controller_rebuilt_from_its_sources_gives_the_same_loop(fmus: dict[st
     scale = np.abs(ours["x"]).max(axis=0)
     assert np.all(np.abs(theirs["x"] - ours["x"]).max(axis=0) <= 1e-12 * scale)
     assert np.abs(theirs["u"] - ours["u"]).max() <= 1e-12
+
+
+@pytest.mark.slow
+def test_a_scenario_with_other_centres_gets_its_controller_generated_and_it_is_the_loop(
+        fmus: dict[str, Path], tmp_path: Path) -> None:
+    toml = tmp_path / "centres.toml"
+    toml.write_text("[rbf]\ncentres = [6, 16, 16, 6, 16, 16, 16]\n")
+    assert fmu_main(["--out", str(tmp_path / "out"), "--fmus", "controller", "--scenario", str(toml)]) == 0
+    controller = Path(extract(str(tmp_path / "out" / "ahv_controller.fmu"), str(tmp_path / "c")))
+    md = read_model_description(str(controller))
+    names = {v.name for v in md.modelVariables}
+    assert "axes_v1[6]" in names and "axes_v1[7]" not in names  # 6 centres on the grid of net v1
+    s = scenario.load(str(toml), {"t_final": 2.0, "log_interval": 0.001})
+    r = simulate(s)
+    logged = np.column_stack([r[c] for c in STATE])
+    got = _coupled(fmus | {"ahv_controller": controller}, s, len(logged) - 1)
+    worst = np.abs(got["x"] - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
