@@ -35,7 +35,8 @@ def render_harness(folder: Path) -> Path:
     terms0 = np.asarray(ca.external("ahv_cl_terms", str(loop.library))(xi0, inputs.P, 1.0, 1.0, np.zeros(5))[0]).ravel()
     run = pack(RUN_LAYOUT, {"k_start": 0, "k_end": 300, "log_end": 1, "log_every": 7,
                             "k_switch": 100, "V_range": [3500, 6000], "h_range": [25000, 45000],
-                            "alpha_max": 0.5})
+                            "alpha_max": 0.5, "noise_on": 1, "noise_seed": 12345, "k_final": 200,
+                            "k_osc": 120, "osc_sample": 3, "osc_window": 4})
     text = environment().get_template("sanitizer_harness.c.j2").render(
         seed=20261214, x0=c_array(point.state), u0=c_array(point.input), xi0=c_array(xi0),
         n_xi=len(xi0), P=c_array(inputs.P), n_p=len(inputs.P), run=c_array(run),
