@@ -18,7 +18,8 @@ from ..derive.loop_layout import STEP_METRICS, Structure, loop_param_layout, loo
 from ..derive.model_table import DEFAULT_TABLE, INPUT_NAMES, STATE_NAMES, STATE_UNITS
 from ..derive.terms import derive, dynamics_function
 from ..params import run_inputs
-from .controller import Port, _check_sizes, header_ports, parameter_entries
+from .parameters import parameter_entries
+from .ports import Port, check_port_sizes, header_ports
 from .variables import Unknown, VariableTable, unit_after
 
 #: The loop parameter field whose entries are inputs, not parameters.
@@ -44,8 +45,8 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
     """Variables of the closed-loop FMU for scenario s, trimmed at (x0, u0)."""
     xl, pl = loop_state_layout(structure), loop_param_layout(structure)
     step, init = header_ports(header, "ahv_cl_step"), header_ports(header, "ahv_cl_init")
-    _check_sizes(step, {"xi": xl.size, "P": pl.size, "xi_next": xl.size, "metrics": len(STEP_METRICS)}, "ahv_cl_step")
-    _check_sizes(init, {"x0": len(STATE_NAMES), "u0": len(INPUT_NAMES), "P": pl.size, "xi0": xl.size}, "ahv_cl_init")
+    check_port_sizes(step, {"xi": xl.size, "P": pl.size, "xi_next": xl.size, "metrics": len(STEP_METRICS)}, "ahv_cl_step")
+    check_port_sizes(init, {"x0": len(STATE_NAMES), "u0": len(INPUT_NAMES), "P": pl.size, "xi0": xl.size}, "ahv_cl_init")
     noise = {p.name: p.size for p in step}.get("noise", 0)
     P = run_inputs(s, x0, u0).P
     input_doc = dynamics_function(derive(DEFAULT_TABLE)).inputs[1].doc

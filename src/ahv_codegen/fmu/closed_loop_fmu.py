@@ -18,7 +18,7 @@ from ..scenario import ScenarioError
 from ..paths import GENERATED_DIR
 from ..trim import trim
 from .closed_loop import LoopStructure, loop_structure
-from .controller import port_indices
+from .ports import port_indices
 from .package import Fmu, assemble, cosimulation_description, wrapper_name
 from .render import render
 

@@ -8,32 +8,19 @@ ports (which must agree: a controller generated for another layout is refused).
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from ..build import BuildError
-from ..derive.loop_layout import Layout, Structure, controller_param_layout, controller_state_layout, loop_state_layout
+from ..derive.loop_layout import Structure, controller_param_layout, controller_state_layout, loop_state_layout
 from ..derive.model_table import INPUT_NAMES, STATE_NAMES, STATE_UNITS
 from ..derive.terms import ALTITUDE_DEGREE, VELOCITY_DEGREE
 from ..params import controller_values, pack
-from ..scenario import SCHEMA
-from .units import parse_unit
+from .parameters import parameter_entries
+from .ports import Port, check_port_sizes, header_ports
 from .variables import Unknown, VariableTable, named_units, per_second, unit_after
-
-_PORT = re.compile(r"^\s*\*\s+(in|out)\s+(\w+)\[(\d+)(?:x(\d+))?\]:(.*)$", re.M)
-
-
-@dataclass(frozen=True)
-class Port:
-    """One port of a generated function as its header documents it (first doc line only)."""
-
-    direction: str
-    name: str
-    size: int
-    doc: str
 
 
 @dataclass(frozen=True)
@@ -46,66 +33,6 @@ class ControllerStructure:
     init_ports: tuple[Port, ...]
     p_dt: int  # offset of the sample time in the parameter vector
     cstate_size: int
-
-
-def header_ports(header: str, function: str) -> tuple[Port, ...]:
-    """The documented ports of one function in a generated header, in order."""
-    block = re.search(rf"^ \* {function}: .*?(?=^ \*\s*$|^ \*/)", header, re.S | re.M)
-    if not block:
-        raise BuildError(f"the controller header documents no function {function}")
-    return tuple(Port(d, n, int(r) * int(c or 1), doc.strip()) for d, n, r, c, doc in _PORT.findall(block.group(0)))
-
-
-def port_indices(ports: tuple[Port, ...], direction: str) -> dict[str, int]:
-    """Position of each input (or output) port in the CasADi arg (or res) array."""
-    return {p.name: i for i, p in enumerate(q for q in ports if q.direction == direction)}
-
-
-def _check_sizes(ports: tuple[Port, ...], expected: dict[str, int], function: str) -> None:
-    have = {p.name: p.size for p in ports}
-    wrong = {n: (have.get(n), size) for n, size in expected.items() if have.get(n) != size}
-    if wrong:
-        detail = ", ".join(f"{n} has {h} entries, the layout {e}" for n, (h, e) in wrong.items())
-        raise BuildError(f"the generated controller does not match derive/loop_layout.py ({function}: "
-                         f"{detail}); regenerate it")
-
-
-def _field_units(doc: str, size: int) -> list[str | None]:
-    """Per entry of a parameter field, the unit its documentation gives (one for all, or one each)."""
-    units = []
-    for text in re.findall(r"\[([^\[\]]+)\]", doc):
-        try:
-            units.append(parse_unit(text).name)
-        except ValueError:
-            units.append("-" if text.strip() == "-" else None)
-    if len(units) == 1:
-        return units * size
-    return units if len(units) == size else [None] * size
-
-
-def _entry_name(field: str, size: int, i: int) -> str:
-    return field if size == 1 else f"{field}[{i + 1}]"
-
-
-def parameter_entries(layout: Layout, values: np.ndarray, inputs: dict[str, Callable[[int], dict]] | None = None) -> list[dict]:
-    """One variable per entry of a parameter vector, named after its layout field (`c_v[2]`),
-    started at values; the sample time dt is fixed (within the scenario schema's bounds), the rest
-    tunable. Fields in inputs become what inputs[field](entry) gives (an input variable) instead."""
-    dt_rule, items = SCHEMA["dt"], []
-    for f in layout.fields:
-        for i, unit in enumerate(_field_units(f.doc, f.size)):
-            start = float(values[layout.offsets[f.name] + i])
-            if inputs and f.name in inputs:
-                items.append(inputs[f.name](i) | dict(start=start))
-                continue
-            fixed = f.name == "dt"
-            items.append(dict(
-                name=_entry_name(f.name, f.size, i), causality="parameter",
-                variability="fixed" if fixed else "tunable", initial="exact", unit=unit, start=start,
-                kind="fixed" if fixed else "tunable", min=dt_rule.lo if fixed else None,
-                max=dt_rule.hi if fixed else None,
-                description=f.doc if f.size == 1 else f"{f.doc} ({i + 1} of {f.size})"))
-    return items
 
 
 def _reference_variables(port: Port) -> list[dict]:
@@ -129,8 +56,8 @@ def controller_structure(s: dict[str, Any], structure: Structure, header: str,
     loop = loop_state_layout(structure)
     sizes = {"x": len(STATE_NAMES), "ref": loop.sizes["ref"], "cstate": cs.size, "P": cp.size,
              "u": len(INPUT_NAMES)}
-    _check_sizes(step, {k: v for k, v in sizes.items() if k != "cstate"} | {"cstate_next": cs.size}, "ahv_ctrl_step")
-    _check_sizes(init, {"x": sizes["x"], "ref": sizes["ref"], "P": sizes["P"], "cstate": cs.size}, "ahv_ctrl_init")
+    check_port_sizes(step, {k: v for k, v in sizes.items() if k != "cstate"} | {"cstate_next": cs.size}, "ahv_ctrl_step")
+    check_port_sizes(init, {"x": sizes["x"], "ref": sizes["ref"], "P": sizes["P"], "cstate": cs.size}, "ahv_ctrl_init")
     P = pack(cp, controller_values(s, x0))
     t = VariableTable()
     t.add_group("x", [dict(name=n, causality="input", variability="continuous", initial=None, unit=u,

@@ -17,7 +17,8 @@ from ..derive.loop_layout import DEFAULT_STRUCTURE, Structure
 from ..derive.model_table import DEFAULT_TABLE
 from ..paths import GENERATED_DIR
 from ..trim import trim
-from .controller import ControllerStructure, controller_structure, port_indices
+from .controller import ControllerStructure, controller_structure
+from .ports import port_indices
 from .package import Fmu, assemble, cosimulation_description, wrapper_name
 from .render import render
 
