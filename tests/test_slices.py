@@ -92,3 +92,27 @@ def test_a_signal_is_acted_on_within_two_seconds(tmp_path: Path, terminal: bool,
     assert "Traceback" not in text and "SystemError" not in text
     assert "no outputs written" in text
     assert list(out.iterdir()) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", [
+    ["ahv_codegen.campaign", "--corners", "--delta", "0.1", "0.2", "0.3", "--no-plots", "--quiet"],
+    ["ahv_codegen.conditions", "--workers", "2"],
+    ["ahv_codegen.margin", "--controller", "dsc", "--quiet"],
+    ["ahv_codegen.bench", "--repeats", "3"],
+], ids=lambda c: c[0].split(".")[1])
+def test_ctrl_c_stops_every_command_within_two_seconds(tmp_path: Path, command: list[str]) -> None:
+    args = [sys.executable, "-m", *command]
+    if command[0] != "ahv_codegen.bench":
+        args += ["--out", str(tmp_path / "out")]
+    proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    time.sleep(4.0)
+    assert proc.poll() is None, proc.communicate()
+    sent = time.time()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    waited = time.time() - sent
+    assert proc.returncode == 130, err
+    assert waited < 2.0, waited
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err

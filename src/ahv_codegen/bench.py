@@ -259,8 +259,12 @@ def main(argv: list[str] | None = None) -> int:
     problem = args.json and _json_target_error(args.json)
     if problem:
         p.error(problem)
-    result = measure(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs,
-                     args.long_seconds)
+    try:
+        result = measure(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs,
+                         args.long_seconds)
+    except KeyboardInterrupt:
+        print("interrupted: nothing written", file=sys.stderr)
+        return 130
     print(table(result))
     if args.json:
         write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())

@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 from . import scenario as scenarios
 from .atomic import write_atomic
+from .campaign import process_pool
 from .cli import OneLineParser
 from .sim import fmt
 
@@ -109,14 +109,17 @@ def main(argv: list[str] | None = None) -> int:
         todo = jobs(args.scenario, overrides, tuple(args.controller))
         if args.out:
             check_writable(args.out)
-        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        with process_pool(args.workers) as pool:  # workers leave Ctrl-C to this process
             records = list(pool.map(run_condition, todo))
     except (scenarios.ScenarioError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except BuildError as exc:
+    except (BuildError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("interrupted: nothing written", file=sys.stderr)
+        return 130
     table = markdown(records, tuple(args.controller))
     print(table)
     if args.out:
