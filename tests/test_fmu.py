@@ -337,7 +337,7 @@ def _cli(args: list[str], capsys: pytest.CaptureFixture) -> tuple[int, str]:
     (["--model", "curved"], "--model"),
     (["--fmi", "4"], "--fmi"),
     (["--colour", "red"], "--colour"),
-    (["--fmi", "3", "--fmus", "controller"], "--fmus"),
+    (["--fmus"], "--fmus"),
     (["--fmus", "everything"], "--fmus"),
     ([], "--out"),
 ])

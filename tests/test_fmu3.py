@@ -25,11 +25,16 @@ FMI3_DISCARD, FMI3_ERROR = 2, 3
 
 
 @pytest.fixture(scope="module")
-def plant3(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def dist3(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("dist3")
-    assert fmu_main(["--out", str(out), "--fmi", "3"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["ahv_plant.fmu"]  # controller and loop: FMI 2 only
-    return out / "ahv_plant.fmu"
+    assert fmu_main(["--out", str(out), "--fmi", "3", "--fmus", "plant", "controller"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["ahv_controller.fmu", "ahv_plant.fmu"]  # no SSP in FMI 3
+    return out
+
+
+@pytest.fixture(scope="module")
+def plant3(dist3: Path) -> Path:
+    return dist3 / "ahv_plant.fmu"
 
 
 @pytest.fixture(scope="module")
@@ -58,20 +63,25 @@ def _slave(unzipped: Path, log: Log | None = None, token: str | None = None) -> 
     return fmu, {v.name: v.valueReference for v in md.modelVariables}
 
 
-def test_validators_report_no_problem(plant3: Path) -> None:
-    assert validate_fmu(str(plant3)) == []
-    done = _fmutool_check(plant3)
+@pytest.mark.parametrize("name", ["ahv_plant", "ahv_controller"])
+def test_validators_report_no_problem(dist3: Path, name: str) -> None:
+    fmu = dist3 / f"{name}.fmu"
+    assert validate_fmu(str(fmu)) == []
+    done = _fmutool_check(fmu)
     assert done.returncode == 0 and "ERROR" not in done.stdout + done.stderr, done.stdout + done.stderr
-    md = read_model_description(str(plant3))
-    assert md.fmiVersion == "3.0" and md.modelExchange and md.coSimulation
-    assert len(md.derivatives) == len(STATE)
+    md = read_model_description(str(fmu))
+    assert md.fmiVersion == "3.0" and md.coSimulation
+    assert (md.modelExchange is not None) == (name == "ahv_plant")
+    assert len(md.derivatives) == (len(STATE) if name == "ahv_plant" else 0)
 
 
-def test_the_binary_exports_exactly_the_fmi3_api(unzipped3: Path) -> None:
-    header = (unzipped3 / "sources" / "fmi3Functions.h").read_text()
+@pytest.mark.parametrize("name", ["ahv_plant", "ahv_controller"])
+def test_the_binary_exports_exactly_the_fmi3_api(dist3: Path, tmp_path: Path, name: str) -> None:
+    unzipped = Path(extract(str(dist3 / f"{name}.fmu"), str(tmp_path)))
+    header = (unzipped / "sources" / "fmi3Functions.h").read_text()
     api = set(re.findall(r"FMI3_Export\s+\w+TYPE\s+(\w+);", header))
     assert len(api) > 70
-    (binary,) = (unzipped3 / "binaries").glob("*/ahv_plant.*")
+    (binary,) = (unzipped / "binaries").glob(f"*/{name}.*")
     listing = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True, check=True)
     assert {line.split()[-1] for line in listing.stdout.splitlines() if line.strip()} == api
 
@@ -185,3 +195,64 @@ def test_every_fmi3_function_survives_null_and_absurd_arguments(unzipped3: Path)
                            read_model_description(str(unzipped3)).guid], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip() == "{}", done.stdout
+
+
+def test_fmi3_plant_and_controller_coupled_are_the_compiled_closed_loop(dist3: Path, tmp_path: Path) -> None:
+    """Controller first, then plant, 1 ms each, through the FMI 3 API."""
+    s = scenario.load("paper", {"t_final": 2.0, "log_interval": 0.001})
+    r = simulate(s)
+    logged = np.column_stack([r[c] for c in STATE])
+    plant, pv = _slave(Path(extract(str(dist3 / "ahv_plant.fmu"), str(tmp_path / "p"))))
+    md = read_model_description(str(dist3 / "ahv_controller.fmu"))
+    ctrl = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(dist3 / "ahv_controller.fmu"), str(tmp_path / "c")),
+                     modelIdentifier="ahv_controller", instanceName="ctrl")
+    ctrl.instantiate()
+    cv = {v.name: v.valueReference for v in md.modelVariables}
+    for fmu in (plant, ctrl):
+        fmu.enterInitializationMode(startTime=0.0)
+        fmu.exitInitializationMode()
+    reference = [cv[n] for n in ("V_d", "V_d_dot", "h_d", "h_d_dot")]
+    a1, a0, dt = s["reference"]["a1"], s["reference"]["a0"], s["dt"]
+    x = np.array(plant.getFloat64([pv[n] for n in STATE]))
+    ref, cmd = np.array([x[0], 0.0, x[1], 0.0]), np.array([x[0] + s["reference"]["dV"], x[1] + s["reference"]["dh"]])
+
+    def ref_dot(q: np.ndarray) -> np.ndarray:
+        return np.array([q[1], a0 * (cmd[0] - q[0]) - a1 * q[1], q[3], a0 * (cmd[1] - q[2]) - a1 * q[3]])
+
+    out = [x]
+    for k in range(len(logged) - 1):
+        ctrl.setFloat64([cv[n] for n in STATE] + reference, [*map(float, x), *map(float, ref)])
+        ctrl.doStep(k * dt, dt)
+        plant.setFloat64([pv["eta_c"], pv["delta_e"]], ctrl.getFloat64([cv["eta_c"], cv["delta_e"]]))
+        plant.doStep(k * dt, dt)
+        x = np.array(plant.getFloat64([pv[n] for n in STATE]))
+        out.append(x)
+        k1 = ref_dot(ref)
+        k2 = ref_dot(ref + dt / 2 * k1)
+        k3 = ref_dot(ref + dt / 2 * k2)
+        ref = ref + dt / 6 * (k1 + 2 * k2 + 2 * k3 + ref_dot(ref + dt * k3))
+    worst = np.abs(np.array(out) - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+
+
+@pytest.mark.slow
+def test_the_fmi3_closed_loop_is_the_compiled_loop(tmp_path: Path) -> None:
+    assert fmu_main(["--out", str(tmp_path), "--fmi", "3", "--fmus", "closed_loop"]) == 0
+    fmu_path = tmp_path / "ahv_closed_loop.fmu"
+    assert validate_fmu(str(fmu_path)) == []
+    s = scenario.load("paper", {"t_final": 3.0, "log_interval": 0.001})
+    r = simulate(s)
+    logged = np.column_stack([r[c] for c in STATE])
+    md = read_model_description(str(fmu_path))
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(fmu_path), str(tmp_path / "u")),
+                    modelIdentifier="ahv_closed_loop", instanceName="loop")
+    fmu.instantiate()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu.enterInitializationMode(startTime=0.0)
+    fmu.exitInitializationMode()
+    out = [fmu.getFloat64([vr[n] for n in STATE])]
+    for k in range(len(logged) - 1):
+        fmu.doStep(k * s["dt"], s["dt"])
+        out.append(fmu.getFloat64([vr[n] for n in STATE]))
+    worst = np.abs(np.array(out) - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))

@@ -1,7 +1,9 @@
 """Compile an FMU's sources/ into its platform binary, exporting only the FMI API.
 
 Portable flags (no -march=native: an FMU is copied to other machines), -fvisibility=hidden on
-top of the wrapper's own visibility pragma, the compiler from $CC like the rest of the project.
+top of the wrapper's own visibility pragma, an undeclared function an error (it would otherwise
+link as an undefined symbol and fail only when the FMU is loaded), the compiler from $CC like the
+rest of the project.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from pathlib import Path
 
 from ..build import BuildError, compiler_command
 
-FLAGS: tuple[str, ...] = ("-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden")
+FLAGS: tuple[str, ...] = ("-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden",
+                          "-Werror=implicit-function-declaration")
 
 
 def platform_folder(fmi_version: int) -> tuple[str, str]:

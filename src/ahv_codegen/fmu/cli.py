@@ -34,7 +34,7 @@ def _parser() -> OneLineParser:
     p.add_argument("--fmi", type=int, default=2, choices=FMI_VERSIONS, help="FMI version (default 2)")
     p.add_argument("--model", default="default", help="model to export (only 'default' exists)")
     p.add_argument("--fmus", nargs="+", choices=list(BUILDERS), default=list(BUILDERS),
-                   help="which FMUs to build (default: all; plant and controller also give the SSP)")
+                   help="which FMUs to build (default: all; plant and controller in FMI 2 also give the SSP)")
     p.add_argument("--scenario", default="paper", help="scenario (builtin name or TOML file) whose "
                    "gains, widths and rates the controller's parameters start from (default: paper)")
     return p
@@ -47,15 +47,14 @@ def _fail(code: int, message: str) -> int:
 
 BUILDERS: dict[str, Callable[[int, dict[str, Any]], Fmu]] = {
     "plant": lambda fmi, s: plant_fmu(fmi_version=fmi),
-    "controller": lambda fmi, s: controller_fmu(s),
-    "closed_loop": lambda fmi, s: closed_loop_fmu(s),
+    "controller": lambda fmi, s: controller_fmu(s, fmi),
+    "closed_loop": lambda fmi, s: closed_loop_fmu(s, fmi),
 }
-FMI2_ONLY = ("controller", "closed_loop")
 
 
 def build_all(fmi: int, scenario: dict[str, Any], which: list[str]) -> dict[str, Fmu]:
-    """The chosen FMUs of one FMI version, in memory (controller and closed loop: FMI 2 only)."""
-    return {name: BUILDERS[name](fmi, scenario) for name in which if fmi == 2 or name not in FMI2_ONLY}
+    """The chosen FMUs of one FMI version, in memory."""
+    return {name: BUILDERS[name](fmi, scenario) for name in which}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,8 +63,6 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(2, f"--model: unknown model {args.model!r} (available: {', '.join(MODELS)})")
     if args.out.exists() and not args.out.is_dir():
         return _fail(2, f"--out: {args.out} exists and is not a directory")
-    if args.fmi != 2 and all(name in FMI2_ONLY for name in args.fmus):
-        return _fail(2, f"--fmus: {', '.join(args.fmus)} exist in FMI 2 only (--fmi 3 builds the plant)")
     try:
         s = load(args.scenario)
     except ScenarioError as e:
@@ -79,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     except BuildError as e:
         return _fail(1, str(e).splitlines()[0])
     outputs = {f"{fmu.identifier}.fmu": fmu.files for fmu in fmus.values()}
-    if "plant" in fmus and "controller" in fmus:
+    if "plant" in fmus and "controller" in fmus and args.fmi == 2:  # SSP of FMI 2 FMUs (libcosim)
         outputs[f"{SSP_NAME}.ssp"] = ssp_files(fmus["plant"], fmus["controller"], step=s["dt"], stop_time=s["t_final"])
     try:
         args.out.mkdir(parents=True, exist_ok=True)

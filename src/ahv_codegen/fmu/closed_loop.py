@@ -18,6 +18,7 @@ from ..derive.loop_layout import STEP_METRICS, Structure, loop_param_layout, loo
 from ..derive.model_table import DEFAULT_TABLE, INPUT_NAMES, STATE_NAMES, STATE_UNITS
 from ..derive.terms import derive, dynamics_function
 from ..params import run_inputs
+from .controller import packed
 from .parameters import parameter_entries
 from .ports import Port, check_port_sizes, header_ports
 from .variables import Unknown, VariableTable, unit_after
@@ -41,14 +42,15 @@ class LoopStructure:
 
 
 def loop_structure(s: dict[str, Any], structure: Structure, header: str,
-                   x0: np.ndarray, u0: np.ndarray) -> LoopStructure:
-    """Variables of the closed-loop FMU for scenario s, trimmed at (x0, u0)."""
+                   x0: np.ndarray, u0: np.ndarray, with_time: bool = False) -> LoopStructure:
+    """Variables of the closed-loop FMU for scenario s, trimmed at (x0, u0) (with the independent
+    variable time last, for FMI 3)."""
     xl, pl = loop_state_layout(structure), loop_param_layout(structure)
     step, init = header_ports(header, "ahv_cl_step"), header_ports(header, "ahv_cl_init")
     check_port_sizes(step, {"xi": xl.size, "P": pl.size, "xi_next": xl.size, "metrics": len(STEP_METRICS)}, "ahv_cl_step")
     check_port_sizes(init, {"x0": len(STATE_NAMES), "u0": len(INPUT_NAMES), "P": pl.size, "xi0": xl.size}, "ahv_cl_init")
     noise = {p.name: p.size for p in step}.get("noise", 0)
-    P = run_inputs(s, x0, u0).P
+    P = packed(lambda: run_inputs(s, x0, u0).P)
     input_doc = dynamics_function(derive(DEFAULT_TABLE)).inputs[1].doc
     input_units = [unit_after(input_doc, n) for n in INPUT_NAMES]
     t = VariableTable()
@@ -69,6 +71,8 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
         unit=STATE_UNITS[i], kind="input", description=f"commanded {STATE_NAMES[i]} (the reference filter's input)")}
     params = parameter_entries(pl, P, command)
     t.add_group("p", params)
+    if with_time:
+        t.add_time()
     outputs = tuple(Unknown(v, ()) for g in ("x", "err", "u") for v in t.vrs(g))
     offsets = {"x": xl.offsets["x"], "ref": xl.offsets["ref"], "dt": pl.offsets["dt"],
                "eta_c": STEP_METRICS.index("eta_c"), "delta_e": STEP_METRICS.index("delta_e")}

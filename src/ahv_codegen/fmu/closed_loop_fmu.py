@@ -27,16 +27,16 @@ DESCRIPTION = ("The RBF-DSC closed loop of the air-breathing hypersonic vehicle 
                "filters, sampled controller and RK4 plant, one loop step per communication step")
 
 
-def _texts(c: LoopStructure, guid: str, s: dict[str, Any]) -> dict[str, str]:
+def _texts(c: LoopStructure, guid: str, s: dict[str, Any], fmi_version: int) -> dict[str, str]:
     t = c.table
     common = dict(source="derive/ (loop layouts, closed loop) and templates/fmu/",
                   table_digest=DEFAULT_TABLE.digest(), identifier=IDENTIFIER, guid=guid, variables=t.variables)
     return {
         "modelDescription.xml": cosimulation_description(
-            IDENTIFIER, DESCRIPTION, t, c.outputs, s, source=common["source"], table_digest=common["table_digest"],
-            guid=guid),
+            IDENTIFIER, DESCRIPTION, t, c.outputs, s, fmi_version, source=common["source"],
+            table_digest=common["table_digest"], guid=guid),
         f"sources/{wrapper_name(IDENTIFIER)}": render(
-            "closed_loop_fmi2.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
+            f"closed_loop_fmi{fmi_version}.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
             model_includes=[f"{CLOSED_LOOP_BASENAME}.h", f"{CLOSED_LOOP_BASENAME}.c"],
             sizes=c.sizes, offsets=c.offsets, x0=c.x0, u0=c.u0,
             step_in=port_indices(c.step_ports, "in"), step_out=port_indices(c.step_ports, "out"),
@@ -44,7 +44,7 @@ def _texts(c: LoopStructure, guid: str, s: dict[str, Any]) -> dict[str, str]:
     }
 
 
-def closed_loop_fmu(s: dict[str, Any] | None = None) -> Fmu:
+def closed_loop_fmu(s: dict[str, Any] | None = None, fmi_version: int = 2) -> Fmu:
     """Build the closed-loop FMU in memory for a resolved scenario (default: paper)."""
     s = s or scenarios.load("paper")
     structure = replace(structure_of(s), log_rows=DEFAULT_STRUCTURE.log_rows)
@@ -58,5 +58,5 @@ def closed_loop_fmu(s: dict[str, Any] | None = None) -> Fmu:
     else:
         generated = structure_files(structure)
         sources = {n: generated[n].encode() for n in names}
-    c = loop_structure(s, structure, sources[names[1]].decode(), point.state, point.input)
-    return assemble(IDENTIFIER, lambda guid: _texts(c, guid, s), sources)
+    c = loop_structure(s, structure, sources[names[1]].decode(), point.state, point.input, with_time=fmi_version == 3)
+    return assemble(IDENTIFIER, lambda guid: _texts(c, guid, s, fmi_version), sources, fmi_version)

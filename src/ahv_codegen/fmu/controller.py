@@ -9,7 +9,7 @@ ports (which must agree: a controller generated for another layout is refused).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -48,9 +48,19 @@ def _reference_variables(port: Port) -> list[dict]:
     return items
 
 
+def packed(make: Callable[[], np.ndarray]) -> np.ndarray:
+    """A parameter vector from params.py's packing, or a BuildError if that packing does not fill
+    the layout (params.py and derive/loop_layout.py out of step)."""
+    try:
+        return make()
+    except KeyError as e:
+        raise BuildError(f"params.py does not fill derive/loop_layout.py's parameter layout: {e.args[0]}") from None
+
+
 def controller_structure(s: dict[str, Any], structure: Structure, header: str,
-                         x0: np.ndarray, u0: np.ndarray) -> ControllerStructure:
-    """Variables of the controller FMU for scenario s, started at the trim (x0, u0)."""
+                         x0: np.ndarray, u0: np.ndarray, with_time: bool = False) -> ControllerStructure:
+    """Variables of the controller FMU for scenario s, started at the trim (x0, u0) (with the
+    independent variable time last, for FMI 3)."""
     cs, cp = controller_state_layout(structure), controller_param_layout(structure)
     step, init = header_ports(header, "ahv_ctrl_step"), header_ports(header, "ahv_ctrl_init")
     loop = loop_state_layout(structure)
@@ -58,7 +68,7 @@ def controller_structure(s: dict[str, Any], structure: Structure, header: str,
              "u": len(INPUT_NAMES)}
     check_port_sizes(step, {k: v for k, v in sizes.items() if k != "cstate"} | {"cstate_next": cs.size}, "ahv_ctrl_step")
     check_port_sizes(init, {"x": sizes["x"], "ref": sizes["ref"], "P": sizes["P"], "cstate": cs.size}, "ahv_ctrl_init")
-    P = pack(cp, controller_values(s, x0))
+    P = packed(lambda: pack(cp, controller_values(s, x0)))
     t = VariableTable()
     t.add_group("x", [dict(name=n, causality="input", variability="continuous", initial=None, unit=u,
                            start=float(v), kind="input", description=f"measured {n}")
@@ -84,5 +94,7 @@ def controller_structure(s: dict[str, Any], structure: Structure, header: str,
                                unit=None, start=0.0, kind="fixed",
                                description="1 when the ill-conditioned-B guard acted in the last sample")])
     t.add_group("p", parameter_entries(cp, P))
+    if with_time:
+        t.add_time()
     outputs = tuple(Unknown(v, ()) for g in ("u", "u_raw", "guard") for v in t.vrs(g))
     return ControllerStructure(t, outputs, step, init, cp.offsets["dt"], cs.size)

@@ -36,17 +36,17 @@ def _controller_sources(structure: Structure) -> dict[str, bytes]:
     return {n: files[n].encode() for n in names}
 
 
-def _texts(c: ControllerStructure, guid: str, s: dict[str, Any]) -> dict[str, str]:
+def _texts(c: ControllerStructure, guid: str, s: dict[str, Any], fmi_version: int) -> dict[str, str]:
     t = c.table
     common = dict(source="derive/ (loop layouts, controller) and templates/fmu/",
                   table_digest=DEFAULT_TABLE.digest(), identifier=IDENTIFIER, guid=guid,
                   variables=t.variables)
     return {
         "modelDescription.xml": cosimulation_description(
-            IDENTIFIER, DESCRIPTION, t, c.outputs, s, source=common["source"], table_digest=common["table_digest"],
-            guid=guid),
+            IDENTIFIER, DESCRIPTION, t, c.outputs, s, fmi_version, source=common["source"],
+            table_digest=common["table_digest"], guid=guid),
         f"sources/{wrapper_name(IDENTIFIER)}": render(
-            "controller_fmi2.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
+            f"controller_fmi{fmi_version}.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
             model_includes=[f"{CONTROLLER_BASENAME}.h", f"{CONTROLLER_BASENAME}.c"],
             n_cstate=c.cstate_size, p_dt=c.p_dt,
             step_in=port_indices(c.step_ports, "in"), step_out=port_indices(c.step_ports, "out"),
@@ -54,11 +54,12 @@ def _texts(c: ControllerStructure, guid: str, s: dict[str, Any]) -> dict[str, st
     }
 
 
-def controller_fmu(s: dict[str, Any] | None = None) -> Fmu:
+def controller_fmu(s: dict[str, Any] | None = None, fmi_version: int = 2) -> Fmu:
     """Build the controller FMU in memory for a resolved scenario (default: paper)."""
     s = s or scenarios.load("paper")
     structure = Structure(centres=tuple(s["rbf"]["centres"]))
     point = trim(s["initial"]["V"], s["initial"]["h"])
     sources = _controller_sources(structure)
-    c = controller_structure(s, structure, sources[f"{CONTROLLER_BASENAME}.h"].decode(), point.state, point.input)
-    return assemble(IDENTIFIER, lambda guid: _texts(c, guid, s), sources)
+    c = controller_structure(s, structure, sources[f"{CONTROLLER_BASENAME}.h"].decode(), point.state,
+                             point.input, with_time=fmi_version == 3)
+    return assemble(IDENTIFIER, lambda guid: _texts(c, guid, s, fmi_version), sources, fmi_version)

@@ -33,9 +33,10 @@ class Fmu:
 
 
 def cosimulation_description(identifier: str, description: str, table: VariableTable,
-                              outputs: tuple[Unknown, ...], s: dict[str, Any], **common: Any) -> str:
-    """modelDescription.xml (FMI 2) of a Co-Simulation-only FMU that steps at the scenario's dt."""
-    return render("modelDescription2.xml.j2", model_name=identifier, tool_version=metadata.version("ahv-codegen"),
+                              outputs: tuple[Unknown, ...], s: dict[str, Any], fmi_version: int,
+                              **common: Any) -> str:
+    """modelDescription.xml of a Co-Simulation-only FMU that steps at the scenario's dt."""
+    return render(f"modelDescription{fmi_version}.xml.j2", model_name=identifier, tool_version=metadata.version("ahv-codegen"),
                   description=description, model_exchange=False, variable_step=False,
                   compiled_sources=[wrapper_name(identifier)], units=table.units(),
                   log_categories=LOG_CATEGORIES, stop_time=repr(s["t_final"]), step_size=repr(s["dt"]),
@@ -58,12 +59,14 @@ def content_guid(parts: dict[str, bytes]) -> str:
 
 def assemble(identifier: str, texts: Callable[[str], dict[str, str]], model_sources: dict[str, bytes],
              fmi_version: int = 2) -> Fmu:
-    """texts(guid) gives modelDescription.xml and sources/<wrapper_name> (and for FMI 3
-    sources/buildDescription.xml); model_sources are the emitted C files the wrapper includes.
-    Returns the FMU with its compiled binary."""
+    """texts(guid) gives modelDescription.xml and sources/<wrapper_name>; model_sources are the
+    emitted C files the wrapper includes. Returns the FMU with its compiled binary."""
     headers = fmi_headers(fmi_version)
     fixed = {f"sources/{n}": data for n, data in model_sources.items()}
     fixed |= {f"sources/{h.name}": h.read_bytes() for h in headers}
+    if fmi_version == 3:  # FMI 3 lists the sources to compile in sources/buildDescription.xml
+        fixed["sources/buildDescription.xml"] = render(
+            "buildDescription.xml.j2", identifier=identifier, compiled_sources=[wrapper_name(identifier)]).encode()
     guid = content_guid(fixed | {k: v.encode() for k, v in texts(_PLACEHOLDER).items()})
     files = fixed | {k: v.encode() for k, v in texts(guid).items()}
     sources = {k.removeprefix("sources/"): v for k, v in files.items() if k.startswith("sources/")}

@@ -111,8 +111,7 @@ def plant_structure(table: ModelTable, x0: list[float], u0: list[float], max_ste
     lie_items, lie_rows = _lie_variables(lie)
     t.add_group("lie", lie_items)
     if with_time:
-        t.add_group("time", [dict(name="time", causality="independent", variability="continuous",
-                                  initial=None, unit="s", kind="time", description="simulation time")])
+        t.add_time()
     return PlantStructure(t, *_model_structure(t, dyn, lie, lie_rows), lie_sizes=tuple(
         p.rows * p.cols for p in lie.outputs), lie_rows=tuple(lie_rows))
 

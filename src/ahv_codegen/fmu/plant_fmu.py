@@ -28,7 +28,7 @@ def _texts(s: PlantStructure, guid: str, table: ModelTable, stop_time: float, st
     for size in s.lie_sizes:
         offsets.append(row)
         row += size
-    texts = {
+    return {
         "modelDescription.xml": render(
             f"modelDescription{fmi_version}.xml.j2", model_name=IDENTIFIER, tool_version=metadata.version("ahv-codegen"),
             description=DESCRIPTION, model_exchange=True, variable_step=True,
@@ -40,10 +40,6 @@ def _texts(s: PlantStructure, guid: str, table: ModelTable, stop_time: float, st
             model_includes=list(MODEL_SOURCES[::-1]), lie_total=row, lie_rows=s.lie_rows,
             lie_offsets=offsets, **common),
     }
-    if fmi_version == 3:
-        texts["sources/buildDescription.xml"] = render(
-            "buildDescription.xml.j2", identifier=IDENTIFIER, compiled_sources=[wrapper_name(IDENTIFIER)])
-    return texts
 
 
 def plant_fmu(table: ModelTable = DEFAULT_TABLE, fmi_version: int = 2) -> Fmu:

@@ -97,6 +97,11 @@ class VariableTable:
     def vrs(self, name: str) -> list[int]:
         return [v.vr for v in self.group(name)]
 
+    def add_time(self) -> None:
+        """The independent variable time (FMI 3 requires one), as the last variable."""
+        self.add_group("time", [dict(name="time", causality="independent", variability="continuous",
+                                     initial=None, unit="s", kind="time", description="simulation time")])
+
     def units(self) -> list[Unit]:
         return unit_definitions([v.unit for v in self.variables])
 
