@@ -1,5 +1,8 @@
-"""FMI export: the AHV plant (and later the controller) as FMUs that FMI tools validate and run.
+"""FMI export: the plant, the controller and the closed loop as FMUs (FMI 2 or 3), and an SSP.
 
-variables/units/plant describe what an FMU exposes, templates/fmu/ render it, binary/archive
-build and write it, cli is the command (`python -m ahv_codegen.fmu --out DIR`).
+What each FMU exposes: variables/units (data), plant/controller/closed_loop (from the model's
+tables, the loop layouts and the generated headers' ports/parameters). How it is made:
+templates/fmu/ rendered by render, package (GUID, binary via binary and headers), archive
+(deterministic zips, renamed into place), ssp (the coupled system). cli is the command,
+`python -m ahv_codegen.fmu --out DIR` (docs/fmi.md).
 """

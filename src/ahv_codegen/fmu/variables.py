@@ -55,7 +55,7 @@ class Variable:
     derivative_of: int | None = None  # value reference of the state this is the derivative of
     min: float | None = None
     max: float | None = None
-    kind: str = "output"  # how the C wrapper treats a set: state, derivative, input, tunable, fixed, output
+    kind: str = "output"  # how the C wrapper treats it: state, derivative, input, tunable, fixed, output, time
 
     @property
     def index(self) -> int:
