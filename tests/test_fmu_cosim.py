@@ -73,3 +73,12 @@ def test_libcosim_runs_the_ssp_and_reproduces_the_loop_with_a_one_step_command_d
     undelayed = simulate(scenario.load("paper", {"t_final": t_final, "log_interval": 0.001}))
     assert np.abs(undelayed["q"] - r["q"]).max() > 1e3 * np.abs(got[:, 4] - logged[1:, 4]).max()  # the delay matters
     print(f"worst {dict(zip(STATE, worst))}")
+
+
+def test_the_ssp_validates_against_the_ssp_schema_and_couples_by_name() -> None:
+    from fmpy.ssp.ssd import read_ssd
+
+    ssd = read_ssd(str(built() / "ahv_loop.ssp"), validate=True)  # SSP 1.0 SystemStructureDescription.xsd
+    pairs = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
+    assert pairs == {("plant", n, "controller", n) for n in STATE} | {("controller", n, "plant", n)
+                                                                     for n in ("eta_c", "delta_e")}
