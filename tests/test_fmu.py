@@ -400,16 +400,17 @@ def _me_window(unzipped: Path, loop: dict, k0: int, k1: int, rtol: float) -> np.
 
 @pytest.mark.slow
 def test_me_under_cvode_reproduces_the_closed_loop_to_the_integrators_tolerance(unzipped: Path, loop20) -> None:
-    """CVode restarts at every command step (1 ms) and keeps each restart's error within
-    rtol |x| + atol (fmpy: atol = rtol x nominal, nominal 1), so over W steps from a logged state
-    the ME solution is within W (rtol |x| + atol) of the log (the loop's RK4 at 1 ms is ~1e-9
-    of the range from the exact flow, below that). Windows of 1 s, restarted from the log,
-    because the open-loop plant's unstable mode would amplify any error over 20 s."""
+    """CVode restarts at every command step (1 ms) and keeps each restart's error near
+    rtol |x| + atol (fmpy: atol = rtol x nominal, nominal 1; its error estimate is approximate,
+    hence a factor 2), so over W steps from a logged state the ME solution is within
+    2 W (rtol |x| + atol) of the log (the loop's RK4 at 1 ms is ~1e-9 of the range from the exact
+    flow, below that; measured: 0.92 W (...) at most, in eta_dot). Windows of 1 s, restarted from
+    the log, because the open-loop plant's unstable mode would amplify any error over 20 s."""
     x, window, rtol = loop20["x"], 1000, 1e-10
     worst = 0.0
     for k0 in range(0, len(x) - 1, window):
         me = _me_window(unzipped, loop20, k0, k0 + window, rtol)
-        bound = window * rtol * (np.abs(x[k0:k0 + window + 1]) + 1.0)
+        bound = 2 * window * rtol * (np.abs(x[k0:k0 + window + 1]) + 1.0)
         worst = max(worst, float((np.abs(me - x[k0:k0 + window + 1]) / bound).max()))
     assert worst <= 1.0, worst
     # and the distance is the integrator's: a looser tolerance gives a proportionally larger one
