@@ -35,18 +35,21 @@ FMI2_ERROR, FMI2_DISCARD = 3, 2
 BIN = Path(sys.executable).parent
 
 
-@functools.lru_cache(maxsize=1)
-def built() -> Path:
-    """`python -m ahv_codegen.fmu --out DIR` once per test session (test_fmu_controller uses it too)."""
+@functools.lru_cache(maxsize=4)
+def built(*fmus: str) -> Path:
+    """`python -m ahv_codegen.fmu --out DIR --fmus ...` once per test session and set of FMUs
+    (default plant and controller, which also gives the SSP; test_fmu_controller and
+    test_fmu_cosim use it too). The plant's tests build the plant alone, so they run while a
+    change to the controller's layout is half-way (when the controller build is refused)."""
     out = Path(tempfile.mkdtemp(prefix="ahv-fmu-test-"))
     atexit.register(shutil.rmtree, out, True)
-    assert fmu_main(["--out", str(out), "--fmus", "plant", "controller"]) == 0
+    assert fmu_main(["--out", str(out), "--fmus", *(fmus or ("plant", "controller"))]) == 0
     return out
 
 
 @pytest.fixture(scope="module")
 def plant() -> Path:
-    return built() / "ahv_plant.fmu"
+    return built("plant") / "ahv_plant.fmu"
 
 
 @pytest.fixture(scope="module")
@@ -362,7 +365,7 @@ def test_an_out_that_is_a_file_is_refused(tmp_path: Path, capsys) -> None:
 def test_the_build_is_deterministic_and_the_guid_is_the_content_hash(plant: Path, tmp_path: Path) -> None:
     assert fmu_main(["--out", str(tmp_path), "--fmus", "plant", "controller"]) == 0
     assert (tmp_path / "ahv_plant.fmu").read_bytes() == plant.read_bytes()
-    assert (tmp_path / "ahv_loop.ssp").read_bytes() == (plant.parent / "ahv_loop.ssp").read_bytes()
+    assert (tmp_path / "ahv_loop.ssp").read_bytes() == (built() / "ahv_loop.ssp").read_bytes()
     with zipfile.ZipFile(plant) as zf:
         names = zf.namelist()
         text = zf.read("modelDescription.xml").decode()
@@ -501,7 +504,8 @@ def test_every_api_function_survives_null_and_absurd_arguments(name: str, kind: 
     """Every exported function with a null instance returns fmi2Error; with a live instance, null
     arrays, huge counts and NaN reals (arguments typed from fmi2FunctionTypes.h) none crashes and
     none that takes such an argument succeeds."""
-    unzipped = Path(extract(str(built() / f"{name}.fmu"), str(tmp_path)))
+    dist = built("plant") if name == "ahv_plant" else built()
+    unzipped = Path(extract(str(dist / f"{name}.fmu"), str(tmp_path)))
     (binary,) = (unzipped / "binaries").glob("*/*")
     guid = read_model_description(str(unzipped)).guid
     done = subprocess.run([sys.executable, "-c", _PROBE, str(binary), str(unzipped / "sources" / "fmi2Functions.h"),
@@ -579,7 +583,8 @@ def test_the_wrappers_are_clean_under_asan_and_ubsan_with_random_extreme_and_non
         name: str, interfaces: str, tmp_path: Path) -> None:
     """Every interface an FMU has, 2000 calls each of SetReal on any (also unknown) value
     reference with NaN, Inf, huge and tiny values, DoStep with such step sizes, ME with such states."""
-    unzipped = Path(extract(str(built() / f"{name}.fmu"), str(tmp_path / "fmu")))
+    dist = built("plant") if name == "ahv_plant" else built()
+    unzipped = Path(extract(str(dist / f"{name}.fmu"), str(tmp_path / "fmu")))
     cc = os.environ.get("CC", "cc")
     harness = tmp_path / "harness.c"
     harness.write_text(_HARNESS)

@@ -25,6 +25,13 @@ FMI3_DISCARD, FMI3_ERROR = 2, 3
 
 
 @pytest.fixture(scope="module")
+def plant_dist3(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("plant3")
+    assert fmu_main(["--out", str(out), "--fmi", "3", "--fmus", "plant"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
 def dist3(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("dist3")
     assert fmu_main(["--out", str(out), "--fmi", "3", "--fmus", "plant", "controller"]) == 0
@@ -33,8 +40,8 @@ def dist3(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def plant3(dist3: Path) -> Path:
-    return dist3 / "ahv_plant.fmu"
+def plant3(plant_dist3: Path) -> Path:
+    return plant_dist3 / "ahv_plant.fmu"
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +71,8 @@ def _slave(unzipped: Path, log: Log | None = None, token: str | None = None) -> 
 
 
 @pytest.mark.parametrize("name", ["ahv_plant", "ahv_controller"])
-def test_validators_report_no_problem(dist3: Path, name: str) -> None:
-    fmu = dist3 / f"{name}.fmu"
+def test_validators_report_no_problem(request: pytest.FixtureRequest, name: str) -> None:
+    fmu = request.getfixturevalue("plant_dist3" if name == "ahv_plant" else "dist3") / f"{name}.fmu"
     assert validate_fmu(str(fmu)) == []
     done = _fmutool_check(fmu)
     assert done.returncode == 0 and "ERROR" not in done.stdout + done.stderr, done.stdout + done.stderr
@@ -76,8 +83,9 @@ def test_validators_report_no_problem(dist3: Path, name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["ahv_plant", "ahv_controller"])
-def test_the_binary_exports_exactly_the_fmi3_api(dist3: Path, tmp_path: Path, name: str) -> None:
-    unzipped = Path(extract(str(dist3 / f"{name}.fmu"), str(tmp_path)))
+def test_the_binary_exports_exactly_the_fmi3_api(request: pytest.FixtureRequest, tmp_path: Path, name: str) -> None:
+    dist = request.getfixturevalue("plant_dist3" if name == "ahv_plant" else "dist3")
+    unzipped = Path(extract(str(dist / f"{name}.fmu"), str(tmp_path)))
     header = (unzipped / "sources" / "fmi3Functions.h").read_text()
     api = set(re.findall(r"FMI3_Export\s+\w+TYPE\s+(\w+);", header))
     assert len(api) > 70
