@@ -109,8 +109,11 @@ def main(argv: list[str] | None = None) -> int:
         todo = jobs(args.scenario, overrides, tuple(args.controller))
         if args.out:
             check_writable(args.out)
-        with process_pool(args.workers) as pool:  # workers leave Ctrl-C to this process
+        pool = process_pool(args.workers)  # its workers leave Ctrl-C to this process
+        try:
             records = list(pool.map(run_condition, todo))
+        finally:  # on Ctrl-C, the runs not started are dropped, not waited for
+            pool.shutdown(wait=True, cancel_futures=True)
     except (scenarios.ScenarioError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
