@@ -100,6 +100,7 @@ def test_a_signal_is_acted_on_within_two_seconds(tmp_path: Path, terminal: bool,
     ["ahv_codegen.conditions", "--workers", "2"],
     ["ahv_codegen.margin", "--controller", "dsc", "--quiet"],
     ["ahv_codegen.bench", "--repeats", "3"],
+    ["ahv_codegen.fmu", "--fmi", "2"],
 ], ids=lambda c: c[0].split(".")[1])
 def test_ctrl_c_stops_every_command_within_two_seconds(tmp_path: Path, command: list[str]) -> None:
     args = [sys.executable, "-m", *command]
@@ -107,7 +108,7 @@ def test_ctrl_c_stops_every_command_within_two_seconds(tmp_path: Path, command: 
         args += ["--out", str(tmp_path / "out")]
     proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    time.sleep(4.0)
+    time.sleep(1.5 if command[0] == "ahv_codegen.fmu" else 4.0)  # the FMUs build in ~3 s
     assert proc.poll() is None, proc.communicate()
     sent = time.time()
     proc.send_signal(signal.SIGINT)

@@ -58,6 +58,13 @@ def build_all(fmi: int, scenario: dict[str, Any], which: list[str]) -> dict[str,
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # the FMUs are written together at the end: nothing is half-written
+        return _fail(130, "interrupted: nothing written")
+
+
+def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     if args.model not in MODELS:
         return _fail(2, f"--model: unknown model {args.model!r} (available: {', '.join(MODELS)})")
