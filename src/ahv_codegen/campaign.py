@@ -161,10 +161,24 @@ class RunSpec:
 
 def run_one(spec: RunSpec) -> dict[str, Any]:
     """Simulate one run; a plain, JSON-ready dict (runs on processes and Dask workers alike)."""
-    from .outputs import metrics_record
     from .simulate import simulate
 
-    record = metrics_record(simulate(spec.scenario()))
+    return _record(spec, simulate(spec.scenario()))
+
+
+def run_batch(specs: Sequence[RunSpec], lanes: int) -> list[dict[str, Any]]:
+    """Simulate runs `lanes` at a time in the lane-batched rollout (ahv_codegen.batch), without
+    their logs (a record holds metrics only); the records of run_one, in the order of specs."""
+    from .batch import simulate_batch
+
+    results = simulate_batch([s.scenario() for s in specs], lanes=lanes, log=False)
+    return [_record(spec, result) for spec, result in zip(specs, results)]
+
+
+def _record(spec: RunSpec, result: Any) -> dict[str, Any]:
+    from .outputs import metrics_record
+
+    record = metrics_record(result)
     divergence = record.pop("divergence")
     return sealed({"run": spec.index, "definition": spec.definition(), "metrics": record,
                    "divergence": divergence})
@@ -535,34 +549,48 @@ def _json_normal(value: Any) -> Any:
 # --------------------------------------------------------------------------- execution
 
 def execute(specs: Iterable[RunSpec], executor: Executor, *, window: int = 64,
-            on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Run every spec on executor (at most `window` in flight); the records, sorted by run.
+            on_record: Callable[[dict[str, Any]], None] | None = None,
+            lanes: int = 1) -> list[dict[str, Any]]:
+    """Run every spec on executor (at most `window` tasks in flight); the records, sorted by run.
 
+    With lanes > 1 a task is `lanes` consecutive runs in one batched rollout (run_batch; every
+    run of a campaign has the base scenario's structure), with lanes = 1 one run (run_one).
     on_record is called in this process as each run finishes (write it, tick a bar). A run that
     raises cancels the rest and raises RunFailed; diverged runs are ordinary records.
     """
     pending = iter(specs)
-    running: dict[Future, RunSpec] = {}
+    running: dict[Future, list[RunSpec]] = {}
     records: list[dict[str, Any]] = []
 
     def fill() -> None:
-        for spec in itertools.islice(pending, max(0, window - len(running))):
-            running[executor.submit(run_one, spec)] = spec
+        while len(running) < window:
+            batch = list(itertools.islice(pending, max(1, lanes)))
+            if not batch:
+                return
+            if lanes > 1 and len(batch) > 1:
+                running[executor.submit(run_batch, batch, lanes)] = batch
+            else:
+                for spec in batch:
+                    running[executor.submit(run_one, spec)] = [spec]
 
     try:
         fill()
         while running:
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in finished:
-                spec = running.pop(future)
+                batch = running.pop(future)
                 try:
-                    record = _json_normal(future.result())
+                    result = future.result()
                 except Exception as exc:
-                    raise RunFailed(f"{spec.describe()} failed: "
+                    what = batch[0].describe() if len(batch) == 1 else \
+                        f"runs {batch[0].index}-{batch[-1].index} (a batch)"
+                    raise RunFailed(f"{what} failed: "
                                     f"{type(exc).__name__}: {exc}".splitlines()[0]) from exc
-                records.append(record)
-                if on_record:
-                    on_record(record)
+                for record in (result if isinstance(result, list) else [result]):
+                    record = _json_normal(record)
+                    records.append(record)
+                    if on_record:
+                        on_record(record)
             fill()
     finally:
         for future in running:
@@ -618,16 +646,32 @@ class CampaignResult:
 
 def run_campaign(spec: CampaignSpec, out: str | Path, executor: Executor | Any = None, *,
                  workers: int | None = None, plots: bool = True, progress: bool = False,
-                 window: int | None = None) -> CampaignResult:
+                 window: int | None = None, lanes: int | None = None) -> CampaignResult:
     """Run (or resume) spec into out; executor: a concurrent.futures Executor, a dask Client,
-    or None for a process pool of `workers` processes (created and shut down here)."""
+    or None for a process pool of `workers` processes (created and shut down here). lanes:
+    runs per batched rollout (default ahv_codegen.batch.DEFAULT_LANES; 1: one run per call)."""
+    from .batch import DEFAULT_LANES, MAX_LANES
+
+    lanes = DEFAULT_LANES if lanes is None else lanes
+    if isinstance(lanes, bool) or not isinstance(lanes, int) or not 1 <= lanes <= MAX_LANES:
+        raise CampaignError(f"--lanes: got {lanes!r}; expected an integer in 1..{MAX_LANES}")
     out = Path(out)
     with folder_lock(out):
-        return _run_locked(spec, out, executor, workers, plots, progress, window)
+        return _run_locked(spec, out, executor, workers, plots, progress, window, lanes)
+
+
+def _prebuild_batch(spec: CampaignSpec, lanes: int, runs: int) -> None:
+    """Generate and compile the batched loop here, once, before the workers need it (a
+    toolchain failure is then one BuildError in this process)."""
+    if lanes > 1 and runs > 1:
+        from .batch import load_batch
+        from .params import structure_of
+
+        load_batch(structure_of(dict(spec.scenario)), lanes)
 
 
 def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers: int | None,
-                plots: bool, progress: bool, window: int | None) -> CampaignResult:
+                plots: bool, progress: bool, window: int | None, lanes: int) -> CampaignResult:
     from tqdm import tqdm
 
     start = time.perf_counter()
@@ -635,6 +679,7 @@ def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers
     prepare_folder(out, spec)
     done = finished_runs(out, specs)
     todo = [s for s in specs if s.index not in done]
+    _prebuild_batch(spec, lanes, len(todo))
     owned = executor is None
     label = "dask" if hasattr(executor, "get_executor") else None
     if owned:
@@ -657,11 +702,11 @@ def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers
                 bar.update(1)
 
             fresh = execute(todo, executor, window=window or max(32, 4 * parallel),
-                            on_record=on_record)
+                            on_record=on_record, lanes=lanes)
         run_wall = time.perf_counter() - start
         records = sorted([*done.values(), *fresh], key=lambda r: r["run"])
         timing = {"wall_seconds": run_wall, "new_runs": len(fresh), "resumed_runs": len(done),
-                  "executor": label,
+                  "executor": label, "lanes": lanes,
                   "runs_per_second": len(fresh) / run_wall if fresh and run_wall > 0 else None,
                   "run_wall_seconds_total": sum(r["metrics"]["wall_seconds"] for r in records)}
         summary, files = write_summary(out, spec.definition(), records, timing)
@@ -699,6 +744,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask scheduler instead (needs ahv-codegen[dask])")
     p.add_argument("--out", type=Path, help="output folder (default: results/campaign)")
+    p.add_argument("--lanes", type=int, metavar="L",
+                   help="runs per batched rollout call (default: ahv_codegen.batch.DEFAULT_LANES; "
+                        "1: one run per call, the scalar rollout)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots (and re-runs)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return p
@@ -761,7 +809,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.scheduler:
             client = dask_client(args.scheduler)
         result = run_campaign(spec, out, client, workers=args.workers, plots=not args.no_plots,
-                              progress=not args.quiet and sys.stderr.isatty())
+                              progress=not args.quiet and sys.stderr.isatty(), lanes=args.lanes)
     except BaseException as exc:
         code = failure_exit(exc)
         if code is None:

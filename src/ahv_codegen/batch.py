@@ -1,0 +1,207 @@
+"""Many runs per call: the lane-batched rollout (derive/batch_emit.py) from Python.
+
+`simulate_batch(scenarios)` is `[simulate(s) for s in scenarios]`, computed AHV_LANES runs at a
+time in one compiled call per slice: runs of one structure and one slicing (run length, log
+interval) share a call, each in its own lane, with its own parameters, corner, noise seed,
+switch time and envelope. Every lane computes the operations of the scalar rollout in the same
+order, so its states and metrics are the scalar run's (tests/test_batch.py); a lane that
+diverges or ends stops alone. `lanes=1` is the scalar path itself.
+
+The batched library is generated on demand into the build cache, under a hash of the closed
+loop's generation key (structure, model table, derive/ and templates/ sources, CasADi version)
+and the lane count, then compiled like every other library.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .atomic import write_atomic
+from .build import LibrarySpec, cache_io, ensure_library, locked, make_cache_dir
+from .derive.loop_layout import (RUN_LAYOUT, STATUS, SUMMARY_FIELDS, Structure, log_columns,
+                                 loop_param_layout, loop_state_layout)
+from .loop_library import generation_key, load_loop
+from .params import RunInputs, run_inputs
+from .simulate import (Divergence, SimResult, _chunks, held_signals, metrics_from, simulate)
+from .trim import TrimPoint, trim
+
+BASENAME = "ahv_closed_loop_batch"
+#: Lanes per call, chosen by measurement (README, Speed): on this 2-core AVX-512 machine 4 lanes
+#: took 457 ns per run and step, 8 lanes 594 (730 with 512-bit vectors): 8 lanes of the loop
+#: state, parameters and features outgrow the L1 cache.
+DEFAULT_LANES = 4
+MAX_LANES = 64
+_SUMMARY = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
+_RUN = RUN_LAYOUT.offsets
+
+
+def batch_key(structure: Structure, lanes: int) -> str:
+    digest = hashlib.sha256(b"lane-batched rollout\0")
+    digest.update(generation_key(structure).encode() + b"\0" + str(lanes).encode())
+    return digest.hexdigest()
+
+
+def batch_source(structure: Structure, lanes: int) -> Path:
+    """The C source of the batched rollout, generated into the cache if it is not there."""
+    folder, group = make_cache_dir("generated", "batch-" + batch_key(structure, lanes)[:20])
+    source = folder / f"{BASENAME}.c"
+    with cache_io(folder):
+        if source.exists():
+            return source
+        with locked(folder / ".lock", group):
+            if not source.exists():
+                from .derive.batch_emit import batch_source as emit  # symbolic side, on demand
+
+                write_atomic(source, emit(structure, lanes).encode())
+    return source
+
+
+@dataclass(frozen=True)
+class BatchLoop:
+    structure: Structure
+    lanes: int
+    library: Path
+    rollout: ca.Function
+
+
+@functools.lru_cache(maxsize=16)
+def load_batch(structure: Structure, lanes: int = DEFAULT_LANES) -> BatchLoop:
+    if not 2 <= lanes <= MAX_LANES:
+        raise ValueError(f"lanes must be in 2..{MAX_LANES} for the batched rollout, got {lanes}")
+    library = ensure_library(LibrarySpec(stem=BASENAME, sources=(batch_source(structure, lanes),)))
+    rollout = ca.external("ahv_clb_rollout", str(library))
+    expected = (loop_state_layout(structure).size, lanes)
+    if (rollout.size1_in(0), rollout.size2_in(0)) != expected or \
+            rollout.size1_in(1) != loop_param_layout(structure).size:
+        raise RuntimeError(f"{library}: not the batched loop of this code's layouts; clear the "
+                           "cache")
+    return BatchLoop(structure, lanes, library, rollout)
+
+
+@dataclass
+class _Run:
+    scenario: dict[str, Any]
+    point: TrimPoint
+    inputs: RunInputs
+    xi: np.ndarray
+    acc: np.ndarray
+    pieces: list[np.ndarray]
+    stopped: bool = False
+
+
+def _prepare(scenarios: Sequence[dict[str, Any]]) -> list[_Run]:
+    trims: dict[tuple[float, float], TrimPoint] = {}
+    runs = []
+    for s in scenarios:
+        key = (s["initial"]["V"], s["initial"]["h"])
+        if key not in trims:
+            trims[key] = trim(*key)
+        point = trims[key]
+        inputs = run_inputs(s, point.state, point.input)
+        init = load_loop(inputs.structure).init
+        xi = np.asarray(init(inputs.x0, inputs.u0, inputs.P)).ravel()
+        runs.append(_Run(s, point, inputs, xi, np.zeros(len(SUMMARY_FIELDS)), []))
+    return runs
+
+
+def _roll_lanes(loop: BatchLoop, runs: list[_Run], chunks: list[tuple[int, int]],
+                log: bool) -> float:
+    """Advance up to loop.lanes runs through chunks in one call per chunk; the wall time."""
+    lanes, s = loop.lanes, loop.structure
+    n_cols = len(log_columns())
+    padded = runs + [runs[0]] * (lanes - len(runs))  # idle lanes: no steps (k_end = k_start)
+    X = np.stack([r.xi for r in padded])
+    P = np.stack([r.inputs.P for r in padded])
+    R = np.stack([r.inputs.run for r in padded])
+    A = np.stack([r.acc for r in padded])
+    X_out, A_out = np.empty_like(X), np.empty_like(A)
+    L_out = np.empty((lanes, s.log_rows, n_cols)) if log else None
+    buffer, call = loop.rollout.buffer()
+    for i, array in enumerate((X, P, R, A)):
+        buffer.set_arg(i, memoryview(array))
+    if L_out is not None:
+        buffer.set_res(0, memoryview(L_out))
+    buffer.set_res(1, memoryview(X_out))
+    buffer.set_res(2, memoryview(A_out))
+    start = time.perf_counter()
+    with held_signals() as noted:
+        for k_start, k_end in chunks:
+            for lane, r in enumerate(padded):
+                idle = lane >= len(runs) or r.stopped
+                R[lane, _RUN["k_start"]] = k_start
+                R[lane, _RUN["k_end"]] = k_start if idle else k_end
+                R[lane, _RUN["log_end"]] = 1.0 if k_end == r.inputs.n_steps and not idle else 0.0
+            call()
+            if buffer.ret():
+                raise RuntimeError("the batched rollout refused its run vectors")
+            for lane, r in enumerate(runs):
+                if r.stopped:
+                    continue
+                r.acc = A_out[lane].copy()
+                r.xi = X_out[lane].copy()
+                rows = int(r.acc[_SUMMARY["rows"]])
+                r.pieces.append(L_out[lane, :rows].copy() if L_out is not None
+                                else np.empty((0, n_cols)))
+                r.stopped = bool(r.acc[_SUMMARY["status"]])
+                X[lane], A[lane] = r.xi, r.acc
+            if noted or all(r.stopped for r in runs):
+                break
+    return time.perf_counter() - start
+
+
+def _result(r: _Run, wall: float) -> SimResult:
+    s, acc, xi = r.scenario, r.acc, r.xi
+    status = int(acc[_SUMMARY["status"]])
+    divergence = None
+    if status:
+        step = int(acc[_SUMMARY["fail_step"]])
+        divergence = Divergence(STATUS[status], step * s["dt"], step, xi[:7].copy())
+    return SimResult(scenario=s, trim=r.point, log=np.concatenate(r.pieces), final_state=xi,
+                     metrics=metrics_from(acc, s, wall), divergence=divergence)
+
+
+def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_LANES,
+                   log: bool = True, chunk_steps: int | None = None) -> list[SimResult]:
+    """simulate() of every resolved scenario, in input order, `lanes` runs per compiled call.
+
+    Runs of one structure and one slicing share calls; a group of one run, and lanes = 1, take
+    the scalar rollout. log=False skips the logged rows (each result's log is empty): what a
+    campaign needs, metrics only. A run's wall_seconds is its share of its call's time."""
+    if isinstance(lanes, bool) or not isinstance(lanes, int) or not 1 <= lanes <= MAX_LANES:
+        raise ValueError(f"lanes: got {lanes!r}; expected an integer in 1..{MAX_LANES}")
+    if lanes == 1:
+        return [_without_log(simulate(s, chunk_steps=chunk_steps), log) for s in scenarios]
+    runs = _prepare(scenarios)
+    groups: dict[tuple, list[int]] = {}
+    for i, r in enumerate(runs):
+        key = (r.inputs.structure, tuple(_chunks(r.inputs, chunk_steps)))
+        groups.setdefault(key, []).append(i)
+    results: list[SimResult | None] = [None] * len(runs)
+    for (structure, chunks), members in groups.items():
+        if len(members) == 1:
+            i = members[0]
+            results[i] = _without_log(simulate(runs[i].scenario, chunk_steps=chunk_steps), log)
+            continue
+        loop = load_batch(structure, lanes)
+        for start in range(0, len(members), lanes):
+            part = members[start:start + lanes]
+            wall = _roll_lanes(loop, [runs[i] for i in part], list(chunks), log)
+            for i in part:
+                results[i] = _result(runs[i], wall / len(part))
+    return results  # type: ignore[return-value]
+
+
+def _without_log(result: SimResult, log: bool) -> SimResult:
+    if log:
+        return result
+    from dataclasses import replace
+
+    return replace(result, log=result.log[:0])

@@ -1,0 +1,144 @@
+"""The lane-batched rollout is the scalar rollout, run by run: a batch of runs with mixed
+parameters (controllers, corners, switch times, noise seeds), one of them diverging mid-way,
+equals the same runs done one by one through simulate().
+
+Compiled without contraction and reciprocal rewriting (-ffp-contract=off -fno-reciprocal-math,
+both libraries), the two are equal bit for bit: the lanes compute the scalar loop's operations in
+its order. With the default flags the compiler fuses multiply-adds differently in vector and
+scalar code, so the runs agree to rounding there (checked on a short horizon, where rounding has
+not been amplified)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ahv_codegen import batch, build, loop_library
+from ahv_codegen import scenario as scenarios
+from ahv_codegen.batch import simulate_batch
+from ahv_codegen.derive.loop_layout import loop_state_layout
+from ahv_codegen.params import structure_of
+from ahv_codegen.simulate import simulate
+
+EXACT_FLAGS = ("-ffp-contract=off", "-fno-reciprocal-math")
+
+
+def _scenarios() -> list[dict]:
+    quiet = {"seed": 0, "V": 1e-6, "h": 1e-7, "gamma": 1e-9, "alpha": 1e-9, "q": 1e-9}
+    runs = [
+        {"uncertainty": {"delta": 0.2, "t_switch": 3.0}},
+        {"controller": "dsc", "uncertainty": {"delta": 0.1, "t_switch": 5.0,
+                                              "signs": [1, -1, -1, 1, -1, -1]}},
+        # the -50 m/s step rbf-dsc cannot fly: diverges (|alpha|) at about 7.5 s
+        {"reference": {"dV": -50.0}, "uncertainty": {"delta": 0.2, "t_switch": 2.0}},
+        {"controller": "rbf-dsc-robust", "uncertainty": {"delta": 0.2, "t_switch": 4.0,
+                                                         "signs": [-1, -1, -1, 1, -1, -1]}},
+        {"controller": "rbf-dsc-nodamp", "uncertainty": {"delta": 0.15, "t_switch": 1.0,
+                                                         "signs": [-1, 1, 1, -1, 1, 1]}},
+        # two noisy runs (another structure: a group of their own), different seeds
+        {"noise": {**quiet, "seed": 11}, "uncertainty": {"delta": 0.2, "t_switch": 2.0}},
+        {"noise": {**quiet, "seed": 12}, "controller": "dsc"},
+    ]
+    return [scenarios.load("paper", {"t_final": 12.0, **r}) for r in runs]
+
+
+def _strict_flags(monkeypatch: pytest.MonkeyPatch) -> None:
+    base = build.default_flags()
+    flags = tuple(f for f in base if f not in ("-ffp-contract=fast", "-freciprocal-math"))
+    monkeypatch.setattr(build, "default_flags", lambda: (*flags, *EXACT_FLAGS))
+    loop_library.load_loop.cache_clear()
+    batch.load_batch.cache_clear()
+
+
+@pytest.fixture
+def exact(monkeypatch: pytest.MonkeyPatch):
+    _strict_flags(monkeypatch)
+    yield
+    loop_library.load_loop.cache_clear()
+    batch.load_batch.cache_clear()
+
+
+def _close(actual: np.ndarray, desired: np.ndarray, rtol: float, groups) -> None:
+    """Equal to rtol relative to the largest magnitude of each group of elements (a log column,
+    a field of the loop state): a term that cancels to 1e-17 is compared at its column's scale."""
+    assert actual.shape == desired.shape
+    for group in groups:
+        scale = np.max(np.abs(desired[group]), initial=0.0)
+        np.testing.assert_allclose(actual[group], desired[group], rtol=0, atol=rtol * scale)
+
+
+def _compare(batched, scalar, rtol: float) -> None:
+    for b, s in zip(batched, scalar, strict=True):
+        assert (b.divergence is None) == (s.divergence is None)
+        if s.divergence is not None:
+            assert (b.divergence.reason, b.divergence.step) == (s.divergence.reason,
+                                                                s.divergence.step)
+            _close(b.divergence.state, s.divergence.state, rtol, [slice(i, i + 1) for i in range(7)])
+        layout = loop_state_layout(structure_of(s.scenario))
+        _close(b.log, s.log, rtol, [(slice(None), j) for j in range(s.log.shape[1])])
+        _close(b.final_state, s.final_state, rtol, [layout.slice(f.name) for f in layout.fields])
+        for key, value in s.metrics.items():
+            if key == "wall_seconds":
+                continue
+            if isinstance(value, float):
+                assert b.metrics[key] == pytest.approx(value, rel=rtol, abs=0), key
+            else:
+                assert b.metrics[key] == value, key
+
+
+def test_a_mixed_batch_with_a_divergence_is_the_runs_one_by_one_bit_for_bit(exact) -> None:
+    runs = _scenarios()
+    # slices of 5000 steps: the diverging lane stops in the second, idles in the third
+    batched = simulate_batch(runs, lanes=4, chunk_steps=5000)
+    scalar = [simulate(s, chunk_steps=5000) for s in runs]
+    assert scalar[2].divergence is not None and 4000 < scalar[2].divergence.step < 10000
+    assert sum(r.divergence is None for r in scalar) == len(runs) - 1
+    _compare(batched, scalar, rtol=0.0)
+    steps = [r.metrics["steps"] for r in batched]
+    assert steps[2] == batched[2].divergence.step and set(steps[:2] + steps[3:]) == {12000}
+
+
+def test_with_the_default_flags_the_batch_agrees_to_rounding() -> None:
+    runs = [scenarios.load("paper", {**s, "t_final": 3.0,
+                                     "uncertainty": {**s["uncertainty"], "t_switch": 1.0}})
+            for s in _scenarios()]
+    runs[2] = scenarios.load("paper", {"reference": {"dV": -50.0}, "t_final": 9.0,
+                                       "uncertainty": {"delta": 0.2, "t_switch": 2.0}})
+    batched = simulate_batch(runs)
+    scalar = [simulate(s) for s in runs]
+    assert scalar[2].divergence is not None
+    _compare(batched, scalar, rtol=1e-9)
+
+
+def test_lanes_one_is_the_scalar_path_and_bad_lanes_are_refused() -> None:
+    run = scenarios.load("paper", {"t_final": 0.5})
+    (one,) = simulate_batch([run], lanes=1)
+    np.testing.assert_array_equal(one.log, simulate(run).log)
+    for bad in (0, -1, 65, 2.5, True):
+        with pytest.raises(ValueError, match="lanes"):
+            simulate_batch([run], lanes=bad)
+
+
+def test_campaign_lanes_flag_bad_value_is_one_line_exit_2(tmp_path) -> None:
+    done = subprocess.run([sys.executable, "-m", "ahv_codegen.campaign", "--corners", "--lanes",
+                           "0", "--out", str(tmp_path / "c")], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "--lanes" in done.stderr and not (tmp_path / "c").exists()
+
+
+def test_the_batched_source_is_deterministic_and_strict_c99(tmp_path) -> None:
+    from ahv_codegen.derive.batch_emit import batch_source
+    from ahv_codegen.derive.loop_layout import DEFAULT_STRUCTURE
+
+    text = batch_source(DEFAULT_STRUCTURE, 2)
+    assert text == batch_source(DEFAULT_STRUCTURE, 2)
+    source = tmp_path / "batch.c"
+    source.write_text(text)
+    done = subprocess.run([*build.compiler_command(), "-std=c99", "-pedantic", "-Wall", "-Wextra",
+                           "-Werror", "-Wno-unused-parameter", "-fsyntax-only", str(source)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
