@@ -142,3 +142,18 @@ def test_the_batched_source_is_deterministic_and_strict_c99(tmp_path) -> None:
                            "-Werror", "-Wno-unused-parameter", "-fsyntax-only", str(source)],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
+
+
+def test_a_run_gives_the_same_numbers_in_any_lane_and_alone() -> None:
+    runs = [scenarios.load("paper", {"t_final": 4.0, "uncertainty": {
+        "delta": 0.2, "t_switch": 1.0, "signs": [(-1.0) ** (i >> j & 1) for j in range(6)]}})
+        for i in (0, 27, 59)]
+    forward = simulate_batch(runs, lanes=4)
+    backward = simulate_batch(runs[::-1], lanes=4)[::-1]
+    alone = simulate_batch(runs[1:2], lanes=4)
+    for a, b in zip(forward, backward):
+        np.testing.assert_array_equal(a.log, b.log)
+        np.testing.assert_array_equal(a.final_state, b.final_state)
+    np.testing.assert_array_equal(alone[0].log, forward[1].log)
+    assert {k: v for k, v in alone[0].metrics.items() if k != "wall_seconds"} == \
+        {k: v for k, v in forward[1].metrics.items() if k != "wall_seconds"}

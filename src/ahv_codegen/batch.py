@@ -172,9 +172,11 @@ def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_
                    log: bool = True, chunk_steps: int | None = None) -> list[SimResult]:
     """simulate() of every resolved scenario, in input order, `lanes` runs per compiled call.
 
-    Runs of one structure and one slicing share calls; a group of one run, and lanes = 1, take
-    the scalar rollout. log=False skips the logged rows (each result's log is empty): what a
-    campaign needs, metrics only. A run's wall_seconds is its share of its call's time."""
+    Runs of one structure and one slicing share calls (a lane's result does not depend on its
+    lane nor on the other lanes: a run alone in a call, the other lanes idle, gives the same
+    numbers); lanes = 1 is the scalar rollout. log=False skips the logged rows (each result's
+    log is empty): what a campaign needs, metrics only. A run's wall_seconds is its share of its
+    call's time."""
     if isinstance(lanes, bool) or not isinstance(lanes, int) or not 1 <= lanes <= MAX_LANES:
         raise ValueError(f"lanes: got {lanes!r}; expected an integer in 1..{MAX_LANES}")
     if lanes == 1:
@@ -186,10 +188,6 @@ def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_
         groups.setdefault(key, []).append(i)
     results: list[SimResult | None] = [None] * len(runs)
     for (structure, chunks), members in groups.items():
-        if len(members) == 1:
-            i = members[0]
-            results[i] = _without_log(simulate(runs[i].scenario, chunk_steps=chunk_steps), log)
-            continue
         loop = load_batch(structure, lanes)
         for start in range(0, len(members), lanes):
             part = members[start:start + lanes]

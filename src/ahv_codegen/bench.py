@@ -9,7 +9,9 @@ Workload W: the paper scenario, 200 s at dt = 1 ms (200,000 steps), default stru
       a 50 rad/s elevator lag, rate limits and a 10 ms measurement delay.
 (b)-(d) run a shorter horizon and are reported per step. The four take turns in each of
 --repeats rounds and the median of each is kept; the ratios come from this one run. Also: whole-process time of the sim CLI on W (warm cache),
-generation + compile from a clean cache, and independent runs per second on 1 and 2 workers.
+generation + compile from a clean cache, independent runs per second on 1 and 2 workers, the
+lane-batched rollout (W in every lane, taking its turn with the four ways; per run and step) and
+the 64 corners through the campaign API (batched, and with --lanes 1).
 """
 
 from __future__ import annotations
@@ -141,6 +143,47 @@ def runs_per_second(workers: int, runs: int) -> float:
         return runs / (time.perf_counter() - start)
 
 
+def batched_rollout(lanes: int) -> tuple[Callable[[], Any], int]:
+    """W in `lanes` lanes of one batched call (the sign corners 0, 1, ... at Delta = 0.2, so the
+    lanes differ), no log, as a campaign runs it; the callable and the run-steps of one call."""
+    from .batch import _prepare, load_batch
+    from .campaign import corner_signs
+
+    runs = _prepare([scenarios.load("paper", {"uncertainty": {
+        "delta": 0.2, "signs": list(corner_signs(i))}}) for i in range(lanes)])
+    loop = load_batch(runs[0].inputs.structure, lanes)
+    X, P = np.stack([r.xi for r in runs]), np.stack([r.inputs.P for r in runs])
+    R, A = np.stack([r.inputs.run for r in runs]), np.zeros((lanes, len(SUMMARY_FIELDS)))
+    X_out, A_out = np.empty_like(X), np.empty_like(A)
+    buffer, call = loop.rollout.buffer()
+    for i, array in enumerate((X, P, R, A)):
+        buffer.set_arg(i, memoryview(array))
+    buffer.set_res(1, memoryview(X_out))
+    buffer.set_res(2, memoryview(A_out))
+
+    arrays = (X, P, R, A, X_out, A_out)  # the buffer points into them: keep them alive
+
+    def once() -> None:
+        assert arrays
+        call()
+        if buffer.ret() or A_out[:, SUMMARY_FIELDS.index("status")].any():
+            raise RuntimeError("the batched rollout of W failed")
+
+    return once, lanes * runs[0].inputs.n_steps
+
+
+def campaign_runs_per_second(lanes: int | None = None, delta: float = 0.2) -> float:
+    """The 64 sign corners at delta through the campaign API (run_campaign, a process pool of
+    every core, plots off), into a fresh folder: runs per second of the whole call."""
+    from .campaign import CampaignSpec, run_campaign
+
+    spec = CampaignSpec.create(corners=True, delta=delta)
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        run_campaign(spec, Path(out) / "campaign", plots=False, lanes=lanes)
+        return len(spec) / (time.perf_counter() - start)
+
+
 def cli_seconds() -> float:
     """Whole-process wall time of `python -m ahv_codegen.sim` on W (warm cache)."""
     with tempfile.TemporaryDirectory() as out:
@@ -172,7 +215,11 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
     _, inputs, xi0 = _workload()
     _, inputs_e, xi0_e = _workload(CONDITIONS)
     vm_step = symbolic_step()
+    from .batch import DEFAULT_LANES
+
+    batched, batched_steps = batched_rollout(DEFAULT_LANES)
     ways = {"a": compiled_rollout(inputs, xi0), "e": compiled_rollout(inputs_e, xi0_e),
+            "batched": batched,
             "b": per_call(inputs, xi0, short_steps, load_loop(inputs.structure).step),
             "c": numpy_loop(inputs, numpy_steps),
             "d": per_call(inputs, xi0, numpy_steps, vm_step)}
@@ -182,6 +229,7 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
     a, b = seconds["a"] / inputs.n_steps, seconds["b"] / short_steps
     c, d = seconds["c"] / numpy_steps, seconds["d"] / numpy_steps
     e = seconds["e"] / steps_done(inputs_e, xi0_e)
+    batched_step = seconds["batched"] / batched_steps  # per run and step
     n_ops, n_exp = operation_counts(vm_step)
     long_ways = long_run_ways(long_seconds)
     for fn in long_ways.values():
@@ -203,6 +251,10 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
         "generate_from_clean_seconds": generate_from_clean_seconds(),
         "runs_per_second_1_worker": runs_per_second(1, parallel_runs),
         "runs_per_second_2_workers": runs_per_second(2, parallel_runs),
+        "campaign_runs_per_second": campaign_runs_per_second(),
+        "campaign_scalar_runs_per_second": campaign_runs_per_second(lanes=1),
+        "lanes": DEFAULT_LANES, "batched_run_step_ns": batched_step * 1e9,
+        "batched_over_scalar": a / batched_step,
         "cpu_count": os.cpu_count(),
     }
 
@@ -225,7 +277,12 @@ def table(r: dict) -> str:
               f"in one call: {r['long_run_one_call_seconds']:.2f} s "
               f"({r['sliced_over_one_call']:.2f} x)",
               f"independent runs of W: {r['runs_per_second_1_worker']:.2f} /s on 1 worker, "
-              f"{r['runs_per_second_2_workers']:.2f} /s on 2 workers ({r['cpu_count']} cores)"]
+              f"{r['runs_per_second_2_workers']:.2f} /s on 2 workers ({r['cpu_count']} cores)",
+              f"batched rollout, {r['lanes']} lanes: {r['batched_run_step_ns']:.0f} ns per run and "
+              f"step, {r['batched_over_scalar']:.2f} x the runs per second of (a) on one core",
+              f"campaign API, 64 corners at Delta = 0.2, all workers, plots off: "
+              f"{r['campaign_runs_per_second']:.2f} runs/s batched, "
+              f"{r['campaign_scalar_runs_per_second']:.2f} runs/s with --lanes 1"]
     return "\n".join(lines)
 
 

@@ -553,8 +553,10 @@ def execute(specs: Iterable[RunSpec], executor: Executor, *, window: int = 64,
             lanes: int = 1) -> list[dict[str, Any]]:
     """Run every spec on executor (at most `window` tasks in flight); the records, sorted by run.
 
-    With lanes > 1 a task is `lanes` consecutive runs in one batched rollout (run_batch; every
-    run of a campaign has the base scenario's structure), with lanes = 1 one run (run_one).
+    With lanes > 1 a task is up to `lanes` consecutive runs in one batched rollout (run_batch;
+    every run of a campaign has the base scenario's structure, and a run gives the same numbers
+    in any batch, so a resumed campaign is the uninterrupted one), with lanes = 1 one run
+    (run_one, the scalar rollout).
     on_record is called in this process as each run finishes (write it, tick a bar). A run that
     raises cancels the rest and raises RunFailed; diverged runs are ordinary records.
     """
@@ -567,7 +569,7 @@ def execute(specs: Iterable[RunSpec], executor: Executor, *, window: int = 64,
             batch = list(itertools.islice(pending, max(1, lanes)))
             if not batch:
                 return
-            if lanes > 1 and len(batch) > 1:
+            if lanes > 1:  # even a batch of one: the same numbers as in any other batch
                 running[executor.submit(run_batch, batch, lanes)] = batch
             else:
                 for spec in batch:
