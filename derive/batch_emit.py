@@ -31,7 +31,10 @@ _BINARY = {ca.OP_ADD: "({0}+{1})", ca.OP_SUB: "({0}-{1})", ca.OP_MUL: "({0}*{1})
            ca.OP_DIV: "({0}/{1})", ca.OP_LT: "({0}<{1})", ca.OP_LE: "({0}<={1})",
            ca.OP_EQ: "({0}=={1})", ca.OP_NE: "({0}!={1})", ca.OP_AND: "({0}&&{1})",
            ca.OP_OR: "({0}||{1})", ca.OP_IF_ELSE_ZERO: "({0}?{1}:0)",
-           ca.OP_FMIN: "fmin({0},{1})", ca.OP_FMAX: "fmax({0},{1})",
+           # fmin and fmax as compare and select (vectorised): for ordered operands what the C
+           # library's fmin / fmax return (x86-64 glibc's minsd / maxsd: the second operand on
+           # a tie, so the sign of a zero too), the other operand when one is a NaN
+           ca.OP_FMIN: "(({0}<{1}||{1}!={1})?{0}:{1})", ca.OP_FMAX: "(({0}>{1}||{1}!={1})?{0}:{1})",
            ca.OP_POW: "pow({0},{1})", ca.OP_CONSTPOW: "pow({0},{1})",
            ca.OP_ATAN2: "atan2({0},{1})", ca.OP_COPYSIGN: "copysign({0},{1})",
            ca.OP_FMOD: "fmod({0},{1})", ca.OP_HYPOT: "hypot({0},{1})"}
@@ -57,6 +60,11 @@ def _literal(value: float) -> str:
         return "INFINITY" if value > 0 else "(-INFINITY)"
     text = float(value).hex()
     return f"({text})" if value < 0 else text
+
+
+#: Sines and cosines: ahv_cl_sin / ahv_cl_cos of templates/fast_math.c.j2, as their branch-free
+#: polynomial over all lanes, then those functions (libm) for the lanes outside its range.
+_TRIG = {ca.OP_SIN: "sin", ca.OP_COS: "cos"}
 
 
 def lanewise_function(f: ca.Function, name: str) -> str:
@@ -94,6 +102,16 @@ def lanewise_function(f: ca.Function, name: str) -> str:
                          f"{operand(src)};")
             continue
         (out,) = f.instruction_output(k)
+        if op in _TRIG:  # polynomial on every lane (vectorised), libm where it does not apply
+            lines.append(f"  for (l = 0; l < AHV_LANES; ++l) t[l] = "
+                         f"{operand(f.instruction_input(k)[0])};")
+            known.pop(out, None)
+            used.add(out)
+            name_ = _TRIG[op]
+            lines.append(f"  for (l = 0; l < AHV_LANES; ++l) w{out}[l] = ahv_clb_{name_}_poly(t[l]);")
+            lines.append(f"  for (l = 0; l < AHV_LANES; ++l) if (AHV_CLB_OUTSIDE(t[l])) "
+                         f"w{out}[l] = ahv_cl_{name_}(t[l]);")
+            continue
         text = _expression(f, k, operand)
         known.pop(out, None)
         used.add(out)
@@ -103,7 +121,8 @@ def lanewise_function(f: ca.Function, name: str) -> str:
     decl = [f"w{j}[AHV_LANES]" for j in sorted(used) if j < n_w]
     head = [f"/* {f.name()}, lane-wise: the {f.n_instructions()} instructions of CasADi's "
             f"{f.name()} */",
-            f"static void {name}({', '.join(args)}) {{", "  int l;"]
+            f"static void {name}({', '.join(args)}) {{", "  int l;",
+            "  casadi_real t[AHV_LANES]; /* the argument of a sine or cosine */"]
     for start in range(0, len(decl), 10):
         head.append("  casadi_real " + ", ".join(decl[start:start + 10]) + ";")
     return "\n".join(head + lines + ["}"])

@@ -34,9 +34,9 @@ from .simulate import (Divergence, SimResult, _chunks, held_signals, metrics_fro
 from .trim import TrimPoint, trim
 
 BASENAME = "ahv_closed_loop_batch"
-#: Lanes per call, chosen by measurement (README, Speed): on this 2-core AVX-512 machine 4 lanes
-#: took 457 ns per run and step, 8 lanes 594 (730 with 512-bit vectors): 8 lanes of the loop
-#: state, parameters and features outgrow the L1 cache.
+#: Lanes per call, chosen by measurement (W in every lane, interleaved with the scalar rollout,
+#: on this 2-core AVX-512 machine): 2 lanes 0.81 x the scalar runs per second, 4 lanes 1.66 x,
+#: 8 lanes 1.66 x (and twice the compile time, twice the idle lanes of a short batch): 4.
 DEFAULT_LANES = 4
 MAX_LANES = 64
 _SUMMARY = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
