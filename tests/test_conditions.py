@@ -189,14 +189,14 @@ def test_after_switch_metrics_are_null_without_samples_after_the_switch(tmp_path
                                                                         capsys) -> None:
     """A run that stops before the switch reports no after-switch numbers, not zeros."""
     path = tmp_path / "early.toml"
-    path.write_text("t_final = 5.0\n[uncertainty]\nt_switch = 4.0\n[envelope]\n"
-                    "h = [25000.0, 33530.0]\n")
+    path.write_text("t_final = 30.0\n[uncertainty]\nt_switch = 25.0\n[envelope]\n"
+                    "h = [25000.0, 33530.0]\n")  # leaves the envelope before 10 s
     assert main(["--scenario", str(path), "--out", str(tmp_path / "o")]) == 3
     captured = capsys.readouterr()
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
-    assert metrics["status"] == "diverged" and metrics["divergence"]["time"] < 4.0
+    assert metrics["status"] == "diverged" and metrics["divergence"]["time"] < 10.0
     for key in ("rms_V_after", "rms_h_after", "max_abs_V_after", "max_abs_h_after",
-                "osc_delta_e"):
+                "osc_delta_e", "max_abs_V_final", "max_abs_h_final"):
         assert metrics[key] is None, key
     assert "n/a" in captured.out
 

@@ -67,7 +67,8 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
     """The metrics.json keys (SI; error = output - filtered reference) from the accumulators.
 
     A metric without data is None, never 0: the after-switch ones of a run that stopped before
-    the switch, osc_delta_e without a whole window after it, all of them for a run with no step.
+    the switch, the final-window ones of a run that stopped before that window, osc_delta_e
+    without a whole window after the switch, all of them for a run with no step.
     """
     a = {name: float(acc[i]) for name, i in _SUMMARY.items()}
     steps, after = int(a["steps_done"]), int(a["steps_after"])
@@ -80,6 +81,8 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
         return (total / count) ** 0.5 if count else None
 
     duration = steps * s["dt"]
+    n_steps = round(s["t_final"] / s["dt"])
+    in_final = steps > max(0, n_steps - round(track["final_window"] / s["dt"]))  # reached it
     windows = int(a["osc_windows"])
     osc = a["osc_max"] / track["osc_window"] if windows else None
     diverged = int(a["status"]) != 0
@@ -99,8 +102,8 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
         "sat_eta_c": ratio(a["sat_eta_c_steps"], steps),
         "sat_delta_e": ratio(a["sat_delta_e_steps"], steps),
         "rbf_off_grid": ratio(a["off_grid_steps"], steps),
-        "osc_delta_e": osc, "max_abs_V_final": a["max_abs_V_final"] if steps else None,
-        "max_abs_h_final": a["max_abs_h_final"] if steps else None,
+        "osc_delta_e": osc, "max_abs_V_final": a["max_abs_V_final"] if in_final else None,
+        "max_abs_h_final": a["max_abs_h_final"] if in_final else None,
         "guard_steps": int(a["guard_steps"]),
         "t_final": s["t_final"], "dt": s["dt"], "steps": steps,
         "controller": s["controller"], "delta": s["uncertainty"]["delta"],
