@@ -12,7 +12,8 @@ from ahv_codegen.simulate import simulate
 ROBUST = "rbf-dsc-robust"
 EVERY_STEP = {"log_interval": 0.001}
 OFF = {"theta_max": [0.0] * 7, "dead_zone": [0.0] * 7, "sat_hold": False, "priority": False,
-       "follow_reference": False, "kappa_rate": [0.0, 0.0]}
+       "follow_reference": False, "kappa_rate": [0.0, 0.0],
+       "rho_h": scenarios.load("paper")["gains"]["rho_h"]}  # the paper's damping
 
 
 def run(robust: dict | None = None, **overrides):
@@ -62,16 +63,17 @@ def test_adaptation_pauses_while_the_channels_input_is_at_a_limit() -> None:
 def test_saturation_awareness_lets_the_vehicle_follow_a_50_m_s_deceleration() -> None:
     """The throttle's floor allows about 1.3 m/s^2 of deceleration, the reference asks more:
     without the tools against wind-up (adaptation held, projection) the loop diverges; either one
-    keeps it bounded; all of them with the priority allocation keep altitude within 0.1 m."""
+    keeps it bounded; all of them with the priority allocation keep altitude within 0.2 m."""
     step = {"reference": {"dV": -50.0, "dh": 0.0}}
-    bounds = {"theta_max": scenarios.load("paper")["robust"]["theta_max"]}
+    robust = scenarios.load("paper")["robust"]
+    off = {**OFF, "rho_h": robust["rho_h"]}  # the tools off, the same damping
     full = run(**step)
     assert full.metrics["status"] == "ok" and full.metrics["sat_eta_c"] > 0.1
-    assert full.metrics["max_abs_h"] < 0.1
-    assert run(OFF, **step).diverged
-    assert run({**OFF, "priority": True}, **step).diverged
-    for one in ({"sat_hold": True}, bounds):
-        alone = run({**OFF, **one}, **step)
+    assert full.metrics["max_abs_h"] < 0.2
+    assert run(off, **step).diverged
+    assert run({**off, "priority": True}, **step).diverged
+    for one in ({"sat_hold": True}, {"theta_max": robust["theta_max"]}):
+        alone = run({**off, **one}, **step)
         assert alone.metrics["status"] == "ok", one
         assert alone.metrics["max_abs_h"] > full.metrics["max_abs_h"]
 

@@ -111,7 +111,7 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     g, rbf, ref = s["gains"], s["rbf"], s["reference"]
     robust = s["controller"] == ROBUST
     damped = s["controller"] in ("rbf-dsc", ROBUST)
-    rho = np.array(g["rho_v"] + g["rho_h"])
+    rho = np.array(g["rho_v"] + (s["robust"]["rho_h"] if robust else g["rho_h"]))
     values: dict[str, Any] = {
         "dt": s["dt"], "c_v": g["c_v"], "c_h": g["c_h"], "tau_v": g["tau_v"], "tau_h": g["tau_h"],
         "damping": rho**2 / (2 * g["epsilon"]) if damped else 0.0,
