@@ -16,8 +16,12 @@ workers or the runs already done, and sample j is the same point at every Delta,
 switch time (paired comparisons).
 
 `execute(specs, executor)` fans the runs out over any concurrent.futures executor: a process
-pool (the default, --workers) or a Dask cluster (--scheduler, through Client.get_executor). The
-per-run function `run_one` is top-level and returns a plain dict, so both can ship it.
+pool (the default, --workers) or a Dask cluster (--scheduler, through Client.get_executor). A
+task is a batch of --lanes runs (default ahv_codegen.batch.DEFAULT_LANES) advanced together in
+one call of the lane-batched rollout (`run_batch`), or with --lanes 1 one run through the scalar
+rollout (`run_one`); both are top-level and return plain dicts, so both executors can ship them.
+A run's numbers do not depend on the batch it ran in, so a resumed campaign is the same as one
+run at once.
 
 The output folder DIR:
 
