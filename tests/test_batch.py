@@ -157,3 +157,25 @@ def test_a_run_gives_the_same_numbers_in_any_lane_and_alone() -> None:
     np.testing.assert_array_equal(alone[0].log, forward[1].log)
     assert {k: v for k, v in alone[0].metrics.items() if k != "wall_seconds"} == \
         {k: v for k, v in forward[1].metrics.items() if k != "wall_seconds"}
+
+
+def test_a_batched_campaign_is_the_scalar_campaign_to_rounding(tmp_path) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ahv_codegen.campaign import CampaignSpec, run_campaign
+
+    spec = CampaignSpec.create(samples=6, delta=0.2, t_final=4.0, t_switch=1.0, seed=3)
+    with ThreadPoolExecutor(1) as pool:
+        batched = run_campaign(spec, tmp_path / "batched", pool, plots=False, lanes=4)
+        scalar = run_campaign(spec, tmp_path / "scalar", pool, plots=False, lanes=1)
+    assert batched.summary["timing"]["lanes"] == 4 and scalar.summary["timing"]["lanes"] == 1
+    assert [r["run"] for r in batched.records] == list(range(6))
+    for b, s in zip(batched.records, scalar.records, strict=True):
+        assert b["definition"] == s["definition"] and b["divergence"] == s["divergence"]
+        for key, value in s["metrics"].items():
+            if key == "wall_seconds":
+                continue
+            if isinstance(value, float):
+                assert b["metrics"][key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
+            else:
+                assert b["metrics"][key] == value, key
