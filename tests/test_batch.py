@@ -16,7 +16,7 @@ import sys
 import numpy as np
 import pytest
 
-from ahv_codegen import batch, build, loop_library
+from ahv_codegen import batch, build, loop_library, model
 from ahv_codegen import scenario as scenarios
 from ahv_codegen.batch import simulate_batch
 from ahv_codegen.derive.loop_layout import loop_state_layout
@@ -49,16 +49,22 @@ def _strict_flags(monkeypatch: pytest.MonkeyPatch) -> None:
     base = build.default_flags()
     flags = tuple(f for f in base if f not in ("-ffp-contract=fast", "-freciprocal-math"))
     monkeypatch.setattr(build, "default_flags", lambda: (*flags, *EXACT_FLAGS))
+    _forget_libraries()
+
+
+def _forget_libraries() -> None:
+    """Every library loaded so far, the model's too (the trim uses it), is loaded again: none
+    built under other flags may serve a later test."""
     loop_library.load_loop.cache_clear()
     batch.load_batch.cache_clear()
+    model.load_model.cache_clear()
 
 
 @pytest.fixture
 def exact(monkeypatch: pytest.MonkeyPatch):
     _strict_flags(monkeypatch)
     yield
-    loop_library.load_loop.cache_clear()
-    batch.load_batch.cache_clear()
+    _forget_libraries()
 
 
 def _close(actual: np.ndarray, desired: np.ndarray, rtol: float, groups) -> None:

@@ -615,6 +615,13 @@ def _worker_init(parent: int) -> None:
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
 
 
+def stop_workers(executor: Any) -> None:
+    """End a process pool's workers now (on Ctrl-C: a batch in flight would take seconds to
+    finish; its runs are not written, so a rerun does them again)."""
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        process.terminate()
+
+
 def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
     """The default executor: `workers` spawned processes (default os.cpu_count()), reused."""
     import multiprocessing
@@ -721,6 +728,10 @@ def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers
             series = {r["run"]: r["series"] for r in
                       (f.result() for f in [executor.submit(run_series, specs[k]) for k in wanted])}
             files += write_plots(out, records, summary, series)
+    except KeyboardInterrupt:
+        if owned:
+            stop_workers(executor)
+        raise
     finally:
         if owned:
             executor.shutdown(wait=True, cancel_futures=True)

@@ -33,7 +33,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from .atomic import write_atomic
 from .campaign import (N_CORNERS, CampaignError, CampaignSpec, corner_signs, failure_exit,
-                       process_pool, run_campaign, signs_label)
+                       process_pool, run_campaign, signs_label, stop_workers)
 from .campaign_summary import LOST_METRICS, STATUSES, model_key, shown, status
 from .cli import OneLineParser
 
@@ -284,7 +284,11 @@ def run(config: MarginConfig, *, quiet: bool = False) -> dict[str, Any]:
     base = check(config)
     ceiling = trim_ceiling(base.scenario, config.tol, quiet=quiet)
     with process_pool(config.workers) as pool:
-        found = margin(config, pool, quiet=quiet, progress=not quiet and sys.stderr.isatty())
+        try:
+            found = margin(config, pool, quiet=quiet, progress=not quiet and sys.stderr.isatty())
+        except KeyboardInterrupt:
+            stop_workers(pool)
+            raise
     report = {"controller": config.controller, "scenario": base.scenario["name"],
               "tol": config.tol, "bracket": list(config.bracket),
               "criterion": "all 64 corners status ok (not diverged, not lost, not oscillating)",
