@@ -97,18 +97,25 @@ def test_a_signal_is_acted_on_within_two_seconds(tmp_path: Path, terminal: bool,
 @pytest.mark.slow
 @pytest.mark.parametrize("command", [
     ["ahv_codegen.campaign", "--corners", "--delta", "0.1", "0.2", "0.3", "--no-plots", "--quiet"],
-    ["ahv_codegen.conditions", "--workers", "2"],
+    ["ahv_codegen.conditions", "--workers", "2", "--scenario", "long.toml"],
     ["ahv_codegen.margin", "--controller", "dsc", "--quiet"],
     ["ahv_codegen.bench", "--repeats", "3"],
     ["ahv_codegen.fmu", "--fmi", "2"],
 ], ids=lambda c: c[0].split(".")[1])
 def test_ctrl_c_stops_every_command_within_two_seconds(tmp_path: Path, command: list[str]) -> None:
+    (tmp_path / "long.toml").write_text("t_final = 2000.0\n")  # longer than the wait below
     args = [sys.executable, "-m", *command]
     if command[0] != "ahv_codegen.bench":
         args += ["--out", str(tmp_path / "out")]
     proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    time.sleep(1.5 if command[0] == "ahv_codegen.fmu" else 4.0)  # the FMUs build in ~3 s
+    out = tmp_path / "out"
+    deadline = time.time() + 60
+    while command[0] not in ("ahv_codegen.bench", "ahv_codegen.fmu") and not out.exists() \
+            and time.time() < deadline:  # made once the command has started its work
+        time.sleep(0.05)
+    # into the work: the FMUs build in about 3 s, the bench has no folder to wait for
+    time.sleep(4.0 if command[0] == "ahv_codegen.bench" else 1.5)
     assert proc.poll() is None, proc.communicate()
     sent = time.time()
     proc.send_signal(signal.SIGINT)

@@ -617,7 +617,18 @@ def _worker_init(parent: int) -> None:
 
 def stop_workers(executor: Any) -> None:
     """End a process pool's workers now (on Ctrl-C: a batch in flight would take seconds to
-    finish; its runs are not written, so a rerun does them again)."""
+    finish; its runs are not written, so a rerun does them again). The pool's own thread then
+    finds it broken and may trip over futures already cancelled (InvalidStateError): that is
+    the end we asked for, not an error to print."""
+    from concurrent.futures import InvalidStateError
+
+    previous = threading.excepthook
+
+    def quiet(args: threading.ExceptHookArgs) -> None:
+        if not issubclass(args.exc_type, InvalidStateError):
+            previous(args)
+
+    threading.excepthook = quiet
     for process in list((getattr(executor, "_processes", None) or {}).values()):
         process.terminate()
 

@@ -20,7 +20,7 @@ from typing import Any
 
 from . import scenario as scenarios
 from .atomic import write_atomic
-from .campaign import process_pool
+from .campaign import process_pool, stop_workers
 from .cli import OneLineParser
 from .sim import fmt
 
@@ -112,7 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         pool = process_pool(args.workers)  # its workers leave Ctrl-C to this process
         try:
             records = list(pool.map(run_condition, todo))
-        finally:  # on Ctrl-C, the runs not started are dropped, not waited for
+        except KeyboardInterrupt:  # no run is waited for: nothing is written anyway
+            stop_workers(pool)
+            raise
+        finally:
             pool.shutdown(wait=True, cancel_futures=True)
     except (scenarios.ScenarioError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
