@@ -234,7 +234,7 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
     long_ways = long_run_ways(long_seconds)
     for fn in long_ways.values():
         fn()
-    long_run = _interleaved(long_ways, max(1, repeats // 2))
+    long_run = _interleaved(long_ways, repeats)  # the long runs are the noisiest pair
     return {
         "workload": "paper scenario, 200 s at dt = 1 ms, default structure, rbf-dsc",
         "steps": inputs.n_steps,

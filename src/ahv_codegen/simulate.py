@@ -162,31 +162,58 @@ def simulate(scenario: dict[str, Any], *, chunk_steps: int | None = None,
     return _rollout(loop, inputs, scenario, point, _chunks(inputs, chunk_steps), on_chunk)
 
 
+class _RolloutBuffers:
+    """The rollout's inputs and outputs as numpy memory CasADi reads and writes in place
+    (Function.buffer): no DM is made per call, and each slice's logged rows land straight at
+    their place in one log array for the whole run, so the log is written once."""
+
+    def __init__(self, loop: CompiledLoop, inputs: RunInputs, xi0: np.ndarray) -> None:
+        f = loop.rollout
+        self.buffer, self.trigger = f.buffer()
+        self.xi = np.array(xi0, dtype=float)
+        self.P = np.array(inputs.P, dtype=float)
+        self.run = np.array(inputs.run, dtype=float)
+        self.acc = np.zeros(len(SUMMARY_FIELDS))
+        self.xi_out, self.acc_out = np.zeros_like(self.xi), np.zeros_like(self.acc)
+        self.cols, self.rows_per_call = f.size1_out(0), f.size2_out(0)
+        total = inputs.n_steps // inputs.log_every + 1
+        self.log = np.empty((self.cols, total + self.rows_per_call), order="F")
+        self.rows = 0
+        for i, array in enumerate((self.xi, self.P, self.run, self.acc)):
+            self.buffer.set_arg(i, memoryview(array))
+        self.buffer.set_res(1, memoryview(self.xi_out))
+        self.buffer.set_res(2, memoryview(self.acc_out))
+
+    def call(self) -> None:
+        """One slice: its rows go after the rows so far; the state and accumulators carry on."""
+        window = self.log[:, self.rows:self.rows + self.rows_per_call].reshape(-1, order="F")
+        self.buffer.set_res(0, memoryview(window))
+        self.trigger()
+        self.rows += int(self.acc_out[_SUMMARY["rows"]])
+        self.xi[:] = self.xi_out
+        self.acc[:] = self.acc_out
+
+
 def _rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: TrimPoint,
              chunks: list[tuple[int, int]], on_chunk: Callable[[int], None] | None) -> SimResult:
     start = time.perf_counter()
-    xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
-    acc = np.zeros(len(SUMMARY_FIELDS))
-    run = inputs.run.copy()
-    pieces = []
+    io = _RolloutBuffers(loop, inputs, np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel())
     with held_signals() as noted:
         for k_start, k_end in chunks:
-            run[RUN_LAYOUT.slice("k_start")] = k_start
-            run[RUN_LAYOUT.slice("k_end")] = k_end
-            run[RUN_LAYOUT.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
-            log, xi_out, acc_out = loop.rollout(xi, inputs.P, run, acc)
-            acc = np.asarray(acc_out).ravel()
-            xi = np.asarray(xi_out).ravel()
-            pieces.append(np.asarray(log).T[: int(acc[_SUMMARY["rows"]])])
+            io.run[RUN_LAYOUT.slice("k_start")] = k_start
+            io.run[RUN_LAYOUT.slice("k_end")] = k_end
+            io.run[RUN_LAYOUT.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
+            io.call()
             if on_chunk:
-                on_chunk(int(acc[_SUMMARY["steps_done"]]) - k_start)
-            if acc[_SUMMARY["status"]] or noted:
+                on_chunk(int(io.acc[_SUMMARY["steps_done"]]) - k_start)
+            if io.acc[_SUMMARY["status"]] or noted:
                 break
+    acc, xi = io.acc, io.xi
     wall = time.perf_counter() - start
     status = int(acc[_SUMMARY["status"]])
     divergence = None
     if status:
         step = int(acc[_SUMMARY["fail_step"]])
         divergence = Divergence(STATUS[status], step * s["dt"], step, xi[:7].copy())
-    return SimResult(scenario=s, trim=point, log=np.concatenate(pieces), final_state=xi,
+    return SimResult(scenario=s, trim=point, log=io.log[:, :io.rows].T, final_state=xi,
                      metrics=metrics_from(acc, s, wall), divergence=divergence)
