@@ -25,10 +25,10 @@ import casadi as ca
 import numpy as np
 
 from .atomic import write_atomic
-from .build import LibrarySpec, cache_io, ensure_library, locked, make_cache_dir
+from .build import LibrarySpec, ensure_library
 from .derive.loop_layout import (RUN_LAYOUT, STATUS, SUMMARY_FIELDS, Structure, log_columns,
                                  loop_param_layout, loop_state_layout)
-from .loop_library import generation_key, load_loop
+from .loop_library import generated_source, generation_key, load_loop
 from .params import RunInputs, run_inputs
 from .simulate import (Divergence, SimResult, _chunks, held_signals, metrics_from, simulate)
 from .trim import TrimPoint, trim
@@ -51,17 +51,12 @@ def batch_key(structure: Structure, lanes: int) -> str:
 
 def batch_source(structure: Structure, lanes: int) -> Path:
     """The C source of the batched rollout, generated into the cache if it is not there."""
-    folder, group = make_cache_dir("generated", "batch-" + batch_key(structure, lanes)[:20])
-    source = folder / f"{BASENAME}.c"
-    with cache_io(folder):
-        if source.exists():
-            return source
-        with locked(folder / ".lock", group):
-            if not source.exists():
-                from .derive.batch_emit import batch_source as emit  # symbolic side, on demand
+    def emit(folder: Path) -> None:
+        from .derive.batch_emit import batch_source as text  # symbolic side, on demand
 
-                write_atomic(source, emit(structure, lanes).encode())
-    return source
+        write_atomic(folder / f"{BASENAME}.c", text(structure, lanes).encode())
+
+    return generated_source("batch-" + batch_key(structure, lanes)[:20], f"{BASENAME}.c", emit)
 
 
 @dataclass(frozen=True)

@@ -129,8 +129,13 @@ def main(argv: list[str] | None = None) -> int:
     table = markdown(records, tuple(args.controller))
     print(table)
     if args.out:
-        write_atomic(args.out / "conditions.md", (table + "\n").encode())
-        write_atomic(args.out / "conditions.json", (json.dumps(records, indent=1) + "\n").encode())
+        try:
+            write_atomic(args.out / "conditions.md", (table + "\n").encode())
+            write_atomic(args.out / "conditions.json",
+                         (json.dumps(records, indent=1) + "\n").encode())
+        except OSError as exc:  # e.g. a full disk: one line, nothing half-written
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
     return 0
 
 

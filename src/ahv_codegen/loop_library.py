@@ -12,6 +12,7 @@ import functools
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 
@@ -35,22 +36,32 @@ def generation_key(structure: Structure) -> str:
     return digest.hexdigest()
 
 
-def loop_source(structure: Structure) -> Path:
-    """The C source of the closed loop for structure, generating it if needed (into a folder
-    shared like the cache: another user of a group-shared cache reads what one user generated)."""
-    if structure == DEFAULT_STRUCTURE:
-        return GENERATED_DIR / f"{BASENAME}.c"
-    folder, group = make_cache_dir("generated", generation_key(structure)[:20])
-    source = folder / f"{BASENAME}.c"
+def generated_source(key: str, name: str, emit: Callable[[Path], None]) -> Path:
+    """folder/name in the cache's generated/<key>, written by emit(folder) under a lock unless
+    it is there (a folder shared like the cache: another user of a group-shared cache reads
+    what one user generated)."""
+    folder, group = make_cache_dir("generated", key)
+    source = folder / name
     with cache_io(folder):
         if source.exists():
             return source
         with locked(folder / ".lock", group):
             if not source.exists():
-                from .derive.generate import structure_files, write  # symbolic side, on demand
-
-                write(folder, structure_files(structure))
+                emit(folder)
     return source
+
+
+def loop_source(structure: Structure) -> Path:
+    """The C source of the closed loop for structure, generating it if needed."""
+    if structure == DEFAULT_STRUCTURE:
+        return GENERATED_DIR / f"{BASENAME}.c"
+
+    def emit(folder: Path) -> None:
+        from .derive.generate import structure_files, write  # symbolic side, on demand
+
+        write(folder, structure_files(structure))
+
+    return generated_source(generation_key(structure)[:20], f"{BASENAME}.c", emit)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,8 @@ import numpy as np
 
 from .derive.loop_layout import RUN_LAYOUT, STATUS, SUMMARY_FIELDS, log_columns
 from .loop_library import CompiledLoop, load_loop
-from .params import RunInputs, run_inputs
+from .params import RunInputs, run_inputs, step_counts
+from .params import steps as steps_of
 from .trim import TrimPoint, trim
 
 COLUMNS = log_columns()
@@ -81,8 +82,7 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
         return (total / count) ** 0.5 if count else None
 
     duration = steps * s["dt"]
-    n_steps = round(s["t_final"] / s["dt"])
-    in_final = steps > max(0, n_steps - round(track["final_window"] / s["dt"]))  # reached it
+    in_final = steps > max(0, step_counts(s)[0] - steps_of(track["final_window"], s["dt"]))
     windows = int(a["osc_windows"])
     osc = a["osc_max"] / track["osc_window"] if windows else None
     diverged = int(a["status"]) != 0
