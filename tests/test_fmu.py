@@ -27,8 +27,12 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, defaultCallbacks, fmi2CallbackFunct
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from ahv_codegen import scenario  # noqa: E402
+from ahv_codegen.derive.loop_layout import RUN_LAYOUT, SUMMARY_FIELDS  # noqa: E402
 from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
+from ahv_codegen.loop_library import load_loop  # noqa: E402
+from ahv_codegen.params import run_inputs  # noqa: E402
 from ahv_codegen.simulate import simulate  # noqa: E402
+from ahv_codegen.trim import trim  # noqa: E402
 
 STATE = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
 FMI2_ERROR, FMI2_DISCARD = 3, 2
@@ -57,13 +61,51 @@ def unzipped(plant: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return Path(extract(str(plant), str(tmp_path_factory.mktemp("unzipped"))))
 
 
+def applied_commands(s: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(states, commands) of the compiled closed loop run one step per rollout call: row k of the
+    states at t_k, row k of the commands the plant received over step k (the summary's last
+    eta_c, delta_e after the call, from the step's own metrics). The logged eta_c, delta_e come
+    from the log function, which computes the law again in other code: they differ from these
+    by rounding (up to 2e-13 relative) at about 40 % of the steps, which the open-loop plant's
+    unstable altitude mode amplifies (gamma 7e-9 of its range over 20 s)."""
+    point = trim(s["initial"]["V"], s["initial"]["h"])
+    inputs = run_inputs(s, point.state, point.input)
+    loop = load_loop(inputs.structure)
+    f = loop.rollout
+    buffer, trigger = f.buffer()
+    xi = np.array(loop.init(inputs.x0, inputs.u0, inputs.P), dtype=float).ravel()
+    P, run = np.array(inputs.P, dtype=float), np.array(inputs.run, dtype=float)
+    acc = np.zeros(len(SUMMARY_FIELDS))
+    log, xi_out, acc_out = np.zeros(f.size1_out(0) * f.size2_out(0)), np.zeros_like(xi), np.zeros_like(acc)
+    for i, array in enumerate((xi, P, run, acc)):
+        buffer.set_arg(i, memoryview(array))
+    for i, array in enumerate((log, xi_out, acc_out)):
+        buffer.set_res(i, memoryview(array))
+    n = inputs.n_steps
+    x, u = np.zeros((n + 1, len(STATE))), np.zeros((n, 2))
+    x[0] = xi[:len(STATE)]
+    last = [SUMMARY_FIELDS.index("last_eta_c"), SUMMARY_FIELDS.index("last_delta_e")]
+    for k in range(n):
+        run[RUN_LAYOUT.slice("k_start")], run[RUN_LAYOUT.slice("k_end")] = k, k + 1
+        trigger()
+        assert acc_out[SUMMARY_FIELDS.index("status")] == 0
+        xi[:], acc[:] = xi_out, acc_out
+        x[k + 1], u[k] = xi[:len(STATE)], acc[last]
+    return x, u
+
+
 @pytest.fixture(scope="module")
 def loop20() -> dict[str, np.ndarray]:
-    """The compiled closed loop over 20 s, every step logged (row k: state at t_k, commands over step k)."""
-    r = simulate(scenario.load("paper", {"t_final": 20.0, "log_interval": 0.001}))
+    """The compiled closed loop over 20 s, every step logged (row k: state at t_k, commands over
+    step k), and the commands the plant received (see applied_commands)."""
+    s = scenario.load("paper", {"t_final": 20.0, "log_interval": 0.001})
+    r = simulate(s)
     assert not r.diverged
-    return {"x": np.column_stack([r[c] for c in STATE]),
-            "u": np.column_stack([r["eta_c"], r["delta_e"]]), "t": np.asarray(r["t"])}
+    x = np.column_stack([r[c] for c in STATE])
+    stepped, applied = applied_commands(s)
+    assert np.array_equal(stepped, x)  # a run in one-step calls is the run
+    return {"x": x, "u": np.column_stack([r["eta_c"], r["delta_e"]]), "u_applied": applied,
+            "t": np.asarray(r["t"])}
 
 
 class Recorder:
@@ -303,25 +345,21 @@ def test_declared_dependencies_contain_every_dependency_a_perturbation_shows(unz
 # ---- reproduces the compiled closed loop -------------------------------------------------
 
 
-def test_cs_driven_by_the_logged_commands_reproduces_the_closed_loop(unzipped: Path, loop20) -> None:
-    """Each 1 ms doStep is the loop's plant step (one RK4 step, inputs held). Over 20 s in two
-    windows of 10 s, each started from the logged state through the initial-state parameters,
-    every state agrees to 1e-9 of its range. (Run as one 20 s window the open-loop plant's
-    unstable altitude mode amplifies rounding differences by about e^(0.64 t): gamma reaches
-    about 7e-9 at 20 s, V and h stay below 1e-12; checked below for V and h.)"""
-    x, u, dt = loop20["x"], loop20["u"], 0.001
+def test_cs_driven_by_the_commands_the_loop_applied_reproduces_the_closed_loop(unzipped: Path, loop20) -> None:
+    """Each 1 ms doStep is the loop's plant step (one RK4 step, inputs held): driven over 20 s in
+    one window by the commands the compiled loop's plant received, every state agrees to 1e-9 of
+    its range (the open-loop plant's unstable altitude mode amplifies rounding by about
+    e^(0.64 t); the two RK4 implementations part by about 3e-11 in gamma)."""
+    x, dt = loop20["x"], 0.001
     n = len(x) - 1
-    half = n // 2
-    replay = np.vstack([_replay(unzipped, x, u, 0, half, dt), _replay(unzipped, x, u, half, n, dt)[1:]])
     scale = np.abs(x).max(axis=0)
+    replay = _replay(unzipped, x, loop20["u_applied"], 0, n, dt)
     worst = np.abs(replay - x).max(axis=0) / scale
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
     assert worst.max() > 0  # a different implementation of the same step: rounding shows
-    print(f"two windows: {dict(zip(STATE, worst))}")
-    whole = _replay(unzipped, x, u, 0, n, dt)
-    worst_whole = np.abs(whole - x).max(axis=0) / scale
-    assert worst_whole[0] <= 1e-9 and worst_whole[1] <= 1e-9, dict(zip(STATE, worst_whole))
-    print(f"one window: {dict(zip(STATE, worst_whole))}")
+    print(f"applied commands: {dict(zip(STATE, worst))}")
+    logged = np.abs(_replay(unzipped, x, loop20["u"], 0, n, dt) - x).max(axis=0) / scale
+    print(f"logged commands: {dict(zip(STATE, logged))}")
 
 
 # ---- the command -------------------------------------------------------------------------

@@ -15,7 +15,7 @@ pytest.importorskip("fmpy")
 from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi3 import FMU3Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
-from test_fmu import STATE, _fmutool_check  # noqa: E402
+from test_fmu import STATE, _fmutool_check, applied_commands  # noqa: E402
 
 from ahv_codegen import scenario  # noqa: E402
 from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
@@ -110,10 +110,9 @@ def test_a_wrong_instantiation_token_and_a_nan_input_are_errors_with_logged_mess
     fmu.freeInstance()
 
 
-def test_cs_driven_by_the_logged_commands_reproduces_the_closed_loop(unzipped3: Path) -> None:
-    r = simulate(scenario.load("paper", {"t_final": 5.0, "log_interval": 0.001}))
-    x = np.column_stack([r[c] for c in STATE])
-    u = np.column_stack([r["eta_c"], r["delta_e"]])
+def test_cs_driven_by_the_commands_the_loop_applied_reproduces_the_closed_loop(unzipped3: Path) -> None:
+    """As in FMI 2 (tests/test_fmu.py): 20 s in one window, every state to 1e-9 of its range."""
+    x, u = applied_commands(scenario.load("paper", {"t_final": 20.0, "log_interval": 0.001}))
     fmu, vr = _slave(unzipped3)
     fmu.enterInitializationMode(startTime=0.0)
     fmu.setFloat64([vr[f"{n}_0"] for n in STATE], [float(v) for v in x[0]])
