@@ -16,6 +16,7 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi3 import FMU3Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 from test_fmu import STATE, _fmutool_check, applied_commands  # noqa: E402
+from test_fmu_closed_loop import NOISE  # noqa: E402
 
 from ahv_codegen import scenario  # noqa: E402
 from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
@@ -243,11 +244,14 @@ def test_fmi3_plant_and_controller_coupled_are_the_compiled_closed_loop(dist3: P
 
 
 @pytest.mark.slow
-def test_the_fmi3_closed_loop_is_the_compiled_loop(tmp_path: Path) -> None:
-    assert fmu_main(["--out", str(tmp_path), "--fmi", "3", "--fmus", "closed_loop"]) == 0
+@pytest.mark.parametrize("toml", ["", NOISE], ids=["paper", "sensor-noise"])
+def test_the_fmi3_closed_loop_is_the_compiled_loop(tmp_path: Path, toml: str) -> None:
+    source = tmp_path / "scenario.toml"
+    source.write_text(toml)
+    assert fmu_main(["--out", str(tmp_path), "--fmi", "3", "--fmus", "closed_loop", "--scenario", str(source)]) == 0
     fmu_path = tmp_path / "ahv_closed_loop.fmu"
     assert validate_fmu(str(fmu_path)) == []
-    s = scenario.load("paper", {"t_final": 3.0, "log_interval": 0.001})
+    s = scenario.load(str(source), {"t_final": 3.0, "log_interval": 0.001})
     r = simulate(s)
     logged = np.column_stack([r[c] for c in STATE])
     md = read_model_description(str(fmu_path))

@@ -29,9 +29,10 @@ def loop_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out / "ahv_closed_loop.fmu"
 
 
-def _stepped(fmu_path: Path, tmp_path: Path, s: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The closed-loop FMU stepped n times by dt with the uncertainty switch at k_switch:
-    states (n + 1 rows) and errors after each step."""
+def _stepped(fmu_path: Path, tmp_path: Path, s: dict, n: int,
+             start: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The closed-loop FMU (parameters at their start values, or start) stepped n times by dt with
+    the uncertainty switch at k_switch: states (n + 1 rows) and errors after each step."""
     unzipped = extract(str(fmu_path), str(tmp_path))
     md = read_model_description(unzipped)
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -39,6 +40,8 @@ def _stepped(fmu_path: Path, tmp_path: Path, s: dict, n: int) -> tuple[np.ndarra
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
+    if start:
+        fmu.setReal([vr[k] for k in start], list(start.values()))
     fmu.exitInitializationMode()
     dt, k_switch = s["dt"], round(s["uncertainty"]["t_switch"] / s["dt"])
     states, out, errors = [vr[n_] for n_ in STATE], [fmu.getReal([vr[n_] for n_ in STATE])], []
@@ -104,3 +107,34 @@ def test_a_scenario_with_a_command_delay_gets_its_loop_generated_and_reproduced(
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
     undelayed = simulate(scenario.load("paper", {"t_final": 3.0, "log_interval": 0.001}))
     assert np.abs(undelayed["q"] - r["q"]).max() > 1e3 * np.abs(out[:, 4] - logged[:, 4]).max()
+
+
+#: Sensor noise the loop flies for 20 s that moves q by about half its range (0.01 of it at 1e-4).
+NOISE = "[noise]\nseed = 11\nV = 1e-3\nh = 1e-3\ngamma = 1e-6\nalpha = 1e-6\nq = 1e-6\n"
+
+
+def test_a_scenario_with_sensor_noise_is_reproduced_with_the_loops_noise_sequence(tmp_path: Path) -> None:
+    """The closed-loop FMU built for a noise scenario draws the rollout's samples: states to 1e-9
+    over 20 s; noise_seed set at initialisation gives that seed's run; a fractional seed is an
+    error with a logged message."""
+    toml = tmp_path / "noisy.toml"
+    toml.write_text(NOISE)
+    assert fmu_main(["--out", str(tmp_path / "out"), "--fmus", "closed_loop", "--scenario", str(toml)]) == 0
+    fmu = tmp_path / "out" / "ahv_closed_loop.fmu"
+    for k, seed in enumerate((None, 12)):
+        s = scenario.load(str(toml), {"t_final": 20.0, "log_interval": 0.001}
+                          | ({"noise": {"seed": seed}} if seed is not None else {}))
+        r = simulate(s)
+        assert not r.diverged
+        logged = np.column_stack([r[c] for c in STATE])
+        out, _ = _stepped(fmu, tmp_path / f"x{k}", s, len(logged) - 1,
+                          {"noise_seed": float(seed)} if seed is not None else None)
+        worst = np.abs(out - logged).max(axis=0) / np.abs(logged).max(axis=0)
+        assert np.all(worst <= 1e-9), (seed, dict(zip(STATE, worst)))
+        print(f"seed {seed}: worst {dict(zip(STATE, worst))}")
+    quiet = simulate(scenario.load("paper", {"t_final": 20.0, "log_interval": 0.001}))
+    assert np.abs(quiet["q"] - r["q"]).max() > 1e6 * np.abs(out[:, 4] - logged[:, 4]).max()  # the noise matters
+    other = simulate(scenario.load(str(toml), {"t_final": 20.0, "log_interval": 0.001}))
+    assert np.abs(other["q"] - r["q"]).max() > 1e6 * np.abs(out[:, 4] - logged[:, 4]).max()  # and so does the seed
+    with pytest.raises(Exception):
+        _stepped(fmu, tmp_path / "bad", s, 1, {"noise_seed": 1.5})

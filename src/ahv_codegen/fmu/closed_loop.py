@@ -2,7 +2,9 @@
 
 Parameters are the loop's parameter vector entry by entry (loop_param_layout), except its
 commanded V and h, which are inputs (V_cmd, h_cmd), like the uncertainty switch; outputs are the
-plant states, the tracking errors and the commands. Sizes and offsets come from
+plant states, the tracking errors and the commands. With sensor noise, the parameter noise_seed
+gives the sequence: step k's samples are the compiled rollout's for that seed (the same
+counter-based generator, from the steps since initialisation). Sizes and offsets come from
 derive/loop_layout.py and are checked against the generated header.
 """
 
@@ -14,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..build import BuildError
-from ..derive.loop_layout import STEP_METRICS, Structure, loop_param_layout, loop_state_layout
+from ..derive.loop_layout import RUN_LAYOUT, STEP_METRICS, Structure, loop_param_layout, loop_state_layout
 from ..derive.model_table import DEFAULT_TABLE, INPUT_NAMES, STATE_NAMES, STATE_UNITS
 from ..derive.terms import derive, dynamics_function
 from ..params import run_inputs
@@ -25,6 +27,8 @@ from .variables import Unknown, VariableTable, unit_after
 
 #: The loop parameter field whose entries are inputs, not parameters.
 COMMAND_FIELD = "ref_cmd"
+#: The largest noise seed: the run vector holds it as a double, a whole number up to 2^53.
+SEED_MAX = 2.0 ** 53
 
 
 @dataclass(frozen=True)
@@ -37,6 +41,7 @@ class LoopStructure:
     init_ports: tuple[Port, ...]
     offsets: dict[str, int]  # x, ref in the loop state; dt in P; eta_c, delta_e in the metrics
     sizes: dict[str, int]  # xi, P, metrics, noise
+    noisy: bool  # the loop reads noisy measurements: the wrapper draws the samples of each step
     x0: tuple[float, ...]
     u0: tuple[float, ...]
 
@@ -71,6 +76,11 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
         unit=STATE_UNITS[i], kind="input", description=f"commanded {STATE_NAMES[i]} (the reference filter's input)")}
     params = parameter_entries(pl, P, command)
     t.add_group("p", params)
+    if structure.noise:
+        seed = next(f for f in RUN_LAYOUT.fields if f.name == "noise_seed")
+        t.add_group("seed", [dict(name="noise_seed", causality="parameter", variability="fixed",
+                                  initial="exact", unit=None, start=float(s["noise"]["seed"]), min=0.0,
+                                  max=SEED_MAX, kind="fixed", description=seed.doc)])
     if with_time:
         t.add_time()
     outputs = tuple(Unknown(v, ()) for g in ("x", "err", "u") for v in t.vrs(g))
@@ -80,5 +90,6 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
         raise BuildError("the generated closed loop takes no noise samples, the scenario has sensor noise")
     return LoopStructure(t, outputs, step, init, offsets,
                          {"xi": xl.size, "P": pl.size, "metrics": len(STEP_METRICS), "noise": noise},
+                         structure.noise,
                          tuple(map(float, x0)), tuple(map(float, u0)))
 

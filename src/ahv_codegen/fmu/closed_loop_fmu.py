@@ -1,7 +1,7 @@
 """The closed-loop FMU: the emitted closed loop (generated/ahv_closed_loop.c) as one FMI 2
-Co-Simulation FMU, parameters from a scenario. A scenario with other RBF centres or transport
-delays gets its loop generated in memory for that structure (generated/ is never written);
-sensor noise is refused (the FMU would need the rollout's noise samples as inputs)."""
+Co-Simulation FMU, parameters from a scenario. A scenario with other RBF centres, transport
+delays or sensor noise gets its loop generated in memory for that structure (generated/ is never
+written); with noise the wrapper draws each step's samples as the compiled rollout does."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ from ..derive.loop_emit import CLOSED_LOOP_BASENAME
 from ..derive.loop_layout import DEFAULT_STRUCTURE
 from ..derive.model_table import DEFAULT_TABLE
 from ..params import structure_of
-from ..scenario import ScenarioError
 from ..paths import GENERATED_DIR
 from ..trim import trim
 from .closed_loop import LoopStructure, loop_structure
@@ -38,7 +37,7 @@ def _texts(c: LoopStructure, guid: str, s: dict[str, Any], fmi_version: int) -> 
         f"sources/{wrapper_name(IDENTIFIER)}": render(
             f"closed_loop_fmi{fmi_version}.c.j2", n_vars=len(t.variables), groups=list(t.groups.items()),
             model_includes=[f"{CLOSED_LOOP_BASENAME}.h", f"{CLOSED_LOOP_BASENAME}.c"],
-            sizes=c.sizes, offsets=c.offsets, x0=c.x0, u0=c.u0,
+            sizes=c.sizes, offsets=c.offsets, x0=c.x0, u0=c.u0, noisy=c.noisy,
             step_in=port_indices(c.step_ports, "in"), step_out=port_indices(c.step_ports, "out"),
             init_in=port_indices(c.init_ports, "in"), init_out=port_indices(c.init_ports, "out"), **common),
     }
@@ -48,9 +47,6 @@ def closed_loop_fmu(s: dict[str, Any] | None = None, fmi_version: int = 2) -> Fm
     """Build the closed-loop FMU in memory for a resolved scenario (default: paper)."""
     s = s or scenarios.load("paper")
     structure = replace(structure_of(s), log_rows=DEFAULT_STRUCTURE.log_rows)
-    if structure.noise:
-        raise ScenarioError("--scenario: the closed-loop FMU has no sensor noise (its samples would be "
-                            "inputs); set the [noise] deviations to 0 or leave it out (--fmus plant controller)")
     point = trim(s["initial"]["V"], s["initial"]["h"])
     names = (f"{CLOSED_LOOP_BASENAME}.c", f"{CLOSED_LOOP_BASENAME}.h")
     if structure == DEFAULT_STRUCTURE:
