@@ -203,3 +203,18 @@ def test_a_scenario_with_other_centres_gets_its_controller_generated_and_it_is_t
     got = _coupled(fmus | {"ahv_controller": controller}, s, len(logged) - 1)
     worst = np.abs(got["x"] - logged).max(axis=0) / np.abs(logged).max(axis=0)
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+
+
+def test_under_fmpys_simulate_ssp_the_controller_refuses_the_zeroed_connectors(fmus: dict[str, Path], capsys) -> None:
+    """fmpy (0.3) simulate_ssp sets every connector to 0 before the first step and reads no start
+    values from the SSD (it has no ParameterBindings support; connections are applied after all
+    components have stepped), so the controller's first sample measures V = h = 0: it discards
+    that sample with a message (a non-finite law) instead of passing non-finite commands to the
+    plant, and fmpy stops. libcosim runs the same SSP (tests/test_fmu_cosim.py)."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    with pytest.raises(FMICallException) as err:
+        simulate_ssp(str(fmus["dir"] / "ahv_loop.ssp"), stop_time=0.005, step_size=0.001)
+    assert "fmi2DoStep" in str(err.value) and "discard" in str(err.value)
+    printed = capsys.readouterr().out
+    assert "[DISCARD]" in printed and "non-finite in the sample at t = 0 s" in printed, printed
