@@ -17,13 +17,13 @@ import numpy as np
 
 from ..build import BuildError
 from ..derive.loop_layout import RUN_LAYOUT, STEP_METRICS, Structure, loop_param_layout, loop_state_layout
-from ..derive.model_table import DEFAULT_TABLE, INPUT_NAMES, STATE_NAMES, STATE_UNITS
-from ..derive.terms import derive, dynamics_function
+from ..derive.model_table import INPUT_NAMES, STATE_NAMES, STATE_UNITS
 from ..params import run_inputs
 from .controller import packed
 from .parameters import parameter_entries
+from .plant import input_units
 from .ports import Port, check_port_sizes, header_ports
-from .variables import Unknown, VariableTable, unit_after
+from .variables import Unknown, VariableTable
 
 #: The loop parameter field whose entries are inputs, not parameters.
 COMMAND_FIELD = "ref_cmd"
@@ -56,8 +56,6 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
     check_port_sizes(init, {"x0": len(STATE_NAMES), "u0": len(INPUT_NAMES), "P": pl.size, "xi0": xl.size}, "ahv_cl_init")
     noise = {p.name: p.size for p in step}.get("noise", 0)
     P = packed(lambda: run_inputs(s, x0, u0).P)
-    input_doc = dynamics_function(derive(DEFAULT_TABLE)).inputs[1].doc
-    input_units = [unit_after(input_doc, n) for n in INPUT_NAMES]
     t = VariableTable()
     t.add_group("active", [dict(name="uncertainty_on", causality="input", variability="continuous",
                                 initial=None, unit=None, start=0.0, min=0.0, max=1.0, kind="input",
@@ -70,7 +68,7 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
                         for n, u in zip(STATE_NAMES[:2], STATE_UNITS[:2])])
     t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact", unit=u,
                            start=float(v), kind="output", description=f"{n} applied over the last step")
-                      for n, u, v in zip(INPUT_NAMES, input_units, u0)])
+                      for n, u, v in zip(INPUT_NAMES, input_units(), u0)])
     command = {COMMAND_FIELD: lambda i: dict(
         name=f"{STATE_NAMES[i]}_cmd", causality="input", variability="continuous", initial=None,
         unit=STATE_UNITS[i], kind="input", description=f"commanded {STATE_NAMES[i]} (the reference filter's input)")}

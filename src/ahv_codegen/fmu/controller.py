@@ -19,8 +19,9 @@ from ..derive.model_table import INPUT_NAMES, STATE_NAMES, STATE_UNITS
 from ..derive.terms import ALTITUDE_DEGREE, VELOCITY_DEGREE
 from ..params import controller_values, pack
 from .parameters import parameter_entries
+from .plant import input_units
 from .ports import Port, check_port_sizes, header_ports
-from .variables import Unknown, VariableTable, named_units, per_second, unit_after
+from .variables import Unknown, VariableTable, named_units, per_second
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,7 @@ def controller_structure(s: dict[str, Any], structure: Structure, header: str,
     t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact",
                            unit=u, start=float(v), kind="fixed",
                            description=f"command {n} of the last sample, held (start: trim)")
-                      for n, v in zip(INPUT_NAMES, u0) for u in [unit_after(ports["u"].doc, n)]])
+                      for n, u, v in zip(INPUT_NAMES, input_units(), u0)])
     velocity_unit, altitude_unit = STATE_UNITS[0], STATE_UNITS[1]
     for _ in range(VELOCITY_DEGREE):
         velocity_unit = per_second(velocity_unit)

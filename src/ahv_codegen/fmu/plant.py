@@ -7,12 +7,14 @@ the structural sparsity of the emitted CasADi functions' Jacobians. Nothing here
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
 
 from ..derive.loop_layout import CHANNEL_STATE_NAMES
-from ..derive.model_table import INPUT_NAMES, PARAM_NAMES, STATE_NAMES, STATE_UNITS, ModelTable
+from ..derive.model_table import (DEFAULT_TABLE, INPUT_NAMES, PARAM_NAMES, STATE_NAMES, STATE_UNITS,
+                                  ModelTable)
 from ..derive.terms import EmittedFunction, derive, dynamics_function, lie_function
 from ..scenario import SCHEMA
 from .variables import Unknown, VariableTable, named_units, per_second, unit_after
@@ -78,13 +80,24 @@ def _lie_variables(lie: EmittedFunction) -> tuple[list[dict], list[int]]:
     return items, rows
 
 
+@functools.lru_cache(maxsize=4)
+def input_units(table: ModelTable = DEFAULT_TABLE) -> tuple[str, ...]:
+    """The units of the plant's inputs (INPUT_NAMES order), for every FMU that has them.
+
+    derive/model_table.py tables the states' units (STATE_UNITS) but not the inputs': the one
+    place the model states them is the documented input port of ahv_dynamics, read here once.
+    """
+    doc = dynamics_function(derive(table)).inputs[1].doc
+    return tuple(unit_after(doc, n) for n in INPUT_NAMES)
+
+
 def plant_structure(table: ModelTable, x0: list[float], u0: list[float], max_step: float,
                     with_time: bool = False) -> PlantStructure:
     """Variables and model structure of the plant FMU with initial state x0 and inputs u0 (and
     the independent variable time, which FMI 3 requires, last)."""
     d = derive(table)
     dyn, lie = dynamics_function(d), lie_function(d)
-    input_pairs = [(n, unit_after(dyn.inputs[1].doc, n)) for n in INPUT_NAMES]
+    input_pairs = list(zip(INPUT_NAMES, input_units(table)))
     t = VariableTable()
     t.add_group("x", [dict(name=n, causality="output", variability="continuous", initial="calculated",
                            unit=u, kind="state", description=f"plant state {n} (starts at {n}_0)")
