@@ -157,13 +157,15 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def test_sigterm_to_report_ends_its_compiler_and_leaves_no_temporary_file(tmp_path: Path) -> None:
+@contextlib.contextmanager
+def slow_compile(tmp_path: Path, args: list[str]) -> Iterator[tuple[subprocess.Popen, int, Path]]:
+    """Python with args, its cache in tmp_path and a compiler that hangs: the process, the
+    compiler's pid once it compiles, the cache folder; both ended on the way out."""
     pidfile, cc, cache_folder = tmp_path / "cc.pid", tmp_path / "cc.sh", tmp_path / "cache"
     cc.write_text(SLOW_CC.format(pidfile=pidfile))
     cc.chmod(0o755)
     env = {**os.environ, "AHV_CODEGEN_CACHE": str(cache_folder), "CC": str(cc)}
-    proc = subprocess.Popen([sys.executable, "-m", "ahv_codegen.report", "--out",
-                             str(tmp_path / "report"), "--quiet"], env=env, cwd=PROJECT_ROOT,
+    proc = subprocess.Popen([sys.executable, *args], env=env, cwd=PROJECT_ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     pid = None
     try:
@@ -171,22 +173,52 @@ def test_sigterm_to_report_ends_its_compiler_and_leaves_no_temporary_file(tmp_pa
         while not (pidfile.exists() and pidfile.read_text().strip()) and time.time() < deadline:
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.05)
-        pid = int(pidfile.read_text())
-        assert any(p.name.endswith(".tmp") for p in cache_folder.iterdir())  # mid-compile
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=30)
-        assert proc.returncode == 143, err
-        assert "Traceback" not in err
-        deadline = time.time() + 5
-        while _alive(pid) and time.time() < deadline:
-            time.sleep(0.05)
-        assert not _alive(pid), "the compiler outlived report"
-        assert [p.name for p in cache_folder.iterdir() if p.name.endswith(".tmp")] == []
+        pid = int(pidfile.read_text())  # mid-compile
+        yield proc, pid, cache_folder
     finally:
         if proc.poll() is None:
             proc.kill()
         if pid is not None and _alive(pid):
             os.kill(pid, signal.SIGKILL)
+
+
+def _gone(pid: int, seconds: float = 5.0) -> bool:
+    deadline = time.time() + seconds
+    while _alive(pid) and time.time() < deadline:
+        time.sleep(0.05)
+    return not _alive(pid)
+
+
+def test_sigterm_to_report_ends_its_compiler_and_leaves_no_temporary_file(tmp_path: Path) -> None:
+    args = ["-m", "ahv_codegen.report", "--out", str(tmp_path / "report"), "--quiet"]
+    with slow_compile(tmp_path, args) as (proc, pid, cache_folder):
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 143, err
+        assert "Traceback" not in err
+        assert _gone(pid), "the compiler outlived report"
+        assert [p.name for p in cache_folder.iterdir() if p.name.endswith(".tmp")] == []
+
+
+BUILD_IN_CACHE = """
+from pathlib import Path
+from ahv_codegen.build import LibrarySpec, ensure_library
+ensure_library(LibrarySpec("tiny", (Path({source!r}),)))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_sigkilled_builder_takes_its_compiler_along_and_leaves_no_file(tmp_path: Path) -> None:
+    """SIGKILL runs no handler: the compiler must die of its own accord with its parent, and
+    what it was writing must not stay in the cache under any name."""
+    source = tiny_spec(tmp_path).sources[0]
+    with slow_compile(tmp_path, ["-c", BUILD_IN_CACHE.format(source=str(source))]) as (
+            proc, pid, cache_folder):
+        proc.kill()
+        proc.communicate(timeout=30)
+        assert _gone(pid), "the compiler outlived its SIGKILLed parent"
+        assert sorted(p.name for p in cache_folder.iterdir()
+                      if not p.name.endswith(".lock")) == []
 
 
 # -- a cache shared between two users -------------------------------------------------------------

@@ -5,6 +5,9 @@ compiler command and its version banner, and the flags. A library is written und
 name and renamed into place (os.replace), with a manifest that records the key and the sha256
 of the library's bytes; a library whose manifest does not match (stale, truncated, garbage) is
 rebuilt, never loaded. A per-key file lock makes concurrent builders of one key compile once.
+On Linux the compiler dies with the process that started it, even a SIGKILLed one
+(PR_SET_PDEATHSIG), and writes into an unnamed file of the cache (O_TMPFILE) that is given its
+name only once the compile succeeded: a killed build leaves nothing behind.
 Files follow the cache folder: owner-only, or group-readable in a group-writable folder (a folder
 every user can write is refused). Temporary files that a killed builder left are swept after an
 hour. Every OSError is a one-line CacheError naming the path and what to do.
@@ -13,18 +16,22 @@ hour. Every OSError is a one-line CacheError naming the path and what to do.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import errno
 import fcntl
 import functools
 import hashlib
 import json
 import os
+import secrets
 import shlex
+import signal
 import subprocess
 import stat
+import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -267,20 +274,104 @@ def _write(directory: Path, name: str, data: bytes, group: int | None) -> None:
         raise
 
 
-def _compile(spec: LibrarySpec, command: list[str], target: Path, group: int | None) -> None:
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    os.close(fd)
-    cmd = [*command, *spec.flags, "-o", tmp, *map(str, spec.sources), "-lm"]
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+@functools.lru_cache(maxsize=1)
+def _prctl() -> Callable[..., int] | None:
+    """libc's prctl on Linux (looked up before any fork), else None."""
+    if not sys.platform.startswith("linux"):
+        return None
     try:
-        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if done.returncode != 0 and os.strerror(errno.ENOSPC) in done.stderr:  # a full cache
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        if done.returncode != 0:
-            raise BuildError(f"compiling {spec.stem} failed ({' '.join(cmd)}):\n{done.stderr.strip()}")
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+def _dies_with_parent() -> Callable[[], None] | None:
+    """A preexec_fn that has the child killed (SIGKILL) when this process dies, however it dies;
+    None where the system has no such thing (the child then outlives a SIGKILLed parent)."""
+    prctl, parent = _prctl(), os.getpid()
+    if prctl is None:
+        return None
+
+    def preexec() -> None:
+        if prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0 and os.getppid() != parent:
+            os._exit(1)  # the parent died before the request: nobody waits for this compile
+
+    return preexec
+
+
+def _run_compiler(cmd: list[str]) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, capture_output=True, text=True, check=False,
+                          preexec_fn=_dies_with_parent())
+
+
+def _unnamed_output(folder: Path) -> int | None:
+    """An unnamed file in folder (O_TMPFILE) that the compiler can write through /proc and that
+    vanishes with the last process holding it; None where the system or filesystem has none."""
+    if not hasattr(os, "O_TMPFILE") or not Path(f"/proc/{os.getpid()}/fd").is_dir():
+        return None
+    try:
+        return os.open(folder, os.O_TMPFILE | os.O_RDWR, 0o600)
+    except OSError as exc:
+        if exc.errno in (errno.EOPNOTSUPP, errno.EISDIR, errno.EINVAL, errno.ENOENT):
+            return None
+        raise
+
+
+def _name_unnamed(fd: int, target: Path) -> Path:
+    """Give the unnamed file fd a temporary name beside target (to be renamed onto it)."""
+    folder = os.open(target.parent, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        while True:
+            name = f".{target.name}.{secrets.token_hex(4)}.tmp"
+            try:
+                os.link(f"/proc/self/fd/{fd}", name, dst_dir_fd=folder, follow_symlinks=True)
+                return target.parent / name
+            except FileExistsError:
+                continue
+    finally:
+        os.close(folder)
+
+
+def _check(done: subprocess.CompletedProcess, spec: LibrarySpec, cmd: list[str]) -> None:
+    if done.returncode != 0 and os.strerror(errno.ENOSPC) in done.stderr:  # a full cache
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    if done.returncode != 0:
+        raise BuildError(f"compiling {spec.stem} failed ({' '.join(cmd)}):\n{done.stderr.strip()}")
+
+
+def _compile(spec: LibrarySpec, command: list[str], target: Path, group: int | None) -> None:
+    """Compile spec into target, through an unnamed file where the system has one (a linker
+    that cannot write there gets a named temporary file instead)."""
+    inputs = [*map(str, spec.sources), "-lm"]
+    fd = _unnamed_output(target.parent)
+    if fd is not None:
+        try:
+            done = _run_compiler([*command, *spec.flags, "-o", f"/proc/{os.getpid()}/fd/{fd}", *inputs])
+            if done.returncode == 0:
+                tmp = _name_unnamed(fd, target)
+                try:
+                    _share(tmp, group)
+                    os.replace(tmp, target)
+                finally:
+                    tmp.unlink(missing_ok=True)
+                return
+            if os.strerror(errno.ENOSPC) in done.stderr:
+                _check(done, spec, done.args)
+        finally:
+            os.close(fd)
+    fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    os.close(fd)
+    tmp = Path(name)
+    cmd = [*command, *spec.flags, "-o", name, *inputs]
+    try:
+        _check(_run_compiler(cmd), spec, cmd)
         _share(tmp, group)
         os.replace(tmp, target)
     finally:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
 
 
 def ensure_library(spec: LibrarySpec) -> Path:
