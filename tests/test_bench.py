@@ -16,7 +16,9 @@ KEYS = ("compiled_us_per_step", "percall_us_per_step", "numpy_us_per_step", "vm_
         "n_exp", "compiled_ns_per_op", "sim_cli_seconds", "generate_from_clean_seconds",
         "runs_per_second_1_worker", "runs_per_second_2_workers", "conditions_us_per_step",
         "conditions_over_compiled", "long_run_sliced_seconds", "long_run_one_call_seconds",
-        "sliced_over_one_call", "campaign_runs_per_second", "campaign_scalar_runs_per_second",
+        "sliced_over_one_call", "long_run_sliced_same_library_seconds",
+        "sliced_default_library_over_one_call", "long_run_slices", "slice_call_us",
+        "campaign_runs_per_second", "campaign_scalar_runs_per_second",
         "lanes", "batched_run_step_ns", "batched_over_scalar")
 
 
@@ -38,6 +40,8 @@ def test_bench_writes_every_number_and_consistent_ratios(tmp_path: Path) -> None
     assert result["n_exp"] < result["n_instructions"]
     assert result["batched_over_scalar"] == pytest.approx(
         result["compiled_us_per_step"] * 1e3 / result["batched_run_step_ns"])
+    assert result["sliced_over_one_call"] == pytest.approx(
+        result["long_run_sliced_same_library_seconds"] / result["long_run_one_call_seconds"])
     assert "(a) compiled rollout" in done.stdout and "x (a)" in done.stdout
 
 

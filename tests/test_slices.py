@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,22 @@ def test_a_long_run_in_slices_equals_one_call() -> None:
     np.testing.assert_array_equal(sliced.final_state, whole.final_state)
     assert {k: v for k, v in sliced.metrics.items() if k != "wall_seconds"} == \
         {k: v for k, v in whole.metrics.items() if k != "wall_seconds"}
+
+
+def test_a_sliced_run_writes_its_log_once() -> None:
+    """The chunked path costs what one call costs: each slice's rows go straight to their place
+    in the run's one log array, never copied per slice or joined at the end (either would at
+    least double the peak memory a run allocates). Memory, not time: the suite never times."""
+    s = scenarios.load("paper", {"t_final": 30.0, "log_interval": 0.001})
+    simulate(s)  # the library loaded, the trim cached
+    tracemalloc.start()
+    try:
+        result = simulate(s)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(result.log) == 30001  # eight slices of the 4001-row buffer
+    assert peak < 1.5 * result.log.nbytes, (peak, result.log.nbytes)
 
 
 def _long_run(args: list[str], terminal: bool) -> subprocess.Popen:

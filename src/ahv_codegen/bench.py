@@ -34,7 +34,7 @@ import numpy as np
 from . import scenario as scenarios
 from .atomic import write_atomic
 from .cli import OneLineParser
-from .derive.loop_layout import NOISE_CHANNELS, SUMMARY_FIELDS
+from .derive.loop_layout import NOISE_CHANNELS, RUN_LAYOUT, SUMMARY_FIELDS
 from .derive.model_table import DEFAULT_TABLE
 from .loop_library import load_loop
 from .params import RunInputs, run_inputs
@@ -43,16 +43,18 @@ from .reference_loop import initial_loop_state, run_reference
 from .trim import trim
 
 
-def _interleaved(ways: dict[str, Callable[[], Any]], rounds: int) -> dict[str, float]:
-    """Median wall time of each way over rounds, the ways taking turns within every round, so a
-    slow spell of a shared machine lands on all of them alike and the ratios stay meaningful."""
+def _interleaved(ways: dict[str, Callable[[], Any]], rounds: int,
+                 pick: Callable[[list[float]], float] = median) -> dict[str, float]:
+    """pick (the median) of each way's wall times over rounds, the ways taking turns within
+    every round, in reverse order every other round, so a slow spell of a shared machine lands
+    on all of them alike and the ratios stay meaningful."""
     times: dict[str, list[float]] = {name: [] for name in ways}
-    for _ in range(rounds):
-        for name, fn in ways.items():
+    for r in range(rounds):
+        for name in (list(ways) if r % 2 == 0 else list(ways)[::-1]):
             start = time.perf_counter()
-            fn()
+            ways[name]()
             times[name].append(time.perf_counter() - start)
-    return {name: median(t) for name, t in times.items()}
+    return {name: pick(t) for name, t in times.items()}
 
 
 #: (e): noise on every channel, a 20 ms elevator lag, rate limits and a 10 ms measurement delay;
@@ -78,9 +80,13 @@ def compiled_rollout(inputs: RunInputs, xi0: np.ndarray) -> Callable[[], Any]:
     return lambda: loop.rollout(xi0, inputs.P, inputs.run, acc)
 
 
-def long_run_ways(t_final: float = 4000.0) -> dict[str, Callable[[], Any]]:
-    """A long run (the paper scenario for t_final s) in slices of the default log buffer, as
-    every run goes, and in one call into a loop compiled with a buffer for all of its rows."""
+def long_run_ways(t_final: float = 4000.0) -> tuple[dict[str, Callable[[], Any]], int]:
+    """A long run (the paper scenario for t_final s) three ways: in slices of the default log
+    buffer, as every run goes ("sliced"); in the same slices into a loop compiled with a buffer
+    for all of its rows ("sliced_same_library"); in one call into that loop ("one"). The last two
+    run the same machine code, so their ratio is what slicing costs; the first two differ only
+    in the library (the log buffer's size is a constant of the compiled code, and so its layout).
+    Also the number of slices."""
     from dataclasses import replace
 
     from .simulate import _chunks, _rollout
@@ -90,8 +96,25 @@ def long_run_ways(t_final: float = 4000.0) -> dict[str, Callable[[], Any]]:
     inputs = run_inputs(s, point.state, point.input)
     whole = replace(inputs.structure, log_rows=inputs.n_steps // inputs.log_every + 1)
     sliced, one = load_loop(inputs.structure), load_loop(whole)
-    return {"sliced": lambda: _rollout(sliced, inputs, s, point, _chunks(inputs, None), None),
-            "one": lambda: _rollout(one, inputs, s, point, [(0, inputs.n_steps)], None)}
+    slices = _chunks(inputs, None)
+    return {"sliced": lambda: _rollout(sliced, inputs, s, point, slices, None),
+            "sliced_same_library": lambda: _rollout(one, inputs, s, point, slices, None),
+            "one": lambda: _rollout(one, inputs, s, point, [(0, inputs.n_steps)], None)}, len(slices)
+
+
+def slice_call_seconds(calls: int = 2000) -> float:
+    """What a slice costs beyond its steps: one call of the rollout through the run's buffers
+    (arguments set, the compiled call, state and accumulators carried on) advancing no step."""
+    from .simulate import _RolloutBuffers
+
+    _, inputs, xi0 = _workload()
+    io = _RolloutBuffers(load_loop(inputs.structure), inputs, xi0)
+    for name in ("k_start", "k_end", "log_end"):  # no step, no row
+        io.run[RUN_LAYOUT.slice(name)] = 0.0
+    start = time.perf_counter()
+    for _ in range(calls):
+        io.call()
+    return (time.perf_counter() - start) / calls
 
 
 def steps_done(inputs: RunInputs, xi0: np.ndarray) -> int:
@@ -231,10 +254,12 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
     e = seconds["e"] / steps_done(inputs_e, xi0_e)
     batched_step = seconds["batched"] / batched_steps  # per run and step
     n_ops, n_exp = operation_counts(vm_step)
-    long_ways = long_run_ways(long_seconds)
+    long_ways, n_slices = long_run_ways(long_seconds)
     for fn in long_ways.values():
         fn()
-    long_run = _interleaved(long_ways, repeats)  # the long runs are the noisiest pair
+    # the least of each: these seconds-long runs are where other work on the machine lands, and
+    # it only ever adds time
+    long_run = _interleaved(long_ways, repeats, pick=min)
     return {
         "workload": "paper scenario, 200 s at dt = 1 ms, default structure, rbf-dsc",
         "steps": inputs.n_steps,
@@ -244,7 +269,10 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
         "conditions_us_per_step": e * 1e6, "conditions_over_compiled": e / a,
         "long_run_t_final": long_seconds, "long_run_sliced_seconds": long_run["sliced"],
         "long_run_one_call_seconds": long_run["one"],
-        "sliced_over_one_call": long_run["sliced"] / long_run["one"],
+        "long_run_sliced_same_library_seconds": long_run["sliced_same_library"],
+        "sliced_over_one_call": long_run["sliced_same_library"] / long_run["one"],
+        "sliced_default_library_over_one_call": long_run["sliced"] / long_run["one"],
+        "long_run_slices": n_slices, "slice_call_us": slice_call_seconds() * 1e6,
         "n_instructions": n_ops, "n_exp": n_exp, "compiled_ns_per_op": a * 1e9 / n_ops,
         "compiled_run_seconds": a * inputs.n_steps,
         "sim_cli_seconds": cli_seconds(),
@@ -273,9 +301,12 @@ def table(r: dict) -> str:
               f"W in (a): {r['compiled_run_seconds']:.3f} s; sim CLI on W, whole process: "
               f"{r['sim_cli_seconds']:.2f} s; generate + compile from clean: "
               f"{r['generate_from_clean_seconds']:.2f} s",
-              f"a {r['long_run_t_final']:g} s run in slices: {r['long_run_sliced_seconds']:.2f} s, "
-              f"in one call: {r['long_run_one_call_seconds']:.2f} s "
-              f"({r['sliced_over_one_call']:.2f} x)",
+              f"a {r['long_run_t_final']:g} s run in one call: {r['long_run_one_call_seconds']:.2f} s, "
+              f"in slices of that library: {r['long_run_sliced_same_library_seconds']:.2f} s "
+              f"({r['sliced_over_one_call']:.2f} x), in slices of the default library: "
+              f"{r['long_run_sliced_seconds']:.2f} s "
+              f"({r['sliced_default_library_over_one_call']:.2f} x); {r['long_run_slices']} slices, "
+              f"each call {r['slice_call_us']:.1f} us beyond its steps",
               f"independent runs of W: {r['runs_per_second_1_worker']:.2f} /s on 1 worker, "
               f"{r['runs_per_second_2_workers']:.2f} /s on 2 workers ({r['cpu_count']} cores)",
               f"batched rollout, {r['lanes']} lanes: {r['batched_run_step_ns']:.0f} ns per run and "
