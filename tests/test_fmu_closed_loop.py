@@ -114,13 +114,16 @@ NOISE = "[noise]\nseed = 11\nV = 1e-3\nh = 1e-3\ngamma = 1e-6\nalpha = 1e-6\nq =
 
 
 def test_a_scenario_with_sensor_noise_is_reproduced_with_the_loops_noise_sequence(tmp_path: Path) -> None:
-    """The closed-loop FMU built for a noise scenario draws the rollout's samples: states to 1e-9
-    over 20 s; noise_seed set at initialisation gives that seed's run; a fractional seed is an
+    """The closed-loop FMU built for a noise scenario passes both validators and draws the
+    rollout's samples: states to 1e-9 over 20 s; noise_seed set at initialisation gives that seed's run; a fractional seed is an
     error with a logged message."""
     toml = tmp_path / "noisy.toml"
     toml.write_text(NOISE)
     assert fmu_main(["--out", str(tmp_path / "out"), "--fmus", "closed_loop", "--scenario", str(toml)]) == 0
     fmu = tmp_path / "out" / "ahv_closed_loop.fmu"
+    assert validate_fmu(str(fmu)) == []
+    done = _fmutool_check(fmu)
+    assert done.returncode == 0 and "ERROR" not in done.stdout + done.stderr, done.stdout + done.stderr
     for k, seed in enumerate((None, 12)):
         s = scenario.load(str(toml), {"t_final": 20.0, "log_interval": 0.001}
                           | ({"noise": {"seed": seed}} if seed is not None else {}))
