@@ -1,12 +1,9 @@
 """The lane-batched rollout is the scalar rollout, run by run: a batch of runs with mixed
 parameters (controllers, corners, switch times, noise seeds), one of them diverging mid-way,
-equals the same runs done one by one through simulate().
-
-Compiled without contraction and reciprocal rewriting (-ffp-contract=off -fno-reciprocal-math,
-both libraries), the two are equal bit for bit: the lanes compute the scalar loop's operations in
-its order. With the default flags the compiler fuses multiply-adds differently in vector and
-scalar code, so the runs agree to rounding there (checked on a short horizon, where rounding has
-not been amplified)."""
+equals the same runs done one by one through simulate(), bit for bit: the lanes compute the
+scalar loop's operations in its order, and the default flags let the compiler neither contract
+multiply-adds nor rewrite divisions (it would do either differently in vector and scalar code).
+A test with contraction on shows that the equality checks can fail."""
 
 from __future__ import annotations
 
@@ -23,7 +20,7 @@ from ahv_codegen.derive.loop_layout import loop_state_layout
 from ahv_codegen.params import structure_of
 from ahv_codegen.simulate import simulate
 
-EXACT_FLAGS = ("-ffp-contract=off", "-fno-reciprocal-math")
+CONTRACTING_FLAGS = ("-ffp-contract=fast", "-freciprocal-math")
 
 
 def _scenarios() -> list[dict]:
@@ -45,13 +42,6 @@ def _scenarios() -> list[dict]:
     return [scenarios.load("paper", {"t_final": 12.0, **r}) for r in runs]
 
 
-def _strict_flags(monkeypatch: pytest.MonkeyPatch) -> None:
-    base = build.default_flags()
-    flags = tuple(f for f in base if f not in ("-ffp-contract=fast", "-freciprocal-math"))
-    monkeypatch.setattr(build, "default_flags", lambda: (*flags, *EXACT_FLAGS))
-    _forget_libraries()
-
-
 def _forget_libraries() -> None:
     """Every library loaded so far, the model's too (the trim uses it), is loaded again: none
     built under other flags may serve a later test."""
@@ -61,8 +51,11 @@ def _forget_libraries() -> None:
 
 
 @pytest.fixture
-def exact(monkeypatch: pytest.MonkeyPatch):
-    _strict_flags(monkeypatch)
+def contracting(monkeypatch: pytest.MonkeyPatch):
+    """Both libraries built with multiply-adds fused and divisions rewritten."""
+    base = tuple(f for f in build.default_flags() if f != "-ffp-contract=off")
+    monkeypatch.setattr(build, "default_flags", lambda: (*base, *CONTRACTING_FLAGS))
+    _forget_libraries()
     yield
     _forget_libraries()
 
@@ -95,7 +88,7 @@ def _compare(batched, scalar, rtol: float) -> None:
                 assert b.metrics[key] == value, key
 
 
-def test_a_mixed_batch_with_a_divergence_is_the_runs_one_by_one_bit_for_bit(exact) -> None:
+def test_a_mixed_batch_with_a_divergence_is_the_runs_one_by_one_bit_for_bit() -> None:
     runs = _scenarios()
     # slices of 5000 steps: the diverging lane stops in the second, idles in the third
     batched = simulate_batch(runs, lanes=4, chunk_steps=5000)
@@ -107,16 +100,25 @@ def test_a_mixed_batch_with_a_divergence_is_the_runs_one_by_one_bit_for_bit(exac
     assert steps[2] == batched[2].divergence.step and set(steps[:2] + steps[3:]) == {12000}
 
 
-def test_with_the_default_flags_the_batch_agrees_to_rounding() -> None:
+def _short_runs() -> list[dict]:
     runs = [scenarios.load("paper", {**s, "t_final": 3.0,
                                      "uncertainty": {**s["uncertainty"], "t_switch": 1.0}})
             for s in _scenarios()]
     runs[2] = scenarios.load("paper", {"reference": {"dV": -50.0}, "t_final": 9.0,
                                        "uncertainty": {"delta": 0.2, "t_switch": 2.0}})
+    return runs
+
+
+def test_with_contraction_the_batch_agrees_only_to_rounding(contracting) -> None:
+    """What the default flags' -ffp-contract=off buys: with fused multiply-adds the compiler
+    fuses differently in vector and scalar code, and the bit-for-bit check fails."""
+    runs = _short_runs()
     batched = simulate_batch(runs)
     scalar = [simulate(s) for s in runs]
     assert scalar[2].divergence is not None
     _compare(batched, scalar, rtol=1e-9)
+    with pytest.raises(AssertionError):
+        _compare(batched, scalar, rtol=0.0)
 
 
 def test_lanes_one_is_the_scalar_path_and_bad_lanes_are_refused() -> None:
@@ -165,7 +167,7 @@ def test_a_run_gives_the_same_numbers_in_any_lane_and_alone() -> None:
         {k: v for k, v in forward[1].metrics.items() if k != "wall_seconds"}
 
 
-def test_a_batched_campaign_is_the_scalar_campaign_to_rounding(tmp_path) -> None:
+def test_a_batched_campaign_is_the_scalar_campaign(tmp_path) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
     from ahv_codegen.campaign import CampaignSpec, run_campaign
@@ -178,10 +180,5 @@ def test_a_batched_campaign_is_the_scalar_campaign_to_rounding(tmp_path) -> None
     assert [r["run"] for r in batched.records] == list(range(6))
     for b, s in zip(batched.records, scalar.records, strict=True):
         assert b["definition"] == s["definition"] and b["divergence"] == s["divergence"]
-        for key, value in s["metrics"].items():
-            if key == "wall_seconds":
-                continue
-            if isinstance(value, float):
-                assert b["metrics"][key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
-            else:
-                assert b["metrics"][key] == value, key
+        assert {k: v for k, v in b["metrics"].items() if k != "wall_seconds"} == \
+            {k: v for k, v in s["metrics"].items() if k != "wall_seconds"}

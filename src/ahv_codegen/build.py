@@ -41,14 +41,18 @@ CACHE_ENV = "AHV_CODEGEN_CACHE"
 # Chosen by measurement (W through the staged rollout, interleaved repeats, minimum of 4, on this
 # 2-core machine): -O2 1.36, -O3 1.27, -O3 -march=native 0.79, + -ffp-contract=fast
 # -freciprocal-math 0.59-0.65, + -mprefer-vector-width=256 0.57-0.58 us/step. -march=native
-# vectorises the RBF kernel and gives the straight-line CasADi code more registers;
-# -ffp-contract=fast fuses multiply-adds (ISO C mode would not) and -freciprocal-math turns
-# repeated divisions by one value into one reciprocal: both change results by rounding only (the
-# loop still agrees with numpy to 1e-9, the model with sympy to 1e-11). 256-bit vectors beat
-# 512-bit ones on AVX-512 machines. -fno-math-errno: nothing reads errno. Neither -ffast-math nor
-# -ffinite-math-only: NaN and Inf must keep their meaning for the divergence checks.
-BASE_FLAGS: tuple[str, ...] = ("-O3", "-ffp-contract=fast", "-freciprocal-math",
-                               "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
+# vectorises the RBF kernel and gives the straight-line CasADi code more registers; 256-bit
+# vectors beat 512-bit ones on AVX-512 machines. No contraction (-ffp-contract=off, explicit:
+# clang's default is on) and no reciprocal rewriting, although fused multiply-adds and
+# reciprocals are 20-25 % of the scalar rollout's speed: the compiler fuses and rewrites
+# differently in vector and in scalar code, so with them the lane-batched rollout
+# (ahv_codegen.batch) would agree with the scalar one only to rounding (1e-9 over 3 s, 1e-8 to
+# 5e-6 in metrics over 200 s); without them each lane is its run bit for bit, and the paper's
+# Table 5 is the same to every printed digit. -fno-math-errno: nothing reads errno. Neither
+# -ffast-math nor -ffinite-math-only: NaN and Inf must keep their meaning for the divergence
+# checks.
+BASE_FLAGS: tuple[str, ...] = ("-O3", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared",
+                               "-std=c99")
 #: Used where the compiler takes them for this target (-mprefer-vector-width is x86 only). The
 #: CPU they resolve to is part of the cache key (see _target_banner). -fno-semantic-interposition
 #: (0.59 -> 0.55 us/step): the rollout calls its CasADi stages directly, not through the PLT.
