@@ -35,9 +35,10 @@ from .trim import TrimPoint, trim
 
 BASENAME = "ahv_closed_loop_batch"
 #: Lanes per call, chosen by measurement (W in every lane, interleaved with the scalar rollout,
-#: on this 2-core AVX-512 machine): 2 lanes 0.81 x the scalar runs per second, 4 lanes 1.66 x,
-#: 8 lanes 1.66 x (and twice the compile time, twice the idle lanes of a short batch): 4.
-DEFAULT_LANES = 4
+#: minimum of 5 to 7 rounds, on this 2-core AVX-512 machine, default flags): 4 lanes 1.63 x the
+#: scalar runs per second, 8 lanes 1.69-1.76 x, 16 lanes 1.64 x; 512-bit vectors (8 lanes 1.70 x,
+#: 16 lanes 1.87 x in one run with contraction, where 256-bit 8 lanes made 1.99 x) no better: 8.
+DEFAULT_LANES = 8
 MAX_LANES = 64
 _SUMMARY = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
 _RUN = RUN_LAYOUT.offsets
