@@ -54,15 +54,26 @@ class Controller:
         self.state_layout = controller_state_layout(structure)
         self.param_layout = controller_param_layout(structure)
         m = derivation.model
-        zero = ca.SX.zeros(m.p.shape)
-        nominal = ca.substitute(
-            ca.vertcat(derivation.velocity.channel_states, derivation.altitude.channel_states,
-                       derivation.velocity.drift_term, derivation.altitude.drift_term,
-                       ca.vec(ca.vertcat(derivation.velocity.input_row,
-                                         derivation.altitude.input_row))),
-            m.p, zero)
-        # one Function for the nominal terms, so CasADi emits them once and the step calls it
-        self.nominal_terms = ca.Function("ahv_nominal_terms", [m.x], [ca.cse(nominal)])
+        terms = ca.vertcat(derivation.velocity.channel_states, derivation.altitude.channel_states,
+                           derivation.velocity.drift_term, derivation.altitude.drift_term,
+                           ca.vec(ca.vertcat(derivation.velocity.input_row,
+                                             derivation.altitude.input_row)))
+        # one Function for the terms, so CasADi emits them once and the step calls it: of x at
+        # p = 0 (folded in), or of (x, p) for a controller that evaluates them at its estimate
+        if structure.estimator:
+            self._terms = ca.Function("ahv_model_terms", [m.x, m.p], [ca.cse(terms)])
+            self.plant_and_regressor = ca.Function(
+                "ahv_plant_regressor", [m.x, m.u, m.p], [m.xdot, ca.jacobian(m.xdot, m.p)])
+        else:
+            self._terms = ca.Function("ahv_nominal_terms", [m.x],
+                                      [ca.cse(ca.substitute(terms, m.p, ca.SX.zeros(m.p.shape)))])
+
+    def nominal_terms(self, x: ca.SX, cstate: ca.SX) -> ca.SX:
+        """The model terms the law uses at measured state x: nominal, or at the estimate p_hat
+        held in the controller state (certainty equivalence)."""
+        if not self.structure.estimator:
+            return self._terms(x)
+        return self._terms(x, _fields(cstate, self.state_layout)["p_hat"])
 
     def axis_factors(self, zt: ca.SX, P: ca.SX) -> list[list[ca.SX]]:
         """Per net, one Gaussian factor per grid-axis point: exp(-(zt_j - c)^2 / (2 b^2))."""
@@ -99,7 +110,7 @@ class Controller:
         return (terms[:7] - par["z_op"]) / par["z_scale"]
 
     def law(self, x: ca.SX, ref: ca.SX, cstate: ca.SX, P: ca.SX) -> ControlLaw:
-        terms = self.nominal_terms(x)
+        terms = self.nominal_terms(x, cstate)
         factors = self.axis_factors(self.normalised(terms, P), P)
         st = _fields(cstate, self.state_layout)
         thetas = [st[f"theta_{name}"] for name in NET_NAMES]
@@ -120,6 +131,8 @@ class Controller:
         use_rbf = par["use_rbf"]
         fhat = [use_rbf * dots[i] for i in range(len(NET_NAMES))]
         damping, c_v, c_h = par["damping"], par["c_v"], par["c_h"]
+        # authority scheduling: the altitude chain's gains (and damping) times sigma_h
+        scale_h = st["authority"] if self.structure.estimator else None
 
         def chain(states, y_d, y_d_dot, gains, taus, filters, nets, drift, first):
             """One channel's surfaces: returns (s list, filter derivatives, filter errors, u)."""
@@ -129,7 +142,11 @@ class Controller:
             for k in range(n):
                 s_k = states[k] - target
                 s.append(s_k)
-                bar = -fhat[nets + k] - damping[first + k] * s_k + target_dot - gains[k] * s_k
+                if first and scale_h is not None:
+                    bar = (-fhat[nets + k] + target_dot
+                           - scale_h * (damping[first + k] + gains[k]) * s_k)
+                else:
+                    bar = -fhat[nets + k] - damping[first + k] * s_k + target_dot - gains[k] * s_k
                 if k == n - 1:
                     return s, fdot, ferr, bar - drift
                 d_dot = (bar - filters[k]) / taus[k]
@@ -226,6 +243,9 @@ class Controller:
         layout = self.state_layout
         cstate = ca.SX.zeros(layout.size)
         cstate[layout.slice("gain_est")] = 1  # the nominal B
+        if self.structure.estimator:  # p_hat = 0, the predictor at x, the tuned gains
+            cstate[layout.slice("x_hat")] = x
+            cstate[layout.slice("authority")] = 1
         first = layout.offsets["filters_v"]
         for name in ("filters_v", "filters_h"):
             for k in range(layout.sizes[name]):
@@ -234,11 +254,43 @@ class Controller:
                 cstate[offset] = cstate[offset] - law.filter_errors[offset - first]
         return cstate
 
-    def next_filters(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
-        """Forward-Euler update of the DSC filters, then the input-gain estimates."""
+    def next_filters(self, cstate: ca.SX, law: ControlLaw, P: ca.SX, y: ca.SX,
+                     u_applied: ca.SX) -> ca.SX:
+        """Forward-Euler update of the DSC filters, then the input-gain estimates and (with the
+        estimator) p_hat, the predictor and sigma_h. y is the measured state the law read, and
+        u_applied the input the plant receives over the step (the actuator positions)."""
         st = _fields(cstate, self.state_layout)
-        return ca.vertcat(ca.vertcat(st["filters_v"], st["filters_h"]) + dt * law.filters_dot,
-                          law.kappa_next)
+        dt = _fields(P, self.param_layout)["dt"]
+        out = [ca.vertcat(st["filters_v"], st["filters_h"]) + dt * law.filters_dot,
+               law.kappa_next]
+        if self.structure.estimator:
+            out.append(self.next_estimates(st, law, _fields(P, self.param_layout), y, u_applied))
+        return ca.vertcat(*out)
+
+    def next_estimates(self, st: dict[str, ca.SX], law: ControlLaw, par: dict[str, ca.SX],
+                       y: ca.SX, u: ca.SX) -> ca.SX:
+        """(p_hat, x_hat, sigma_h) at the next sample (docs/closed-loop.md, "Online estimate of p").
+
+        Series-parallel predictor x_hat' = F(y, u, p_hat) - L (x_hat - y) and the gradient law
+        p_hat' = -rate J^T W (x_hat - y), J = dF/dp at (y, u, p_hat): with e = x_hat - y and a
+        constant J, V = e^T W e / 2 + |p_hat - p|^2 / (2 rate) has V' = -L e^T W e <= 0.
+        Projected onto the box |p_hat_i| <= est_box after the Euler step. sigma_h moves towards
+        clip((b22(p_hat) / b22_ref)^exponent, floor, 1), fast down, slowly up.
+        """
+        dt = par["dt"]
+        p_hat, x_hat, sigma = st["p_hat"], st["x_hat"], st["authority"]
+        xdot, regressor = self.plant_and_regressor(y, u, p_hat)
+        error = x_hat - y
+        x_next = x_hat + dt * (xdot - par["est_bandwidth"] * error)
+        step = par["est_rate"] * ca.mtimes(regressor.T, par["est_weight"] * error)
+        box = par["est_box"]
+        p_next = ca.fmin(ca.fmax(p_hat - dt * step, -box), box)
+        exponent, floor = par["authority_law"][0], par["authority_law"][1]
+        ratio = ca.fmax(law.terms[12] / par["authority_ref"], 1e-6)
+        target = ca.if_else(exponent > 0, ca.fmin(ca.fmax(ratio ** exponent, floor), 1), 1)
+        down, up = par["authority_rate"][0], par["authority_rate"][1]
+        sigma_next = sigma + dt * ca.if_else(target < sigma, down, up) * (target - sigma)
+        return ca.vertcat(p_next, x_next, sigma_next)
 
     @staticmethod
     def weight_factors(law: ControlLaw, dt: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
@@ -268,9 +320,12 @@ class Controller:
         return ca.vertcat(*[keep * st[f"theta_{name}"] + learn * phi for name, phi, (keep, learn)
                             in zip(NET_NAMES, law.phis, self.weight_factors(law, dt))])
 
-    def next_state(self, cstate: ca.SX, law: ControlLaw, dt: ca.SX) -> ca.SX:
-        """Forward-Euler update of filters and weights (the layout's order)."""
-        return ca.vertcat(self.next_filters(cstate, law, dt), self.next_weights(cstate, law, dt))
+    def next_state(self, cstate: ca.SX, law: ControlLaw, P: ca.SX, y: ca.SX,
+                   u_applied: ca.SX) -> ca.SX:
+        """Forward-Euler update of filters, estimates and weights (the layout's order)."""
+        dt = _fields(P, self.param_layout)["dt"]
+        return ca.vertcat(self.next_filters(cstate, law, P, y, u_applied),
+                          self.next_weights(cstate, law, dt))
 
 
 class ClosedLoop:
@@ -357,11 +412,22 @@ class ClosedLoop:
         delay = self.structure.delay_measurement
         meas_next = (ca.vertcat(x, self.fields["meas_buf"][:7 * (delay - 1)]) if delay
                      else ca.SX(0, 1))
-        head = ca.vertcat(x_next, ref_next, act_next, meas_next, cmd_next,
-                          self.controller.next_filters(self.cstate, law, dt))
+        held, u_next = self.input_history(u)
+        head = ca.vertcat(x_next, ref_next, act_next, meas_next, cmd_next, u_next,
+                          self.controller.next_filters(self.cstate, law, self.P, self.y, held))
         metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], u, law.guard, law.u_raw, law.u,
                              law.saturated, self.off_grid(law))
         return head, metrics
+
+    def input_history(self, u: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """(the plant input applied when the measured state was, next input buffer): with a
+        measurement delay of D steps and the estimator, the input of D steps ago from the
+        buffer u_buf (newest first), else u itself and no buffer."""
+        delay = self.structure.delay_measurement
+        if not (self.structure.estimator and delay):
+            return u, ca.SX(0, 1)
+        buf = self.fields["u_buf"]
+        return buf[2 * (delay - 1):], ca.vertcat(u, buf[:2 * (delay - 1)])
 
     def off_grid(self, law: ControlLaw) -> ca.SX:
         """1 when an RBF input is beyond the grid's edge (P.grid_edge, normalised units)."""
@@ -384,7 +450,7 @@ class ClosedLoop:
     def terms_function(self) -> ca.Function:
         """Stage 1 of the staged step: (xi_k, P, t_k, active, noise_k) -> (nominal terms at the
         measured state, normalised channel states)."""
-        terms = self.controller.nominal_terms(self.y)
+        terms = self.controller.nominal_terms(self.y, self.cstate)
         inputs, names = self._inputs()
         return dense_function("ahv_cl_terms", inputs,
                               [terms, self.controller.normalised(terms, self.P)],
@@ -418,7 +484,8 @@ class ClosedLoop:
         thetas = [st[f"theta_{n}"] for n in NET_NAMES]
         wnorm = ca.vertcat(*[ca.norm_2(th) for th in thetas])
         gamma = self.par["gamma"]
-        energy = [ca.sumsqr(th) / (2 * gamma[i]) for i, th in enumerate(thetas)]
+        energy = [ca.if_else(gamma[i] > 0, ca.sumsqr(th) / (2 * gamma[i]), 0)  # 0: frozen
+                  for i, th in enumerate(thetas)]
         s, y = law.surfaces, law.filter_errors
         L_v = (ca.sumsqr(s[0:3]) + ca.sumsqr(y[0:2])) / 2
         L_h = (ca.sumsqr(s[3:7]) + ca.sumsqr(y[2:5])) / 2
@@ -436,5 +503,6 @@ class ClosedLoop:
         s = self.structure
         xi0 = ca.vertcat(x0, ref0, u0[0], u0[1], u0[1],
                          ca.repmat(x0, s.delay_measurement, 1), ca.repmat(u0, s.delay_command, 1),
+                         ca.repmat(u0, s.delay_measurement if s.estimator else 0, 1),
                          self.controller.initial_state(x0, ref0, self.P))
         return dense_function("ahv_cl_init", [x0, u0, self.P], [xi0], ["x0", "u0", "P"], ["xi0"])

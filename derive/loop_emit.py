@@ -138,7 +138,7 @@ def controller_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
     P = ca.SX.sym("P", c.param_layout.size)
     law = c.law(x, ref, cstate, P)
     step = dense_function("ahv_ctrl_step", [x, ref, cstate, P],
-                          [law.u, c.next_state(cstate, law, P[0]), law.u_raw, law.guard],
+                          [law.u, c.next_state(cstate, law, P, x, law.u), law.u_raw, law.guard],
                           ["x", "ref", "cstate", "P"], ["u", "cstate_next", "u_raw", "guard"])
     init = dense_function("ahv_ctrl_init", [x, ref, P], [c.initial_state(x, ref, P)],
                           ["x", "ref", "P"], ["cstate"])

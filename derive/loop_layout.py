@@ -26,15 +26,18 @@ NOISE_CHANNELS: tuple[str, ...] = ("V", "h", "gamma", "alpha", "q")
 @dataclass(frozen=True)
 class Structure:
     """What is compiled into the closed loop: centres per net, the log buffer's rows, the
-    lengths of the transport delays in steps (their buffers are part of the loop state) and
+    lengths of the transport delays in steps (their buffers are part of the loop state),
     whether the measurement carries noise (without, the controller reads the plant state itself,
-    and the loop computes exactly what it did before noise existed)."""
+    and the loop computes exactly what it did before noise existed) and whether the controller
+    estimates p online (rbf-dsc-robust: its model terms are evaluated at the estimate, with p as
+    an input of the compiled terms; without, they are the nominal terms, p = 0 folded in)."""
 
     centres: tuple[int, ...] = (9, 25, 25, 9, 25, 25, 25)
     log_rows: int = 4001
     delay_measurement: int = 0
     delay_command: int = 0
     noise: bool = False
+    estimator: bool = False
 
     def __post_init__(self) -> None:
         if len(self.centres) != len(NET_NAMES) or min(self.centres) < 1:
@@ -87,10 +90,15 @@ class Layout:
 
 
 def controller_state_layout(s: Structure) -> Layout:
-    """The controller's own state: DSC filter outputs and RBF weights."""
+    """The controller's own state: DSC filter outputs, estimates, RBF weights."""
     fields = [Field("filters_v", 2, "DSC filter outputs x2d, x3d (velocity channel)"),
               Field("filters_h", 3, "DSC filter outputs h2d, h3d, h4d (altitude channel)"),
               Field("gain_est", 2, "input-gain estimates kappa_v, kappa_h (1 = the nominal B)")]
+    if s.estimator:
+        fields += [Field("p_hat", 6, "online estimate of p (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce)"),
+                   Field("x_hat", 7, "the estimator's state predictor (units of x)"),
+                   Field("authority", 1, "altitude gain scale sigma_h in (0, 1] (1: the tuned "
+                                         "gains)")]
     fields += [Field(f"theta_{n}", c, f"RBF weights of net {n}") for n, c in zip(NET_NAMES, s.centres)]
     return Layout(fields)
 
@@ -107,6 +115,10 @@ def loop_state_layout(s: Structure) -> Layout:
     if s.delay_command:
         fields.append(Field("cmd_buf", 2 * s.delay_command,
                             "commands of the last steps, newest first (command delay)"))
+    if s.estimator and s.delay_measurement:
+        fields.append(Field("u_buf", 2 * s.delay_measurement,
+                            "plant inputs of the last steps, newest first: the estimator pairs "
+                            "the delayed measurement with the input applied then"))
     return Layout(fields + list(controller_state_layout(s).fields))
 
 
@@ -145,6 +157,18 @@ def controller_param_layout(s: Structure) -> Layout:
         Field("kappa_rate", 2, "adaptation rates of the input-gain estimates; 0: kappa stays 1"),
         Field("kappa_range", 2, "projection of both input-gain estimates onto [min, max]"),
     ]
+    if s.estimator:
+        fields += [
+            Field("est_rate", 1, "adaptation gain of the p estimate [1/s]; 0: p_hat stays 0"),
+            Field("est_bandwidth", 1, "gain of the state predictor's correction [rad/s]"),
+            Field("est_weight", 7, "weight of each state's prediction error (1/scale^2; 0: unused)"),
+            Field("est_box", 1, "projection of the estimate onto |p_hat_i| <= est_box"),
+            Field("authority_ref", 1, "b22 the altitude gains are tuned for (nominal, at the "
+                                      "initial trim) [m/s^4/rad]"),
+            Field("authority_law", 2, "sigma_h target = clip((b22(p_hat) / ref)^exponent, floor, "
+                                      "1): exponent (0: off), floor"),
+            Field("authority_rate", 2, "rates at which sigma_h moves to its target, down, up [1/s]"),
+        ]
     return Layout(fields)
 
 

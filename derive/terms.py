@@ -100,6 +100,17 @@ def dynamics_function(d: Derivation) -> EmittedFunction:
         (Port("xdot", 7, 1, "time derivative of x, in the units of x per second"),))
 
 
+def dynamics_jac_p_function(d: Derivation) -> EmittedFunction:
+    m = d.model
+    fn = dense_function("ahv_dynamics_jac_p", [m.x, m.u, m.p], [ca.jacobian(m.xdot, m.p)],
+                        ["x", "u", "p"], ["J"])
+    return EmittedFunction(
+        fn, "Exact Jacobian d x' / d p of ahv_dynamics: the regressor of an online estimate "
+            "of p (rbf-dsc-robust's estimator).",
+        _ports_x_u_p(),
+        (Port("J", 7, 6, "d xdot_i / d p_j (column-major: column j is d xdot / d p_j)"),))
+
+
 def lie_function(d: Derivation) -> EmittedFunction:
     m, v, h = d.model, d.velocity, d.altitude
     fn = dense_function(
@@ -166,4 +177,5 @@ def trim_functions(d: Derivation) -> tuple[EmittedFunction, EmittedFunction]:
 
 def model_functions(d: Derivation) -> tuple[EmittedFunction, ...]:
     """Everything that goes into generated/ahv_model.c, in emission order."""
-    return (dynamics_function(d), lie_function(d), mismatch_function(d), *trim_functions(d))
+    return (dynamics_function(d), lie_function(d), mismatch_function(d), *trim_functions(d),
+            dynamics_jac_p_function(d))

@@ -3,7 +3,7 @@
  * CasADi 3.8.2.
  */
 /*
- * ahv_controller.h: the RBF-DSC controller, structure (9, 25, 25, 9, 25, 25, 25) centres, 4001 log rows (sha256 459e9f6e95eb321a)
+ * ahv_controller.h: the RBF-DSC controller, structure (9, 25, 25, 9, 25, 25, 25) centres, 4001 log rows (sha256 bcb51afe53ad952b)
  *
  * Every function uses CasADi's generated-function convention:
  *   int NAME(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

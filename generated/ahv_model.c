@@ -38,6 +38,7 @@ extern "C" {
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
+#define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -45,6 +46,7 @@ extern "C" {
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
+#define casadi_s7 CASADI_PREFIX(s7)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -80,6 +82,7 @@ static const casadi_int casadi_s3[3] = {3, 1, 1};
 static const casadi_int casadi_s4[3] = {4, 1, 1};
 static const casadi_int casadi_s5[3] = {2, 2, 1};
 static const casadi_int casadi_s6[3] = {3, 3, 1};
+static const casadi_int casadi_s7[3] = {7, 6, 1};
 
 /* ahv_dynamics:(x[7],u[2],p[6])->(xdot[7]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -1979,6 +1982,282 @@ CASADI_SYMBOL_EXPORT int ahv_trim_jacobian_work(casadi_int *sz_arg, casadi_int* 
 }
 
 CASADI_SYMBOL_EXPORT int ahv_trim_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* ahv_dynamics_jac_p:(x[7],u[2],p[6])->(J[7x6]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  a00=1.3681784003630967e+05;
+  a01=5.0000000000000000e-01;
+  a02=1.2266015877758067e+00;
+  a03=arg[0]? arg[0][1] : 0;
+  a04=7.3151999999999998e+03;
+  a03=(a03/a04);
+  a03=(-a03);
+  a03=exp(a03);
+  a02=(a02*a03);
+  a04=1.;
+  a05=arg[2]? arg[2][2] : 0;
+  a05=(a04+a05);
+  a02=(a02*a05);
+  a01=(a01*a02);
+  a02=arg[0]? arg[0][0] : 0;
+  a05=casadi_sq(a02);
+  a01=(a01*a05);
+  a06=3.3472965312000002e+02;
+  a07=arg[2]? arg[2][1] : 0;
+  a07=(a04+a07);
+  a07=(a06*a07);
+  a08=(a01*a07);
+  a09=arg[0]? arg[0][5] : 0;
+  a10=(a09<a04);
+  a11=2.5760000000000002e-02;
+  a11=(a11*a09);
+  a11=(a10?a11:0);
+  a10=(!a10);
+  a12=2.2400000000000000e-02;
+  a13=3.3600000000000001e-03;
+  a13=(a13*a09);
+  a12=(a12+a13);
+  a10=(a10?a12:0);
+  a11=(a11+a10);
+  a10=(a08*a11);
+  a12=arg[0]? arg[0][3] : 0;
+  a13=cos(a12);
+  a09=(a10*a13);
+  a14=6.4500000000000002e-01;
+  a15=casadi_sq(a12);
+  a14=(a14*a15);
+  a16=4.3378000000000002e-03;
+  a16=(a16*a12);
+  a14=(a14+a16);
+  a16=3.7720000000000002e-03;
+  a14=(a14+a16);
+  a16=(a08*a14);
+  a09=(a09-a16);
+  a16=arg[2]? arg[2][0] : 0;
+  a16=(a04+a16);
+  a16=(a00*a16);
+  a09=(a09/a16);
+  a09=(a09/a16);
+  a09=(a00*a09);
+  a09=(-a09);
+  if (res[0]!=0) res[0][0]=a09;
+  a09=0.;
+  if (res[0]!=0) res[0][1]=a09;
+  a17=6.2029999999999996e-01;
+  a17=(a17*a12);
+  a18=(a08*a17);
+  a19=sin(a12);
+  a10=(a10*a19);
+  a18=(a18+a10);
+  a10=(a16*a02);
+  a18=(a18/a10);
+  a18=(a18/a10);
+  a00=(a00*a02);
+  a18=(a18*a00);
+  a00=(-a18);
+  if (res[0]!=0) res[0][2]=a00;
+  if (res[0]!=0) res[0][3]=a18;
+  if (res[0]!=0) res[0][4]=a09;
+  if (res[0]!=0) res[0][5]=a09;
+  if (res[0]!=0) res[0][6]=a09;
+  a06=(a06*a01);
+  a01=(a11*a06);
+  a18=(a13*a01);
+  a00=(a14*a06);
+  a18=(a18-a00);
+  a18=(a18/a16);
+  if (res[0]!=0) res[0][7]=a18;
+  if (res[0]!=0) res[0][8]=a09;
+  a18=(a17*a06);
+  a01=(a19*a01);
+  a18=(a18+a01);
+  a18=(a18/a10);
+  if (res[0]!=0) res[0][9]=a18;
+  a18=(-a18);
+  if (res[0]!=0) res[0][10]=a18;
+  a18=-3.5000000000000003e-02;
+  a18=(a18*a15);
+  a01=3.6616999999999997e-02;
+  a01=(a01*a12);
+  a18=(a18+a01);
+  a01=5.3260999999999997e-06;
+  a18=(a18+a01);
+  a01=2.4384000000000000e+01;
+  a00=arg[2]? arg[2][4] : 0;
+  a00=(a04+a00);
+  a00=(a01*a00);
+  a02=(2.*a02);
+  a20=(a00/a02);
+  a21=arg[0]? arg[0][4] : 0;
+  a20=(a20*a21);
+  a22=-6.7960000000000003e+00;
+  a22=(a22*a15);
+  a15=3.0149999999999999e-01;
+  a15=(a15*a12);
+  a22=(a22+a15);
+  a15=-2.2889999999999999e-01;
+  a22=(a22+a15);
+  a20=(a20*a22);
+  a18=(a18+a20);
+  a20=2.9200000000000000e-02;
+  a15=arg[2]? arg[2][5] : 0;
+  a15=(a04+a15);
+  a15=(a20*a15);
+  a23=arg[1]? arg[1][1] : 0;
+  a23=(a23-a12);
+  a15=(a15*a23);
+  a18=(a18+a15);
+  a06=(a00*a06);
+  a06=(a18*a06);
+  a15=9.4907256383198034e+06;
+  a12=arg[2]? arg[2][3] : 0;
+  a04=(a04+a12);
+  a04=(a15*a04);
+  a06=(a06/a04);
+  if (res[0]!=0) res[0][11]=a06;
+  if (res[0]!=0) res[0][12]=a09;
+  if (res[0]!=0) res[0][13]=a09;
+  a06=6.1330079388790337e-01;
+  a06=(a06*a03);
+  a05=(a05*a06);
+  a07=(a07*a05);
+  a11=(a11*a07);
+  a13=(a13*a11);
+  a14=(a14*a07);
+  a13=(a13-a14);
+  a13=(a13/a16);
+  if (res[0]!=0) res[0][14]=a13;
+  if (res[0]!=0) res[0][15]=a09;
+  a17=(a17*a07);
+  a19=(a19*a11);
+  a17=(a17+a19);
+  a17=(a17/a10);
+  if (res[0]!=0) res[0][16]=a17;
+  a17=(-a17);
+  if (res[0]!=0) res[0][17]=a17;
+  a07=(a00*a07);
+  a07=(a18*a07);
+  a07=(a07/a04);
+  if (res[0]!=0) res[0][18]=a07;
+  if (res[0]!=0) res[0][19]=a09;
+  if (res[0]!=0) res[0][20]=a09;
+  if (res[0]!=0) res[0][21]=a09;
+  if (res[0]!=0) res[0][22]=a09;
+  if (res[0]!=0) res[0][23]=a09;
+  if (res[0]!=0) res[0][24]=a09;
+  a00=(a08*a00);
+  a07=(a00*a18);
+  a07=(a07/a04);
+  a07=(a07/a04);
+  a15=(a15*a07);
+  a15=(-a15);
+  if (res[0]!=0) res[0][25]=a15;
+  if (res[0]!=0) res[0][26]=a09;
+  if (res[0]!=0) res[0][27]=a09;
+  if (res[0]!=0) res[0][28]=a09;
+  if (res[0]!=0) res[0][29]=a09;
+  if (res[0]!=0) res[0][30]=a09;
+  if (res[0]!=0) res[0][31]=a09;
+  a08=(a01*a08);
+  a18=(a18*a08);
+  a01=(a01/a02);
+  a21=(a21*a01);
+  a22=(a22*a21);
+  a22=(a00*a22);
+  a18=(a18+a22);
+  a18=(a18/a04);
+  if (res[0]!=0) res[0][32]=a18;
+  if (res[0]!=0) res[0][33]=a09;
+  if (res[0]!=0) res[0][34]=a09;
+  if (res[0]!=0) res[0][35]=a09;
+  if (res[0]!=0) res[0][36]=a09;
+  if (res[0]!=0) res[0][37]=a09;
+  if (res[0]!=0) res[0][38]=a09;
+  a20=(a20*a23);
+  a00=(a00*a20);
+  a00=(a00/a04);
+  if (res[0]!=0) res[0][39]=a00;
+  if (res[0]!=0) res[0][40]=a09;
+  if (res[0]!=0) res[0][41]=a09;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int ahv_dynamics_jac_p(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int ahv_dynamics_jac_p_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void ahv_dynamics_jac_p_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void ahv_dynamics_jac_p_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void ahv_dynamics_jac_p_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int ahv_dynamics_jac_p_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int ahv_dynamics_jac_p_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real ahv_dynamics_jac_p_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* ahv_dynamics_jac_p_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "u";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* ahv_dynamics_jac_p_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "J";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_dynamics_jac_p_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_dynamics_jac_p_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s7;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int ahv_dynamics_jac_p_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int ahv_dynamics_jac_p_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

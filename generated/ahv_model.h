@@ -53,6 +53,14 @@
  *   in  vh[2]: flight condition V [m/s], h [m] (gamma = q = eta_dot = 0)
  *   in  p[6]: uncertainty: d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce (relative, 0 = nominal)
  *   out J[3x3]: d r / d z (column-major)
+ *
+ * ahv_dynamics_jac_p: Exact Jacobian d x' / d p of ahv_dynamics: the regressor of an online estimate of p
+ *   (rbf-dsc-robust's estimator).
+ *   in  x[7]: state: V [m/s], h [m], gamma [rad], alpha [rad], q [rad/s], eta [-], eta_dot
+ *         [1/s]
+ *   in  u[2]: input: eta_c throttle command [-], delta_e elevator [rad]
+ *   in  p[6]: uncertainty: d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce (relative, 0 = nominal)
+ *   out J[7x6]: d xdot_i / d p_j (column-major: column j is d xdot / d p_j)
  */
 #ifndef AHV_MODEL_H
 #define AHV_MODEL_H
@@ -159,6 +167,24 @@ int ahv_trim_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define ahv_trim_jacobian_SZ_RES 1
 #define ahv_trim_jacobian_SZ_IW 0
 #define ahv_trim_jacobian_SZ_W 0
+int ahv_dynamics_jac_p(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int ahv_dynamics_jac_p_checkout(void);
+void ahv_dynamics_jac_p_release(int mem);
+void ahv_dynamics_jac_p_incref(void);
+void ahv_dynamics_jac_p_decref(void);
+casadi_int ahv_dynamics_jac_p_n_in(void);
+casadi_int ahv_dynamics_jac_p_n_out(void);
+casadi_real ahv_dynamics_jac_p_default_in(casadi_int i);
+const char* ahv_dynamics_jac_p_name_in(casadi_int i);
+const char* ahv_dynamics_jac_p_name_out(casadi_int i);
+const casadi_int* ahv_dynamics_jac_p_sparsity_in(casadi_int i);
+const casadi_int* ahv_dynamics_jac_p_sparsity_out(casadi_int i);
+int ahv_dynamics_jac_p_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int ahv_dynamics_jac_p_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define ahv_dynamics_jac_p_SZ_ARG 3
+#define ahv_dynamics_jac_p_SZ_RES 1
+#define ahv_dynamics_jac_p_SZ_IW 0
+#define ahv_dynamics_jac_p_SZ_W 0
 void ahv_model_casadi_version(int* major, int* minor, int* patch);
 int ahv_model_casadi_int_size(void);
 int ahv_model_casadi_real_size(void);

@@ -103,6 +103,9 @@ def _compiled(kind: str, branch: Branch) -> Callable[..., list]:
     """Vectorised numpy function of (x, [u,] p) for 'dynamics' or 'lie'; derived once."""
     if kind == "dynamics":
         exprs, args = list(state_derivative(branch)), [*STATE, *INPUT, *PARAM]
+    elif kind == "jac_p":  # row-major: d xdot_i / d p_j at i * 6 + j
+        exprs = list(state_derivative(branch).jacobian(sp.Matrix(PARAM)))
+        args = [*STATE, *INPUT, *PARAM]
     else:
         exprs, args = lie_terms(branch), [*STATE, *PARAM]
     return sp.lambdify(args, exprs, modules="numpy", cse=True)
@@ -124,6 +127,12 @@ def reference_dynamics(X: np.ndarray, U: np.ndarray, P: np.ndarray) -> np.ndarra
     """x' (N, 7) at states X (N, 7), inputs U (N, 2), uncertainties P (N, 6)."""
     return _evaluate("dynamics", np.hstack([np.atleast_2d(X), np.atleast_2d(U),
                                             np.atleast_2d(P)]))
+
+
+def reference_jac_p(X: np.ndarray, U: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """d x' / d p (N, 7, 6) at states X (N, 7), inputs U (N, 2), uncertainties P (N, 6)."""
+    columns = np.hstack([np.atleast_2d(X), np.atleast_2d(U), np.atleast_2d(P)])
+    return _evaluate("jac_p", columns).reshape(-1, 7, 6)
 
 
 def reference_lie(X: np.ndarray, P: np.ndarray) -> dict[str, np.ndarray]:

@@ -27,10 +27,13 @@ CONDITIONS = {"initial": {"V": 4200.0, "h": 31000.0},
 
 #: rbf-dsc-robust with every tool acting: a -50 m/s step pins the throttle at its floor (priority
 #: allocation, adaptation held), weight bounds small enough that the projection binds, a dead
-#: zone, both input-gain estimates adapting (slowly: faster ones diverge under these conditions)
+#: zone, every net and both input-gain estimates adapting (slowly: faster ones diverge under these
+#: conditions), the p estimate moving and, in a corner with a weaker elevator (cbar and ce -),
+#: the altitude gains scaled down by the authority schedule
 ROBUST = {**CONDITIONS, "reference": {"dV": -50.0, "dh": 200.0},
+          "uncertainty": {"t_switch": 8.0, "signs": [1.0, 1.0, 1.0, 1.0, -1.0, -1.0]},
           "robust": {"theta_max": [0.05] * 7, "dead_zone": [1e-4] * 7,
-                     "kappa_rate": [1e-4, 1e-3]}}
+                     "kappa_rate": [1e-4, 1e-3], "gamma": [10.0, 10.0, 10.0, 0.1, 0.5, 0.1, 0.3]}}
 
 
 @pytest.fixture(scope="module", params=["rbf-dsc", "dsc", "rbf-dsc+conditions",
@@ -66,8 +69,10 @@ def test_plant_states_agree_within_1e_9_over_20_s(runs) -> None:
     if compiled.scenario["controller"] == "rbf-dsc-robust":  # every tool did act
         assert compiled.metrics["sat_eta_c"] > 0.5 and compiled.metrics["rbf_off_grid"] > 0
         assert max(compiled[f"wnorm_{n}"].max() for n in ("v1", "h4")) >= 0.05 * (1 - 1e-9)
-        kappa = loop_state_layout(inputs.structure).slice("gain_est")
-        assert np.all(compiled.final_state[kappa] != 1.0)
+        layout = loop_state_layout(inputs.structure)
+        assert np.all(compiled.final_state[layout.slice("gain_est")] != 1.0)
+        assert np.all(np.abs(compiled.final_state[layout.slice("p_hat")]) > 1e-3)
+        assert compiled.final_state[layout.slice("authority")][0] < 0.95
     x_compiled = np.column_stack([compiled[c] for c in
                                   ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")])
     x_reference = reference.states[:, :7]

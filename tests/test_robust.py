@@ -11,9 +11,15 @@ from ahv_codegen.simulate import simulate
 
 ROBUST = "rbf-dsc-robust"
 EVERY_STEP = {"log_interval": 0.001}
+PAPER = scenarios.load("paper")
+#: the estimator and the authority schedule off (p_hat stays 0, sigma_h 1)
+NO_ESTIMATE = {"estimator_rate": 0.0, "authority": [0.0, 0.3]}
 OFF = {"theta_max": [0.0] * 7, "dead_zone": [0.0] * 7, "sat_hold": False, "priority": False,
        "follow_reference": False, "kappa_rate": [0.0, 0.0],
-       "rho_h": scenarios.load("paper")["gains"]["rho_h"]}  # the paper's damping
+       "rho_h": PAPER["gains"]["rho_h"], "gamma": PAPER["rbf"]["gamma"],  # the paper's
+       **NO_ESTIMATE}
+#: the corner whose elevator is weakest (m +, S -, rho -, Iyy +, cbar -, ce -)
+WEAK_ELEVATOR = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]
 
 
 def run(robust: dict | None = None, **overrides):
@@ -27,13 +33,14 @@ def run(robust: dict | None = None, **overrides):
 #: weights grow fast
 FORCED = dict(t_final=4.0, **EVERY_STEP, uncertainty={"t_switch": 1.0},
               unmodeled={"amplitude": [0.05, 1e-4, 5e-4], "frequency": [2.0, 3.0, 5.0]},
-              rbf={"gamma": [1e4] * 7, "leak": [0.0] * 7})
+              rbf={"leak": [0.0] * 7})
+FORCED_RATES = {"gamma": [1e4] * 7}
 
 
 def test_the_projection_keeps_every_weight_norm_inside_its_bound() -> None:
     bound = 0.3
-    held = run({"theta_max": [bound] * 7}, **FORCED)
-    free = run({"theta_max": [0.0] * 7}, **FORCED)
+    held = run({**FORCED_RATES, "theta_max": [bound] * 7}, **FORCED)
+    free = run({**FORCED_RATES, "theta_max": [0.0] * 7}, **FORCED)
     assert not held.diverged
     norms = np.column_stack([held[f"wnorm_{n}"] for n in NET_NAMES])
     assert norms.max() <= bound * (1 + 1e-12)
@@ -93,9 +100,11 @@ def test_priority_allocation_meets_the_altitude_row_with_the_throttle_held() -> 
 
 
 def test_scales_that_follow_the_reference_keep_a_200_m_step_on_the_grid() -> None:
+    """With the altitude nets learning (the paper's rates), as without the estimator."""
     args = dict(reference={"dV": 0.0, "dh": 200.0})
-    following = run(**args)
-    fixed = run({"follow_reference": False}, **args)
+    nets = {**NO_ESTIMATE, "gamma": PAPER["rbf"]["gamma"]}
+    following = run(nets, **args)
+    fixed = run({**nets, "follow_reference": False}, **args)
     assert following.metrics["rbf_off_grid"] < 0.5 * fixed.metrics["rbf_off_grid"]
     assert following.metrics["rms_h_after"] < 0.5 * fixed.metrics["rms_h_after"]
 
@@ -107,25 +116,71 @@ def test_the_dead_zone_stops_adaptation_within_it() -> None:
 
 
 def test_with_every_tool_off_it_is_the_papers_controller() -> None:
+    """The same to rounding: with the estimator's structure the model terms are evaluated with
+    p an input (at p_hat = 0) instead of with p = 0 folded in."""
     s = {"t_final": 20.0, "uncertainty": {"t_switch": 8.0}}
     robust = run(OFF, **s)
     paper = simulate(scenarios.load("paper", s))
-    np.testing.assert_array_equal(robust.log, paper.log)
+    scale = np.abs(paper.log).max(axis=0)
+    worst = np.abs(robust.log - paper.log).max(axis=0) / np.where(scale > 0, scale, 1.0)
+    assert worst.max() < 1e-11, worst
 
 
 def test_the_input_gain_estimate_damps_the_weak_elevator_corner() -> None:
-    """Corner (+--+--) at Delta = 20 %: the elevator meets about a fifth of the nominal input gain
-    (eig of B_true B_nominal^-1: 0.53, 0.18) and the altitude loop rings for a minute after the
-    switch; the adaptive allocation raises its gain estimate and the ringing is gone."""
+    """Without the estimator, with the altitude nets learning (the previous tuning): corner
+    (+--+--) at Delta = 20 %, where the elevator meets about a fifth of the nominal input gain
+    (eig of B_true B_nominal^-1: 0.53, 0.18), rings for a minute after the switch; the adaptive
+    allocation raises its gain estimate and the ringing is gone."""
     from ahv_codegen.derive.loop_layout import loop_state_layout
     from ahv_codegen.params import structure_of
 
-    corner = {"uncertainty": {"delta": 0.2, "signs": [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]}}
-    fixed = run({"kappa_rate": [0.0, 0.0]}, **corner)
-    adapted = run(**corner)
+    corner = {"uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
+    without = {**NO_ESTIMATE, "gamma": PAPER["rbf"]["gamma"]}
+    fixed = run({**without, "kappa_rate": [0.0, 0.0]}, **corner)
+    adapted = run({**without, "kappa_rate": [0.0, 0.003]}, **corner)
     assert fixed.metrics["status"] == "oscillating"
     assert adapted.metrics["status"] == "ok"
     assert adapted.metrics["osc_delta_e"] < 0.01 * fixed.metrics["osc_delta_e"]
     kappa = adapted.final_state[loop_state_layout(structure_of(adapted.scenario)).slice("gain_est")]
     low, high = adapted.scenario["robust"]["kappa_range"]
     assert kappa[0] == 1.0 and 2.0 < kappa[1] <= high  # velocity rate 0: its estimate stays 1
+
+
+def _estimator_state(r, name: str) -> np.ndarray:
+    from ahv_codegen.derive.loop_layout import loop_state_layout
+    from ahv_codegen.params import structure_of
+
+    return r.final_state[loop_state_layout(structure_of(r.scenario)).slice(name)]
+
+
+def test_the_estimate_finds_what_the_model_terms_depend_on() -> None:
+    """Corner (+--+--) at Delta = 35 %: p itself is not identifiable (the forces depend on
+    rho S / m, the moment on rho S cbar / Iyy and its product with ce), those combinations are:
+    at the end of the run they are within 2 % of the true ones. With the rate 0, p_hat stays 0."""
+    corner = {"uncertainty": {"delta": 0.35, "signs": WEAK_ELEVATOR}}
+    r = run(**corner)
+    assert r.metrics["status"] == "ok"
+
+    def combinations(p: np.ndarray) -> np.ndarray:
+        m, S, rho, Iyy, cbar, ce = 1 + np.asarray(p)
+        return np.array([rho * S / m, rho * S * cbar / Iyy, rho * S * cbar * ce / Iyy])
+
+    true = combinations(0.35 * np.array(WEAK_ELEVATOR))
+    found = combinations(_estimator_state(r, "p_hat"))
+    np.testing.assert_allclose(found, true, rtol=0.02)
+    assert np.all(np.abs(_estimator_state(r, "p_hat")) <= r.scenario["robust"]["estimator_box"])
+    still = run({"estimator_rate": 0.0}, t_final=90.0, **corner)
+    assert np.all(_estimator_state(still, "p_hat") == 0.0)
+
+
+def test_without_the_estimate_or_the_authority_schedule_the_weak_corner_diverges() -> None:
+    """At Delta = 35 % the corner is flown with both; with the nominal model (estimator off) or
+    with the altitude gains kept whatever the elevator's authority, it diverges after the switch
+    (the elevator saturates and the pitch overshoots)."""
+    corner = {"uncertainty": {"delta": 0.35, "signs": WEAK_ELEVATOR}}
+    both = run(**corner)
+    assert both.metrics["status"] == "ok"
+    sigma = _estimator_state(both, "authority")[0]
+    assert sigma < 0.7  # the gains were scaled down, and stay so while the elevator is weak
+    assert run({"estimator_rate": 0.0}, **corner).diverged
+    assert run({"authority": [0.0, 0.3]}, **corner).diverged

@@ -12,7 +12,7 @@ import pytest
 from scipy.optimize import fsolve
 
 from ahv_codegen.model import load_model
-from sympy_reference import reference_dynamics, reference_lie
+from sympy_reference import reference_dynamics, reference_jac_p, reference_lie
 
 RTOL_RMS = 1e-11
 N_SAMPLES = 600
@@ -23,6 +23,9 @@ COMPONENTS = {
     "yh": ["h", "h'", "h''", "h'''"],
     "f": ["f_v", "f_h"],
     "B": ["b11", "b12", "b21", "b22"],
+    # the estimator's regressor: sympy's diff of x' in p against CasADi's AD
+    "jac_p": [f"d{s}'/d{p}" for s in STATE_NAMES
+              for p in ("d_m", "d_S", "d_rho", "d_Iyy", "d_cbar", "d_ce")],
 }
 
 
@@ -51,9 +54,10 @@ def _outputs(X: np.ndarray, U: np.ndarray, P: np.ndarray) -> tuple[dict, dict]:
     model = load_model()
     terms = model.lie(X, P)
     c = {"xdot": model.dynamics(X, U, P), "yv": terms.yv, "yh": terms.yh, "f": terms.f,
-         "B": terms.B.reshape(-1, 4)}
+         "B": terms.B.reshape(-1, 4), "jac_p": model.jac_p(X, U, P).reshape(-1, 42)}
     ref = reference_lie(X, P)
-    ref = {**ref, "B": ref["B"].reshape(-1, 4), "xdot": reference_dynamics(X, U, P)}
+    ref = {**ref, "B": ref["B"].reshape(-1, 4), "xdot": reference_dynamics(X, U, P),
+           "jac_p": reference_jac_p(X, U, P).reshape(-1, 42)}
     return c, ref
 
 

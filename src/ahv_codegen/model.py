@@ -18,7 +18,7 @@ from .build import LibrarySpec, ensure_library
 from .paths import GENERATED_DIR
 
 MODEL_FUNCTIONS = ("ahv_dynamics", "ahv_lie", "ahv_mismatch", "ahv_trim_residual",
-                   "ahv_trim_jacobian")
+                   "ahv_trim_jacobian", "ahv_dynamics_jac_p")
 N_STATE, N_INPUT, N_PARAM = 7, 2, 6
 
 
@@ -76,6 +76,14 @@ class CompiledModel:
         if np.ndim(x) == 1:
             return LieTerms(yv[0], yh[0], f[0], B[0])
         return LieTerms(yv, yh, f, B)
+
+    def jac_p(self, x, u, p=None) -> np.ndarray:
+        """d x' / d p (7 x 6, or N x 7 x 6 for N states) at states x, inputs u, uncertainties p
+        (default nominal)."""
+        xs, us = _rows(x, N_STATE, "x", None), _rows(u, N_INPUT, "u", None)
+        (J,) = self._call("ahv_dynamics_jac_p", xs, us, _rows(p, N_PARAM, "p", 1))
+        J = J.reshape(-1, N_PARAM, N_STATE).transpose(0, 2, 1)  # CasADi stores J column-major
+        return J[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else J
 
     def mismatch(self, x, u, p) -> tuple[np.ndarray, np.ndarray]:
         """Exact uncertainty terms (f_v1..3, f_h1..4): true minus nominal channel derivatives."""

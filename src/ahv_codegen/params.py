@@ -67,10 +67,25 @@ def structure_of(s: dict[str, Any]) -> Structure:
     return Structure(centres=tuple(s["rbf"]["centres"]), log_rows=DEFAULT_STRUCTURE.log_rows,
                      delay_measurement=steps(s["delay"]["measurement"], s["dt"]),
                      delay_command=steps(s["delay"]["command"], s["dt"]),
-                     noise=any(s["noise"][c] > 0 for c in NOISE_CHANNELS))
+                     noise=any(s["noise"][c] > 0 for c in NOISE_CHANNELS),
+                     estimator=s["controller"] == ROBUST)
 
 
 ROBUST = "rbf-dsc-robust"
+
+
+def estimator_values(r: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
+    """The estimator's and the authority schedule's fields of P (rbf-dsc-robust's structure):
+    est_weight = 1 / scale^2 per state (0 where the scale is 0), the reference b22 the nominal
+    one at the initial trim."""
+    from .model import load_model  # the compiled model, already loaded for the trim
+
+    scale = np.asarray(r["estimator_scale"], float)
+    weight = np.divide(1.0, scale**2, out=np.zeros_like(scale), where=scale > 0)
+    return {"est_rate": r["estimator_rate"], "est_bandwidth": r["estimator_bandwidth"],
+            "est_weight": weight, "est_box": r["estimator_box"],
+            "authority_ref": float(load_model().lie(x0).B[1, 1]),
+            "authority_law": r["authority"], "authority_rate": r["authority_rate"]}
 
 
 def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:
@@ -116,13 +131,14 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
         "dt": s["dt"], "c_v": g["c_v"], "c_h": g["c_h"], "tau_v": g["tau_v"], "tau_h": g["tau_h"],
         "damping": rho**2 / (2 * g["epsilon"]) if damped else 0.0,
         "use_rbf": 0.0 if s["controller"] == "dsc" else 1.0,
-        "gamma": rbf["gamma"], "leak": rbf["leak"],
+        "gamma": s["robust"]["gamma"] if robust else rbf["gamma"], "leak": rbf["leak"],
         "z_op": [x0[0] + ref["dV"] / 2, 0, 0, x0[1] + ref["dh"] / 2, 0, 0, 0],
         "z_scale": rbf_scales(s) if robust else rbf["z_scale"], "width": rbf["width"],
         "u_min": [s["limits"]["eta_c"][0], s["limits"]["delta_e"][0]],
         "u_max": [s["limits"]["eta_c"][1], s["limits"]["delta_e"][1]],
         "det_floor": rbf["det_floor"],
         **robust_values(s["robust"] if robust else None),
+        **(estimator_values(s["robust"], x0) if robust else {}),
     }
     for name, count, inputs in zip(NET_NAMES, rbf["centres"], NET_INPUTS):
         values[f"axes_{name}"] = grid_axes(count, len(inputs), rbf["span"])

@@ -66,8 +66,14 @@ class _Indices:
         self.noise = structure.noise
         self.meas_buf = xl.slice("meas_buf") if self.delay_meas else slice(0, 0)
         self.cmd_buf = xl.slice("cmd_buf") if self.delay_cmd else slice(0, 0)
+        self.u_buf = (xl.slice("u_buf") if structure.estimator and self.delay_meas
+                      else slice(0, 0))
         self.filters_v, self.filters_h = xl.slice("filters_v"), xl.slice("filters_h")
         self.gain_est = xl.slice("gain_est")
+        self.estimator = structure.estimator
+        self.p_hat, self.x_hat, self.authority = (
+            (xl.slice("p_hat"), xl.slice("x_hat"), xl.slice("authority")) if self.estimator
+            else (slice(0, 0),) * 3)
         self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in NET_NAMES)]  # v1..h4 in order
         self.p = {f.name: pl.slice(f.name) for f in pl.fields}
         counts = np.array(structure.centres)
@@ -123,6 +129,14 @@ class _Params:
     priority: bool
     kappa_rate: list[float]
     kappa_range: list[float]
+    # the estimator and authority schedule (a structure with the estimator; else unused)
+    est_rate: float
+    est_bandwidth: float
+    est_weight: np.ndarray
+    est_box: float
+    authority_ref: float
+    authority_law: list[float]
+    authority_rate: list[float]
 
 
 def _params(P: np.ndarray, structure: Structure) -> _Params:
@@ -136,6 +150,10 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         centres[start:start + count, :len(ins)] = grid_centres(field[f"axes_{n}"], len(ins))
     use_rbf = float(field["use_rbf"][0])
     width = field["width"][idx.net_of_row]
+    absent = np.zeros(7)  # estimator fields of a structure without one
+    est = {name: field.get(name, absent) for name in (
+        "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
+        "authority_rate")}
     return _Params(
         dt=float(field["dt"][0]), c_v=field["c_v"].tolist(), c_h=field["c_h"].tolist(),
         tau_v=field["tau_v"].tolist(), tau_h=field["tau_h"].tolist(),
@@ -152,7 +170,12 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         theta_max=field["theta_max"].tolist(), proj_eps=float(field["proj_eps"][0]),
         dead_zone=field["dead_zone"].tolist(), sat_hold=bool(field["sat_hold"][0] > 0),
         priority=bool(field["priority"][0] > 0), kappa_rate=field["kappa_rate"].tolist(),
-        kappa_range=field["kappa_range"].tolist())
+        kappa_range=field["kappa_range"].tolist(),
+        est_rate=float(est["est_rate"][0]), est_bandwidth=float(est["est_bandwidth"][0]),
+        est_weight=est["est_weight"].copy(), est_box=float(est["est_box"][0]),
+        authority_ref=float(est["authority_ref"][0]),
+        authority_law=est["authority_law"][:2].tolist(),
+        authority_rate=est["authority_rate"][:2].tolist())
 
 
 def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
@@ -340,6 +363,25 @@ def kappa_next(kappa: Sequence[float], last: Sequence[float], pseudo: Sequence[f
     return out
 
 
+def estimates(p_hat: list[float], x_hat: list[float], sigma: float, y: list[float],
+              u: Sequence[float], b22: float, prm: _Params) -> tuple[list[float], list[float], float]:
+    """(p_hat, x_hat, sigma_h) at the next sample: the series-parallel predictor
+    x_hat' = F(y, u, p_hat) - L (x_hat - y), the gradient law p_hat' = -rate J^T W (x_hat - y)
+    projected onto the box, and sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1)."""
+    dt = prm.dt
+    xdot = _MODEL.ahv_dynamics(y, u, p_hat)[0]
+    J = np.array(_MODEL.ahv_dynamics_jac_p(y, u, p_hat)[0]).reshape(6, 7)  # row j: d xdot / d p_j
+    error = np.array(x_hat) - np.array(y)
+    x_next = [xh + dt * (xd - prm.est_bandwidth * e) for xh, xd, e in zip(x_hat, xdot, error)]
+    step = prm.est_rate * (J @ (prm.est_weight * error))
+    p_next = [min(max(ph - dt * g, -prm.est_box), prm.est_box) for ph, g in zip(p_hat, step)]
+    exponent, floor = prm.authority_law
+    target = (min(max(max(b22 / prm.authority_ref, 1e-6) ** exponent, floor), 1.0)
+              if exponent > 0 else 1.0)
+    rate = prm.authority_rate[0] if target < sigma else prm.authority_rate[1]
+    return p_next, x_next, sigma + dt * rate * (target - sigma)
+
+
 def _rate_limited(value: float, last: float, step: float) -> float:
     return last + min(max(value - last, -step), step) if step > 0 else value
 
@@ -365,7 +407,9 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     x, ref = xi[idx.x].tolist(), xi[idx.ref].tolist()
     filters_v, filters_h = xi[idx.filters_v].tolist(), xi[idx.filters_h].tolist()
     theta = xi[idx.theta]
-    yv, yh, f, B = _MODEL.ahv_lie(_measured(xi, prm, idx, noise), _NOMINAL)
+    y = _measured(xi, prm, idx, noise)
+    p_hat = xi[idx.p_hat].tolist() if idx.estimator else _NOMINAL  # certainty equivalence
+    yv, yh, f, B = _MODEL.ahv_lie(y, p_hat)
     phi = _features(yv + yh, prm, idx)
     dots = np.add.reduceat(theta * phi, idx.starts).tolist()
     norms2 = np.add.reduceat(theta * theta, idx.starts).tolist()
@@ -373,7 +417,11 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     k = prm.damping
     s_v, dots_v, uv = _channel(yv, ref[0], ref[1], filters_v, fhat[:3], k[:3], prm.c_v,
                                prm.tau_v, f[0])
-    s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[3:], k[3:], prm.c_h,
+    k_h, c_h = k[3:], prm.c_h
+    if idx.estimator:  # authority scheduling: the altitude chain's gains times sigma_h
+        sigma = float(xi[idx.authority][0])
+        k_h, c_h = [0.0] * 4, [sigma * (d + c) for d, c in zip(k_h, c_h)]
+    s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[3:], k_h, c_h,
                                prm.tau_h, f[1])
     kappa = xi[idx.gain_est].tolist()
     # adaptive allocation: kappa scales the feedback part v = u + f + fhat of each pseudo-control
@@ -403,6 +451,13 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
     xi_next[idx.gain_est] = kappa_next(kappa, (s_v[-1], s_h[-1]), v_fb, saturated, prm)
+    if idx.estimator:
+        u_buf = xi[idx.u_buf].tolist()  # the input applied when the measured state was
+        held = u_buf[-2:] if u_buf else list(u)
+        xi_next[idx.u_buf] = (list(u) + u_buf[:-2]) if u_buf else []
+        p_next, x_next, sigma_next = estimates(p_hat, xi[idx.x_hat].tolist(), sigma, y, held,
+                                               B[3], prm)
+        xi_next[idx.p_hat], xi_next[idx.x_hat], xi_next[idx.authority] = p_next, x_next, sigma_next
     xi_next[idx.theta] = keep * theta + learn * phi
     # tracking errors of the true state (the controller's surfaces see the measured one)
     return xi_next, (x[0] - ref[0], x[1] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
@@ -431,8 +486,11 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
     xi = np.zeros(idx.n_xi)
     xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[0], u[1], u[1]]
     xi[idx.gain_est] = 1.0
+    if idx.estimator:  # p_hat = 0, the predictor at x0, the tuned gains
+        xi[idx.x_hat], xi[idx.authority] = x, 1.0
     xi[idx.meas_buf] = x * idx.delay_meas
     xi[idx.cmd_buf] = u * idx.delay_cmd
+    xi[idx.u_buf] = u * (idx.delay_meas if idx.estimator else 0)
     xi[idx.filters_v] = _initial_filters(yv, ref[0], ref[1], prm.damping[:3], prm.c_v)
     xi[idx.filters_h] = _initial_filters(yh, ref[2], ref[3], prm.damping[3:], prm.c_h)
     return xi

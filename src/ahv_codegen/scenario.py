@@ -85,7 +85,10 @@ SCHEMA: dict[str, dict[str, Rule] | Rule] = {
                "dead_zone": _f(0, 1e6, 7), "sat_hold": Rule("bool"), "priority": Rule("bool"),
                "follow_reference": Rule("bool"), "scale_step": _f(0, 1e4, 2, positive=True),
                "kappa_rate": _f(0, 1e6, 2), "kappa_range": _f(0, 1e3, 2, positive=True),
-               "rho_h": _f(0, 1e4, 4)},
+               "rho_h": _f(0, 1e4, 4), "gamma": _f(0, 1e8, 7),
+               "estimator_rate": _f(0, 1e6), "estimator_bandwidth": _f(0, 1e4),
+               "estimator_scale": _f(0, 1e6, 7), "estimator_box": _f(0, 0.9, positive=True),
+               "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2)},
     "rbf": {"centres": Rule("int", 1, 400, 7), "span": _f(0, 100, positive=True),
             "width": _f(0, 100, 7, positive=True), "gamma": _f(0, 1e8, 7),
             "leak": _f(0, 1e4, 7), "z_scale": _f(0, 1e9, 7, positive=True),
@@ -166,6 +169,15 @@ def _cross_check(s: dict[str, Any]) -> None:
     if not low <= 1 <= high:
         raise ScenarioError(f"robust.kappa_range: [{low!r}, {high!r}] must hold 1 (the nominal "
                             "B, where the estimates start)")
+    floor = s["robust"]["authority"][1]
+    if not 0 < floor <= 1:
+        raise ScenarioError(f"robust.authority: floor {floor!r} must be in (0, 1] (the share of "
+                            "the tuned altitude gains kept at the least elevator authority)")
+    for key, rate in (("robust.estimator_bandwidth", s["robust"]["estimator_bandwidth"]),
+                      ("robust.authority_rate", max(s["robust"]["authority_rate"]))):
+        if rate * s["dt"] >= 1:
+            raise ScenarioError(f"{key}: {rate!r} times dt {s['dt']!r} must be below 1 (the "
+                                "forward-Euler step would overshoot)")
     if s["dt"] >= s["t_final"]:
         raise ScenarioError(f"dt: {s['dt']!r} must be below t_final {s['t_final']!r}")
     if s["log_interval"] < s["dt"]:
