@@ -7,6 +7,7 @@ only the Structure (centres per net, log rows) is compiled in.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -68,12 +69,23 @@ class Controller:
             self._terms = ca.Function("ahv_nominal_terms", [m.x],
                                       [ca.cse(ca.substitute(terms, m.p, ca.SX.zeros(m.p.shape)))])
 
-    def nominal_terms(self, x: ca.SX, cstate: ca.SX) -> ca.SX:
+    def nominal_terms(self, x: ca.SX, cstate: ca.SX, P: ca.SX,
+                      predict: Callable[[ca.SX], ca.SX] | None = None) -> ca.SX:
         """The model terms the law uses at measured state x: nominal, or at the estimate p_hat
-        held in the controller state (certainty equivalence)."""
+        held in the controller state (certainty equivalence), at the observer's state where
+        its gain is on, carried over the measurement delay by predict (the loop's, which holds
+        the inputs applied since)."""
         if not self.structure.estimator:
             return self._terms(x)
-        return self._terms(x, _fields(cstate, self.state_layout)["p_hat"])
+        st = _fields(cstate, self.state_layout)
+        seen = self.observed(x, st, _fields(P, self.param_layout))
+        return self._terms(predict(seen) if predict else seen, st["p_hat"])
+
+    @staticmethod
+    def observed(y: ca.SX, st: dict[str, ca.SX], par: dict[str, ca.SX]) -> ca.SX:
+        """The state the law reads: per state, the observer's where its gain is above 0, else
+        the measurement."""
+        return ca.if_else(par["obs_gain"] > 0, st["x_obs"], y)
 
     def axis_factors(self, zt: ca.SX, P: ca.SX) -> list[list[ca.SX]]:
         """Per net, one Gaussian factor per grid-axis point: exp(-(zt_j - c)^2 / (2 b^2))."""
@@ -109,8 +121,9 @@ class Controller:
         par = _fields(P, self.param_layout)
         return (terms[:7] - par["z_op"]) / par["z_scale"]
 
-    def law(self, x: ca.SX, ref: ca.SX, cstate: ca.SX, P: ca.SX) -> ControlLaw:
-        terms = self.nominal_terms(x, cstate)
+    def law(self, x: ca.SX, ref: ca.SX, cstate: ca.SX, P: ca.SX,
+            predict: Callable[[ca.SX], ca.SX] | None = None) -> ControlLaw:
+        terms = self.nominal_terms(x, cstate, P, predict)
         factors = self.axis_factors(self.normalised(terms, P), P)
         st = _fields(cstate, self.state_layout)
         thetas = [st[f"theta_{name}"] for name in NET_NAMES]
@@ -246,6 +259,7 @@ class Controller:
         if self.structure.estimator:  # p_hat = 0, the predictor at x, the tuned gains
             cstate[layout.slice("x_hat")] = x
             cstate[layout.slice("authority")] = 1
+            cstate[layout.slice("x_obs")] = x
         first = layout.offsets["filters_v"]
         for name in ("filters_v", "filters_h"):
             for k in range(layout.sizes[name]):
@@ -290,7 +304,12 @@ class Controller:
         target = ca.if_else(exponent > 0, ca.fmin(ca.fmax(ratio ** exponent, floor), 1), 1)
         down, up = par["authority_rate"][0], par["authority_rate"][1]
         sigma_next = sigma + dt * ca.if_else(target < sigma, down, up) * (target - sigma)
-        return ca.vertcat(p_next, x_next, sigma_next)
+        # the observer: the model at p_hat from its own state, corrected towards y (a state
+        # with gain 0 is not observed: it holds the measurement)
+        gain, x_obs = par["obs_gain"], st["x_obs"]
+        observed = self.plant_and_regressor(x_obs, u, p_hat)[0]
+        obs_next = ca.if_else(gain > 0, x_obs + dt * (observed - gain * (x_obs - y)), y)
+        return ca.vertcat(p_next, x_next, sigma_next, obs_next)
 
     @staticmethod
     def weight_factors(law: ControlLaw, dt: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
@@ -351,7 +370,7 @@ class ClosedLoop:
         self.cstate = self.xi[first:first + self.controller.state_layout.size]
         self.par = _fields(self.P, self.param_layout)
         self.y = self.measured()
-        self.law = self.controller.law(self.y, self.ref, self.cstate, self.P)
+        self.law = self.controller.law(self.y, self.ref, self.cstate, self.P, self.predicted)
 
     def measured(self) -> ca.SX:
         """What the controller reads: the plant state delay_measurement steps ago (the current one
@@ -419,6 +438,20 @@ class ClosedLoop:
                              law.saturated, self.off_grid(law))
         return head, metrics
 
+    def predicted(self, x: ca.SX) -> ca.SX:
+        """The state now from the state D steps ago (the measurement delay): Euler steps of the
+        model at p_hat with the inputs applied since (u_buf, oldest last), where P's
+        delay_predict is on; x itself without a delay or without the estimator."""
+        delay = self.structure.delay_measurement
+        if not (self.structure.estimator and delay):
+            return x
+        p_hat = _fields(self.cstate, self.controller.state_layout)["p_hat"]
+        buf, dt = self.fields["u_buf"], self.par["dt"]
+        z = x
+        for j in range(delay):  # from the oldest input to the newest
+            z = z + dt * self.plant(z, buf[2 * (delay - 1 - j):2 * (delay - j)], p_hat)
+        return ca.if_else(self.par["delay_predict"] > 0, z, x)
+
     def input_history(self, u: ca.SX) -> tuple[ca.SX, ca.SX]:
         """(the plant input applied when the measured state was, next input buffer): with a
         measurement delay of D steps and the estimator, the input of D steps ago from the
@@ -450,7 +483,7 @@ class ClosedLoop:
     def terms_function(self) -> ca.Function:
         """Stage 1 of the staged step: (xi_k, P, t_k, active, noise_k) -> (nominal terms at the
         measured state, normalised channel states)."""
-        terms = self.controller.nominal_terms(self.y, self.cstate)
+        terms = self.controller.nominal_terms(self.y, self.cstate, self.P, self.predicted)
         inputs, names = self._inputs()
         return dense_function("ahv_cl_terms", inputs,
                               [terms, self.controller.normalised(terms, self.P)],

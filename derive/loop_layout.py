@@ -98,7 +98,9 @@ def controller_state_layout(s: Structure) -> Layout:
         fields += [Field("p_hat", 6, "online estimate of p (d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce)"),
                    Field("x_hat", 7, "the estimator's state predictor (units of x)"),
                    Field("authority", 1, "altitude gain scale sigma_h in (0, 1] (1: the tuned "
-                                         "gains)")]
+                                         "gains)"),
+                   Field("x_obs", 7, "the observer's state: what the law reads where obs_gain "
+                                     "is on")]
     fields += [Field(f"theta_{n}", c, f"RBF weights of net {n}") for n, c in zip(NET_NAMES, s.centres)]
     return Layout(fields)
 
@@ -168,6 +170,10 @@ def controller_param_layout(s: Structure) -> Layout:
             Field("authority_law", 2, "sigma_h target = clip((b22(p_hat) / ref)^exponent, floor, "
                                       "1): exponent (0: off), floor"),
             Field("authority_rate", 2, "rates at which sigma_h moves to its target, down, up [1/s]"),
+            Field("obs_gain", 7, "observer gain per state [rad/s]; 0: the law reads the "
+                                 "measurement of that state"),
+            Field("delay_predict", 1, "1: the law reads the state carried over the measurement "
+                                      "delay by the model (with a delay in the structure)"),
         ]
     return Layout(fields)
 

@@ -28,12 +28,14 @@ CONDITIONS = {"initial": {"V": 4200.0, "h": 31000.0},
 #: rbf-dsc-robust with every tool acting: a -50 m/s step pins the throttle at its floor (priority
 #: allocation, adaptation held), weight bounds small enough that the projection binds, a dead
 #: zone, every net and both input-gain estimates adapting (slowly: faster ones diverge under these
-#: conditions), the p estimate moving and, in a corner with a weaker elevator (cbar and ce -),
-#: the altitude gains scaled down by the authority schedule
+#: conditions), the p estimate moving, the observer and the delay predictor read and, in a
+#: corner with a weaker elevator (cbar and ce -), the altitude gains scaled down by the
+#: authority schedule
 ROBUST = {**CONDITIONS, "reference": {"dV": -50.0, "dh": 200.0},
           "uncertainty": {"t_switch": 8.0, "signs": [1.0, 1.0, 1.0, 1.0, -1.0, -1.0]},
           "robust": {"theta_max": [0.05] * 7, "dead_zone": [1e-4] * 7,
-                     "kappa_rate": [1e-4, 1e-3], "gamma": [10.0, 10.0, 10.0, 0.1, 0.5, 0.1, 0.3]}}
+                     "kappa_rate": [1e-4, 1e-3], "gamma": [10.0, 10.0, 10.0, 0.1, 0.5, 0.1, 0.3],
+                     "observer": [5.0, 0.5, 10.0, 10.0, 20.0, 0.0, 0.0]}}
 
 
 @pytest.fixture(scope="module", params=["rbf-dsc", "dsc", "rbf-dsc+conditions",

@@ -17,7 +17,10 @@ NO_ESTIMATE = {"estimator_rate": 0.0, "authority": [0.0, 0.3]}
 OFF = {"theta_max": [0.0] * 7, "dead_zone": [0.0] * 7, "sat_hold": False, "priority": False,
        "follow_reference": False, "kappa_rate": [0.0, 0.0],
        "rho_h": PAPER["gains"]["rho_h"], "gamma": PAPER["rbf"]["gamma"],  # the paper's
-       **NO_ESTIMATE}
+       "tau_v": PAPER["gains"]["tau_v"], "tau_h": PAPER["gains"]["tau_h"], **NO_ESTIMATE}
+#: the tuning before the estimator: the paper's filters and adaptation rates
+BEFORE = {**NO_ESTIMATE, "gamma": PAPER["rbf"]["gamma"], "tau_v": PAPER["gains"]["tau_v"],
+          "tau_h": PAPER["gains"]["tau_h"]}
 #: the corner whose elevator is weakest (m +, S -, rho -, Iyy +, cbar -, ce -)
 WEAK_ELEVATOR = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]
 
@@ -102,9 +105,8 @@ def test_priority_allocation_meets_the_altitude_row_with_the_throttle_held() -> 
 def test_scales_that_follow_the_reference_keep_a_200_m_step_on_the_grid() -> None:
     """With the altitude nets learning (the paper's rates), as without the estimator."""
     args = dict(reference={"dV": 0.0, "dh": 200.0})
-    nets = {**NO_ESTIMATE, "gamma": PAPER["rbf"]["gamma"]}
-    following = run(nets, **args)
-    fixed = run({**nets, "follow_reference": False}, **args)
+    following = run(BEFORE, **args)
+    fixed = run({**BEFORE, "follow_reference": False}, **args)
     assert following.metrics["rbf_off_grid"] < 0.5 * fixed.metrics["rbf_off_grid"]
     assert following.metrics["rms_h_after"] < 0.5 * fixed.metrics["rms_h_after"]
 
@@ -135,9 +137,8 @@ def test_the_input_gain_estimate_damps_the_weak_elevator_corner() -> None:
     from ahv_codegen.params import structure_of
 
     corner = {"uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
-    without = {**NO_ESTIMATE, "gamma": PAPER["rbf"]["gamma"]}
-    fixed = run({**without, "kappa_rate": [0.0, 0.0]}, **corner)
-    adapted = run({**without, "kappa_rate": [0.0, 0.003]}, **corner)
+    fixed = run({**BEFORE, "kappa_rate": [0.0, 0.0]}, **corner)
+    adapted = run({**BEFORE, "kappa_rate": [0.0, 0.003]}, **corner)
     assert fixed.metrics["status"] == "oscillating"
     assert adapted.metrics["status"] == "ok"
     assert adapted.metrics["osc_delta_e"] < 0.01 * fixed.metrics["osc_delta_e"]

@@ -26,6 +26,9 @@ from .sim import fmt
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
+#: rbf-dsc-robust's observer tuned to those sensors [rad/s per state] (robust.observer; the other
+#: controllers have none and ignore it): slow on h, faster on V and the angles
+NOISY_SENSORS = {"robust": {"observer": [5.0, 0.2, 2.0, 2.0, 5.0, 0.0, 0.0]}}
 
 CONDITIONS: dict[str, dict[str, Any]] = {
     "paper (50 m/s and 50 m steps)": {},
@@ -33,10 +36,13 @@ CONDITIONS: dict[str, dict[str, Any]] = {
        for dv in (50.0, -50.0, 100.0, -100.0)},
     **{f"h step {dh:+g} m": {"reference": {"dV": 0.0, "dh": dh}}
        for dh in (200.0, -200.0, 500.0, -500.0)},
-    "sensor noise": {"noise": NOISE},
+    "sensor noise": {"noise": NOISE, **NOISY_SENSORS},
     "elevator lag 20 ms": {"actuators": {"delta_e_bandwidth": 50.0}},
     "rate limits 1 rad/s, 0.5 /s": {"actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}},
     "measurement delay 10 ms": {"delay": {"measurement": 0.01}},
+    "noise, lag, rate limits, delay": {
+        "noise": NOISE, **NOISY_SENSORS, "delay": {"measurement": 0.01},
+        "actuators": {"delta_e_bandwidth": 50.0, "delta_e_rate": 1.0, "eta_c_rate": 0.5}},
     "start at 3000 m/s, 30 km": {"initial": {"V": 3000.0, "h": 30000.0},
                                  "envelope": {"V": [2500.0, 6000.0]}},
 }

@@ -85,7 +85,8 @@ def estimator_values(r: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     return {"est_rate": r["estimator_rate"], "est_bandwidth": r["estimator_bandwidth"],
             "est_weight": weight, "est_box": r["estimator_box"],
             "authority_ref": float(load_model().lie(x0).B[1, 1]),
-            "authority_law": r["authority"], "authority_rate": r["authority_rate"]}
+            "authority_law": r["authority"], "authority_rate": r["authority_rate"],
+            "obs_gain": r["observer"], "delay_predict": float(r["predict_delay"])}
 
 
 def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:
@@ -128,7 +129,9 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     damped = s["controller"] in ("rbf-dsc", ROBUST)
     rho = np.array(g["rho_v"] + (s["robust"]["rho_h"] if robust else g["rho_h"]))
     values: dict[str, Any] = {
-        "dt": s["dt"], "c_v": g["c_v"], "c_h": g["c_h"], "tau_v": g["tau_v"], "tau_h": g["tau_h"],
+        "dt": s["dt"], "c_v": g["c_v"], "c_h": g["c_h"],
+        "tau_v": s["robust"]["tau_v"] if robust else g["tau_v"],
+        "tau_h": s["robust"]["tau_h"] if robust else g["tau_h"],
         "damping": rho**2 / (2 * g["epsilon"]) if damped else 0.0,
         "use_rbf": 0.0 if s["controller"] == "dsc" else 1.0,
         "gamma": s["robust"]["gamma"] if robust else rbf["gamma"], "leak": rbf["leak"],

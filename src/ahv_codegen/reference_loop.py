@@ -71,9 +71,9 @@ class _Indices:
         self.filters_v, self.filters_h = xl.slice("filters_v"), xl.slice("filters_h")
         self.gain_est = xl.slice("gain_est")
         self.estimator = structure.estimator
-        self.p_hat, self.x_hat, self.authority = (
-            (xl.slice("p_hat"), xl.slice("x_hat"), xl.slice("authority")) if self.estimator
-            else (slice(0, 0),) * 3)
+        self.p_hat, self.x_hat, self.authority, self.x_obs = (
+            (xl.slice("p_hat"), xl.slice("x_hat"), xl.slice("authority"), xl.slice("x_obs"))
+            if self.estimator else (slice(0, 0),) * 4)
         self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in NET_NAMES)]  # v1..h4 in order
         self.p = {f.name: pl.slice(f.name) for f in pl.fields}
         counts = np.array(structure.centres)
@@ -137,6 +137,8 @@ class _Params:
     authority_ref: float
     authority_law: list[float]
     authority_rate: list[float]
+    obs_gain: list[float]
+    delay_predict: bool
 
 
 def _params(P: np.ndarray, structure: Structure) -> _Params:
@@ -153,7 +155,7 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
     absent = np.zeros(7)  # estimator fields of a structure without one
     est = {name: field.get(name, absent) for name in (
         "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
-        "authority_rate")}
+        "authority_rate", "obs_gain", "delay_predict")}
     return _Params(
         dt=float(field["dt"][0]), c_v=field["c_v"].tolist(), c_h=field["c_h"].tolist(),
         tau_v=field["tau_v"].tolist(), tau_h=field["tau_h"].tolist(),
@@ -175,7 +177,8 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         est_weight=est["est_weight"].copy(), est_box=float(est["est_box"][0]),
         authority_ref=float(est["authority_ref"][0]),
         authority_law=est["authority_law"][:2].tolist(),
-        authority_rate=est["authority_rate"][:2].tolist())
+        authority_rate=est["authority_rate"][:2].tolist(), obs_gain=est["obs_gain"].tolist(),
+        delay_predict=bool(est["delay_predict"][0] > 0))
 
 
 def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
@@ -363,11 +366,27 @@ def kappa_next(kappa: Sequence[float], last: Sequence[float], pseudo: Sequence[f
     return out
 
 
-def estimates(p_hat: list[float], x_hat: list[float], sigma: float, y: list[float],
-              u: Sequence[float], b22: float, prm: _Params) -> tuple[list[float], list[float], float]:
-    """(p_hat, x_hat, sigma_h) at the next sample: the series-parallel predictor
+def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Sequence[float],
+               prm: _Params) -> list[float]:
+    """What the law reads with the estimator: per state the observer's where its gain is on,
+    else the measurement; then, with a measurement delay and delay_predict, carried over the
+    delay by Euler steps of the model at p_hat with the inputs applied since (u_buf, newest
+    first)."""
+    z = [o if g > 0 else v for o, v, g in zip(x_obs, y, prm.obs_gain)]
+    if u_buf and prm.delay_predict:
+        for j in range(len(u_buf) // 2 - 1, -1, -1):  # oldest pair last in the buffer
+            xdot = _MODEL.ahv_dynamics(z, u_buf[2 * j:2 * j + 2], p_hat)[0]
+            z = [a + prm.dt * b for a, b in zip(z, xdot)]
+    return z
+
+
+def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[float],
+              y: list[float], u: Sequence[float], b22: float, prm: _Params
+              ) -> tuple[list[float], list[float], float, list[float]]:
+    """(p_hat, x_hat, sigma_h, x_obs) at the next sample: the series-parallel predictor
     x_hat' = F(y, u, p_hat) - L (x_hat - y), the gradient law p_hat' = -rate J^T W (x_hat - y)
-    projected onto the box, and sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1)."""
+    projected onto the box, sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1), and the
+    observer x_obs' = F(x_obs, u, p_hat) - K (x_obs - y) (holding y where K is 0)."""
     dt = prm.dt
     xdot = _MODEL.ahv_dynamics(y, u, p_hat)[0]
     J = np.array(_MODEL.ahv_dynamics_jac_p(y, u, p_hat)[0]).reshape(6, 7)  # row j: d xdot / d p_j
@@ -379,7 +398,10 @@ def estimates(p_hat: list[float], x_hat: list[float], sigma: float, y: list[floa
     target = (min(max(max(b22 / prm.authority_ref, 1e-6) ** exponent, floor), 1.0)
               if exponent > 0 else 1.0)
     rate = prm.authority_rate[0] if target < sigma else prm.authority_rate[1]
-    return p_next, x_next, sigma + dt * rate * (target - sigma)
+    observed = _MODEL.ahv_dynamics(x_obs, u, p_hat)[0]
+    obs_next = [xo + dt * (f - g * (xo - v)) if g > 0 else v
+                for xo, f, g, v in zip(x_obs, observed, prm.obs_gain, y)]
+    return p_next, x_next, sigma + dt * rate * (target - sigma), obs_next
 
 
 def _rate_limited(value: float, last: float, step: float) -> float:
@@ -409,7 +431,9 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     theta = xi[idx.theta]
     y = _measured(xi, prm, idx, noise)
     p_hat = xi[idx.p_hat].tolist() if idx.estimator else _NOMINAL  # certainty equivalence
-    yv, yh, f, B = _MODEL.ahv_lie(y, p_hat)
+    u_buf = xi[idx.u_buf].tolist()  # inputs applied since the measured state (newest first)
+    seen = seen_state(y, xi[idx.x_obs].tolist(), u_buf, p_hat, prm) if idx.estimator else y
+    yv, yh, f, B = _MODEL.ahv_lie(seen, p_hat)
     phi = _features(yv + yh, prm, idx)
     dots = np.add.reduceat(theta * phi, idx.starts).tolist()
     norms2 = np.add.reduceat(theta * theta, idx.starts).tolist()
@@ -452,12 +476,11 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
     xi_next[idx.gain_est] = kappa_next(kappa, (s_v[-1], s_h[-1]), v_fb, saturated, prm)
     if idx.estimator:
-        u_buf = xi[idx.u_buf].tolist()  # the input applied when the measured state was
-        held = u_buf[-2:] if u_buf else list(u)
+        held = u_buf[-2:] if u_buf else list(u)  # the input applied when the measured state was
         xi_next[idx.u_buf] = (list(u) + u_buf[:-2]) if u_buf else []
-        p_next, x_next, sigma_next = estimates(p_hat, xi[idx.x_hat].tolist(), sigma, y, held,
-                                               B[3], prm)
-        xi_next[idx.p_hat], xi_next[idx.x_hat], xi_next[idx.authority] = p_next, x_next, sigma_next
+        (xi_next[idx.p_hat], xi_next[idx.x_hat], xi_next[idx.authority],
+         xi_next[idx.x_obs]) = estimates(p_hat, xi[idx.x_hat].tolist(), sigma,
+                                         xi[idx.x_obs].tolist(), y, held, B[3], prm)
     xi_next[idx.theta] = keep * theta + learn * phi
     # tracking errors of the true state (the controller's surfaces see the measured one)
     return xi_next, (x[0] - ref[0], x[1] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
@@ -487,7 +510,7 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
     xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[0], u[1], u[1]]
     xi[idx.gain_est] = 1.0
     if idx.estimator:  # p_hat = 0, the predictor at x0, the tuned gains
-        xi[idx.x_hat], xi[idx.authority] = x, 1.0
+        xi[idx.x_hat], xi[idx.authority], xi[idx.x_obs] = x, 1.0, x
     xi[idx.meas_buf] = x * idx.delay_meas
     xi[idx.cmd_buf] = u * idx.delay_cmd
     xi[idx.u_buf] = u * (idx.delay_meas if idx.estimator else 0)

@@ -88,7 +88,9 @@ SCHEMA: dict[str, dict[str, Rule] | Rule] = {
                "rho_h": _f(0, 1e4, 4), "gamma": _f(0, 1e8, 7),
                "estimator_rate": _f(0, 1e6), "estimator_bandwidth": _f(0, 1e4),
                "estimator_scale": _f(0, 1e6, 7), "estimator_box": _f(0, 0.9, positive=True),
-               "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2)},
+               "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2),
+               "observer": _f(0, 1e4, 7), "predict_delay": Rule("bool"),
+               "tau_v": _f(0, 10, 2, positive=True), "tau_h": _f(0, 10, 3, positive=True)},
     "rbf": {"centres": Rule("int", 1, 400, 7), "span": _f(0, 100, positive=True),
             "width": _f(0, 100, 7, positive=True), "gamma": _f(0, 1e8, 7),
             "leak": _f(0, 1e4, 7), "z_scale": _f(0, 1e9, 7, positive=True),
@@ -174,6 +176,7 @@ def _cross_check(s: dict[str, Any]) -> None:
         raise ScenarioError(f"robust.authority: floor {floor!r} must be in (0, 1] (the share of "
                             "the tuned altitude gains kept at the least elevator authority)")
     for key, rate in (("robust.estimator_bandwidth", s["robust"]["estimator_bandwidth"]),
+                      ("robust.observer", max(s["robust"]["observer"])),
                       ("robust.authority_rate", max(s["robust"]["authority_rate"]))):
         if rate * s["dt"] >= 1:
             raise ScenarioError(f"{key}: {rate!r} times dt {s['dt']!r} must be below 1 (the "
@@ -195,11 +198,12 @@ def _cross_check(s: dict[str, Any]) -> None:
         if not low <= s["initial"][axis] <= high:
             raise ScenarioError(f"initial.{axis}: {s['initial'][axis]!r} is outside "
                                 f"envelope.{axis} [{low!r}, {high!r}]")
-    for key in ("tau_v", "tau_h"):
-        for tau in s["gains"][key]:
+    for section, key in (("gains", "tau_v"), ("gains", "tau_h"), ("robust", "tau_v"),
+                         ("robust", "tau_h")):
+        for tau in s[section][key]:
             if tau < 2 * s["dt"]:
-                raise ScenarioError(f"gains.{key}: {tau!r} is below 2 dt = {2 * s['dt']!r}; the "
-                                    "forward-Euler DSC filter would be unstable")
+                raise ScenarioError(f"{section}.{key}: {tau!r} is below 2 dt = {2 * s['dt']!r}; "
+                                    "the forward-Euler DSC filter would be unstable")
     for i, n in enumerate(s["rbf"]["centres"]):
         if i in (1, 2, 4, 5, 6) and math.isqrt(n) ** 2 != n:
             raise ScenarioError(f"rbf.centres: entry {i + 1} ({n}) belongs to a two-input net and "
