@@ -8,7 +8,8 @@ Workload W: the paper scenario, 200 s at dt = 1 ms (200,000 steps), default stru
   (e) as (a), with the conditions of a flight-control test on: sensor noise on every channel,
       a 50 rad/s elevator lag, rate limits and a 10 ms measurement delay.
 (b)-(d) run a shorter horizon and are reported per step. The four take turns in each of
---repeats rounds and the median of each is kept; the ratios come from this one run. Also: whole-process time of the sim CLI on W (warm cache),
+--repeats rounds (in reverse order every other round) and the median of each is kept (the least
+for the long runs); the ratios come from this one run. Also: whole-process time of the sim CLI on W (warm cache),
 generation + compile from a clean cache, independent runs per second on 1 and 2 workers, the
 lane-batched rollout (W in every lane, taking its turn with the four ways; per run and step) and
 the 64 corners through the campaign API (batched, and with --lanes 1).
