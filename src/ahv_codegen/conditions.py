@@ -26,9 +26,12 @@ from .sim import fmt
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
-#: rbf-dsc-robust's observer tuned to those sensors [rad/s per state] (robust.observer; the other
-#: controllers have none and ignore it): slow on h, faster on V and the angles
-NOISY_SENSORS = {"robust": {"observer": [5.0, 0.2, 2.0, 2.0, 5.0, 0.0, 0.0]}}
+#: rbf-dsc-robust tuned to those sensors (the other controllers ignore [robust]): the law reads
+#: its observer, slow on h, faster on V and the angles [rad/s per state], and the estimate of p
+#: moves ten times slower than with perfect sensors (the noise would drive it: at the default
+#: rate 13 of the 64 corners diverge in the combined row)
+NOISY_SENSORS = {"robust": {"observer": [5.0, 0.2, 2.0, 2.0, 5.0, 0.0, 0.0],
+                            "estimator_rate": 5.0}}
 
 CONDITIONS: dict[str, dict[str, Any]] = {
     "paper (50 m/s and 50 m steps)": {},
