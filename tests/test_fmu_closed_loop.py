@@ -141,3 +141,22 @@ def test_a_scenario_with_sensor_noise_is_reproduced_with_the_loops_noise_sequenc
     assert np.abs(other["q"] - r["q"]).max() > 1e6 * np.abs(out[:, 4] - logged[:, 4]).max()  # and so does the seed
     with pytest.raises(Exception):
         _stepped(fmu, tmp_path / "bad", s, 1, {"noise_seed": 1.5})
+
+
+def test_the_robust_controllers_loop_with_its_estimator_is_reproduced(tmp_path: Path) -> None:
+    """rbf-dsc-robust runs in its own structure (the estimate of p, the authority schedule, the
+    observer): the closed-loop FMU built for it reproduces the compiled loop over a switch."""
+    toml = tmp_path / "robust.toml"
+    toml.write_text('controller = "rbf-dsc-robust"\n[uncertainty]\nt_switch = 4.0\n'
+                    "signs = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]\n"
+                    "[robust]\nobserver = [5.0, 0.5, 10.0, 10.0, 20.0, 0.0, 0.0]\n")
+    assert fmu_main(["--out", str(tmp_path / "out"), "--fmus", "closed_loop", "--scenario", str(toml)]) == 0
+    s = scenario.load(str(toml), {"t_final": 10.0, "log_interval": 0.001})
+    r = simulate(s)
+    logged = np.column_stack([r[c] for c in STATE])
+    out, _ = _stepped(tmp_path / "out" / "ahv_closed_loop.fmu", tmp_path / "x", s, len(logged) - 1)
+    worst = np.abs(out - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    paper = simulate(scenario.load("paper", {"t_final": 10.0, "log_interval": 0.001,
+                                             "uncertainty": s["uncertainty"]}))
+    assert np.abs(paper["h"] - r["h"]).max() > 1e3 * np.abs(out[:, 1] - logged[:, 1]).max()
