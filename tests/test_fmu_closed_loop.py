@@ -95,16 +95,23 @@ def test_a_communication_step_of_several_loop_steps_is_those_steps(loop_fmu: Pat
         simulate_fmu(str(loop_fmu), stop_time=0.003, output_interval=0.0015, output=["V"])
 
 
-def test_a_scenario_with_a_command_delay_gets_its_loop_generated_and_reproduced(tmp_path: Path, capsys) -> None:
-    toml = tmp_path / "delayed.toml"
-    toml.write_text("[delay]\ncommand = 0.002\n")
+def _built_and_reproduced(tmp_path: Path, text: str, t_final: float):
+    """The closed-loop FMU built for the scenario text, stepped over t_final: (its scenario, the
+    compiled run, the FMU's states, the compiled states), the states checked within 1e-9."""
+    toml = tmp_path / "scenario.toml"
+    toml.write_text(text)
     assert fmu_main(["--out", str(tmp_path / "out"), "--fmus", "closed_loop", "--scenario", str(toml)]) == 0
-    s = scenario.load(str(toml), {"t_final": 3.0, "log_interval": 0.001})
+    s = scenario.load(str(toml), {"t_final": t_final, "log_interval": 0.001})
     r = simulate(s)
     logged = np.column_stack([r[c] for c in STATE])
     out, _ = _stepped(tmp_path / "out" / "ahv_closed_loop.fmu", tmp_path / "x", s, len(logged) - 1)
     worst = np.abs(out - logged).max(axis=0) / np.abs(logged).max(axis=0)
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    return s, r, out, logged
+
+
+def test_a_scenario_with_a_command_delay_gets_its_loop_generated_and_reproduced(tmp_path: Path, capsys) -> None:
+    _, r, out, logged = _built_and_reproduced(tmp_path, "[delay]\ncommand = 0.002\n", 3.0)
     undelayed = simulate(scenario.load("paper", {"t_final": 3.0, "log_interval": 0.001}))
     assert np.abs(undelayed["q"] - r["q"]).max() > 1e3 * np.abs(out[:, 4] - logged[:, 4]).max()
 
@@ -146,17 +153,10 @@ def test_a_scenario_with_sensor_noise_is_reproduced_with_the_loops_noise_sequenc
 def test_the_robust_controllers_loop_with_its_estimator_is_reproduced(tmp_path: Path) -> None:
     """rbf-dsc-robust runs in its own structure (the estimate of p, the authority schedule, the
     observer): the closed-loop FMU built for it reproduces the compiled loop over a switch."""
-    toml = tmp_path / "robust.toml"
-    toml.write_text('controller = "rbf-dsc-robust"\n[uncertainty]\nt_switch = 4.0\n'
-                    "signs = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]\n"
-                    "[robust]\nobserver = [5.0, 0.5, 10.0, 10.0, 20.0, 0.0, 0.0]\n")
-    assert fmu_main(["--out", str(tmp_path / "out"), "--fmus", "closed_loop", "--scenario", str(toml)]) == 0
-    s = scenario.load(str(toml), {"t_final": 10.0, "log_interval": 0.001})
-    r = simulate(s)
-    logged = np.column_stack([r[c] for c in STATE])
-    out, _ = _stepped(tmp_path / "out" / "ahv_closed_loop.fmu", tmp_path / "x", s, len(logged) - 1)
-    worst = np.abs(out - logged).max(axis=0) / np.abs(logged).max(axis=0)
-    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    s, r, out, logged = _built_and_reproduced(
+        tmp_path, 'controller = "rbf-dsc-robust"\n[uncertainty]\nt_switch = 4.0\n'
+                  "signs = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]\n"
+                  "[robust]\nobserver = [5.0, 0.5, 10.0, 10.0, 20.0, 0.0, 0.0]\n", 10.0)
     paper = simulate(scenario.load("paper", {"t_final": 10.0, "log_interval": 0.001,
                                              "uncertainty": s["uncertainty"]}))
     assert np.abs(paper["h"] - r["h"]).max() > 1e3 * np.abs(out[:, 1] - logged[:, 1]).max()
