@@ -16,7 +16,7 @@ from __future__ import annotations
 import casadi as ca
 
 from .controller import N_TERMS, ClosedLoop
-from .loop_emit import _n_head, kernel_values
+from .loop_emit import _n_head, kernel_values, logged_metrics
 from .loop_layout import (CHANNEL_STATE_NAMES, NET_NAMES, NOISE_CHANNELS, RUN_LAYOUT,
                           STEP_METRICS, SUMMARY_FIELDS, Structure, log_columns)
 from .render import render
@@ -148,7 +148,7 @@ def batch_values(loop: ClosedLoop, lanes: int) -> dict:
         p_dt=loop.param_layout.offsets["dt"], n_plant_ref=loop.state_layout.offsets["act"],
         n_noise=len(NOISE_CHANNELS), n_terms=N_TERMS, n_zt=len(CHANNEL_STATE_NAMES),
         n_head=_n_head(loop), n_dots=3 * len(NET_NAMES), n_factors=2 * len(NET_NAMES),
-        m={name: i for i, name in enumerate(STEP_METRICS)},
+        m={name: i for i, name in enumerate(STEP_METRICS)}, shared=logged_metrics(),
         m_u_raw=STEP_METRICS.index("u_v"), run=RUN_LAYOUT.offsets,
         s={name: i for i, name in enumerate(SUMMARY_FIELDS)}, **kernel_values(loop))
 

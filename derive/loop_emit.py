@@ -131,6 +131,15 @@ def rollout_doc(loop: ClosedLoop) -> EmittedFunction:
               " (status: 0 ok, 1 non-finite, 2 V <= 0, 3 |alpha|, 4 V envelope, 5 h envelope)")))
 
 
+def logged_metrics() -> list[tuple[int, int]]:
+    """(log column, metrics entry) of every quantity both hold (the commands, what the plant
+    receives, u_v, u_h, the errors, the guard): the driver writes the step's values into the row
+    logged at its t_k, so the log holds what the plant received, not the log function's
+    recomputation of the same law (which the compiler may round otherwise)."""
+    columns = log_columns()
+    return [(columns.index(name), i) for i, name in enumerate(STEP_METRICS) if name in columns]
+
+
 def controller_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
     c = loop.controller
     x, ref = ca.SX.sym("x", 7), ca.SX.sym("ref", 4)
@@ -179,6 +188,7 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
                   n_plant_ref=loop.state_layout.offsets["act"], n_noise=len(NOISE_CHANNELS),
                   m={name: i for i, name in enumerate(STEP_METRICS)},
                   m_u_raw=STEP_METRICS.index("u_v"), n_terms=N_TERMS, n_zt=len(CHANNEL_STATE_NAMES),
+                  shared=logged_metrics(),
                   run=RUN_LAYOUT.offsets, s={name: i for i, name in enumerate(SUMMARY_FIELDS)})
     loop_layouts = [layout_doc("Loop state xi", "AHV_XI", loop.state_layout),
                     layout_doc("Loop parameters P", "AHV_P", loop.param_layout),

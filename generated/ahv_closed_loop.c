@@ -9682,6 +9682,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
   const casadi_real* P = arg[1];
   const casadi_real* run = arg[2];
   casadi_real* log = res[0];
+  casadi_real* logged = 0; /* the row logged at this step, until the step's values are in it */
   casadi_real* sum = res[2];
   const casadi_real** sub_arg = arg + 4;
   casadi_real** sub_res = res + 3;
@@ -9742,7 +9743,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
     if (k == next_log) { /* every log_every steps, counted without a division per step */
       next_log += log_every;
       if (log && (k < k_end || log_end) && rows < AHV_CL_LOG_ROWS) {
-        sub_res[0] = log + rows * AHV_CL_N_COLS;
+        sub_res[0] = logged = log + rows * AHV_CL_N_COLS;
         if (ahv_cl_log(sub_arg, sub_res, iw, sub_w, 0)) return 1;
         ++rows;
       }
@@ -9758,6 +9759,18 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
     sub_res[2] = factors;
     if (ahv_cl_advance(sub_arg, sub_res, iw, sub_w, 0)) return 1;
     ahv_rbf_update(xa, factors, phi, xb);
+    if (logged) { /* the row of t_k holds what the step computed (see logged_metrics) */
+      logged[10] = m[0];
+      logged[11] = m[1];
+      logged[12] = m[2];
+      logged[13] = m[3];
+      logged[43] = m[4];
+      logged[16] = m[5];
+      logged[17] = m[6];
+      logged[14] = m[7];
+      logged[15] = m[8];
+      logged = 0;
+    }
     /* metrics at t_k: errors of the true state, what the plant receives, saturation */
     acc[4] += m[0] * m[0];
     acc[5] += m[1] * m[1];

@@ -345,21 +345,24 @@ def test_declared_dependencies_contain_every_dependency_a_perturbation_shows(unz
 # ---- reproduces the compiled closed loop -------------------------------------------------
 
 
-def test_cs_driven_by_the_commands_the_loop_applied_reproduces_the_closed_loop(unzipped: Path, loop20) -> None:
+def test_the_log_holds_the_commands_the_plant_received(loop20) -> None:
+    """Row k's eta_c, delta_e are what the plant received over step k (the rollout writes the
+    step's values into the row), bit for bit the last commands of one-step rollout calls."""
+    assert np.array_equal(loop20["u"][:-1], loop20["u_applied"])
+
+
+def test_cs_driven_by_the_logged_commands_reproduces_the_closed_loop(unzipped: Path, loop20) -> None:
     """Each 1 ms doStep is the loop's plant step (one RK4 step, inputs held): driven over 20 s in
-    one window by the commands the compiled loop's plant received, every state agrees to 1e-9 of
-    its range (the open-loop plant's unstable altitude mode amplifies rounding by about
-    e^(0.64 t); the two RK4 implementations, compiled separately, have parted by up to 3e-11 in
-    gamma and agree bit for bit with other builds)."""
+    one window by the commands of the compiled loop's log, every state agrees to 1e-9 of its
+    range (the open-loop plant's unstable altitude mode amplifies rounding by about e^(0.64 t);
+    the two RK4 implementations, compiled separately, have parted by up to 3e-11 in gamma and
+    agree bit for bit with other builds)."""
     x, dt = loop20["x"], 0.001
     n = len(x) - 1
     scale = np.abs(x).max(axis=0)
-    replay = _replay(unzipped, x, loop20["u_applied"], 0, n, dt)
+    replay = _replay(unzipped, x, loop20["u"], 0, n, dt)
     worst = np.abs(replay - x).max(axis=0) / scale
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
-    print(f"applied commands: {dict(zip(STATE, worst))}")
-    logged = np.abs(_replay(unzipped, x, loop20["u"], 0, n, dt) - x).max(axis=0) / scale
-    print(f"logged commands: {dict(zip(STATE, logged))}")
 
 
 # ---- the command -------------------------------------------------------------------------
