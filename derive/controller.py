@@ -283,7 +283,8 @@ class Controller:
 
     def next_estimates(self, st: dict[str, ca.SX], law: ControlLaw, par: dict[str, ca.SX],
                        y: ca.SX, u: ca.SX) -> ca.SX:
-        """(p_hat, x_hat, sigma_h) at the next sample (docs/closed-loop.md, "Online estimate of p").
+        """(p_hat, x_hat, sigma_h, x_obs) at the next sample (docs/closed-loop.md, "Robust
+        adaptation": online estimate of p, authority-scheduled gains, observer).
 
         Series-parallel predictor x_hat' = F(y, u, p_hat) - L (x_hat - y) and the gradient law
         p_hat' = -rate J^T W (x_hat - y), J = dF/dp at (y, u, p_hat): with e = x_hat - y and a
