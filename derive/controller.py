@@ -303,6 +303,14 @@ class Controller:
         exponent, floor = par["authority_law"][0], par["authority_law"][1]
         ratio = ca.fmax(law.terms[12] / par["authority_ref"], 1e-6)
         target = ca.if_else(exponent > 0, ca.fmin(ca.fmax(ratio ** exponent, floor), 1), 1)
+        # limit-triggered gain reduction: a slower altitude loop while the elevator cannot
+        # follow its command (at a position limit, or lagging it by more than the threshold)
+        lim = par["limit_authority"]  # cap at a position limit, threshold, cap behind
+        at_limit = ca.logic_and(lim[0] > 0, law.saturated[1])
+        behind = ca.logic_and(ca.logic_and(lim[1] > 0, lim[2] > 0),
+                              ca.fabs(law.u[1] - u[1]) > lim[1])
+        target = ca.if_else(at_limit, ca.fmin(target, lim[0]), target)
+        target = ca.if_else(behind, ca.fmin(target, lim[2]), target)
         down, up = par["authority_rate"][0], par["authority_rate"][1]
         sigma_next = sigma + dt * ca.if_else(target < sigma, down, up) * (target - sigma)
         # the observer: the model at p_hat from its own state, corrected towards y (a state

@@ -170,6 +170,9 @@ def controller_param_layout(s: Structure) -> Layout:
             Field("authority_law", 2, "sigma_h target = clip((b22(p_hat) / ref)^exponent, floor, "
                                       "1): exponent (0: off), floor"),
             Field("authority_rate", 2, "rates at which sigma_h moves to its target, down, up [1/s]"),
+            Field("limit_authority", 3, "sigma_h target <= [0] while the elevator command is at "
+                                        "a position limit, <= [2] while the elevator's input "
+                                        "differs from its command by more than [1] rad (0: off)"),
             Field("obs_gain", 7, "observer gain per state [rad/s]; 0: the law reads the "
                                  "measurement of that state"),
             Field("delay_predict", 1, "1: the law reads the state carried over the measurement "

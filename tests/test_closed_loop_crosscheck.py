@@ -35,7 +35,8 @@ ROBUST = {**CONDITIONS, "reference": {"dV": -50.0, "dh": 200.0},
           "uncertainty": {"t_switch": 8.0, "signs": [1.0, 1.0, 1.0, 1.0, -1.0, -1.0]},
           "robust": {"theta_max": [0.05] * 7, "dead_zone": [1e-4] * 7,
                      "kappa_rate": [1e-4, 1e-3], "gamma": [10.0, 10.0, 10.0, 0.1, 0.5, 0.1, 0.3],
-                     "observer": [5.0, 0.5, 10.0, 10.0, 20.0, 0.0, 0.0]}}
+                     "observer": [5.0, 0.5, 10.0, 10.0, 20.0, 0.0, 0.0],
+                     "limit_authority": [0.7, 0.002, 0.5]}}
 
 
 @pytest.fixture(scope="module", params=["rbf-dsc", "dsc", "rbf-dsc+conditions",

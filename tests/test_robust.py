@@ -185,3 +185,18 @@ def test_without_the_estimate_or_the_authority_schedule_the_weak_corner_diverges
     assert sigma < 0.7  # the gains were scaled down, and stay so while the elevator is weak
     assert run({"estimator_rate": 0.0}, **corner).diverged
     assert run({"authority": [0.0, 0.3]}, **corner).diverged
+
+
+def test_the_peaks_tuning_meets_the_papers_claims_and_still_flies_a_rate_limit() -> None:
+    """`robust-peaks` (an altitude loop 1.875 times faster): within the paper's peak claims at
+    10 % and 20 %; a 1 rad/s elevator rate limit is flown only with the gain cut while the
+    elevator lags its command (limit_authority), without it the loop diverges."""
+    for delta, (claim_V, claim_h) in ((0.1, (0.05, 0.02)), (0.2, (0.08, 0.05))):
+        r = simulate(scenarios.load("robust-peaks", {"uncertainty": {"delta": delta}}))
+        assert r.metrics["status"] == "ok"
+        assert r.metrics["max_abs_V"] < claim_V and r.metrics["max_abs_h"] < claim_h, delta
+    rate = {"actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}}
+    assert simulate(scenarios.load("robust-peaks", rate)).metrics["status"] == "ok"
+    s = scenarios.load("robust-peaks", rate)
+    s["robust"]["limit_authority"] = [0.0, 0.0, 0.0]
+    assert simulate(s).diverged

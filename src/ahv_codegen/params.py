@@ -86,6 +86,7 @@ def estimator_values(r: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
             "est_weight": weight, "est_box": r["estimator_box"],
             "authority_ref": float(load_model().lie(x0).B[1, 1]),
             "authority_law": r["authority"], "authority_rate": r["authority_rate"],
+            "limit_authority": r["limit_authority"],
             "obs_gain": r["observer"], "delay_predict": float(r["predict_delay"])}
 
 

@@ -137,6 +137,7 @@ class _Params:
     authority_ref: float
     authority_law: list[float]
     authority_rate: list[float]
+    limit_authority: list[float]
     obs_gain: list[float]
     delay_predict: bool
 
@@ -155,7 +156,7 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
     absent = np.zeros(7)  # estimator fields of a structure without one
     est = {name: field.get(name, absent) for name in (
         "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
-        "authority_rate", "obs_gain", "delay_predict")}
+        "authority_rate", "limit_authority", "obs_gain", "delay_predict")}
     return _Params(
         dt=float(field["dt"][0]), c_v=field["c_v"].tolist(), c_h=field["c_h"].tolist(),
         tau_v=field["tau_v"].tolist(), tau_h=field["tau_h"].tolist(),
@@ -177,7 +178,8 @@ def _params(P: np.ndarray, structure: Structure) -> _Params:
         est_weight=est["est_weight"].copy(), est_box=float(est["est_box"][0]),
         authority_ref=float(est["authority_ref"][0]),
         authority_law=est["authority_law"][:2].tolist(),
-        authority_rate=est["authority_rate"][:2].tolist(), obs_gain=est["obs_gain"].tolist(),
+        authority_rate=est["authority_rate"][:2].tolist(),
+        limit_authority=est["limit_authority"][:3].tolist(), obs_gain=est["obs_gain"].tolist(),
         delay_predict=bool(est["delay_predict"][0] > 0))
 
 
@@ -381,7 +383,8 @@ def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Se
 
 
 def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[float],
-              y: list[float], u: Sequence[float], b22: float, prm: _Params
+              y: list[float], u: Sequence[float], b22: float, delta_e_cmd: float,
+              at_limit: bool, prm: _Params
               ) -> tuple[list[float], list[float], float, list[float]]:
     """(p_hat, x_hat, sigma_h, x_obs) at the next sample: the series-parallel predictor
     x_hat' = F(y, u, p_hat) - L (x_hat - y), the gradient law p_hat' = -rate J^T W (x_hat - y)
@@ -397,6 +400,11 @@ def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[
     exponent, floor = prm.authority_law
     target = (min(max(max(b22 / prm.authority_ref, 1e-6) ** exponent, floor), 1.0)
               if exponent > 0 else 1.0)
+    cap_limit, threshold, cap_behind = prm.limit_authority
+    if cap_limit > 0 and at_limit:  # the elevator command at a position limit
+        target = min(target, cap_limit)
+    if threshold > 0 and cap_behind > 0 and abs(delta_e_cmd - u[1]) > threshold:
+        target = min(target, cap_behind)  # the elevator held back (rate limit, lag)
     rate = prm.authority_rate[0] if target < sigma else prm.authority_rate[1]
     observed = _MODEL.ahv_dynamics(x_obs, u, p_hat)[0]
     obs_next = [xo + dt * (f - g * (xo - v)) if g > 0 else v
@@ -480,7 +488,8 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
         xi_next[idx.u_buf] = (list(u) + u_buf[:-2]) if u_buf else []
         (xi_next[idx.p_hat], xi_next[idx.x_hat], xi_next[idx.authority],
          xi_next[idx.x_obs]) = estimates(p_hat, xi[idx.x_hat].tolist(), sigma,
-                                         xi[idx.x_obs].tolist(), y, held, B[3], prm)
+                                         xi[idx.x_obs].tolist(), y, held, B[3], delta_e,
+                                         bool(saturated[1]), prm)
     xi_next[idx.theta] = keep * theta + learn * phi
     # tracking errors of the true state (the controller's surfaces see the measured one)
     return xi_next, (x[0] - ref[0], x[1] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,

@@ -89,6 +89,7 @@ SCHEMA: dict[str, dict[str, Rule] | Rule] = {
                "estimator_rate": _f(0, 1e6), "estimator_bandwidth": _f(0, 1e4),
                "estimator_scale": _f(0, 1e6, 7), "estimator_box": _f(0, 0.9, positive=True),
                "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2),
+               "limit_authority": _f(0, 1, 3),
                "observer": _f(0, 1e4, 7), "predict_delay": Rule("bool"),
                "tau_v": _f(0, 10, 2, positive=True), "tau_h": _f(0, 10, 3, positive=True)},
     "rbf": {"centres": Rule("int", 1, 400, 7), "span": _f(0, 100, positive=True),
