@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from .derive.loop_layout import NET_NAMES
+from .params import tuned
 
 VELOCITY_OFFSETS = (1.5, 2.0, 1.0)
 ALTITUDE_OFFSETS = (1.5, 2.0, 2.0, 1.0)
@@ -32,12 +33,13 @@ def broken_rules(s: dict[str, Any]) -> list[str]:
                 out.append(f"gains.{key}[{i}] ({symbol}{i + 1}) = {c:g} breaks "
                            f"c >= {offset:g} + r = {offset + r:g}")
     for key, symbol in (("tau_v", "tau"), ("tau_h", "tau_h")):
-        for i, tau in enumerate(g[key]):
+        name, taus = tuned(s, key)  # the filters the controller runs with
+        for i, tau in enumerate(taus):
             if 1 / tau < 0.5 + r:
-                out.append(f"gains.{key}[{i}] ({symbol}{i + 2}) = {tau:g} breaks "
+                out.append(f"{name}[{i}] ({symbol}{i + 2}) = {tau:g} breaks "
                            f"1/tau >= 1/2 + r = {0.5 + r:g}")
     if s["controller"] != "dsc":
-        for name, gamma, leak in zip(NET_NAMES, rbf["gamma"], rbf["leak"]):
+        for name, gamma, leak in zip(NET_NAMES, tuned(s, "gamma")[1], rbf["leak"]):
             if gamma > 0 and leak < 2 * r / gamma:
                 out.append(f"rbf.leak[{NET_NAMES.index(name)}] (net {name}) = {leak:g} breaks eta >= 2 r / gamma = "
                            f"{2 * r / gamma:g}")

@@ -72,6 +72,17 @@ def structure_of(s: dict[str, Any]) -> Structure:
 
 
 ROBUST = "rbf-dsc-robust"
+#: gains and rates rbf-dsc-robust reads from its own [robust] section instead
+ROBUST_OWN = ("rho_h", "tau_v", "tau_h", "gamma")
+
+
+def tuned(s: dict[str, Any], key: str) -> tuple[str, Any]:
+    """(the scenario key the controller reads for gains.KEY or rbf.KEY, its value), so the
+    packing and the design-rule check read the same one."""
+    if s["controller"] == ROBUST and key in ROBUST_OWN:
+        return f"robust.{key}", s["robust"][key]
+    section = "rbf" if key == "gamma" else "gains"
+    return f"{section}.{key}", s[section][key]
 
 
 def estimator_values(r: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
@@ -128,14 +139,13 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     g, rbf, ref = s["gains"], s["rbf"], s["reference"]
     robust = s["controller"] == ROBUST
     damped = s["controller"] in ("rbf-dsc", ROBUST)
-    rho = np.array(g["rho_v"] + (s["robust"]["rho_h"] if robust else g["rho_h"]))
+    rho = np.array(g["rho_v"] + tuned(s, "rho_h")[1])
     values: dict[str, Any] = {
         "dt": s["dt"], "c_v": g["c_v"], "c_h": g["c_h"],
-        "tau_v": s["robust"]["tau_v"] if robust else g["tau_v"],
-        "tau_h": s["robust"]["tau_h"] if robust else g["tau_h"],
+        "tau_v": tuned(s, "tau_v")[1], "tau_h": tuned(s, "tau_h")[1],
         "damping": rho**2 / (2 * g["epsilon"]) if damped else 0.0,
         "use_rbf": 0.0 if s["controller"] == "dsc" else 1.0,
-        "gamma": s["robust"]["gamma"] if robust else rbf["gamma"], "leak": rbf["leak"],
+        "gamma": tuned(s, "gamma")[1], "leak": rbf["leak"],
         "z_op": [x0[0] + ref["dV"] / 2, 0, 0, x0[1] + ref["dh"] / 2, 0, 0, 0],
         "z_scale": rbf_scales(s) if robust else rbf["z_scale"], "width": rbf["width"],
         "u_min": [s["limits"]["eta_c"][0], s["limits"]["delta_e"][0]],
