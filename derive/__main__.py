@@ -1,4 +1,8 @@
-"""`python -m ahv_codegen.derive [--out DIR] [--check]`: regenerate, or check, generated/."""
+"""`python -m ahv_codegen.derive [--model NAME|FILE] [--out DIR] [--check]`: regenerate, or check.
+
+Without --model: every builtin model, the default into generated/ and the others into
+generated/<name>/. With --model: that model alone (a model file given by path needs --out).
+"""
 
 from __future__ import annotations
 
@@ -7,32 +11,63 @@ import sys
 import time
 from pathlib import Path
 
-from .generate import differences, generated_files, write
 from ..paths import GENERATED_DIR
+from .generate import differences, generated_files, output_folder, write
+from .model_def import ModelDefinitionError
+from .models import BUILTIN, load
+
+
+def _targets(model: str | None, out: Path | None) -> list[tuple[Path, dict[str, str]]]:
+    names = BUILTIN if model is None else (model,)
+    targets = []
+    for name in names:
+        definition = load(name)
+        if out is not None and model is not None:
+            folder = out
+        elif name in BUILTIN:
+            folder = output_folder(out or GENERATED_DIR, definition)
+        else:
+            raise ModelDefinitionError(f"model file {name}: give --out DIR (generated/ holds "
+                                       "the builtin models only)")
+        targets.append((folder, generated_files(definition)))
+    return targets
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ahv_codegen.derive",
-                                     description="Derive the AHV model terms and emit C.")
-    parser.add_argument("--out", type=Path, default=GENERATED_DIR,
-                        help="output folder (default: generated/)")
+                                     description="Derive a model's exact terms and emit C.")
+    parser.add_argument("--model", help=f"a builtin model ({', '.join(BUILTIN)}) or the path of "
+                                        "a model file; default: every builtin model")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default: generated/, generated/<name>/ for a "
+                             "non-default builtin model)")
     parser.add_argument("--check", action="store_true",
-                        help="regenerate in memory and fail if --out differs")
+                        help="regenerate in memory and fail if the output folder differs")
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    files = generated_files()
+    try:
+        targets = _targets(args.model, args.out)
+    except ModelDefinitionError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.check:
-        diffs = differences(args.out, files)
-        for diff in diffs:
-            sys.stdout.write(diff)
-        if diffs:
-            print(f"generated/ is stale: {len(diffs)} file(s) differ; run `make generate`",
+        stale = 0
+        for folder, files in targets:
+            diffs = differences(folder, files)
+            for diff in diffs:
+                sys.stdout.write(diff)
+            stale += len(diffs)
+        n = sum(len(files) for _, files in targets)
+        if stale:
+            print(f"generated/ is stale: {stale} file(s) differ; run `make generate`",
                   file=sys.stderr)
             return 1
-        print(f"generated/ is up to date ({len(files)} files)")
+        print(f"generated/ is up to date ({n} files)")
         return 0
-    write(args.out, files)
-    print(f"wrote {len(files)} files to {args.out} in {time.perf_counter() - start:.2f} s")
+    for folder, files in targets:
+        write(folder, files)
+        print(f"wrote {len(files)} files to {folder}")
+    print(f"done in {time.perf_counter() - start:.2f} s")
     return 0
 
 

@@ -21,7 +21,8 @@ from .loop_layout import (CHANNEL_STATE_NAMES, NET_NAMES, NOISE_CHANNELS, RUN_LA
                           STEP_METRICS, SUMMARY_FIELDS, Structure, log_columns)
 from .render import render
 from .terms import derive
-from .model_table import DEFAULT_TABLE, ModelTable
+from .model_def import ModelDefinition
+from .models import DEFAULT_MODEL
 
 BATCH_BASENAME = "ahv_closed_loop_batch"
 
@@ -153,11 +154,11 @@ def batch_values(loop: ClosedLoop, lanes: int) -> dict:
         s={name: i for i, name in enumerate(SUMMARY_FIELDS)}, **kernel_values(loop))
 
 
-def batch_source(structure: Structure, lanes: int, table: ModelTable = DEFAULT_TABLE) -> str:
+def batch_source(structure: Structure, lanes: int, model: ModelDefinition = DEFAULT_MODEL) -> str:
     """The C text of the lane-batched rollout of structure with `lanes` lanes."""
     if not 1 <= lanes <= 64:
         raise ValueError(f"lanes must be in 1..64, got {lanes}")
-    loop = ClosedLoop(derive(table), structure)
+    loop = ClosedLoop(derive(model), structure)
     stages = [lanewise_function(loop.terms_function(), "ahv_clb_terms"),
               lanewise_function(loop.advance_function(), "ahv_clb_advance"),
               lanewise_function(loop.log_function(), "ahv_clb_log")]
@@ -166,5 +167,5 @@ def batch_source(structure: Structure, lanes: int, table: ModelTable = DEFAULT_T
                f"(sha256 {structure.digest()[:16]})")
     return render("batch_rollout.c.j2", language="c",
                   source="derive/ (on demand, lane-batched) and templates/",
-                  table_digest=table.digest(), summary=summary, stages="\n\n".join(stages),
+                  table_digest=model.table_digest(), summary=summary, stages="\n\n".join(stages),
                   **batch_values(loop, lanes))

@@ -55,10 +55,8 @@ class Controller:
         self.state_layout = controller_state_layout(structure)
         self.param_layout = controller_param_layout(structure)
         m = derivation.model
-        terms = ca.vertcat(derivation.velocity.channel_states, derivation.altitude.channel_states,
-                           derivation.velocity.drift_term, derivation.altitude.drift_term,
-                           ca.vec(ca.vertcat(derivation.velocity.input_row,
-                                             derivation.altitude.input_row)))
+        terms = ca.vertcat(derivation.channel_states, derivation.drift_terms,
+                           ca.vec(derivation.input_matrix))
         # one Function for the terms, so CasADi emits them once and the step calls it: of x at
         # p = 0 (folded in), or of (x, p) for a controller that evaluates them at its estimate
         if structure.estimator:

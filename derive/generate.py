@@ -1,59 +1,106 @@
 """The files of generated/: computed in memory, then written atomically or compared.
 
-`generated_files` is the whole emission: a mapping from file name to text, a pure function of
-the model table, the templates and the CasADi version, so two runs give the same bytes.
+`generated_files(model)` is the whole emission of one model: a mapping from file name to text,
+a pure function of the model definition, the templates and the CasADi version, so two runs
+give the same bytes. The default model's files go to generated/, every other builtin model's
+to generated/<name>/.
 """
 
 from __future__ import annotations
 
 import difflib
 from pathlib import Path
+from types import SimpleNamespace
 
 from ..atomic import write_atomic
 from .c_emit import casadi_source
 from .loop_emit import closed_loop_files
 from .loop_layout import DEFAULT_STRUCTURE, Structure
-from .model_table import DEFAULT_TABLE, ModelTable
+from .model_def import ModelDefinition
+from .models import BUILTIN, DEFAULT, DEFAULT_MODEL, load
 from .python_emit import MATH_NAMES, python_function
 from .render import render
 from .terms import derive, model_functions
-from .trim_settings import TRIM_SETTINGS
-
-MODEL_BASENAME = "ahv_model"
 
 
-def generated_files(table: ModelTable = DEFAULT_TABLE) -> dict[str, str]:
-    """Every file of generated/, by name."""
-    digest = table.digest()
-    derivation = derive(table)
+def output_folder(generated_root: Path, model: ModelDefinition) -> Path:
+    """Where a builtin model's files live: generated/ for the default, generated/<name>/ else."""
+    return generated_root if model.name == DEFAULT else generated_root / model.name
+
+
+def common_values(model: ModelDefinition, source: str | None = None) -> dict:
+    """What every template of one model is rendered with (preamble, names, prefix)."""
+    return dict(source=source or model.source, table_digest=model.table_digest(),
+                prefix=model.prefix, state_names=model.state_names,
+                input_names=model.input_names, param_names=model.param_names)
+
+
+def example_values(model: ModelDefinition) -> SimpleNamespace:
+    """What templates/example.c.j2 needs: the trim problem and the Lie outputs, as C text."""
+    t = model.trim
+    units = {q.name: q.unit for q in model.states + model.inputs}
+    macros = [f"CRUISE_{n.upper()}" for n in t.conditions]
+    values = {n: m for n, m in zip(t.conditions, macros)}
+    values.update({n: f"z[{i}]" for i, n in enumerate(t.unknowns)})
+    n_y, n_u = len(model.outputs), model.n_inputs
+    return SimpleNamespace(
+        what=t.what, noun=model.noun, point_label="cruise point", n=len(t.unknowns), n_x=model.n_states,
+        n_p=model.n_params, n_y=n_y, n_u=n_u, outputs=model.outputs,
+        p_zeros=", ".join("0" for _ in model.params),
+        unknowns=", ".join(t.unknowns), condition_names=", ".join(t.conditions),
+        condition_args=", ".join(f"double {n}" for n in t.conditions),
+        condition_macros=", ".join(macros),
+        condition_formats=", ".join(f"{n} = %g {units[n]}" for n in t.conditions),
+        conditions=[dict(macro=m, value=repr(v), unit=units[n])
+                    for n, m, v in zip(t.conditions, macros, model.operating_point)],
+        x_values=[values.get(n, "0.0") for n in model.state_names],
+        channel_decls=", ".join(f"y{o.short}[{o.degree}]" for o in model.outputs),
+        lie_outputs=[f"y{o.short}" for o in model.outputs] + ["f", "B"],
+        b_layout=", ".join(f"B[{j * n_y + i}] = b{i + 1}{j + 1}"
+                           for j in range(n_u) for i in range(n_y)),
+        b_row_major=[j * n_y + i for i in range(n_y) for j in range(n_u)],
+        g17=lambda n: " %.17g" * n,
+        items=lambda name, idx: ", ".join(f"{name}[{i}]" for i in idx))
+
+
+def generated_files(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
+    """Every file of one model's generated folder, by name."""
+    base = f"{model.prefix}_model"
+    derivation = derive(model)
     functions = model_functions(derivation)
-    source = casadi_source(MODEL_BASENAME, functions)
-    common = dict(source="derive/ (model table, Lie derivatives) and templates/", table_digest=digest)
+    source = casadi_source(base, functions)
+    common = common_values(model)
+    summary_title = model.summary[:1].upper() + model.summary[1:]
     files = {
-        f"{MODEL_BASENAME}.c": render("c_source.c.j2", language="c", body=source.body, **common),
-        f"{MODEL_BASENAME}.h": render(
-            "c_header.h.j2", language="c", header_name=f"{MODEL_BASENAME}.h",
-            summary="the AHV model and its exact feedback-linearisation terms",
-            functions=functions, notes=(), layouts=(), guard="AHV_MODEL_H",
+        f"{base}.c": render("c_source.c.j2", language="c", body=source.body, **common),
+        f"{base}.h": render(
+            "c_header.h.j2", language="c", header_name=f"{base}.h",
+            summary=f"{model.summary} and its exact feedback-linearisation terms",
+            functions=functions, notes=(), layouts=(), guard=f"{base.upper()}_H",
             declarations=source.declarations, extra_declarations="", **common),
-        "ahv_example.c": render(
-            "ahv_example.c.j2", language="c", V0=repr(table.V0), h0=repr(table.h0),
-            trim_guess=[repr(v) for v in TRIM_SETTINGS.guess],
-            trim_max_iter=TRIM_SETTINGS.max_iter, trim_step_tol=repr(TRIM_SETTINGS.step_tol), **common),
-        "Makefile": render("Makefile.j2", language="make", **common),
-        f"{MODEL_BASENAME}_py.py": render(
-            "ahv_model_py.py.j2", language="python", math_names=MATH_NAMES,
+        f"{model.prefix}_example.c": render(
+            "example.c.j2", language="c", ex=example_values(model),
+            trim_guess=[repr(v) for v in model.trim.guess], trim_max_iter=model.trim.max_iter,
+            trim_step_tol=repr(model.trim.step_tol), **common),
+        "Makefile": render("Makefile.j2", language="make", point_label="cruise point", **common),
+        f"{base}_py.py": render(
+            "model_py.py.j2", language="python", math_names=MATH_NAMES, summary_title=summary_title,
             functions=[python_function(f.function) for f in functions], **common),
     }
-    files.update(closed_loop_files(derivation, DEFAULT_STRUCTURE, common))
+    if model.loop is not None:
+        files.update(closed_loop_files(derivation, DEFAULT_STRUCTURE, common))
     return files
 
 
-def structure_files(structure: Structure, table: ModelTable = DEFAULT_TABLE) -> dict[str, str]:
+def builtin_files() -> dict[Path, dict[str, str]]:
+    """Every builtin model's files, by the folder (relative to generated/) they belong in."""
+    return {output_folder(Path("."), load(name)): generated_files(load(name)) for name in BUILTIN}
+
+
+def structure_files(structure: Structure, model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
     """The closed-loop and controller files of one (non-default) structure."""
-    common = dict(source="derive/ (on demand, for this structure) and templates/",
-                  table_digest=table.digest())
-    return closed_loop_files(derive(table), structure, common)
+    common = common_values(model, "derive/ (on demand, for this structure) and templates/")
+    return closed_loop_files(derive(model), structure, common)
 
 
 def write(out_dir: Path, files: dict[str, str]) -> list[Path]:

@@ -1,25 +1,20 @@
 """The exact model terms the toolchain emits, as named CasADi Functions with documented ports.
 
 Each EmittedFunction carries, beside its CasADi Function, the meaning and unit of every input
-and output: the header template prints them, the runtime checks shapes against them.
+and output: the header template prints them, the runtime checks shapes against them. Names,
+sizes and docs all come from the model definition.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
 
-from .ahv_model import SymbolicModel, build_model
 from .lie import LieTower, lie_tower
-from .model_table import PARAM_NAMES, STATE_NAMES, STATE_UNITS, ModelTable
-
-VELOCITY_DEGREE = 3
-ALTITUDE_DEGREE = 4
-
-_STATE_DOC = ", ".join(f"{n} [{u}]" for n, u in zip(STATE_NAMES, STATE_UNITS))
-_INPUT_DOC = "eta_c throttle command [-], delta_e elevator [rad]"
-_PARAM_DOC = ", ".join(PARAM_NAMES) + " (relative, 0 = nominal)"
+from .model_def import ModelDefinition, rate_unit
+from .symbolic import SymbolicModel, build_model
 
 
 @dataclass(frozen=True)
@@ -48,18 +43,35 @@ class EmittedFunction:
 
 @dataclass(frozen=True)
 class Derivation:
-    """The symbolic model and its two Lie towers (velocity, altitude), nominal and true."""
+    """The symbolic model and one Lie tower per output."""
 
     model: SymbolicModel
-    velocity: LieTower
-    altitude: LieTower
+    towers: tuple[LieTower, ...]
+
+    @property
+    def definition(self) -> ModelDefinition:
+        return self.model.definition
+
+    @property
+    def channel_states(self) -> ca.SX:
+        """Every output's chain (y, y', ..., y^(r-1)), the outputs in order."""
+        return ca.vertcat(*[t.channel_states for t in self.towers])
 
     @property
     def nominal_channel_states(self) -> ca.SX:
-        """(V, V', V'', h, h', h'', h'''), with the nominal model's derivatives (p = 0)."""
+        """The channel states of the nominal model (p = 0)."""
         zero = ca.SX.zeros(self.model.p.shape)
-        both = ca.vertcat(self.velocity.channel_states, self.altitude.channel_states)
-        return ca.substitute(both, self.model.p, zero)
+        return ca.substitute(self.channel_states, self.model.p, zero)
+
+    @property
+    def drift_terms(self) -> ca.SX:
+        """(L_f^r y) per output."""
+        return ca.vertcat(*[t.drift_term for t in self.towers])
+
+    @property
+    def input_matrix(self) -> ca.SX:
+        """B: row i is output i's L_G L_f^(r_i - 1) y_i."""
+        return ca.vertcat(*[t.input_row for t in self.towers])
 
 
 def dense_function(name: str, inputs: list[ca.SX], outputs: list[ca.SX],
@@ -76,56 +88,108 @@ def dense_function(name: str, inputs: list[ca.SX], outputs: list[ca.SX],
     return ca.Function(name, inputs, parts, input_names, output_names)
 
 
-def derive(table: ModelTable) -> Derivation:
-    """Build the model and differentiate V three and h four times along it."""
-    model = build_model(table)
-    x = model.x
-    velocity = lie_tower("V", x[0], x, model.f, model.G, VELOCITY_DEGREE)
-    altitude = lie_tower("h", x[1], x, model.f, model.G, ALTITUDE_DEGREE)
-    return Derivation(model=model, velocity=velocity, altitude=altitude)
+@functools.lru_cache(maxsize=None)
+def derive(model: ModelDefinition) -> Derivation:
+    """Build the model and differentiate each output along it to its relative degree."""
+    sym = build_model(model)
+    towers = tuple(lie_tower(o.state, sym.x[i], sym.x, sym.f, sym.G, o.degree)
+                   for o, i in zip(model.outputs, model.output_indices))
+    return Derivation(model=sym, towers=towers)
 
 
-def _ports_x_u_p() -> tuple[Port, ...]:
-    return (Port("x", 7, 1, f"state: {_STATE_DOC}"),
-            Port("u", 2, 1, f"input: {_INPUT_DOC}"),
-            Port("p", 6, 1, f"uncertainty: {_PARAM_DOC}"))
+# port docs ------------------------------------------------------------------------------------
+def _primes(name: str, k: int) -> str:
+    return name + "'" * k
 
 
+def _with_unit(name: str, unit: str) -> str:
+    return f"{name} [{unit}]"
+
+
+def _rate(unit: str, k: int) -> str:
+    for _ in range(k):
+        unit = rate_unit(unit)
+    return unit
+
+
+def _per(unit: str, input_unit: str) -> str:
+    return unit if input_unit == "-" else f"{unit}/{input_unit}"
+
+
+def state_doc(model: ModelDefinition) -> str:
+    return ", ".join(_with_unit(q.name, q.unit) for q in model.states)
+
+
+def input_doc(model: ModelDefinition) -> str:
+    return ", ".join(f"{q.name} {q.doc} [{q.unit}]" for q in model.inputs)
+
+
+def param_doc(model: ModelDefinition) -> str:
+    return ", ".join(model.param_names) + " (relative, 0 = nominal)"
+
+
+def ports_x_u_p(model: ModelDefinition) -> tuple[Port, Port, Port]:
+    return (Port("x", model.n_states, 1, f"state: {state_doc(model)}"),
+            Port("u", model.n_inputs, 1, f"input: {input_doc(model)}"),
+            Port("p", model.n_params, 1, f"uncertainty: {param_doc(model)}"))
+
+
+def _output_unit(model: ModelDefinition, i: int) -> str:
+    return model.states[model.output_indices[i]].unit
+
+
+def channel_doc(model: ModelDefinition, i: int) -> str:
+    """"V [m/s], V' [m/s^2], V'' [m/s^3]": output i's channel states."""
+    o, unit = model.outputs[i], _output_unit(model, i)
+    return ", ".join(_with_unit(_primes(o.state, k), _rate(unit, k)) for k in range(o.degree))
+
+
+# the emitted functions ------------------------------------------------------------------------
 def dynamics_function(d: Derivation) -> EmittedFunction:
-    m = d.model
-    fn = dense_function("ahv_dynamics", [m.x, m.u, m.p], [m.xdot], ["x", "u", "p"], ["xdot"])
+    m, model = d.model, d.definition
+    fn = dense_function(f"{model.prefix}_dynamics", [m.x, m.u, m.p], [m.xdot], ["x", "u", "p"],
+                        ["xdot"])
     return EmittedFunction(
-        fn, "The full 7-state equations of motion x' = f(x, p) + G(x, p) u.",
-        _ports_x_u_p(),
-        (Port("xdot", 7, 1, "time derivative of x, in the units of x per second"),))
+        fn, f"The full {model.n_states}-state equations of motion x' = f(x, p) + G(x, p) u.",
+        ports_x_u_p(model),
+        (Port("xdot", model.n_states, 1, "time derivative of x, in the units of x per second"),))
 
 
 def dynamics_jac_p_function(d: Derivation) -> EmittedFunction:
-    m = d.model
-    fn = dense_function("ahv_dynamics_jac_p", [m.x, m.u, m.p], [ca.jacobian(m.xdot, m.p)],
-                        ["x", "u", "p"], ["J"])
+    m, model = d.model, d.definition
+    fn = dense_function(f"{model.prefix}_dynamics_jac_p", [m.x, m.u, m.p],
+                        [ca.jacobian(m.xdot, m.p)], ["x", "u", "p"], ["J"])
     return EmittedFunction(
-        fn, "Exact Jacobian d x' / d p of ahv_dynamics: the regressor of an online estimate "
-            "of p (rbf-dsc-robust's estimator).",
-        _ports_x_u_p(),
-        (Port("J", 7, 6, "d xdot_i / d p_j (column-major: column j is d xdot / d p_j)"),))
+        fn, f"Exact Jacobian d x' / d p of {model.prefix}_dynamics: the regressor of an online "
+            "estimate of p (rbf-dsc-robust's estimator).",
+        ports_x_u_p(model),
+        (Port("J", model.n_states, model.n_params,
+              "d xdot_i / d p_j (column-major: column j is d xdot / d p_j)"),))
 
 
 def lie_function(d: Derivation) -> EmittedFunction:
-    m, v, h = d.model, d.velocity, d.altitude
+    m, model = d.model, d.definition
+    outs, n = model.outputs, len(model.outputs)
     fn = dense_function(
-        "ahv_lie", [m.x, m.p],
-        [v.channel_states, h.channel_states, ca.vertcat(v.drift_term, h.drift_term),
-         ca.vertcat(v.input_row, h.input_row)],
-        ["x", "p"], ["yv", "yh", "f", "B"])
+        f"{model.prefix}_lie", [m.x, m.p],
+        [*[t.channel_states for t in d.towers], d.drift_terms, d.input_matrix],
+        ["x", "p"], [*[f"y{o.short}" for o in outs], "f", "B"])
+    rates = [_rate(_output_unit(model, i), o.degree) for i, o in enumerate(outs)]
+    law = ", ".join(f"{_primes(o.state, o.degree)} = f_{o.short} + B[{i},:] u"
+                    for i, o in enumerate(outs))
+    entries = [[f"b{i + 1}{j + 1}" for j in range(model.n_inputs)] for i in range(n)]
+    matrix = "[" + ", ".join("[" + ", ".join(row) + "]" for row in entries) + "]"
+    units = ", ".join(f"{entries[i][j]} [{_per(rates[i], q.unit)}]"
+                      for i in range(n) for j, q in enumerate(model.inputs))
+    x_port, _, p_port = ports_x_u_p(model)
     return EmittedFunction(
-        fn, "Exact feedback-linearisation terms: V''' = f_v + B[0,:] u, h'''' = f_h + B[1,:] u.",
-        (_ports_x_u_p()[0], _ports_x_u_p()[2]),
-        (Port("yv", 3, 1, "velocity channel states V [m/s], V' [m/s^2], V'' [m/s^3]"),
-         Port("yh", 4, 1, "altitude channel states h [m], h' [m/s], h'' [m/s^2], h''' [m/s^3]"),
-         Port("f", 2, 1, "drift terms f_v = L_f^3 V [m/s^4], f_h = L_f^4 h [m/s^4]"),
-         Port("B", 2, 2, "input matrix [[b11, b12], [b21, b22]] (column-major): "
-                         "b11 [m/s^4], b12 [m/s^4/rad], b21 [m/s^4], b22 [m/s^4/rad]")))
+        fn, f"Exact feedback-linearisation terms: {law}.",
+        (x_port, p_port),
+        (*[Port(f"y{o.short}", o.degree, 1, f"{o.label} channel states {channel_doc(model, i)}")
+           for i, o in enumerate(outs)],
+         Port("f", n, 1, "drift terms " + ", ".join(
+             f"f_{o.short} = L_f^{o.degree} {o.state} [{rates[i]}]" for i, o in enumerate(outs))),
+         Port("B", n, model.n_inputs, f"input matrix {matrix} (column-major): {units}")))
 
 
 def mismatch_function(d: Derivation) -> EmittedFunction:
@@ -135,47 +199,76 @@ def mismatch_function(d: Derivation) -> EmittedFunction:
     + grad z_i . (F(x, u, p) - F(x, u, 0)). The second part is exactly the unknown function
     the RBF nets approximate (seed eq. 7): f_v1..f_v3, f_h1..f_h4.
     """
-    m = d.model
+    m, model = d.model, d.definition
     z = d.nominal_channel_states
     zero = ca.SX.zeros(m.p.shape)
     delta_field = m.xdot - ca.substitute(m.xdot, m.p, zero)
     mismatch = ca.cse(ca.mtimes(ca.jacobian(z, m.x), delta_field))
-    fn = dense_function("ahv_mismatch", [m.x, m.u, m.p], [mismatch[:3], mismatch[3:]],
-                     ["x", "u", "p"], ["dv", "dh"])
+    parts, docs, start = [], [], 0
+    for i, o in enumerate(model.outputs):
+        parts.append(mismatch[start:start + o.degree])
+        start += o.degree
+        unit = _output_unit(model, i)
+        docs.append(", ".join(f"f_{o.short}{k + 1} [{_rate(unit, k + 1)}]"
+                              for k in range(o.degree)))
+    names = [f"d{o.short}" for o in model.outputs]
+    fn = dense_function(f"{model.prefix}_mismatch", [m.x, m.u, m.p], parts, ["x", "u", "p"], names)
     return EmittedFunction(
         fn, "Exact uncertainty terms of the strict-feedback form: the true minus the nominal "
             "derivative of each nominal channel state (the functions the RBF nets learn).",
-        _ports_x_u_p(),
-        (Port("dv", 3, 1, "f_v1 [m/s^2], f_v2 [m/s^3], f_v3 [m/s^4]"),
-         Port("dh", 4, 1, "f_h1 [m/s], f_h2 [m/s^2], f_h3 [m/s^3], f_h4 [m/s^4]")))
+        ports_x_u_p(model),
+        tuple(Port(name, o.degree, 1, doc) for name, o, doc in zip(names, model.outputs, docs)))
+
+
+def trim_point(model: ModelDefinition, z: ca.SX, conditions: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """(x, u) of the trim specification at unknowns z and condition values."""
+    t = model.trim
+    values = {n: conditions[i] for i, n in enumerate(t.conditions)}
+    values.update({n: z[i] for i, n in enumerate(t.unknowns)})
+    values.update({inp: values[state] for inp, state in t.tied})
+    x = ca.vertcat(*[values.get(n, 0) for n in model.state_names])
+    u = ca.vertcat(*[values.get(n, 0) for n in model.input_names])
+    return x, u
 
 
 def trim_functions(d: Derivation) -> tuple[EmittedFunction, EmittedFunction]:
-    """Residual (V', gamma', q') of level flight and its Jacobian, in z = (alpha, eta, delta_e)."""
-    m = d.model
-    z = ca.SX.sym("z", 3)
-    vh = ca.SX.sym("vh", 2)
-    x = ca.vertcat(vh[0], vh[1], 0, z[0], 0, z[1], 0)
-    u = ca.vertcat(z[1], z[2])
+    """Residual of the trim specification and its Jacobian in the unknowns z."""
+    m, model = d.model, d.definition
+    t = model.trim
+    z = ca.SX.sym("z", len(t.unknowns))
+    vh = ca.SX.sym("vh", len(t.conditions))
+    x, u = trim_point(model, z, vh)
     xdot = ca.substitute(m.xdot, ca.vertcat(m.x, m.u), ca.vertcat(x, u))
-    residual = ca.vertcat(xdot[0], xdot[2], xdot[4])
-    z_port = Port("z", 3, 1, "trim unknowns alpha [rad], eta [-], delta_e [rad] (eta_c = eta)")
-    vh_port = Port("vh", 2, 1, "flight condition V [m/s], h [m] (gamma = q = eta_dot = 0)")
-    p_port = _ports_x_u_p()[2]
-    res = dense_function("ahv_trim_residual", [z, vh, m.p], [residual], ["z", "vh", "p"], ["r"])
-    jac = dense_function("ahv_trim_jacobian", [z, vh, m.p], [ca.jacobian(residual, z)],
-                      ["z", "vh", "p"], ["J"])
+    residual = ca.vertcat(*[xdot[model.state_index(n)] for n in t.residual])
+
+    def unit(name: str) -> str:
+        kind, i = model.index_of(name)
+        return (model.states if kind == "state" else model.inputs)[i].unit
+
+    tied = ", ".join(f"{a} = {b}" for a, b in t.tied)
+    zeros = [n for n in model.state_names if n not in t.conditions + t.unknowns]
+    z_port = Port("z", len(t.unknowns), 1, "trim unknowns " + ", ".join(
+        _with_unit(n, unit(n)) for n in t.unknowns) + (f" ({tied})" if tied else ""))
+    vh_port = Port("vh", len(t.conditions), 1, f"{t.conditions_label} " + ", ".join(
+        _with_unit(n, unit(n)) for n in t.conditions)
+        + (f" ({' = '.join(zeros)} = 0)" if zeros else ""))
+    p_port = ports_x_u_p(model)[2]
+    res = dense_function(f"{model.prefix}_trim_residual", [z, vh, m.p], [residual],
+                         ["z", "vh", "p"], ["r"])
+    jac = dense_function(f"{model.prefix}_trim_jacobian", [z, vh, m.p],
+                         [ca.jacobian(residual, z)], ["z", "vh", "p"], ["J"])
+    r_doc = ", ".join(f"{n}' [{rate_unit(unit(n))}]" for n in t.residual)
+    n_z = len(t.unknowns)
     return (
-        EmittedFunction(res, "Level-flight trim residual: zero at a trim point.",
+        EmittedFunction(res, f"{t.what[:1].upper()}{t.what[1:]} residual: zero at a trim point.",
+                        (z_port, vh_port, p_port), (Port("r", n_z, 1, r_doc),)),
+        EmittedFunction(jac, f"Exact Jacobian of {model.prefix}_trim_residual with respect to z.",
                         (z_port, vh_port, p_port),
-                        (Port("r", 3, 1, "V' [m/s^2], gamma' [rad/s], q' [rad/s^2]"),)),
-        EmittedFunction(jac, "Exact Jacobian of ahv_trim_residual with respect to z.",
-                        (z_port, vh_port, p_port),
-                        (Port("J", 3, 3, "d r / d z (column-major)"),)),
+                        (Port("J", n_z, n_z, "d r / d z (column-major)"),)),
     )
 
 
 def model_functions(d: Derivation) -> tuple[EmittedFunction, ...]:
-    """Everything that goes into generated/ahv_model.c, in emission order."""
+    """Everything that goes into generated/<prefix>_model.c, in emission order."""
     return (dynamics_function(d), lie_function(d), mismatch_function(d), *trim_functions(d),
             dynamics_jac_p_function(d))

@@ -22,8 +22,11 @@ def generate_into(folder: Path) -> float:
 def test_two_generations_are_byte_identical(tmp_path: Path) -> None:
     generate_into(tmp_path / "a")
     generate_into(tmp_path / "b")
-    names = sorted(p.name for p in (tmp_path / "a").iterdir())
-    assert names == sorted(p.name for p in (tmp_path / "b").iterdir()) and names
+    names = sorted(str(p.relative_to(tmp_path / "a")) for p in (tmp_path / "a").rglob("*")
+                   if p.is_file())
+    assert names == sorted(str(p.relative_to(tmp_path / "b")) for p in (tmp_path / "b").rglob("*")
+                           if p.is_file()) and names
+    assert "curved/ahv_curved_model.c" in names  # every builtin model, in its own folder
     for name in names:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
 

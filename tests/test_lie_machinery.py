@@ -6,14 +6,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from ahv_codegen.derive.ahv_model import build_model
+from ahv_codegen.derive.symbolic import build_model
 from ahv_codegen.derive.lie import RelativeDegreeError, lie_tower
-from ahv_codegen.derive.model_table import DEFAULT_TABLE
+from ahv_codegen.derive.models import DEFAULT_MODEL
 
 
 @pytest.fixture(scope="module")
 def ahv():
-    return build_model(DEFAULT_TABLE)
+    return build_model(DEFAULT_MODEL)
 
 
 def test_ahv_relative_degrees_are_verified(ahv) -> None:

@@ -107,12 +107,12 @@ def test_the_trim_ceiling_brackets_where_a_corner_loses_its_trim() -> None:
     lo, hi = ceiling["delta_ceiling"], ceiling["upper_bound"]
     assert 0 < lo < hi <= lo + 0.01 and ceiling["V"] > 4000
     for c in range(64):  # every corner trims at the ceiling ...
-        trim(ceiling["V"], ceiling["h"], np.array(corner_signs(c)) * lo)
+        trim(ceiling["V"], ceiling["h"], p=np.array(corner_signs(c)) * lo)
     failed = {f["corner"] for f in ceiling["failures_at_upper_bound"]}
     assert failed  # ... and these do not just above it
     for c in failed:
         with pytest.raises(TrimError):
-            trim(ceiling["V"], ceiling["h"], np.array(corner_signs(c)) * hi)
+            trim(ceiling["V"], ceiling["h"], p=np.array(corner_signs(c)) * hi)
     first = ceiling["first_failure"]
     assert first["corner"] in failed and first["reason"].startswith("no trim")
     assert {c["corner"] for c in first["identical_corners"]} <= failed

@@ -8,7 +8,7 @@ import pytest
 
 from ahv_codegen import scenario as scenarios
 from ahv_codegen.derive.loop_layout import SUMMARY_FIELDS
-from ahv_codegen.derive.model_table import DEFAULT_TABLE
+from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.loop_library import load_loop
 from ahv_codegen.params import run_inputs
 from ahv_codegen.trim import trim
@@ -22,7 +22,7 @@ def test_staged_rollout_equals_stepping_ahv_cl_step(controller: str) -> None:
                                  "uncertainty": {"t_switch": 1.0},
                                  "unmodeled": {"amplitude": [0.01, 2e-5, 1e-4],
                                                "frequency": [0.5, 0.3, 0.7]}})
-    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
+    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
     inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure)
     xi0 = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()

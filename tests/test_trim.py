@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ahv_codegen.derive.model_table import DEFAULT_TABLE
+from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.model import load_model
 from ahv_codegen.trim import TrimError, trim
 
 
 def test_cruise_trim_matches_the_spec_sanity_point() -> None:
-    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
+    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
     # spec: alpha = 0.04745 rad, eta = 0.2110, delta_e = -0.009537 rad (to the digits given)
     assert abs(point.alpha - 0.04745) <= 0.5e-5
     assert abs(point.eta - 0.2110) <= 0.5e-4
@@ -36,6 +36,6 @@ def test_trim_far_outside_the_envelope_is_a_clear_error(V: float, h: float, mess
 
 def test_trim_under_uncertainty_is_a_trim_of_the_true_model() -> None:
     p = np.array([0.1, -0.1, 0.1, 0.0, 0.0, 0.1])
-    point = trim(4700.0, 34000.0, p)
+    point = trim(4700.0, 34000.0, p=p)
     residual = load_model().dynamics(point.state, point.input, p)[[0, 2, 4]]
     np.testing.assert_allclose(residual, 0, atol=1e-12)

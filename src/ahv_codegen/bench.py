@@ -36,7 +36,7 @@ from . import scenario as scenarios
 from .atomic import write_atomic
 from .cli import OneLineParser
 from .derive.loop_layout import NOISE_CHANNELS, RUN_LAYOUT, SUMMARY_FIELDS
-from .derive.model_table import DEFAULT_TABLE
+from .derive.models import DEFAULT_MODEL
 from .loop_library import load_loop
 from .params import RunInputs, run_inputs
 from .paths import PROJECT_ROOT
@@ -68,7 +68,7 @@ CONDITIONS = {"noise": {"seed": 1, "V": 1e-6, "h": 1e-7, "gamma": 1e-9, "alpha":
 
 def _workload(overrides: dict | None = None) -> tuple[dict, RunInputs, np.ndarray]:
     s = scenarios.load("paper", overrides)
-    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
+    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
     inputs = run_inputs(s, point.state, point.input)
     xi0 = np.asarray(load_loop(inputs.structure).init(inputs.x0, inputs.u0, inputs.P)).ravel()
     return s, inputs, xi0
@@ -93,7 +93,7 @@ def long_run_ways(t_final: float = 4000.0) -> tuple[dict[str, Callable[[], Any]]
     from .simulate import _chunks, _rollout
 
     s = scenarios.load("paper", {"t_final": t_final})
-    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
+    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
     inputs = run_inputs(s, point.state, point.input)
     whole = replace(inputs.structure, log_rows=inputs.n_steps // inputs.log_every + 1)
     sliced, one = load_loop(inputs.structure), load_loop(whole)
@@ -144,7 +144,7 @@ def symbolic_step() -> ca.Function:
     from .derive.loop_layout import DEFAULT_STRUCTURE
     from .derive.terms import derive
 
-    return ClosedLoop(derive(DEFAULT_TABLE), DEFAULT_STRUCTURE).step_function()
+    return ClosedLoop(derive(DEFAULT_MODEL), DEFAULT_STRUCTURE).step_function()
 
 
 def numpy_loop(inputs: RunInputs, steps: int) -> Callable[[], Any]:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import sys
 
 from .build import BuildError
-from .derive.model_table import DEFAULT_TABLE
+from .derive.models import DEFAULT_MODEL
 from .model import load_model
 from .trim import trim
 
 
 def main() -> int:
-    table = DEFAULT_TABLE
+    table = DEFAULT_MODEL
     try:
         point = trim(table.V0, table.h0)
         terms = load_model().lie(point.state)

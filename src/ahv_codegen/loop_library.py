@@ -19,7 +19,7 @@ import casadi as ca
 from .build import BuildError, LibrarySpec, cache_io, ensure_library, locked, make_cache_dir
 from .derive.loop_layout import (DEFAULT_STRUCTURE, Structure, loop_param_layout,
                                  loop_state_layout)
-from .derive.model_table import DEFAULT_TABLE
+from .derive.models import DEFAULT_MODEL
 from .paths import GENERATED_DIR, PROJECT_ROOT
 
 BASENAME = "ahv_closed_loop"
@@ -28,7 +28,7 @@ LOOP_FUNCTIONS = ("ahv_cl_step", "ahv_cl_log", "ahv_cl_init", "ahv_cl_rollout")
 
 def generation_key(structure: Structure) -> str:
     digest = hashlib.sha256()
-    digest.update(structure.digest().encode() + DEFAULT_TABLE.digest().encode())
+    digest.update(structure.digest().encode() + DEFAULT_MODEL.table_digest().encode())
     digest.update(ca.__version__.encode())
     for folder, pattern in (("derive", "*.py"), ("templates", "*.j2")):
         for path in sorted((PROJECT_ROOT / folder).glob(pattern)):

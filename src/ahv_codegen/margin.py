@@ -215,18 +215,18 @@ def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) ->
     """The largest Delta with a level-flight trim at the start point in every corner."""
     import numpy as np
 
-    from .derive.model_table import DEFAULT_TABLE
+    from .derive.models import DEFAULT_MODEL
     from .trim import TrimError, trim
 
     start = base.get("initial") or {}
-    V, h = start.get("V", DEFAULT_TABLE.V0), start.get("h", DEFAULT_TABLE.h0)
+    V, h = start.get("V", DEFAULT_MODEL.constants.V0), start.get("h", DEFAULT_MODEL.constants.h0)
     tried: dict[float, list[dict[str, Any]]] = {}
 
     def holds(delta: float) -> bool:
         failures = []
         for c in range(N_CORNERS):
             try:
-                trim(V, h, np.array(corner_signs(c)) * delta)
+                trim(V, h, p=np.array(corner_signs(c)) * delta)
             except TrimError as exc:
                 failures.append({"corner": c, "label": signs_label(corner_signs(c)),
                                  "status": "no trim", "reason": str(exc), "time": None})

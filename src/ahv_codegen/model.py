@@ -1,8 +1,8 @@
-"""The emitted AHV model, compiled and loaded through casadi.external, with a numpy API.
+"""An emitted model, compiled and loaded through casadi.external, with a numpy API.
 
 Every function takes one point (1-D arrays) or a batch (one row per point) and returns numpy
 arrays of the same leading shape. A batch is evaluated by CasADi's map over the compiled
-function: one call into C for all rows.
+function: one call into C for all rows. Sizes and names come from the model definition.
 """
 
 from __future__ import annotations
@@ -15,21 +15,23 @@ import casadi as ca
 import numpy as np
 
 from .build import LibrarySpec, ensure_library
+from .derive.model_def import ModelDefinition
+from .derive.models import DEFAULT, load
 from .paths import GENERATED_DIR
 
-MODEL_FUNCTIONS = ("ahv_dynamics", "ahv_lie", "ahv_mismatch", "ahv_trim_residual",
-                   "ahv_trim_jacobian", "ahv_dynamics_jac_p")
-N_STATE, N_INPUT, N_PARAM = 7, 2, 6
+#: The emitted functions, without the model's prefix (prefix_dynamics, ...).
+MODEL_FUNCTIONS = ("dynamics", "lie", "mismatch", "trim_residual", "trim_jacobian",
+                   "dynamics_jac_p")
 
 
 @dataclass(frozen=True)
 class LieTerms:
     """Channel states and exact feedback-linearisation terms at one point or a batch."""
 
-    yv: np.ndarray  # (..., 3) V, V', V''
-    yh: np.ndarray  # (..., 4) h, h', h'', h'''
-    f: np.ndarray  # (..., 2) f_v, f_h
-    B: np.ndarray  # (..., 2, 2) [[b11, b12], [b21, b22]]
+    yv: np.ndarray  # (..., r_1) the first output's chain (the AHV: V, V', V'')
+    yh: np.ndarray  # (..., r_2) the second output's chain (the AHV: h, h', h'', h''')
+    f: np.ndarray  # (..., n_y) drift terms (f_v, f_h)
+    B: np.ndarray  # (..., n_y, n_u) [[b11, b12], [b21, b22]]
 
 
 def _rows(value: np.ndarray | None, width: int, name: str, batch: int | None) -> np.ndarray:
@@ -43,62 +45,77 @@ def _rows(value: np.ndarray | None, width: int, name: str, batch: int | None) ->
 
 
 class CompiledModel:
-    """casadi.external handles on one compiled copy of generated/ahv_model.c."""
+    """casadi.external handles on one compiled copy of a model's prefix_model.c."""
 
-    def __init__(self, library: Path) -> None:
+    def __init__(self, library: Path, definition: ModelDefinition) -> None:
         self.library = library
-        self._functions = {name: ca.external(name, str(library)) for name in MODEL_FUNCTIONS}
+        self.definition = definition
+        self.n_state, self.n_input = definition.n_states, definition.n_inputs
+        self.n_param = definition.n_params
+        self._functions = {name: ca.external(f"{definition.prefix}_{name}", str(library))
+                           for name in MODEL_FUNCTIONS}
 
     def function(self, name: str) -> ca.Function:
-        return self._functions[name]
+        """The emitted function name, given without or with the prefix ("lie", "ahv_lie")."""
+        prefix = self.definition.prefix + "_"
+        return self._functions[name[len(prefix):] if name.startswith(prefix) else name]
 
     def _call(self, name: str, *args: np.ndarray) -> list[np.ndarray]:
         """Evaluate name on row-stacked arguments; returns outputs with one row per point."""
         n = max(a.shape[0] for a in args)
         args = tuple(np.broadcast_to(a, (n, a.shape[1])) for a in args)
-        fn = self._functions[name]
+        fn = self.function(name)
         if n > 1:
             fn = fn.map(n)
         out = fn.call([ca.DM(a.T) for a in args])
         return [np.asarray(o.full()).T.reshape(n, -1) for o in out]
 
     def dynamics(self, x, u, p=None) -> np.ndarray:
-        """x' for states x (7), inputs u (2), uncertainties p (6, default nominal)."""
-        xs, us = _rows(x, N_STATE, "x", None), _rows(u, N_INPUT, "u", None)
-        (xdot,) = self._call("ahv_dynamics", xs, us, _rows(p, N_PARAM, "p", 1))
+        """x' for states x, inputs u, uncertainties p (default nominal)."""
+        xs, us = _rows(x, self.n_state, "x", None), _rows(u, self.n_input, "u", None)
+        (xdot,) = self._call("dynamics", xs, us, _rows(p, self.n_param, "p", 1))
         return xdot[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else xdot
 
     def lie(self, x, p=None) -> LieTerms:
         """Channel states, f = (f_v, f_h) and B at states x."""
-        xs = _rows(x, N_STATE, "x", None)
-        yv, yh, f, B = self._call("ahv_lie", xs, _rows(p, N_PARAM, "p", 1))
-        B = B.reshape(-1, 2, 2).transpose(0, 2, 1)  # CasADi stores B column-major
+        xs = _rows(x, self.n_state, "x", None)
+        yv, yh, f, B = self._call("lie", xs, _rows(p, self.n_param, "p", 1))
+        n_y = f.shape[1]
+        B = B.reshape(-1, self.n_input, n_y).transpose(0, 2, 1)  # CasADi stores B column-major
         if np.ndim(x) == 1:
             return LieTerms(yv[0], yh[0], f[0], B[0])
         return LieTerms(yv, yh, f, B)
 
     def jac_p(self, x, u, p=None) -> np.ndarray:
-        """d x' / d p (7 x 6, or N x 7 x 6 for N states) at states x, inputs u, uncertainties p
-        (default nominal)."""
-        xs, us = _rows(x, N_STATE, "x", None), _rows(u, N_INPUT, "u", None)
-        (J,) = self._call("ahv_dynamics_jac_p", xs, us, _rows(p, N_PARAM, "p", 1))
-        J = J.reshape(-1, N_PARAM, N_STATE).transpose(0, 2, 1)  # CasADi stores J column-major
+        """d x' / d p (n_x x n_p, or N x n_x x n_p for N states) at states x, inputs u,
+        uncertainties p (default nominal)."""
+        xs, us = _rows(x, self.n_state, "x", None), _rows(u, self.n_input, "u", None)
+        (J,) = self._call("dynamics_jac_p", xs, us, _rows(p, self.n_param, "p", 1))
+        J = J.reshape(-1, self.n_param, self.n_state).transpose(0, 2, 1)  # column-major
         return J[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else J
 
     def mismatch(self, x, u, p) -> tuple[np.ndarray, np.ndarray]:
-        """Exact uncertainty terms (f_v1..3, f_h1..4): true minus nominal channel derivatives."""
-        dv, dh = self._call("ahv_mismatch", _rows(x, N_STATE, "x", None),
-                            _rows(u, N_INPUT, "u", None), _rows(p, N_PARAM, "p", 1))
+        """Exact uncertainty terms (the AHV: f_v1..3, f_h1..4): true minus nominal channel
+        derivatives."""
+        dv, dh = self._call("mismatch", _rows(x, self.n_state, "x", None),
+                            _rows(u, self.n_input, "u", None), _rows(p, self.n_param, "p", 1))
         if np.ndim(x) == 1 and np.ndim(u) == 1:
             return dv[0], dh[0]
         return dv, dh
 
 
-def model_library_spec() -> LibrarySpec:
-    return LibrarySpec(stem="ahv_model", sources=(GENERATED_DIR / "ahv_model.c",))
+def model_folder(definition: ModelDefinition) -> Path:
+    """The committed generated folder of a builtin model."""
+    return GENERATED_DIR if definition.name == DEFAULT else GENERATED_DIR / definition.name
 
 
-@functools.lru_cache(maxsize=1)
-def load_model() -> CompiledModel:
-    """The compiled model, built into the cache on first use."""
-    return CompiledModel(ensure_library(model_library_spec()))
+def model_library_spec(name: str = DEFAULT) -> LibrarySpec:
+    definition = load(name)
+    stem = f"{definition.prefix}_model"
+    return LibrarySpec(stem=stem, sources=(model_folder(definition) / f"{stem}.c",))
+
+
+@functools.lru_cache(maxsize=8)
+def load_model(name: str = DEFAULT) -> CompiledModel:
+    """The compiled model (a builtin one, by name), built into the cache on first use."""
+    return CompiledModel(ensure_library(model_library_spec(name)), load(name))

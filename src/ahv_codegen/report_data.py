@@ -30,7 +30,7 @@ from . import scenario as scenarios
 from .atomic import WriteError, describe, write_atomic
 from .derive.loop_layout import (NET_INPUTS, NET_NAMES, RUN_LAYOUT, SUMMARY_FIELDS, Structure,
                                  axis_points, loop_state_layout)
-from .derive.model_table import DEFAULT_TABLE
+from .derive.models import DEFAULT_MODEL
 from .loop_library import generation_key, load_loop
 from .outputs import metrics_record
 from .params import grid_axes, run_inputs, structure_of
@@ -239,7 +239,7 @@ def snapshot_steps(n_steps: int, log_every: int, k_switch: int, dt: float) -> li
 
 def replay_weights(s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """(times, loop states) at the snapshot steps of a chunked rollout of scenario s."""
-    point = trim(DEFAULT_TABLE.V0, DEFAULT_TABLE.h0)
+    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
     inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure)
     xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()

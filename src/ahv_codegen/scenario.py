@@ -17,7 +17,7 @@ from typing import Any
 
 import tomli_w
 
-from .derive.model_table import DEFAULT_TABLE
+from .derive.models import DEFAULT_MODEL
 
 CONTROLLERS = ("rbf-dsc", "dsc", "rbf-dsc-nodamp", "rbf-dsc-robust")
 
@@ -271,7 +271,7 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
     resolved = _merge(base, validate(data))
     resolved = _merge(resolved, validate(overrides or {}))
     # the flight condition the loop starts trimmed at: the model table's cruise point by default
-    resolved["initial"] = {"V": DEFAULT_TABLE.V0, "h": DEFAULT_TABLE.h0,
+    resolved["initial"] = {"V": DEFAULT_MODEL.constants.V0, "h": DEFAULT_MODEL.constants.h0,
                            **resolved.get("initial", {})}
     _cross_check(resolved)
     return resolved

@@ -1,8 +1,9 @@
-"""Level-flight trim: Newton's method on the emitted residual and its exact Jacobian.
+"""Trim: Newton's method on the emitted residual and its exact Jacobian.
 
 The same iteration (start, stopping rule) as the emitted C example, so Python and C agree to
 the last bits. A trim that does not converge, or converges outside the model's validity, is a
-TrimError naming the flight condition: the model has no trim there.
+TrimError naming the condition: the model has no trim there. The problem (conditions,
+unknowns, guess, bounds) is the model definition's TrimSpec.
 """
 
 from __future__ import annotations
@@ -11,45 +12,72 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .derive.trim_settings import TRIM_SETTINGS, TrimSettings
-from .model import N_PARAM, CompiledModel, load_model
+from .derive.model_def import ModelDefinition
+from .model import CompiledModel, load_model
 
 
 class TrimError(ValueError):
-    """No level-flight trim of the model exists (or was found) at the requested condition."""
+    """No trim of the model exists (or was found) at the requested condition."""
 
 
 @dataclass(frozen=True)
 class TrimPoint:
-    """A level-flight equilibrium: gamma = q = eta_dot = 0, eta_c = eta."""
+    """An equilibrium: the given conditions, the solved unknowns, every other state zero (the
+    AHV: level flight, gamma = q = eta_dot = 0, eta_c = eta). Values by name: point.alpha."""
 
-    V: float
-    h: float
-    alpha: float
-    eta: float
-    delta_e: float
+    definition: ModelDefinition
+    conditions: tuple[float, ...]
+    unknowns: tuple[float, ...]
+
+    def values(self) -> dict[str, float]:
+        t = self.definition.trim
+        out = dict(zip(t.conditions, self.conditions))
+        out.update(zip(t.unknowns, self.unknowns))
+        out.update({inp: out[state] for inp, state in t.tied})
+        return out
+
+    def __getattr__(self, name: str) -> float:
+        if name.startswith("_") or name in ("definition", "conditions", "unknowns"):
+            raise AttributeError(name)
+        try:
+            return self.values()[name]
+        except KeyError:
+            raise AttributeError(f"trim point has no value {name!r}") from None
 
     @property
     def state(self) -> np.ndarray:
-        return np.array([self.V, self.h, 0.0, self.alpha, 0.0, self.eta, 0.0])
+        v = self.values()
+        return np.array([v.get(n, 0.0) for n in self.definition.state_names])
 
     @property
     def input(self) -> np.ndarray:
-        return np.array([self.eta, self.delta_e])
+        v = self.values()
+        return np.array([v.get(n, 0.0) for n in self.definition.input_names])
 
 
-def trim(V: float, h: float, p: np.ndarray | None = None, *, model: CompiledModel | None = None,
-         settings: TrimSettings = TRIM_SETTINGS) -> TrimPoint:
-    """Solve V' = gamma' = q' = 0 at (V, h) for alpha, eta, delta_e."""
+def trim(*conditions: float, p: np.ndarray | None = None,
+         model: CompiledModel | None = None) -> TrimPoint:
+    """Solve the model's trim residual = 0 at the given conditions (the AHV: V, h) for the
+    unknowns (alpha, eta, delta_e)."""
     model = model or load_model()
-    p = np.zeros(N_PARAM) if p is None else np.asarray(p, dtype=float)
-    where = f"V = {V:g} m/s, h = {h:g} m"
-    if not (np.isfinite(V) and np.isfinite(h) and V > 0):
-        raise TrimError(f"no trim at {where}: V must be finite and positive, h finite")
-    residual, jacobian = model.function("ahv_trim_residual"), model.function("ahv_trim_jacobian")
-    vh = np.array([V, h])
-    z = np.array(settings.guess, dtype=float)
-    for _ in range(settings.max_iter):
+    d = model.definition
+    t = d.trim
+    if len(conditions) != len(t.conditions):
+        raise TypeError(f"trim of model {d.name!r} takes {len(t.conditions)} conditions "
+                        f"({', '.join(t.conditions)}), got {len(conditions)}")
+    units = {q.name: q.unit for q in d.states + d.inputs}
+    p = np.zeros(d.n_params) if p is None else np.asarray(p, dtype=float)
+    where = ", ".join(f"{n} = {v:g} {units[n]}" for n, v in zip(t.conditions, conditions))
+    must_be_positive = [n for n in t.conditions if n in t.positive]
+    if not np.all(np.isfinite(conditions)) or any(
+            v <= 0 for n, v in zip(t.conditions, conditions) if n in t.positive):
+        raise TrimError(f"no trim at {where}: " + " and ".join(
+            [f"{n} must be finite and positive" for n in must_be_positive]
+            + [f"{', '.join(n for n in t.conditions if n not in t.positive)} finite"]))
+    residual, jacobian = model.function("trim_residual"), model.function("trim_jacobian")
+    vh = np.array(conditions, dtype=float)
+    z = np.array(t.guess, dtype=float)
+    for _ in range(t.max_iter):
         r = np.asarray(residual(z, vh, p)).ravel()
         J = np.asarray(jacobian(z, vh, p))
         try:
@@ -59,20 +87,24 @@ def trim(V: float, h: float, p: np.ndarray | None = None, *, model: CompiledMode
         z = z - dz
         if not np.all(np.isfinite(z)):
             break
-        if np.max(np.abs(dz)) < settings.step_tol:
-            return _checked(TrimPoint(V, h, *map(float, z)), where, settings)
-    raise TrimError(f"no trim at {where}: Newton did not converge in {settings.max_iter} "
-                    f"iterations (last alpha = {z[0]:.3g} rad, eta = {z[1]:.3g})")
+        if np.max(np.abs(dz)) < t.step_tol:
+            return _checked(TrimPoint(d, tuple(map(float, conditions)), tuple(map(float, z))),
+                            where)
+    last = ", ".join(f"{n} = {v:.3g}" for n, v in zip(t.unknowns, z))
+    raise TrimError(f"no trim at {where}: Newton did not converge in {t.max_iter} "
+                    f"iterations (last {last})")
 
 
-def _checked(point: TrimPoint, where: str, s: TrimSettings) -> TrimPoint:
+def _checked(point: TrimPoint, where: str) -> TrimPoint:
+    d = point.definition
+    units = {q.name: q.unit for q in d.states + d.inputs}
     problems = []
-    if abs(point.alpha) > s.alpha_max:
-        problems.append(f"alpha = {point.alpha:.3g} rad (limit {s.alpha_max})")
-    if not 0 < point.eta <= s.eta_max:
-        problems.append(f"eta = {point.eta:.3g} (limit 0..{s.eta_max})")
-    if abs(point.delta_e) > s.delta_e_max:
-        problems.append(f"delta_e = {point.delta_e:.3g} rad (limit {s.delta_e_max})")
+    for name, value, bound in zip(d.trim.unknowns, point.unknowns, d.trim.bounds):
+        unit = "" if units[name] == "-" else f" {units[name]}"
+        if name in d.trim.positive and not 0 < value <= bound:
+            problems.append(f"{name} = {value:.3g}{unit} (limit 0..{bound})")
+        elif name not in d.trim.positive and abs(value) > bound:
+            problems.append(f"{name} = {value:.3g}{unit} (limit {bound})")
     if problems:
         raise TrimError(f"no trim at {where} within the model's validity: " + ", ".join(problems))
     return point

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..build import BuildError
 from ..derive.loop_layout import RUN_LAYOUT, STEP_METRICS, Structure, loop_param_layout, loop_state_layout
-from ..derive.model_table import INPUT_NAMES, STATE_NAMES, STATE_UNITS
+from ..derive.models import DEFAULT_MODEL
 from ..params import run_inputs
 from .controller import packed
 from .parameters import parameter_entries
@@ -53,7 +53,7 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
     xl, pl = loop_state_layout(structure), loop_param_layout(structure)
     step, init = header_ports(header, "ahv_cl_step"), header_ports(header, "ahv_cl_init")
     check_port_sizes(step, {"xi": xl.size, "P": pl.size, "xi_next": xl.size, "metrics": len(STEP_METRICS)}, "ahv_cl_step")
-    check_port_sizes(init, {"x0": len(STATE_NAMES), "u0": len(INPUT_NAMES), "P": pl.size, "xi0": xl.size}, "ahv_cl_init")
+    check_port_sizes(init, {"x0": len(DEFAULT_MODEL.state_names), "u0": len(DEFAULT_MODEL.input_names), "P": pl.size, "xi0": xl.size}, "ahv_cl_init")
     noise = {p.name: p.size for p in step}.get("noise", 0)
     P = packed(lambda: run_inputs(s, x0, u0).P)
     t = VariableTable()
@@ -62,16 +62,16 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
                                 description="0: nominal plant, 1: the true uncertainty p_true applies")])
     t.add_group("x", [dict(name=n, causality="output", variability="continuous", initial="exact", unit=u,
                            start=float(v), kind="output", description=f"plant state {n}")
-                      for n, u, v in zip(STATE_NAMES, STATE_UNITS, x0)])
+                      for n, u, v in zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states), x0)])
     t.add_group("err", [dict(name=f"e_{n}", causality="output", variability="continuous", initial="exact",
                              unit=u, start=0.0, kind="output", description=f"{n} minus its filtered reference")
-                        for n, u in zip(STATE_NAMES[:2], STATE_UNITS[:2])])
+                        for n, u in zip(DEFAULT_MODEL.state_names[:2], tuple(q.unit for q in DEFAULT_MODEL.states)[:2])])
     t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact", unit=u,
                            start=float(v), kind="output", description=f"{n} applied over the last step")
-                      for n, u, v in zip(INPUT_NAMES, input_units(), u0)])
+                      for n, u, v in zip(DEFAULT_MODEL.input_names, input_units(), u0)])
     command = {COMMAND_FIELD: lambda i: dict(
-        name=f"{STATE_NAMES[i]}_cmd", causality="input", variability="continuous", initial=None,
-        unit=STATE_UNITS[i], kind="input", description=f"commanded {STATE_NAMES[i]} (the reference filter's input)")}
+        name=f"{DEFAULT_MODEL.state_names[i]}_cmd", causality="input", variability="continuous", initial=None,
+        unit=tuple(q.unit for q in DEFAULT_MODEL.states)[i], kind="input", description=f"commanded {DEFAULT_MODEL.state_names[i]} (the reference filter's input)")}
     params = parameter_entries(pl, P, command)
     t.add_group("p", params)
     if structure.noise:

@@ -12,7 +12,7 @@ from .. import scenario as scenarios
 from ..derive.generate import structure_files
 from ..derive.loop_emit import CLOSED_LOOP_BASENAME
 from ..derive.loop_layout import DEFAULT_STRUCTURE
-from ..derive.model_table import DEFAULT_TABLE
+from ..derive.models import DEFAULT_MODEL
 from ..params import structure_of
 from ..paths import GENERATED_DIR
 from ..trim import trim
@@ -29,7 +29,7 @@ DESCRIPTION = ("The RBF-DSC closed loop of the air-breathing hypersonic vehicle 
 def _texts(c: LoopStructure, guid: str, s: dict[str, Any], fmi_version: int) -> dict[str, str]:
     t = c.table
     common = dict(source="derive/ (loop layouts, closed loop) and templates/fmu/",
-                  table_digest=DEFAULT_TABLE.digest(), identifier=IDENTIFIER, guid=guid, variables=t.variables)
+                  table_digest=DEFAULT_MODEL.table_digest(), identifier=IDENTIFIER, guid=guid, variables=t.variables)
     return {
         "modelDescription.xml": cosimulation_description(
             IDENTIFIER, DESCRIPTION, t, c.outputs, s, fmi_version, source=common["source"],

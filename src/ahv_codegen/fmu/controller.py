@@ -15,8 +15,7 @@ import numpy as np
 
 from ..build import BuildError
 from ..derive.loop_layout import Structure, controller_param_layout, controller_state_layout, loop_state_layout
-from ..derive.model_table import INPUT_NAMES, STATE_NAMES, STATE_UNITS
-from ..derive.terms import ALTITUDE_DEGREE, VELOCITY_DEGREE
+from ..derive.models import DEFAULT_MODEL
 from ..params import controller_values, pack
 from .parameters import parameter_entries
 from .plant import input_units
@@ -65,15 +64,15 @@ def controller_structure(s: dict[str, Any], structure: Structure, header: str,
     cs, cp = controller_state_layout(structure), controller_param_layout(structure)
     step, init = header_ports(header, "ahv_ctrl_step"), header_ports(header, "ahv_ctrl_init")
     loop = loop_state_layout(structure)
-    sizes = {"x": len(STATE_NAMES), "ref": loop.sizes["ref"], "cstate": cs.size, "P": cp.size,
-             "u": len(INPUT_NAMES)}
+    sizes = {"x": len(DEFAULT_MODEL.state_names), "ref": loop.sizes["ref"], "cstate": cs.size, "P": cp.size,
+             "u": len(DEFAULT_MODEL.input_names)}
     check_port_sizes(step, {k: v for k, v in sizes.items() if k != "cstate"} | {"cstate_next": cs.size}, "ahv_ctrl_step")
     check_port_sizes(init, {"x": sizes["x"], "ref": sizes["ref"], "P": sizes["P"], "cstate": cs.size}, "ahv_ctrl_init")
     P = packed(lambda: pack(cp, controller_values(s, x0)))
     t = VariableTable()
     t.add_group("x", [dict(name=n, causality="input", variability="continuous", initial=None, unit=u,
                            start=float(v), kind="input", description=f"measured {n}")
-                      for n, u, v in zip(STATE_NAMES, STATE_UNITS, x0)])
+                      for n, u, v in zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states), x0)])
     ports = {p.name: p for p in step}
     ref = _reference_variables(ports["ref"])
     ref_start = [x0[0], 0.0, x0[1], 0.0]  # the loop's reference starts at the trim, at rest
@@ -81,11 +80,11 @@ def controller_structure(s: dict[str, Any], structure: Structure, header: str,
     t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact",
                            unit=u, start=float(v), kind="fixed",
                            description=f"command {n} of the last sample, held (start: trim)")
-                      for n, u, v in zip(INPUT_NAMES, input_units(), u0)])
-    velocity_unit, altitude_unit = STATE_UNITS[0], STATE_UNITS[1]
-    for _ in range(VELOCITY_DEGREE):
+                      for n, u, v in zip(DEFAULT_MODEL.input_names, input_units(), u0)])
+    velocity_unit, altitude_unit = tuple(q.unit for q in DEFAULT_MODEL.states)[0], tuple(q.unit for q in DEFAULT_MODEL.states)[1]
+    for _ in range(DEFAULT_MODEL.outputs[0].degree):
         velocity_unit = per_second(velocity_unit)
-    for _ in range(ALTITUDE_DEGREE):
+    for _ in range(DEFAULT_MODEL.outputs[1].degree):
         altitude_unit = per_second(altitude_unit)
     t.add_group("u_raw", [dict(name=n, causality="output", variability="continuous", initial="exact",
                                unit=u, start=0.0, kind="fixed",

@@ -14,7 +14,7 @@ from .. import scenario as scenarios
 from ..derive.generate import structure_files
 from ..derive.loop_emit import CONTROLLER_BASENAME
 from ..derive.loop_layout import DEFAULT_STRUCTURE, Structure
-from ..derive.model_table import DEFAULT_TABLE
+from ..derive.models import DEFAULT_MODEL
 from ..paths import GENERATED_DIR
 from ..trim import trim
 from .controller import ControllerStructure, controller_structure
@@ -39,7 +39,7 @@ def _controller_sources(structure: Structure) -> dict[str, bytes]:
 def _texts(c: ControllerStructure, guid: str, s: dict[str, Any], fmi_version: int) -> dict[str, str]:
     t = c.table
     common = dict(source="derive/ (loop layouts, controller) and templates/fmu/",
-                  table_digest=DEFAULT_TABLE.digest(), identifier=IDENTIFIER, guid=guid,
+                  table_digest=DEFAULT_MODEL.table_digest(), identifier=IDENTIFIER, guid=guid,
                   variables=t.variables)
     return {
         "modelDescription.xml": cosimulation_description(

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import casadi as ca
 
 from ..derive.loop_layout import CHANNEL_STATE_NAMES
-from ..derive.model_table import (DEFAULT_TABLE, INPUT_NAMES, PARAM_NAMES, STATE_NAMES, STATE_UNITS,
-                                  ModelTable)
+from ..derive.models import DEFAULT_MODEL
+from ..derive.model_def import ModelDefinition
 from ..derive.terms import EmittedFunction, derive, dynamics_function, lie_function
 from ..scenario import SCHEMA
 from .variables import Unknown, VariableTable, named_units, per_second, unit_after
@@ -71,7 +71,7 @@ def _lie_variables(lie: EmittedFunction) -> tuple[list[dict], list[int]]:
             pairs = [pairs[r * port.cols + c] for c in range(port.cols) for r in range(port.rows)]
         for k, (doc_name, unit) in enumerate(pairs):
             name = next(channel) if port.name in ("yv", "yh") else doc_name
-            if name not in STATE_NAMES:
+            if name not in DEFAULT_MODEL.state_names:
                 items.append(dict(name=name, causality="output", variability="continuous",
                                   initial="calculated", unit=unit, kind="output",
                                   description=f"{doc_name}, output {port.name}[{k}] of ahv_lie"))
@@ -81,31 +81,31 @@ def _lie_variables(lie: EmittedFunction) -> tuple[list[dict], list[int]]:
 
 
 @functools.lru_cache(maxsize=4)
-def input_units(table: ModelTable = DEFAULT_TABLE) -> tuple[str, ...]:
-    """The units of the plant's inputs (INPUT_NAMES order), for every FMU that has them.
+def input_units(table: ModelDefinition = DEFAULT_MODEL) -> tuple[str, ...]:
+    """The units of the plant's inputs (DEFAULT_MODEL.input_names order), for every FMU that has them.
 
-    derive/model_table.py tables the states' units (STATE_UNITS) but not the inputs': the one
+    derive/model_table.py tables the states' units (tuple(q.unit for q in DEFAULT_MODEL.states)) but not the inputs': the one
     place the model states them is the documented input port of ahv_dynamics, read here once.
     """
     doc = dynamics_function(derive(table)).inputs[1].doc
-    return tuple(unit_after(doc, n) for n in INPUT_NAMES)
+    return tuple(unit_after(doc, n) for n in DEFAULT_MODEL.input_names)
 
 
-def plant_structure(table: ModelTable, x0: list[float], u0: list[float], max_step: float,
+def plant_structure(table: ModelDefinition, x0: list[float], u0: list[float], max_step: float,
                     with_time: bool = False) -> PlantStructure:
     """Variables and model structure of the plant FMU with initial state x0 and inputs u0 (and
     the independent variable time, which FMI 3 requires, last)."""
     d = derive(table)
     dyn, lie = dynamics_function(d), lie_function(d)
-    input_pairs = list(zip(INPUT_NAMES, input_units(table)))
+    input_pairs = list(zip(DEFAULT_MODEL.input_names, input_units(table)))
     t = VariableTable()
     t.add_group("x", [dict(name=n, causality="output", variability="continuous", initial="calculated",
                            unit=u, kind="state", description=f"plant state {n} (starts at {n}_0)")
-                      for n, u in zip(STATE_NAMES, STATE_UNITS)])
+                      for n, u in zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states))])
     t.add_group("dx", [dict(name=f"der({n})", causality="local", variability="continuous",
                             initial="calculated", unit=per_second(u), derivative_of=i,
                             kind="derivative", description=f"time derivative of {n}")
-                       for i, (n, u) in enumerate(zip(STATE_NAMES, STATE_UNITS))])
+                       for i, (n, u) in enumerate(zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states)))])
     t.add_group("u", [dict(name=n, causality="input", variability="continuous", initial=None,
                            unit=u, start=s, kind="input",
                            description=f"{n}, held over each co-simulation step (start: trim)")
@@ -113,11 +113,11 @@ def plant_structure(table: ModelTable, x0: list[float], u0: list[float], max_ste
     t.add_group("p", [dict(name=n, causality="parameter", variability="tunable", initial="exact",
                            unit=None, start=0.0, min=-_P_BOUND, max=_P_BOUND, kind="tunable",
                            description=f"relative uncertainty {n} (0 = nominal)")
-                      for n in PARAM_NAMES])
+                      for n in DEFAULT_MODEL.param_names])
     t.add_group("x0", [dict(name=f"{n}_0", causality="parameter", variability="fixed", initial="exact",
                             unit=u, start=s, kind="fixed",
                             description=f"initial {n} (default: level-flight trim at cruise)")
-                       for n, u, s in zip(STATE_NAMES, STATE_UNITS, x0)])
+                       for n, u, s in zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states), x0)])
     t.add_group("max_step", [dict(name="rk4_max_step", causality="parameter", variability="fixed",
                                   initial="exact", unit="s", start=max_step, min=0.0, kind="fixed",
                                   description="co-simulation: longest RK4 substep inside doStep")])

@@ -5,7 +5,8 @@ from __future__ import annotations
 from importlib import metadata
 
 from .. import scenario
-from ..derive.model_table import DEFAULT_TABLE, ModelTable
+from ..derive.models import DEFAULT_MODEL
+from ..derive.model_def import ModelDefinition
 from ..paths import GENERATED_DIR
 from ..trim import trim
 from .package import LOG_CATEGORIES, Fmu, assemble, wrapper_name
@@ -18,11 +19,11 @@ DESCRIPTION = ("Air-breathing hypersonic vehicle (NASA generic winged cone, Mach
                "longitudinal model with its feedback-linearisation terms")
 
 
-def _texts(s: PlantStructure, guid: str, table: ModelTable, stop_time: float, step: float,
+def _texts(s: PlantStructure, guid: str, table: ModelDefinition, stop_time: float, step: float,
            fmi_version: int) -> dict[str, str]:
     t = s.table
     common = dict(source="derive/ (model table, Lie derivatives) and templates/fmu/",
-                  table_digest=table.digest(), identifier=IDENTIFIER, guid=guid,
+                  table_digest=table.table_digest(), identifier=IDENTIFIER, guid=guid,
                   variables=t.variables)
     offsets, row = [], 0
     for size in s.lie_sizes:
@@ -42,12 +43,12 @@ def _texts(s: PlantStructure, guid: str, table: ModelTable, stop_time: float, st
     }
 
 
-def plant_fmu(table: ModelTable = DEFAULT_TABLE, fmi_version: int = 2) -> Fmu:
+def plant_fmu(table: ModelDefinition = DEFAULT_MODEL, fmi_version: int = 2) -> Fmu:
     """Build the plant FMU in memory: trim, structure, texts, GUID, binary."""
     if fmi_version not in (2, 3):
         raise ValueError(f"FMI {fmi_version} does not exist (2 or 3)")
     paper = scenario.load("paper")
-    point = trim(table.V0, table.h0)
+    point = trim(*table.operating_point)
     s = plant_structure(table, list(point.state), list(point.input), paper["dt"], with_time=fmi_version == 3)
     sources = {n: (GENERATED_DIR / n).read_bytes() for n in MODEL_SOURCES}
     return assemble(IDENTIFIER, lambda guid: _texts(s, guid, table, paper["t_final"], paper["dt"], fmi_version),

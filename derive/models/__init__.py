@@ -1,0 +1,49 @@
+"""The models the toolchain knows by name, and the loading of a model file given by path.
+
+A model is one module that defines `MODEL`, a ModelDefinition (derive/model_def.py). The
+builtin ones live in this folder; `load(name_or_path)` also takes the path of any such file.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import importlib.util
+from pathlib import Path
+
+from ..model_def import ModelDefinition, ModelDefinitionError
+
+#: Builtin models by name; the first is the default (the seed's vehicle, emitted into generated/).
+BUILTIN: tuple[str, ...] = ("ahv", "curved")
+DEFAULT = BUILTIN[0]
+
+
+class UnknownModelError(ModelDefinitionError):
+    """Neither a builtin model's name nor a readable model file."""
+
+
+@functools.lru_cache(maxsize=None)
+def load(name_or_path: str = DEFAULT) -> ModelDefinition:
+    """The model called name_or_path, or defined by the Python file at that path."""
+    if name_or_path in BUILTIN:
+        module = importlib.import_module(f"{__name__}.{name_or_path}")
+    else:
+        path = Path(name_or_path)
+        if path.suffix != ".py" or not path.is_file():
+            raise UnknownModelError(f"unknown model {name_or_path!r}: give one of "
+                                    f"{', '.join(BUILTIN)} or the path of a model file (.py)")
+        key = hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:12]
+        spec = importlib.util.spec_from_file_location(f"ahv_codegen_model_{key}", path)
+        module = importlib.util.module_from_spec(spec)
+        try:
+            spec.loader.exec_module(module)
+        except Exception as exc:  # a user's file: say which and why, in one line
+            raise UnknownModelError(f"model file {path}: {type(exc).__name__}: {exc}") from None
+    model = getattr(module, "MODEL", None)
+    if not isinstance(model, ModelDefinition):
+        raise UnknownModelError(f"model {name_or_path!r} defines no MODEL (a ModelDefinition)")
+    return model
+
+
+DEFAULT_MODEL = load(DEFAULT)
