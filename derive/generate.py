@@ -63,8 +63,8 @@ def example_values(model: ModelDefinition) -> SimpleNamespace:
         items=lambda name, idx: ", ".join(f"{name}[{i}]" for i in idx))
 
 
-def generated_files(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
-    """Every file of one model's generated folder, by name."""
+def model_files(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
+    """The model's own files (C source and header, example, Makefile, Python print), by name."""
     base = f"{model.prefix}_model"
     derivation = derive(model)
     functions = model_functions(derivation)
@@ -87,8 +87,15 @@ def generated_files(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
             "model_py.py.j2", language="python", math_names=MATH_NAMES, summary_title=summary_title,
             functions=[python_function(f.function) for f in functions], **common),
     }
+    return files
+
+
+def generated_files(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
+    """Every file of one model's generated folder, by name: the model's own files and, for a
+    model the closed loop can fly (model.loop), the default structure's loop and controller."""
+    files = model_files(model)
     if model.loop is not None:
-        files.update(closed_loop_files(derivation, DEFAULT_STRUCTURE, common))
+        files.update(closed_loop_files(derive(model), DEFAULT_STRUCTURE, common_values(model)))
     return files
 
 

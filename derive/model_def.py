@@ -96,9 +96,13 @@ class LoopSpec:
     lagged_input: str  # the input behind a first-order actuator lag
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ModelDefinition:
-    """A control-affine model x' = f(x, p) + G(x, p) u and everything the toolchain needs."""
+    """A control-affine model x' = f(x, p) + G(x, p) u and everything the toolchain needs.
+
+    Compared and hashed by identity (eq=False): a definition is loaded once per name or file
+    (derive.models.load caches it), and its constants need not be hashable.
+    """
 
     name: str
     prefix: str  # C prefix of every emitted symbol and file: prefix_dynamics, prefix_model.c

@@ -16,7 +16,8 @@ import numpy as np
 
 from .build import LibrarySpec, ensure_library
 from .derive.model_def import ModelDefinition
-from .derive.models import DEFAULT, load
+from .derive.loop_layout import DEFAULT_STRUCTURE
+from .derive.models import BUILTIN, DEFAULT, load
 from .paths import GENERATED_DIR
 
 #: The emitted functions, without the model's prefix (prefix_dynamics, ...).
@@ -109,13 +110,34 @@ def model_folder(definition: ModelDefinition) -> Path:
     return GENERATED_DIR if definition.name == DEFAULT else GENERATED_DIR / definition.name
 
 
-def model_library_spec(name: str = DEFAULT) -> LibrarySpec:
+def model_source(name: str = DEFAULT) -> Path:
+    """prefix_model.c of a model: committed for a builtin one; for a model file, emitted on
+    demand into the build cache under the hash of the file and of the toolchain's sources."""
     definition = load(name)
     stem = f"{definition.prefix}_model"
-    return LibrarySpec(stem=stem, sources=(model_folder(definition) / f"{stem}.c",))
+    if name in BUILTIN:
+        return model_folder(definition) / f"{stem}.c"
+    import hashlib
+
+    from .loop_library import generated_source, generation_key
+
+    key = hashlib.sha256(generation_key(DEFAULT_STRUCTURE).encode() + Path(name).read_bytes())
+
+    def emit(folder: Path) -> None:
+        from .derive.generate import model_files, write  # symbolic side, on demand
+
+        write(folder, model_files(definition))
+
+    return generated_source(key.hexdigest()[:20], f"{stem}.c", emit)
+
+
+def model_library_spec(name: str = DEFAULT) -> LibrarySpec:
+    source = model_source(name)
+    return LibrarySpec(stem=source.stem, sources=(source,))
 
 
 @functools.lru_cache(maxsize=8)
 def load_model(name: str = DEFAULT) -> CompiledModel:
-    """The compiled model (a builtin one, by name), built into the cache on first use."""
+    """The compiled model (a builtin name or a model file's path), built into the cache on
+    first use."""
     return CompiledModel(ensure_library(model_library_spec(name)), load(name))
