@@ -10,9 +10,7 @@ from typing import Any
 import casadi as ca
 import jinja2
 
-from ..paths import PROJECT_ROOT
-
-TEMPLATE_DIR = PROJECT_ROOT / "templates"
+from ..paths import TEMPLATE_DIR
 
 _COMMENTS = {
     "c": ("/*", " *", " */"),

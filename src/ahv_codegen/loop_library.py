@@ -20,7 +20,7 @@ from .build import BuildError, LibrarySpec, cache_io, ensure_library, locked, ma
 from .derive.loop_layout import (DEFAULT_STRUCTURE, Structure, loop_param_layout,
                                  loop_state_layout)
 from .derive.models import DEFAULT_MODEL
-from .paths import GENERATED_DIR, PROJECT_ROOT
+from .paths import DERIVE_DIR, GENERATED_DIR, TEMPLATE_DIR
 
 BASENAME = "ahv_closed_loop"
 LOOP_FUNCTIONS = ("ahv_cl_step", "ahv_cl_log", "ahv_cl_init", "ahv_cl_rollout")
@@ -30,8 +30,8 @@ def generation_key(structure: Structure) -> str:
     digest = hashlib.sha256()
     digest.update(structure.digest().encode() + DEFAULT_MODEL.table_digest().encode())
     digest.update(ca.__version__.encode())
-    for folder, pattern in (("derive", "*.py"), ("templates", "*.j2")):
-        for path in sorted((PROJECT_ROOT / folder).glob(pattern)):
+    for folder, pattern in ((DERIVE_DIR, "*.py"), (TEMPLATE_DIR, "*.j2")):
+        for path in sorted(folder.glob(pattern)):
             digest.update(path.name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 
