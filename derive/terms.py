@@ -113,7 +113,16 @@ def _rate(unit: str, k: int) -> str:
 
 
 def _per(unit: str, input_unit: str) -> str:
-    return unit if input_unit == "-" else f"{unit}/{input_unit}"
+    """unit / input_unit in the units' grammar (a numerator, then "/" divisors; "*" products):
+    m/s^4 per rad -> m/s^4/rad, m/s^2 per 1/s -> m*s/s^2, per - -> unchanged."""
+    if input_unit == "-":
+        return unit
+    if "/" not in input_unit:
+        return f"{unit}/{input_unit}"
+    num, *dens = input_unit.split("/")
+    u_num, *u_dens = unit.split("/")
+    numerator = "*".join(f for f in (u_num if u_num not in ("1", "-") else "", *dens) if f) or "1"
+    return numerator + "".join(f"/{d}" for d in u_dens) + ("" if num == "1" else f"/{num}")
 
 
 def state_doc(model: ModelDefinition) -> str:

@@ -30,6 +30,7 @@ from ahv_codegen import scenario  # noqa: E402
 from ahv_codegen.derive.loop_layout import RUN_LAYOUT, SUMMARY_FIELDS  # noqa: E402
 from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
 from ahv_codegen.loop_library import load_loop  # noqa: E402
+from ahv_codegen.model import load_model  # noqa: E402
 from ahv_codegen.params import run_inputs  # noqa: E402
 from ahv_codegen.simulate import simulate  # noqa: E402
 from ahv_codegen.trim import trim  # noqa: E402
@@ -641,3 +642,55 @@ def test_the_wrappers_are_clean_under_asan_and_ubsan_with_random_extreme_and_non
                          text=True, timeout=300, env={**os.environ, "ASAN_OPTIONS": "detect_leaks=1"})
     assert run.returncode == 0 and run.stdout.strip() == "done", run.stderr[-3000:]
     assert "runtime error" not in run.stderr
+
+
+def test_the_curved_model_exports_its_own_plant_fmu_that_holds_its_own_trim(tmp_path: Path) -> None:
+    """--model curved: names and prefix from its definition, the curved trim as start, and the
+    ME FMU at that start stays there (x' = 0 at a trim), at another alpha than the flat model's."""
+    assert fmu_main(["--out", str(tmp_path), "--model", "curved", "--fmus", "plant"]) == 0
+    fmu = tmp_path / "ahv_curved_plant.fmu"
+    assert validate_fmu(str(fmu)) == []
+    md = read_model_description(str(fmu))
+    assert md.modelExchange.modelIdentifier == "ahv_curved_plant"
+    start = {v.name: float(v.start) for v in md.modelVariables if v.name.endswith("_0")}
+    flat, curved = trim(4590.288, 33528.0), trim(4590.288, 33528.0, model=load_model("curved"))
+    assert start["alpha_0"] == curved.alpha and abs(curved.alpha - flat.alpha) > 1e-3
+    result = fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=0.5,
+                               output=list(STATE))
+    np.testing.assert_allclose([result[-1][n] for n in STATE], curved.state, rtol=1e-9, atol=1e-9)
+
+
+def test_a_model_file_exports_a_plant_fmu_and_a_bad_model_is_one_line_exit_2(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Any model file: emitted, compiled and wrapped on demand; units with products and SI
+    derived units (N*m, V) are declared to the importer in base units."""
+    model = tmp_path / "spring.py"
+    model.write_text('''
+from ahv_codegen.derive.model_def import ModelDefinition, Output, Quantity, TrimSpec
+
+def equations(m, x, u, p, c):
+    return {"y": x.v, "v": (u.F - c["k"] * (1 + p.d_k) * x.y) / c["mass"],
+            "w": (u.U - x.w) / c["tau"]}
+
+MODEL = ModelDefinition(
+    name="spring", prefix="spring", summary="a mass on a spring and a motor",
+    states=(Quantity("y", "m"), Quantity("v", "m/s"), Quantity("w", "rad/s")),
+    inputs=(Quantity("F", "N", "force"), Quantity("U", "V", "voltage")),
+    params=(Quantity("d_k", "-"),), constants={"k": 2.0, "mass": 0.5, "tau": 0.1},
+    equations=equations, outputs=(Output("y", 2, "position", "y"), Output("w", 1, "speed", "w")),
+    trim=TrimSpec(conditions=("y", "w"), unknowns=("F", "U"), residual=("v", "w"),
+                  guess=(0.0, 0.0), bounds=(100.0, 100.0)),
+    operating_point=(0.3, 1.0))
+''')
+    assert fmu_main(["--out", str(tmp_path), "--model", str(model), "--fmus", "plant"]) == 0
+    fmu = tmp_path / "spring_plant.fmu"
+    assert validate_fmu(str(fmu)) == []
+    md = read_model_description(str(fmu))
+    units = {u.name: u.baseUnit for u in md.unitDefinitions}
+    assert (units["N"].kg, units["N"].m, units["N"].s) == (1, 1, -2)
+    assert (units["V"].kg, units["V"].A) == (1, -1)
+    result = fmpy.simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=0.2, output=["y", "w"])
+    np.testing.assert_allclose([result[-1]["y"], result[-1]["w"]], [0.3, 1.0], rtol=1e-12)
+    assert fmu_main(["--out", str(tmp_path), "--model", str(tmp_path / "none.py")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--model" in err[0] and "none.py" in err[0]

@@ -12,6 +12,9 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..build import BuildError
+from ..derive.model_def import ModelDefinitionError
+from ..derive.models import BUILTIN, DEFAULT
+from ..derive.models import load as load_model_definition
 from ..cli import OneLineParser
 from .archive import write_archives
 from ..scenario import ScenarioError, load
@@ -22,7 +25,6 @@ from .plant_fmu import plant_fmu
 from .ssp import NAME as SSP_NAME
 from .ssp import ssp_files
 
-MODELS = ("default",)
 FMI_VERSIONS = (2, 3)
 PROG = "python -m ahv_codegen.fmu"
 
@@ -32,7 +34,8 @@ def _parser() -> OneLineParser:
                       "in one FMU), the RBF-DSC controller and the closed loop (Co-Simulation) as FMUs.")
     p.add_argument("--out", required=True, type=Path, help="directory to write the FMUs into")
     p.add_argument("--fmi", type=int, default=2, choices=FMI_VERSIONS, help="FMI version (default 2)")
-    p.add_argument("--model", default="default", help="model to export (only 'default' exists)")
+    p.add_argument("--model", default=DEFAULT, help=f"model to export: a builtin one "
+                   f"({', '.join(BUILTIN)}) or the path of a model file (default: {DEFAULT})")
     p.add_argument("--fmus", nargs="+", choices=list(BUILDERS), default=list(BUILDERS),
                    help="which FMUs to build (default: all; plant and controller in FMI 2 also give the SSP)")
     p.add_argument("--scenario", default="paper", help="scenario (builtin name or TOML file) whose "
@@ -46,7 +49,7 @@ def _fail(code: int, message: str) -> int:
 
 
 BUILDERS: dict[str, Callable[[int, dict[str, Any]], Fmu]] = {
-    "plant": lambda fmi, s: plant_fmu(fmi_version=fmi),
+    "plant": lambda fmi, s: plant_fmu(s["model"], fmi_version=fmi),
     "controller": lambda fmi, s: controller_fmu(s, fmi),
     "closed_loop": lambda fmi, s: closed_loop_fmu(s, fmi),
 }
@@ -66,14 +69,20 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
-    if args.model not in MODELS:
-        return _fail(2, f"--model: unknown model {args.model!r} (available: {', '.join(MODELS)})")
+    try:
+        load_model_definition(args.model)
+    except ModelDefinitionError as e:
+        return _fail(2, f"--model: {e}")
     if args.out.exists() and not args.out.is_dir():
         return _fail(2, f"--out: {args.out} exists and is not a directory")
     try:
         s = load(args.scenario)
     except ScenarioError as e:
         return _fail(2, str(e) if str(e).startswith("--scenario") else f"--scenario: {e}")
+    s = {**s, "model": args.model}
+    if args.model != DEFAULT and set(args.fmus) - {"plant"}:
+        return _fail(2, f"--model {args.model}: the controller and closed-loop FMUs are built for "
+                        f"the default model only; pass --fmus plant")
     try:
         fmus = build_all(args.fmi, s, args.fmus)
     except ScenarioError as e:

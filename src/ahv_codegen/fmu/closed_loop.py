@@ -21,7 +21,6 @@ from ..derive.models import DEFAULT_MODEL
 from ..params import run_inputs
 from .controller import packed
 from .parameters import parameter_entries
-from .plant import input_units
 from .ports import Port, check_port_sizes, header_ports
 from .variables import Unknown, VariableTable
 
@@ -68,7 +67,7 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
                         for n, u in zip(DEFAULT_MODEL.state_names[:2], tuple(q.unit for q in DEFAULT_MODEL.states)[:2])])
     t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact", unit=u,
                            start=float(v), kind="output", description=f"{n} applied over the last step")
-                      for n, u, v in zip(DEFAULT_MODEL.input_names, input_units(), u0)])
+                      for n, u, v in zip(DEFAULT_MODEL.input_names, (q.unit for q in DEFAULT_MODEL.inputs), u0)])
     command = {COMMAND_FIELD: lambda i: dict(
         name=f"{DEFAULT_MODEL.state_names[i]}_cmd", causality="input", variability="continuous", initial=None,
         unit=tuple(q.unit for q in DEFAULT_MODEL.states)[i], kind="input", description=f"commanded {DEFAULT_MODEL.state_names[i]} (the reference filter's input)")}

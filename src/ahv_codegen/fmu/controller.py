@@ -18,9 +18,9 @@ from ..derive.loop_layout import Structure, controller_param_layout, controller_
 from ..derive.models import DEFAULT_MODEL
 from ..params import controller_values, pack
 from .parameters import parameter_entries
-from .plant import input_units
 from .ports import Port, check_port_sizes, header_ports
-from .variables import Unknown, VariableTable, named_units, per_second
+from ..derive.model_def import rate_unit
+from .variables import Unknown, VariableTable, named_units
 
 
 @dataclass(frozen=True)
@@ -80,12 +80,12 @@ def controller_structure(s: dict[str, Any], structure: Structure, header: str,
     t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact",
                            unit=u, start=float(v), kind="fixed",
                            description=f"command {n} of the last sample, held (start: trim)")
-                      for n, u, v in zip(DEFAULT_MODEL.input_names, input_units(), u0)])
+                      for n, u, v in zip(DEFAULT_MODEL.input_names, (q.unit for q in DEFAULT_MODEL.inputs), u0)])
     velocity_unit, altitude_unit = tuple(q.unit for q in DEFAULT_MODEL.states)[0], tuple(q.unit for q in DEFAULT_MODEL.states)[1]
     for _ in range(DEFAULT_MODEL.outputs[0].degree):
-        velocity_unit = per_second(velocity_unit)
+        velocity_unit = rate_unit(velocity_unit)
     for _ in range(DEFAULT_MODEL.outputs[1].degree):
-        altitude_unit = per_second(altitude_unit)
+        altitude_unit = rate_unit(altitude_unit)
     t.add_group("u_raw", [dict(name=n, causality="output", variability="continuous", initial="exact",
                                unit=u, start=0.0, kind="fixed",
                                description=f"pseudo-control {n} of the last sample (before allocation)")

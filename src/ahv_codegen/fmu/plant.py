@@ -1,23 +1,20 @@
 """What the plant FMU exposes: variables from the model's tables, structure from exact sparsity.
 
-Names and units come from derive/ (the state table and the documented ports of the emitted
-functions), the default initial state from the trim at the cruise point, the dependencies from
+Names and units come from the model definition (and the documented ports of the emitted
+functions), the default initial state from the trim at the operating point, the dependencies from
 the structural sparsity of the emitted CasADi functions' Jacobians. Nothing here is typed twice.
 """
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import casadi as ca
 
-from ..derive.loop_layout import CHANNEL_STATE_NAMES
-from ..derive.models import DEFAULT_MODEL
-from ..derive.model_def import ModelDefinition
+from ..derive.model_def import ModelDefinition, rate_unit
 from ..derive.terms import EmittedFunction, derive, dynamics_function, lie_function
 from ..scenario import SCHEMA
-from .variables import Unknown, VariableTable, named_units, per_second, unit_after
+from .variables import Unknown, VariableTable, named_units
 
 #: The largest relative uncertainty a scenario may ask for (delta times a sign).
 _P_BOUND = SCHEMA["uncertainty"]["delta"].hi * max(abs(SCHEMA["uncertainty"]["signs"].lo),
@@ -32,7 +29,7 @@ class PlantStructure:
     outputs: tuple[Unknown, ...]
     derivatives: tuple[Unknown, ...]
     initial_unknowns: tuple[Unknown, ...]
-    lie_sizes: tuple[int, ...]  # rows of each ahv_lie output (yv, yh, f, B), for the C buffers
+    lie_sizes: tuple[int, ...]  # rows of each lie output (yv, yh, f, B), for the C buffers
     lie_rows: tuple[int, ...]  # for each Lie output variable, its row in those outputs stacked
 
 
@@ -53,75 +50,73 @@ def _jacobian_rows(fn: EmittedFunction, wrt: tuple[int, ...]) -> list[list[int]]
     return _rows_depending(ca.jacobian(stacked, ca.vertcat(*[symbols[i] for i in wrt])).sparsity())
 
 
-def _lie_variables(lie: EmittedFunction) -> tuple[list[dict], list[int]]:
-    """Output variables of ahv_lie that are not plant states, and their rows in its outputs.
+def channel_variable_names(model: ModelDefinition) -> list[str]:
+    """FMI names of each output's channel states: y itself, then y_d1, y_d2, ... (V, V_d1, V_d2,
+    h, h_d1, ...): FMI names cannot hold primes."""
+    return [o.state if k == 0 else f"{o.state}_d{k}" for o in model.outputs for k in range(o.degree)]
 
-    The channel states take CHANNEL_STATE_NAMES (V and h are the states themselves, so they are
-    not repeated); f and B take the names their port documentation gives, B in CasADi's
+
+def _lie_variables(model: ModelDefinition, lie: EmittedFunction) -> tuple[list[dict], list[int]]:
+    """Output variables of the model's lie function that are not plant states, and their rows
+    in its outputs.
+
+    The channel states take channel_variable_names (the outputs are states themselves, so they
+    are not repeated); f and B take the names their port documentation gives, B in CasADi's
     column-major storage order.
     """
     items, rows, row = [], [], 0
-    channel = iter(CHANNEL_STATE_NAMES)
+    channel = iter(channel_variable_names(model))
+    chain_ports = {f"y{o.short}" for o in model.outputs}
     for port in lie.outputs:
         pairs = named_units(port.doc)
         if len(pairs) != port.rows * port.cols:
-            raise ValueError(f"ahv_lie output {port.name}: its documentation names {len(pairs)} "
+            raise ValueError(f"{lie.name} output {port.name}: its documentation names {len(pairs)} "
                              f"entries, the port has {port.rows * port.cols}")
         if port.cols > 1:  # a matrix documented row by row as b11, b12, ...: column-major order
             pairs = [pairs[r * port.cols + c] for c in range(port.cols) for r in range(port.rows)]
         for k, (doc_name, unit) in enumerate(pairs):
-            name = next(channel) if port.name in ("yv", "yh") else doc_name
-            if name not in DEFAULT_MODEL.state_names:
+            name = next(channel) if port.name in chain_ports else doc_name
+            if name not in model.state_names:
                 items.append(dict(name=name, causality="output", variability="continuous",
                                   initial="calculated", unit=unit, kind="output",
-                                  description=f"{doc_name}, output {port.name}[{k}] of ahv_lie"))
+                                  description=f"{doc_name}, output {port.name}[{k}] of {lie.name}"))
                 rows.append(row + k)
         row += port.rows * port.cols
     return items, rows
 
 
-@functools.lru_cache(maxsize=4)
-def input_units(table: ModelDefinition = DEFAULT_MODEL) -> tuple[str, ...]:
-    """The units of the plant's inputs (DEFAULT_MODEL.input_names order), for every FMU that has them.
-
-    derive/model_table.py tables the states' units (tuple(q.unit for q in DEFAULT_MODEL.states)) but not the inputs': the one
-    place the model states them is the documented input port of ahv_dynamics, read here once.
-    """
-    doc = dynamics_function(derive(table)).inputs[1].doc
-    return tuple(unit_after(doc, n) for n in DEFAULT_MODEL.input_names)
-
-
-def plant_structure(table: ModelDefinition, x0: list[float], u0: list[float], max_step: float,
+def plant_structure(model: ModelDefinition, x0: list[float], u0: list[float], max_step: float,
                     with_time: bool = False) -> PlantStructure:
     """Variables and model structure of the plant FMU with initial state x0 and inputs u0 (and
     the independent variable time, which FMI 3 requires, last)."""
-    d = derive(table)
+    d = derive(model)
     dyn, lie = dynamics_function(d), lie_function(d)
-    input_pairs = list(zip(DEFAULT_MODEL.input_names, input_units(table)))
     t = VariableTable()
-    t.add_group("x", [dict(name=n, causality="output", variability="continuous", initial="calculated",
-                           unit=u, kind="state", description=f"plant state {n} (starts at {n}_0)")
-                      for n, u in zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states))])
-    t.add_group("dx", [dict(name=f"der({n})", causality="local", variability="continuous",
-                            initial="calculated", unit=per_second(u), derivative_of=i,
-                            kind="derivative", description=f"time derivative of {n}")
-                       for i, (n, u) in enumerate(zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states)))])
-    t.add_group("u", [dict(name=n, causality="input", variability="continuous", initial=None,
-                           unit=u, start=s, kind="input",
-                           description=f"{n}, held over each co-simulation step (start: trim)")
-                      for (n, u), s in zip(input_pairs, u0)])
+    t.add_group("x", [dict(name=q.name, causality="output", variability="continuous",
+                           initial="calculated", unit=q.unit, kind="state",
+                           description=f"plant state {q.name} (starts at {q.name}_0)")
+                      for q in model.states])
+    t.add_group("dx", [dict(name=f"der({q.name})", causality="local", variability="continuous",
+                            initial="calculated", unit=rate_unit(q.unit), derivative_of=i,
+                            kind="derivative", description=f"time derivative of {q.name}")
+                       for i, q in enumerate(model.states)])
+    t.add_group("u", [dict(name=q.name, causality="input", variability="continuous", initial=None,
+                           unit=q.unit, start=s, kind="input",
+                           description=f"{q.name}, held over each co-simulation step (start: trim)")
+                      for q, s in zip(model.inputs, u0)])
     t.add_group("p", [dict(name=n, causality="parameter", variability="tunable", initial="exact",
                            unit=None, start=0.0, min=-_P_BOUND, max=_P_BOUND, kind="tunable",
                            description=f"relative uncertainty {n} (0 = nominal)")
-                      for n in DEFAULT_MODEL.param_names])
-    t.add_group("x0", [dict(name=f"{n}_0", causality="parameter", variability="fixed", initial="exact",
-                            unit=u, start=s, kind="fixed",
-                            description=f"initial {n} (default: level-flight trim at cruise)")
-                       for n, u, s in zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states), x0)])
+                      for n in model.param_names])
+    t.add_group("x0", [dict(name=f"{q.name}_0", causality="parameter", variability="fixed",
+                            initial="exact", unit=q.unit, start=s, kind="fixed",
+                            description=f"initial {q.name} (default: {model.trim.what} at the "
+                                        "operating point)")
+                       for q, s in zip(model.states, x0)])
     t.add_group("max_step", [dict(name="rk4_max_step", causality="parameter", variability="fixed",
                                   initial="exact", unit="s", start=max_step, min=0.0, kind="fixed",
                                   description="co-simulation: longest RK4 substep inside doStep")])
-    lie_items, lie_rows = _lie_variables(lie)
+    lie_items, lie_rows = _lie_variables(model, lie)
     t.add_group("lie", lie_items)
     if with_time:
         t.add_time()
@@ -133,7 +128,7 @@ def _model_structure(t: VariableTable, dyn: EmittedFunction, lie: EmittedFunctio
                      lie_rows: list[int]) -> tuple[tuple[Unknown, ...], ...]:
     """Outputs, Derivatives and InitialUnknowns with dependencies from the Jacobian sparsity."""
     x, dx, u, p, x0 = (t.vrs(g) for g in ("x", "dx", "u", "p", "x0"))
-    # Columns of the Jacobians: ahv_dynamics(x, u, p) and ahv_lie(x, p), inputs stacked.
+    # Columns of the Jacobians: dynamics(x, u, p) and lie(x, p), inputs stacked.
     run_dyn, init_dyn = [*x, *u], [*x0, *u, *p]
     run_lie, init_lie = x, [*x0, *p]
     dyn_rows = _jacobian_rows(dyn, (0, 1, 2))

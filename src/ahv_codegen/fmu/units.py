@@ -25,21 +25,34 @@ class Unit:
     exponents: tuple[tuple[str, int], ...]
 
 
+#: SI derived units by their base-unit exponents (a model may write torque as N*m, volts as V).
+DERIVED: dict[str, dict[str, int]] = {
+    "N": {"kg": 1, "m": 1, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
+    "W": {"kg": 1, "m": 2, "s": -3}, "Pa": {"kg": 1, "m": -1, "s": -2},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "H": {"kg": 1, "m": 2, "s": -2, "A": -2}, "Hz": {"s": -1},
+}
+
+
 def parse_unit(name: str) -> Unit:
-    """"m/s^4/rad" -> m^1 s^-4 rad^-1: the first factor is the numerator, each "/" divides."""
+    """"m/s^4/rad" -> m^1 s^-4 rad^-1: the first group is the numerator, each "/" divides; a
+    group may be a product ("N*m", "kg*m^2"), and SI derived units count as their base units."""
     exponents = dict.fromkeys(BASE_UNITS, 0)
-    for i, factor in enumerate(name.split("/")):
-        match = _FACTOR.match(factor.strip())
-        if not match:
-            raise ValueError(f"unit {name!r}: cannot read the factor {factor!r}")
-        base, power = match.group(1), int(match.group(2) or 1)
-        if base == "1":
-            if i != 0 or match.group(2):
-                raise ValueError(f"unit {name!r}: 1 only as a numerator")
-            continue
-        if base not in exponents:
-            raise ValueError(f"unit {name!r}: {base!r} is not an SI base unit")
-        exponents[base] += power if i == 0 else -power
+    for i, group in enumerate(name.split("/")):
+        for factor in group.split("*"):
+            match = _FACTOR.match(factor.strip())
+            if not match:
+                raise ValueError(f"unit {name!r}: cannot read the factor {factor!r}")
+            base, power = match.group(1), int(match.group(2) or 1)
+            if base == "1":
+                if i != 0 or match.group(2) or "*" in group:
+                    raise ValueError(f"unit {name!r}: 1 only as a numerator")
+                continue
+            if base not in exponents and base not in DERIVED:
+                raise ValueError(f"unit {name!r}: {base!r} is not an SI base or derived unit")
+            sign = 1 if i == 0 else -1
+            for b, e in (DERIVED[base] if base in DERIVED else {base: 1}).items():
+                exponents[b] += sign * power * e
     return Unit(name, tuple((b, e) for b, e in exponents.items() if e))
 
 

@@ -21,25 +21,6 @@ def named_units(doc: str) -> list[tuple[str, str]]:
     return [(m.group(1), m.group(2).strip()) for m in _NAMED_UNIT.finditer(doc)]
 
 
-def unit_after(doc: str, name: str) -> str:
-    """The unit in the first brackets after name in a port's documentation ("eta_c throttle
-    command [-]" -> "-")."""
-    match = re.search(rf"(?<![\w']){re.escape(name)}(?![\w'])[^\[\],]*\[([^\[\]]+)\]", doc)
-    if not match:
-        raise ValueError(f"no unit documented for {name!r} in {doc!r}")
-    return match.group(1).strip()
-
-
-def per_second(unit: str) -> str:
-    """The unit of a time derivative: "m" -> "m/s", "m/s" -> "m/s^2", "-" -> "1/s"."""
-    if unit == DIMENSIONLESS:
-        return "1/s"
-    power = re.search(r"/s(?:\^(\d+))?$", unit)
-    if power:
-        return f"{unit[:power.start()]}/s^{int(power.group(1) or 1) + 1}"
-    return f"{unit}/s"
-
-
 @dataclass(frozen=True)
 class Variable:
     """One FMI scalar Real variable; vr is its value reference, its index in the C value array."""
