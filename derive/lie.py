@@ -13,8 +13,10 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from ..errors import InputError
 
-class RelativeDegreeError(ValueError):
+
+class RelativeDegreeError(InputError):
     """The output does not have the relative degree the caller asked for."""
 
 

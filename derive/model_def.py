@@ -18,8 +18,10 @@ from dataclasses import asdict, dataclass, field, is_dataclass
 from types import SimpleNamespace
 from typing import Any
 
+from ..errors import InputError
 
-class ModelDefinitionError(ValueError):
+
+class ModelDefinitionError(InputError):
     """A model definition is inconsistent (an unknown name, a duplicate, a missing equation)."""
 
 

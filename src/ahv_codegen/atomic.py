@@ -7,8 +7,10 @@ import os
 import tempfile
 from pathlib import Path
 
+from .errors import ToolchainError
 
-class WriteError(OSError):
+
+class WriteError(ToolchainError, OSError):
     """A file cannot be written (a full disk, no permission). The message is one line: the
     path, what happened and what to do; the commands print it and exit 1."""
 

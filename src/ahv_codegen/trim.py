@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .derive.model_def import ModelDefinition
+from .errors import InputError
 from .model import CompiledModel, load_model
 
 
-class TrimError(ValueError):
+class TrimError(InputError):
     """No trim of the model exists (or was found) at the requested condition."""
 
 
