@@ -25,13 +25,16 @@ import casadi as ca
 import numpy as np
 
 from .atomic import write_atomic
+from .derive.models import DEFAULT
+from .derive.models import load as load_definition
 from .build import LibrarySpec, ensure_library
-from .derive.loop_layout import (RUN_LAYOUT, STATUS, SUMMARY_FIELDS, Structure, log_columns,
+from .derive.loop_layout import (RUN_LAYOUT, SUMMARY_FIELDS, Structure, log_columns,
                                  loop_param_layout, loop_state_layout)
 from .loop_library import generated_source, generation_key, load_loop
 from .params import RunInputs, run_inputs
-from .simulate import (Divergence, SimResult, _chunks, held_signals, metrics_from, simulate)
-from .trim import TrimPoint, trim
+from .simulate import (SimResult, _chunks, divergence_of, held_signals, metrics_from, simulate,
+                       start_conditions, start_trim)
+from .trim import TrimPoint
 
 BASENAME = "ahv_closed_loop_batch"
 #: Lanes per call, chosen by measurement (W in every lane, interleaved with the scalar rollout,
@@ -44,42 +47,48 @@ _SUMMARY = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
 _RUN = RUN_LAYOUT.offsets
 
 
-def batch_key(structure: Structure, lanes: int) -> str:
+def batch_key(structure: Structure, lanes: int, model_name: str = DEFAULT) -> str:
     digest = hashlib.sha256(b"lane-batched rollout\0")
-    digest.update(generation_key(structure).encode() + b"\0" + str(lanes).encode())
+    digest.update(generation_key(structure, model_name).encode() + b"\0" + str(lanes).encode())
     return digest.hexdigest()
 
 
-def batch_source(structure: Structure, lanes: int) -> Path:
-    """The C source of the batched rollout, generated into the cache if it is not there."""
+def batch_source(structure: Structure, lanes: int, model_name: str = DEFAULT) -> Path:
+    """The C source of model_name's batched rollout, generated into the cache if it is not
+    there."""
     def emit(folder: Path) -> None:
         from .derive.batch_emit import batch_source as text  # symbolic side, on demand
 
-        write_atomic(folder / f"{BASENAME}.c", text(structure, lanes).encode())
+        source = text(structure, lanes, load_definition(model_name))
+        write_atomic(folder / f"{BASENAME}.c", source.encode())
 
-    return generated_source("batch-" + batch_key(structure, lanes)[:20], f"{BASENAME}.c", emit)
+    key = batch_key(structure, lanes, model_name)
+    return generated_source("batch-" + key[:20], f"{BASENAME}.c", emit)
 
 
 @dataclass(frozen=True)
 class BatchLoop:
     structure: Structure
     lanes: int
+    model_name: str
     library: Path
     rollout: ca.Function
 
 
 @functools.lru_cache(maxsize=16)
-def load_batch(structure: Structure, lanes: int = DEFAULT_LANES) -> BatchLoop:
+def load_batch(structure: Structure, lanes: int = DEFAULT_LANES,
+               model_name: str = DEFAULT) -> BatchLoop:
     if not 2 <= lanes <= MAX_LANES:
         raise ValueError(f"lanes must be in 2..{MAX_LANES} for the batched rollout, got {lanes}")
-    library = ensure_library(LibrarySpec(stem=BASENAME, sources=(batch_source(structure, lanes),)))
+    source = batch_source(structure, lanes, model_name)
+    library = ensure_library(LibrarySpec(stem=BASENAME, sources=(source,)))
     rollout = ca.external("ahv_clb_rollout", str(library))
     expected = (loop_state_layout(structure).size, lanes)
     if (rollout.size1_in(0), rollout.size2_in(0)) != expected or \
             rollout.size1_in(1) != loop_param_layout(structure).size:
         raise RuntimeError(f"{library}: not the batched loop of this code's layouts; clear the "
                            "cache")
-    return BatchLoop(structure, lanes, library, rollout)
+    return BatchLoop(structure, lanes, model_name, library, rollout)
 
 
 @dataclass
@@ -94,15 +103,15 @@ class _Run:
 
 
 def _prepare(scenarios: Sequence[dict[str, Any]]) -> list[_Run]:
-    trims: dict[tuple[float, float], TrimPoint] = {}
+    trims: dict[tuple, TrimPoint] = {}
     runs = []
     for s in scenarios:
-        key = (s["initial"]["V"], s["initial"]["h"])
+        key = (s["model"], start_conditions(s))
         if key not in trims:
-            trims[key] = trim(*key)
+            trims[key] = start_trim(s)
         point = trims[key]
         inputs = run_inputs(s, point.state, point.input)
-        init = load_loop(inputs.structure).init
+        init = load_loop(inputs.structure, s["model"]).init
         xi = np.asarray(init(inputs.x0, inputs.u0, inputs.P)).ravel()
         runs.append(_Run(s, point, inputs, xi, np.zeros(len(SUMMARY_FIELDS)), []))
     return runs
@@ -155,20 +164,15 @@ def _roll_lanes(loop: BatchLoop, runs: list[_Run], chunks: list[tuple[int, int]]
 
 def _result(r: _Run, wall: float) -> SimResult:
     s, acc, xi = r.scenario, r.acc, r.xi
-    status = int(acc[_SUMMARY["status"]])
-    divergence = None
-    if status:
-        step = int(acc[_SUMMARY["fail_step"]])
-        divergence = Divergence(STATUS[status], step * s["dt"], step, xi[:7].copy())
     return SimResult(scenario=s, trim=r.point, log=np.concatenate(r.pieces), final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence)
+                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s))
 
 
 def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_LANES,
                    log: bool = True, chunk_steps: int | None = None) -> list[SimResult]:
     """simulate() of every resolved scenario, in input order, `lanes` runs per compiled call.
 
-    Runs of one structure and one slicing share calls (a lane's result does not depend on its
+    Runs of one model, one structure and one slicing share calls (a lane's result does not depend on its
     lane nor on the other lanes: a run alone in a call, the other lanes idle, gives the same
     numbers); lanes = 1 is the scalar rollout. log=False skips the logged rows (each result's
     log is empty): what a campaign needs, metrics only. A run's wall_seconds is its share of its
@@ -180,11 +184,11 @@ def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_
     runs = _prepare(scenarios)
     groups: dict[tuple, list[int]] = {}
     for i, r in enumerate(runs):
-        key = (r.inputs.structure, tuple(_chunks(r.inputs, chunk_steps)))
+        key = (r.scenario["model"], r.inputs.structure, tuple(_chunks(r.inputs, chunk_steps)))
         groups.setdefault(key, []).append(i)
     results: list[SimResult | None] = [None] * len(runs)
-    for (structure, chunks), members in groups.items():
-        loop = load_batch(structure, lanes)
+    for (model_name, structure, chunks), members in groups.items():
+        loop = load_batch(structure, lanes, model_name)
         for start in range(0, len(members), lanes):
             part = members[start:start + lanes]
             wall = _roll_lanes(loop, [runs[i] for i in part], list(chunks), log)

@@ -7,10 +7,11 @@ with the points varying fastest:
     run = ((i_delta * n_controllers + i_controller) * n_t_switches + i_t_switch) * n_points
           + i_point
 
-The points are the 64 sign corners (corner c has sign -1 on parameter j, in the order d_m, d_S,
-d_rho, d_Iyy, d_cbar, d_ce, when bit 5 - j of c is set: corner 0 is all +Delta, the paper
-scenario's default, corner 63 all -Delta), then the random samples: sample j is uniform in the
-box, p = Delta * u with u ~ U[-1, 1]^6 drawn from default_rng(SeedSequence(seed, spawn_key=(j,))),
+The points are the 2^n sign corners of the scenario's model's n uncertain parameters (the AHV:
+64; corner c has sign -1 on parameter j, in the model's order, the AHV's d_m, d_S, d_rho, d_Iyy,
+d_cbar, d_ce, when bit n - 1 - j of c is set: corner 0 is all +Delta, the paper scenario's
+default, corner 2^n - 1 all -Delta), then the random samples: sample j is uniform in the box,
+p = Delta * u with u ~ U[-1, 1]^n drawn from default_rng(SeedSequence(seed, spawn_key=(j,))),
 which is child j of SeedSequence(seed).spawn(). So run k is the same whatever the number of
 workers or the runs already done, and sample j is the same point at every Delta, controller and
 switch time (paired comparisons).
@@ -75,13 +76,17 @@ from .atomic import write_atomic
 from .campaign_summary import (SERIES_COLUMNS, STATUSES, print_table, write_plots,
                                write_summary, worst_runs)
 from .cli import OneLineParser
+from .derive.models import DEFAULT_MODEL
+from .derive.models import load as load_definition
 
-PARAMS = ("m", "S", "rho", "Iyy", "cbar", "ce")  # the order of p (and signs)
-N_CORNERS = 2 ** len(PARAMS)
+#: Uncertain parameters of the default model (the AHV: 6); a campaign uses its scenario's model's.
+N_PARAMS = DEFAULT_MODEL.n_params
+N_CORNERS = 2 ** N_PARAMS  # the default model's sign corners (64)
 RUNS_DIR = "runs"
 DEFINITION_FILE = "campaign.toml"
 LOCK_FILE = ".campaign.lock"
-KEYS = ("scenario", "delta", "controller", "t_switch", "t_final", "corners", "samples", "seed")
+KEYS = ("scenario", "model", "delta", "controller", "t_switch", "t_final", "corners", "samples",
+        "seed")
 MAX_SAMPLES = 10**7
 
 
@@ -95,20 +100,20 @@ class RunFailed(RuntimeError):
 
 # --------------------------------------------------------------------------- uncertainty points
 
-def corner_signs(corner: int) -> tuple[float, ...]:
-    """Signs of corner c: -1 on parameter j when bit (5 - j) of c is set, else +1."""
-    if not 0 <= corner < N_CORNERS:
-        raise ValueError(f"corner {corner} is not in 0..{N_CORNERS - 1}")
-    n = len(PARAMS)
+def corner_signs(corner: int, n: int = N_PARAMS) -> tuple[float, ...]:
+    """Signs of corner c of n parameters: -1 on parameter j when bit (n - 1 - j) of c is set,
+    else +1."""
+    if not 0 <= corner < 2 ** n:
+        raise ValueError(f"corner {corner} is not in 0..{2 ** n - 1}")
     return tuple(-1.0 if corner >> (n - 1 - j) & 1 else 1.0 for j in range(n))
 
 
-def sample_signs(seed: int, sample: int) -> tuple[float, ...]:
-    """Sample j of seed s: u ~ U[-1, 1]^6 from child j of SeedSequence(s) (p = Delta * u)."""
+def sample_signs(seed: int, sample: int, n: int = N_PARAMS) -> tuple[float, ...]:
+    """Sample j of seed s: u ~ U[-1, 1]^n from child j of SeedSequence(s) (p = Delta * u)."""
     import numpy as np
 
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(sample,)))
-    return tuple(float(v) for v in rng.uniform(-1.0, 1.0, len(PARAMS)))
+    return tuple(float(v) for v in rng.uniform(-1.0, 1.0, n))
 
 
 def signs_label(signs: Sequence[float]) -> str:
@@ -292,7 +297,7 @@ class CampaignSpec:
     seed: int = 0
 
     @classmethod
-    def create(cls, *, scenario: str | Path | Mapping[str, Any] = "paper",
+    def create(cls, *, scenario: str | Path | Mapping[str, Any] = "paper", model: str | None = None,
                delta: float | Sequence[float] | None = None,
                controller: str | Sequence[str] | None = None,
                t_switch: float | Sequence[float] | None = None, t_final: float | None = None,
@@ -300,7 +305,7 @@ class CampaignSpec:
                where: Callable[[str], str] | None = None) -> CampaignSpec:
         """Validate and resolve; defaults (delta, controller, t_switch) come from the scenario.
         where(key) names a key in error messages (default: the key itself)."""
-        raw = {"scenario": scenario, "delta": delta, "controller": controller,
+        raw = {"scenario": scenario, "model": model, "delta": delta, "controller": controller,
                "t_switch": t_switch, "t_final": t_final, "corners": corners, "samples": samples,
                "seed": seed}
         raw = {k: (str(v) if isinstance(v, Path) else v) for k, v in raw.items() if v is not None}
@@ -312,9 +317,17 @@ class CampaignSpec:
         return _resolve(*_read_campaign_file(Path(path)))
 
     @property
+    def n_params(self) -> int:
+        """Uncertain parameters of the scenario's model: the corners are 2^n_params."""
+        return load_definition(self.scenario["model"]).n_params
+
+    @property
     def points(self) -> list[tuple[str, int, tuple[float, ...]]]:
-        corners = [("corner", c, corner_signs(c)) for c in range(N_CORNERS)] if self.corners else []
-        return corners + [("sample", j, sample_signs(self.seed, j)) for j in range(self.samples)]
+        n = self.n_params
+        corners = [("corner", c, corner_signs(c, n)) for c in range(2 ** n)] if self.corners \
+            else []
+        return corners + [("sample", j, sample_signs(self.seed, j, n))
+                          for j in range(self.samples)]
 
     def runs(self) -> list[RunSpec]:
         """Every run, in index order (deltas x controllers x t_switches x points)."""
@@ -323,7 +336,7 @@ class CampaignSpec:
                 for k, (d, c, t, (kind, point, signs)) in enumerate(product)]
 
     def __len__(self) -> int:
-        n_points = (N_CORNERS if self.corners else 0) + self.samples
+        n_points = (2 ** self.n_params if self.corners else 0) + self.samples
         return len(self.deltas) * len(self.controllers) * len(self.t_switches) * n_points
 
     def definition(self) -> dict[str, Any]:
@@ -398,8 +411,8 @@ def _normalise(raw: Mapping[str, Any], where: Callable[[str], str]) -> dict[str,
             checked = [_check_scenario_key(key, _LIST_KEYS[key](v), where)
                        for v in _listed(value, key, where)]
             out[key] = _no_duplicates(checked, key, where)
-        elif key == "t_final":
-            out[key] = _check_scenario_key(key, {"t_final": value}, where)
+        elif key in ("t_final", "model"):
+            out[key] = _check_scenario_key(key, {key: value}, where)
         elif key == "corners":
             if not isinstance(value, bool):
                 raise CampaignError(f"{where(key)}: got {value!r}; expected true or false")
@@ -414,8 +427,7 @@ def _normalise(raw: Mapping[str, Any], where: Callable[[str], str]) -> dict[str,
 def _resolve(values: Mapping[str, Any], where: Callable[[str], str]) -> CampaignSpec:
     """The CampaignSpec of normalised values: the base scenario, defaults, cross-key checks."""
     source = values.get("scenario", "paper")
-    t_final = values.get("t_final")
-    extra = {"t_final": t_final} if t_final is not None else {}
+    extra = {key: values[key] for key in ("t_final", "model") if key in values}
     try:
         if isinstance(source, dict):
             base = scenarios.load("paper", {**source, **extra})
@@ -756,11 +768,12 @@ def parser() -> argparse.ArgumentParser:
                 description="Robustness sweeps of the RBF-DSC closed loop over the uncertainty "
                             "box: runs = deltas x controllers x t-switches x (corners + samples).")
     p.add_argument("--campaign", type=Path, metavar="FILE",
-                   help="a campaign TOML file (keys: scenario, delta, controller, t_switch, "
-                        "t_final, corners, samples, seed); flags override its keys")
+                   help="a campaign TOML file (keys: scenario, model, delta, controller, "
+                        "t_switch, t_final, corners, samples, seed); flags override its keys")
     p.add_argument("--scenario", help="base scenario: builtin name or TOML file (default: paper)")
+    p.add_argument("--model", help="builtin model flown (default: the scenario's)")
     p.add_argument("--corners", action="store_true", default=None,
-                   help="the 64 sign corners of the six uncertainties")
+                   help="the 2^n sign corners of the model's n uncertainties (the AHV: 64)")
     p.add_argument("--samples", type=int, metavar="N", help="N random points in the box")
     p.add_argument("--seed", type=int, help="seed of the random samples (default 0)")
     p.add_argument("--delta", type=float, nargs="+", help="Delta value(s), e.g. 0.1 0.2")
@@ -780,7 +793,7 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-_FLAG_KEYS = {"scenario": "scenario", "corners": "corners", "samples": "samples", "seed": "seed",
+_FLAG_KEYS = {"scenario": "scenario", "model": "model", "corners": "corners", "samples": "samples", "seed": "seed",
               "delta": "delta", "controller": "controller", "t_switch": "t_switch",
               "t_final": "t_final"}
 

@@ -1,9 +1,11 @@
-"""The compiled closed loop for a Structure: committed for the default, generated on demand else.
+"""The compiled closed loop of a model for a Structure: committed for a builtin model's default
+structure (generated/, generated/<name>/), generated on demand else.
 
-A non-default structure (other centre counts, more log rows) is derived and emitted into the
-build cache under the sha256 of everything that decides its text (structure, model table,
-derive/ and templates/ sources, CasADi version), then compiled like any other library. Only
-then is the symbolic side imported: the default path never builds an SX expression.
+Any other structure (other centre counts, more log rows) or a model file given by path is
+derived and emitted into the build cache under the sha256 of everything that decides its text
+(structure, the model's name and constants, derive/ and templates/ sources, a model file's
+text, CasADi version), then compiled like any other library. Only then is the symbolic side
+imported: the default path never builds an SX expression.
 """
 
 from __future__ import annotations
@@ -19,16 +21,33 @@ import casadi as ca
 from .build import BuildError, LibrarySpec, cache_io, ensure_library, locked, make_cache_dir
 from .derive.loop_layout import (DEFAULT_STRUCTURE, Structure, loop_param_layout,
                                  loop_state_layout)
-from .derive.models import DEFAULT_MODEL
-from .paths import DERIVE_DIR, GENERATED_DIR, TEMPLATE_DIR
+from .derive.model_def import ModelDefinition
+from .derive.models import BUILTIN, DEFAULT
+from .derive.models import load as load_definition
+from .model import model_folder
+from .paths import DERIVE_DIR, TEMPLATE_DIR
 
-BASENAME = "ahv_closed_loop"
-LOOP_FUNCTIONS = ("ahv_cl_step", "ahv_cl_log", "ahv_cl_init", "ahv_cl_rollout")
+#: The loop's functions, after the model's loop prefix (ahv_cl_step, ahv_curved_cl_step, ...).
+LOOP_FUNCTIONS = ("step", "log", "init", "rollout")
 
 
-def generation_key(structure: Structure) -> str:
+def loop_basename(model: ModelDefinition) -> str:
+    """The emitted loop's file stem: ahv_closed_loop, ahv_curved_closed_loop."""
+    return f"{model.prefix}_closed_loop"  # TODO(H1): the name derive/loop_emit.py gives it
+
+
+def loop_function(model: ModelDefinition, name: str) -> str:
+    """An emitted loop function's symbol: ahv_cl_rollout, ahv_curved_cl_rollout."""
+    return f"{model.prefix}_cl_{name}"
+
+
+def generation_key(structure: Structure, model_name: str = DEFAULT) -> str:
+    model = load_definition(model_name)
     digest = hashlib.sha256()
-    digest.update(structure.digest().encode() + DEFAULT_MODEL.table_digest().encode())
+    digest.update(structure.digest().encode() + model.table_digest().encode())
+    digest.update(b"\0model\0" + model.name.encode())
+    if model_name not in BUILTIN:  # a model file outside derive/: its own text
+        digest.update(b"\0" + Path(model_name).read_bytes())
     digest.update(ca.__version__.encode())
     for folder, pattern in ((DERIVE_DIR, "*.py"), (TEMPLATE_DIR, "*.j2")):
         for path in sorted(folder.glob(pattern)):
@@ -51,17 +70,19 @@ def generated_source(key: str, name: str, emit: Callable[[Path], None]) -> Path:
     return source
 
 
-def loop_source(structure: Structure) -> Path:
-    """The C source of the closed loop for structure, generating it if needed."""
-    if structure == DEFAULT_STRUCTURE:
-        return GENERATED_DIR / f"{BASENAME}.c"
+def loop_source(structure: Structure, model_name: str = DEFAULT) -> Path:
+    """The C source of model_name's closed loop for structure, generating it if needed."""
+    model = load_definition(model_name)
+    basename = loop_basename(model)
+    if structure == DEFAULT_STRUCTURE and model_name in BUILTIN:
+        return model_folder(model) / f"{basename}.c"
 
     def emit(folder: Path) -> None:
         from .derive.generate import structure_files, write  # symbolic side, on demand
 
-        write(folder, structure_files(structure))
+        write(folder, structure_files(structure, model))
 
-    return generated_source(generation_key(structure)[:20], f"{BASENAME}.c", emit)
+    return generated_source(generation_key(structure, model_name)[:20], f"{basename}.c", emit)
 
 
 @dataclass(frozen=True)
@@ -69,6 +90,7 @@ class CompiledLoop:
     """casadi.external handles on one compiled closed loop."""
 
     structure: Structure
+    model_name: str
     library: Path
     step: ca.Function
     log: ca.Function
@@ -77,13 +99,17 @@ class CompiledLoop:
 
 
 @functools.lru_cache(maxsize=16)
-def load_loop(structure: Structure = DEFAULT_STRUCTURE) -> CompiledLoop:
-    library = ensure_library(LibrarySpec(stem=BASENAME, sources=(loop_source(structure),)))
-    handles = {name: ca.external(name, str(library)) for name in LOOP_FUNCTIONS}
+def load_loop(structure: Structure = DEFAULT_STRUCTURE, model_name: str = DEFAULT) -> CompiledLoop:
+    """The compiled closed loop of model_name (a builtin name or a model file's path)."""
+    model = load_definition(model_name)
+    source = loop_source(structure, model_name)
+    library = ensure_library(LibrarySpec(stem=source.stem, sources=(source,)))
+    handles = {name: ca.external(loop_function(model, name), str(library))
+               for name in LOOP_FUNCTIONS}
+    # TODO(H1): the layouts' model keyword (model=model) once they take it
     expected = (loop_state_layout(structure).size, loop_param_layout(structure).size)
-    found = (handles["ahv_cl_step"].size1_in(0), handles["ahv_cl_step"].size1_in(1))
+    found = (handles["step"].size1_in(0), handles["step"].size1_in(1))
     if found != expected:  # a source generated by other code than this process runs
         raise BuildError(f"{library} has loop state and parameter sizes {found}, this code "
                          f"expects {expected}: run `make generate` or clear the cache")
-    return CompiledLoop(structure, library, handles["ahv_cl_step"], handles["ahv_cl_log"],
-                        handles["ahv_cl_init"], handles["ahv_cl_rollout"])
+    return CompiledLoop(structure, model_name, library, **handles)

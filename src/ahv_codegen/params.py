@@ -12,8 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from .derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, NOISE_CHANNELS,
-                                 RUN_LAYOUT, Layout, Structure, axis_points, loop_param_layout)
+from .derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, RUN_LAYOUT, Layout,
+                                 Structure, axis_points, loop_param_layout)
+from .derive.model_def import ModelDefinition
+from .derive.models import load as load_definition
 
 
 @dataclass(frozen=True)
@@ -61,13 +63,32 @@ def step_counts(s: dict[str, Any]) -> tuple[int, int, int]:
     return n_steps, log_every, k_switch
 
 
+def model_of(s: dict[str, Any]) -> ModelDefinition:
+    """The definition of the model a resolved scenario flies."""
+    return load_definition(s["model"])
+
+
+def noise_channels(model: ModelDefinition) -> tuple[str, ...]:
+    """The measured states that can carry noise (the scenario's [noise] keys besides seed)."""
+    return model.loop.noise_states  # TODO(H1): derive.loop_layout.noise_channels(model)
+
+
+def per_output(model: ModelDefinition, values: list[float]) -> list[list[float]]:
+    """values (one per channel state, output after output) split into one list per output."""
+    out, start = [], 0
+    for size in model.channel_sizes:
+        out.append(list(values[start:start + size]))
+        start += size
+    return out
+
+
 def structure_of(s: dict[str, Any]) -> Structure:
     """The compiled structure a scenario needs: its centres, its delays, noise or not (the log
     buffer is the default's: a longer run is rolled out in slices that each fill at most it)."""
     return Structure(centres=tuple(s["rbf"]["centres"]), log_rows=DEFAULT_STRUCTURE.log_rows,
                      delay_measurement=steps(s["delay"]["measurement"], s["dt"]),
                      delay_command=steps(s["delay"]["command"], s["dt"]),
-                     noise=any(s["noise"][c] > 0 for c in NOISE_CHANNELS),
+                     noise=any(s["noise"][c] > 0 for c in noise_channels(model_of(s))),
                      estimator=s["controller"] == ROBUST)
 
 
@@ -85,17 +106,19 @@ def tuned(s: dict[str, Any], key: str) -> tuple[str, Any]:
     return f"{section}.{key}", s[section][key]
 
 
-def estimator_values(r: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
+def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     """The estimator's and the authority schedule's fields of P (rbf-dsc-robust's structure):
-    est_weight = 1 / scale^2 per state (0 where the scale is 0), the reference b22 the nominal
-    one at the initial trim."""
+    est_weight = 1 / scale^2 per state (0 where the scale is 0), the reference authority (the
+    AHV: b22) the nominal one at the initial trim: the last channel's gain on the lagged input."""
     from .model import load_model  # the compiled model, already loaded for the trim
 
+    r, model = s["robust"], model_of(s)
     scale = np.asarray(r["estimator_scale"], float)
     weight = np.divide(1.0, scale**2, out=np.zeros_like(scale), where=scale > 0)
+    B = load_model(model.name).lie(x0).B
     return {"est_rate": r["estimator_rate"], "est_bandwidth": r["estimator_bandwidth"],
             "est_weight": weight, "est_box": r["estimator_box"],
-            "authority_ref": float(load_model().lie(x0).B[1, 1]),
+            "authority_ref": float(B[-1, model.input_names.index(model.loop.lagged_input)]),
             "authority_law": r["authority"], "authority_rate": r["authority_rate"],
             "limit_authority": r["limit_authority"],
             "obs_gain": r["observer"], "delay_predict": float(r["predict_delay"])}
@@ -118,25 +141,25 @@ def rbf_scales(s: dict[str, Any]) -> list[float]:
     z = list(s["rbf"]["z_scale"])
     if not s["robust"]["follow_reference"]:
         return z
-    step_v, step_h = s["robust"]["scale_step"]
-    kv = max(1.0, abs(s["reference"]["dV"]) / step_v)
-    kh = max(1.0, abs(s["reference"]["dh"]) / step_h)
-    return [v * kv for v in z[:3]] + [h * kh for h in z[3:]]
+    model = model_of(s)
+    return [v * max(1.0, abs(s["reference"][f"d{o.state}"]) / step)
+            for o, step, chain in zip(model.outputs, s["robust"]["scale_step"], per_output(model, z))
+            for v in chain]
 
 
 def condition_values(s: dict[str, Any]) -> dict[str, Any]:
     """The sensor and actuator fields of P: noise sigmas, elevator lag, rate limits per step."""
-    act, dt = s["actuators"], s["dt"]
-    return {"noise_sigma": [s["noise"][c] for c in NOISE_CHANNELS],
-            "lag_gain": -math.expm1(-act["delta_e_bandwidth"] * dt)
-            if act["delta_e_bandwidth"] > 0 else 1.0,
-            "rate_step": [act["eta_c_rate"] * dt, act["delta_e_rate"] * dt],
+    act, dt, model = s["actuators"], s["dt"], model_of(s)
+    bandwidth = act[f"{model.loop.lagged_input}_bandwidth"]
+    return {"noise_sigma": [s["noise"][c] for c in noise_channels(model)],
+            "lag_gain": -math.expm1(-bandwidth * dt) if bandwidth > 0 else 1.0,
+            "rate_step": [act[f"{u}_rate"] * dt for u in model.input_names],
             "grid_edge": s["rbf"]["span"] + max(s["rbf"]["width"])}
 
 
 def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     """The controller's parameter fields (names of controller_param_layout)."""
-    g, rbf, ref = s["gains"], s["rbf"], s["reference"]
+    g, rbf, ref, model = s["gains"], s["rbf"], s["reference"], model_of(s)
     robust = s["controller"] == ROBUST
     damped = s["controller"] in ("rbf-dsc", ROBUST)
     rho = np.array(g["rho_v"] + tuned(s, "rho_h")[1])
@@ -146,28 +169,38 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
         "damping": rho**2 / (2 * g["epsilon"]) if damped else 0.0,
         "use_rbf": 0.0 if s["controller"] == "dsc" else 1.0,
         "gamma": tuned(s, "gamma")[1], "leak": rbf["leak"],
-        "z_op": [x0[0] + ref["dV"] / 2, 0, 0, x0[1] + ref["dh"] / 2, 0, 0, 0],
+        # the middle of each output's step, its derivatives 0
+        "z_op": [x0[i] + ref[f"d{o.state}"] / 2 if k == 0 else 0.0
+                 for o, i in zip(model.outputs, model.output_indices) for k in range(o.degree)],
         "z_scale": rbf_scales(s) if robust else rbf["z_scale"], "width": rbf["width"],
-        "u_min": [s["limits"]["eta_c"][0], s["limits"]["delta_e"][0]],
-        "u_max": [s["limits"]["eta_c"][1], s["limits"]["delta_e"][1]],
+        "u_min": [s["limits"][u][0] for u in model.input_names],
+        "u_max": [s["limits"][u][1] for u in model.input_names],
         "det_floor": rbf["det_floor"],
         **robust_values(s["robust"] if robust else None),
-        **(estimator_values(s["robust"], x0) if robust else {}),
+        **(estimator_values(s, x0) if robust else {}),
     }
     for name, count, inputs in zip(NET_NAMES, rbf["centres"], NET_INPUTS):
         values[f"axes_{name}"] = grid_axes(count, len(inputs), rbf["span"])
     return values
 
 
+def envelope_values(model: ModelDefinition, envelope: dict[str, Any]) -> dict[str, Any]:
+    """The run vector's envelope fields from the scenario's [envelope]: a range limit's key is
+    its state (envelope.V = [min, max]), an abs limit's its field (envelope.alpha_max)."""
+    return {limit.field: envelope[limit.state if limit.kind == "range" else limit.field]
+            for limit in model.envelope if limit.field}
+
+
 def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
     """P, run vector and structure for scenario s started at the trim (x0, u0)."""
     structure = structure_of(s)
     n_steps, log_every, k_switch = step_counts(s)
-    ref, unc, env = s["reference"], s["uncertainty"], s["envelope"]
+    ref, unc, model = s["reference"], s["uncertainty"], model_of(s)
     values = controller_values(s, x0)
     values.update({
         "p_true": unc["delta"] * np.array(unc["signs"]),
-        "ref_cmd": [x0[0] + ref["dV"], x0[1] + ref["dh"]],
+        "ref_cmd": [x0[i] + ref[f"d{o.state}"]
+                    for o, i in zip(model.outputs, model.output_indices)],
         "ref_filter": [ref["a1"], ref["a0"]],
         "dist_amp": s["unmodeled"]["amplitude"], "dist_freq": s["unmodeled"]["frequency"],
         **condition_values(s),
@@ -177,8 +210,7 @@ def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
     osc_window = round(track["osc_window"] / track["osc_sample"])
     run = pack(RUN_LAYOUT, {"k_start": 0, "k_end": n_steps, "log_end": 1,
                             "log_every": log_every, "k_switch": k_switch,
-                            "V_range": env["V"], "h_range": env["h"],
-                            "alpha_max": env["alpha_max"],
+                            **envelope_values(model, s["envelope"]),
                             "noise_on": 1.0 if any(values["noise_sigma"]) else 0.0,
                             "noise_seed": s["noise"]["seed"],
                             "k_final": max(0, n_steps - steps(track["final_window"], dt)),

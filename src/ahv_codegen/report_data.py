@@ -30,12 +30,10 @@ from . import scenario as scenarios
 from .atomic import WriteError, describe, write_atomic
 from .derive.loop_layout import (NET_INPUTS, NET_NAMES, RUN_LAYOUT, SUMMARY_FIELDS, Structure,
                                  axis_points, loop_state_layout)
-from .derive.models import DEFAULT_MODEL
 from .loop_library import generation_key, load_loop
 from .outputs import metrics_record
 from .params import grid_axes, run_inputs, structure_of
-from .simulate import simulate
-from .trim import trim
+from .simulate import simulate, start_trim
 
 CACHE_VERSION = 1
 DELTAS = (0.1, 0.2)
@@ -239,9 +237,9 @@ def snapshot_steps(n_steps: int, log_every: int, k_switch: int, dt: float) -> li
 
 def replay_weights(s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """(times, loop states) at the snapshot steps of a chunked rollout of scenario s."""
-    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
+    point = start_trim(s)
     inputs = run_inputs(s, point.state, point.input)
-    loop = load_loop(inputs.structure)
+    loop = load_loop(inputs.structure, s["model"])
     xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
     acc = np.zeros(len(SUMMARY_FIELDS))
     run = inputs.run.copy()
@@ -265,7 +263,7 @@ def replay_weights(s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
 def cache_key(s: dict[str, Any], replay: bool) -> str:
     record = {"version": CACHE_VERSION, "scenario": s, "replay": replay,
               "schedule": [DENSE_S, SPARSE_ROWS] if replay else None,
-              "loop": generation_key(structure_of(s))}
+              "loop": generation_key(structure_of(s), s["model"])}
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:24]
 
 

@@ -17,7 +17,10 @@ from typing import Any
 
 import tomli_w
 
-from .derive.models import DEFAULT_MODEL
+from .derive.model_def import ModelDefinition
+from .derive.loop_layout import NET_INPUTS  # TODO(H1): net_inputs(model)
+from .derive.models import BUILTIN, DEFAULT, DEFAULT_MODEL
+from .derive.models import load as load_definition
 
 CONTROLLERS = ("rbf-dsc", "dsc", "rbf-dsc-nodamp", "rbf-dsc-robust")
 
@@ -55,48 +58,70 @@ def _f(lo: float, hi: float, n: int = 0, positive: bool = False) -> Rule:
     return Rule("float", lo, hi, n, positive=positive)
 
 
-SCHEMA: dict[str, dict[str, Rule] | Rule] = {
-    "name": Rule("str", choices=()),
-    "controller": Rule("str", choices=CONTROLLERS),
-    "t_final": _f(0, 1e5, positive=True),
-    "dt": _f(1e-5, 0.05),
-    "log_interval": _f(1e-5, 1e4),
-    "reference": {"dV": _f(-500, 500), "dh": _f(-2000, 2000), "a1": _f(0, 100, positive=True),
-                  "a0": _f(0, 100, positive=True)},
-    "uncertainty": {"delta": _f(0, 0.5), "t_switch": _f(0, 1e5), "signs": _f(-1, 1, 6)},
-    "unmodeled": {"amplitude": _f(-1, 1, 3), "frequency": _f(0, 1e3, 3)},
-    "limits": {"eta_c": _f(0, 5, 2), "delta_e": _f(-1, 1, 2)},
-    "envelope": {"V": _f(0, 1e5, 2), "h": _f(-1e4, 1e6, 2), "alpha_max": _f(0, 1.5, positive=True)},
-    "gains": {"c_v": _f(0, 1e4, 3), "c_h": _f(0, 1e4, 4), "tau_v": _f(0, 10, 2, positive=True),
-              "tau_h": _f(0, 10, 3, positive=True), "epsilon": _f(0, 1e6, positive=True),
-              "rho_v": _f(0, 1e4, 3), "rho_h": _f(0, 1e4, 4), "design_r": _f(0, 1e4, positive=True)},
-    "initial": {"V": _f(0, 1e5, positive=True), "h": _f(-1e4, 1e6)},
-    "actuators": {"delta_e_bandwidth": _f(0, 1e6), "delta_e_rate": _f(0, 1e3),
-                  "eta_c_rate": _f(0, 1e3)},
-    "delay": {"measurement": _f(0, 1), "command": _f(0, 1)},
-    "noise": {"seed": Rule("int", 0, 2**53), "V": _f(0, 100), "h": _f(0, 1e3),
-              "gamma": _f(0, 0.1), "alpha": _f(0, 0.1), "q": _f(0, 1)},
-    "track": {"peak_V": _f(0, 1e5, positive=True), "peak_h": _f(0, 1e6, positive=True),
-              "final_V": _f(0, 1e5, positive=True), "final_h": _f(0, 1e6, positive=True),
-              "final_window": _f(0, 1e5, positive=True), "osc_delta_e": _f(0, 100, positive=True),
-              "osc_settle": _f(0, 1e5),
-              "osc_window": _f(0, 1e4, positive=True), "osc_sample": _f(0, 100, positive=True)},
-    "robust": {"theta_max": _f(0, 1e6, 7), "proj_eps": _f(0, 10, positive=True),
-               "dead_zone": _f(0, 1e6, 7), "sat_hold": Rule("bool"), "priority": Rule("bool"),
-               "follow_reference": Rule("bool"), "scale_step": _f(0, 1e4, 2, positive=True),
-               "kappa_rate": _f(0, 1e6, 2), "kappa_range": _f(0, 1e3, 2, positive=True),
-               "rho_h": _f(0, 1e4, 4), "gamma": _f(0, 1e8, 7),
-               "estimator_rate": _f(0, 1e6), "estimator_bandwidth": _f(0, 1e4),
-               "estimator_scale": _f(0, 1e6, 7), "estimator_box": _f(0, 0.9, positive=True),
-               "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2),
-               "limit_authority": _f(0, 1, 3),
-               "observer": _f(0, 1e4, 7), "predict_delay": Rule("bool"),
-               "tau_v": _f(0, 10, 2, positive=True), "tau_h": _f(0, 10, 3, positive=True)},
-    "rbf": {"centres": Rule("int", 1, 400, 7), "span": _f(0, 100, positive=True),
-            "width": _f(0, 100, 7, positive=True), "gamma": _f(0, 1e8, 7),
-            "leak": _f(0, 1e4, 7), "z_scale": _f(0, 1e9, 7, positive=True),
-            "det_floor": _f(0, 1, positive=True)},
-}
+def net_count(model: ModelDefinition) -> int:
+    """RBF nets of the loop: one per surface, the sum of the outputs' relative degrees."""
+    return sum(model.channel_sizes)  # TODO(H1): len(net_names(model)) once it exists
+
+
+def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] | Rule]:
+    """What each key accepts for model: lists one per parameter, net, state or surface."""
+    n_p, n_x, n_nets = model.n_params, model.n_states, net_count(model)
+    r_v, r_h = model.channel_sizes
+    n_y = len(model.outputs)
+    n_dist = len(model.loop.disturbance) if model.loop else 0
+    return {
+        "name": Rule("str", choices=()),
+        "model": Rule("str", choices=BUILTIN),
+        "controller": Rule("str", choices=CONTROLLERS),
+        "t_final": _f(0, 1e5, positive=True),
+        "dt": _f(1e-5, 0.05),
+        "log_interval": _f(1e-5, 1e4),
+        "reference": {"dV": _f(-500, 500), "dh": _f(-2000, 2000), "a1": _f(0, 100, positive=True),
+                      "a0": _f(0, 100, positive=True)},
+        "uncertainty": {"delta": _f(0, 0.5), "t_switch": _f(0, 1e5), "signs": _f(-1, 1, n_p)},
+        "unmodeled": {"amplitude": _f(-1, 1, n_dist), "frequency": _f(0, 1e3, n_dist)},
+        "limits": {"eta_c": _f(0, 5, 2), "delta_e": _f(-1, 1, 2)},
+        "envelope": {"V": _f(0, 1e5, 2), "h": _f(-1e4, 1e6, 2),
+                     "alpha_max": _f(0, 1.5, positive=True)},
+        "gains": {"c_v": _f(0, 1e4, r_v), "c_h": _f(0, 1e4, r_h),
+                  "tau_v": _f(0, 10, r_v - 1, positive=True),
+                  "tau_h": _f(0, 10, r_h - 1, positive=True), "epsilon": _f(0, 1e6, positive=True),
+                  "rho_v": _f(0, 1e4, r_v), "rho_h": _f(0, 1e4, r_h),
+                  "design_r": _f(0, 1e4, positive=True)},
+        "initial": {"V": _f(0, 1e5, positive=True), "h": _f(-1e4, 1e6)},
+        "actuators": {"delta_e_bandwidth": _f(0, 1e6), "delta_e_rate": _f(0, 1e3),
+                      "eta_c_rate": _f(0, 1e3)},
+        "delay": {"measurement": _f(0, 1), "command": _f(0, 1)},
+        "noise": {"seed": Rule("int", 0, 2**53), "V": _f(0, 100), "h": _f(0, 1e3),
+                  "gamma": _f(0, 0.1), "alpha": _f(0, 0.1), "q": _f(0, 1)},
+        "track": {"peak_V": _f(0, 1e5, positive=True), "peak_h": _f(0, 1e6, positive=True),
+                  "final_V": _f(0, 1e5, positive=True), "final_h": _f(0, 1e6, positive=True),
+                  "final_window": _f(0, 1e5, positive=True),
+                  "osc_delta_e": _f(0, 100, positive=True),
+                  "osc_settle": _f(0, 1e5),
+                  "osc_window": _f(0, 1e4, positive=True), "osc_sample": _f(0, 100, positive=True)},
+        "robust": {"theta_max": _f(0, 1e6, n_nets), "proj_eps": _f(0, 10, positive=True),
+                   "dead_zone": _f(0, 1e6, n_nets), "sat_hold": Rule("bool"),
+                   "priority": Rule("bool"),
+                   "follow_reference": Rule("bool"), "scale_step": _f(0, 1e4, n_y, positive=True),
+                   "kappa_rate": _f(0, 1e6, n_y), "kappa_range": _f(0, 1e3, 2, positive=True),
+                   "rho_h": _f(0, 1e4, r_h), "gamma": _f(0, 1e8, n_nets),
+                   "estimator_rate": _f(0, 1e6), "estimator_bandwidth": _f(0, 1e4),
+                   "estimator_scale": _f(0, 1e6, n_x), "estimator_box": _f(0, 0.9, positive=True),
+                   "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2),
+                   "limit_authority": _f(0, 1, 3),
+                   "observer": _f(0, 1e4, n_x), "predict_delay": Rule("bool"),
+                   "tau_v": _f(0, 10, r_v - 1, positive=True),
+                   "tau_h": _f(0, 10, r_h - 1, positive=True)},
+        "rbf": {"centres": Rule("int", 1, 400, n_nets), "span": _f(0, 100, positive=True),
+                "width": _f(0, 100, n_nets, positive=True), "gamma": _f(0, 1e8, n_nets),
+                "leak": _f(0, 1e4, n_nets), "z_scale": _f(0, 1e9, n_nets, positive=True),
+                "det_floor": _f(0, 1, positive=True)},
+    }
+
+
+#: The default model's schema (what the FMUs and the tests read).
+SCHEMA = schema()
 
 
 def _check_value(key: str, rule: Rule, value: Any) -> Any:
@@ -134,15 +159,23 @@ def _check_value(key: str, rule: Rule, value: Any) -> Any:
     return out if rule.length else out[0]
 
 
-def validate(data: dict[str, Any]) -> dict[str, Any]:
-    """A copy of data with every key checked and numbers normalised; raises ScenarioError."""
+def model_of(data: dict[str, Any], default: str = DEFAULT) -> ModelDefinition:
+    """The builtin model data's `model` key names (default when it has none)."""
+    name = data.get("model", default) if isinstance(data, dict) else default
+    return load_definition(_check_value("model", SCHEMA["model"], name))
+
+
+def validate(data: dict[str, Any], model: ModelDefinition | None = None) -> dict[str, Any]:
+    """A copy of data with every key checked against the schema of model (default: the one
+    data's `model` key names) and numbers normalised; raises ScenarioError."""
     if not isinstance(data, dict):
         raise ScenarioError("a scenario must be a TOML table")
+    rules = schema(model or model_of(data))
     clean: dict[str, Any] = {}
     for key, value in data.items():
-        if key not in SCHEMA:
-            raise ScenarioError(f"{key}: unknown key; allowed: {', '.join(SCHEMA)}")
-        rule = SCHEMA[key]
+        if key not in rules:
+            raise ScenarioError(f"{key}: unknown key; allowed: {', '.join(rules)}")
+        rule = rules[key]
         if isinstance(rule, dict):
             if not isinstance(value, dict):
                 raise ScenarioError(f"{key}: expected a table [{key}], got {type(value).__name__}")
@@ -205,8 +238,8 @@ def _cross_check(s: dict[str, Any]) -> None:
             if tau < 2 * s["dt"]:
                 raise ScenarioError(f"{section}.{key}: {tau!r} is below 2 dt = {2 * s['dt']!r}; "
                                     "the forward-Euler DSC filter would be unstable")
-    for i, n in enumerate(s["rbf"]["centres"]):
-        if i in (1, 2, 4, 5, 6) and math.isqrt(n) ** 2 != n:
+    for i, (n, inputs) in enumerate(zip(s["rbf"]["centres"], NET_INPUTS)):
+        if len(inputs) == 2 and math.isqrt(n) ** 2 != n:
             raise ScenarioError(f"rbf.centres: entry {i + 1} ({n}) belongs to a two-input net and "
                                 "must be a perfect square (a square grid of centres)")
     if round(s["t_final"] / s["dt"]) > 10**8:
@@ -250,7 +283,7 @@ def _builtin(name: str) -> dict[str, Any]:
 
 def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The resolved, validated scenario: a builtin name or a TOML file, over `paper`."""
-    base = validate(_builtin("paper"))
+    base = _builtin("paper")
     text_spec = str(spec)
     if text_spec in builtin_names():
         data = _builtin(text_spec)
@@ -268,10 +301,14 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
         data = _read_toml(text, text_spec)
         if isinstance(data, dict) and "name" not in data:  # never over another scenario's results
             data["name"] = path.stem
-    resolved = _merge(base, validate(data))
-    resolved = _merge(resolved, validate(overrides or {}))
-    # the flight condition the loop starts trimmed at: the model table's cruise point by default
-    resolved["initial"] = {"V": DEFAULT_MODEL.constants.V0, "h": DEFAULT_MODEL.constants.h0,
+    overrides = overrides or {}
+    # the model decides the lengths of the lists: the last of paper, file and overrides naming it
+    model = model_of(overrides, model_of(data, model_of(base).name).name)
+    resolved = _merge(validate(base, model), validate(data, model))
+    resolved = _merge(resolved, validate(overrides, model))
+    resolved["model"] = model.name
+    # the condition the loop starts trimmed at: the model's operating point by default
+    resolved["initial"] = {**dict(zip(model.trim.conditions, model.operating_point)),
                            **resolved.get("initial", {})}
     _cross_check(resolved)
     return resolved

@@ -20,6 +20,7 @@ from . import scenario as scenarios
 from .atomic import write_atomic
 from .build import BuildError
 from .cli import OneLineParser
+from .derive.models import BUILTIN, DEFAULT
 from .design_rules import broken_rules
 from .outputs import OutputError, check_writable, write_outputs
 from .params import step_counts
@@ -57,9 +58,12 @@ def install_signal_handlers() -> None:
 
 def parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="python -m ahv_codegen.sim",
-                description="Run the RBF-DSC closed loop on the AHV (default: the paper scenario).")
+                description="Run the RBF-DSC closed loop on a model (default: the AHV, the paper "
+                            "scenario).")
     p.add_argument("--scenario", default="paper",
                    help=f"builtin name ({', '.join(scenarios.builtin_names())}) or a TOML file")
+    p.add_argument("--model", help=f"builtin model flown: one of {', '.join(BUILTIN)} "
+                                   "(default: the scenario's, ahv)")
     p.add_argument("--controller", help=f"one of {', '.join(scenarios.CONTROLLERS)}")
     p.add_argument("--delta", type=float, help="parameter uncertainty, e.g. 0.2 for 20 %%")
     p.add_argument("--t-final", type=float, help="run length [s]")
@@ -73,7 +77,7 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-_FLAG_KEYS = {"controller": ("controller",), "delta": ("uncertainty", "delta"),
+_FLAG_KEYS = {"model": ("model",), "controller": ("controller",), "delta": ("uncertainty", "delta"),
               "t_final": ("t_final",), "dt": ("dt",)}
 
 
@@ -94,6 +98,11 @@ def overrides_from(args: argparse.Namespace) -> dict[str, Any]:
         for key, val in piece.items():
             out[key] = {**out.get(key, {}), **val} if isinstance(val, dict) else val
     return out
+
+
+def results_name(s: dict[str, Any]) -> str:
+    """The default output folder's name: the scenario's, and the model's unless the default."""
+    return s["name"] if s["model"] == DEFAULT else f"{s['name']}-{s['model']}"
 
 
 def run_one(s: dict[str, Any], quiet: bool) -> SimResult:
@@ -181,7 +190,7 @@ def _main(argv: list[str] | None) -> int:
             raise InputError("--controller: not with --compare, which runs "
                              + ", ".join(COMPARED))
         s = scenarios.load(args.scenario, overrides_from(args))
-        out = args.out or Path("results") / s["name"]
+        out = args.out or Path("results") / results_name(s)
         if args.compare:
             if args.out:
                 check_writable(out)

@@ -18,9 +18,11 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from .derive.loop_layout import RUN_LAYOUT, STATUS, SUMMARY_FIELDS, log_columns
+from .derive.loop_layout import RUN_LAYOUT, SUMMARY_FIELDS, log_columns
+from .derive.model_def import ModelDefinition
 from .loop_library import CompiledLoop, load_loop
-from .params import RunInputs, run_inputs, step_counts
+from .model import load_model
+from .params import RunInputs, model_of, run_inputs, step_counts
 from .params import steps as steps_of
 from .trim import TrimPoint, trim
 
@@ -35,7 +37,7 @@ class Divergence:
     reason: str
     time: float
     step: int
-    state: np.ndarray  # plant state x (7) at that step
+    state: np.ndarray  # plant state x (the model's n_states) at that step
 
 
 @dataclass(frozen=True)
@@ -152,13 +154,39 @@ def held_signals() -> Iterator[list[int]]:
             signal.raise_signal(noted[0])
 
 
+def status_texts(model: ModelDefinition) -> dict[int, str]:
+    """The rollout's status codes: 0 ok, 1 a non-finite state, then the model's envelope."""
+    # TODO(H1): derive.loop_layout.status_texts(model) once it exists
+    return {0: "ok", 1: "non-finite state", **{limit.code: limit.status
+                                               for limit in model.envelope}}
+
+
+def start_conditions(s: dict[str, Any]) -> tuple[float, ...]:
+    """The trim conditions the run starts at (the AHV: V, h), from the scenario's [initial]."""
+    return tuple(s["initial"][name] for name in model_of(s).trim.conditions)
+
+
+def start_trim(s: dict[str, Any]) -> TrimPoint:
+    """The trim of the scenario's model the run starts at (the paper: at cruise, the default)."""
+    return trim(*start_conditions(s), model=load_model(s["model"]))
+
+
+def divergence_of(acc: np.ndarray, xi: np.ndarray, s: dict[str, Any]) -> Divergence | None:
+    """Why and when the run stopped early, from its accumulators and last loop state."""
+    status = int(acc[_SUMMARY["status"]])
+    if not status:
+        return None
+    model, step = model_of(s), int(acc[_SUMMARY["fail_step"]])
+    return Divergence(status_texts(model)[status], step * s["dt"], step,
+                      xi[:model.n_states].copy())
+
+
 def simulate(scenario: dict[str, Any], *, chunk_steps: int | None = None,
              on_chunk: Callable[[int], None] | None = None) -> SimResult:
     """Run the resolved scenario; chunk_steps splits it into calls (progress via on_chunk)."""
-    start = scenario["initial"]  # the paper starts trimmed at cruise, the default
-    point = trim(start["V"], start["h"])
+    point = start_trim(scenario)
     inputs = run_inputs(scenario, point.state, point.input)
-    loop = load_loop(inputs.structure)
+    loop = load_loop(inputs.structure, scenario["model"])
     return _rollout(loop, inputs, scenario, point, _chunks(inputs, chunk_steps), on_chunk)
 
 
@@ -210,10 +238,5 @@ def _rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: Tr
                 break
     acc, xi = io.acc, io.xi
     wall = time.perf_counter() - start
-    status = int(acc[_SUMMARY["status"]])
-    divergence = None
-    if status:
-        step = int(acc[_SUMMARY["fail_step"]])
-        divergence = Divergence(STATUS[status], step * s["dt"], step, xi[:7].copy())
     return SimResult(scenario=s, trim=point, log=io.log[:, :io.rows].T, final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence)
+                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s))
