@@ -15,19 +15,19 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .controller import N_TERMS, ClosedLoop
-from .loop_emit import _n_head, kernel_values, logged_metrics
-from .loop_layout import (CHANNEL_STATE_NAMES, NET_NAMES, NOISE_CHANNELS, RUN_LAYOUT,
-                          STEP_METRICS, SUMMARY_FIELDS, Structure, log_columns)
+from .controller import ClosedLoop
+from .loop_emit import _n_head, driver_values, kernel_values, loop_names
+from .loop_layout import Structure, net_names
 from .render import render
 from .terms import derive
 from .model_def import ModelDefinition
 from .models import DEFAULT_MODEL
 
-BATCH_BASENAME = "ahv_closed_loop_batch"
+BATCH_BASENAME = loop_names(DEFAULT_MODEL).batch  # default model; for the runtime until it passes its model
 
 #: CasADi operations and their C, as CasADi's printer writes them for casadi_real (sin and cos
-#: go to the closed loop's own, as in the scalar loop: loop_emit.libm_calls_to_fast_math).
+#: go to the closed loop's own, as in the scalar loop: loop_emit.libm_calls_to_fast_math; "{p}"
+#: is the model's prefix).
 _BINARY = {ca.OP_ADD: "({0}+{1})", ca.OP_SUB: "({0}-{1})", ca.OP_MUL: "({0}*{1})",
            ca.OP_DIV: "({0}/{1})", ca.OP_LT: "({0}<{1})", ca.OP_LE: "({0}<={1})",
            ca.OP_EQ: "({0}=={1})", ca.OP_NE: "({0}!={1})", ca.OP_AND: "({0}&&{1})",
@@ -42,7 +42,7 @@ _BINARY = {ca.OP_ADD: "({0}+{1})", ca.OP_SUB: "({0}-{1})", ca.OP_MUL: "({0}*{1})
 _UNARY = {ca.OP_ASSIGN: "{0}", ca.OP_NEG: "(-{0})", ca.OP_NOT: "(!{0})", ca.OP_SQ: "({0}*{0})",
           ca.OP_TWICE: "(2.*{0})", ca.OP_INV: "(1./{0})", ca.OP_EXP: "exp({0})",
           ca.OP_LOG: "log({0})", ca.OP_SQRT: "sqrt({0})", ca.OP_FABS: "fabs({0})",
-          ca.OP_SIN: "ahv_cl_sin({0})", ca.OP_COS: "ahv_cl_cos({0})", ca.OP_TAN: "tan({0})",
+          ca.OP_SIN: "{p}_cl_sin({0})", ca.OP_COS: "{p}_cl_cos({0})", ca.OP_TAN: "tan({0})",
           ca.OP_ATAN: "atan({0})", ca.OP_ASIN: "asin({0})", ca.OP_ACOS: "acos({0})",
           ca.OP_TANH: "tanh({0})", ca.OP_SINH: "sinh({0})", ca.OP_COSH: "cosh({0})",
           ca.OP_FLOOR: "floor({0})", ca.OP_CEIL: "ceil({0})", ca.OP_ERF: "erf({0})",
@@ -63,17 +63,19 @@ def _literal(value: float) -> str:
     return f"({text})" if value < 0 else text
 
 
-#: Sines and cosines: ahv_cl_sin / ahv_cl_cos of templates/fast_math.c.j2, as their branch-free
+#: Sines and cosines: <prefix>_cl_sin / _cos of templates/fast_math.c.j2, as their branch-free
 #: polynomial over all lanes, then those functions (libm) for the lanes outside its range.
 _TRIG = {ca.OP_SIN: "sin", ca.OP_COS: "cos"}
 
 
-def lanewise_function(f: ca.Function, name: str) -> str:
+def lanewise_function(f: ca.Function, name: str, prefix: str = DEFAULT_MODEL.prefix) -> str:
     """f's instructions as a C function over L lanes: inputs and outputs are arrays [nnz][L]
     (element i of lane l at i * AHV_LANES + l), one lane loop per operation, in CasADi's order.
 
     Inputs are read where they are used and constants written into the operation that uses
     them (both exact), so a work variable w<j>[L] holds only computed values."""
+    p, P = prefix, prefix.upper()
+    lanes = f"{P}_LANES"
     n_w = f.sz_w()
     used: set[int] = set()
     lines: list[str] = []
@@ -90,7 +92,7 @@ def lanewise_function(f: ca.Function, name: str) -> str:
         if op == ca.OP_INPUT:
             (out,) = f.instruction_output(k)
             i, nz = f.instruction_input(k)
-            known[out] = f"arg{i}[{nz} * AHV_LANES + l]"
+            known[out] = f"arg{i}[{nz} * {lanes} + l]"
             continue
         if op == ca.OP_CONST:
             (out,) = f.instruction_output(k)
@@ -99,59 +101,51 @@ def lanewise_function(f: ca.Function, name: str) -> str:
         if op == ca.OP_OUTPUT:
             (src,) = f.instruction_input(k)
             i, nz = f.instruction_output(k)
-            lines.append(f"  for (l = 0; l < AHV_LANES; ++l) res{i}[{nz} * AHV_LANES + l] = "
+            lines.append(f"  for (l = 0; l < {lanes}; ++l) res{i}[{nz} * {lanes} + l] = "
                          f"{operand(src)};")
             continue
         (out,) = f.instruction_output(k)
         if op in _TRIG:  # polynomial on every lane (vectorised), libm where it does not apply
-            lines.append(f"  for (l = 0; l < AHV_LANES; ++l) t[l] = "
+            lines.append(f"  for (l = 0; l < {lanes}; ++l) t[l] = "
                          f"{operand(f.instruction_input(k)[0])};")
             known.pop(out, None)
             used.add(out)
             name_ = _TRIG[op]
-            lines.append(f"  for (l = 0; l < AHV_LANES; ++l) w{out}[l] = ahv_clb_{name_}_poly(t[l]);")
-            lines.append(f"  for (l = 0; l < AHV_LANES; ++l) if (AHV_CLB_OUTSIDE(t[l])) "
-                         f"w{out}[l] = ahv_cl_{name_}(t[l]);")
+            lines.append(f"  for (l = 0; l < {lanes}; ++l) w{out}[l] = {p}_clb_{name_}_poly(t[l]);")
+            lines.append(f"  for (l = 0; l < {lanes}; ++l) if ({P}_CLB_OUTSIDE(t[l])) "
+                         f"w{out}[l] = {p}_cl_{name_}(t[l]);")
             continue
-        text = _expression(f, k, operand)
+        text = _expression(f, k, operand, p)
         known.pop(out, None)
         used.add(out)
-        lines.append(f"  for (l = 0; l < AHV_LANES; ++l) w{out}[l] = {text};")
-    args = [f"const casadi_real* AHV_RESTRICT arg{i}" for i in range(f.n_in())]
-    args += [f"casadi_real* AHV_RESTRICT res{i}" for i in range(f.n_out())]
-    decl = [f"w{j}[AHV_LANES]" for j in sorted(used) if j < n_w]
+        lines.append(f"  for (l = 0; l < {lanes}; ++l) w{out}[l] = {text};")
+    args = [f"const casadi_real* {P}_RESTRICT arg{i}" for i in range(f.n_in())]
+    args += [f"casadi_real* {P}_RESTRICT res{i}" for i in range(f.n_out())]
+    decl = [f"w{j}[{lanes}]" for j in sorted(used) if j < n_w]
     head = [f"/* {f.name()}, lane-wise: the {f.n_instructions()} instructions of CasADi's "
             f"{f.name()} */",
             f"static void {name}({', '.join(args)}) {{", "  int l;",
-            "  casadi_real t[AHV_LANES]; /* the argument of a sine or cosine */"]
+            f"  casadi_real t[{lanes}]; /* the argument of a sine or cosine */"]
     for start in range(0, len(decl), 10):
         head.append("  casadi_real " + ", ".join(decl[start:start + 10]) + ";")
     return "\n".join(head + lines + ["}"])
 
 
-def _expression(f: ca.Function, k: int, operand) -> str:
+def _expression(f: ca.Function, k: int, operand, prefix: str) -> str:
     op, ins = f.instruction_id(k), f.instruction_input(k)
     if op in _BINARY and len(ins) == 2:
         return _BINARY[op].format(operand(ins[0]), operand(ins[1]))
     if op in _UNARY and len(ins) >= 1:
-        return _UNARY[op].format(operand(ins[0]))
+        return _UNARY[op].format(operand(ins[0]), p=prefix)
     raise UnsupportedOperation(f"{f.name()}: operation {op} (instruction {k}) has no "
                                "lane-wise C in derive/batch_emit.py")
 
 
 def batch_values(loop: ClosedLoop, lanes: int) -> dict:
     """What templates/batch_rollout.c.j2 needs beside the printed stages."""
-    structure = loop.structure
-    return dict(
-        lanes=lanes, n_xi=loop.state_layout.size, n_p=loop.param_layout.size,
-        n_run=RUN_LAYOUT.size, n_cols=len(log_columns()), log_rows=structure.log_rows,
-        n_metrics=len(STEP_METRICS), n_sum=len(SUMMARY_FIELDS),
-        p_dt=loop.param_layout.offsets["dt"], n_plant_ref=loop.state_layout.offsets["act"],
-        n_noise=len(NOISE_CHANNELS), n_terms=N_TERMS, n_zt=len(CHANNEL_STATE_NAMES),
-        n_head=_n_head(loop), n_dots=3 * len(NET_NAMES), n_factors=2 * len(NET_NAMES),
-        m={name: i for i, name in enumerate(STEP_METRICS)}, shared=logged_metrics(),
-        m_u_raw=STEP_METRICS.index("u_v"), run=RUN_LAYOUT.offsets,
-        s={name: i for i, name in enumerate(SUMMARY_FIELDS)}, **kernel_values(loop))
+    nets = len(net_names(loop.model))
+    return dict(lanes=lanes, n_head=_n_head(loop), n_dots=3 * nets, n_factors=2 * nets,
+                prefix=loop.model.prefix, **driver_values(loop), **kernel_values(loop))
 
 
 def batch_source(structure: Structure, lanes: int, model: ModelDefinition = DEFAULT_MODEL) -> str:
@@ -159,9 +153,10 @@ def batch_source(structure: Structure, lanes: int, model: ModelDefinition = DEFA
     if not 1 <= lanes <= 64:
         raise ValueError(f"lanes must be in 1..64, got {lanes}")
     loop = ClosedLoop(derive(model), structure)
-    stages = [lanewise_function(loop.terms_function(), "ahv_clb_terms"),
-              lanewise_function(loop.advance_function(), "ahv_clb_advance"),
-              lanewise_function(loop.log_function(), "ahv_clb_log")]
+    p = model.prefix
+    stages = [lanewise_function(loop.terms_function(), f"{p}_clb_terms", p),
+              lanewise_function(loop.advance_function(), f"{p}_clb_advance", p),
+              lanewise_function(loop.log_function(), f"{p}_clb_log", p)]
     summary = (f"the lane-batched RBF-DSC closed loop, {lanes} lanes, structure "
                f"{structure.centres} centres, {structure.log_rows} log rows "
                f"(sha256 {structure.digest()[:16]})")

@@ -2,7 +2,8 @@
 
 Follows docs/closed-loop.md line by line. Everything numeric is a symbol of the parameter
 vector (layout in loop_layout), so gains, centres and widths are tuned without regenerating;
-only the Structure (centres per net, log rows) is compiled in.
+only the Structure (centres per net, log rows) is compiled in. Sizes, chains and names come
+from the model definition (derivation.definition); the design is two-channel (2x2 allocation).
 """
 
 from __future__ import annotations
@@ -12,10 +13,11 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .loop_layout import (NET_INPUTS, NET_NAMES, NOISE_CHANNELS, VELOCITY_SURFACES, Layout,
-                          Structure, axis_points,
-                          controller_param_layout,
-                          controller_state_layout, loop_param_layout, loop_state_layout)
+from .loop_layout import (Layout, Structure, actuator_slots, authority_channel, axis_points, chains,
+                          controller_param_layout, controller_state_layout, lagged_index,
+                          loop_param_layout, loop_spec, loop_state_layout, net_channels,
+                          net_inputs, net_names, terms_layout)
+from .models import DEFAULT_MODEL
 from .terms import Derivation, dense_function
 
 
@@ -27,24 +29,23 @@ def _fields(vector: ca.SX, layout: Layout) -> dict[str, ca.SX]:
 class ControlLaw:
     """Everything the controller computes at one sample, as SX of its inputs."""
 
-    terms: ca.SX  # (13) the nominal terms the law was computed from
-    u: ca.SX  # (2) saturated commands eta_c, delta_e
-    saturated: ca.SX  # (2) 1 where the allocated command was outside its position limits
-    u_raw: ca.SX  # (2) pseudo-controls u_v, u_h
+    terms: ca.SX  # (terms_layout) the nominal terms the law was computed from
+    u: ca.SX  # (inputs) saturated commands
+    saturated: ca.SX  # (inputs) 1 where the allocated command was outside its position limits
+    u_raw: ca.SX  # (outputs) pseudo-controls u_v, u_h
     guard: ca.SX  # 1 when the B guard acted
-    filters_dot: ca.SX  # (5) DSC filter derivatives
-    kappa_next: ca.SX  # (2) input-gain estimates at the next sample
+    filters_dot: ca.SX  # (filters) DSC filter derivatives
+    kappa_next: ca.SX  # (outputs) input-gain estimates at the next sample
     phis: list[ca.SX]  # per net: the Gaussian features
     learning: list[tuple[ca.SX, ca.SX]]  # per net: (gain, decay), theta' = gain phi - decay theta
     dots: ca.SX  # (3 nets) theta_i . phi_i, |theta_i|^2, |phi_i|^2
     theta_max: ca.SX  # (nets) weight norm bounds, 0: none
-    rbf: ca.SX  # (7) RBF outputs fhat_i
-    surfaces: ca.SX  # (7) s1..s3, sh1..sh4
-    filter_errors: ca.SX  # (5) y_i = x_id - xbar_i
+    rbf: ca.SX  # (nets) RBF outputs fhat_i
+    surfaces: ca.SX  # (nets) s1..s3, sh1..sh4
+    filter_errors: ca.SX  # (filters) y_i = x_id - xbar_i
 
 
-#: Nominal terms at x: z (7), f_v, f_h, then B column-major (b11, b21, b12, b22).
-N_TERMS = 13
+N_TERMS = terms_layout(DEFAULT_MODEL).size  # default model; for the runtime until it passes its model
 
 
 class Controller:
@@ -52,19 +53,24 @@ class Controller:
 
     def __init__(self, derivation: Derivation, structure: Structure) -> None:
         self.structure = structure
-        self.state_layout = controller_state_layout(structure)
-        self.param_layout = controller_param_layout(structure)
+        self.model = model = derivation.definition
+        loop_spec(model)
+        self.nets = net_names(model)
+        self.terms_layout = terms_layout(model)
+        self.state_layout = controller_state_layout(structure, model=model)
+        self.param_layout = controller_param_layout(structure, model=model)
         m = derivation.model
         terms = ca.vertcat(derivation.channel_states, derivation.drift_terms,
                            ca.vec(derivation.input_matrix))
         # one Function for the terms, so CasADi emits them once and the step calls it: of x at
         # p = 0 (folded in), or of (x, p) for a controller that evaluates them at its estimate
         if structure.estimator:
-            self._terms = ca.Function("ahv_model_terms", [m.x, m.p], [ca.cse(terms)])
+            self._terms = ca.Function(f"{model.prefix}_model_terms", [m.x, m.p], [ca.cse(terms)])
             self.plant_and_regressor = ca.Function(
-                "ahv_plant_regressor", [m.x, m.u, m.p], [m.xdot, ca.jacobian(m.xdot, m.p)])
+                f"{model.prefix}_plant_regressor", [m.x, m.u, m.p],
+                [m.xdot, ca.jacobian(m.xdot, m.p)])
         else:
-            self._terms = ca.Function("ahv_nominal_terms", [m.x],
+            self._terms = ca.Function(f"{model.prefix}_nominal_terms", [m.x],
                                       [ca.cse(ca.substitute(terms, m.p, ca.SX.zeros(m.p.shape)))])
 
     def nominal_terms(self, x: ca.SX, cstate: ca.SX, P: ca.SX,
@@ -89,8 +95,7 @@ class Controller:
         """Per net, one Gaussian factor per grid-axis point: exp(-(zt_j - c)^2 / (2 b^2))."""
         par = _fields(P, self.param_layout)
         nets = []
-        for i, name in enumerate(NET_NAMES):
-            inputs = NET_INPUTS[i]
+        for i, (name, inputs) in enumerate(zip(self.nets, net_inputs(self.model))):
             n = axis_points(self.structure.centres[i], len(inputs))
             axes = par[f"axes_{name}"]
             scale = 1 / (2 * par["width"][i] ** 2)  # one division per net, not per point
@@ -117,14 +122,14 @@ class Controller:
     def normalised(self, terms: ca.SX, P: ca.SX) -> ca.SX:
         """zt = (z - z_op) / z_scale, the RBF inputs, from the nominal terms."""
         par = _fields(P, self.param_layout)
-        return (terms[:7] - par["z_op"]) / par["z_scale"]
+        return (terms[self.terms_layout.slice("z")] - par["z_op"]) / par["z_scale"]
 
     def law(self, x: ca.SX, ref: ca.SX, cstate: ca.SX, P: ca.SX,
             predict: Callable[[ca.SX], ca.SX] | None = None) -> ControlLaw:
         terms = self.nominal_terms(x, cstate, P, predict)
         factors = self.axis_factors(self.normalised(terms, P), P)
         st = _fields(cstate, self.state_layout)
-        thetas = [st[f"theta_{name}"] for name in NET_NAMES]
+        thetas = [st[f"theta_{name}"] for name in self.nets]
         dots = ca.vertcat(*[self.net_dot(th, f) for th, f in zip(thetas, factors)],
                           *[ca.sumsqr(th) for th in thetas],
                           *[ca.sumsqr(self.features(f)) for f in factors])
@@ -137,15 +142,17 @@ class Controller:
         outside CasADi, see templates/rbf_kernel.c.j2)."""
         par = _fields(P, self.param_layout)
         st = _fields(cstate, self.state_layout)
-        z, f_v, f_h = terms[:7], terms[7], terms[8]
-        b11, b21, b12, b22 = terms[9], terms[10], terms[11], terms[12]
+        tl, outputs, n_nets = self.terms_layout, self.model.outputs, len(self.nets)
+        z, drift = terms[tl.slice("z")], terms[tl.slice("f")]
+        b11, b21, b12, b22 = (terms[tl.offsets["B"] + j] for j in range(tl.sizes["B"]))
         use_rbf = par["use_rbf"]
-        fhat = [use_rbf * dots[i] for i in range(len(NET_NAMES))]
-        damping, c_v, c_h = par["damping"], par["c_v"], par["c_h"]
+        fhat = [use_rbf * dots[i] for i in range(n_nets)]
+        damping = par["damping"]
         # authority scheduling: the altitude chain's gains (and damping) times sigma_h
         scale_h = st["authority"] if self.structure.estimator else None
+        scaled_chain = authority_channel(self.model)
 
-        def chain(states, y_d, y_d_dot, gains, taus, filters, nets, drift, first):
+        def chain(states, y_d, y_d_dot, gains, taus, filters, nets, drift, first, scaled):
             """One channel's surfaces: returns (s list, filter derivatives, filter errors, u)."""
             s, fdot, ferr = [], [], []
             target, target_dot = y_d, y_d_dot
@@ -153,7 +160,7 @@ class Controller:
             for k in range(n):
                 s_k = states[k] - target
                 s.append(s_k)
-                if first and scale_h is not None:
+                if scaled and scale_h is not None:
                     bar = (-fhat[nets + k] + target_dot
                            - scale_h * (damping[first + k] + gains[k]) * s_k)
                 else:
@@ -166,10 +173,13 @@ class Controller:
                 target, target_dot = filters[k], d_dot
             raise AssertionError("unreachable")
 
-        sv, fdot_v, ferr_v, u_v = chain([z[0], z[1], z[2]], ref[0], ref[1], c_v, par["tau_v"],
-                                        st["filters_v"], 0, f_v, 0)
-        sh, fdot_h, ferr_h, u_h = chain([z[3], z[4], z[5], z[6]], ref[2], ref[3], c_h,
-                                        par["tau_h"], st["filters_h"], 3, f_h, 3)
+        channels = [chain([z[j] for j in c], ref[2 * i], ref[2 * i + 1], par[f"c_{o.short}"],
+                          par[f"tau_{o.short}"], st[f"filters_{o.short}"], c[0], drift[i], c[0],
+                          i == scaled_chain)
+                    for i, (o, c) in enumerate(zip(outputs, chains(self.model)))]
+        (sv, fdot_v, ferr_v, u_v), (sh, fdot_h, ferr_h, u_h) = channels  # the 2x2 design
+        f_v, f_h = drift[0], drift[1]
+        last_v, last_h = (c[-1] for c in chains(self.model))
         surfaces = sv + sh
         det = b11 * b22 - b12 * b21
         floor = par["det_floor"] * (b11**2 + b12**2 + b21**2 + b22**2)
@@ -180,7 +190,7 @@ class Controller:
         # is the nets' and the drift's), estimating the inverse of the input gain the channel
         # meets (1 with the nominal B)
         kappa = st["gain_est"]
-        v_fb = (u_v + f_v + fhat[2], u_h + f_h + fhat[6])
+        v_fb = (u_v + f_v + fhat[last_v], u_h + f_h + fhat[last_h])
         a_v, a_h = u_v + (kappa[0] - 1) * v_fb[0], u_h + (kappa[1] - 1) * v_fb[1]
         raw = ca.vertcat((b22 * a_v - b12 * a_h) / det_used, (-b21 * a_v + b11 * a_h) / det_used)
         u_min, u_max = par["u_min"], par["u_max"]
@@ -192,9 +202,9 @@ class Controller:
         only = [ca.logic_and(saturated[i], ca.logic_not(saturated[1 - i])) for i in range(2)]
         u = ca.vertcat(ca.if_else(ca.logic_and(par["priority"] > 0, only[1]), eta_alt, u[0]),
                        ca.if_else(ca.logic_and(par["priority"] > 0, only[0]), de_alt, u[1]))
-        learning = [self.adaptation(i, surfaces[i], dots[i], dots[len(NET_NAMES) + i],
-                                    saturated[0 if i < VELOCITY_SURFACES else 1], par)
-                    for i in range(len(NET_NAMES))]
+        learning = [self.adaptation(i, surfaces[i], dots[i], dots[n_nets + i],
+                                    saturated[channel], par)
+                    for i, channel in enumerate(net_channels(self.model))]
         return ControlLaw(terms=terms, u=u, saturated=saturated, u_raw=ca.vertcat(u_v, u_h), guard=guarded,
                           filters_dot=ca.vertcat(*fdot_v, *fdot_h),
                           kappa_next=self.kappa_update(kappa, (sv[-1], sh[-1]), v_fb,
@@ -238,7 +248,7 @@ class Controller:
         after the Euler step."""
         rate, (low, high) = par["kappa_rate"], (par["kappa_range"][0], par["kappa_range"][1])
         out = []
-        for i in range(2):
+        for i in range(len(last)):
             held = ca.logic_and(par["sat_hold"] > 0, saturated[i])
             step = ca.if_else(held, 0, -par["dt"] * rate[i] * last[i] * pseudo[i])
             out.append(ca.if_else(rate[i] > 0, ca.fmin(ca.fmax(kappa[i] + step, low), high),
@@ -258,8 +268,9 @@ class Controller:
             cstate[layout.slice("x_hat")] = x
             cstate[layout.slice("authority")] = 1
             cstate[layout.slice("x_obs")] = x
-        first = layout.offsets["filters_v"]
-        for name in ("filters_v", "filters_h"):
+        names = [f"filters_{o.short}" for o in self.model.outputs]
+        first = layout.offsets[names[0]]
+        for name in names:
             for k in range(layout.sizes[name]):
                 offset = layout.offsets[name] + k
                 law = self.law(x, ref, cstate, P)
@@ -273,7 +284,8 @@ class Controller:
         u_applied the input the plant receives over the step (the actuator positions)."""
         st = _fields(cstate, self.state_layout)
         dt = _fields(P, self.param_layout)["dt"]
-        out = [ca.vertcat(st["filters_v"], st["filters_h"]) + dt * law.filters_dot,
+        out = [ca.vertcat(*[st[f"filters_{o.short}"] for o in self.model.outputs])
+               + dt * law.filters_dot,
                law.kappa_next]
         if self.structure.estimator:
             out.append(self.next_estimates(st, law, _fields(P, self.param_layout), y, u_applied))
@@ -299,14 +311,18 @@ class Controller:
         box = par["est_box"]
         p_next = ca.fmin(ca.fmax(p_hat - dt * step, -box), box)
         exponent, floor = par["authority_law"][0], par["authority_law"][1]
-        ratio = ca.fmax(law.terms[12] / par["authority_ref"], 1e-6)
+        a = authority_channel(self.model)  # sigma_h follows the channel's own input gain b22
+        tl = self.terms_layout
+        ratio = ca.fmax(law.terms[tl.offsets["B"] + a * len(self.model.outputs) + a]
+                        / par["authority_ref"], 1e-6)
         target = ca.if_else(exponent > 0, ca.fmin(ca.fmax(ratio ** exponent, floor), 1), 1)
         # limit-triggered gain reduction: a slower altitude loop while the elevator cannot
         # follow its command (at a position limit, or lagging it by more than the threshold)
         lim = par["limit_authority"]  # cap at a position limit, threshold, cap behind
-        at_limit = ca.logic_and(lim[0] > 0, law.saturated[1])
+        lag = lagged_index(self.model)
+        at_limit = ca.logic_and(lim[0] > 0, law.saturated[lag])
         behind = ca.logic_and(ca.logic_and(lim[1] > 0, lim[2] > 0),
-                              ca.fabs(law.u[1] - u[1]) > lim[1])
+                              ca.fabs(law.u[lag] - u[lag]) > lim[1])
         target = ca.if_else(at_limit, ca.fmin(target, lim[0]), target)
         target = ca.if_else(behind, ca.fmin(target, lim[2]), target)
         down, up = par["authority_rate"][0], par["authority_rate"][1]
@@ -344,7 +360,7 @@ class Controller:
         """Forward-Euler update of the RBF weights, all nets in the layout's order."""
         st = _fields(cstate, self.state_layout)
         return ca.vertcat(*[keep * st[f"theta_{name}"] + learn * phi for name, phi, (keep, learn)
-                            in zip(NET_NAMES, law.phis, self.weight_factors(law, dt))])
+                            in zip(self.nets, law.phis, self.weight_factors(law, dt))])
 
     def next_state(self, cstate: ca.SX, law: ControlLaw, P: ca.SX, y: ca.SX,
                    u_applied: ca.SX) -> ca.SX:
@@ -362,18 +378,20 @@ class ClosedLoop:
         self.derivation = derivation
         self.structure = structure
         self.controller = Controller(derivation, structure)
-        self.state_layout = loop_state_layout(structure)
-        self.param_layout = loop_param_layout(structure)
+        self.model = model = derivation.definition
+        self.state_layout = loop_state_layout(structure, model=model)
+        self.param_layout = loop_param_layout(structure, model=model)
+        self.n_x, self.n_u = model.n_states, model.n_inputs
         m = derivation.model
-        self.plant = ca.Function("ahv_plant_rhs", [m.x, m.u, m.p], [m.xdot])
+        self.plant = ca.Function(f"{model.prefix}_plant_rhs", [m.x, m.u, m.p], [m.xdot])
         self.xi = ca.SX.sym("xi", self.state_layout.size)
         self.P = ca.SX.sym("P", self.param_layout.size)
         self.t = ca.SX.sym("t")
         self.active = ca.SX.sym("active")
-        self.noise = ca.SX.sym("noise", len(NOISE_CHANNELS))
+        self.noise = ca.SX.sym("noise", len(loop_spec(model).noise_states))
         self.fields = _fields(self.xi, self.state_layout)
         self.x, self.ref, self.act = self.fields["x"], self.fields["ref"], self.fields["act"]
-        first = self.state_layout.offsets["filters_v"]
+        first = self.state_layout.offsets[self.controller.state_layout.fields[0].name]
         self.cstate = self.xi[first:first + self.controller.state_layout.size]
         self.par = _fields(self.P, self.param_layout)
         self.y = self.measured()
@@ -381,44 +399,56 @@ class ClosedLoop:
 
     def measured(self) -> ca.SX:
         """What the controller reads: the plant state delay_measurement steps ago (the current one
-        without delay) plus sensor noise sigma_j n_j on V, h, gamma, alpha, q (in a structure
+        without delay) plus sensor noise sigma_j n_j on the loop's noise states (in a structure
         with noise; without, the noise input is unused)."""
         delay = self.structure.delay_measurement
-        seen = self.fields["meas_buf"][7 * (delay - 1):] if delay else self.x
+        seen = self.fields["meas_buf"][self.n_x * (delay - 1):] if delay else self.x
         if not self.structure.noise:
             return seen
         noise = self.par["noise_sigma"] * self.noise
-        return seen + ca.vertcat(noise, ca.SX.zeros(7 - len(NOISE_CHANNELS)))
+        where = {self.model.state_index(n): j for j, n in enumerate(loop_spec(self.model).noise_states)}
+        return seen + ca.vertcat(*[noise[where[i]] if i in where else 0 for i in range(self.n_x)])
 
     def actuate(self, u_cmd: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """(what the plant receives, next actuator state, next command buffer) from the
         controller's saturated command: command delay, elevator lag, then rate limits."""
-        delay = self.structure.delay_command
+        delay, n_u = self.structure.delay_command, self.n_u
         buf = self.fields["cmd_buf"] if delay else None
-        arriving = buf[2 * (delay - 1):] if delay else u_cmd
+        arriving = buf[n_u * (delay - 1):] if delay else u_cmd
         gain, rate = self.par["lag_gain"], self.par["rate_step"]
-        eta_last, lag_state, de_last = self.act[0], self.act[1], self.act[2]
+        slots = actuator_slots(self.model)
+        last = {j: self.act[k] for k, (kind, j) in enumerate(slots) if kind == "last"}
+        lag = lagged_index(self.model)
+        lag_state = self.act[slots.index(("lag", lag))]
 
         def limited(value: ca.SX, last: ca.SX, step: ca.SX) -> ca.SX:
             return ca.if_else(step > 0, last + ca.fmin(ca.fmax(value - last, -step), step), value)
 
-        lagged = ca.if_else(gain < 1, lag_state + gain * (arriving[1] - lag_state), arriving[1])
-        u = ca.vertcat(limited(arriving[0], eta_last, rate[0]), limited(lagged, de_last, rate[1]))
-        act_next = ca.vertcat(u[0], lagged, u[1])
-        buf_next = ca.vertcat(u_cmd, buf[:2 * (delay - 1)]) if delay else ca.SX(0, 1)
+        lagged = ca.if_else(gain < 1, lag_state + gain * (arriving[lag] - lag_state),
+                            arriving[lag])
+        u = ca.vertcat(*[limited(lagged if j == lag else arriving[j], last[j], rate[j])
+                         for j in range(n_u)])
+        act_next = ca.vertcat(*[lagged if kind == "lag" else u[j] for kind, j in slots])
+        buf_next = ca.vertcat(u_cmd, buf[:n_u * (delay - 1)]) if delay else ca.SX(0, 1)
         return u, act_next, buf_next
 
     def _disturbance(self, t: ca.SX) -> ca.SX:
         a, w = self.par["dist_amp"], self.par["dist_freq"]
         d = a * ca.sin(w * t)
-        return ca.vertcat(d[0], 0, d[1], -d[1], d[2], 0, 0)
+        rows: list = [None] * self.n_x  # per state, the components entering it (None: none)
+        for k, component in enumerate(loop_spec(self.model).disturbance):
+            for name, sign in component:
+                i = self.model.state_index(name)
+                term = d[k] if sign == 1 else -d[k] if sign == -1 else sign * d[k]
+                rows[i] = term if rows[i] is None else rows[i] + term
+        return ca.vertcat(*[0 if r is None else r for r in rows])
 
     def _field(self, x: ca.SX, ref: ca.SX, u: ca.SX, p: ca.SX, d: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Plant (with the held unmodeled terms d) and reference filter derivatives."""
         a1, a0 = self.par["ref_filter"][0], self.par["ref_filter"][1]
         cmd = self.par["ref_cmd"]
-        ref_dot = ca.vertcat(ref[1], a0 * (cmd[0] - ref[0]) - a1 * ref[1],
-                             ref[3], a0 * (cmd[1] - ref[2]) - a1 * ref[3])
+        ref_dot = ca.vertcat(*[e for i in range(len(self.model.outputs)) for e in
+                               (ref[2 * i + 1], a0 * (cmd[i] - ref[2 * i]) - a1 * ref[2 * i + 1])])
         return self.plant(x, u, p) + d, ref_dot
 
     def _advance(self, law: ControlLaw) -> tuple[ca.SX, ca.SX]:
@@ -436,14 +466,19 @@ class ClosedLoop:
         x_next = x + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         ref_next = ref + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         delay = self.structure.delay_measurement
-        meas_next = (ca.vertcat(x, self.fields["meas_buf"][:7 * (delay - 1)]) if delay
+        meas_next = (ca.vertcat(x, self.fields["meas_buf"][:self.n_x * (delay - 1)]) if delay
                      else ca.SX(0, 1))
         held, u_next = self.input_history(u)
         head = ca.vertcat(x_next, ref_next, act_next, meas_next, cmd_next, u_next,
                           self.controller.next_filters(self.cstate, law, self.P, self.y, held))
-        metrics = ca.vertcat(x[0] - ref[0], x[1] - ref[2], u, law.guard, law.u_raw, law.u,
+        metrics = ca.vertcat(self.errors(), u, law.guard, law.u_raw, law.u,
                              law.saturated, self.off_grid(law))
         return head, metrics
+
+    def errors(self) -> ca.SX:
+        """Tracking errors of the true outputs: y_i - y_i,d."""
+        x, ref = self.x, self.ref
+        return ca.vertcat(*[x[j] - ref[2 * i] for i, j in enumerate(self.model.output_indices)])
 
     def predicted(self, x: ca.SX) -> ca.SX:
         """The state now from the state D steps ago (the measurement delay): Euler steps of the
@@ -453,10 +488,10 @@ class ClosedLoop:
         if not (self.structure.estimator and delay):
             return x
         p_hat = _fields(self.cstate, self.controller.state_layout)["p_hat"]
-        buf, dt = self.fields["u_buf"], self.par["dt"]
+        buf, dt, n_u = self.fields["u_buf"], self.par["dt"], self.n_u
         z = x
         for j in range(delay):  # from the oldest input to the newest
-            z = z + dt * self.plant(z, buf[2 * (delay - 1 - j):2 * (delay - j)], p_hat)
+            z = z + dt * self.plant(z, buf[n_u * (delay - 1 - j):n_u * (delay - j)], p_hat)
         return ca.if_else(self.par["delay_predict"] > 0, z, x)
 
     def input_history(self, u: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -466,8 +501,8 @@ class ClosedLoop:
         delay = self.structure.delay_measurement
         if not (self.structure.estimator and delay):
             return u, ca.SX(0, 1)
-        buf = self.fields["u_buf"]
-        return buf[2 * (delay - 1):], ca.vertcat(u, buf[:2 * (delay - 1)])
+        buf, n_u = self.fields["u_buf"], self.n_u
+        return buf[n_u * (delay - 1):], ca.vertcat(u, buf[:n_u * (delay - 1)])
 
     def off_grid(self, law: ControlLaw) -> ca.SX:
         """1 when an RBF input is beyond the grid's edge (P.grid_edge, normalised units)."""
@@ -484,7 +519,7 @@ class ClosedLoop:
         head, metrics = self._advance(self.law)
         weights = self.controller.next_weights(self.cstate, self.law, self.par["dt"])
         inputs, names = self._inputs()
-        return dense_function("ahv_cl_step", inputs, [ca.vertcat(head, weights), metrics],
+        return dense_function(f"{self.model.prefix}_cl_step", inputs, [ca.vertcat(head, weights), metrics],
                               names, ["xi_next", "metrics"])
 
     def terms_function(self) -> ca.Function:
@@ -492,20 +527,21 @@ class ClosedLoop:
         measured state, normalised channel states)."""
         terms = self.controller.nominal_terms(self.y, self.cstate, self.P, self.predicted)
         inputs, names = self._inputs()
-        return dense_function("ahv_cl_terms", inputs,
+        return dense_function(f"{self.model.prefix}_cl_terms", inputs,
                               [terms, self.controller.normalised(terms, self.P)],
                               names, ["terms", "zt"])
 
     def advance_function(self) -> ca.Function:
         """Stage 2: (xi_k, P, t_k, active, noise_k, terms, dots) -> (xi_{k+1} up to the weights,
         metrics, the (keep, learn) factors of each net's weight update)."""
-        terms, dots = ca.SX.sym("terms", N_TERMS), ca.SX.sym("dots", 3 * len(NET_NAMES))
+        terms = ca.SX.sym("terms", self.controller.terms_layout.size)
+        dots = ca.SX.sym("dots", 3 * len(self.controller.nets))
         law = self.controller.law_from(terms, dots, [], self.ref, self.cstate, self.P)
         head, metrics = self._advance(law)
         factors = ca.vertcat(*[ca.vertcat(keep, learn) for keep, learn
                                in self.controller.weight_factors(law, self.par["dt"])])
         inputs, names = self._inputs()
-        return dense_function("ahv_cl_advance", [*inputs, terms, dots],
+        return dense_function(f"{self.model.prefix}_cl_advance", [*inputs, terms, dots],
                               [head, metrics, factors], [*names, "terms", "dots"],
                               ["head_next", "metrics", "factors"])
 
@@ -518,31 +554,35 @@ class ClosedLoop:
         z_nominal = ca.substitute(self.derivation.nominal_channel_states, m.x, x)
         grad = ca.jacobian(z_nominal, x)
         f_true = self._field(x, ref, u, p, self._disturbance(self.t))[0]
-        f_nominal = self.plant(x, u, ca.SX.zeros(6))
+        f_nominal = self.plant(x, u, ca.SX.zeros(self.model.n_params))
         true_terms = ca.mtimes(grad, f_true - f_nominal)
         st = _fields(self.cstate, self.controller.state_layout)
-        thetas = [st[f"theta_{n}"] for n in NET_NAMES]
+        thetas = [st[f"theta_{n}"] for n in self.controller.nets]
         wnorm = ca.vertcat(*[ca.norm_2(th) for th in thetas])
         gamma = self.par["gamma"]
         energy = [ca.if_else(gamma[i] > 0, ca.sumsqr(th) / (2 * gamma[i]), 0)  # 0: frozen
                   for i, th in enumerate(thetas)]
         s, y = law.surfaces, law.filter_errors
-        L_v = (ca.sumsqr(s[0:3]) + ca.sumsqr(y[0:2])) / 2
-        L_h = (ca.sumsqr(s[3:7]) + ca.sumsqr(y[2:5])) / 2
-        row = ca.vertcat(self.t, x, ref[0], ref[2], x[0] - ref[0], x[1] - ref[2], u, law.u,
-                         law.u_raw, law.rbf, true_terms, wnorm, L_v, L_h, sum(energy[0:3]),
-                         sum(energy[3:7]), law.guard)
+        spans, filtered = chains(self.model), 0  # per channel: its surfaces, filters and nets
+        lyapunov = []
+        for c in spans:
+            lyapunov.append((ca.sumsqr(s[c[0]:c[-1] + 1])
+                             + ca.sumsqr(y[filtered:filtered + len(c) - 1])) / 2)
+            filtered += len(c) - 1
+        row = ca.vertcat(self.t, x, *[ref[2 * i] for i in range(len(spans))], self.errors(), u,
+                         law.u, law.u_raw, law.rbf, true_terms, wnorm, *lyapunov,
+                         *[sum(energy[c[0]:c[-1] + 1]) for c in spans], law.guard)
         inputs, names = self._inputs()
-        return dense_function("ahv_cl_log", inputs, [row], names, ["row"])
+        return dense_function(f"{self.model.prefix}_cl_log", inputs, [row], names, ["row"])
 
     def init_function(self) -> ca.Function:
         """(x0, u0, P) -> xi0: reference at x0, actuators and delay buffers holding the trim
         (x0, u0) as if flown so before t = 0, weights zero, DSC filters at their inputs."""
-        x0, u0 = ca.SX.sym("x0", 7), ca.SX.sym("u0", 2)
-        ref0 = ca.vertcat(x0[0], 0, x0[1], 0)
+        x0, u0 = ca.SX.sym("x0", self.n_x), ca.SX.sym("u0", self.n_u)
+        ref0 = ca.vertcat(*[e for j in self.model.output_indices for e in (x0[j], 0)])
         s = self.structure
-        xi0 = ca.vertcat(x0, ref0, u0[0], u0[1], u0[1],
+        xi0 = ca.vertcat(x0, ref0, *[u0[j] for _kind, j in actuator_slots(self.model)],
                          ca.repmat(x0, s.delay_measurement, 1), ca.repmat(u0, s.delay_command, 1),
                          ca.repmat(u0, s.delay_measurement if s.estimator else 0, 1),
                          self.controller.initial_state(x0, ref0, self.P))
-        return dense_function("ahv_cl_init", [x0, u0, self.P], [xi0], ["x0", "u0", "P"], ["xi0"])
+        return dense_function(f"{self.model.prefix}_cl_init", [x0, u0, self.P], [xi0], ["x0", "u0", "P"], ["xi0"])

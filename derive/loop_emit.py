@@ -1,40 +1,86 @@
 """Emission of the closed loop (step, log, init, rollout driver) and the embeddable controller.
 
 Both are generated per Structure: the default one is committed in generated/, any other is
-generated on demand into the build cache under its hash (see ahv_codegen.loop_library).
+generated on demand into the build cache under its hash (see ahv_codegen.loop_library). Every
+emitted identifier carries the model's prefix (loop_names): ahv_cl_step, AHV_XI_X, files
+ahv_closed_loop.{c,h} for the default model, ahv_curved_cl_step ... for the curved one.
 """
 
 from __future__ import annotations
 
 import re
+import textwrap
+from dataclasses import dataclass
 
 import casadi as ca
 
 from .c_emit import casadi_source
-from .controller import N_TERMS, ClosedLoop
+from .controller import ClosedLoop
 from .math_constants import math_constants
-from .loop_layout import (CHANNEL_STATE_NAMES, NET_INPUTS, NET_NAMES, NOISE_CHANNELS, RUN_LAYOUT,
-                          STEP_METRICS, SUMMARY_FIELDS, Layout,
-                          Structure, axis_points, controller_param_layout,
-                          controller_state_layout, log_columns)
-from .render import render, render_plain
+from .loop_layout import (Layout, Structure, axis_points, controller_param_layout,
+                          controller_state_layout, envelope_checks, lagged_index, log_columns,
+                          net_inputs, net_names, output_unit, pseudo_controls, run_layout,
+                          step_metrics, summary_fields)
+from .model_def import ModelDefinition
+from .models import DEFAULT_MODEL
+from .render import environment, render
 from .terms import Derivation, EmittedFunction, Port, dense_function
 
-CLOSED_LOOP_BASENAME = "ahv_closed_loop"
-CONTROLLER_BASENAME = "ahv_controller"
 
-_LOOP_NOTES = (
-    "The closed loop of docs/closed-loop.md: sampled RBF-DSC controller (forward Euler, commands "
-    "held over the step), RK4 plant with the true parameters from step k_switch on, RK4 reference "
-    "filters. Loop state xi, parameters P and run vector layouts: the AHV_XI_, AHV_P_ and AHV_RUN_ "
-    "offsets below. The log output is column-major: logged row r is column r, AHV_CL_N_COLS long.",
-)
-_CONTROLLER_NOTES = (
-    "The RBF-DSC controller alone, for a flight computer or a hardware-in-the-loop rig: call "
-    "ahv_ctrl_init once with the first measurement, then ahv_ctrl_step every sample period "
-    "(P[AHV_CP_DT]) with the measured state and the reference, and apply u. Controller state and "
-    "parameter layouts: the AHV_CS_ and AHV_CP_ offsets below.",
-)
+@dataclass(frozen=True)
+class LoopNames:
+    """Every name the closed loop's files give one model: what the runtime loads."""
+
+    prefix: str  # "ahv": of every C identifier
+    PREFIX: str  # "AHV": of every macro
+    closed_loop: str  # basename of the closed loop's .c/.h: "ahv_closed_loop"
+    controller: str  # basename of the controller's .c/.h: "ahv_controller"
+    batch: str  # basename of the lane-batched rollout: "ahv_closed_loop_batch"
+    step: str  # "ahv_cl_step"
+    log: str  # "ahv_cl_log"
+    init: str  # "ahv_cl_init"
+    terms: str  # "ahv_cl_terms"
+    advance: str  # "ahv_cl_advance"
+    rollout: str  # "ahv_cl_rollout"
+    ctrl_step: str  # "ahv_ctrl_step"
+    ctrl_init: str  # "ahv_ctrl_init"
+    batch_rollout: str  # "ahv_clb_rollout"
+    batch_lanes: str  # "ahv_clb_lanes"
+
+
+def loop_names(model: ModelDefinition = DEFAULT_MODEL) -> LoopNames:
+    """The basenames and function names the closed-loop emission gives model."""
+    p = model.prefix
+    return LoopNames(prefix=p, PREFIX=p.upper(), closed_loop=f"{p}_closed_loop",
+                     controller=f"{p}_controller", batch=f"{p}_closed_loop_batch",
+                     step=f"{p}_cl_step", log=f"{p}_cl_log", init=f"{p}_cl_init",
+                     terms=f"{p}_cl_terms", advance=f"{p}_cl_advance", rollout=f"{p}_cl_rollout",
+                     ctrl_step=f"{p}_ctrl_step", ctrl_init=f"{p}_ctrl_init",
+                     batch_rollout=f"{p}_clb_rollout", batch_lanes=f"{p}_clb_lanes")
+
+
+CLOSED_LOOP_BASENAME = loop_names(DEFAULT_MODEL).closed_loop  # default model; for the runtime until it passes its model
+CONTROLLER_BASENAME = loop_names(DEFAULT_MODEL).controller  # default model; for the runtime until it passes its model
+
+
+def _loop_notes(n: LoopNames) -> tuple[str, ...]:
+    return (
+        "The closed loop of docs/closed-loop.md: sampled RBF-DSC controller (forward Euler, "
+        "commands held over the step), RK4 plant with the true parameters from step k_switch on, "
+        "RK4 reference filters. Loop state xi, parameters P and run vector layouts: the "
+        f"{n.PREFIX}_XI_, {n.PREFIX}_P_ and {n.PREFIX}_RUN_ offsets below. The log output is "
+        f"column-major: logged row r is column r, {n.PREFIX}_CL_N_COLS long.",
+    )
+
+
+def _controller_notes(n: LoopNames) -> tuple[str, ...]:
+    return (
+        "The RBF-DSC controller alone, for a flight computer or a hardware-in-the-loop rig: call "
+        f"{n.ctrl_init} once with the first measurement, then {n.ctrl_step} every sample period "
+        f"(P[{n.PREFIX}_CP_DT]) with the measured state and the reference, and apply u. "
+        f"Controller state and parameter layouts: the {n.PREFIX}_CS_ and {n.PREFIX}_CP_ "
+        "offsets below.",
+    )
 
 
 def layout_doc(title: str, prefix: str, layout: Layout) -> dict:
@@ -44,65 +90,74 @@ def layout_doc(title: str, prefix: str, layout: Layout) -> dict:
 
 
 def _loop_ports(loop: ClosedLoop) -> tuple[Port, ...]:
-    return (Port("xi", loop.state_layout.size, 1, "loop state (AHV_XI_ layout)"),
-            Port("P", loop.param_layout.size, 1, "parameters (AHV_P_ layout)"),
+    P, noise = loop_names(loop.model).PREFIX, loop.model.loop.noise_states
+    return (Port("xi", loop.state_layout.size, 1, f"loop state ({P}_XI_ layout)"),
+            Port("P", loop.param_layout.size, 1, f"parameters ({P}_P_ layout)"),
             Port("t", 1, 1, "time t_k = k dt [s]"),
             Port("active", 1, 1, "1 from step k_switch on (true parameters apply), else 0"),
-            Port("noise", len(NOISE_CHANNELS), 1, "standard normal samples of step k, scaled by "
-                 "P's noise_sigma: the sensor noise on " + ", ".join(NOISE_CHANNELS)))
+            Port("noise", len(noise), 1, "standard normal samples of step k, scaled by "
+                 "P's noise_sigma: the sensor noise on " + ", ".join(noise)))
 
 
 def closed_loop_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
+    model, n = loop.model, loop_names(loop.model)
     n_xi, n_p = loop.state_layout.size, loop.param_layout.size
+    metrics, columns = step_metrics(model), log_columns(model)
+    terms = loop.controller.terms_layout
+    nets = len(net_names(model))
+    drift = ", ".join(f"f_{o.short}" for o in model.outputs)
     return (
-        EmittedFunction(loop.step_function(), "One closed-loop step of length P[AHV_P_DT].",
+        EmittedFunction(loop.step_function(), f"One closed-loop step of length P[{n.PREFIX}_P_DT].",
                         _loop_ports(loop),
                         (Port("xi_next", n_xi, 1, "loop state at t_k + dt"),
-                         Port("metrics", len(STEP_METRICS), 1,
-                              "at t_k: " + ", ".join(STEP_METRICS)))),
+                         Port("metrics", len(metrics), 1, "at t_k: " + ", ".join(metrics)))),
         EmittedFunction(loop.log_function(), "The logged row at t_k (before the step).",
                         _loop_ports(loop),
-                        (Port("row", len(log_columns()), 1, ", ".join(log_columns())),)),
+                        (Port("row", len(columns), 1, ", ".join(columns)),)),
         EmittedFunction(loop.init_function(), "The initial loop state from a trim state.",
-                        (Port("x0", 7, 1, "plant state at t = 0 (a trim)"),
-                         Port("u0", 2, 1, "trim inputs eta_c, delta_e (actuators and command "
-                                          "history before t = 0)"),
-                         Port("P", n_p, 1, "parameters (AHV_P_ layout)")),
+                        (Port("x0", model.n_states, 1, "plant state at t = 0 (a trim)"),
+                         Port("u0", model.n_inputs, 1, f"trim inputs {', '.join(model.input_names)}"
+                                                       " (actuators and command history before "
+                                                       "t = 0)"),
+                         Port("P", n_p, 1, f"parameters ({n.PREFIX}_P_ layout)")),
                         (Port("xi0", n_xi, 1, "reference at x0, weights zero, DSC filters at "
-                                                 "their inputs"),)),
+                                              "their inputs"),)),
         EmittedFunction(loop.terms_function(), "Stage 1 of the rollout's step: nominal terms "
                         "and RBF inputs at the measured state.", _loop_ports(loop),
-                        (Port("terms", N_TERMS, 1, "z (7), f_v, f_h, B column-major"),
-                         Port("zt", 7, 1, "normalised channel states (the RBF inputs)"))),
+                        (Port("terms", terms.size, 1, f"z ({terms.sizes['z']}), {drift}, "
+                                                      "B column-major"),
+                         Port("zt", terms.sizes["z"], 1, "normalised channel states (the RBF "
+                                                         "inputs)"))),
         EmittedFunction(loop.advance_function(), "Stage 2 of the rollout's step, given the "
                         "nets' dot products: all of xi_next but the weights.",
                         (*_loop_ports(loop),
-                         Port("terms", N_TERMS, 1, "from ahv_cl_terms"),
-                         Port("dots", 3 * len(NET_NAMES), 1,
+                         Port("terms", terms.size, 1, f"from {n.terms}"),
+                         Port("dots", 3 * nets, 1,
                               "theta_i . phi_i per net, then |theta_i|^2, then |phi_i|^2")),
                         (Port("head_next", _n_head(loop), 1, "xi_next up to the first weight"),
-                         Port("metrics", len(STEP_METRICS), 1, "as ahv_cl_step's"),
-                         Port("factors", 2 * len(NET_NAMES), 1,
+                         Port("metrics", len(metrics), 1, f"as {n.step}'s"),
+                         Port("factors", 2 * nets, 1,
                               "per net: theta_next = keep theta + learn phi (keep, learn)"))),
     )
 
 
-def libm_calls_to_fast_math(body: str) -> str:
+def libm_calls_to_fast_math(body: str, prefix: str = DEFAULT_MODEL.prefix) -> str:
     """CasADi's sin and cos calls in the closed loop go to templates/fast_math.c.j2's versions
     (libm beyond their polynomial range): CasADi's printer has no hook for its math calls, and
     its output names no other identifier sin or cos."""
-    return re.sub(r"\b(sin|cos)\(", r"ahv_cl_\1(", body)
+    return re.sub(r"\b(sin|cos)\(", rf"{prefix}_cl_\1(", body)
 
 
 def _n_head(loop: ClosedLoop) -> int:
-    return loop.state_layout.offsets[f"theta_{NET_NAMES[0]}"]
+    return loop.state_layout.offsets[f"theta_{net_names(loop.model)[0]}"]
 
 
 def kernel_values(loop: ClosedLoop) -> dict:
     """What templates/rbf_kernel.c.j2 needs: every net's offsets, all of them compile-time."""
     xi, par = loop.state_layout.offsets, loop.param_layout.offsets
     nets, factors, phi = [], 0, 0
-    for i, (name, size, inputs) in enumerate(zip(NET_NAMES, loop.structure.centres, NET_INPUTS)):
+    for i, (name, size, inputs) in enumerate(zip(net_names(loop.model), loop.structure.centres,
+                                                 net_inputs(loop.model))):
         n = axis_points(size, len(inputs))
         axes = [dict(input=j, points=par[f"axes_{name}"] + a * n, factors=factors + a * n)
                 for a, j in enumerate(inputs)]
@@ -113,54 +168,123 @@ def kernel_values(loop: ClosedLoop) -> dict:
     return dict(nets=nets, n_axis=factors, n_phi=phi, math=math_constants())
 
 
+def _status_doc(model: ModelDefinition) -> str:
+    """The summary's status codes, short: 0 ok, 1 non-finite, 2 V <= 0, 3 |alpha|, ..."""
+    short = {"positive": "{} <= 0", "abs": "|{}|", "range": "{} envelope"}
+    return ", ".join(["0 ok", "1 non-finite"] + [f"{c.code} {short[c.kind].format(c.state)}"
+                                                 for c in envelope_checks(model)])
+
+
 def rollout_doc(loop: ClosedLoop) -> EmittedFunction:
     """Documentation of the template-rendered driver (its Function is a placeholder)."""
-    s = loop.structure
+    s, model, n = loop.structure, loop.model, loop_names(loop.model)
+    summary = summary_fields(model)
     return EmittedFunction(
-        ca.Function("ahv_cl_rollout", [], []),
-        "The whole run in one call: log every run[AHV_RUN_LOG_EVERY] steps, accumulate metrics "
-        "over every step, stop on divergence.",
-        (Port("xi0", loop.state_layout.size, 1, "initial loop state (from ahv_cl_init)"),
-         Port("P", loop.param_layout.size, 1, "parameters (AHV_P_ layout)"),
-         Port("run", RUN_LAYOUT.size, 1, "run vector (AHV_RUN_ layout)"),
-         Port("acc", len(SUMMARY_FIELDS), 1, "accumulators so far, zeros for a fresh run; "
-                                             "a run split into calls passes summary on")),
-        (Port("log", len(log_columns()), s.log_rows, "logged rows, one per column"),
+        ca.Function(n.rollout, [], []),
+        f"The whole run in one call: log every run[{n.PREFIX}_RUN_LOG_EVERY] steps, accumulate "
+        "metrics over every step, stop on divergence.",
+        (Port("xi0", loop.state_layout.size, 1, f"initial loop state (from {n.init})"),
+         Port("P", loop.param_layout.size, 1, f"parameters ({n.PREFIX}_P_ layout)"),
+         Port("run", run_layout(model).size, 1, f"run vector ({n.PREFIX}_RUN_ layout)"),
+         Port("acc", len(summary), 1, "accumulators so far, zeros for a fresh run; "
+                                      "a run split into calls passes summary on")),
+        (Port("log", len(log_columns(model)), s.log_rows, "logged rows, one per column"),
          Port("xi_final", loop.state_layout.size, 1, "loop state at the last step reached"),
-         Port("summary", len(SUMMARY_FIELDS), 1, ", ".join(SUMMARY_FIELDS) +
-              " (status: 0 ok, 1 non-finite, 2 V <= 0, 3 |alpha|, 4 V envelope, 5 h envelope)")))
+         Port("summary", len(summary), 1, ", ".join(summary) +
+              f" (status: {_status_doc(model)})")))
 
 
-def logged_metrics() -> list[tuple[int, int]]:
+def logged_metrics(model: ModelDefinition = DEFAULT_MODEL) -> list[tuple[int, int]]:
     """(log column, metrics entry) of every quantity both hold (the commands, what the plant
     receives, u_v, u_h, the errors, the guard): the driver writes the step's values into the row
     logged at its t_k, so the log holds what the plant received, not the log function's
     recomputation of the same law (which the compiler may round otherwise)."""
-    columns = log_columns()
-    return [(columns.index(name), i) for i, name in enumerate(STEP_METRICS) if name in columns]
+    columns = log_columns(model)
+    return [(columns.index(name), i) for i, name in enumerate(step_metrics(model))
+            if name in columns]
+
+
+def _check_note(model: ModelDefinition) -> list[str]:
+    """The driver's comment on what stops a run, from the envelope."""
+    checks = envelope_checks(model)
+    items = ["a non-finite loop state"]
+    items += [f"{c.state} <= 0" for c in checks if c.kind == "positive"]
+    items += [f"|{c.state}| above the limit" for c in checks if c.kind == "abs"]
+    ranged = [c.state for c in checks if c.kind == "range"]
+    if ranged:
+        items.append(f"leaving the {' or '.join(ranged)} envelope")
+    stops = ", ".join(items[:-1]) + " or " + items[-1] if len(items) > 1 else items[0]
+    text = (f"Every step is checked: {stops} stops the run with a status code (summary[2]) and "
+            "the failing step. The finiteness check reads the plant and reference states and the "
+            f"pseudo-controls {', '.join(pseudo_controls(model))} (finite exactly when the "
+            "controller state the step started from is): a controller state that turns "
+            "non-finite is caught one step later, and the last state is checked in full.")
+    return textwrap.wrap(text, 91)
+
+
+def driver_values(loop: ClosedLoop) -> dict:
+    """What the rollout drivers (scalar and lane-batched) need beside the kernel: sizes,
+    offsets, the accumulators per output and input, the envelope checks, the names."""
+    model, structure = loop.model, loop.structure
+    metrics, summary, run = step_metrics(model), summary_fields(model), run_layout(model)
+    m = {name: i for i, name in enumerate(metrics)}
+    s = {name: i for i, name in enumerate(summary)}
+    ys = [dict(e=m[f"e_{y}"], sum2=s[f"sum_e_{y}2"], sum2_after=s[f"sum_e_{y}2_after"],
+               max=s[f"max_abs_{y}"], max_after=s[f"max_abs_{y}_after"],
+               max_final=s[f"max_abs_{y}_final"]) for y in (o.state for o in model.outputs)]
+    us = [dict(m=m[u], last=s[f"last_{u}"], tv=s[f"tv_{u}"], sat=m[f"sat_{u}"],
+               sat_steps=s[f"sat_{u}_steps"]) for u in model.input_names]
+    limits = [dict(kind=c.kind, code=c.code, index=model.state_index(c.state),
+                   field=run.offsets.get(c.field)) for c in envelope_checks(model)]
+    pseudo = pseudo_controls(model)
+    m_u_raw = metrics.index(pseudo[0])
+    n_noise = len(model.loop.noise_states)
+    lagged = model.input_names[lagged_index(model)]
+    names = loop_names(model)
+    return dict(
+        n_xi=loop.state_layout.size, n_p=loop.param_layout.size, n_run=run.size,
+        n_cols=len(log_columns(model)), log_rows=structure.log_rows, n_metrics=len(metrics),
+        n_sum=len(summary), p_dt=loop.param_layout.offsets["dt"],
+        n_plant_ref=loop.state_layout.offsets["act"], n_noise=n_noise,
+        noise_stride=n_noise + n_noise % 2,  # uniforms per step: pairs for Box-Muller
+        m=m, m_u_raw=m_u_raw, n_terms=loop.controller.terms_layout.size,
+        n_zt=loop.controller.terms_layout.sizes["z"], shared=logged_metrics(model), run=run.offsets,
+        s=s, ys=ys, us=us, osc=m[lagged], osc_name=lagged, limits=limits,
+        pseudo_controls=pseudo, check_note=_check_note(model),
+        n_stage_args=len(_loop_ports(loop)) + 2,  # the stages' inputs: the loop's, terms, dots
+        u_raw_checks=" ||\n          ".join(f"!(M({i}) - M({i}) == 0)"
+                                             for i in range(m_u_raw, m_u_raw + len(pseudo))),
+        PREFIX=names.PREFIX)
 
 
 def controller_functions(loop: ClosedLoop) -> tuple[EmittedFunction, ...]:
-    c = loop.controller
-    x, ref = ca.SX.sym("x", 7), ca.SX.sym("ref", 4)
+    c, model, names = loop.controller, loop.model, loop_names(loop.model)
+    x, ref = ca.SX.sym("x", model.n_states), ca.SX.sym("ref", 2 * len(model.outputs))
     cstate = ca.SX.sym("cstate", c.state_layout.size)
     P = ca.SX.sym("P", c.param_layout.size)
     law = c.law(x, ref, cstate, P)
-    step = dense_function("ahv_ctrl_step", [x, ref, cstate, P],
+    step = dense_function(names.ctrl_step, [x, ref, cstate, P],
                           [law.u, c.next_state(cstate, law, P, x, law.u), law.u_raw, law.guard],
                           ["x", "ref", "cstate", "P"], ["u", "cstate_next", "u_raw", "guard"])
-    init = dense_function("ahv_ctrl_init", [x, ref, P], [c.initial_state(x, ref, P)],
+    init = dense_function(names.ctrl_init, [x, ref, P], [c.initial_state(x, ref, P)],
                           ["x", "ref", "P"], ["cstate"])
-    ins = (Port("x", 7, 1, "measured state V, h, gamma, alpha, q, eta, eta_dot (SI)"),
-           Port("ref", 4, 1, "reference V_d [m/s], V_d' [m/s^2], h_d [m], h_d' [m/s]"))
-    cs = Port("cstate", c.state_layout.size, 1, "controller state (AHV_CS_ layout)")
-    cp = Port("P", c.param_layout.size, 1, "controller parameters (AHV_CP_ layout)")
+    refs = ", ".join(f"{o.state}_d [{output_unit(model, i)}], {o.state}_d' "
+                     f"[{output_unit(model, i, 1)}]" for i, o in enumerate(model.outputs))
+    raw_units = {output_unit(model, i, o.degree) for i, o in enumerate(model.outputs)}
+    raw = (", ".join(pseudo_controls(model)) + f" [{raw_units.pop()}]" if len(raw_units) == 1
+           else ", ".join(f"{u} [{output_unit(model, i, o.degree)}]" for i, (u, o)
+                          in enumerate(zip(pseudo_controls(model), model.outputs))))
+    commands = ", ".join(f"{q.name} [{q.unit}]" for q in model.inputs)
+    ins = (Port("x", model.n_states, 1, f"measured state {', '.join(model.state_names)} (SI)"),
+           Port("ref", 2 * len(model.outputs), 1, f"reference {refs}"))
+    cs = Port("cstate", c.state_layout.size, 1, f"controller state ({names.PREFIX}_CS_ layout)")
+    cp = Port("P", c.param_layout.size, 1, f"controller parameters ({names.PREFIX}_CP_ layout)")
     return (
         EmittedFunction(step, "One controller sample: commands now, controller state next.",
                         (*ins, cs, cp),
-                        (Port("u", 2, 1, "commands eta_c [-], delta_e [rad], saturated"),
+                        (Port("u", model.n_inputs, 1, f"commands {commands}, saturated"),
                          Port("cstate_next", c.state_layout.size, 1, "state for the next sample"),
-                         Port("u_raw", 2, 1, "pseudo-controls u_v, u_h [m/s^4]"),
+                         Port("u_raw", len(model.outputs), 1, f"pseudo-controls {raw}"),
                          Port("guard", 1, 1, "1 when the ill-conditioned-B guard acted"))),
         EmittedFunction(init, "The controller state at the first sample.", (*ins, cp),
                         (Port("cstate", c.state_layout.size, 1,
@@ -176,39 +300,36 @@ def _header(basename: str, summary: str, functions, notes, layouts, declarations
 
 
 def closed_loop_files(derivation: Derivation, structure: Structure, common: dict) -> dict[str, str]:
-    """ahv_closed_loop.c/.h and ahv_controller.c/.h for one structure."""
+    """<prefix>_closed_loop.c/.h and <prefix>_controller.c/.h for one structure."""
     loop = ClosedLoop(derivation, structure)
+    model, names = loop.model, loop_names(loop.model)
     functions = closed_loop_functions(loop)
-    source = casadi_source(CLOSED_LOOP_BASENAME, functions)
-    body = libm_calls_to_fast_math(source.body)
-    p_dt = loop.param_layout.offsets["dt"]
-    driver = dict(n_xi=loop.state_layout.size, n_p=loop.param_layout.size, n_run=RUN_LAYOUT.size,
-                  n_cols=len(log_columns()), log_rows=structure.log_rows,
-                  n_metrics=len(STEP_METRICS), n_sum=len(SUMMARY_FIELDS), p_dt=p_dt,
-                  n_plant_ref=loop.state_layout.offsets["act"], n_noise=len(NOISE_CHANNELS),
-                  m={name: i for i, name in enumerate(STEP_METRICS)},
-                  m_u_raw=STEP_METRICS.index("u_v"), n_terms=N_TERMS, n_zt=len(CHANNEL_STATE_NAMES),
-                  shared=logged_metrics(),
-                  run=RUN_LAYOUT.offsets, s={name: i for i, name in enumerate(SUMMARY_FIELDS)})
-    loop_layouts = [layout_doc("Loop state xi", "AHV_XI", loop.state_layout),
-                    layout_doc("Loop parameters P", "AHV_P", loop.param_layout),
-                    layout_doc("Run vector", "AHV_RUN", RUN_LAYOUT)]
+    source = casadi_source(names.closed_loop, functions)
+    body = libm_calls_to_fast_math(source.body, names.prefix)
+    P = names.PREFIX
+    loop_layouts = [layout_doc("Loop state xi", f"{P}_XI", loop.state_layout),
+                    layout_doc("Loop parameters P", f"{P}_P", loop.param_layout),
+                    layout_doc("Run vector", f"{P}_RUN", run_layout(model))]
     summary = f"the RBF-DSC closed loop, structure {structure.centres} centres, " \
               f"{structure.log_rows} log rows (sha256 {structure.digest()[:16]})"
+    driver_h = environment().get_template("rollout_driver.h.j2").render(
+        prefix=names.prefix).rstrip("\n")
     files = {
-        f"{CLOSED_LOOP_BASENAME}.c": render("closed_loop.c.j2", language="c", body=body,
-                                            **driver, **kernel_values(loop), **common),
-        f"{CLOSED_LOOP_BASENAME}.h": _header(
-            CLOSED_LOOP_BASENAME, summary, (*functions, rollout_doc(loop)), _LOOP_NOTES,
-            loop_layouts, source.declarations, render_plain("rollout_driver.h.j2"), common),
+        f"{names.closed_loop}.c": render("closed_loop.c.j2", language="c", body=body,
+                                         **driver_values(loop), **kernel_values(loop), **common),
+        f"{names.closed_loop}.h": _header(
+            names.closed_loop, summary, (*functions, rollout_doc(loop)), _loop_notes(names),
+            loop_layouts, source.declarations, driver_h, common),
     }
     ctrl = controller_functions(loop)
-    ctrl_source = casadi_source(CONTROLLER_BASENAME, ctrl)
-    ctrl_layouts = [layout_doc("Controller state", "AHV_CS", controller_state_layout(structure)),
-                    layout_doc("Controller parameters", "AHV_CP", controller_param_layout(structure))]
-    files[f"{CONTROLLER_BASENAME}.c"] = render("c_source.c.j2", language="c",
-                                               body=ctrl_source.body, **common)
-    files[f"{CONTROLLER_BASENAME}.h"] = _header(
-        CONTROLLER_BASENAME, summary.replace("closed loop", "controller"), ctrl, _CONTROLLER_NOTES,
-        ctrl_layouts, ctrl_source.declarations, "", common)
+    ctrl_source = casadi_source(names.controller, ctrl)
+    ctrl_layouts = [layout_doc("Controller state", f"{P}_CS",
+                               controller_state_layout(structure, model=model)),
+                    layout_doc("Controller parameters", f"{P}_CP",
+                               controller_param_layout(structure, model=model))]
+    files[f"{names.controller}.c"] = render("c_source.c.j2", language="c",
+                                            body=ctrl_source.body, **common)
+    files[f"{names.controller}.h"] = _header(
+        names.controller, summary.replace("closed loop", "controller"), ctrl,
+        _controller_notes(names), ctrl_layouts, ctrl_source.declarations, "", common)
     return files

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from ahv_codegen import scenario as scenarios
-from ahv_codegen.derive.loop_layout import RUN_LAYOUT
+from ahv_codegen.derive.loop_emit import loop_names
+from ahv_codegen.derive.loop_layout import RUN_LAYOUT, net_names
+from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.derive.render import environment
 from ahv_codegen.loop_library import load_loop
 from ahv_codegen.params import pack, run_inputs
@@ -32,7 +34,9 @@ def render_harness(folder: Path) -> Path:
     inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure)
     xi0 = np.asarray(loop.init(point.state, point.input, inputs.P)).ravel()
-    terms0 = np.asarray(ca.external("ahv_cl_terms", str(loop.library))(xi0, inputs.P, 1.0, 1.0, np.zeros(5))[0]).ravel()
+    names = loop_names(DEFAULT_MODEL)
+    noise0 = np.resize([0.3, -1.2, 0.5, 2.0, -0.7], len(DEFAULT_MODEL.loop.noise_states))
+    terms0 = np.asarray(ca.external(names.terms, str(loop.library))(xi0, inputs.P, 1.0, 1.0, np.zeros(len(noise0)))[0]).ravel()
     run = pack(RUN_LAYOUT, {"k_start": 0, "k_end": 300, "log_end": 1, "log_every": 7,
                             "k_switch": 100, "V_range": [3500, 6000], "h_range": [25000, 45000],
                             "alpha_max": 0.5, "noise_on": 1, "noise_seed": 12345, "k_final": 200,
@@ -41,7 +45,10 @@ def render_harness(folder: Path) -> Path:
         seed=20261214, x0=c_array(point.state), u0=c_array(point.input), xi0=c_array(xi0),
         n_xi=len(xi0), P=c_array(inputs.P), n_p=len(inputs.P), run=c_array(run),
         n_run=len(run), z0=c_array([point.alpha, point.eta, point.delta_e]),
-        vh0=c_array([point.V, point.h]), terms0=c_array(terms0), n_terms=len(terms0))
+        vh0=c_array([point.V, point.h]), terms0=c_array(terms0), n_terms=len(terms0),
+        prefix=names.prefix, closed_loop=names.closed_loop,
+        n_params=DEFAULT_MODEL.n_params, n_dots=3 * len(net_names(DEFAULT_MODEL)),
+        noise0=c_array(noise0))
     path = folder / "harness.c"
     path.write_text(text)
     return path

@@ -19,7 +19,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) ahv_controller_ ## ID
+  #define CASADI_PREFIX(ID) ahv_curved_controller_ ## ID
 #endif
 
 #include <math.h>
@@ -90,13 +90,13 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void ahv_controller_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void ahv_curved_controller_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int ahv_controller_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int ahv_controller_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int ahv_curved_controller_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int ahv_curved_controller_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {7, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
@@ -104,7 +104,7 @@ static const casadi_int casadi_s2[3] = {150, 1, 1};
 static const casadi_int casadi_s3[3] = {2, 1, 1};
 static const casadi_int casadi_s4[3] = {1, 1, 1};
 
-/* ahv_ctrl_step:(x[7],ref[4],cstate[150],P[150])->(u[2],cstate_next[150],u_raw[2],guard) */
+/* ahv_curved_ctrl_step:(x[7],ref[4],cstate[150],P[150])->(u[2],cstate_next[150],u_raw[2],guard) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -3586,34 +3586,34 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_ctrl_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int ahv_curved_ctrl_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ahv_ctrl_step_checkout(void) {
+CASADI_SYMBOL_EXPORT int ahv_curved_ctrl_step_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ahv_ctrl_step_release(int mem) {
+CASADI_SYMBOL_EXPORT void ahv_curved_ctrl_step_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_ctrl_step_incref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_ctrl_step_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_ctrl_step_decref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_ctrl_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_ctrl_step_n_in(void) { return 4;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_ctrl_step_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_ctrl_step_n_out(void) { return 4;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_ctrl_step_n_out(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_real ahv_ctrl_step_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real ahv_curved_ctrl_step_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_ctrl_step_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_ctrl_step_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
     case 1: return "ref";
@@ -3623,7 +3623,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_ctrl_step_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_ctrl_step_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_ctrl_step_name_out(casadi_int i) {
   switch (i) {
     case 0: return "u";
     case 1: return "cstate_next";
@@ -3633,7 +3633,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_ctrl_step_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_ctrl_step_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_ctrl_step_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -3643,7 +3643,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_ctrl_step_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_ctrl_step_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_ctrl_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s3;
     case 1: return casadi_s2;
@@ -3653,7 +3653,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_ctrl_step_sparsity_out(casadi_int i) 
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_ctrl_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_ctrl_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -3661,7 +3661,7 @@ CASADI_SYMBOL_EXPORT int ahv_ctrl_step_work(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_ctrl_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_ctrl_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3669,7 +3669,7 @@ CASADI_SYMBOL_EXPORT int ahv_ctrl_step_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* ahv_ctrl_init:(x[7],ref[4],P[150])->(cstate[150]) */
+/* ahv_curved_ctrl_init:(x[7],ref[4],P[150])->(cstate[150]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
@@ -3936,34 +3936,34 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_ctrl_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int ahv_curved_ctrl_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ahv_ctrl_init_checkout(void) {
+CASADI_SYMBOL_EXPORT int ahv_curved_ctrl_init_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ahv_ctrl_init_release(int mem) {
+CASADI_SYMBOL_EXPORT void ahv_curved_ctrl_init_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_ctrl_init_incref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_ctrl_init_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_ctrl_init_decref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_ctrl_init_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_ctrl_init_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_ctrl_init_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_ctrl_init_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_ctrl_init_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real ahv_ctrl_init_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real ahv_curved_ctrl_init_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_ctrl_init_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_ctrl_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
     case 1: return "ref";
@@ -3972,14 +3972,14 @@ CASADI_SYMBOL_EXPORT const char* ahv_ctrl_init_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_ctrl_init_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_ctrl_init_name_out(casadi_int i) {
   switch (i) {
     case 0: return "cstate";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_ctrl_init_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_ctrl_init_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -3988,14 +3988,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_ctrl_init_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_ctrl_init_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_ctrl_init_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s2;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_ctrl_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_ctrl_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -4003,7 +4003,7 @@ CASADI_SYMBOL_EXPORT int ahv_ctrl_init_work(casadi_int *sz_arg, casadi_int* sz_r
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_ctrl_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_ctrl_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -18,7 +18,7 @@
  * e^r by its Taylor polynomial of degree 13, 2^k as two exact powers of two so a result
  * in the subnormal range is rounded once. x is clamped to [-746, 710] first (e^x rounds to 0 or
  * overflows to +inf beyond); a NaN passes through the polynomial. */
-static casadi_real ahv_cl_exp(casadi_real x) {
+static casadi_real ahv_curved_cl_exp(casadi_real x) {
   const casadi_real shift = 0x1.8p52; /* adding it rounds to an integer, held in the low bits */
   casadi_real k, half, r, p, s1, s2;
   uint64_t bits;
@@ -54,7 +54,7 @@ static casadi_real ahv_cl_exp(casadi_real x) {
 
 /* sin x within 1 ulp for |x| <= pi/4 (every angle of attack and flight-path angle the loop
  * meets): x + x^3 (Taylor to x^17), inlined into the step; libm beyond and for NaN. */
-static casadi_real ahv_cl_sin(casadi_real x) {
+static casadi_real ahv_curved_cl_sin(casadi_real x) {
   casadi_real z, p;
   if (!(x >= -0x1.921fb54442d18p-1 && x <= 0x1.921fb54442d18p-1)) return sin(x);
   z = x * x;
@@ -70,7 +70,7 @@ static casadi_real ahv_cl_sin(casadi_real x) {
 }
 
 /* cos x within 1 ulp for |x| <= pi/4: 1 - x^2/2 + x^4 (Taylor to x^16); libm beyond and for NaN. */
-static casadi_real ahv_cl_cos(casadi_real x) {
+static casadi_real ahv_curved_cl_cos(casadi_real x) {
   casadi_real z, p, h, w;
   if (!(x >= -0x1.921fb54442d18p-1 && x <= 0x1.921fb54442d18p-1)) return cos(x);
   z = x * x;
@@ -103,7 +103,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) ahv_closed_loop_ ## ID
+  #define CASADI_PREFIX(ID) ahv_curved_closed_loop_ ## ID
 #endif
 
 #include <math.h>
@@ -183,13 +183,13 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void ahv_closed_loop_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void ahv_curved_closed_loop_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int ahv_closed_loop_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int ahv_closed_loop_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int ahv_curved_closed_loop_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int ahv_curved_closed_loop_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {164, 1, 1};
 static const casadi_int casadi_s1[3] = {175, 1, 1};
@@ -203,7 +203,7 @@ static const casadi_int casadi_s8[3] = {13, 1, 1};
 static const casadi_int casadi_s9[3] = {21, 1, 1};
 static const casadi_int casadi_s10[3] = {14, 1, 1};
 
-/* ahv_cl_step:(xi[164],P[175],t,active,noise[5])->(xi_next[164],metrics[12]) */
+/* ahv_curved_cl_step:(xi[164],P[175],t,active,noise[5])->(xi_next[164],metrics[12]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -279,7 +279,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a018=(a018+a022);
   a022=(a008*a018);
   a023=arg[0]? arg[0][3] : 0;
-  a024=ahv_cl_cos(a023);
+  a024=ahv_curved_cl_cos(a023);
   a025=(a022*a024);
   a026=6.4500000000000002e-01;
   a027=casadi_sq(a023);
@@ -303,14 +303,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a036=casadi_sq(a035);
   a037=(a033/a036);
   a038=arg[0]? arg[0][2] : 0;
-  a039=ahv_cl_sin(a038);
+  a039=ahv_curved_cl_sin(a038);
   a040=(a037*a039);
   a025=(a025-a040);
   a041=arg[1]? arg[1][160] : 0;
   a042=arg[1]? arg[1][163] : 0;
   a043=arg[2]? arg[2][0] : 0;
   a042=(a042*a043);
-  a042=ahv_cl_sin(a042);
+  a042=ahv_curved_cl_sin(a042);
   a041=(a041*a042);
   a025=(a025+a041);
   a042=2.;
@@ -345,14 +345,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a053=6.2029999999999996e-01;
   a054=(a053*a023);
   a055=(a008*a054);
-  a056=ahv_cl_sin(a023);
+  a056=ahv_curved_cl_sin(a023);
   a022=(a022*a056);
   a055=(a055+a022);
   a022=(a032*a000);
   a055=(a055/a022);
   a022=(a012*a035);
   a022=(a033-a022);
-  a057=ahv_cl_cos(a038);
+  a057=ahv_curved_cl_cos(a038);
   a058=(a022*a057);
   a059=(a000*a036);
   a058=(a058/a059);
@@ -361,12 +361,12 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a061=arg[1]? arg[1][161] : 0;
   a062=arg[1]? arg[1][164] : 0;
   a062=(a062*a043);
-  a062=ahv_cl_sin(a062);
+  a062=ahv_curved_cl_sin(a062);
   a061=(a061*a062);
   a060=(a060-a061);
   a062=(a042*a060);
   a062=(a023+a062);
-  a063=ahv_cl_cos(a062);
+  a063=ahv_curved_cl_cos(a062);
   a063=(a052*a063);
   a064=casadi_sq(a062);
   a065=(a026*a064);
@@ -382,7 +382,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a055=(a055+a061);
   a067=(a042*a055);
   a067=(a038+a067);
-  a068=ahv_cl_sin(a067);
+  a068=ahv_curved_cl_sin(a067);
   a066=(a066*a068);
   a063=(a063-a066);
   a063=(a063+a041);
@@ -2082,21 +2082,21 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a010=arg[1]? arg[1][162] : 0;
   a269=arg[1]? arg[1][165] : 0;
   a269=(a269*a043);
-  a269=ahv_cl_sin(a269);
+  a269=ahv_curved_cl_sin(a269);
   a010=(a010*a269);
   a008=(a008+a010);
   a269=(a042*a008);
   a269=(a051+a269);
   a043=(a053*a062);
   a043=(a046*a043);
-  a027=ahv_cl_sin(a062);
+  a027=ahv_curved_cl_sin(a062);
   a052=(a052*a027);
   a043=(a043+a052);
   a052=(a032*a047);
   a043=(a043/a052);
   a048=(a048*a045);
   a048=(a033-a048);
-  a067=ahv_cl_cos(a067);
+  a067=ahv_curved_cl_cos(a067);
   a048=(a048*a067);
   a065=(a047*a065);
   a048=(a048/a065);
@@ -2105,7 +2105,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a048=(a048-a061);
   a065=(a042*a048);
   a065=(a023+a065);
-  a067=ahv_cl_cos(a065);
+  a067=ahv_curved_cl_cos(a065);
   a067=(a083*a067);
   a045=casadi_sq(a065);
   a052=(a026*a045);
@@ -2121,7 +2121,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a043=(a043+a061);
   a347=(a042*a043);
   a347=(a038+a347);
-  a204=ahv_cl_sin(a347);
+  a204=ahv_curved_cl_sin(a347);
   a027=(a027*a204);
   a067=(a067-a027);
   a067=(a067+a041);
@@ -2182,14 +2182,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a006=(a051+a006);
   a062=(a053*a065);
   a062=(a069*a062);
-  a047=ahv_cl_sin(a065);
+  a047=ahv_curved_cl_sin(a065);
   a083=(a083*a047);
   a062=(a062+a083);
   a083=(a032*a063);
   a062=(a062/a083);
   a070=(a070*a066);
   a070=(a033-a070);
-  a347=ahv_cl_cos(a347);
+  a347=ahv_curved_cl_cos(a347);
   a070=(a070*a347);
   a052=(a063*a052);
   a070=(a070/a052);
@@ -2198,7 +2198,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a070=(a070-a061);
   a052=(a001*a070);
   a052=(a023+a052);
-  a347=ahv_cl_cos(a052);
+  a347=ahv_curved_cl_cos(a052);
   a347=(a017*a347);
   a066=casadi_sq(a052);
   a026=(a026*a066);
@@ -2214,7 +2214,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a062=(a062+a061);
   a030=(a001*a062);
   a030=(a038+a030);
-  a029=ahv_cl_sin(a030);
+  a029=ahv_curved_cl_sin(a030);
   a026=(a026*a029);
   a347=(a347-a026);
   a347=(a347+a041);
@@ -2237,14 +2237,14 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a055=(a055+a062);
   a053=(a053*a052);
   a053=(a003*a053);
-  a062=ahv_cl_sin(a052);
+  a062=ahv_curved_cl_sin(a052);
   a017=(a017*a062);
   a053=(a053+a017);
   a032=(a032*a067);
   a053=(a053/a032);
   a004=(a004*a034);
   a033=(a033-a004);
-  a030=ahv_cl_cos(a030);
+  a030=ahv_curved_cl_cos(a030);
   a033=(a033*a030);
   a027=(a067*a027);
   a033=(a033/a027);
@@ -4251,34 +4251,34 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_step_checkout(void) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_step_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_step_release(int mem) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_step_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_step_incref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_step_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_step_decref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_step_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_step_n_in(void) { return 5;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_step_n_in(void) { return 5;}
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_step_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_step_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real ahv_cl_step_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real ahv_curved_cl_step_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_step_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_step_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xi";
     case 1: return "P";
@@ -4289,7 +4289,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_step_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_step_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_step_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xi_next";
     case 1: return "metrics";
@@ -4297,7 +4297,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_step_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_step_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_step_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -4308,7 +4308,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_step_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_step_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_step_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s4;
@@ -4316,7 +4316,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_step_sparsity_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -4324,7 +4324,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_step_work(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -4332,7 +4332,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_step_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* ahv_cl_log:(xi[164],P[175],t,active,noise[5])->(row[44]) */
+/* ahv_curved_cl_log:(xi[164],P[175],t,active,noise[5])->(row[44]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -4404,7 +4404,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a024=casadi_sq(a001);
   a025=(a023*a024);
   a026=(a020*a025);
-  a027=ahv_cl_cos(a004);
+  a027=ahv_curved_cl_cos(a004);
   a028=1.3681784003630967e+05;
   a029=(a027/a028);
   a030=(a026*a029);
@@ -4526,7 +4526,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a048=(-a048);
   a048=exp(a048);
   a050=arg[0]? arg[0][89] : 0;
-  a051=ahv_cl_sin(a003);
+  a051=ahv_curved_cl_sin(a003);
   a052=(a001*a051);
   a053=arg[1]? arg[1][39] : 0;
   a053=(a052-a053);
@@ -4715,12 +4715,12 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a093=(a092*a051);
   a089=(a089-a093);
   a094=(a051*a089);
-  a003=ahv_cl_cos(a003);
+  a003=ahv_curved_cl_cos(a003);
   a095=(a001*a003);
   a096=6.2029999999999996e-01;
   a097=(a096*a004);
   a098=(a026*a097);
-  a099=ahv_cl_sin(a004);
+  a099=ahv_curved_cl_sin(a004);
   a100=(a083*a099);
   a098=(a098+a100);
   a101=(a028*a001);
@@ -6105,7 +6105,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a220=arg[1]? arg[1][160] : 0;
   a192=arg[1]? arg[1][163] : 0;
   a192=(a192*a000);
-  a192=ahv_cl_sin(a192);
+  a192=ahv_curved_cl_sin(a192);
   a220=(a220*a192);
   a037=(a037+a220);
   a037=(a037-a089);
@@ -6129,7 +6129,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a102=arg[1]? arg[1][161] : 0;
   a034=arg[1]? arg[1][164] : 0;
   a034=(a034*a000);
-  a034=ahv_cl_sin(a034);
+  a034=ahv_curved_cl_sin(a034);
   a102=(a102*a034);
   a034=(a012+a102);
   a034=(a034-a104);
@@ -6278,7 +6278,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a016=arg[1]? arg[1][162] : 0;
   a048=arg[1]? arg[1][165] : 0;
   a048=(a048*a000);
-  a048=ahv_cl_sin(a048);
+  a048=ahv_curved_cl_sin(a048);
   a016=(a016*a048);
   a115=(a115+a016);
   a086=(a086*a285);
@@ -6939,34 +6939,34 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_log(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_log(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_log_checkout(void) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_log_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_log_release(int mem) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_log_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_log_incref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_log_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_log_decref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_log_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_log_n_in(void) { return 5;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_log_n_in(void) { return 5;}
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_log_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_log_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real ahv_cl_log_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real ahv_curved_cl_log_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_log_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_log_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xi";
     case 1: return "P";
@@ -6977,14 +6977,14 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_log_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_log_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_log_name_out(casadi_int i) {
   switch (i) {
     case 0: return "row";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_log_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_log_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -6995,14 +6995,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_log_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_log_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_log_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_log_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_log_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -7010,7 +7010,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_log_work(casadi_int *sz_arg, casadi_int* sz_res,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_log_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_log_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -7018,7 +7018,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_log_work_bytes(casadi_int *sz_arg, casadi_int* s
   return 0;
 }
 
-/* ahv_cl_init:(x0[7],u0[2],P[175])->(xi0[164]) */
+/* ahv_curved_cl_init:(x0[7],u0[2],P[175])->(xi0[164]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
@@ -7071,7 +7071,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a10=(a10?a12:0);
   a11=(a11+a10);
   a11=(a07*a11);
-  a10=ahv_cl_cos(a03);
+  a10=ahv_curved_cl_cos(a03);
   a10=(a11*a10);
   a12=6.4500000000000002e-01;
   a13=casadi_sq(a03);
@@ -7090,7 +7090,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=(a04+a01);
   a01=casadi_sq(a04);
   a14=(a13/a01);
-  a15=ahv_cl_sin(a02);
+  a15=ahv_curved_cl_sin(a02);
   a14=(a14*a15);
   a10=(a10-a14);
   a06=(a06*a10);
@@ -7110,12 +7110,12 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   if (res[0]!=0) res[0][17]=a16;
   a16=arg[2]? arg[2][18] : 0;
   a15=(a15*a10);
-  a02=ahv_cl_cos(a02);
+  a02=ahv_curved_cl_cos(a02);
   a10=(a00*a02);
   a14=6.2029999999999996e-01;
   a14=(a14*a03);
   a07=(a07*a14);
-  a03=ahv_cl_sin(a03);
+  a03=ahv_curved_cl_sin(a03);
   a11=(a11*a03);
   a07=(a07+a11);
   a12=(a12*a00);
@@ -7283,34 +7283,34 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_init_checkout(void) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_init_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_init_release(int mem) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_init_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_init_incref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_init_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_init_decref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_init_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_init_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_init_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_init_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_init_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real ahv_cl_init_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real ahv_curved_cl_init_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_init_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x0";
     case 1: return "u0";
@@ -7319,14 +7319,14 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_init_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_init_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_init_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xi0";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_init_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_init_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
@@ -7335,14 +7335,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_init_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_init_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_init_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -7350,7 +7350,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_init_work(casadi_int *sz_arg, casadi_int* sz_res
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -7358,7 +7358,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_init_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* ahv_cl_terms:(xi[164],P[175],t,active,noise[5])->(terms[13],zt[7]) */
+/* ahv_curved_cl_terms:(xi[164],P[175],t,active,noise[5])->(terms[13],zt[7]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -7397,7 +7397,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a12+a14);
   a14=(a08*a12);
   a16=arg[0]? arg[0][3] : 0;
-  a17=ahv_cl_cos(a16);
+  a17=ahv_curved_cl_cos(a16);
   a18=(a14*a17);
   a19=6.4500000000000002e-01;
   a20=casadi_sq(a16);
@@ -7417,7 +7417,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a26=casadi_sq(a25);
   a27=(a24/a26);
   a28=arg[0]? arg[0][2] : 0;
-  a29=ahv_cl_sin(a28);
+  a29=ahv_curved_cl_sin(a28);
   a30=(a27*a29);
   a18=(a18-a30);
   if (res[0]!=0) res[0][1]=a18;
@@ -7443,12 +7443,12 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a43=(a00*a29);
   a44=(a40*a43);
   a36=(a36+a44);
-  a28=ahv_cl_cos(a28);
+  a28=ahv_curved_cl_cos(a28);
   a44=(a28*a27);
   a45=6.2029999999999996e-01;
   a46=(a45*a16);
   a47=(a08*a46);
-  a48=ahv_cl_sin(a16);
+  a48=ahv_curved_cl_sin(a16);
   a49=(a14*a48);
   a47=(a47+a49);
   a49=(a23*a00);
@@ -8002,34 +8002,34 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_terms(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f3(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_terms_checkout(void) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_terms_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_terms_release(int mem) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_terms_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_terms_incref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_terms_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_terms_decref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_terms_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_terms_n_in(void) { return 5;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_terms_n_in(void) { return 5;}
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_terms_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_terms_n_out(void) { return 2;}
 
-CASADI_SYMBOL_EXPORT casadi_real ahv_cl_terms_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real ahv_curved_cl_terms_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_terms_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_terms_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xi";
     case 1: return "P";
@@ -8040,7 +8040,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_terms_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_terms_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_terms_name_out(casadi_int i) {
   switch (i) {
     case 0: return "terms";
     case 1: return "zt";
@@ -8048,7 +8048,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_terms_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_terms_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_terms_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -8059,7 +8059,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_terms_sparsity_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_terms_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_terms_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     case 1: return casadi_s6;
@@ -8067,7 +8067,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_terms_sparsity_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_terms_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
@@ -8075,7 +8075,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_terms_work(casadi_int *sz_arg, casadi_int* sz_re
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_terms_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 2*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -8083,7 +8083,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_terms_work_bytes(casadi_int *sz_arg, casadi_int*
   return 0;
 }
 
-/* ahv_cl_advance:(xi[164],P[175],t,active,noise[5],terms[13],dots[21])->(head_next[21],metrics[12],factors[14]) */
+/* ahv_curved_cl_advance:(xi[164],P[175],t,active,noise[5],terms[13],dots[21])->(head_next[21],metrics[12],factors[14]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -8137,7 +8137,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a016=(a016+a014);
   a016=(a007*a016);
   a014=arg[0]? arg[0][3] : 0;
-  a019=ahv_cl_cos(a014);
+  a019=ahv_curved_cl_cos(a014);
   a019=(a016*a019);
   a020=6.4500000000000002e-01;
   a021=casadi_sq(a014);
@@ -8161,14 +8161,14 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a028=casadi_sq(a027);
   a029=(a025/a028);
   a030=arg[0]? arg[0][2] : 0;
-  a031=ahv_cl_sin(a030);
+  a031=ahv_curved_cl_sin(a030);
   a029=(a029*a031);
   a019=(a019-a029);
   a029=arg[1]? arg[1][160] : 0;
   a032=arg[1]? arg[1][163] : 0;
   a033=arg[2]? arg[2][0] : 0;
   a032=(a032*a033);
-  a032=ahv_cl_sin(a032);
+  a032=ahv_curved_cl_sin(a032);
   a029=(a029*a032);
   a019=(a019+a029);
   a032=2.;
@@ -8203,14 +8203,14 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a042=6.2029999999999996e-01;
   a043=(a042*a014);
   a043=(a007*a043);
-  a044=ahv_cl_sin(a014);
+  a044=ahv_curved_cl_sin(a014);
   a016=(a016*a044);
   a043=(a043+a016);
   a016=(a022*a000);
   a043=(a043/a016);
   a011=(a011*a027);
   a011=(a025-a011);
-  a027=ahv_cl_cos(a030);
+  a027=ahv_curved_cl_cos(a030);
   a011=(a011*a027);
   a028=(a000*a028);
   a011=(a011/a028);
@@ -8219,12 +8219,12 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a028=arg[1]? arg[1][161] : 0;
   a027=arg[1]? arg[1][164] : 0;
   a027=(a027*a033);
-  a027=ahv_cl_sin(a027);
+  a027=ahv_curved_cl_sin(a027);
   a028=(a028*a027);
   a011=(a011-a028);
   a027=(a032*a011);
   a027=(a014+a027);
-  a016=ahv_cl_cos(a027);
+  a016=ahv_curved_cl_cos(a027);
   a016=(a041*a016);
   a044=casadi_sq(a027);
   a045=(a020*a044);
@@ -8240,7 +8240,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a043=(a043+a028);
   a047=(a032*a043);
   a047=(a030+a047);
-  a048=ahv_cl_sin(a047);
+  a048=ahv_curved_cl_sin(a047);
   a046=(a046*a048);
   a016=(a016-a046);
   a016=(a016+a029);
@@ -8550,21 +8550,21 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a009=arg[1]? arg[1][162] : 0;
   a123=arg[1]? arg[1][165] : 0;
   a123=(a123*a033);
-  a123=ahv_cl_sin(a123);
+  a123=ahv_curved_cl_sin(a123);
   a009=(a009*a123);
   a007=(a007+a009);
   a123=(a032*a007);
   a123=(a040+a123);
   a033=(a042*a027);
   a033=(a035*a033);
-  a126=ahv_cl_sin(a027);
+  a126=ahv_curved_cl_sin(a027);
   a041=(a041*a126);
   a033=(a033+a041);
   a041=(a022*a036);
   a033=(a033/a041);
   a037=(a037*a034);
   a037=(a025-a037);
-  a047=ahv_cl_cos(a047);
+  a047=ahv_curved_cl_cos(a047);
   a037=(a037*a047);
   a045=(a036*a045);
   a037=(a037/a045);
@@ -8573,7 +8573,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a037=(a037-a028);
   a045=(a032*a037);
   a045=(a014+a045);
-  a047=ahv_cl_cos(a045);
+  a047=ahv_curved_cl_cos(a045);
   a047=(a112*a047);
   a034=casadi_sq(a045);
   a041=(a020*a034);
@@ -8589,7 +8589,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a033=(a033+a028);
   a021=(a032*a033);
   a021=(a030+a021);
-  a125=ahv_cl_sin(a021);
+  a125=ahv_curved_cl_sin(a021);
   a126=(a126*a125);
   a047=(a047-a126);
   a047=(a047+a029);
@@ -8650,14 +8650,14 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a006=(a040+a006);
   a027=(a042*a045);
   a027=(a049*a027);
-  a036=ahv_cl_sin(a045);
+  a036=ahv_curved_cl_sin(a045);
   a112=(a112*a036);
   a027=(a027+a112);
   a112=(a022*a016);
   a027=(a027/a112);
   a050=(a050*a046);
   a050=(a025-a050);
-  a021=ahv_cl_cos(a021);
+  a021=ahv_curved_cl_cos(a021);
   a050=(a050*a021);
   a041=(a016*a041);
   a050=(a050/a041);
@@ -8666,7 +8666,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a050=(a050-a028);
   a041=(a001*a050);
   a041=(a014+a041);
-  a021=ahv_cl_cos(a041);
+  a021=ahv_curved_cl_cos(a041);
   a021=(a015*a021);
   a046=casadi_sq(a041);
   a020=(a020*a046);
@@ -8682,7 +8682,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a027=(a027+a028);
   a024=(a001*a027);
   a024=(a030+a024);
-  a023=ahv_cl_sin(a024);
+  a023=ahv_curved_cl_sin(a024);
   a020=(a020*a023);
   a021=(a021-a020);
   a021=(a021+a029);
@@ -8705,14 +8705,14 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a043=(a043+a027);
   a042=(a042*a041);
   a042=(a003*a042);
-  a027=ahv_cl_sin(a041);
+  a027=ahv_curved_cl_sin(a041);
   a015=(a015*a027);
   a042=(a042+a015);
   a022=(a022*a047);
   a042=(a042/a022);
   a004=(a004*a026);
   a025=(a025-a004);
-  a024=ahv_cl_cos(a024);
+  a024=ahv_curved_cl_cos(a024);
   a025=(a025*a024);
   a126=(a047*a126);
   a025=(a025/a126);
@@ -9522,34 +9522,34 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_advance(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_advance(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f4(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_advance_checkout(void) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_advance_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_advance_release(int mem) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_advance_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_advance_incref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_advance_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void ahv_cl_advance_decref(void) {
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_advance_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_advance_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_advance_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_advance_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_advance_n_out(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_real ahv_cl_advance_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real ahv_curved_cl_advance_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_advance_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_advance_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xi";
     case 1: return "P";
@@ -9562,7 +9562,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_advance_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_advance_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_advance_name_out(casadi_int i) {
   switch (i) {
     case 0: return "head_next";
     case 1: return "metrics";
@@ -9571,7 +9571,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_advance_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_advance_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_advance_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -9584,7 +9584,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_advance_sparsity_in(casadi_int i) 
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_advance_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_advance_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s4;
@@ -9593,7 +9593,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_advance_sparsity_out(casadi_int i)
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_advance_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_advance_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -9601,7 +9601,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_advance_work(casadi_int *sz_arg, casadi_int* sz_
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_advance_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_advance_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -9614,28 +9614,28 @@ CASADI_SYMBOL_EXPORT int ahv_cl_advance_work_bytes(casadi_int *sz_arg, casadi_in
 } /* extern "C" */
 #endif
 /* ---- The RBF nets of the staged rollout (rendered by ahv-codegen's kernel template) ----
- * ahv_cl_rollout runs each step as ahv_cl_terms (CasADi: nominal terms, normalised channel
- * states zt), ahv_rbf_features (here: Gaussian features phi and the dot products theta . phi),
- * ahv_cl_advance (CasADi: control law, RK4 plant and reference, filters, metrics, the two
- * factors of each net's weight update) and ahv_rbf_update (here: theta <- keep theta + learn phi).
- * Together they compute what ahv_cl_step computes, with the features and weights as loops over
+ * ahv_curved_cl_rollout runs each step as ahv_curved_cl_terms (CasADi: nominal terms, normalised channel
+ * states zt), ahv_curved_rbf_features (here: Gaussian features phi and the dot products theta . phi),
+ * ahv_curved_cl_advance (CasADi: control law, RK4 plant and reference, filters, metrics, the two
+ * factors of each net's weight update) and ahv_curved_rbf_update (here: theta <- keep theta + learn phi).
+ * Together they compute what ahv_curved_cl_step computes, with the features and weights as loops over
  * flat arrays the compiler vectorises instead of one straight line per centre. */
 
 #ifdef __cplusplus
-#define AHV_RESTRICT __restrict /* C++ has no restrict; g++, clang++ and MSVC know this one */
+#define AHV_CURVED_RESTRICT __restrict /* C++ has no restrict; g++, clang++ and MSVC know this one */
 #else
-#define AHV_RESTRICT restrict
+#define AHV_CURVED_RESTRICT restrict
 #endif
-#define AHV_RBF_N_AXIS 68 /* Gaussian factors, one per grid-axis point of every net */
-#define AHV_RBF_N_PHI 143 /* features (centres) of all nets */
-#define AHV_RBF_N_NETS 7
+#define AHV_CURVED_RBF_N_AXIS 68 /* Gaussian factors, one per grid-axis point of every net */
+#define AHV_CURVED_RBF_N_PHI 143 /* features (centres) of all nets */
+#define AHV_CURVED_RBF_N_NETS 7
 
 /* phi of every net at zt, dots[i] = theta_i . phi_i, dots[N + i] = |theta_i|^2 and
  * dots[2 N + i] = |phi_i|^2 (theta_i read from the loop state xi, N nets).
- * No argument overlaps another (AHV_RESTRICT), so the compiler needs no runtime alias checks. */
-static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_real* AHV_RESTRICT P,
-                             const casadi_real* AHV_RESTRICT xi, casadi_real* AHV_RESTRICT g,
-                             casadi_real* AHV_RESTRICT phi, casadi_real* AHV_RESTRICT dots) {
+ * No argument overlaps another (AHV_CURVED_RESTRICT), so the compiler needs no runtime alias checks. */
+static void ahv_curved_rbf_features(const casadi_real* AHV_CURVED_RESTRICT zt, const casadi_real* AHV_CURVED_RESTRICT P,
+                             const casadi_real* AHV_CURVED_RESTRICT xi, casadi_real* AHV_CURVED_RESTRICT g,
+                             casadi_real* AHV_CURVED_RESTRICT phi, casadi_real* AHV_CURVED_RESTRICT dots) {
   casadi_int a, b;
   casadi_real d, w, sum, row;
   /* net v1, axis 1: input zt[0], points P[56..64] */
@@ -9710,7 +9710,7 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
     d = zt[6] - P[119 + a];
     g[63 + a] = -(d * d) * w;
   }
-  for (a = 0; a < AHV_RBF_N_AXIS; ++a) g[a] = ahv_cl_exp(g[a]);
+  for (a = 0; a < AHV_CURVED_RBF_N_AXIS; ++a) g[a] = ahv_curved_cl_exp(g[a]);
   /* net v1: 9 centres, weights xi[21..29] */
   sum = 0;
   for (a = 0; a < 9; ++a) {
@@ -9720,10 +9720,10 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
   dots[0] = sum;
   sum = 0;
   for (a = 0; a < 9; ++a) sum += xi[21 + a] * xi[21 + a];
-  dots[AHV_RBF_N_NETS + 0] = sum;
+  dots[AHV_CURVED_RBF_N_NETS + 0] = sum;
   sum = 0;
   for (a = 0; a < 9; ++a) sum += phi[0 + a] * phi[0 + a];
-  dots[2 * AHV_RBF_N_NETS + 0] = sum;
+  dots[2 * AHV_CURVED_RBF_N_NETS + 0] = sum;
   /* net v2: 25 centres, weights xi[30..54] */
   sum = 0; /* sum_a f0[a] (sum_b theta[a n + b] f1[b]): short independent sums, as in the SX */
   for (a = 0; a < 5; ++a) {
@@ -9737,10 +9737,10 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
   dots[1] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += xi[30 + a] * xi[30 + a];
-  dots[AHV_RBF_N_NETS + 1] = sum;
+  dots[AHV_CURVED_RBF_N_NETS + 1] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += phi[9 + a] * phi[9 + a];
-  dots[2 * AHV_RBF_N_NETS + 1] = sum;
+  dots[2 * AHV_CURVED_RBF_N_NETS + 1] = sum;
   /* net v3: 25 centres, weights xi[55..79] */
   sum = 0; /* sum_a f0[a] (sum_b theta[a n + b] f1[b]): short independent sums, as in the SX */
   for (a = 0; a < 5; ++a) {
@@ -9754,10 +9754,10 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
   dots[2] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += xi[55 + a] * xi[55 + a];
-  dots[AHV_RBF_N_NETS + 2] = sum;
+  dots[AHV_CURVED_RBF_N_NETS + 2] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += phi[34 + a] * phi[34 + a];
-  dots[2 * AHV_RBF_N_NETS + 2] = sum;
+  dots[2 * AHV_CURVED_RBF_N_NETS + 2] = sum;
   /* net h1: 9 centres, weights xi[80..88] */
   sum = 0;
   for (a = 0; a < 9; ++a) {
@@ -9767,10 +9767,10 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
   dots[3] = sum;
   sum = 0;
   for (a = 0; a < 9; ++a) sum += xi[80 + a] * xi[80 + a];
-  dots[AHV_RBF_N_NETS + 3] = sum;
+  dots[AHV_CURVED_RBF_N_NETS + 3] = sum;
   sum = 0;
   for (a = 0; a < 9; ++a) sum += phi[59 + a] * phi[59 + a];
-  dots[2 * AHV_RBF_N_NETS + 3] = sum;
+  dots[2 * AHV_CURVED_RBF_N_NETS + 3] = sum;
   /* net h2: 25 centres, weights xi[89..113] */
   sum = 0; /* sum_a f0[a] (sum_b theta[a n + b] f1[b]): short independent sums, as in the SX */
   for (a = 0; a < 5; ++a) {
@@ -9784,10 +9784,10 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
   dots[4] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += xi[89 + a] * xi[89 + a];
-  dots[AHV_RBF_N_NETS + 4] = sum;
+  dots[AHV_CURVED_RBF_N_NETS + 4] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += phi[68 + a] * phi[68 + a];
-  dots[2 * AHV_RBF_N_NETS + 4] = sum;
+  dots[2 * AHV_CURVED_RBF_N_NETS + 4] = sum;
   /* net h3: 25 centres, weights xi[114..138] */
   sum = 0; /* sum_a f0[a] (sum_b theta[a n + b] f1[b]): short independent sums, as in the SX */
   for (a = 0; a < 5; ++a) {
@@ -9801,10 +9801,10 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
   dots[5] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += xi[114 + a] * xi[114 + a];
-  dots[AHV_RBF_N_NETS + 5] = sum;
+  dots[AHV_CURVED_RBF_N_NETS + 5] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += phi[93 + a] * phi[93 + a];
-  dots[2 * AHV_RBF_N_NETS + 5] = sum;
+  dots[2 * AHV_CURVED_RBF_N_NETS + 5] = sum;
   /* net h4: 25 centres, weights xi[139..163] */
   sum = 0; /* sum_a f0[a] (sum_b theta[a n + b] f1[b]): short independent sums, as in the SX */
   for (a = 0; a < 5; ++a) {
@@ -9818,15 +9818,15 @@ static void ahv_rbf_features(const casadi_real* AHV_RESTRICT zt, const casadi_re
   dots[6] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += xi[139 + a] * xi[139 + a];
-  dots[AHV_RBF_N_NETS + 6] = sum;
+  dots[AHV_CURVED_RBF_N_NETS + 6] = sum;
   sum = 0;
   for (a = 0; a < 25; ++a) sum += phi[118 + a] * phi[118 + a];
-  dots[2 * AHV_RBF_N_NETS + 6] = sum;
+  dots[2 * AHV_CURVED_RBF_N_NETS + 6] = sum;
 }
 
 /* theta_i <- keep_i theta_i + learn_i phi_i, factors = (keep_1, learn_1, keep_2, ...). */
-static void ahv_rbf_update(const casadi_real* AHV_RESTRICT xi, const casadi_real* AHV_RESTRICT factors,
-                           const casadi_real* AHV_RESTRICT phi, casadi_real* AHV_RESTRICT xi_next) {
+static void ahv_curved_rbf_update(const casadi_real* AHV_CURVED_RESTRICT xi, const casadi_real* AHV_CURVED_RESTRICT factors,
+                           const casadi_real* AHV_CURVED_RESTRICT phi, casadi_real* AHV_CURVED_RESTRICT xi_next) {
   casadi_int a;
   for (a = 0; a < 9; ++a)
     xi_next[21 + a] = factors[0] * xi[21 + a] + factors[1] * phi[0 + a];
@@ -9845,7 +9845,7 @@ static void ahv_rbf_update(const casadi_real* AHV_RESTRICT xi, const casadi_real
 }
 
 
-/* ---- ahv_cl_rollout: the whole run in one call (rendered by ahv-codegen's driver template) ----
+/* ---- ahv_curved_cl_rollout: the whole run in one call (rendered by ahv-codegen's driver template) ----
  * Inputs:  xi0[164] loop state at step k_start, P[175] parameters, run[16] run vector,
  *          acc[29] accumulators so far (zeros for a fresh run).
  * Outputs: log[44x4001] one column per logged row (rows past `rows` untouched),
@@ -9855,35 +9855,35 @@ static void ahv_rbf_update(const casadi_real* AHV_RESTRICT xi, const casadi_real
  * finiteness check reads the plant and reference states and the pseudo-controls u_v, u_h
  * (finite exactly when the controller state the step started from is): a controller state
  * that turns non-finite is caught one step later, and the last state is checked in full. */
-#define AHV_CL_N_XI 164
-#define AHV_CL_N_PLANT_REF 11 /* x and ref lead the loop state */
-#define AHV_CL_M_U_RAW 5 /* u_v, u_h in the step's metrics */
-#define AHV_CL_N_P 175
-#define AHV_CL_N_RUN 16
-#define AHV_CL_N_COLS 44
-#define AHV_CL_LOG_ROWS 4001
-#define AHV_CL_N_METRICS 12
-#define AHV_CL_N_TERMS 13
-#define AHV_CL_N_ZT 7 /* normalised channel states, the RBF inputs */
-#define AHV_CL_N_NOISE 5 /* measured channels with sensor noise */
-#define AHV_CL_N_SUMMARY 29
-#define AHV_CL_P_DT 0
+#define AHV_CURVED_CL_N_XI 164
+#define AHV_CURVED_CL_N_PLANT_REF 11 /* x and ref lead the loop state */
+#define AHV_CURVED_CL_M_U_RAW 5 /* u_v, u_h in the step's metrics */
+#define AHV_CURVED_CL_N_P 175
+#define AHV_CURVED_CL_N_RUN 16
+#define AHV_CURVED_CL_N_COLS 44
+#define AHV_CURVED_CL_LOG_ROWS 4001
+#define AHV_CURVED_CL_N_METRICS 12
+#define AHV_CURVED_CL_N_TERMS 13
+#define AHV_CURVED_CL_N_ZT 7 /* normalised channel states, the RBF inputs */
+#define AHV_CURVED_CL_N_NOISE 5 /* measured channels with sensor noise */
+#define AHV_CURVED_CL_N_SUMMARY 29
+#define AHV_CURVED_CL_P_DT 0
 
-static const casadi_int ahv_cl_rollout_s_xi[3] = {AHV_CL_N_XI, 1, 1};
-static const casadi_int ahv_cl_rollout_s_p[3] = {AHV_CL_N_P, 1, 1};
-static const casadi_int ahv_cl_rollout_s_run[3] = {AHV_CL_N_RUN, 1, 1};
-static const casadi_int ahv_cl_rollout_s_log[3] = {AHV_CL_N_COLS, AHV_CL_LOG_ROWS, 1};
-static const casadi_int ahv_cl_rollout_s_sum[3] = {AHV_CL_N_SUMMARY, 1, 1};
+static const casadi_int ahv_curved_cl_rollout_s_xi[3] = {AHV_CURVED_CL_N_XI, 1, 1};
+static const casadi_int ahv_curved_cl_rollout_s_p[3] = {AHV_CURVED_CL_N_P, 1, 1};
+static const casadi_int ahv_curved_cl_rollout_s_run[3] = {AHV_CURVED_CL_N_RUN, 1, 1};
+static const casadi_int ahv_curved_cl_rollout_s_log[3] = {AHV_CURVED_CL_N_COLS, AHV_CURVED_CL_LOG_ROWS, 1};
+static const casadi_int ahv_curved_cl_rollout_s_sum[3] = {AHV_CURVED_CL_N_SUMMARY, 1, 1};
 
-static casadi_int ahv_cl_max(casadi_int a, casadi_int b) { return a > b ? a : b; }
+static casadi_int ahv_curved_cl_max(casadi_int a, casadi_int b) { return a > b ? a : b; }
 
 /* A run-vector count: finite, whole and within [0, 2^53], else -1 (never an undefined cast). */
-static long long ahv_cl_count(casadi_real v) {
+static long long ahv_curved_cl_count(casadi_real v) {
   if (!(v >= 0 && v <= 9007199254740992.0) || v != (casadi_real)(long long)v) return -1;
   return (long long)v;
 }
 
-static int ahv_cl_all_finite(const casadi_real* v, casadi_int n) {
+static int ahv_curved_cl_all_finite(const casadi_real* v, casadi_int n) {
   casadi_int i;
   for (i = 0; i < n; ++i)
     if (!(v[i] - v[i] == 0)) return 0; /* false for NaN and +-Inf, without <math.h> isfinite */
@@ -9895,29 +9895,29 @@ static int ahv_cl_all_finite(const casadi_real* v, casadi_int n) {
  * of step k is SplitMix64's output mix(key + (6 k + j + 1) G), key = mix(seed + G); pairs of
  * them go through Box-Muller: r = sqrt(-2 ln u1), r cos(2 pi u2), r sin(2 pi u2). */
 #include <stdint.h>
-#define AHV_CL_GOLDEN UINT64_C(0x9E3779B97F4A7C15)
-static uint64_t ahv_cl_mix(uint64_t z) {
+#define AHV_CURVED_CL_GOLDEN UINT64_C(0x9E3779B97F4A7C15)
+static uint64_t ahv_curved_cl_mix(uint64_t z) {
   z = (z ^ (z >> 30)) * UINT64_C(0xBF58476D1CE4E5B9);
   z = (z ^ (z >> 27)) * UINT64_C(0x94D049BB133111EB);
   return z ^ (z >> 31);
 }
 
-static void ahv_cl_noise(uint64_t key, long long k, casadi_real* n) {
+static void ahv_curved_cl_noise(uint64_t key, long long k, casadi_real* n) {
   uint64_t c = (uint64_t)k * 6u;
   casadi_real u1, u2, r, a;
   int i;
-  for (i = 0; 2 * i < AHV_CL_N_NOISE; ++i) {
-    u1 = ((casadi_real)(ahv_cl_mix(key + (c + 2u * (uint64_t)i + 1u) * AHV_CL_GOLDEN) >> 11) + 1) *
+  for (i = 0; 2 * i < AHV_CURVED_CL_N_NOISE; ++i) {
+    u1 = ((casadi_real)(ahv_curved_cl_mix(key + (c + 2u * (uint64_t)i + 1u) * AHV_CURVED_CL_GOLDEN) >> 11) + 1) *
          0x1p-53; /* in (0, 1] */
-    u2 = (casadi_real)(ahv_cl_mix(key + (c + 2u * (uint64_t)i + 2u) * AHV_CL_GOLDEN) >> 11) * 0x1p-53;
+    u2 = (casadi_real)(ahv_curved_cl_mix(key + (c + 2u * (uint64_t)i + 2u) * AHV_CURVED_CL_GOLDEN) >> 11) * 0x1p-53;
     r = sqrt(-2 * log(u1));
     a = 6.283185307179586 * u2;
     n[2 * i] = r * cos(a);
-    if (2 * i + 1 < AHV_CL_N_NOISE) n[2 * i + 1] = r * sin(a);
+    if (2 * i + 1 < AHV_CURVED_CL_N_NOISE) n[2 * i + 1] = r * sin(a);
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_rollout(const casadi_real** arg, casadi_real** res, casadi_int* iw,
                                         casadi_real* w, int mem) {
   const casadi_real* P = arg[1];
   const casadi_real* run = arg[2];
@@ -9927,46 +9927,46 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
   const casadi_real** sub_arg = arg + 4;
   casadi_real** sub_res = res + 3;
   casadi_real* xa = w;
-  casadi_real* xb = w + AHV_CL_N_XI;
-  casadi_real* m = xb + AHV_CL_N_XI;
-  casadi_real* tk = m + AHV_CL_N_METRICS;
+  casadi_real* xb = w + AHV_CURVED_CL_N_XI;
+  casadi_real* m = xb + AHV_CURVED_CL_N_XI;
+  casadi_real* tk = m + AHV_CURVED_CL_N_METRICS;
   casadi_real* active = tk + 1;
   casadi_real* noise = active + 1;
-  casadi_real* terms = noise + AHV_CL_N_NOISE;
-  casadi_real* zt = terms + AHV_CL_N_TERMS;
-  casadi_real* dots = zt + AHV_CL_N_ZT;
-  casadi_real* factors = dots + 3 * AHV_RBF_N_NETS;
-  casadi_real* g = factors + 2 * AHV_RBF_N_NETS;
-  casadi_real* phi = g + AHV_RBF_N_AXIS;
-  casadi_real* sub_w = phi + AHV_RBF_N_PHI;
+  casadi_real* terms = noise + AHV_CURVED_CL_N_NOISE;
+  casadi_real* zt = terms + AHV_CURVED_CL_N_TERMS;
+  casadi_real* dots = zt + AHV_CURVED_CL_N_ZT;
+  casadi_real* factors = dots + 3 * AHV_CURVED_RBF_N_NETS;
+  casadi_real* g = factors + 2 * AHV_CURVED_RBF_N_NETS;
+  casadi_real* phi = g + AHV_CURVED_RBF_N_AXIS;
+  casadi_real* sub_w = phi + AHV_CURVED_RBF_N_PHI;
   casadi_real* swap;
-  casadi_real dt = P[AHV_CL_P_DT];
+  casadi_real dt = P[AHV_CURVED_CL_P_DT];
   casadi_real e;
-  casadi_real acc[AHV_CL_N_SUMMARY];
+  casadi_real acc[AHV_CURVED_CL_N_SUMMARY];
   long long k, k_start, k_end, log_every, k_switch, next_log, k_final, k_osc, osc_sample,
       osc_window, seed, rows = 0;
   uint64_t key;
   int status = 0, log_end, noise_on, i;
   if (!arg[0] || !P || !run) return 1;
-  k_start = ahv_cl_count(run[0]);
-  k_end = ahv_cl_count(run[1]);
+  k_start = ahv_curved_cl_count(run[0]);
+  k_end = ahv_curved_cl_count(run[1]);
   log_end = run[2] != 0;
-  log_every = ahv_cl_count(run[3]);
-  k_switch = ahv_cl_count(run[4]);
+  log_every = ahv_curved_cl_count(run[3]);
+  k_switch = ahv_curved_cl_count(run[4]);
   noise_on = run[10] != 0;
-  seed = ahv_cl_count(run[11]);
-  k_final = ahv_cl_count(run[12]);
-  k_osc = ahv_cl_count(run[13]);
-  osc_sample = ahv_cl_count(run[14]);
-  osc_window = ahv_cl_count(run[15]);
+  seed = ahv_curved_cl_count(run[11]);
+  k_final = ahv_curved_cl_count(run[12]);
+  k_osc = ahv_curved_cl_count(run[13]);
+  osc_sample = ahv_curved_cl_count(run[14]);
+  osc_window = ahv_curved_cl_count(run[15]);
   if (k_start < 0 || k_end < k_start || log_every < 1 || k_switch < 0 || seed < 0 || k_final < 0 ||
       k_osc < 0 || osc_sample < 1 || osc_window < 1)
     return 1;
-  key = ahv_cl_mix((uint64_t)seed + AHV_CL_GOLDEN);
-  for (i = 0; i < AHV_CL_N_NOISE; ++i) noise[i] = 0;
-  for (i = 0; i < AHV_CL_N_SUMMARY; ++i) acc[i] = arg[3] ? arg[3][i] : 0;
+  key = ahv_curved_cl_mix((uint64_t)seed + AHV_CURVED_CL_GOLDEN);
+  for (i = 0; i < AHV_CURVED_CL_N_NOISE; ++i) noise[i] = 0;
+  for (i = 0; i < AHV_CURVED_CL_N_SUMMARY; ++i) acc[i] = arg[3] ? arg[3][i] : 0;
   acc[1] = 0;
-  for (i = 0; i < AHV_CL_N_XI; ++i) xa[i] = arg[0][i];
+  for (i = 0; i < AHV_CURVED_CL_N_XI; ++i) xa[i] = arg[0][i];
   sub_arg[0] = xa;
   sub_arg[1] = P;
   sub_arg[2] = tk;
@@ -9978,27 +9978,27 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
   for (k = k_start; k <= k_end; ++k) {
     *tk = (casadi_real)k * dt;
     *active = k >= k_switch ? 1 : 0;
-    if (noise_on) ahv_cl_noise(key, k, noise);
+    if (noise_on) ahv_curved_cl_noise(key, k, noise);
     sub_arg[0] = xa;
     if (k == next_log) { /* every log_every steps, counted without a division per step */
       next_log += log_every;
-      if (log && (k < k_end || log_end) && rows < AHV_CL_LOG_ROWS) {
-        sub_res[0] = logged = log + rows * AHV_CL_N_COLS;
-        if (ahv_cl_log(sub_arg, sub_res, iw, sub_w, 0)) return 1;
+      if (log && (k < k_end || log_end) && rows < AHV_CURVED_CL_LOG_ROWS) {
+        sub_res[0] = logged = log + rows * AHV_CURVED_CL_N_COLS;
+        if (ahv_curved_cl_log(sub_arg, sub_res, iw, sub_w, 0)) return 1;
         ++rows;
       }
     }
     if (k == k_end) break;
-    /* the step of ahv_cl_step, staged: CasADi terms, RBF features, CasADi advance, weights */
+    /* the step of ahv_curved_cl_step, staged: CasADi terms, RBF features, CasADi advance, weights */
     sub_res[0] = terms;
     sub_res[1] = zt;
-    if (ahv_cl_terms(sub_arg, sub_res, iw, sub_w, 0)) return 1;
-    ahv_rbf_features(zt, P, xa, g, phi, dots);
+    if (ahv_curved_cl_terms(sub_arg, sub_res, iw, sub_w, 0)) return 1;
+    ahv_curved_rbf_features(zt, P, xa, g, phi, dots);
     sub_res[0] = xb;
     sub_res[1] = m;
     sub_res[2] = factors;
-    if (ahv_cl_advance(sub_arg, sub_res, iw, sub_w, 0)) return 1;
-    ahv_rbf_update(xa, factors, phi, xb);
+    if (ahv_curved_cl_advance(sub_arg, sub_res, iw, sub_w, 0)) return 1;
+    ahv_curved_rbf_update(xa, factors, phi, xb);
     if (logged) { /* the row of t_k holds what the step computed (see logged_metrics) */
       logged[10] = m[0];
       logged[11] = m[1];
@@ -10060,7 +10060,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
     swap = xa;
     xa = xb;
     xb = swap;
-    if (!ahv_cl_all_finite(xa, AHV_CL_N_PLANT_REF) || !ahv_cl_all_finite(m + AHV_CL_M_U_RAW, 2)) status = 1;
+    if (!ahv_curved_cl_all_finite(xa, AHV_CURVED_CL_N_PLANT_REF) || !ahv_curved_cl_all_finite(m + AHV_CURVED_CL_M_U_RAW, 2)) status = 1;
     else if (xa[0] <= 0) status = 2;
     else if (xa[3] > run[9] || -xa[3] > run[9]) status = 3;
     else if (xa[0] < run[5] || xa[0] > run[5 + 1]) status = 4;
@@ -10070,31 +10070,31 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
       break;
     }
   }
-  if (!status && !ahv_cl_all_finite(xa, AHV_CL_N_XI)) {
+  if (!status && !ahv_curved_cl_all_finite(xa, AHV_CURVED_CL_N_XI)) {
     status = 1;
     acc[3] = acc[0];
   }
   acc[1] = (casadi_real)rows;
   acc[2] = (casadi_real)status;
   if (res[1])
-    for (i = 0; i < AHV_CL_N_XI; ++i) res[1][i] = xa[i];
+    for (i = 0; i < AHV_CURVED_CL_N_XI; ++i) res[1][i] = xa[i];
   if (sum)
-    for (i = 0; i < AHV_CL_N_SUMMARY; ++i) sum[i] = acc[i];
+    for (i = 0; i < AHV_CURVED_CL_N_SUMMARY; ++i) sum[i] = acc[i];
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_rollout_alloc_mem(void) { return 0; }
-CASADI_SYMBOL_EXPORT int ahv_cl_rollout_init_mem(int mem) { return 0; }
-CASADI_SYMBOL_EXPORT void ahv_cl_rollout_free_mem(int mem) {}
-CASADI_SYMBOL_EXPORT int ahv_cl_rollout_checkout(void) { return 0; }
-CASADI_SYMBOL_EXPORT void ahv_cl_rollout_release(int mem) {}
-CASADI_SYMBOL_EXPORT void ahv_cl_rollout_incref(void) {}
-CASADI_SYMBOL_EXPORT void ahv_cl_rollout_decref(void) {}
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_rollout_n_in(void) { return 4; }
-CASADI_SYMBOL_EXPORT casadi_int ahv_cl_rollout_n_out(void) { return 3; }
-CASADI_SYMBOL_EXPORT casadi_real ahv_cl_rollout_default_in(casadi_int i) { return 0; }
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_rollout_alloc_mem(void) { return 0; }
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_rollout_init_mem(int mem) { return 0; }
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_rollout_free_mem(int mem) {}
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_rollout_checkout(void) { return 0; }
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_rollout_release(int mem) {}
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_rollout_incref(void) {}
+CASADI_SYMBOL_EXPORT void ahv_curved_cl_rollout_decref(void) {}
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_rollout_n_in(void) { return 4; }
+CASADI_SYMBOL_EXPORT casadi_int ahv_curved_cl_rollout_n_out(void) { return 3; }
+CASADI_SYMBOL_EXPORT casadi_real ahv_curved_cl_rollout_default_in(casadi_int i) { return 0; }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_rollout_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_rollout_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xi0";
     case 1: return "P";
@@ -10104,7 +10104,7 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_rollout_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* ahv_cl_rollout_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* ahv_curved_cl_rollout_name_out(casadi_int i) {
   switch (i) {
     case 0: return "log";
     case 1: return "xi_final";
@@ -10113,49 +10113,49 @@ CASADI_SYMBOL_EXPORT const char* ahv_cl_rollout_name_out(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_rollout_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_rollout_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return ahv_cl_rollout_s_xi;
-    case 1: return ahv_cl_rollout_s_p;
-    case 2: return ahv_cl_rollout_s_run;
-    case 3: return ahv_cl_rollout_s_sum;
+    case 0: return ahv_curved_cl_rollout_s_xi;
+    case 1: return ahv_curved_cl_rollout_s_p;
+    case 2: return ahv_curved_cl_rollout_s_run;
+    case 3: return ahv_curved_cl_rollout_s_sum;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* ahv_cl_rollout_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* ahv_curved_cl_rollout_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return ahv_cl_rollout_s_log;
-    case 1: return ahv_cl_rollout_s_xi;
-    case 2: return ahv_cl_rollout_s_sum;
+    case 0: return ahv_curved_cl_rollout_s_log;
+    case 1: return ahv_curved_cl_rollout_s_xi;
+    case 2: return ahv_curved_cl_rollout_s_sum;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_rollout_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw,
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_rollout_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw,
                                              casadi_int* sz_w) {
   casadi_int a[3], r[3], i[3], w[3], j;
-  ahv_cl_log_work(&a[0], &r[0], &i[0], &w[0]);
-  ahv_cl_terms_work(&a[1], &r[1], &i[1], &w[1]);
-  ahv_cl_advance_work(&a[2], &r[2], &i[2], &w[2]);
+  ahv_curved_cl_log_work(&a[0], &r[0], &i[0], &w[0]);
+  ahv_curved_cl_terms_work(&a[1], &r[1], &i[1], &w[1]);
+  ahv_curved_cl_advance_work(&a[2], &r[2], &i[2], &w[2]);
   for (j = 1; j < 3; ++j) {
-    a[0] = ahv_cl_max(a[0], a[j]);
-    r[0] = ahv_cl_max(r[0], r[j]);
-    i[0] = ahv_cl_max(i[0], i[j]);
-    w[0] = ahv_cl_max(w[0], w[j]);
+    a[0] = ahv_curved_cl_max(a[0], a[j]);
+    r[0] = ahv_curved_cl_max(r[0], r[j]);
+    i[0] = ahv_curved_cl_max(i[0], i[j]);
+    w[0] = ahv_curved_cl_max(w[0], w[j]);
   }
-  if (sz_arg) *sz_arg = 4 + ahv_cl_max(a[0], 7);
+  if (sz_arg) *sz_arg = 4 + ahv_curved_cl_max(a[0], 7);
   if (sz_res) *sz_res = 3 + r[0];
   if (sz_iw) *sz_iw = i[0];
   if (sz_w)
-    *sz_w = 2 * AHV_CL_N_XI + AHV_CL_N_METRICS + 2 + AHV_CL_N_NOISE + AHV_CL_N_TERMS + AHV_CL_N_ZT + 5 * AHV_RBF_N_NETS +
-            AHV_RBF_N_AXIS + AHV_RBF_N_PHI + w[0];
+    *sz_w = 2 * AHV_CURVED_CL_N_XI + AHV_CURVED_CL_N_METRICS + 2 + AHV_CURVED_CL_N_NOISE + AHV_CURVED_CL_N_TERMS + AHV_CURVED_CL_N_ZT + 5 * AHV_CURVED_RBF_N_NETS +
+            AHV_CURVED_RBF_N_AXIS + AHV_CURVED_RBF_N_PHI + w[0];
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int ahv_cl_rollout_work_bytes(casadi_int* sz_arg, casadi_int* sz_res,
+CASADI_SYMBOL_EXPORT int ahv_curved_cl_rollout_work_bytes(casadi_int* sz_arg, casadi_int* sz_res,
                                                    casadi_int* sz_iw, casadi_int* sz_w) {
-  ahv_cl_rollout_work(sz_arg, sz_res, sz_iw, sz_w);
+  ahv_curved_cl_rollout_work(sz_arg, sz_res, sz_iw, sz_w);
   if (sz_arg) *sz_arg *= sizeof(const casadi_real*);
   if (sz_res) *sz_res *= sizeof(casadi_real*);
   if (sz_iw) *sz_iw *= sizeof(casadi_int);
