@@ -1,4 +1,4 @@
-"""Generation is deterministic, matches the committed generated/, and is fast."""
+"""Generation matches the committed generated/, lays out every builtin model, flags staleness."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from ahv_codegen.derive.generate import differences, generated_files
+from ahv_codegen.derive.generate import differences, generated_files, output_folder
+from ahv_codegen.derive.models import BUILTIN, load
 from ahv_codegen.paths import GENERATED_DIR, PROJECT_ROOT
 
 
@@ -19,16 +20,13 @@ def generate_into(folder: Path) -> float:
     return time.perf_counter() - start
 
 
-def test_two_generations_are_byte_identical(tmp_path: Path) -> None:
-    generate_into(tmp_path / "a")
-    generate_into(tmp_path / "b")
-    names = sorted(str(p.relative_to(tmp_path / "a")) for p in (tmp_path / "a").rglob("*")
-                   if p.is_file())
-    assert names == sorted(str(p.relative_to(tmp_path / "b")) for p in (tmp_path / "b").rglob("*")
-                           if p.is_file()) and names
-    assert "curved/ahv_curved_model.c" in names  # every builtin model, in its own folder
-    for name in names:
-        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+def test_every_builtin_model_is_emitted_into_its_own_folder(tmp_path: Path) -> None:
+    """Without --model, every builtin model (two emissions byte-identical: test_models.py)."""
+    generate_into(tmp_path)
+    for name in BUILTIN:
+        model = load(name)
+        assert (output_folder(tmp_path, model) / f"{model.prefix}_model.c").is_file(), name
+    assert (tmp_path / "curved" / "ahv_curved_model.c").is_file()
 
 
 def test_committed_generated_folder_is_up_to_date() -> None:

@@ -1,4 +1,5 @@
-"""The generic Lie machinery: relative degrees verified, wrong outputs rejected, reusable."""
+"""The generic Lie machinery on its own: an output whose input appears two orders early, and a
+hand-built SX model (every model's declared degrees are verified in test_models.py)."""
 
 from __future__ import annotations
 
@@ -16,22 +17,10 @@ def ahv():
     return build_model(DEFAULT_MODEL)
 
 
-def test_ahv_relative_degrees_are_verified(ahv) -> None:
-    velocity = lie_tower("V", ahv.x[0], ahv.x, ahv.f, ahv.G, 3)
-    altitude = lie_tower("h", ahv.x[1], ahv.x, ahv.f, ahv.G, 4)
-    assert velocity.relative_degree == 3 and altitude.relative_degree == 4
-    assert velocity.input_row.shape == (1, 2) and altitude.input_row.shape == (1, 2)
-
-
-@pytest.mark.parametrize("degree", [2, 4])
-def test_velocity_with_a_wrong_degree_is_rejected(ahv, degree: int) -> None:
-    with pytest.raises(RelativeDegreeError, match="'V' has relative degree"):
-        lie_tower("V", ahv.x[0], ahv.x, ahv.f, ahv.G, degree)
-
-
 def test_pitch_rate_is_rejected_as_an_output_of_degree_three(ahv) -> None:
+    q = ahv.x[DEFAULT_MODEL.state_index("q")]
     with pytest.raises(RelativeDegreeError, match=r"'q' has relative degree 1, not 3"):
-        lie_tower("q", ahv.x[4], ahv.x, ahv.f, ahv.G, 3)
+        lie_tower("q", q, ahv.x, ahv.f, ahv.G, 3)
 
 
 def test_a_second_model_reuses_the_machinery() -> None:

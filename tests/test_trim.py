@@ -5,19 +5,24 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ahv_codegen.derive.models import DEFAULT_MODEL
-from ahv_codegen.model import load_model
-from ahv_codegen.trim import TrimError, trim
+from ahv_codegen.model import CompiledModel
+from ahv_codegen.trim import TrimError, TrimPoint, trim
 
 
-def test_cruise_trim_matches_the_spec_sanity_point() -> None:
-    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
+def residual_rows(model: CompiledModel) -> list[int]:
+    """The states whose derivatives vanish at a trim."""
+    return [model.definition.state_index(n) for n in model.definition.trim.residual]
+
+
+def test_cruise_trim_matches_the_spec_sanity_point(cruise: TrimPoint,
+                                                   compiled_model: CompiledModel) -> None:
+    point, model = cruise, compiled_model
     # spec: alpha = 0.04745 rad, eta = 0.2110, delta_e = -0.009537 rad (to the digits given)
     assert abs(point.alpha - 0.04745) <= 0.5e-5
     assert abs(point.eta - 0.2110) <= 0.5e-4
     assert abs(point.delta_e - -0.009537) <= 0.5e-6
-    model = load_model()
-    np.testing.assert_allclose(model.dynamics(point.state, point.input)[[0, 2, 4]], 0, atol=1e-12)
+    np.testing.assert_allclose(model.dynamics(point.state, point.input)[residual_rows(model)], 0,
+                               atol=1e-12)
     terms = model.lie(point.state)
     assert abs(terms.f[0] - -702.6) <= 0.05 and abs(terms.f[1] - -26.93) <= 0.005
     np.testing.assert_allclose(terms.B, [[3325.9, -70.53], [157.94, 670.65]], atol=0.05, rtol=0)
@@ -34,8 +39,8 @@ def test_trim_far_outside_the_envelope_is_a_clear_error(V: float, h: float, mess
         trim(V, h)
 
 
-def test_trim_under_uncertainty_is_a_trim_of_the_true_model() -> None:
+def test_trim_under_uncertainty_is_a_trim_of_the_true_model(compiled_model: CompiledModel) -> None:
     p = np.array([0.1, -0.1, 0.1, 0.0, 0.0, 0.1])
     point = trim(4700.0, 34000.0, p=p)
-    residual = load_model().dynamics(point.state, point.input, p)[[0, 2, 4]]
+    residual = compiled_model.dynamics(point.state, point.input, p)[residual_rows(compiled_model)]
     np.testing.assert_allclose(residual, 0, atol=1e-12)

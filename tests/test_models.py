@@ -1,0 +1,374 @@
+"""Generic tests over every model: the builtins, docs/extending.md's tutorial model, and any
+`--model-file` (fixtures in conftest.py).
+
+Per model: the compiled C against sympy's independent derivatives of the model's own
+equations; the Lie terms against finite differences of a simulated trajectory; strict C99 and
+C++17 compiles of every emitted file; byte-identical emission; a wrong relative degree rejected;
+the example program's trim and Lie terms. Sample scales come from the definition (trim bounds,
+condition values), never from a model's state names.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from ahv_codegen.derive.lie import RelativeDegreeError
+from ahv_codegen.derive.model_def import ModelDefinition
+from ahv_codegen.derive.terms import derive
+from ahv_codegen.model import CompiledModel
+from ahv_codegen.trim import TrimPoint, trim
+from conftest import ModelCase, run, tutorial_argv, tutorial_line, tutorial_model_source
+from sympy_reference import reference
+
+RTOL_RMS = 1e-11  # max |C - sympy| over the samples / RMS(sympy), per component
+N_SAMPLES = 400
+MIN_BRANCH_SHARE = 0.05  # each if_else branch must be selected by this share of the samples
+
+
+# evaluation of the compiled functions by port name ------------------------------------------
+def call(model: CompiledModel, name: str, *rows: np.ndarray) -> dict[str, np.ndarray]:
+    """Every output of the emitted function `name` at the rows of its inputs: (N, rows, cols)."""
+    fn = model.function(name)
+    n = rows[0].shape[0]
+    out = fn.map(n).call([ca.DM(np.asarray(r, dtype=float).T) for r in rows])
+    shapes = [fn.size_out(k) for k in range(fn.n_out())]
+    return {fn.name_out(k): np.asarray(o.full()).reshape(r, n, c).transpose(1, 0, 2)
+            for k, (o, (r, c)) in enumerate(zip(out, shapes))}
+
+
+def lie_terms(model: CompiledModel, X: np.ndarray, P: np.ndarray) -> dict[str, np.ndarray]:
+    """channels (N, sum r): every output's chain in order; f (N, n_y); B (N, n_y, n_u)."""
+    d = model.definition
+    out = call(model, "lie", X, P)
+    channels = np.hstack([out[f"y{o.short}"][:, :, 0] for o in d.outputs])
+    return {"channels": channels, "f": out["f"][:, :, 0], "B": out["B"]}
+
+
+# scales read from the definition ------------------------------------------------------------
+def _bounds(d: ModelDefinition) -> dict[str, float]:
+    bounds = dict(zip(d.trim.unknowns, d.trim.bounds))
+    bounds.update({inp: bounds[state] for inp, state in d.trim.tied if state in bounds})
+    return bounds
+
+
+def state_spreads(d: ModelDefinition, point: TrimPoint) -> np.ndarray:
+    """Per state: an unknown's trim bound, a tenth of a condition's value, else 0.1."""
+    bounds, values = _bounds(d), point.values()
+    return np.array([bounds.get(n, 0.1 * abs(values[n]) if n in d.trim.conditions else 0.1)
+                     for n in d.state_names])
+
+
+def input_scales(d: ModelDefinition) -> np.ndarray:
+    """Per input: its trim bound (or that of the state it is tied to), else 1."""
+    bounds = _bounds(d)
+    return np.array([bounds.get(n, 1.0) for n in d.input_names])
+
+
+@pytest.fixture(scope="session")
+def samples(case: ModelCase, operating_trim: TrimPoint) -> tuple[np.ndarray, ...]:
+    """Random (X, U, P) around the trim at the operating point; names in trim.positive > 0."""
+    d = case.definition
+    rng = np.random.default_rng(20250101)
+    n = N_SAMPLES
+    X = operating_trim.state + state_spreads(d, operating_trim) * rng.uniform(-1, 1,
+                                                                               (n, d.n_states))
+    U = operating_trim.input + input_scales(d) * rng.uniform(-1, 1, (n, d.n_inputs))
+    for names, values in ((d.state_names, X), (d.input_names, U)):
+        for j, name in enumerate(names):
+            if name in d.trim.positive:
+                values[:, j] = np.abs(values[:, j])
+    P = rng.uniform(-0.3, 0.3, (n, d.n_params))
+    return X, U, P
+
+
+# (a) sympy cross-check ----------------------------------------------------------------------
+def worst_ratio(c: np.ndarray, ref: np.ndarray) -> tuple[float, int]:
+    """max |c - ref| / RMS(ref) and the sample where it occurs (inf if RMS is 0, c != ref)."""
+    err = np.abs(c - ref)
+    worst = int(np.argmax(err))
+    rms = float(np.sqrt(np.mean(ref**2)))
+    if rms == 0.0:
+        return (0.0 if err[worst] <= 1e-300 else np.inf), worst
+    return float(err[worst] / rms), worst
+
+
+@pytest.fixture(scope="session")
+def both_sides(case: ModelCase, compiled: CompiledModel, samples) -> tuple[dict, dict]:
+    """The same quantities from the compiled C and from sympy, each as (N, k) arrays."""
+    X, U, P = samples
+    ref_model = reference(case.definition)
+    terms = lie_terms(compiled, X, P)
+    n = X.shape[0]
+    c = {"xdot": call(compiled, "dynamics", X, U, P)["xdot"][:, :, 0],
+         "channels": terms["channels"], "f": terms["f"], "B": terms["B"].reshape(n, -1),
+         "jac_p": call(compiled, "dynamics_jac_p", X, U, P)["J"].reshape(n, -1)}
+    lie = ref_model.lie(X, P)
+    ref = {"xdot": ref_model.evaluate("dynamics", X, U, P), "channels": lie["channels"],
+           "f": lie["f"], "B": lie["B"].reshape(n, -1),
+           "jac_p": ref_model.evaluate("jac_p", X, U, P), "lower": lie["lower"]}
+    return c, ref
+
+
+@pytest.mark.parametrize("group", ["xdot", "channels", "f", "B", "jac_p"])
+def test_c_matches_sympy(group: str, case: ModelCase, both_sides, samples) -> None:
+    c, ref = both_sides
+    X, U, P = samples
+    assert c[group].shape == ref[group].shape, (c[group].shape, ref[group].shape)
+    failures = []
+    for k in range(c[group].shape[1]):
+        ratio, i = worst_ratio(c[group][:, k], ref[group][:, k])
+        if not ratio <= RTOL_RMS:
+            failures.append(
+                f"{group}[{k}]: max|C - sympy|/RMS = {ratio:.3e} > {RTOL_RMS:.0e} at sample {i}: "
+                f"C = {c[group][i, k]!r}, sympy = {ref[group][i, k]!r}, x = {X[i].tolist()}, "
+                f"u = {U[i].tolist()}, p = {P[i].tolist()}")
+    assert not failures, f"{case.name}: C disagrees with sympy:\n" + "\n".join(failures)
+
+
+def test_sympy_confirms_the_relative_degrees(case: ModelCase, both_sides) -> None:
+    """sympy's L_G L_f^k y, k < r - 1, vanish at every sample; its B rows do not."""
+    _, ref = both_sides
+    assert np.all(ref["lower"] == 0.0), f"{case.name}: an input appears below a declared degree"
+    d = case.definition
+    rows = ref["B"].reshape(-1, len(d.outputs), d.n_inputs)
+    assert np.all(np.any(rows != 0.0, axis=2).mean(axis=0) > 0.5), \
+        f"{case.name}: an output's input row vanishes: its degree is higher"
+
+
+def test_every_branch_is_sampled(case: ModelCase, samples) -> None:
+    """Each smooth branch (distinct choices of the if_else calls it meets) is cross-checked."""
+    X, U, P = samples
+    sym = reference(case.definition)
+    chosen = sym.branch_index(X, U, P)
+    shares: dict[tuple[bool, ...], float] = {}
+    for k, b in enumerate(sym.branches):
+        path = b.choices[:len(b.conditions)]
+        shares[path] = shares.get(path, 0.0) + float(np.mean(chosen == k))
+    assert min(shares.values()) >= MIN_BRANCH_SHARE, (
+        f"{case.name}: share of the samples per if_else branch {shares}: a branch that few "
+        "samples near the operating point select is hardly cross-checked")
+
+
+# (b) finite differences of a simulated trajectory --------------------------------------------
+DT = 1e-3  # RK4 step, s
+SPACING = 20  # samples per difference step: H = 0.02 s
+HALF_WIDTH = 5  # stencil -5..5: 10th-order accurate
+STEPS = 6000
+SKIP = 1500  # the first 1.5 s: fast modes excited by the start decay
+FD_RTOL = {1: 1e-8, 2: 1e-8, 3: 1e-6, 4: 1e-4}  # per derivative order, of the RMS (10x+ margin)
+CHAIN_RTOL = 1e-7  # first differences of the channel states
+
+
+def fd_weights(order: int, offsets: np.ndarray) -> np.ndarray:
+    """Weights w with sum w_j y(t + offsets_j H) = H^order y^(order)(t) + O(H^len)."""
+    vander = np.vander(offsets, increasing=True).T
+    rhs = np.zeros(len(offsets))
+    rhs[order] = math.factorial(order)
+    return np.linalg.solve(vander, rhs)
+
+
+def integrate(model: CompiledModel, x0: np.ndarray, inputs, p: np.ndarray) -> np.ndarray:
+    """RK4 of the compiled dynamics from x0 under inputs(t); the deviations x(t_k) - x0 (kept as
+    deviations so that a fourth difference does not amplify the rounding of large states)."""
+    dynamics = model.function("dynamics")
+
+    def field(dx: np.ndarray, t: float) -> np.ndarray:
+        return np.asarray(dynamics(x0 + dx, inputs(t), p)).ravel()
+
+    dx = np.zeros(len(x0))
+    out = [dx]
+    for k in range(STEPS):
+        t = k * DT
+        k1 = field(dx, t)
+        k2 = field(dx + DT / 2 * k1, t + DT / 2)
+        k3 = field(dx + DT / 2 * k2, t + DT / 2)
+        k4 = field(dx + DT * k3, t + DT)
+        dx = dx + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out.append(dx)
+    return np.array(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    x0: np.ndarray
+    dx: np.ndarray  # (STEPS + 1, n_x) deviations from x0
+    u: np.ndarray  # (STEPS + 1, n_u)
+    p: np.ndarray
+
+
+@pytest.fixture(scope="session", params=["nominal", "uncertain"])
+def trajectory(request, case: ModelCase, compiled: CompiledModel,
+               operating_trim: TrimPoint) -> Trajectory:
+    """From the trim, inputs a percent of their bounds around the trim's, sines of 0.7, 1.3, ..
+    rad/s; p zero or a fixed draw within +-0.1."""
+    d = case.definition
+    p = (np.zeros(d.n_params) if request.param == "nominal"
+         else np.random.default_rng(7).uniform(-0.1, 0.1, d.n_params))
+    amplitude = 0.01 * input_scales(d)
+    omega = 0.7 + 0.6 * np.arange(d.n_inputs)
+
+    def inputs(t: float) -> np.ndarray:
+        return operating_trim.input + amplitude * np.sin(omega * t + 0.4 * np.arange(d.n_inputs))
+
+    x0 = operating_trim.state
+    dx = integrate(compiled, x0, inputs, p)
+    assert np.all(np.isfinite(dx)), f"{case.name}: the trajectory diverged"
+    u = np.array([inputs(k * DT) for k in range(STEPS + 1)])
+    X = x0 + dx
+    branches = reference(d).branch_index(X, u, np.broadcast_to(p, (len(X), d.n_params)))
+    assert np.all(branches == branches[0]), f"{case.name}: the trajectory changes if_else branch"
+    return Trajectory(x0, dx, u, p)
+
+
+def _stencil(ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    offsets = np.arange(-HALF_WIDTH, HALF_WIDTH + 1)
+    return ks[:, None] + offsets[None, :] * SPACING, offsets.astype(float)
+
+
+def _assert_close(fd: np.ndarray, exact: np.ndarray, rtol: float, what: str) -> None:
+    err = np.abs(fd - exact)
+    rms = np.sqrt(np.mean(exact**2))
+    worst = int(np.argmax(err))
+    assert err[worst] <= rtol * rms + 1e-12, (
+        f"{what}: differences and exact terms differ by {err[worst]:.3g} at sample {worst} "
+        f"(RMS {rms:.3g}, allowed {rtol * rms:.3g})")
+
+
+def test_output_derivative_matches_finite_differences(case: ModelCase, compiled: CompiledModel,
+                                                       trajectory: Trajectory) -> None:
+    """y^(r) from r-th differences of the simulated y equals f + B u: no formula involved."""
+    d, tr = case.definition, trajectory
+    ks = np.arange(SKIP, STEPS - HALF_WIDTH * SPACING, 25)
+    window, offsets = _stencil(ks)
+    terms = lie_terms(compiled, tr.x0 + tr.dx[ks], np.broadcast_to(tr.p, (len(ks), d.n_params)))
+    exact = terms["f"] + np.einsum("nij,nj->ni", terms["B"], tr.u[ks])
+    H = SPACING * DT
+    for channel, (o, i) in enumerate(zip(d.outputs, d.output_indices)):
+        fd = tr.dx[window, i] @ fd_weights(o.degree, offsets) / H**o.degree
+        _assert_close(fd, exact[:, channel], FD_RTOL[min(o.degree, 4)],
+                      f"{case.name}: {o.state}^({o.degree})")
+
+
+def test_channel_chain_matches_finite_differences(case: ModelCase, compiled: CompiledModel,
+                                                  trajectory: Trajectory) -> None:
+    """Along the trajectory each channel state's derivative is the next channel state, and the
+    last one's is f + B u."""
+    d, tr = case.definition, trajectory
+    every = np.arange(0, STEPS + 1)
+    terms = lie_terms(compiled, tr.x0 + tr.dx, np.broadcast_to(tr.p, (len(every), d.n_params)))
+    chain, u = terms["channels"], tr.u
+    top = terms["f"] + np.einsum("nij,nj->ni", terms["B"], u)
+    ks = np.arange(SKIP, STEPS - HALF_WIDTH * SPACING, 50)
+    window, offsets = _stencil(ks)
+    w1 = fd_weights(1, offsets) / (SPACING * DT)
+    start = 0
+    for channel, o in enumerate(d.outputs):
+        for k in range(o.degree):
+            fd = chain[window, start + k] @ w1
+            exact = chain[ks, start + k + 1] if k < o.degree - 1 else top[ks, channel]
+            _assert_close(fd, exact, CHAIN_RTOL,
+                          f"{case.name}: d/dt of {o.state} channel state {k}")
+        start += o.degree
+
+
+# (c) strict compiles ------------------------------------------------------------------------
+STRICT = {
+    "c99": ["gcc", "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"],
+    "c++17": ["g++", "-x", "c++", "-std=c++17", "-Wall", "-Wextra", "-Werror",
+              "-Wno-unused-parameter"],
+}
+
+
+@pytest.mark.parametrize("language", STRICT)
+def test_every_emitted_source_compiles_strictly(language: str, case: ModelCase, tmp_path) -> None:
+    """C99 with each source's own header forced in first (it must stand alone), and C++17 (the
+    closed loop's hexadecimal float literals are C99 and C++17, not C++11)."""
+    sources = sorted(case.folder.glob("*.c"))
+    assert any(s.name == f"{case.definition.prefix}_model.c" for s in sources), sources
+    for source in sources:
+        header = source.with_suffix(".h")
+        extra = (["-include", str(header)] if header.exists() else []) if language == "c99" \
+            else ["-I", str(case.folder)]
+        run([*STRICT[language], *extra, "-c", str(source), "-o", str(tmp_path / "a.o")], tmp_path)
+
+
+def test_every_exported_symbol_is_prefixed(case: ModelCase, tmp_path) -> None:
+    prefix = case.definition.prefix
+    run([*STRICT["c99"], "-c", str(case.folder / f"{prefix}_model.c"), "-o",
+         str(tmp_path / "m.o")], tmp_path)
+    listing = run(["nm", "-g", "--defined-only", str(tmp_path / "m.o")], tmp_path).stdout
+    names = [line.split()[-1] for line in listing.splitlines() if line.strip()]
+    assert f"{prefix}_lie" in names and f"{prefix}_dynamics" in names, names
+    assert [n for n in names if not n.startswith(prefix + "_")] == []
+
+
+# (d) determinism ----------------------------------------------------------------------------
+def test_two_emissions_are_byte_identical(case: ModelCase, tmp_path) -> None:
+    for out in ("a", "b"):
+        run([*case.derive_argv, "--out", str(tmp_path / out)], case.cwd)
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "b").iterdir())
+    assert f"{case.definition.prefix}_model.c" in names
+    for name in names:
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+# (e) relative degrees verified --------------------------------------------------------------
+def test_a_degree_off_by_one_is_rejected(case: ModelCase) -> None:
+    d = case.definition
+    for k, o in enumerate(d.outputs):
+        for degree in (o.degree - 1, o.degree + 1):
+            if degree < 1:
+                continue
+            outputs = tuple(dataclasses.replace(q, degree=degree) if j == k else q
+                            for j, q in enumerate(d.outputs))
+            with pytest.raises(RelativeDegreeError, match=f"output '{o.state}' has relative"):
+                derive(dataclasses.replace(d, outputs=outputs))
+
+
+# the example program ------------------------------------------------------------------------
+def test_example_program_prints_the_trim_and_the_lie_terms(case: ModelCase,
+                                                           compiled: CompiledModel) -> None:
+    """`make -C FOLDER run` (the tutorial's: as docs/extending.md prints it): a trim of zero
+    residual, equal to Python's trim, and the Lie terms of the compiled model at it."""
+    d = case.definition
+    out = run(list(case.example_argv), case.cwd).stdout
+    keys = {"trim", "x", "B", *(f"f_{o.short}" for o in d.outputs)}
+    values = {line.split()[0]: np.array(line.split()[1:], dtype=float)
+              for line in out.splitlines() if line.split()[:1] and line.split()[0] in keys}
+    assert set(values) == keys, out
+    p0 = np.zeros((1, d.n_params))
+    conditions = np.array([d.operating_point])
+    residual = call(compiled, "trim_residual", values["trim"][None], conditions, p0)["r"].ravel()
+    scale = np.abs(call(compiled, "trim_jacobian", values["trim"][None], conditions, p0)["J"])
+    assert np.all(np.abs(residual) <= 1e-12 * (1 + scale.max())), residual
+    point = trim(*d.operating_point, model=compiled)
+    np.testing.assert_allclose(values["trim"], point.unknowns, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(values["x"], point.state, rtol=1e-15, atol=0)
+    terms = lie_terms(compiled, values["x"][None], p0)
+    for i, o in enumerate(d.outputs):
+        np.testing.assert_allclose(values[f"f_{o.short}"], terms["f"][0, i], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(values["B"], terms["B"][0].ravel(), rtol=1e-12, atol=0)
+
+
+# the tutorial, as written -------------------------------------------------------------------
+def test_tutorial_wrong_degree_stops_derive_with_the_message_the_doc_shows(tmp_path) -> None:
+    """docs/extending.md's model with the tilt declared of degree 2: derive fails, writes
+    nothing and prints the doc's RelativeDegreeError line."""
+    source = tutorial_model_source()
+    declared = 'Output("theta", 3,'
+    assert declared in source
+    (tmp_path / "wrong.py").write_text(source.replace(declared, 'Output("theta", 2,'))
+    argv = tutorial_argv("python -m ahv_codegen.derive --model")
+    argv[argv.index("--model") + 1] = "wrong.py"
+    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True)
+    expected = tutorial_line("RelativeDegreeError: ").removeprefix("RelativeDegreeError: ")
+    assert done.returncode != 0 and expected in done.stderr, done.stderr
+    assert not (tmp_path / "build").exists()
+
