@@ -8,7 +8,6 @@ doc's own derive command) and every `--model-file PATH` given to pytest.
 
 from __future__ import annotations
 
-import re
 import shlex
 import shutil
 import subprocess
@@ -64,11 +63,35 @@ def short_scenario() -> dict:
 
 
 # the tutorial ---------------------------------------------------------------------------------
+def tutorial_blocks() -> list[tuple[str, str]]:
+    """The fenced code blocks of docs/extending.md: (language, text)."""
+    blocks, language, lines = [], None, []
+    for line in TUTORIAL.read_text().splitlines(keepends=True):
+        if line.startswith("```"):
+            if language is None:
+                language, lines = line[3:].strip(), []
+            else:
+                blocks.append((language, "".join(lines)))
+                language = None
+        elif language is not None:
+            lines.append(line)
+    return blocks
+
+
 def tutorial_model_source() -> str:
     """The one python code block of docs/extending.md: the tutorial's model file."""
-    blocks = re.findall(r"^```python\n(.*?)^```", TUTORIAL.read_text(), re.M | re.S)
+    blocks = [text for language, text in tutorial_blocks() if language == "python"]
     assert len(blocks) == 1, f"{TUTORIAL} must hold exactly one python block, has {len(blocks)}"
     return blocks[0]
+
+
+def tutorial_output() -> dict[str, list[str]]:
+    """The example program's output as docs/extending.md shows it (the block that starts with
+    `trim`): the values of each line by its first word."""
+    for _, block in tutorial_blocks():
+        if block.startswith("trim "):
+            return {line.split()[0]: line.split()[1:] for line in block.splitlines() if line}
+    raise AssertionError(f"{TUTORIAL} shows no output of the example program")
 
 
 def tutorial_line(prefix: str) -> str:

@@ -23,7 +23,8 @@ from ahv_codegen.derive.model_def import ModelDefinition
 from ahv_codegen.derive.terms import derive
 from ahv_codegen.model import CompiledModel
 from ahv_codegen.trim import TrimPoint, trim
-from conftest import ModelCase, run, tutorial_argv, tutorial_line, tutorial_model_source
+from conftest import (TUTORIAL_ID, ModelCase, run, tutorial_argv, tutorial_line,
+                      tutorial_model_source, tutorial_output)
 from sympy_reference import reference
 
 RTOL_RMS = 1e-11  # max |C - sympy| over the samples / RMS(sympy), per component
@@ -355,6 +356,12 @@ def test_example_program_prints_the_trim_and_the_lie_terms(case: ModelCase,
     for i, o in enumerate(d.outputs):
         np.testing.assert_allclose(values[f"f_{o.short}"], terms["f"][0, i], rtol=1e-12, atol=0)
     np.testing.assert_allclose(values["B"], terms["B"][0].ravel(), rtol=1e-12, atol=0)
+    if case.name == TUTORIAL_ID:  # and it is what docs/extending.md shows
+        shown = tutorial_output()
+        assert set(shown) == keys, shown
+        for k in keys:
+            np.testing.assert_allclose(values[k], np.array(shown[k], dtype=float), rtol=1e-12,
+                                       atol=0, err_msg=k)
 
 
 # the tutorial, as written -------------------------------------------------------------------
