@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..errors import AhvError, report
 from ..paths import GENERATED_DIR
 from .generate import differences, generated_files, output_folder, write
 from .model_def import ModelDefinitionError
@@ -47,9 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     try:
         targets = _targets(args.model, args.out)
-    except ModelDefinitionError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except AhvError as exc:  # a model file that is wrong (names, relative degrees): one line
+        return report(exc, parser.prog)
     if args.check:
         stale = 0
         for folder, files in targets:

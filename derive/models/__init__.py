@@ -10,6 +10,7 @@ import functools
 import hashlib
 import importlib
 import importlib.util
+import sys
 from pathlib import Path
 
 from ..model_def import ModelDefinition, ModelDefinitionError
@@ -36,9 +37,11 @@ def load(name_or_path: str = DEFAULT) -> ModelDefinition:
         key = hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:12]
         spec = importlib.util.spec_from_file_location(f"ahv_codegen_model_{key}", path)
         module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # dataclasses (and pickling) look the module up by name
         try:
             spec.loader.exec_module(module)
         except Exception as exc:  # a user's file: say which and why, in one line
+            del sys.modules[spec.name]
             raise UnknownModelError(f"model file {path}: {type(exc).__name__}: {exc}") from None
     model = getattr(module, "MODEL", None)
     if not isinstance(model, ModelDefinition):

@@ -29,10 +29,19 @@ MODEL_FUNCTIONS = ("dynamics", "lie", "mismatch", "trim_residual", "trim_jacobia
 class LieTerms:
     """Channel states and exact feedback-linearisation terms at one point or a batch."""
 
-    yv: np.ndarray  # (..., r_1) the first output's chain (the AHV: V, V', V'')
-    yh: np.ndarray  # (..., r_2) the second output's chain (the AHV: h, h', h'', h''')
+    chains: tuple[np.ndarray, ...]  # per output (..., r_i): its chain (the AHV: V, V', V''; h...)
     f: np.ndarray  # (..., n_y) drift terms (f_v, f_h)
     B: np.ndarray  # (..., n_y, n_u) [[b11, b12], [b21, b22]]
+
+    @property
+    def yv(self) -> np.ndarray:
+        """The first output's chain (the AHV: velocity)."""
+        return self.chains[0]
+
+    @property
+    def yh(self) -> np.ndarray:
+        """The second output's chain (the AHV: altitude)."""
+        return self.chains[1]
 
 
 def _rows(value: np.ndarray | None, width: int, name: str, batch: int | None) -> np.ndarray:
@@ -78,14 +87,14 @@ class CompiledModel:
         return xdot[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else xdot
 
     def lie(self, x, p=None) -> LieTerms:
-        """Channel states, f = (f_v, f_h) and B at states x."""
+        """Each output's channel states, the drift terms f (the AHV: f_v, f_h) and B at x."""
         xs = _rows(x, self.n_state, "x", None)
-        yv, yh, f, B = self._call("lie", xs, _rows(p, self.n_param, "p", 1))
+        *chains, f, B = self._call("lie", xs, _rows(p, self.n_param, "p", 1))
         n_y = f.shape[1]
         B = B.reshape(-1, self.n_input, n_y).transpose(0, 2, 1)  # CasADi stores B column-major
         if np.ndim(x) == 1:
-            return LieTerms(yv[0], yh[0], f[0], B[0])
-        return LieTerms(yv, yh, f, B)
+            return LieTerms(tuple(c[0] for c in chains), f[0], B[0])
+        return LieTerms(tuple(chains), f, B)
 
     def jac_p(self, x, u, p=None) -> np.ndarray:
         """d x' / d p (n_x x n_p, or N x n_x x n_p for N states) at states x, inputs u,
