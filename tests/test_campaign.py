@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from ahv_codegen import campaign
-from ahv_codegen.campaign import (CampaignSpec, RunSpec, corner_signs, execute, main, process_pool,
+from ahv_codegen.campaign import (CampaignError, CampaignSpec, RunSpec, corner_signs, execute, main, process_pool,
                                   run_one, sample_signs)
 from ahv_codegen.campaign_summary import CSV_COLUMNS, METRICS
 from ahv_codegen.paths import PROJECT_ROOT
@@ -664,3 +664,18 @@ def test_a_record_with_non_finite_numbers_survives_its_round_trip(tmp_path: Path
     assert campaign.record_problem(again) is None  # NaN and -0.0 hash as written
     again["divergence"]["state"][2] = 0.0
     assert "checksum" in campaign.record_problem(again)
+
+
+def test_a_campaign_on_the_curved_model_has_its_2_to_the_n_corners() -> None:
+    """The corners come from the scenario's model: curved has the AHV's six parameters, so 64
+    corners, every run flying the curved model; the sign patterns all distinct."""
+    from ahv_codegen.derive.models import load
+
+    spec = CampaignSpec.create(model="curved", corners=True, delta=0.1)
+    runs = spec.runs()
+    assert len(spec) == len(runs) == 2 ** load("curved").n_params == 64
+    assert len({r.signs for r in runs}) == 64
+    assert {r.scenario()["model"] for r in runs} == {"curved"}
+    assert all(len(r.signs) == load("curved").n_params for r in runs)
+    with pytest.raises(CampaignError, match="model: got 'flat'"):
+        CampaignSpec.create(model="flat", corners=True)

@@ -13,6 +13,7 @@ from ahv_codegen.derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_N
                                             Structure, loop_param_layout, loop_state_layout)
 from ahv_codegen.reference_loop import (allocate, initial_loop_state, rbf_features,
                                         reference_step, run_reference)
+from ahv_codegen.params import run_inputs
 from ahv_codegen.trim import trim
 
 NEVER = 10**9  # k_switch that never comes
@@ -199,3 +200,31 @@ def test_the_unmodeled_terms_enter_V_gamma_and_q_and_leave_the_pitch_rate(x0: np
     delta = disturbed[:7] - plain[:7]
     np.testing.assert_allclose(delta[[0, 2, 4]], amp * 1e-3, rtol=1e-2)
     assert abs(delta[2] + delta[3]) < 0.02 * abs(delta[2])  # a wrong sign on alpha' gives 2
+
+
+def test_the_curved_reference_matches_the_compiled_curved_loop() -> None:
+    """The reference built from generated/curved/ (its emitted Python model) against the compiled
+    curved loop: the same plant states over 3 s with a switch, far apart from the flat model's."""
+    from ahv_codegen import scenario as scenarios
+    from ahv_codegen.derive.models import load
+    from ahv_codegen.simulate import simulate
+
+    def both(model: str) -> tuple[np.ndarray, np.ndarray]:
+        s = scenarios.load("paper", {"model": model, "t_final": 3.0,
+                                     "uncertainty": {"t_switch": 1.0}})
+        compiled = simulate(s)
+        inputs = run_inputs(s, compiled.trim.state, compiled.trim.input)
+        xi0 = initial_loop_state(inputs.x0, inputs.u0, inputs.P, inputs.structure, model)
+        reference = run_reference(xi0, inputs.P, inputs.structure, inputs.n_steps,
+                                  inputs.k_switch, record_every=inputs.log_every,
+                                  model_name=model)
+        logged = np.stack([compiled[n] for n in load(model).state_names], axis=1)
+        return logged, reference.states[:, loop_state_layout(inputs.structure).slice("x")]
+
+    compiled, reference = both("curved")
+    assert compiled.shape == reference.shape
+    scale = np.max(np.abs(reference), axis=0)
+    assert np.max(np.abs(compiled - reference) / np.where(scale > 0, scale, 1.0)) < 1e-9
+    _, flat = both("ahv")
+    alpha = load("curved").state_index("alpha")
+    assert np.max(np.abs(flat[:, alpha] - reference[:, alpha])) > 1e-3  # another trim, run

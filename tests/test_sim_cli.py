@@ -81,6 +81,10 @@ BAD_SCENARIOS = {
     "filter below two steps": ("[gains]\ntau_v = [0.001, 0.02]\n", "gains.tau_v: 0.001 is below 2 dt"),
     "non-square centre grid": ("[rbf]\ncentres = [9, 24, 25, 9, 25, 25, 25]\n", "perfect square"),
     "log interval below dt": ("log_interval = 0.0001\n", "log_interval:"),
+    "unknown model": ("model = \"flat\"\n", "model: got 'flat'; expected one of 'ahv', 'curved'"),
+    "model not a name": ("model = 3\n", "model: got int"),
+    "signs not one per parameter": ("[uncertainty]\nsigns = [1.0, 1.0]\n",
+                                    "uncertainty.signs: got list of length 2"),
 }
 
 
@@ -105,6 +109,8 @@ BAD_FLAGS = {
     "controller": (["--controller", "lqr"], "--controller: controller: got 'lqr'"),
     "missing file": (["--scenario", "no/such/file.toml"], "cannot read 'no/such/file.toml'"),
     "unknown name": (["--scenario", "nonesuch"], "neither a builtin scenario"),
+    "unknown model": (["--model", "flat"], "--model: model: got 'flat'; expected one of"),
+    "model file path": (["--model", "derive/models/curved.py"], "--model: model: got"),
 }
 
 
@@ -156,3 +162,42 @@ def test_a_forced_divergence_exits_3_with_a_partial_time_series(tmp_path: Path) 
     assert 0 < stop["time"] < 20.0 and len(stop["state"]) == 7
     series = np.load(tmp_path / "out" / "timeseries.npz")
     assert 0 < len(series["t"]) < 401 and series["t"][-1] <= stop["time"]
+
+
+# --------------------------------------------------------------------------- the model flown
+
+def test_sim_model_curved_flies_the_paper_scenario_from_its_own_trim(tmp_path: Path) -> None:
+    """--model curved: the curved-earth model's trim (less lift needed: a smaller alpha), the
+    paper scenario flown without divergence; the model is in the written scenario."""
+    flat, curved = tmp_path / "flat", tmp_path / "curved"
+    assert main(["--t-final", "5", "--out", str(flat), "--quiet"]) == 0
+    assert main(["--model", "curved", "--t-final", "5", "--out", str(curved), "--quiet"]) == 0
+    back = scenarios.load(str(curved / "scenario.toml"))
+    assert back["model"] == "curved" and scenarios.load(str(flat / "scenario.toml"))["model"] == "ahv"
+    m = json.loads((curved / "metrics.json").read_text())
+    assert m["status"] == "ok" and m["steps"] == 5000
+    series = {name: np.load(folder / "timeseries.npz") for name, folder in (("flat", flat),
+                                                                         ("curved", curved))}
+    alpha0 = {name: float(z["alpha"][0]) for name, z in series.items()}
+    assert 0 < alpha0["curved"] < alpha0["flat"] - 0.01, alpha0
+    assert series["curved"]["V"][0] == series["flat"]["V"][0]  # the same operating point
+
+
+def test_the_scenario_key_model_is_what_sim_model_sets(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text('name = "c"\nmodel = "curved"\nt_final = 1.0\n')
+    assert scenarios.load(str(path)) == scenarios.load("paper", {"model": "curved",
+                                                                 "t_final": 1.0, "name": "c"})
+    assert scenarios.load(str(path), {"model": "ahv"})["model"] == "ahv"  # the flag wins
+
+
+def test_list_lengths_follow_the_model() -> None:
+    """The lengths of per-parameter, per-net and per-state lists come from the model."""
+    from ahv_codegen.derive.models import load
+
+    for name in ("ahv", "curved"):
+        d, rules = load(name), scenarios.schema(load(name))
+        assert rules["uncertainty"]["signs"].length == d.n_params
+        assert rules["robust"]["observer"].length == d.n_states
+        assert rules["rbf"]["centres"].length == sum(d.channel_sizes)
+        assert rules["gains"]["c_h"].length == d.channel_sizes[1]

@@ -28,23 +28,21 @@ from .atomic import write_atomic
 from .derive.models import DEFAULT
 from .derive.models import load as load_definition
 from .build import LibrarySpec, ensure_library
-from .derive.loop_layout import (RUN_LAYOUT, SUMMARY_FIELDS, Structure, log_columns,
-                                 loop_param_layout, loop_state_layout)
+from .derive.loop_emit import loop_names
+from .derive.loop_layout import (Structure, log_columns, loop_param_layout, loop_state_layout,
+                                 run_layout)
 from .loop_library import generated_source, generation_key, load_loop
-from .params import RunInputs, run_inputs
+from .params import RunInputs, model_of, run_inputs
 from .simulate import (SimResult, _chunks, divergence_of, held_signals, metrics_from, simulate,
-                       start_conditions, start_trim)
+                       start_conditions, start_trim, summary_index)
 from .trim import TrimPoint
 
-BASENAME = "ahv_closed_loop_batch"
 #: Lanes per call, chosen by measurement (W in every lane, interleaved with the scalar rollout,
 #: minimum of 5 to 7 rounds, on this 2-core AVX-512 machine, default flags): 4 lanes 1.63 x the
 #: scalar runs per second, 8 lanes 1.69-1.76 x, 16 lanes 1.64 x; 512-bit vectors (8 lanes 1.70 x,
 #: 16 lanes 1.87 x in one run with contraction, where 256-bit 8 lanes made 1.99 x) no better: 8.
 DEFAULT_LANES = 8
 MAX_LANES = 64
-_SUMMARY = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
-_RUN = RUN_LAYOUT.offsets
 
 
 def batch_key(structure: Structure, lanes: int, model_name: str = DEFAULT) -> str:
@@ -59,11 +57,12 @@ def batch_source(structure: Structure, lanes: int, model_name: str = DEFAULT) ->
     def emit(folder: Path) -> None:
         from .derive.batch_emit import batch_source as text  # symbolic side, on demand
 
-        source = text(structure, lanes, load_definition(model_name))
-        write_atomic(folder / f"{BASENAME}.c", source.encode())
+        source = text(structure, lanes, model)
+        write_atomic(folder / f"{basename}.c", source.encode())
 
-    key = batch_key(structure, lanes, model_name)
-    return generated_source("batch-" + key[:20], f"{BASENAME}.c", emit)
+    model = load_definition(model_name)
+    basename, key = loop_names(model).batch, batch_key(structure, lanes, model_name)
+    return generated_source("batch-" + key[:20], f"{basename}.c", emit)
 
 
 @dataclass(frozen=True)
@@ -80,12 +79,13 @@ def load_batch(structure: Structure, lanes: int = DEFAULT_LANES,
                model_name: str = DEFAULT) -> BatchLoop:
     if not 2 <= lanes <= MAX_LANES:
         raise ValueError(f"lanes must be in 2..{MAX_LANES} for the batched rollout, got {lanes}")
+    model = load_definition(model_name)
     source = batch_source(structure, lanes, model_name)
-    library = ensure_library(LibrarySpec(stem=BASENAME, sources=(source,)))
-    rollout = ca.external("ahv_clb_rollout", str(library))
-    expected = (loop_state_layout(structure).size, lanes)
+    library = ensure_library(LibrarySpec(stem=source.stem, sources=(source,)))
+    rollout = ca.external(loop_names(model).batch_rollout, str(library))
+    expected = (loop_state_layout(structure, model=model).size, lanes)
     if (rollout.size1_in(0), rollout.size2_in(0)) != expected or \
-            rollout.size1_in(1) != loop_param_layout(structure).size:
+            rollout.size1_in(1) != loop_param_layout(structure, model=model).size:
         raise RuntimeError(f"{library}: not the batched loop of this code's layouts; clear the "
                            "cache")
     return BatchLoop(structure, lanes, model_name, library, rollout)
@@ -113,7 +113,7 @@ def _prepare(scenarios: Sequence[dict[str, Any]]) -> list[_Run]:
         inputs = run_inputs(s, point.state, point.input)
         init = load_loop(inputs.structure, s["model"]).init
         xi = np.asarray(init(inputs.x0, inputs.u0, inputs.P)).ravel()
-        runs.append(_Run(s, point, inputs, xi, np.zeros(len(SUMMARY_FIELDS)), []))
+        runs.append(_Run(s, point, inputs, xi, np.zeros(len(summary_index(model_of(s)))), []))
     return runs
 
 
@@ -121,7 +121,8 @@ def _roll_lanes(loop: BatchLoop, runs: list[_Run], chunks: list[tuple[int, int]]
                 log: bool) -> float:
     """Advance up to loop.lanes runs through chunks in one call per chunk; the wall time."""
     lanes, s = loop.lanes, loop.structure
-    n_cols = len(log_columns())
+    model = load_definition(loop.model_name)
+    n_cols, at, run = len(log_columns(model)), summary_index(model), run_layout(model).offsets
     padded = runs + [runs[0]] * (lanes - len(runs))  # idle lanes: no steps (k_end = k_start)
     X = np.stack([r.xi for r in padded])
     P = np.stack([r.inputs.P for r in padded])
@@ -141,9 +142,9 @@ def _roll_lanes(loop: BatchLoop, runs: list[_Run], chunks: list[tuple[int, int]]
         for k_start, k_end in chunks:
             for lane, r in enumerate(padded):
                 idle = lane >= len(runs) or r.stopped
-                R[lane, _RUN["k_start"]] = k_start
-                R[lane, _RUN["k_end"]] = k_start if idle else k_end
-                R[lane, _RUN["log_end"]] = 1.0 if k_end == r.inputs.n_steps and not idle else 0.0
+                R[lane, run["k_start"]] = k_start
+                R[lane, run["k_end"]] = k_start if idle else k_end
+                R[lane, run["log_end"]] = 1.0 if k_end == r.inputs.n_steps and not idle else 0.0
             call()
             if buffer.ret():
                 raise RuntimeError("the batched rollout refused its run vectors")
@@ -152,10 +153,10 @@ def _roll_lanes(loop: BatchLoop, runs: list[_Run], chunks: list[tuple[int, int]]
                     continue
                 r.acc = A_out[lane].copy()
                 r.xi = X_out[lane].copy()
-                rows = int(r.acc[_SUMMARY["rows"]])
+                rows = int(r.acc[at["rows"]])
                 r.pieces.append(L_out[lane, :rows].copy() if L_out is not None
                                 else np.empty((0, n_cols)))
-                r.stopped = bool(r.acc[_SUMMARY["status"]])
+                r.stopped = bool(r.acc[at["status"]])
                 X[lane], A[lane] = r.xi, r.acc
             if noted or all(r.stopped for r in runs):
                 break
@@ -165,7 +166,8 @@ def _roll_lanes(loop: BatchLoop, runs: list[_Run], chunks: list[tuple[int, int]]
 def _result(r: _Run, wall: float) -> SimResult:
     s, acc, xi = r.scenario, r.acc, r.xi
     return SimResult(scenario=s, trim=r.point, log=np.concatenate(r.pieces), final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s))
+                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s),
+                     columns=log_columns(model_of(s)))
 
 
 def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_LANES,

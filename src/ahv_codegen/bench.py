@@ -41,7 +41,7 @@ from .loop_library import load_loop
 from .params import RunInputs, run_inputs
 from .paths import PROJECT_ROOT
 from .reference_loop import initial_loop_state, run_reference
-from .trim import trim
+from .simulate import start_trim
 
 
 def _interleaved(ways: dict[str, Callable[[], Any]], rounds: int,
@@ -68,7 +68,7 @@ CONDITIONS = {"noise": {"seed": 1, "V": 1e-6, "h": 1e-7, "gamma": 1e-9, "alpha":
 
 def _workload(overrides: dict | None = None) -> tuple[dict, RunInputs, np.ndarray]:
     s = scenarios.load("paper", overrides)
-    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
+    point = start_trim(s)
     inputs = run_inputs(s, point.state, point.input)
     xi0 = np.asarray(load_loop(inputs.structure).init(inputs.x0, inputs.u0, inputs.P)).ravel()
     return s, inputs, xi0
@@ -93,7 +93,7 @@ def long_run_ways(t_final: float = 4000.0) -> tuple[dict[str, Callable[[], Any]]
     from .simulate import _chunks, _rollout
 
     s = scenarios.load("paper", {"t_final": t_final})
-    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
+    point = start_trim(s)
     inputs = run_inputs(s, point.state, point.input)
     whole = replace(inputs.structure, log_rows=inputs.n_steps // inputs.log_every + 1)
     sliced, one = load_loop(inputs.structure), load_loop(whole)

@@ -22,6 +22,7 @@ from . import scenario as scenarios
 from .atomic import write_atomic
 from .campaign import process_pool, stop_workers
 from .cli import OneLineParser
+from .derive.models import DEFAULT_MODEL
 from .sim import fmt
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
@@ -30,7 +31,8 @@ NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
 #: its observer, slow on h, faster on V and the angles [rad/s per state], and the estimate of p
 #: moves ten times slower than with perfect sensors (the noise would drive it: at the default
 #: rate 13 of the 64 corners diverge in the combined row)
-NOISY_SENSORS = {"robust": {"observer": [5.0, 0.2, 2.0, 2.0, 5.0, 0.0, 0.0],
+OBSERVER = {"V": 5.0, "h": 0.2, "gamma": 2.0, "alpha": 2.0, "q": 5.0}  # 0: the other states
+NOISY_SENSORS = {"robust": {"observer": [OBSERVER.get(n, 0.0) for n in DEFAULT_MODEL.state_names],
                             "estimator_rate": 5.0}}
 
 CONDITIONS: dict[str, dict[str, Any]] = {

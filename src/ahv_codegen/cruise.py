@@ -1,32 +1,43 @@
-"""`python -m ahv_codegen.cruise`: trim at the cruise point and print the exact Lie terms there."""
+"""`python -m ahv_codegen.cruise [MODEL]`: trim a builtin model (default ahv) at its operating
+point and print the exact Lie terms there."""
 
 from __future__ import annotations
 
 import sys
 
 from .build import BuildError
-from .derive.models import DEFAULT_MODEL
+from .derive.models import BUILTIN, DEFAULT
 from .model import load_model
 from .trim import trim
 
 
-def main() -> int:
-    table = DEFAULT_MODEL
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    name = args[0] if args else DEFAULT
+    if name not in BUILTIN or len(args) > 1:
+        print(f"error: model: got {' '.join(args)!r}; expected one of {', '.join(BUILTIN)}",
+              file=sys.stderr)
+        return 2
     try:
-        point = trim(table.V0, table.h0)
-        terms = load_model().lie(point.state)
+        model = load_model(name)
+        d = model.definition
+        point = trim(*d.operating_point, model=model)
+        terms = model.lie(point.state)
     except (BuildError, OSError) as exc:  # no compiler, a full or foreign cache: one line
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    print(f"trim at V = {table.V0} m/s, h = {table.h0} m, gamma = 0 (nominal model):")
-    print(f"  alpha   = {point.alpha:.10g} rad")
-    print(f"  eta     = {point.eta:.10g}")
-    print(f"  delta_e = {point.delta_e:.10g} rad")
+    units = {q.name: q.unit for q in d.states + d.inputs}
+    where = ", ".join(f"{n} = {v:g} {units[n]}" for n, v in zip(d.trim.conditions,
+                                                                d.operating_point))
+    print(f"{d.trim.what} of {d.summary} at {where} (nominal model):")
+    for n in d.trim.unknowns + tuple(i for i, _ in d.trim.tied):
+        unit = "" if units[n] == "-" else f" {units[n]}"
+        print(f"  {n:7} = {getattr(point, n):.10g}{unit}")
     print("exact feedback-linearisation terms there:")
-    print(f"  f_v = L_f^3 V = {terms.f[0]:.10g} m/s^4")
-    print(f"  f_h = L_f^4 h = {terms.f[1]:.10g} m/s^4")
-    print(f"  B = [[{terms.B[0, 0]:.8g}, {terms.B[0, 1]:.8g}],")
-    print(f"       [{terms.B[1, 0]:.8g}, {terms.B[1, 1]:.8g}]]")
+    for o, f in zip(d.outputs, terms.f):
+        print(f"  f_{o.short} = L_f^{o.degree} {o.state} = {f:.10g}")
+    rows = [", ".join(f"{b:.8g}" for b in row) for row in terms.B]
+    print("  B = [" + ",\n       ".join(f"[{r}]" for r in rows) + "]")
     return 0
 
 

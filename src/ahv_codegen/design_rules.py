@@ -15,19 +15,23 @@ from __future__ import annotations
 
 from typing import Any
 
-from .derive.loop_layout import NET_NAMES
-from .params import tuned
+from .derive.loop_layout import net_names
+from .params import model_of, tuned
 
-VELOCITY_OFFSETS = (1.5, 2.0, 1.0)
-ALTITUDE_OFFSETS = (1.5, 2.0, 2.0, 1.0)
+
+def surface_offsets(n: int) -> tuple[float, ...]:
+    """The floors of a chain of n surfaces' gains before + r: 3/2, then 2, the last 1."""
+    return (1.5,) + (2.0,) * (n - 2) + (1.0,)
 
 
 def broken_rules(s: dict[str, Any]) -> list[str]:
     """One sentence per rule the scenario's gains break (empty: all hold)."""
     g, rbf = s["gains"], s["rbf"]
     r = g["design_r"]
+    r_v, r_h = model_of(s).channel_sizes
     out = []
-    for key, offsets, symbol in (("c_v", VELOCITY_OFFSETS, "c"), ("c_h", ALTITUDE_OFFSETS, "ch")):
+    for key, offsets, symbol in (("c_v", surface_offsets(r_v), "c"),
+                                 ("c_h", surface_offsets(r_h), "ch")):
         for i, (c, offset) in enumerate(zip(g[key], offsets)):
             if c < offset + r:
                 out.append(f"gains.{key}[{i}] ({symbol}{i + 1}) = {c:g} breaks "
@@ -39,8 +43,9 @@ def broken_rules(s: dict[str, Any]) -> list[str]:
                 out.append(f"{name}[{i}] ({symbol}{i + 2}) = {tau:g} breaks "
                            f"1/tau >= 1/2 + r = {0.5 + r:g}")
     if s["controller"] != "dsc":
-        for name, gamma, leak in zip(NET_NAMES, tuned(s, "gamma")[1], rbf["leak"]):
+        for i, (name, gamma, leak) in enumerate(zip(net_names(model_of(s)), tuned(s, "gamma")[1],
+                                                    rbf["leak"])):
             if gamma > 0 and leak < 2 * r / gamma:
-                out.append(f"rbf.leak[{NET_NAMES.index(name)}] (net {name}) = {leak:g} breaks eta >= 2 r / gamma = "
+                out.append(f"rbf.leak[{i}] (net {name}) = {leak:g} breaks eta >= 2 r / gamma = "
                            f"{2 * r / gamma:g}")
     return out

@@ -1,15 +1,16 @@
-"""`python -m ahv_codegen.margin`: a controller's robustness margin over the 64 sign corners.
+"""`python -m ahv_codegen.margin`: a controller's robustness margin over the sign corners.
 
-The margin is the largest Delta at which all 64 corners run with status "ok" (not diverged, not
-lost, not oscillating). It is found by bisection over corner campaigns: each Delta tried is an
-ordinary campaign in DIR/runs_delta_<Delta> (resumable: rerunning the command skips finished
-runs), and the bracket [lo, hi] (lo holds, hi fails) halves until hi - lo <= tol. Both ends of
-the given bracket are tried first: if hi holds the answer is "margin >= hi", if lo fails it is
-"margin < lo"; nothing is extrapolated. Bisection assumes that failing is monotone in Delta;
+The corners are the 2^n sign patterns of the scenario's model's n uncertain parameters (the
+AHV: 64). The margin is the largest Delta at which all corners run with status "ok" (not
+diverged, not lost, not oscillating). It is found by bisection over corner campaigns: each
+Delta tried is an ordinary campaign in DIR/runs_delta_<Delta> (resumable: rerunning the command
+skips finished runs), and the bracket [lo, hi] (lo holds, hi fails) halves until
+hi - lo <= tol. Both ends of the given bracket are tried first: if hi holds the answer is
+"margin >= hi", if lo fails it is "margin < lo"; nothing is extrapolated. Bisection assumes that failing is monotone in Delta;
 the campaigns of every Delta tried stay on disk to check that.
 
 Beside it, the trim ceiling: the largest Delta at which a level-flight trim exists at the
-scenario's start point (the cruise point unless [initial] moves it) in all 64 corners, by the
+scenario's start point (the cruise point unless [initial] moves it) in all corners, by the
 same bisection with trim() and no simulation. No controller holds a corner beyond it.
 
 DIR/margin.json (written once, atomically, at the end): delta_margin (the largest Delta seen to
@@ -32,7 +33,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from .atomic import write_atomic
-from .campaign import (N_CORNERS, CampaignError, CampaignSpec, corner_signs, failure_exit,
+from .campaign import (N_PARAMS, CampaignError, CampaignSpec, corner_signs, failure_exit,
                        process_pool, run_campaign, signs_label, stop_workers)
 from .campaign_summary import LOST_METRICS, STATUSES, model_key, shown, status
 from .cli import OneLineParser
@@ -160,19 +161,21 @@ def _worst_first(records: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]
     return sorted(failed, key=key)
 
 
-def identical_to(corner: int, delta: float) -> list[dict[str, Any]]:
-    """Every corner whose model equals this one's at Delta (itself included)."""
-    key = model_key([delta * s for s in corner_signs(corner)])
-    return [{"corner": c, "label": signs_label(corner_signs(c))} for c in range(N_CORNERS)
-            if model_key([delta * s for s in corner_signs(c)]) == key]
+def identical_to(corner: int, delta: float, n: int = N_PARAMS) -> list[dict[str, Any]]:
+    """Every corner of n parameters whose model equals this one's at Delta (itself included)."""
+    key = model_key([delta * s for s in corner_signs(corner, n)])
+    return [{"corner": c, "label": signs_label(corner_signs(c, n))} for c in range(2 ** n)
+            if model_key([delta * s for s in corner_signs(c, n)]) == key]
 
 
-def first_failure(delta: float, failures: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+def first_failure(delta: float, failures: Sequence[Mapping[str, Any]],
+                  n: int = N_PARAMS) -> dict[str, Any] | None:
     """The worst failure at delta, naming its whole class of identical corners."""
     if not failures:
         return None
     first = dict(failures[0])
-    return {"delta": delta, **first, "identical_corners": identical_to(first["corner"], delta)}
+    return {"delta": delta, **first,
+            "identical_corners": identical_to(first["corner"], delta, n)}
 
 
 # --------------------------------------------------------------------------- the two measures
@@ -207,39 +210,44 @@ def margin(config: MarginConfig, executor: Any, *, quiet: bool = False,
 
     result = _bisect_and_say(holds, *config.bracket, config.tol, "margin", quiet)
     at = tried[result.hi]["failures"] if result.hi is not None else []
+    n = config.spec(result.hi).n_params if at else N_PARAMS
     return {**_outcome(result, "margin"), "tried": [tried[d] for d in sorted(tried)],
-            "first_failure": first_failure(result.hi, at) if at else None}
+            "first_failure": first_failure(result.hi, at, n) if at else None}
 
 
 def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) -> dict[str, Any]:
-    """The largest Delta with a level-flight trim at the start point in every corner."""
+    """The largest Delta with a trim of the scenario's model at the start point (the AHV: level
+    flight at V, h) in every corner."""
     import numpy as np
 
-    from .derive.models import DEFAULT_MODEL
+    from .model import load_model
+    from .simulate import start_conditions
     from .trim import TrimError, trim
 
-    start = base.get("initial") or {}
-    V, h = start.get("V", DEFAULT_MODEL.constants.V0), start.get("h", DEFAULT_MODEL.constants.h0)
+    model = load_model(base["model"])
+    conditions = start_conditions(base)
+    n = model.definition.n_params
     tried: dict[float, list[dict[str, Any]]] = {}
 
     def holds(delta: float) -> bool:
         failures = []
-        for c in range(N_CORNERS):
+        for c in range(2 ** n):
             try:
-                trim(V, h, p=np.array(corner_signs(c)) * delta)
+                trim(*conditions, p=np.array(corner_signs(c, n)) * delta, model=model)
             except TrimError as exc:
-                failures.append({"corner": c, "label": signs_label(corner_signs(c)),
+                failures.append({"corner": c, "label": signs_label(corner_signs(c, n)),
                                  "status": "no trim", "reason": str(exc), "time": None})
         tried[delta] = failures
         _say(f"trim: Delta = {delta:g} {'holds' if not failures else 'fails'}"
-             f" ({len(failures)} of {N_CORNERS} corners without a trim)", quiet)
+             f" ({len(failures)} of {2 ** n} corners without a trim)", quiet)
         return not failures
 
     result = _bisect_and_say(holds, *TRIM_BRACKET, tol, "trim", quiet, "trim ceiling")
     at = tried.get(result.hi, []) if result.hi is not None else []
-    return {**_outcome(result, "trim ceiling", "delta_ceiling"), "V": V, "h": h,
+    return {**_outcome(result, "trim ceiling", "delta_ceiling"),
+            **dict(zip(model.definition.trim.conditions, conditions)),
             "failures_at_upper_bound": at,
-            "first_failure": first_failure(result.hi, at) if at else None}
+            "first_failure": first_failure(result.hi, at, n) if at else None}
 
 
 def _bisect_and_say(holds: Callable[[float], bool], lo: float, hi: float, tol: float,
@@ -264,7 +272,7 @@ def _line(counts: Mapping[str, int]) -> str:
 
 def parser() -> OneLineParser:
     p = OneLineParser(prog="python -m ahv_codegen.margin",
-                      description="The largest Delta at which all 64 sign corners are bounded, "
+                      description="The largest Delta at which all sign corners are bounded, "
                                   "not lost and not oscillating (bisection over campaigns), and "
                                   "the trim ceiling beside it.")
     p.add_argument("--controller", required=True, help="the controller to measure")
@@ -291,7 +299,8 @@ def run(config: MarginConfig, *, quiet: bool = False) -> dict[str, Any]:
             raise
     report = {"controller": config.controller, "scenario": base.scenario["name"],
               "tol": config.tol, "bracket": list(config.bracket),
-              "criterion": "all 64 corners status ok (not diverged, not lost, not oscillating)",
+              "criterion": f"all {2 ** base.n_params} corners status ok (not diverged, not "
+                           "lost, not oscillating)",
               **found, "trim_ceiling": ceiling,
               "note": ("delta_margin is the largest Delta seen to hold, upper_bound the smallest "
                        "seen to fail; bisection assumes failing is monotone in Delta")}

@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from .derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, RUN_LAYOUT, Layout,
-                                 Structure, axis_points, loop_param_layout)
+from .derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, axis_points,
+                                 loop_param_layout, net_inputs, net_names, noise_channels,
+                                 run_layout)
 from .derive.model_def import ModelDefinition
 from .derive.models import load as load_definition
 
@@ -66,11 +67,6 @@ def step_counts(s: dict[str, Any]) -> tuple[int, int, int]:
 def model_of(s: dict[str, Any]) -> ModelDefinition:
     """The definition of the model a resolved scenario flies."""
     return load_definition(s["model"])
-
-
-def noise_channels(model: ModelDefinition) -> tuple[str, ...]:
-    """The measured states that can carry noise (the scenario's [noise] keys besides seed)."""
-    return model.loop.noise_states  # TODO(H1): derive.loop_layout.noise_channels(model)
 
 
 def per_output(model: ModelDefinition, values: list[float]) -> list[list[float]]:
@@ -143,7 +139,8 @@ def rbf_scales(s: dict[str, Any]) -> list[float]:
         return z
     model = model_of(s)
     return [v * max(1.0, abs(s["reference"][f"d{o.state}"]) / step)
-            for o, step, chain in zip(model.outputs, s["robust"]["scale_step"], per_output(model, z))
+            for o, step, chain in zip(model.outputs, s["robust"]["scale_step"],
+                                      per_output(model, z))
             for v in chain]
 
 
@@ -179,7 +176,7 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
         **robust_values(s["robust"] if robust else None),
         **(estimator_values(s, x0) if robust else {}),
     }
-    for name, count, inputs in zip(NET_NAMES, rbf["centres"], NET_INPUTS):
+    for name, count, inputs in zip(net_names(model), rbf["centres"], net_inputs(model)):
         values[f"axes_{name}"] = grid_axes(count, len(inputs), rbf["span"])
     return values
 
@@ -208,7 +205,7 @@ def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
     track, dt = s["track"], s["dt"]
     osc_sample = steps(track["osc_sample"], dt)
     osc_window = round(track["osc_window"] / track["osc_sample"])
-    run = pack(RUN_LAYOUT, {"k_start": 0, "k_end": n_steps, "log_end": 1,
+    run = pack(run_layout(model), {"k_start": 0, "k_end": n_steps, "log_end": 1,
                             "log_every": log_every, "k_switch": k_switch,
                             **envelope_values(model, s["envelope"]),
                             "noise_on": 1.0 if any(values["noise_sigma"]) else 0.0,
@@ -217,5 +214,5 @@ def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
                             # the re-trim after the switch is not an oscillation
                             "k_osc": k_switch + steps(track["osc_settle"], dt),
                             "osc_sample": osc_sample, "osc_window": osc_window})
-    return RunInputs(structure, pack(loop_param_layout(structure), values), run,
+    return RunInputs(structure, pack(loop_param_layout(structure, model=model), values), run,
                      np.asarray(x0, float), np.asarray(u0, float), n_steps, log_every, k_switch)

@@ -2,8 +2,9 @@
 
 It has two jobs: to cross-check the compiled CasADi loop, which is written separately from the
 same document, and to be the speed baseline that loop is measured against. The model functions
-come from the emitted straight-line Python print of ahv_model.c (floats in, lists out), so
-nothing here shares code with the SX derivation except the layouts.
+come from the emitted straight-line Python print of the model's C (<prefix>_model_py.py, floats
+in, lists out), so nothing here shares code with the SX derivation except the layouts. Sizes,
+output indices and the disturbance's entries come from the model definition.
 """
 
 from __future__ import annotations
@@ -13,24 +14,28 @@ import importlib.util
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 
-from .derive.loop_layout import (NET_INPUTS, NET_NAMES, NOISE_CHANNELS, STEP_METRICS, Structure,
-                                 loop_param_layout, loop_state_layout)
+from .derive.loop_layout import (Structure, loop_param_layout, loop_state_layout, net_inputs,
+                                 net_names, noise_channels, step_metrics)
+from .derive.model_def import ModelDefinition
+from .derive.models import BUILTIN, DEFAULT
+from .derive.models import load as load_definition
 from .paths import GENERATED_DIR
 from .sensor_noise import noise_key, standard_normals
 
 #: What the emitted Python model raises where the C would return inf or nan.
 ARITHMETIC_FAULTS = (ZeroDivisionError, OverflowError, ValueError)
-_NOMINAL = (0.0,) * 6  # p = 0: all the controller ever sees
 
 
-def _load_model() -> ModuleType:
-    """Import generated/ahv_model_py.py by path: it is a generated file, not a package module."""
-    path = GENERATED_DIR / "ahv_model_py.py"
-    spec = importlib.util.spec_from_file_location("ahv_model_py", path)
+def _load_module(definition: ModelDefinition, folder: Path) -> ModuleType:
+    """Import <prefix>_model_py.py by path: it is a generated file, not a package module."""
+    name = f"{definition.prefix}_model_py"
+    path = folder / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
         raise ImportError(f"cannot load the emitted Python model {path}")
     module = importlib.util.module_from_spec(spec)
@@ -38,7 +43,47 @@ def _load_model() -> ModuleType:
     return module
 
 
-_MODEL = _load_model()
+@dataclass(frozen=True)
+class _Plant:
+    """The emitted Python model of one definition and the sizes and indices the loop reads."""
+
+    definition: ModelDefinition
+    dynamics: Callable
+    lie: Callable
+    jac_p: Callable
+    nominal: tuple[float, ...]  # p = 0: all the controller ever sees
+    outputs: tuple[int, ...]  # state index of each tracked output
+    degrees: tuple[int, ...]  # relative degree of each output: its chain's length
+    #: per additive disturbance component, (state index, sign) of the entries it enters
+    disturbance: tuple[tuple[tuple[int, float], ...], ...]
+    lagged: int  # index of the input behind the actuator lag (the AHV: delta_e)
+
+    @property
+    def n_x(self) -> int:
+        return self.definition.n_states
+
+
+def _folder(model_name: str) -> Path:
+    """Where the model's emitted files are: generated/ or generated/<name>/ for a builtin model
+    (without importing CasADi), the build cache's folder for a model file."""
+    if model_name in BUILTIN:
+        return GENERATED_DIR if model_name == DEFAULT else GENERATED_DIR / model_name
+    from .model import model_source  # emits a model file's sources (CasADi, on demand)
+
+    return model_source(model_name).parent
+
+
+@functools.lru_cache(maxsize=None)
+def _plant(model_name: str = DEFAULT) -> _Plant:
+    d = load_definition(model_name)
+    module = _load_module(d, _folder(model_name))
+    functions = {n: getattr(module, f"{d.prefix}_{n}") for n in ("dynamics", "lie",
+                                                                 "dynamics_jac_p")}
+    return _Plant(d, functions["dynamics"], functions["lie"], functions["dynamics_jac_p"],
+                  (0.0,) * d.n_params, d.output_indices, d.channel_sizes,
+                  tuple(tuple((d.state_index(n), sign) for n, sign in component)
+                        for component in d.loop.disturbance),
+                  d.input_names.index(d.loop.lagged_input))
 
 
 @dataclass
@@ -46,7 +91,7 @@ class ReferenceRun:
     """A reference rollout: what the compiled rollout is compared against."""
 
     states: np.ndarray  # (n_recorded, n_xi): xi at steps 0, every, 2 every, ... (row 0 = xi0)
-    metrics: np.ndarray  # (steps_done, len(STEP_METRICS)): one row per completed step
+    metrics: np.ndarray  # (steps_done, len(step_metrics(model))): one row per completed step
     steps_done: int
     failed: str | None  # None, or why the run stopped early
 
@@ -54,12 +99,17 @@ class ReferenceRun:
 class _Indices:
     """Where each field sits in xi and P for one structure, plus the stacked-RBF bookkeeping.
 
-    All seven nets are evaluated as one array of centres (the order of the theta blocks), so a
-    step costs a handful of numpy calls, not seven times as many.
+    All nets are evaluated as one array of centres (the order of the theta blocks), so a step
+    costs a handful of numpy calls, not one set per net.
     """
 
-    def __init__(self, structure: Structure) -> None:
-        xl, pl = loop_state_layout(structure), loop_param_layout(structure)
+    def __init__(self, structure: Structure, model_name: str) -> None:
+        self.plant = _plant(model_name)
+        model = self.plant.definition
+        self.net_names, self.net_inputs = net_names(model), net_inputs(model)
+        self.n_noise, self.n_metrics = len(noise_channels(model)), len(step_metrics(model))
+        xl = loop_state_layout(structure, model=model)
+        pl = loop_param_layout(structure, model=model)
         self.n_xi, self.n_p = xl.size, pl.size
         self.x, self.ref, self.act = xl.slice("x"), xl.slice("ref"), xl.slice("act")
         self.delay_meas, self.delay_cmd = structure.delay_measurement, structure.delay_command
@@ -74,22 +124,23 @@ class _Indices:
         self.p_hat, self.x_hat, self.authority, self.x_obs = (
             (xl.slice("p_hat"), xl.slice("x_hat"), xl.slice("authority"), xl.slice("x_obs"))
             if self.estimator else (slice(0, 0),) * 4)
-        self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in NET_NAMES)]  # v1..h4 in order
+        self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in self.net_names)]  # in order
         self.p = {f.name: pl.slice(f.name) for f in pl.fields}
         counts = np.array(structure.centres)
-        self.net_of_row = np.repeat(np.arange(len(NET_NAMES)), counts)
+        self.net_of_row = np.repeat(np.arange(len(self.net_names)), counts)
         self.starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-        # inputs[r, j]: index into the padded normalised state (7 channel states, then a 0 that
-        # pads single-input nets, whose padded centre coordinate is 0 too)
-        self.n_pad = max(len(ins) for ins in NET_INPUTS)
-        self.inputs = np.array([ins + (7,) * (self.n_pad - len(ins))
-                                for ins, count in zip(NET_INPUTS, structure.centres)
+        # inputs[r, j]: index into the padded normalised state (the n_z channel states, then a 0
+        # that pads single-input nets, whose padded centre coordinate is 0 too)
+        self.n_z = sum(self.plant.degrees)
+        self.n_pad = max(len(ins) for ins in self.net_inputs)
+        self.inputs = np.array([ins + (self.n_z,) * (self.n_pad - len(ins))
+                                for ins, count in zip(self.net_inputs, structure.centres)
                                 for _ in range(count)])
 
 
 @functools.lru_cache(maxsize=None)
-def _indices(structure: Structure) -> _Indices:
-    return _Indices(structure)
+def _indices(structure: Structure, model_name: str = DEFAULT) -> _Indices:
+    return _Indices(structure, model_name)
 
 
 @dataclass(frozen=True)
@@ -142,18 +193,18 @@ class _Params:
     delay_predict: bool
 
 
-def _params(P: np.ndarray, structure: Structure) -> _Params:
-    idx = _indices(structure)
+def _params(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) -> _Params:
+    idx = _indices(structure, model_name)
     P = np.asarray(P, dtype=float)
     if P.shape != (idx.n_p,):
         raise ValueError(f"P must have shape ({idx.n_p},) for {structure}, got {P.shape}")
     field = {name: P[s] for name, s in idx.p.items()}
     centres = np.zeros((len(idx.inputs), idx.n_pad))
-    for n, ins, start, count in zip(NET_NAMES, NET_INPUTS, idx.starts, structure.centres):
+    for n, ins, start, count in zip(idx.net_names, idx.net_inputs, idx.starts, structure.centres):
         centres[start:start + count, :len(ins)] = grid_centres(field[f"axes_{n}"], len(ins))
     use_rbf = float(field["use_rbf"][0])
     width = field["width"][idx.net_of_row]
-    absent = np.zeros(7)  # estimator fields of a structure without one
+    absent = np.zeros(idx.plant.n_x)  # estimator fields of a structure without one
     est = {name: field.get(name, absent) for name in (
         "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
         "authority_rate", "limit_authority", "obs_gain", "delay_predict")}
@@ -192,9 +243,10 @@ def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
 
 
 def _normalised(z: Sequence[float], prm: _Params) -> np.ndarray:
-    """zt (7) and a padding 0: the RBF inputs."""
-    zt = np.zeros(8)
-    zt[:7] = (np.asarray(z) - prm.z_op) / prm.z_scale
+    """zt (one per channel state) and a padding 0: the RBF inputs."""
+    n_z = len(prm.z_op)
+    zt = np.zeros(n_z + 1)
+    zt[:n_z] = (np.asarray(z) - prm.z_op) / prm.z_scale
     return zt
 
 
@@ -204,9 +256,10 @@ def _features(z: Sequence[float], prm: _Params, idx: _Indices) -> np.ndarray:
     return np.exp(-(d * d).sum(axis=1) / prm.two_b2)
 
 
-def rbf_features(z: Sequence[float], P: np.ndarray, structure: Structure) -> np.ndarray:
-    """phi_i of every net at channel states z (7), concatenated v1..h4 like the theta blocks."""
-    return _features(z, _params(P, structure), _indices(structure))
+def rbf_features(z: Sequence[float], P: np.ndarray, structure: Structure,
+                 model_name: str = DEFAULT) -> np.ndarray:
+    """phi_i of every net at channel states z, concatenated v1..h4 like the theta blocks."""
+    return _features(z, _params(P, structure, model_name), _indices(structure, model_name))
 
 
 def _law(fhat: float, k: float, s: float, f: float, target_dot: float, c: float) -> float:
@@ -272,15 +325,14 @@ def allocate(uv: float, uh: float, B: Sequence[float], det_floor: float,
 
 
 def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: float,
-               prm: _Params) -> list[float]:
-    """The true plant: model at p plus the unmodeled additive terms d(t_k) (step 8)."""
-    xdot = _MODEL.ahv_dynamics(x, u, p)[0]
-    (a_v, a_g, a_q), (w_v, w_g, w_q) = prm.dist_amp, prm.dist_freq
-    d_gamma = a_g * math.sin(w_g * t)
-    xdot[0] += a_v * math.sin(w_v * t)
-    xdot[2] += d_gamma
-    xdot[3] -= d_gamma
-    xdot[4] += a_q * math.sin(w_q * t)
+               prm: _Params, plant: _Plant) -> list[float]:
+    """The true plant: model at p plus the unmodeled additive terms d(t_k) (step 8), each
+    component a_k sin(w_k t) entering its states with their signs."""
+    xdot = plant.dynamics(x, u, p)[0]
+    for entries, a, w in zip(plant.disturbance, prm.dist_amp, prm.dist_freq):
+        d = a * math.sin(w * t)
+        for i, sign in entries:
+            xdot[i] += sign * d
     return xdot
 
 
@@ -305,7 +357,8 @@ def _rk4(rhs: Callable[[list[float], float], list[float]], x: list[float], t: fl
 
 def _measured(xi: np.ndarray, prm: _Params, idx: _Indices, noise: Sequence[float]) -> list[float]:
     """What the controller reads: x delay steps ago (buffer newest first), plus sensor noise."""
-    seen = (xi[idx.meas_buf][-7:] if idx.delay_meas else xi[idx.x]).tolist()
+    n_x = idx.plant.n_x
+    seen = (xi[idx.meas_buf][-n_x:] if idx.delay_meas else xi[idx.x]).tolist()
     if idx.noise:
         for j, (sigma, n) in enumerate(zip(prm.noise_sigma, noise)):
             seen[j] += sigma * n
@@ -369,7 +422,7 @@ def kappa_next(kappa: Sequence[float], last: Sequence[float], pseudo: Sequence[f
 
 
 def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Sequence[float],
-               prm: _Params) -> list[float]:
+               prm: _Params, plant: _Plant) -> list[float]:
     """What the law reads with the estimator: per state the observer's where its gain is on,
     else the measurement; then, with a measurement delay and delay_predict, carried over the
     delay by Euler steps of the model at p_hat with the inputs applied since (u_buf, newest
@@ -377,22 +430,22 @@ def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Se
     z = [o if g > 0 else v for o, v, g in zip(x_obs, y, prm.obs_gain)]
     if u_buf and prm.delay_predict:
         for j in range(len(u_buf) // 2 - 1, -1, -1):  # oldest pair last in the buffer
-            xdot = _MODEL.ahv_dynamics(z, u_buf[2 * j:2 * j + 2], p_hat)[0]
+            xdot = plant.dynamics(z, u_buf[2 * j:2 * j + 2], p_hat)[0]
             z = [a + prm.dt * b for a, b in zip(z, xdot)]
     return z
 
 
 def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[float],
               y: list[float], u: Sequence[float], b22: float, delta_e_cmd: float,
-              at_limit: bool, prm: _Params
+              at_limit: bool, prm: _Params, plant: _Plant
               ) -> tuple[list[float], list[float], float, list[float]]:
     """(p_hat, x_hat, sigma_h, x_obs) at the next sample: the series-parallel predictor
     x_hat' = F(y, u, p_hat) - L (x_hat - y), the gradient law p_hat' = -rate J^T W (x_hat - y)
     projected onto the box, sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1), and the
     observer x_obs' = F(x_obs, u, p_hat) - K (x_obs - y) (holding y where K is 0)."""
     dt = prm.dt
-    xdot = _MODEL.ahv_dynamics(y, u, p_hat)[0]
-    J = np.array(_MODEL.ahv_dynamics_jac_p(y, u, p_hat)[0]).reshape(6, 7)  # row j: d xdot / d p_j
+    xdot = plant.dynamics(y, u, p_hat)[0]
+    J = np.array(plant.jac_p(y, u, p_hat)[0]).reshape(len(p_hat), plant.n_x)  # row j: dx'/dp_j
     error = np.array(x_hat) - np.array(y)
     x_next = [xh + dt * (xd - prm.est_bandwidth * e) for xh, xd, e in zip(x_hat, xdot, error)]
     step = prm.est_rate * (J @ (prm.est_weight * error))
@@ -403,10 +456,10 @@ def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[
     cap_limit, threshold, cap_behind = prm.limit_authority
     if cap_limit > 0 and at_limit:  # the elevator command at a position limit
         target = min(target, cap_limit)
-    if threshold > 0 and cap_behind > 0 and abs(delta_e_cmd - u[1]) > threshold:
+    if threshold > 0 and cap_behind > 0 and abs(delta_e_cmd - u[plant.lagged]) > threshold:
         target = min(target, cap_behind)  # the elevator held back (rate limit, lag)
     rate = prm.authority_rate[0] if target < sigma else prm.authority_rate[1]
-    observed = _MODEL.ahv_dynamics(x_obs, u, p_hat)[0]
+    observed = plant.dynamics(x_obs, u, p_hat)[0]
     obs_next = [xo + dt * (f - g * (xo - v)) if g > 0 else v
                 for xo, f, g, v in zip(x_obs, observed, prm.obs_gain, y)]
     return p_next, x_next, sigma + dt * rate * (target - sigma), obs_next
@@ -434,51 +487,55 @@ def actuators(u_cmd: Sequence[float], xi: np.ndarray, prm: _Params, idx: _Indice
 def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
           noise: Sequence[float]) -> tuple[np.ndarray, tuple[float, ...]]:
     """Steps 1-10 of docs/closed-loop.md on an unpacked P."""
+    plant = idx.plant
+    r_v = plant.degrees[0]  # the velocity chain's surfaces; the altitude chain's follow
     x, ref = xi[idx.x].tolist(), xi[idx.ref].tolist()
     filters_v, filters_h = xi[idx.filters_v].tolist(), xi[idx.filters_h].tolist()
     theta = xi[idx.theta]
     y = _measured(xi, prm, idx, noise)
-    p_hat = xi[idx.p_hat].tolist() if idx.estimator else _NOMINAL  # certainty equivalence
+    p_hat = xi[idx.p_hat].tolist() if idx.estimator else plant.nominal  # certainty equivalence
     u_buf = xi[idx.u_buf].tolist()  # inputs applied since the measured state (newest first)
-    seen = seen_state(y, xi[idx.x_obs].tolist(), u_buf, p_hat, prm) if idx.estimator else y
-    yv, yh, f, B = _MODEL.ahv_lie(seen, p_hat)
+    seen = (seen_state(y, xi[idx.x_obs].tolist(), u_buf, p_hat, prm, plant) if idx.estimator
+            else y)
+    yv, yh, f, B = plant.lie(seen, p_hat)
     phi = _features(yv + yh, prm, idx)
     dots = np.add.reduceat(theta * phi, idx.starts).tolist()
     norms2 = np.add.reduceat(theta * theta, idx.starts).tolist()
     fhat = [prm.use_rbf * d for d in dots]
     k = prm.damping
-    s_v, dots_v, uv = _channel(yv, ref[0], ref[1], filters_v, fhat[:3], k[:3], prm.c_v,
+    s_v, dots_v, uv = _channel(yv, ref[0], ref[1], filters_v, fhat[:r_v], k[:r_v], prm.c_v,
                                prm.tau_v, f[0])
-    k_h, c_h = k[3:], prm.c_h
+    k_h, c_h = k[r_v:], prm.c_h
     if idx.estimator:  # authority scheduling: the altitude chain's gains times sigma_h
         sigma = float(xi[idx.authority][0])
-        k_h, c_h = [0.0] * 4, [sigma * (d + c) for d, c in zip(k_h, c_h)]
-    s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[3:], k_h, c_h,
+        k_h, c_h = [0.0] * len(k_h), [sigma * (d + c) for d, c in zip(k_h, c_h)]
+    s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[r_v:], k_h, c_h,
                                prm.tau_h, f[1])
     kappa = xi[idx.gain_est].tolist()
     # adaptive allocation: kappa scales the feedback part v = u + f + fhat of each pseudo-control
-    v_fb = (uv + f[0] + fhat[2], uh + f[1] + fhat[6])
+    v_fb = (uv + f[0] + fhat[r_v - 1], uh + f[1] + fhat[-1])
     av, ah = uv + (kappa[0] - 1) * v_fb[0], uh + (kappa[1] - 1) * v_fb[1]
     eta_c, delta_e, guard, saturated = allocate(av, ah, B, prm.det_floor, prm.u_min, prm.u_max)
     eta_c, delta_e = prioritised(eta_c, delta_e, saturated, av, ah, B, prm)
     surfaces = s_v + s_h
     learning = np.array([adaptation(i, surfaces[i], dots[i], norms2[i],
                                     bool(saturated[0 if i < len(s_v) else 1]), prm)
-                         for i in range(len(NET_NAMES))])
+                         for i in range(len(idx.net_names))])
     phis2 = np.add.reduceat(phi * phi, idx.starts).tolist()
     factors = np.array([weight_factors(g, d, prm.dt, prm.theta_max[i], dots[i], norms2[i],
                                        phis2[i]) for i, (g, d) in enumerate(learning)])
     keep, learn = factors[idx.net_of_row, 0], factors[idx.net_of_row, 1]
-    off_grid = float(np.abs(_normalised(yv + yh, prm)[:7]).max() > prm.grid_edge)
+    off_grid = float(np.abs(_normalised(yv + yh, prm)[:idx.n_z]).max() > prm.grid_edge)
     u, act_next, cmd_next = actuators((eta_c, delta_e), xi, prm, idx)
-    p = prm.p_true if active else _NOMINAL
+    p = prm.p_true if active else plant.nominal
     dt = prm.dt
     xi_next = np.empty(idx.n_xi)
     # the unmodeled terms are sampled at t_k and held over the step, like the commands
-    xi_next[idx.x] = _rk4(lambda xs, _ts: _plant_rhs(xs, u, p, t, prm), x, t, dt)
+    xi_next[idx.x] = _rk4(lambda xs, _ts: _plant_rhs(xs, u, p, t, prm, plant), x, t, dt)
     xi_next[idx.ref] = _rk4(lambda rs, _ts: _ref_rhs(rs, prm), ref, t, dt)
     xi_next[idx.act] = act_next
-    xi_next[idx.meas_buf] = (x + xi[idx.meas_buf].tolist()[:-7]) if idx.delay_meas else []
+    xi_next[idx.meas_buf] = ((x + xi[idx.meas_buf].tolist()[:-plant.n_x]) if idx.delay_meas
+                             else [])
     xi_next[idx.cmd_buf] = cmd_next
     xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
     xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
@@ -489,10 +546,11 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
         (xi_next[idx.p_hat], xi_next[idx.x_hat], xi_next[idx.authority],
          xi_next[idx.x_obs]) = estimates(p_hat, xi[idx.x_hat].tolist(), sigma,
                                          xi[idx.x_obs].tolist(), y, held, B[3], delta_e,
-                                         bool(saturated[1]), prm)
+                                         bool(saturated[1]), prm, plant)
     xi_next[idx.theta] = keep * theta + learn * phi
     # tracking errors of the true state (the controller's surfaces see the measured one)
-    return xi_next, (x[0] - ref[0], x[1] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
+    i_v, i_h = plant.outputs
+    return xi_next, (x[i_v] - ref[0], x[i_h] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
                      *saturated, off_grid)
 
 
@@ -504,17 +562,19 @@ def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:
 
 
 def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
-                       structure: Structure) -> np.ndarray:
+                       structure: Structure, model_name: str = DEFAULT) -> np.ndarray:
     """xi0 at the trim (x0, u0): ref = (V_0, 0, h_0, 0), actuators and delay buffers holding the
     trim as if flown so before t = 0, theta = 0, DSC filters at their inputs."""
-    idx, prm = _indices(structure), _params(P, structure)
+    idx, prm = _indices(structure, model_name), _params(P, structure, model_name)
+    plant = idx.plant
     x = np.asarray(x0, dtype=float).tolist()
     u = np.asarray(u0, dtype=float).tolist()
-    if len(x) != 7 or len(u) != 2:
-        raise ValueError(f"x0 must be the 7 plant states and u0 the 2 inputs, got {len(x)}, "
-                         f"{len(u)}")
-    ref = [x[0], 0.0, x[1], 0.0]
-    yv, yh, _, _ = _MODEL.ahv_lie(x, _NOMINAL)
+    n_u = plant.definition.n_inputs
+    if len(x) != plant.n_x or len(u) != n_u:
+        raise ValueError(f"x0 must be the {plant.n_x} plant states and u0 the {n_u} inputs, got "
+                         f"{len(x)}, {len(u)}")
+    ref = [v for i in plant.outputs for v in (x[i], 0.0)]  # each output's filter at rest
+    yv, yh, _, _ = plant.lie(x, plant.nominal)
     xi = np.zeros(idx.n_xi)
     xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[0], u[1], u[1]]
     xi[idx.gain_est] = 1.0
@@ -523,27 +583,31 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
     xi[idx.meas_buf] = x * idx.delay_meas
     xi[idx.cmd_buf] = u * idx.delay_cmd
     xi[idx.u_buf] = u * (idx.delay_meas if idx.estimator else 0)
-    xi[idx.filters_v] = _initial_filters(yv, ref[0], ref[1], prm.damping[:3], prm.c_v)
-    xi[idx.filters_h] = _initial_filters(yh, ref[2], ref[3], prm.damping[3:], prm.c_h)
+    r_v = plant.degrees[0]
+    xi[idx.filters_v] = _initial_filters(yv, ref[0], ref[1], prm.damping[:r_v], prm.c_v)
+    xi[idx.filters_h] = _initial_filters(yh, ref[2], ref[3], prm.damping[r_v:], prm.c_h)
     return xi
 
 
 def reference_step(xi: np.ndarray, P: np.ndarray, structure: Structure, t: float,
-                   active: bool, noise: Sequence[float] = (0.0,) * len(NOISE_CHANNELS)
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   active: bool, noise: Sequence[float] | None = None,
+                   model_name: str = DEFAULT) -> tuple[np.ndarray, np.ndarray]:
     """One closed-loop step from xi at t_k; active = [k >= k_switch]; noise the standard normal
-    samples of the step. Returns (xi_next, metrics).
+    samples of the step (None: none). Returns (xi_next, metrics).
 
     For comparing single steps; it unpacks P on every call, which run_reference does once.
     Arithmetic faults of the model (ARITHMETIC_FAULTS) propagate.
     """
-    idx = _indices(structure)
-    xi_next, row = _step(_checked_state(xi, idx), _params(P, structure), idx, t, active, noise)
+    idx = _indices(structure, model_name)
+    noise = (0.0,) * idx.n_noise if noise is None else noise
+    xi_next, row = _step(_checked_state(xi, idx), _params(P, structure, model_name), idx, t,
+                         active, noise)
     return xi_next, np.array(row)
 
 
 def run_reference(xi0: np.ndarray, P: np.ndarray, structure: Structure, n_steps: int,
-                  k_switch: int, record_every: int = 1, noise_seed: int = 0) -> ReferenceRun:
+                  k_switch: int, record_every: int = 1, noise_seed: int = 0,
+                  model_name: str = DEFAULT) -> ReferenceRun:
     """n_steps steps from xi0 at t_k = k dt, stopping at the first non-finite state; with the
     sensor noise of noise_seed in a structure with noise (sensor_noise, as the driver draws it).
 
@@ -552,13 +616,13 @@ def run_reference(xi0: np.ndarray, P: np.ndarray, structure: Structure, n_steps:
     """
     if n_steps < 0 or record_every < 1:
         raise ValueError(f"need n_steps >= 0 and record_every >= 1, got {n_steps}, {record_every}")
-    idx, prm = _indices(structure), _params(P, structure)
+    idx, prm = _indices(structure, model_name), _params(P, structure, model_name)
     xi = _checked_state(xi0, idx)
     states = np.empty((n_steps // record_every + 1, idx.n_xi))
     states[0] = xi
-    metrics = np.empty((n_steps, len(STEP_METRICS)))
+    metrics = np.empty((n_steps, idx.n_metrics))
     steps_done, failed = 0, None
-    key, quiet = noise_key(noise_seed), (0.0,) * len(NOISE_CHANNELS)
+    key, quiet = noise_key(noise_seed), (0.0,) * idx.n_noise
     with np.errstate(over="ignore", invalid="ignore"):  # non-finite results are checked below
         for k in range(n_steps):
             try:

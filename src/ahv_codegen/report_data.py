@@ -28,12 +28,12 @@ import numpy as np
 
 from . import scenario as scenarios
 from .atomic import WriteError, describe, write_atomic
-from .derive.loop_layout import (NET_INPUTS, NET_NAMES, RUN_LAYOUT, SUMMARY_FIELDS, Structure,
-                                 axis_points, loop_state_layout)
+from .derive.loop_layout import (NET_INPUTS, NET_NAMES, Structure, axis_points,
+                                 loop_state_layout, run_layout)
 from .loop_library import generation_key, load_loop
 from .outputs import metrics_record
-from .params import grid_axes, run_inputs, structure_of
-from .simulate import simulate, start_trim
+from .params import grid_axes, model_of, run_inputs, structure_of
+from .simulate import simulate, start_trim, summary_index
 
 CACHE_VERSION = 1
 DELTAS = (0.1, 0.2)
@@ -241,15 +241,16 @@ def replay_weights(s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure, s["model"])
     xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
-    acc = np.zeros(len(SUMMARY_FIELDS))
+    at, layout = summary_index(model_of(s)), run_layout(model_of(s))
+    acc = np.zeros(len(at))
     run = inputs.run.copy()
     steps = snapshot_steps(inputs.n_steps, inputs.log_every, inputs.k_switch, s["dt"])
     times, states = [0.0], [xi]
-    status = SUMMARY_FIELDS.index("status")
+    status = at["status"]
     for k_start, k_end in zip(steps[:-1], steps[1:]):
-        run[RUN_LAYOUT.slice("k_start")] = k_start
-        run[RUN_LAYOUT.slice("k_end")] = k_end
-        run[RUN_LAYOUT.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
+        run[layout.slice("k_start")] = k_start
+        run[layout.slice("k_end")] = k_end
+        run[layout.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
         _, xi_out, acc_out = loop.rollout(xi, inputs.P, run, acc)  # the log is not read
         acc = acc_out.full().ravel()
         xi = xi_out.full().ravel()

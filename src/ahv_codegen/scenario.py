@@ -18,7 +18,7 @@ from typing import Any
 import tomli_w
 
 from .derive.model_def import ModelDefinition
-from .derive.loop_layout import NET_INPUTS  # TODO(H1): net_inputs(model)
+from .derive.loop_layout import net_inputs, net_names
 from .derive.models import BUILTIN, DEFAULT, DEFAULT_MODEL
 from .derive.models import load as load_definition
 
@@ -58,14 +58,9 @@ def _f(lo: float, hi: float, n: int = 0, positive: bool = False) -> Rule:
     return Rule("float", lo, hi, n, positive=positive)
 
 
-def net_count(model: ModelDefinition) -> int:
-    """RBF nets of the loop: one per surface, the sum of the outputs' relative degrees."""
-    return sum(model.channel_sizes)  # TODO(H1): len(net_names(model)) once it exists
-
-
 def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] | Rule]:
     """What each key accepts for model: lists one per parameter, net, state or surface."""
-    n_p, n_x, n_nets = model.n_params, model.n_states, net_count(model)
+    n_p, n_x, n_nets = model.n_params, model.n_states, len(net_names(model))
     r_v, r_h = model.channel_sizes
     n_y = len(model.outputs)
     n_dist = len(model.loop.disturbance) if model.loop else 0
@@ -238,7 +233,7 @@ def _cross_check(s: dict[str, Any]) -> None:
             if tau < 2 * s["dt"]:
                 raise ScenarioError(f"{section}.{key}: {tau!r} is below 2 dt = {2 * s['dt']!r}; "
                                     "the forward-Euler DSC filter would be unstable")
-    for i, (n, inputs) in enumerate(zip(s["rbf"]["centres"], NET_INPUTS)):
+    for i, (n, inputs) in enumerate(zip(s["rbf"]["centres"], net_inputs(model_of(s)))):
         if len(inputs) == 2 and math.isqrt(n) ** 2 != n:
             raise ScenarioError(f"rbf.centres: entry {i + 1} ({n}) belongs to a two-input net and "
                                 "must be a perfect square (a square grid of centres)")

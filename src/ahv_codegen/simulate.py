@@ -10,6 +10,7 @@ held (never raised inside a CasADi call) and delivered when it returns, within a
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
 import threading
 import time
@@ -18,16 +19,22 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from .derive.loop_layout import RUN_LAYOUT, SUMMARY_FIELDS, log_columns
+from .derive.loop_layout import log_columns, run_layout, status_texts, summary_fields
 from .derive.model_def import ModelDefinition
+from .derive.models import load as load_definition
 from .loop_library import CompiledLoop, load_loop
 from .model import load_model
 from .params import RunInputs, model_of, run_inputs, step_counts
 from .params import steps as steps_of
 from .trim import TrimPoint, trim
 
-COLUMNS = log_columns()
-_SUMMARY = {name: i for i, name in enumerate(SUMMARY_FIELDS)}
+COLUMNS = log_columns()  # the default model's
+
+
+@functools.lru_cache(maxsize=None)
+def summary_index(model: ModelDefinition) -> dict[str, int]:
+    """Where each of the driver's accumulators sits (summary_fields of the model)."""
+    return {name: i for i, name in enumerate(summary_fields(model))}
 
 
 @dataclass(frozen=True)
@@ -46,7 +53,7 @@ class SimResult:
 
     scenario: dict[str, Any]
     trim: TrimPoint
-    log: np.ndarray  # (rows, len(COLUMNS))
+    log: np.ndarray  # (rows, len(columns))
     metrics: dict[str, Any]
     final_state: np.ndarray  # loop state xi at the last step reached
     divergence: Divergence | None = None
@@ -73,7 +80,7 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
     the switch, the final-window ones of a run that stopped before that window, osc_delta_e
     without a whole window after the switch, all of them for a run with no step.
     """
-    a = {name: float(acc[i]) for name, i in _SUMMARY.items()}
+    a = {name: float(acc[i]) for name, i in summary_index(model_of(s)).items()}
     steps, after = int(a["steps_done"]), int(a["steps_after"])
     track = s["track"]
 
@@ -154,13 +161,6 @@ def held_signals() -> Iterator[list[int]]:
             signal.raise_signal(noted[0])
 
 
-def status_texts(model: ModelDefinition) -> dict[int, str]:
-    """The rollout's status codes: 0 ok, 1 a non-finite state, then the model's envelope."""
-    # TODO(H1): derive.loop_layout.status_texts(model) once it exists
-    return {0: "ok", 1: "non-finite state", **{limit.code: limit.status
-                                               for limit in model.envelope}}
-
-
 def start_conditions(s: dict[str, Any]) -> tuple[float, ...]:
     """The trim conditions the run starts at (the AHV: V, h), from the scenario's [initial]."""
     return tuple(s["initial"][name] for name in model_of(s).trim.conditions)
@@ -173,10 +173,12 @@ def start_trim(s: dict[str, Any]) -> TrimPoint:
 
 def divergence_of(acc: np.ndarray, xi: np.ndarray, s: dict[str, Any]) -> Divergence | None:
     """Why and when the run stopped early, from its accumulators and last loop state."""
-    status = int(acc[_SUMMARY["status"]])
+    model = model_of(s)
+    at = summary_index(model)
+    status = int(acc[at["status"]])
     if not status:
         return None
-    model, step = model_of(s), int(acc[_SUMMARY["fail_step"]])
+    step = int(acc[at["fail_step"]])
     return Divergence(status_texts(model)[status], step * s["dt"], step,
                       xi[:model.n_states].copy())
 
@@ -197,11 +199,12 @@ class _RolloutBuffers:
 
     def __init__(self, loop: CompiledLoop, inputs: RunInputs, xi0: np.ndarray) -> None:
         f = loop.rollout
+        self.summary = summary_index(load_definition(loop.model_name))
         self.buffer, self.trigger = f.buffer()
         self.xi = np.array(xi0, dtype=float)
         self.P = np.array(inputs.P, dtype=float)
         self.run = np.array(inputs.run, dtype=float)
-        self.acc = np.zeros(len(SUMMARY_FIELDS))
+        self.acc = np.zeros(len(self.summary))
         self.xi_out, self.acc_out = np.zeros_like(self.xi), np.zeros_like(self.acc)
         self.cols, self.rows_per_call = f.size1_out(0), f.size2_out(0)
         total = inputs.n_steps // inputs.log_every + 1
@@ -217,7 +220,7 @@ class _RolloutBuffers:
         window = self.log[:, self.rows:self.rows + self.rows_per_call].reshape(-1, order="F")
         self.buffer.set_res(0, memoryview(window))
         self.trigger()
-        self.rows += int(self.acc_out[_SUMMARY["rows"]])
+        self.rows += int(self.acc_out[self.summary["rows"]])
         self.xi[:] = self.xi_out
         self.acc[:] = self.acc_out
 
@@ -225,18 +228,21 @@ class _RolloutBuffers:
 def _rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: TrimPoint,
              chunks: list[tuple[int, int]], on_chunk: Callable[[int], None] | None) -> SimResult:
     start = time.perf_counter()
+    model = load_definition(loop.model_name)
+    run = run_layout(model)
     io = _RolloutBuffers(loop, inputs, np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel())
     with held_signals() as noted:
         for k_start, k_end in chunks:
-            io.run[RUN_LAYOUT.slice("k_start")] = k_start
-            io.run[RUN_LAYOUT.slice("k_end")] = k_end
-            io.run[RUN_LAYOUT.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
+            io.run[run.slice("k_start")] = k_start
+            io.run[run.slice("k_end")] = k_end
+            io.run[run.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
             io.call()
             if on_chunk:
-                on_chunk(int(io.acc[_SUMMARY["steps_done"]]) - k_start)
-            if io.acc[_SUMMARY["status"]] or noted:
+                on_chunk(int(io.acc[io.summary["steps_done"]]) - k_start)
+            if io.acc[io.summary["status"]] or noted:
                 break
     acc, xi = io.acc, io.xi
     wall = time.perf_counter() - start
     return SimResult(scenario=s, trim=point, log=io.log[:, :io.rows].T, final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s))
+                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s),
+                     columns=log_columns(model))
