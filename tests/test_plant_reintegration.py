@@ -7,10 +7,11 @@ from __future__ import annotations
 import numpy as np
 
 from ahv_codegen import scenario as scenarios
+from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.simulate import simulate
-from sympy_reference import reference_dynamics
+from sympy_reference import spec_state_derivative
 
-STATE = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
+STATE = DEFAULT_MODEL.state_names
 
 
 def test_logged_controls_through_the_spec_equations_reproduce_the_logged_states() -> None:
@@ -21,16 +22,16 @@ def test_logged_controls_through_the_spec_equations_reproduce_the_logged_states(
     dt, k_switch = s["dt"], round(s["uncertainty"]["t_switch"] / s["dt"])
     p_true = s["uncertainty"]["delta"] * np.array(s["uncertainty"]["signs"])
     logged = np.column_stack([r[c] for c in STATE])
-    controls = np.column_stack([r["eta_c"], r["delta_e"]])
+    controls = np.column_stack([r[c] for c in DEFAULT_MODEL.input_names])
     assert len(logged) == round(s["t_final"] / dt) + 1  # one row per step, both ends
 
     def field(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        return reference_dynamics(x[None, :], u[None, :], p[None, :])[0]
+        return spec_state_derivative(x[None, :], u[None, :], p[None, :])[0]
 
     x = logged[0].copy()
     replay = [x]
     for k in range(len(logged) - 1):
-        u, p = controls[k], (p_true if k >= k_switch else np.zeros(6))
+        u, p = controls[k], (p_true if k >= k_switch else np.zeros(DEFAULT_MODEL.n_params))
         k1 = field(x, u, p)
         k2 = field(x + dt / 2 * k1, u, p)
         k3 = field(x + dt / 2 * k2, u, p)

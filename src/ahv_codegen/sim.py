@@ -125,7 +125,8 @@ def fmt(value: float | None, spec: str = "12.4g") -> str:
 def summary_table(result: SimResult) -> str:
     m = result.metrics
     paper = PAPER_TABLE5.get(m["controller"]) if abs(m["delta"] - 0.2) < 1e-12 else None
-    lines = [f"{result.scenario['name']}: {m['controller']}, Delta = {m['delta']:g}, "
+    model = "" if result.scenario["model"] == DEFAULT else f" on {result.scenario['model']}"
+    lines = [f"{result.scenario['name']}{model}: {m['controller']}, Delta = {m['delta']:g}, "
              f"{m['t_final']:g} s at dt = {m['dt']:g} s, {m['steps']} steps, "
              f"{m['wall_seconds']:.2f} s wall, status {m['status']}",
              f"{'':24}{'V [m/s]':>12}{'h [m]':>12}",
