@@ -26,8 +26,11 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from .atomic import write_atomic
+from .derive.models import DEFAULT_MODEL
 
-PARAM_COLUMNS = ("p_m", "p_S", "p_rho", "p_Iyy", "p_cbar", "p_ce")
+#: One column per uncertain parameter, from the default model's names: d_m -> p_m (the builtin
+#: models share them)
+PARAM_COLUMNS = tuple(f"p_{n.removeprefix('d_')}" for n in DEFAULT_MODEL.param_names)
 METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
            "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps",
            "max_abs_V_final", "max_abs_h_final", "sat_eta_c", "sat_delta_e", "osc_delta_e",
@@ -55,7 +58,8 @@ def status(record: Mapping[str, Any]) -> str:
 
 
 def model_key(p: Sequence[float]) -> tuple[float, ...]:
-    """What the model sees of p: S and rho only as their product (derive/ahv_model.py)."""
+    """What the model sees of p: S and rho only as their product (the AHV's equations, and so
+    the curved model's: derive/models/ahv.py)."""
     return (p[0], (1 + p[1]) * (1 + p[2]), *p[3:])
 
 
