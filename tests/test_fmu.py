@@ -27,12 +27,12 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, defaultCallbacks, fmi2CallbackFunct
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from ahv_codegen import scenario  # noqa: E402
-from ahv_codegen.derive.loop_layout import RUN_LAYOUT, SUMMARY_FIELDS  # noqa: E402
+from ahv_codegen.derive.loop_layout import run_layout, summary_fields  # noqa: E402
 from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
 from ahv_codegen.loop_library import load_loop  # noqa: E402
 from ahv_codegen.model import load_model  # noqa: E402
-from ahv_codegen.params import run_inputs  # noqa: E402
-from ahv_codegen.simulate import simulate  # noqa: E402
+from ahv_codegen.params import model_of, run_inputs  # noqa: E402
+from ahv_codegen.simulate import simulate, start_trim  # noqa: E402
 from ahv_codegen.trim import trim  # noqa: E402
 
 STATE = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
@@ -40,15 +40,17 @@ FMI2_ERROR, FMI2_DISCARD = 3, 2
 BIN = Path(sys.executable).parent
 
 
-@functools.lru_cache(maxsize=4)
-def built(*fmus: str) -> Path:
-    """`python -m ahv_codegen.fmu --out DIR --fmus ...` once per test session and set of FMUs
-    (default plant and controller, which also gives the SSP; test_fmu_controller and
-    test_fmu_cosim use it too). The plant's tests build the plant alone, so they run while a
-    change to the controller's layout is half-way (when the controller build is refused)."""
+@functools.lru_cache(maxsize=8)
+def built(*fmus: str, model: str | None = None) -> Path:
+    """`python -m ahv_codegen.fmu --out DIR --fmus ... [--model model]` once per test session,
+    set of FMUs and model (default plant and controller, which also gives the SSP;
+    test_fmu_controller and test_fmu_cosim use it too). The plant's tests build the plant alone,
+    so they run while a change to the controller's layout is half-way (when the controller build
+    is refused)."""
     out = Path(tempfile.mkdtemp(prefix="ahv-fmu-test-"))
     atexit.register(shutil.rmtree, out, True)
-    assert fmu_main(["--out", str(out), "--fmus", *(fmus or ("plant", "controller"))]) == 0
+    chosen = ["--model", model] if model else []
+    assert fmu_main(["--out", str(out), "--fmus", *(fmus or ("plant", "controller")), *chosen]) == 0
     return out
 
 
@@ -63,35 +65,38 @@ def unzipped(plant: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def applied_commands(s: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(states, commands) of the compiled closed loop run one step per rollout call: row k of the
+    """(states, commands) of the compiled closed loop of the scenario's model run one step per
+    rollout call: row k of the
     states at t_k, row k of the commands the plant received over step k (the summary's last
     eta_c, delta_e after the call, from the step's own metrics). The logged eta_c, delta_e come
     from the log function, which computes the law again in other code: they differ from these
     by rounding (up to 2e-13 relative) at about 40 % of the steps, which the open-loop plant's
     unstable altitude mode amplifies (gamma 7e-9 of its range over 20 s)."""
-    point = trim(s["initial"]["V"], s["initial"]["h"])
+    point, model = start_trim(s), model_of(s)
+    fields = summary_fields(model)
     inputs = run_inputs(s, point.state, point.input)
-    loop = load_loop(inputs.structure)
+    loop = load_loop(inputs.structure, s["model"])
     f = loop.rollout
     buffer, trigger = f.buffer()
     xi = np.array(loop.init(inputs.x0, inputs.u0, inputs.P), dtype=float).ravel()
     P, run = np.array(inputs.P, dtype=float), np.array(inputs.run, dtype=float)
-    acc = np.zeros(len(SUMMARY_FIELDS))
+    acc = np.zeros(len(fields))
     log, xi_out, acc_out = np.zeros(f.size1_out(0) * f.size2_out(0)), np.zeros_like(xi), np.zeros_like(acc)
     for i, array in enumerate((xi, P, run, acc)):
         buffer.set_arg(i, memoryview(array))
     for i, array in enumerate((log, xi_out, acc_out)):
         buffer.set_res(i, memoryview(array))
     n = inputs.n_steps
-    x, u = np.zeros((n + 1, len(STATE))), np.zeros((n, 2))
-    x[0] = xi[:len(STATE)]
-    last = [SUMMARY_FIELDS.index("last_eta_c"), SUMMARY_FIELDS.index("last_delta_e")]
+    n_x, layout = model.n_states, run_layout(model)
+    x, u = np.zeros((n + 1, n_x)), np.zeros((n, model.n_inputs))
+    x[0] = xi[:n_x]
+    last = [fields.index(f"last_{name}") for name in model.input_names]
     for k in range(n):
-        run[RUN_LAYOUT.slice("k_start")], run[RUN_LAYOUT.slice("k_end")] = k, k + 1
+        run[layout.slice("k_start")], run[layout.slice("k_end")] = k, k + 1
         trigger()
-        assert acc_out[SUMMARY_FIELDS.index("status")] == 0
+        assert acc_out[fields.index("status")] == 0
         xi[:], acc[:] = xi_out, acc_out
-        x[k + 1], u[k] = xi[:len(STATE)], acc[last]
+        x[k + 1], u[k] = xi[:n_x], acc[last]
     return x, u
 
 
@@ -133,8 +138,8 @@ def _vr(unzipped: Path) -> dict[str, int]:
 def _slave(unzipped: Path, recorder: Recorder | None = None, guid: str | None = None,
            kind: type = FMU2Slave):
     md = read_model_description(str(unzipped))
-    fmu = kind(guid=guid or md.guid, unzipDirectory=str(unzipped), modelIdentifier="ahv_plant",
-               instanceName="plant")
+    fmu = kind(guid=guid or md.guid, unzipDirectory=str(unzipped),
+               modelIdentifier=md.coSimulation.modelIdentifier, instanceName="plant")
     fmu.instantiate(callbacks=recorder.callbacks if recorder else None)
     return fmu
 
@@ -216,15 +221,24 @@ def test_a_corrupted_model_description_fails_both_validators(plant: Path, tmp_pa
 # ---- the binary ---------------------------------------------------------------------------
 
 
-def test_the_binary_exports_exactly_the_fmi_api(unzipped: Path) -> None:
+def fmi2_api(unzipped: Path) -> set[str]:
+    """Every function fmi2Functions.h in an FMU's sources/ declares."""
     header = (unzipped / "sources" / "fmi2Functions.h").read_text()
     api = set(re.findall(r"FMI2_Export\s+\w+TYPE\s+(\w+);", header))
     assert len(api) > 40  # common, Model Exchange and Co-Simulation functions
-    (binary,) = (unzipped / "binaries").glob("*/ahv_plant.*")
+    return api
+
+
+def exported(binary: Path) -> set[str]:
+    """The symbols a shared library defines and exports (`nm -D --defined-only`)."""
     listing = subprocess.run(["nm", "-D", "--defined-only", str(binary)], capture_output=True, text=True, check=True)
-    exported = {line.split()[-1] for line in listing.stdout.splitlines()
-                if line.split() and line.split()[-2] in "TtDdBbRrWwVvi"}
-    assert exported == api
+    return {line.split()[-1] for line in listing.stdout.splitlines()
+            if line.split() and line.split()[-2] in "TtDdBbRrWwVvi"}
+
+
+def test_the_binary_exports_exactly_the_fmi_api(unzipped: Path) -> None:
+    (binary,) = (unzipped / "binaries").glob("*/ahv_plant.*")
+    assert exported(binary) == fmi2_api(unzipped)
 
 
 # ---- bad use ------------------------------------------------------------------------------
@@ -379,7 +393,7 @@ def _cli(args: list[str], capsys: pytest.CaptureFixture) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("args, names", [
-    (["--model", "curved"], "--model"),
+    (["--model", "flat-earth"], "--model"),
     (["--fmi", "4"], "--fmi"),
     (["--colour", "red"], "--colour"),
     (["--fmus"], "--fmus"),
@@ -694,3 +708,64 @@ MODEL = ModelDefinition(
     assert fmu_main(["--out", str(tmp_path), "--model", str(tmp_path / "none.py")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--model" in err[0] and "none.py" in err[0]
+    # a model without a loop: its plant by default, its controller refused
+    alone = tmp_path / "alone"
+    assert fmu_main(["--out", str(alone), "--model", str(model)]) == 0
+    assert sorted(p.name for p in alone.iterdir()) == ["spring_plant.fmu"]
+    capsys.readouterr()
+    assert fmu_main(["--out", str(tmp_path / "none"), "--model", str(model), "--fmus", "plant", "controller"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--fmus controller" in err[0] and "no closed loop" in err[0], err
+    assert not (tmp_path / "none").exists()
+
+
+# ---- another model: curved -----------------------------------------------------------------
+
+CURVED_FILES = ["ahv_curved_closed_loop.fmu", "ahv_curved_controller.fmu", "ahv_curved_loop.ssp",
+                "ahv_curved_plant.fmu"]
+
+
+def curved_built() -> Path:
+    """`--model curved` without --fmus: every FMU the curved model has, and its SSP."""
+    return built("plant", "controller", "closed_loop", model="curved")
+
+
+@pytest.mark.parametrize("name", [n for n in CURVED_FILES if n.endswith(".fmu")])
+def test_every_curved_fmu_validates_and_exports_exactly_the_fmi_api(name: str, tmp_path: Path) -> None:
+    out = curved_built()
+    assert sorted(p.name for p in out.iterdir()) == CURVED_FILES
+    fmu = out / name
+    assert validate_fmu(str(fmu)) == []
+    done = _fmutool_check(fmu)
+    assert done.returncode == 0 and "ERROR" not in done.stdout + done.stderr, done.stdout + done.stderr
+    unzipped = Path(extract(str(fmu), str(tmp_path)))
+    md = read_model_description(str(unzipped))
+    assert md.coSimulation.modelIdentifier == name.removesuffix(".fmu")
+    assert "curved-earth" in md.description and "hypersonic" not in md.description
+    (binary,) = (unzipped / "binaries").glob("*/*")
+    assert exported(binary) == fmi2_api(unzipped)
+    source = (unzipped / "sources" / f"{md.coSimulation.modelIdentifier}_fmu.c").read_text()
+    assert not re.search(r"\bahv_(cl|ctrl)_|\bAHV_(XI|P|CS|CP)_", source)  # the curved loop's names only
+
+
+def test_the_default_scenario_flown_by_curved_starts_at_curveds_own_trim() -> None:
+    """--model curved sets the scenario's model: every FMU starts at the curved trim."""
+    curved = trim(4590.288, 33528.0, model=load_model("curved"))
+    for name in ("ahv_curved_controller.fmu", "ahv_curved_closed_loop.fmu"):
+        md = read_model_description(str(curved_built() / name))
+        start = {v.name: float(v.start) for v in md.modelVariables if v.start is not None}
+        assert start["alpha"] == curved.alpha and start["delta_e"] == curved.delta_e, name
+
+
+def test_the_curved_plant_cs_driven_by_the_curved_loops_commands_reproduces_its_states(tmp_path: Path) -> None:
+    """The curved plant FMU replays the commands the compiled curved loop applied (5 s, every
+    state to 1e-9 of its range); the flat plant driven by the same commands parts from them."""
+    s = scenario.load("paper", {"model": "curved", "t_final": 5.0, "log_interval": 0.001})
+    x, u = applied_commands(s)
+    scale = np.abs(x).max(axis=0)
+    curved = Path(extract(str(curved_built() / "ahv_curved_plant.fmu"), str(tmp_path / "curved")))
+    worst = np.abs(_replay(curved, x, u, 0, len(u), s["dt"]) - x).max(axis=0) / scale
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    flat = Path(extract(str(built("plant") / "ahv_plant.fmu"), str(tmp_path / "flat")))
+    parted = np.abs(_replay(flat, x, u, 0, len(u), s["dt"]) - x).max(axis=0) / scale
+    assert parted.max() > 1e3 * max(worst.max(), 1e-15)

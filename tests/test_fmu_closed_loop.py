@@ -13,7 +13,7 @@ pytest.importorskip("fmpy")
 from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
-from test_fmu import STATE, _fmutool_check  # noqa: E402
+from test_fmu import STATE, _fmutool_check, curved_built  # noqa: E402
 
 from ahv_codegen import scenario  # noqa: E402
 from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
@@ -36,7 +36,8 @@ def _stepped(fmu_path: Path, tmp_path: Path, s: dict, n: int,
     unzipped = extract(str(fmu_path), str(tmp_path))
     md = read_model_description(unzipped)
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="ahv_closed_loop", instanceName="loop")
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="loop")
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
@@ -160,3 +161,21 @@ def test_the_robust_controllers_loop_with_its_estimator_is_reproduced(tmp_path: 
     paper = simulate(scenario.load("paper", {"t_final": 10.0, "log_interval": 0.001,
                                              "uncertainty": s["uncertainty"]}))
     assert np.abs(paper["h"] - r["h"]).max() > 1e3 * np.abs(out[:, 1] - logged[:, 1]).max()
+
+
+def test_the_curved_closed_loop_fmu_reproduces_the_compiled_curved_loop(tmp_path: Path) -> None:
+    """`--model curved`: the closed-loop FMU is the compiled curved loop (scenario model "curved",
+    what `sim --model curved` flies) to 1e-9 over a switch, its errors e_V, e_h too; the flat
+    loop from the same condition is another computation."""
+    s = scenario.load("paper", {"model": "curved", "t_final": 3.0, "log_interval": 0.001,
+                                "uncertainty": {"t_switch": 1.0}})
+    r = simulate(s)
+    logged = np.column_stack([r[c] for c in STATE])
+    out, errors = _stepped(curved_built() / "ahv_curved_closed_loop.fmu", tmp_path, s, len(logged) - 1)
+    worst = np.abs(out - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    e = np.column_stack([r["e_V"], r["e_h"]])[1:]
+    assert np.abs(errors - e).max() <= 1e-9 * np.abs(e).max()
+    flat = simulate(scenario.load("paper", {"t_final": 3.0, "log_interval": 0.001, "uncertainty": {"t_switch": 1.0},
+                                            "initial": s["initial"]}))
+    assert np.abs(flat["h"] - r["h"]).max() > 1e3 * np.abs(out[:, 1] - logged[:, 1]).max()

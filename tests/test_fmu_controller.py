@@ -15,7 +15,7 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
-from test_fmu import FMI2_ERROR, STATE, Recorder, _fmutool_check, built  # noqa: E402
+from test_fmu import FMI2_ERROR, STATE, Recorder, _fmutool_check, built, curved_built  # noqa: E402
 
 from ahv_codegen import scenario  # noqa: E402
 from ahv_codegen.derive.loop_layout import Structure, controller_param_layout  # noqa: E402
@@ -143,6 +143,24 @@ def test_plant_and_controller_fmus_coupled_are_the_compiled_closed_loop(fmus: di
     assert np.all(worst_u <= 1e-9), worst_u
     assert np.ptp(logged[:, 0]) > 0.5  # the velocity step is under way: the loop is doing something
     print(f"worst states {dict(zip(STATE, worst_x))}, commands {worst_u}")
+
+
+def test_the_curved_plant_and_controller_fmus_coupled_are_the_compiled_curved_loop(tmp_path: Path) -> None:
+    """`--model curved`: its plant and controller FMUs, coupled like the default model's, are the
+    compiled curved loop (3 s, states to 1e-9); the default model's plant under the curved
+    controller is not."""
+    s = scenario.load("paper", {"model": "curved", "t_final": 3.0, "log_interval": 0.001})
+    r = simulate(s)
+    logged = np.column_stack([r[c] for c in STATE])
+    curved = {name: Path(extract(str(curved_built() / f"{name}.fmu"), str(tmp_path / name)))
+              for name in ("ahv_curved_plant", "ahv_curved_controller")}
+    got = _coupled({"ahv_plant": curved["ahv_curved_plant"], "ahv_controller": curved["ahv_curved_controller"]},
+                   s, len(logged) - 1)
+    worst = np.abs(got["x"] - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    flat_plant = Path(extract(str(built() / "ahv_plant.fmu"), str(tmp_path / "flat")))
+    mixed = _coupled({"ahv_plant": flat_plant, "ahv_controller": curved["ahv_curved_controller"]}, s, len(logged) - 1)
+    assert np.abs(mixed["x"] - logged).max() > 1e3 * np.abs(got["x"] - logged).max()
 
 
 def test_parameters_start_from_the_scenario(tmp_path: Path) -> None:

@@ -10,6 +10,8 @@ reference filter (docs/closed-loop.md step 9), by RK4 here.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -18,9 +20,11 @@ from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
 from libcosimpy.CosimManipulator import CosimManipulator  # noqa: E402
 from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
-from test_fmu import STATE, built  # noqa: E402
+from test_fmu import STATE, built, curved_built  # noqa: E402
 
 from ahv_codegen import scenario  # noqa: E402
+from ahv_codegen.derive.models import load  # noqa: E402
+from ahv_codegen.fmu.ssp import ssp_name  # noqa: E402
 from ahv_codegen.simulate import simulate  # noqa: E402
 
 REFERENCE = ("V_d", "V_d_dot", "h_d", "h_d_dot")
@@ -30,11 +34,17 @@ def _text(value) -> str:
     return value.decode() if isinstance(value, bytes) else value
 
 
+def _ssp(model: str) -> Path:
+    """The SSP `python -m ahv_codegen.fmu` writes for model (ahv_loop.ssp for the default)."""
+    return {"ahv": built, "curved": curved_built}[model]() / f"{ssp_name(load(model))}.ssp"
+
+
 def _run_ssp(s: dict, n: int) -> np.ndarray:
-    """Plant states after each of n steps of libcosim's fixed-step master over ahv_loop.ssp."""
+    """Plant states after each of n steps of libcosim's fixed-step master over the SSP of the
+    scenario's model."""
     log_output_level(CosimLogLevel.WARNING)
     dt = s["dt"]
-    ex = CosimExecution.from_ssp_file(str(built() / "ahv_loop.ssp"), step_size=round(dt * 1e9))
+    ex = CosimExecution.from_ssp_file(str(_ssp(s["model"])), step_size=round(dt * 1e9))
     index = {_text(i.name): i.index for i in ex.slave_infos()}
     vr = {name: {_text(v.name): v.reference for v in ex.slave_variables(i)} for name, i in index.items()}
     observer, override = CosimObserver.create_last_value(), CosimManipulator.create_override()
@@ -62,15 +72,17 @@ def _run_ssp(s: dict, n: int) -> np.ndarray:
     return np.array(out)
 
 
-@pytest.mark.parametrize("t_final", [2.0, pytest.param(20.0, marks=pytest.mark.slow)])
-def test_libcosim_runs_the_ssp_and_reproduces_the_loop_with_a_one_step_command_delay(t_final: float) -> None:
-    s = scenario.load("paper", {"t_final": t_final, "log_interval": 0.001, "delay": {"command": 0.001}})
+@pytest.mark.parametrize("model, t_final", [("ahv", 2.0), pytest.param("ahv", 20.0, marks=pytest.mark.slow),
+                                            ("curved", 2.0)])
+def test_libcosim_runs_the_ssp_and_reproduces_the_loop_with_a_one_step_command_delay(model: str, t_final: float) -> None:
+    s = scenario.load("paper", {"model": model, "t_final": t_final, "log_interval": 0.001,
+                                "delay": {"command": 0.001}})
     r = simulate(s)
     logged = np.column_stack([r[c] for c in STATE])
     got = _run_ssp(s, len(logged) - 1)
     worst = np.abs(got - logged[1:]).max(axis=0) / np.abs(logged).max(axis=0)
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
-    undelayed = simulate(scenario.load("paper", {"t_final": t_final, "log_interval": 0.001}))
+    undelayed = simulate(scenario.load("paper", {"model": model, "t_final": t_final, "log_interval": 0.001}))
     assert np.abs(undelayed["q"] - r["q"]).max() > 1e3 * np.abs(got[:, 4] - logged[1:, 4]).max()  # the delay matters
     print(f"worst {dict(zip(STATE, worst))}")
 

@@ -1,4 +1,8 @@
-"""`python -m ahv_codegen.fmu --out DIR`: build the FMUs (and the SSP of both) into DIR.
+"""`python -m ahv_codegen.fmu --out DIR [--model NAME|FILE]`: build a model's FMUs (and the SSP
+of plant and controller) into DIR.
+
+--model sets the scenario's model (its lists and operating point); a model without a loop, or a
+model file (the scenario's model key names builtin models only), has its plant FMU alone.
 
 Everything is built in memory first; only then is DIR created and each FMU written under a
 temporary name and renamed into place. Bad arguments: one line on stderr, exit code 2, nothing
@@ -12,7 +16,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..build import BuildError
-from ..derive.model_def import ModelDefinitionError
+from ..derive.model_def import ModelDefinition, ModelDefinitionError
 from ..derive.models import BUILTIN, DEFAULT
 from ..derive.models import load as load_model_definition
 from ..cli import OneLineParser
@@ -22,22 +26,23 @@ from .closed_loop_fmu import closed_loop_fmu
 from .controller_fmu import controller_fmu
 from .package import Fmu
 from .plant_fmu import plant_fmu
-from .ssp import NAME as SSP_NAME
-from .ssp import ssp_files
+from .ssp import ssp_files, ssp_name
 
 FMI_VERSIONS = (2, 3)
 PROG = "python -m ahv_codegen.fmu"
 
 
 def _parser() -> OneLineParser:
-    p = OneLineParser(prog=PROG, description="Export the AHV plant (Model Exchange and Co-Simulation "
-                      "in one FMU), the RBF-DSC controller and the closed loop (Co-Simulation) as FMUs.")
+    p = OneLineParser(prog=PROG, description="Export a model's plant (Model Exchange and Co-Simulation "
+                      "in one FMU), its RBF-DSC controller and closed loop (Co-Simulation) as FMUs.")
     p.add_argument("--out", required=True, type=Path, help="directory to write the FMUs into")
     p.add_argument("--fmi", type=int, default=2, choices=FMI_VERSIONS, help="FMI version (default 2)")
-    p.add_argument("--model", default=DEFAULT, help=f"model to export: a builtin one "
-                   f"({', '.join(BUILTIN)}) or the path of a model file (default: {DEFAULT})")
-    p.add_argument("--fmus", nargs="+", choices=list(BUILDERS), default=list(BUILDERS),
-                   help="which FMUs to build (default: all; plant and controller in FMI 2 also give the SSP)")
+    p.add_argument("--model", help=f"model to export: a builtin one ({', '.join(BUILTIN)}) or the "
+                   f"path of a model file (default: the scenario's, {DEFAULT}); a model without a "
+                   "loop, or a model file, has its plant FMU only")
+    p.add_argument("--fmus", nargs="+", choices=list(BUILDERS),
+                   help="which FMUs to build (default: all the model has; plant and controller in "
+                        "FMI 2 also give the SSP)")
     p.add_argument("--scenario", default="paper", help="scenario (builtin name or TOML file) whose "
                    "gains, widths and rates the controller's parameters start from (default: paper)")
     return p
@@ -48,16 +53,20 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
-BUILDERS: dict[str, Callable[[int, dict[str, Any]], Fmu]] = {
-    "plant": lambda fmi, s: plant_fmu(s["model"], fmi_version=fmi),
-    "controller": lambda fmi, s: controller_fmu(s, fmi),
-    "closed_loop": lambda fmi, s: closed_loop_fmu(s, fmi),
+#: Each FMU from (FMI version, resolved scenario, model name or file); the loop's FMUs fly the
+#: scenario's model, which names the same builtin model.
+BUILDERS: dict[str, Callable[[int, dict[str, Any], str], Fmu]] = {
+    "plant": lambda fmi, s, model: plant_fmu(model, fmi_version=fmi),
+    "controller": lambda fmi, s, model: controller_fmu(s, fmi),
+    "closed_loop": lambda fmi, s, model: closed_loop_fmu(s, fmi),
 }
+#: The FMUs that need the closed loop (a builtin model with a LoopSpec).
+LOOP_FMUS = ("controller", "closed_loop")
 
 
-def build_all(fmi: int, scenario: dict[str, Any], which: list[str]) -> dict[str, Fmu]:
+def build_all(fmi: int, scenario: dict[str, Any], which: list[str], model: str) -> dict[str, Fmu]:
     """The chosen FMUs of one FMI version, in memory."""
-    return {name: BUILDERS[name](fmi, scenario) for name in which}
+    return {name: BUILDERS[name](fmi, scenario, model) for name in which}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,25 +76,41 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(130, "interrupted: nothing written")
 
 
+def _loop_refusal(model: ModelDefinition, name: str, asked: list[str]) -> str | None:
+    """Why the asked FMUs cannot be built for model (None: they can)."""
+    loop = [f for f in asked if f in LOOP_FMUS]
+    if not loop:
+        return None
+    if model.loop is None:
+        return (f"--fmus {' '.join(loop)}: model {model.name!r} has no closed loop (no LoopSpec); "
+                "only its plant FMU exists")
+    if name not in BUILTIN:
+        return (f"--fmus {' '.join(loop)}: the closed loop flies builtin models only "
+                f"({', '.join(BUILTIN)}); a model file gives its plant FMU")
+    return None
+
+
 def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
-    try:
-        load_model_definition(args.model)
-    except ModelDefinitionError as e:
-        return _fail(2, f"--model: {e}")
     if args.out.exists() and not args.out.is_dir():
         return _fail(2, f"--out: {args.out} exists and is not a directory")
     try:
-        s = load(args.scenario)
+        named = load_model_definition(args.model) if args.model else None
+    except ModelDefinitionError as e:
+        return _fail(2, f"--model: {e}")
+    try:  # a builtin --model is the scenario's model: its lists, its operating point
+        s = load(args.scenario, {"model": args.model} if args.model in BUILTIN else None)
     except ScenarioError as e:
         return _fail(2, str(e) if str(e).startswith("--scenario") else f"--scenario: {e}")
-    s = {**s, "model": args.model}
-    if args.model != DEFAULT and set(args.fmus) - {"plant"}:
-        return _fail(2, f"--model {args.model}: the controller and closed-loop FMUs are built for "
-                        f"the default model only; pass --fmus plant")
+    name = args.model or s["model"]
+    model = named or load_model_definition(name)
+    which = args.fmus or (list(BUILDERS) if model.loop is not None and name in BUILTIN else ["plant"])
+    refusal = _loop_refusal(model, name, which)
+    if refusal:
+        return _fail(2, refusal)
     try:
-        fmus = build_all(args.fmi, s, args.fmus)
-    except ScenarioError as e:
+        fmus = build_all(args.fmi, s, which, name)
+    except (ScenarioError, ModelDefinitionError) as e:
         return _fail(2, str(e))
     except ValueError as e:
         return _fail(2, f"--fmi {args.fmi}: {e}")
@@ -93,7 +118,8 @@ def _main(argv: list[str] | None) -> int:
         return _fail(1, str(e).splitlines()[0])
     outputs = {f"{fmu.identifier}.fmu": fmu.files for fmu in fmus.values()}
     if "plant" in fmus and "controller" in fmus and args.fmi == 2:  # SSP of FMI 2 FMUs (libcosim)
-        outputs[f"{SSP_NAME}.ssp"] = ssp_files(fmus["plant"], fmus["controller"], step=s["dt"], stop_time=s["t_final"])
+        outputs[f"{ssp_name(model)}.ssp"] = ssp_files(ssp_name(model), fmus["plant"], fmus["controller"],
+                                                      step=s["dt"], stop_time=s["t_final"])
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         written = write_archives(args.out, outputs)

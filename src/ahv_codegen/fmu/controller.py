@@ -1,4 +1,4 @@
-"""What the controller FMU exposes: the sampled RBF-DSC of generated/ahv_controller.c.
+"""What the controller FMU exposes: the sampled RBF-DSC of a model's <prefix>_controller.c.
 
 Inputs the measured state and the filtered reference, outputs the commands (held over the
 next sample), parameters one scalar per entry of the controller's parameter vector. Every size
@@ -14,18 +14,19 @@ from typing import Any, Callable
 import numpy as np
 
 from ..build import BuildError
-from ..derive.loop_layout import Structure, controller_param_layout, controller_state_layout, loop_state_layout
-from ..derive.models import DEFAULT_MODEL
-from ..params import controller_values, pack
+from ..derive.loop_emit import loop_names
+from ..derive.loop_layout import (Structure, controller_param_layout, controller_state_layout, loop_state_layout,
+                                  output_unit, pseudo_controls)
+from ..derive.model_def import ModelDefinition
+from ..params import controller_values, model_of, pack
 from .parameters import parameter_entries
 from .ports import Port, check_port_sizes, header_ports
-from ..derive.model_def import rate_unit
 from .variables import Unknown, VariableTable, named_units
 
 
 @dataclass(frozen=True)
 class ControllerStructure:
-    """Variables, outputs and the port order of ahv_ctrl_step / ahv_ctrl_init."""
+    """Variables, outputs and the port order of <prefix>_ctrl_step / <prefix>_ctrl_init."""
 
     table: VariableTable
     outputs: tuple[Unknown, ...]
@@ -57,39 +58,41 @@ def packed(make: Callable[[], np.ndarray]) -> np.ndarray:
         raise BuildError(f"params.py does not fill derive/loop_layout.py's parameter layout: {e.args[0]}") from None
 
 
+def reference_starts(model: ModelDefinition, ref_size: int, x0: np.ndarray) -> list[float]:
+    """The loop's reference at the trim x0, at rest: per output y_d = y(x0), its derivatives 0."""
+    per_output = ref_size // len(model.outputs)
+    return [float(v) for i in model.output_indices for v in [x0[i]] + [0.0] * (per_output - 1)]
+
+
 def controller_structure(s: dict[str, Any], structure: Structure, header: str,
                          x0: np.ndarray, u0: np.ndarray, with_time: bool = False) -> ControllerStructure:
-    """Variables of the controller FMU for scenario s, started at the trim (x0, u0) (with the
-    independent variable time last, for FMI 3)."""
-    cs, cp = controller_state_layout(structure), controller_param_layout(structure)
-    step, init = header_ports(header, "ahv_ctrl_step"), header_ports(header, "ahv_ctrl_init")
-    loop = loop_state_layout(structure)
-    sizes = {"x": len(DEFAULT_MODEL.state_names), "ref": loop.sizes["ref"], "cstate": cs.size, "P": cp.size,
-             "u": len(DEFAULT_MODEL.input_names)}
-    check_port_sizes(step, {k: v for k, v in sizes.items() if k != "cstate"} | {"cstate_next": cs.size}, "ahv_ctrl_step")
-    check_port_sizes(init, {"x": sizes["x"], "ref": sizes["ref"], "P": sizes["P"], "cstate": cs.size}, "ahv_ctrl_init")
+    """Variables of the controller FMU for scenario s (of the model s flies), started at the trim
+    (x0, u0) (with the independent variable time last, for FMI 3)."""
+    model = model_of(s)
+    names = loop_names(model)
+    cs, cp = controller_state_layout(structure, model=model), controller_param_layout(structure, model=model)
+    step, init = header_ports(header, names.ctrl_step), header_ports(header, names.ctrl_init)
+    loop = loop_state_layout(structure, model=model)
+    pseudo = pseudo_controls(model)
+    sizes = {"x": model.n_states, "ref": loop.sizes["ref"], "P": cp.size, "u": model.n_inputs}
+    check_port_sizes(step, sizes | {"cstate_next": cs.size, "u_raw": len(pseudo)}, names.ctrl_step)
+    check_port_sizes(init, {"x": sizes["x"], "ref": sizes["ref"], "P": sizes["P"], "cstate": cs.size}, names.ctrl_init)
     P = packed(lambda: pack(cp, controller_values(s, x0)))
     t = VariableTable()
-    t.add_group("x", [dict(name=n, causality="input", variability="continuous", initial=None, unit=u,
-                           start=float(v), kind="input", description=f"measured {n}")
-                      for n, u, v in zip(DEFAULT_MODEL.state_names, tuple(q.unit for q in DEFAULT_MODEL.states), x0)])
+    t.add_group("x", [dict(name=q.name, causality="input", variability="continuous", initial=None, unit=q.unit,
+                           start=float(v), kind="input", description=f"measured {q.name}")
+                      for q, v in zip(model.states, x0)])
     ports = {p.name: p for p in step}
     ref = _reference_variables(ports["ref"])
-    ref_start = [x0[0], 0.0, x0[1], 0.0]  # the loop's reference starts at the trim, at rest
-    t.add_group("ref", [item | dict(start=float(v)) for item, v in zip(ref, ref_start)])
-    t.add_group("u", [dict(name=n, causality="output", variability="continuous", initial="exact",
-                           unit=u, start=float(v), kind="fixed",
-                           description=f"command {n} of the last sample, held (start: trim)")
-                      for n, u, v in zip(DEFAULT_MODEL.input_names, (q.unit for q in DEFAULT_MODEL.inputs), u0)])
-    velocity_unit, altitude_unit = tuple(q.unit for q in DEFAULT_MODEL.states)[0], tuple(q.unit for q in DEFAULT_MODEL.states)[1]
-    for _ in range(DEFAULT_MODEL.outputs[0].degree):
-        velocity_unit = rate_unit(velocity_unit)
-    for _ in range(DEFAULT_MODEL.outputs[1].degree):
-        altitude_unit = rate_unit(altitude_unit)
+    t.add_group("ref", [item | dict(start=v) for item, v in zip(ref, reference_starts(model, len(ref), x0))])
+    t.add_group("u", [dict(name=q.name, causality="output", variability="continuous", initial="exact",
+                           unit=q.unit, start=float(v), kind="fixed",
+                           description=f"command {q.name} of the last sample, held (start: trim)")
+                      for q, v in zip(model.inputs, u0)])
     t.add_group("u_raw", [dict(name=n, causality="output", variability="continuous", initial="exact",
-                               unit=u, start=0.0, kind="fixed",
+                               unit=output_unit(model, i, o.degree), start=0.0, kind="fixed",
                                description=f"pseudo-control {n} of the last sample (before allocation)")
-                          for n, u in (("u_v", velocity_unit), ("u_h", altitude_unit))])
+                          for i, (n, o) in enumerate(zip(pseudo, model.outputs))])
     t.add_group("guard", [dict(name="b_guard", causality="output", variability="continuous", initial="exact",
                                unit=None, start=0.0, kind="fixed",
                                description="1 when the ill-conditioned-B guard acted in the last sample")])

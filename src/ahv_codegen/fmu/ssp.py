@@ -1,4 +1,5 @@
-"""An SSP package (ahv_loop.ssp) of the plant and controller FMUs, coupled by variable names.
+"""An SSP package (<prefix>_loop.ssp) of a model's plant and controller FMUs, coupled by
+variable names.
 
 Every controller input named like a plant output is connected to it (the measured states), and
 every plant input named like a controller output (the commands); the step is the controller's
@@ -10,11 +11,15 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+from ..derive.model_def import ModelDefinition
 from .archive import zip_bytes
 from .package import Fmu
 from .render import render
 
-NAME = "ahv_loop"
+
+def ssp_name(model: ModelDefinition) -> str:
+    """The SSP's name (and its file's stem): ahv_loop for the default model."""
+    return f"{model.prefix}_loop"
 
 
 @dataclass(frozen=True)
@@ -31,7 +36,7 @@ def _ports(fmu: Fmu) -> tuple[list[str], list[str]]:
             [v.get("name") for v in variables if v.get("causality") == "output"])
 
 
-def system_structure(plant: Fmu, controller: Fmu, step: float, stop_time: float) -> str:
+def system_structure(name: str, plant: Fmu, controller: Fmu, step: float, stop_time: float) -> str:
     """SystemStructure.ssd text coupling plant and controller by variable names."""
     p_in, p_out = _ports(plant)
     c_in, c_out = _ports(controller)
@@ -46,12 +51,12 @@ def system_structure(plant: Fmu, controller: Fmu, step: float, stop_time: float)
         Component("controller", f"resources/{controller.identifier}.fmu",
                   tuple((n, "input") for n in measured) + tuple((n, "output") for n in commands)),
     ]
-    return render("SystemStructure.ssd.j2", name=NAME, components=components, connections=connections,
+    return render("SystemStructure.ssd.j2", name=name, components=components, connections=connections,
                   step=repr(step), stop_time=repr(stop_time))
 
 
-def ssp_files(plant: Fmu, controller: Fmu, step: float, stop_time: float) -> dict[str, bytes]:
-    """The members of ahv_loop.ssp: SystemStructure.ssd and the two FMUs under resources/."""
-    return {"SystemStructure.ssd": system_structure(plant, controller, step, stop_time).encode(),
+def ssp_files(name: str, plant: Fmu, controller: Fmu, step: float, stop_time: float) -> dict[str, bytes]:
+    """The members of the SSP name: SystemStructure.ssd and the two FMUs under resources/."""
+    return {"SystemStructure.ssd": system_structure(name, plant, controller, step, stop_time).encode(),
             f"resources/{plant.identifier}.fmu": zip_bytes(plant.files),
             f"resources/{controller.identifier}.fmu": zip_bytes(controller.files)}
