@@ -766,6 +766,7 @@ def test_the_curved_plant_cs_driven_by_the_curved_loops_commands_reproduces_its_
     curved = Path(extract(str(curved_built() / "ahv_curved_plant.fmu"), str(tmp_path / "curved")))
     worst = np.abs(_replay(curved, x, u, 0, len(u), s["dt"]) - x).max(axis=0) / scale
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    print(f"worst {dict(zip(STATE, worst))}")
     flat = Path(extract(str(built("plant") / "ahv_plant.fmu"), str(tmp_path / "flat")))
     parted = np.abs(_replay(flat, x, u, 0, len(u), s["dt"]) - x).max(axis=0) / scale
     assert parted.max() > 1e3 * max(worst.max(), 1e-15)

@@ -176,6 +176,7 @@ def test_the_curved_closed_loop_fmu_reproduces_the_compiled_curved_loop(tmp_path
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
     e = np.column_stack([r["e_V"], r["e_h"]])[1:]
     assert np.abs(errors - e).max() <= 1e-9 * np.abs(e).max()
+    print(f"worst {dict(zip(STATE, worst))}")
     flat = simulate(scenario.load("paper", {"t_final": 3.0, "log_interval": 0.001, "uncertainty": {"t_switch": 1.0},
                                             "initial": s["initial"]}))
     assert np.abs(flat["h"] - r["h"]).max() > 1e3 * np.abs(out[:, 1] - logged[:, 1]).max()

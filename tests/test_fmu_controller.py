@@ -158,6 +158,7 @@ def test_the_curved_plant_and_controller_fmus_coupled_are_the_compiled_curved_lo
                    s, len(logged) - 1)
     worst = np.abs(got["x"] - logged).max(axis=0) / np.abs(logged).max(axis=0)
     assert np.all(worst <= 1e-9), dict(zip(STATE, worst))
+    print(f"worst {dict(zip(STATE, worst))}")
     flat_plant = Path(extract(str(built() / "ahv_plant.fmu"), str(tmp_path / "flat")))
     mixed = _coupled({"ahv_plant": flat_plant, "ahv_controller": curved["ahv_curved_controller"]}, s, len(logged) - 1)
     assert np.abs(mixed["x"] - logged).max() > 1e3 * np.abs(got["x"] - logged).max()
