@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .atomic import WriteError, describe
+from .errors import ToolchainError
 
 CACHE_ENV = "AHV_CODEGEN_CACHE"
 # Chosen by measurement (W through the staged rollout, interleaved repeats, minimum of 4, on this
@@ -64,7 +65,7 @@ TUNING_FLAGS: tuple[str, ...] = ("-march=native", "-mprefer-vector-width=256",
 STALE_SECONDS = 3600.0
 
 
-class BuildError(RuntimeError):
+class BuildError(ToolchainError, RuntimeError):
     """The compiler is missing or refused the generated code."""
 
 

@@ -71,6 +71,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import tomli_w
 
+from . import controllers
 from . import scenario as scenarios
 from .atomic import write_atomic
 from .campaign_summary import (SERIES_COLUMNS, STATUSES, print_table, write_plots,
@@ -78,6 +79,7 @@ from .campaign_summary import (SERIES_COLUMNS, STATUSES, print_table, write_plot
 from .cli import OneLineParser
 from .derive.models import DEFAULT_MODEL
 from .derive.models import load as load_definition
+from .errors import InputError, ToolchainError
 
 #: Uncertain parameters of the default model (the AHV: 6); a campaign uses its scenario's model's.
 N_PARAMS = DEFAULT_MODEL.n_params
@@ -90,7 +92,7 @@ KEYS = ("scenario", "model", "delta", "controller", "t_switch", "t_final", "corn
 MAX_SAMPLES = 10**7
 
 
-class CampaignError(ValueError):
+class CampaignError(InputError):
     """A bad campaign definition, flag or output folder: the message names it (exit 2)."""
 
 
@@ -777,7 +779,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, metavar="N", help="N random points in the box")
     p.add_argument("--seed", type=int, help="seed of the random samples (default 0)")
     p.add_argument("--delta", type=float, nargs="+", help="Delta value(s), e.g. 0.1 0.2")
-    p.add_argument("--controller", nargs="+", help=f"of {', '.join(scenarios.CONTROLLERS)}")
+    p.add_argument("--controller", nargs="+", help=f"of {', '.join(controllers.NAMES)}")
     p.add_argument("--t-switch", type=float, nargs="+",
                    help="switch time(s) of the uncertainty [s]")
     p.add_argument("--t-final", type=float, help="run length [s]")
@@ -821,16 +823,14 @@ def spec_from_args(args: argparse.Namespace) -> CampaignSpec:
 def failure_exit(exc: BaseException) -> int | None:
     """Print the one line for a campaign command's failure and return its exit code (2 bad
     input, 130 interrupted, 1 a run or the toolchain failed); None: not ours, re-raise."""
-    from .build import BuildError
-
-    if isinstance(exc, CampaignError):
+    if isinstance(exc, InputError):
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if isinstance(exc, KeyboardInterrupt):
         print("interrupted: finished runs are kept; rerun the same command to resume",
               file=sys.stderr)
         return 130
-    if isinstance(exc, (RunFailed, BuildError, OSError)):  # finished runs are kept
+    if isinstance(exc, (RunFailed, ToolchainError, OSError)):  # finished runs are kept
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"error: {text}; finished runs are kept, rerun to resume", file=sys.stderr)
         return 1

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from . import controllers
 from . import scenario as scenarios
 from .atomic import write_atomic
 from .campaign import process_pool, stop_workers
@@ -51,7 +52,7 @@ CONDITIONS: dict[str, dict[str, Any]] = {
     "start at 3000 m/s, 30 km": {"initial": {"V": 3000.0, "h": 30000.0},
                                  "envelope": {"V": [2500.0, 6000.0]}},
 }
-CONTROLLERS = ("dsc", "rbf-dsc-nodamp", "rbf-dsc")
+CONTROLLERS = controllers.PAPER
 
 
 def run_condition(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
@@ -106,16 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, help="also write conditions.md and conditions.json here")
     args = p.parse_args(argv)
-    from .build import BuildError
-    from .outputs import OutputError, check_writable
+    from .errors import AhvError, report
+    from .outputs import check_writable
 
     try:
         if args.workers is not None and args.workers < 1:
             raise scenarios.ScenarioError(f"--workers: got {args.workers}; expected >= 1")
         for c in args.controller:
-            if c not in scenarios.CONTROLLERS:
+            if c not in controllers.NAMES:
                 raise scenarios.ScenarioError(f"--controller: got {c!r}; expected one of "
-                                              + ", ".join(scenarios.CONTROLLERS))
+                                              + ", ".join(controllers.NAMES))
         overrides = {} if args.delta is None else {"uncertainty": {"delta": args.delta}}
         todo = jobs(args.scenario, overrides, tuple(args.controller))
         if args.out:
@@ -128,10 +129,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
-    except (scenarios.ScenarioError, OutputError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except (BuildError, OSError) as exc:
+    except AhvError as exc:  # bad input 2, the toolchain or a write 1: one line
+        return report(exc)
+    except OSError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

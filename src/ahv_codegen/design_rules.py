@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from . import controllers
 from .derive.loop_layout import net_names
 from .params import model_of, tuned
 
@@ -42,7 +43,7 @@ def broken_rules(s: dict[str, Any]) -> list[str]:
             if 1 / tau < 0.5 + r:
                 out.append(f"{name}[{i}] ({symbol}{i + 2}) = {tau:g} breaks "
                            f"1/tau >= 1/2 + r = {0.5 + r:g}")
-    if s["controller"] != "dsc":
+    if controllers.spec(s["controller"]).use_rbf:
         for i, (name, gamma, leak) in enumerate(zip(net_names(model_of(s)), tuned(s, "gamma")[1],
                                                     rbf["leak"])):
             if gamma > 0 and leak < 2 * r / gamma:

@@ -23,6 +23,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from . import controllers
 from .derive.loop_layout import NET_NAMES
 from .report_data import (CONTROLLERS, DELTAS, DENSE_S, NET_TERMS, SPARSE_ROWS, VARIANT_DELTA,
                           VARIANT_FACTORS, ApproxError, ReportData, Run, approx_errors, run_key)
@@ -40,9 +41,6 @@ STYLE = {
     "axes.formatter.limits": (-4, 6),
 }
 DELTA_COLOURS = {0.1: "tab:blue", 0.2: "tab:red"}
-CONTROLLER_COLOURS = {"dsc": "tab:gray", "rbf-dsc-nodamp": "tab:orange", "rbf-dsc": "tab:green"}
-CONTROLLER_LABELS = {"dsc": "DSC (no RBF)", "rbf-dsc-nodamp": "RBF-DSC without damping",
-                     "rbf-dsc": "RBF-DSC (the paper's)"}
 VARIANT_LABELS = {"narrow": "width −30 %, centres +30 %", "wide": "width +30 %, centres −30 %"}
 TRUE_STYLE = {"color": "black", "linewidth": 1.6, "alpha": 0.8}
 REF_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.0}
@@ -108,10 +106,10 @@ def _responses(data: ReportData, rows: list[tuple[str, str, str | None]], title:
     axes = fig.subplots(len(rows), 1, sharex=True)
     for ax, (column, ylabel, ref) in zip(axes, rows):
         for delta in reversed(DELTAS):  # the smaller Delta on top: before the switch they agree
-            _line(ax, data.run("rbf-dsc", delta), column, color=DELTA_COLOURS[delta],
+            _line(ax, data.run(controllers.DEFAULT, delta), column, color=DELTA_COLOURS[delta],
                   label=f"Δ = {pct(delta)}")
         if ref:
-            _line(ax, data.run("rbf-dsc", DELTAS[-1]), ref, label="reference", **REF_STYLE)
+            _line(ax, data.run(controllers.DEFAULT, DELTAS[-1]), ref, label="reference", **REF_STYLE)
         _switch(ax, data)
         ax.set_ylabel(ylabel)
         _legend(ax)
@@ -163,7 +161,7 @@ def _approximation(data: ReportData, net: str, number: int) -> Figure:
     axes = fig.subplots(len(DELTAS), 2, sharex="col", width_ratios=(1.6, 1.0))
     unit = NET_TERMS[net][1]
     for row, delta in enumerate(DELTAS):
-        run = data.run("rbf-dsc", delta)
+        run = data.run(controllers.DEFAULT, delta)
         for col, t_from in enumerate((None, data.window[0])):
             ax = axes[row, col]
             _line(ax, run, f"true_{net}", t_from=t_from, label="true term", **TRUE_STYLE)
@@ -248,18 +246,18 @@ def _weights(data: ReportData, net: str, number: int) -> Figure:
     ax_comp = fig.add_subplot(grid[1, 0], sharex=ax_norm)
     ax_final = fig.add_subplot(grid[:, 1])
     for delta in reversed(DELTAS):
-        run = data.run("rbf-dsc", delta)
+        run = data.run(controllers.DEFAULT, delta)
         _line(ax_norm, run, f"wnorm_{net}", color=DELTA_COLOURS[delta], label=f"Δ = {pct(delta)}")
     ax_norm.set_ylabel(f"|θ_{net}| [–]")
     ax_norm.set_title("(a) weight norm |θ| (from the log)", loc="left")
     _switch(ax_norm, data)
     _legend(ax_norm)
 
-    big = data.run("rbf-dsc", DELTAS[-1])
+    big = data.run(controllers.DEFAULT, DELTAS[-1])
     palette = ["tab:purple", "tab:brown", "tab:cyan", "tab:olive", "tab:pink", "tab:gray"]
     for colour, k in zip(palette, largest_components(big, net)):
         for delta, dash in zip(DELTAS, (":", "-")):
-            run = data.run("rbf-dsc", delta)
+            run = data.run(controllers.DEFAULT, delta)
             (line,) = ax_comp.plot(run.weight_t, run.weights(net)[:, k], color=colour,
                                    linestyle=dash, linewidth=1.0 if dash == ":" else 1.2,
                                    label=_centre_text(run, net, k) if delta == DELTAS[-1] else None)
@@ -280,12 +278,12 @@ def _weights(data: ReportData, net: str, number: int) -> Figure:
 
 def _final_weights(ax: Axes, fig: Figure, data: ReportData, net: str) -> None:
     """Final weight per centre: against the centre (1-D net) or as a grid image (2-D net)."""
-    run = data.run("rbf-dsc", DELTAS[-1])
+    run = data.run(controllers.DEFAULT, DELTAS[-1])
     coords = run.centre_coords(net)
     zname = _input_names(net)
     if coords.shape[1] == 1:
         for delta, marker in zip(DELTAS, ("s", "o")):
-            r = data.run("rbf-dsc", delta)
+            r = data.run(controllers.DEFAULT, delta)
             (line,) = ax.plot(r.centre_coords(net)[:, 0], r.final_weights(net), marker=marker,
                               color=DELTA_COLOURS[delta], label=f"Δ = {pct(delta)}")
             line.set_gid(f"{r.key}|final_{net}")
@@ -344,9 +342,9 @@ def plot_fig14(data: ReportData) -> Figure:
 def _variants(data: ReportData, net: str, number: int) -> Figure:
     fig = _figure(10.0, 5.2)
     axes = fig.subplots(2, len(VARIANT_FACTORS), sharey="row")
-    default = data.run("rbf-dsc", VARIANT_DELTA)
+    default = data.run(controllers.DEFAULT, VARIANT_DELTA)
     for col, name in enumerate(VARIANT_FACTORS):
-        variant = data.run("rbf-dsc", VARIANT_DELTA, name)
+        variant = data.run(controllers.DEFAULT, VARIANT_DELTA, name)
         top, bottom = axes[0, col], axes[1, col]
         _line(top, variant, f"true_{net}", label="true term", **TRUE_STYLE)
         _line(top, default, f"rbf_{net}", color="tab:blue", linestyle="--",
@@ -401,7 +399,7 @@ def plot_lyapunov(data: ReportData) -> Figure:
     axes = fig.subplots(2, 1, sharex=True)
     for ax, column, text in zip(axes, ("L_v", "L_h"), ("velocity", "altitude")):
         for delta in reversed(DELTAS):
-            _line(ax, data.run("rbf-dsc", delta), column, color=DELTA_COLOURS[delta],
+            _line(ax, data.run(controllers.DEFAULT, delta), column, color=DELTA_COLOURS[delta],
                   label=f"Δ = {pct(delta)}")
         ax.set_yscale("log", nonpositive="mask")
         ax.set_ylim(bottom=_log_floor(data, column))
@@ -415,7 +413,7 @@ def plot_lyapunov(data: ReportData) -> Figure:
 
 def _log_floor(data: ReportData, column: str) -> float:
     """A decade below the smallest value after the first logged row (L starts at ~0)."""
-    values = np.concatenate([data.run("rbf-dsc", d)[column][1:] for d in DELTAS])
+    values = np.concatenate([data.run(controllers.DEFAULT, d)[column][1:] for d in DELTAS])
     positive = values[values > 0]
     return float(positive.min()) / 10 if positive.size else 1e-12
 
@@ -428,8 +426,8 @@ def _controllers(data: ReportData, title: str, t_from: float | None) -> Figure:
             ax = axes[row, col]
             for controller in CONTROLLERS:
                 _line(ax, data.run(controller, delta), column, t_from=t_from,
-                      color=CONTROLLER_COLOURS[controller], label=CONTROLLER_LABELS[controller],
-                      linewidth=1.4 if controller == "rbf-dsc" else 1.1)
+                      color=controllers.spec(controller).colour, label=controllers.spec(controller).label,
+                      linewidth=1.4 if controller == controllers.DEFAULT else 1.1)
             _switch(ax, data, label=row == 0)
             if row == 0:
                 ax.set_title(f"Δ = {pct(delta)}", loc="left")
@@ -463,12 +461,12 @@ def plot_rbf_error(data: ReportData) -> Figure:
     errors = approx_errors(data)
     fig = _figure(7.5, 3.4)
     ax = fig.subplots()
-    nets = [n for n in NET_NAMES if all(errors[run_key("rbf-dsc", d), n].normalised
+    nets = [n for n in NET_NAMES if all(errors[run_key(controllers.DEFAULT, d), n].normalised
                                         for d in DELTAS)]
     x = np.arange(len(nets))
     width = 0.38
     for i, delta in enumerate(DELTAS):
-        key = run_key("rbf-dsc", delta)
+        key = run_key(controllers.DEFAULT, delta)
         values = [errors[key, n].value for n in nets]
         bars = ax.bar(x + (i - 0.5) * width, values, width, color=DELTA_COLOURS[delta],
                       label=f"Δ = {pct(delta)}")
@@ -512,7 +510,7 @@ def _err_text(data: ReportData, net: str, end: bool = False) -> str:
     errors = approx_errors(data, nets=(net,), end=end)
     parts = []
     for d in DELTAS:
-        e = errors[run_key("rbf-dsc", d), net]
+        e = errors[run_key(controllers.DEFAULT, d), net]
         parts.append(f"{e.value:.3g} at Δ = {pct(d)}" if e.normalised else
                      f"{e.value:.3g} {NET_TERMS[net][1]} (absolute) at Δ = {pct(d)}")
     return ", ".join(parts)
@@ -538,7 +536,7 @@ def _overshoot(data: ReportData, net: str) -> str:
     """Peak |RBF output| after the switch over |true term| at the end, per Delta."""
     ratios = []
     for d in DELTAS:
-        run = data.run("rbf-dsc", d)
+        run = data.run(controllers.DEFAULT, d)
         after = run["t"] >= data.t_switch
         final = abs(float(np.mean(run[f"true_{net}"][run["t"] >= data.end_window[0]])))
         peak = float(np.max(np.abs(run[f"rbf_{net}"][after])))
@@ -548,7 +546,7 @@ def _overshoot(data: ReportData, net: str) -> str:
 
 def _caption_net(data: ReportData, net: str) -> str:
     errors = approx_errors(data, nets=(net,))
-    worst = max((errors[run_key("rbf-dsc", d), net] for d in DELTAS), key=lambda e: e.value)
+    worst = max((errors[run_key(controllers.DEFAULT, d), net] for d in DELTAS), key=lambda e: e.value)
     term, unit = NET_TERMS[net]
     return (f"Output of the RBF net {NET_LABEL[net]} (dashed) against the exact term it "
             f"approximates (black): the true minus the nominal {term} along the trajectory, in "
@@ -572,7 +570,7 @@ def _caption_net(data: ReportData, net: str) -> str:
 
 
 def _caption_weights(data: ReportData, net: str) -> str:
-    big = data.run("rbf-dsc", DELTAS[-1])
+    big = data.run(controllers.DEFAULT, DELTAS[-1])
     n = len(big.final_weights(net))
     shape = ("a line of centres over the normalised input" if big.centre_coords(net).shape[1] == 1
              else f"a {math.isqrt(n)} x {math.isqrt(n)} grid over its two normalised inputs "
@@ -608,14 +606,14 @@ def _caption_variants(data: ReportData, net: str) -> str:
     v = data.variants
     i = NET_NAMES.index(net)
     errors = approx_errors(data, nets=(net,),
-                           keys=[run_key("rbf-dsc", VARIANT_DELTA, name) for name in v]
-                           + [run_key("rbf-dsc", VARIANT_DELTA)])
-    default = errors[run_key("rbf-dsc", VARIANT_DELTA), net]
+                           keys=[run_key(controllers.DEFAULT, VARIANT_DELTA, name) for name in v]
+                           + [run_key(controllers.DEFAULT, VARIANT_DELTA)])
+    default = errors[run_key(controllers.DEFAULT, VARIANT_DELTA), net]
     text = "; ".join(
         f"{VARIANT_LABELS[name]} ({v[name]['centres'][i]} centres, "
         f"width {v[name]['width'][i]:.3g}): "
         f"{errors[run_key('rbf-dsc', VARIANT_DELTA, name), net].value:.3g}" for name in v)
-    base_run = data.run("rbf-dsc", VARIANT_DELTA)
+    base_run = data.run(controllers.DEFAULT, VARIANT_DELTA)
     return (f"The velocity net {NET_LABEL[net]} at Δ = {pct(VARIANT_DELTA)} with the paper's "
             "structural perturbations, applied to the three velocity nets (the altitude nets "
             "keep their default): (a) Gaussian width −30 % with 30 % more centres, (b) width "
@@ -637,7 +635,7 @@ def _caption_lyapunov(data: ReportData) -> str:
     for column in ("L_v", "L_h"):
         values = []
         for d in DELTAS:
-            run = data.run("rbf-dsc", d)
+            run = data.run(controllers.DEFAULT, d)
             values.append(float(np.max(run[column][run["t"] >= data.window[0]])))
         parts.append(f"max {column} = " + " / ".join(f"{x:.2g}" for x in values))
     return ("The computable part of the Lyapunov function of seed eq. 30 for each channel of "
@@ -663,7 +661,7 @@ def _caption_controllers(data: ReportData, zoom: bool) -> str:
     steady = "; ".join(
         f"Δ = {pct(d)}: " + ", ".join(
             f"{c} {_steady(data.run(c, d), 'e_V', data):.2g} m/s / "
-            f"{_steady(data.run(c, d), 'e_h', data):.2g} m" for c in ("dsc", "rbf-dsc"))
+            f"{_steady(data.run(c, d), 'e_h', data):.2g} m" for c in (controllers.PAPER[0], controllers.DEFAULT))
         for d in DELTAS)
     m = {c: data.run(c, DELTAS[-1]).metrics for c in CONTROLLERS}
     after = ", ".join(f"{c} {m[c]['rms_V_after']:.2g} m/s / {m[c]['rms_h_after']:.2g} m"
@@ -695,7 +693,7 @@ def _caption_rbf_error(data: ReportData) -> str:
 def _groups(data: ReportData) -> str:
     """Which nets follow their terms, in words, from the errors at the larger Delta."""
     errors = approx_errors(data)
-    key = run_key("rbf-dsc", DELTAS[-1])
+    key = run_key(controllers.DEFAULT, DELTAS[-1])
     groups: dict[str, list[str]] = {}
     for net in NET_NAMES:
         e = errors[key, net]
@@ -718,30 +716,30 @@ def _settled(run: Run, column: str, t0: float, t1: float) -> float:
 
 
 def _limits(data: ReportData) -> str:
-    low, high = data.run("rbf-dsc", DELTAS[-1]).scenario["limits"]["delta_e"]
+    low, high = data.run(controllers.DEFAULT, DELTAS[-1]).scenario["limits"]["delta_e"]
     return f"[{low * DEG:.3g}, {high * DEG:.3g}]"
 
 
 def _all_up(data: ReportData) -> bool:
     """Whether every parameter moves by +Delta (the paper scenario's default signs)."""
-    return all(x == 1.0 for x in data.run("rbf-dsc", DELTAS[-1]).scenario["uncertainty"]["signs"])
+    return all(x == 1.0 for x in data.run(controllers.DEFAULT, DELTAS[-1]).scenario["uncertainty"]["signs"])
 
 
 def _caption_response(data: ReportData, what: str) -> str:
-    m = {d: data.run("rbf-dsc", d).metrics for d in DELTAS}
+    m = {d: data.run(controllers.DEFAULT, d).metrics for d in DELTAS}
     before = (max(0.0, data.t_switch - 5.0), data.t_switch)
     end = data.end_window
 
     def moved(column: str, scale: float = 1.0, unit: str = "") -> str:
-        first = _settled(data.run("rbf-dsc", DELTAS[0]), column, *before) * scale
-        lasts = [_settled(data.run("rbf-dsc", d), column, *end) * scale for d in DELTAS]
+        first = _settled(data.run(controllers.DEFAULT, DELTAS[0]), column, *before) * scale
+        lasts = [_settled(data.run(controllers.DEFAULT, d), column, *end) * scale for d in DELTAS]
         return (f"from {first:.3g}{unit} before the switch to "
                 + " / ".join(f"{x:.3g}" for x in lasts) + f"{unit} at the end")
 
     def swing(column: str) -> str:
         values = []
         for d in DELTAS:
-            run = data.run("rbf-dsc", d)
+            run = data.run(controllers.DEFAULT, d)
             t = run["t"]
             values.append(float(np.max(np.abs(run[column][(t >= data.t_switch)
                                                           & (t <= data.t_switch + 1)]))) * DEG)

@@ -18,12 +18,13 @@ import numpy as np
 
 from . import scenario as scenarios
 from .atomic import WriteError, describe
+from .errors import InputError
 from .simulate import SimResult
 
 OUTPUT_FILES = ("metrics.json", "timeseries.csv", "timeseries.npz", "scenario.toml")
 
 
-class OutputError(OSError):
+class OutputError(InputError, OSError):
     """The output folder cannot be created or written."""
 
 

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from . import controllers
 from .derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, axis_points,
                                  loop_param_layout, net_inputs, net_names, noise_channels,
                                  run_layout)
@@ -85,18 +86,18 @@ def structure_of(s: dict[str, Any]) -> Structure:
                      delay_measurement=steps(s["delay"]["measurement"], s["dt"]),
                      delay_command=steps(s["delay"]["command"], s["dt"]),
                      noise=any(s["noise"][c] > 0 for c in noise_channels(model_of(s))),
-                     estimator=s["controller"] == ROBUST)
+                     estimator=controllers.spec(s["controller"]).estimator)
 
 
-ROBUST = "rbf-dsc-robust"
-#: gains and rates rbf-dsc-robust reads from its own [robust] section instead
+#: gains and rates a controller with the estimator (rbf-dsc-robust) reads from its own [robust]
+#: section instead
 ROBUST_OWN = ("rho_h", "tau_v", "tau_h", "gamma")
 
 
 def tuned(s: dict[str, Any], key: str) -> tuple[str, Any]:
     """(the scenario key the controller reads for gains.KEY or rbf.KEY, its value), so the
     packing and the design-rule check read the same one."""
-    if s["controller"] == ROBUST and key in ROBUST_OWN:
+    if controllers.spec(s["controller"]).estimator and key in ROBUST_OWN:
         return f"robust.{key}", s["robust"][key]
     section = "rbf" if key == "gamma" else "gains"
     return f"{section}.{key}", s[section][key]
@@ -157,14 +158,14 @@ def condition_values(s: dict[str, Any]) -> dict[str, Any]:
 def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     """The controller's parameter fields (names of controller_param_layout)."""
     g, rbf, ref, model = s["gains"], s["rbf"], s["reference"], model_of(s)
-    robust = s["controller"] == ROBUST
-    damped = s["controller"] in ("rbf-dsc", ROBUST)
+    c = controllers.spec(s["controller"])
+    robust = c.estimator
     rho = np.array(g["rho_v"] + tuned(s, "rho_h")[1])
     values: dict[str, Any] = {
         "dt": s["dt"], "c_v": g["c_v"], "c_h": g["c_h"],
         "tau_v": tuned(s, "tau_v")[1], "tau_h": tuned(s, "tau_h")[1],
-        "damping": rho**2 / (2 * g["epsilon"]) if damped else 0.0,
-        "use_rbf": 0.0 if s["controller"] == "dsc" else 1.0,
+        "damping": rho**2 / (2 * g["epsilon"]) if c.damped else 0.0,
+        "use_rbf": 1.0 if c.use_rbf else 0.0,
         "gamma": tuned(s, "gamma")[1], "leak": rbf["leak"],
         # the middle of each output's step, its derivatives 0
         "z_op": [x0[i] + ref[f"d{o.state}"] / 2 if k == 0 else 0.0

@@ -20,17 +20,16 @@ from pathlib import Path
 from matplotlib import rc_context
 from matplotlib.figure import Figure
 
-from . import scenario as scenarios
+from . import controllers
 from .atomic import write_atomic
-from .build import BuildError
+from .errors import AhvError, report
 from .cli import OneLineParser
 from .derive.loop_layout import NET_NAMES
 from .figures import FIGURES, NET_LABEL, STYLE, VARIANT_LABELS, pct
-from .outputs import OutputError, check_writable
+from .outputs import check_writable
 from .report_data import (CONTROLLERS, DELTAS, NET_TERMS, VARIANT_DELTA, VELOCITY_NETS,
                           ReportData, approx_errors, compute, run_key)
 from .sim import PAPER_NAMES, PAPER_TABLE5, Interrupted, install_signal_handlers
-from .trim import TrimError
 
 FORMATS = ("png", "pdf")
 PNG_DPI = 150
@@ -74,8 +73,8 @@ def error_table(data: ReportData) -> str:
             + " | ".join(f"Δ = {pct(d)}, {last}" for d in DELTAS) + " | measure |",
             "|---|---|" + "---|" * (2 * len(DELTAS)) + "---|"]
     for net in NET_NAMES:
-        es = [errors[run_key("rbf-dsc", d), net] for d in DELTAS]
-        late = [ends[run_key("rbf-dsc", d), net] for d in DELTAS]
+        es = [errors[run_key(controllers.DEFAULT, d), net] for d in DELTAS]
+        late = [ends[run_key(controllers.DEFAULT, d), net] for d in DELTAS]
         term, unit = NET_TERMS[net]
         measure = ("RMS(RBF − true) / RMS(true)" if all(e.normalised for e in es) else
                    f"absolute RMS(RBF − true) [{unit}]: the true term is identically zero for "
@@ -86,7 +85,7 @@ def error_table(data: ReportData) -> str:
 
 
 def variant_table(data: ReportData) -> str:
-    keys = [run_key("rbf-dsc", VARIANT_DELTA)] + [run_key("rbf-dsc", VARIANT_DELTA, name)
+    keys = [run_key(controllers.DEFAULT, VARIANT_DELTA)] + [run_key(controllers.DEFAULT, VARIANT_DELTA, name)
                                                   for name in data.variants]
     errors = approx_errors(data, nets=VELOCITY_NETS, keys=keys)
     heads = ["default"] + [VARIANT_LABELS[name] for name in data.variants]
@@ -103,7 +102,7 @@ def variant_table(data: ReportData) -> str:
 
 
 def _signs(data: ReportData) -> str:
-    signs = data.run("rbf-dsc", DELTAS[-1]).scenario["uncertainty"]["signs"]
+    signs = data.run(controllers.DEFAULT, DELTAS[-1]).scenario["uncertainty"]["signs"]
     names = ("m", "S", "ρ", "I_yy", "c̄", "c_e")
     return ", ".join(f"{n} {'+' if x >= 0 else '−'}{abs(x):g}Δ".replace("1Δ", "Δ")
                      for n, x in zip(names, signs))
@@ -194,10 +193,9 @@ def _main(argv: list[str] | None) -> int:
         check_writable(args.out)
         data = compute(args.out / "runs", fresh=args.fresh, progress=say)
         written = write_report(args.out, data)
-    except (scenarios.ScenarioError, TrimError, OutputError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except (BuildError, OSError) as exc:  # the toolchain or a write (a full disk): one line
+    except AhvError as exc:  # bad input 2, the toolchain or a write 1: one line
+        return report(exc)
+    except OSError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     if not args.quiet:

@@ -26,6 +26,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import controllers
 from . import scenario as scenarios
 from .atomic import WriteError, describe, write_atomic
 from .derive.loop_layout import (NET_INPUTS, NET_NAMES, Structure, axis_points,
@@ -37,7 +38,7 @@ from .simulate import simulate, start_trim, summary_index
 
 CACHE_VERSION = 1
 DELTAS = (0.1, 0.2)
-CONTROLLERS = ("dsc", "rbf-dsc-nodamp", "rbf-dsc")
+CONTROLLERS = controllers.PAPER
 VELOCITY_NETS = NET_NAMES[:3]
 #: Seconds of dense weight snapshots (every logged row) after the start and after the switch.
 DENSE_S = 10.0
@@ -215,7 +216,7 @@ def approx_errors(data: ReportData, nets: tuple[str, ...] = NET_NAMES,
     """(run key, net) -> error over the settled window (end: over the last END_S seconds, still
     normalised by the RMS of the term over the settled window), for the rbf-dsc runs (or the
     given keys)."""
-    keys = keys or [run_key("rbf-dsc", d) for d in DELTAS]
+    keys = keys or [run_key(controllers.DEFAULT, d) for d in DELTAS]
     window = data.end_window if end else data.window
     return {(k, n): approx_error(data.runs[k], n, window, data.window)
             for k in keys for n in nets}
@@ -314,12 +315,12 @@ def plan(overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[
             s = scenarios.load("paper", merge(base_over, {"controller": controller,
                                                           "uncertainty": {"delta": delta}}))
             specs.append((run_key(controller, delta), controller, delta, None, s,
-                          controller == "rbf-dsc"))
+                          controller == controllers.DEFAULT))
     for name in VARIANT_FACTORS:
-        s = scenarios.load("paper", merge(base_over, {"controller": "rbf-dsc",
+        s = scenarios.load("paper", merge(base_over, {"controller": controllers.DEFAULT,
                                                       "uncertainty": {"delta": VARIANT_DELTA}},
                                           variant_overrides(base, name)))
-        specs.append((run_key("rbf-dsc", VARIANT_DELTA, name), "rbf-dsc", VARIANT_DELTA, name,
+        specs.append((run_key(controllers.DEFAULT, VARIANT_DELTA, name), controllers.DEFAULT, VARIANT_DELTA, name,
                       s, False))
     return base, specs
 

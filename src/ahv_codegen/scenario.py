@@ -21,11 +21,12 @@ from .derive.model_def import ModelDefinition
 from .derive.loop_layout import net_inputs, net_names
 from .derive.models import BUILTIN, DEFAULT, DEFAULT_MODEL
 from .derive.models import load as load_definition
+from . import controllers
+from .errors import InputError
 
-CONTROLLERS = ("rbf-dsc", "dsc", "rbf-dsc-nodamp", "rbf-dsc-robust")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(InputError):
     """An invalid scenario: the message names the key and what it allows."""
 
 
@@ -67,7 +68,7 @@ def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] 
     return {
         "name": Rule("str", choices=()),
         "model": Rule("str", choices=BUILTIN),
-        "controller": Rule("str", choices=CONTROLLERS),
+        "controller": Rule("str", choices=controllers.NAMES),
         "t_final": _f(0, 1e5, positive=True),
         "dt": _f(1e-5, 0.05),
         "log_interval": _f(1e-5, 1e4),

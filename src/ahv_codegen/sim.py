@@ -16,27 +16,22 @@ from typing import Any
 
 from tqdm import tqdm
 
+from . import controllers
 from . import scenario as scenarios
 from .atomic import write_atomic
-from .build import BuildError
+from .errors import AhvError, InputError, report
 from .cli import OneLineParser
 from .derive.models import BUILTIN, DEFAULT
 from .design_rules import broken_rules
-from .outputs import OutputError, check_writable, write_outputs
+from .outputs import check_writable, write_outputs
 from .params import step_counts
 from .simulate import SimResult, simulate
-from .trim import TrimError
 
-#: The paper's Table 5 (Delta = 20 %), RMS tracking errors: V [m/s], h [m].
-PAPER_TABLE5 = {"dsc": (0.089, 0.052), "rbf-dsc-nodamp": (0.078, 0.044), "rbf-dsc": (0.074, 0.038)}
-PAPER_NAMES = {"dsc": "traditional DSC", "rbf-dsc-nodamp": "RBF + DSC of ref. [22]",
-               "rbf-dsc": "the paper's RBF-DSC"}
+#: The paper's Table 5 (Delta = 20 %), RMS tracking errors: V [m/s], h [m], and its names.
+PAPER_TABLE5 = {c.name: (c.paper.rms_V, c.paper.rms_h) for c in controllers.CONTROLLERS if c.paper}
+PAPER_NAMES = {c.name: c.paper.name for c in controllers.CONTROLLERS if c.paper}
 #: Above this many steps on a terminal, a progress bar follows the run's slices (~1 s).
 PROGRESS_STEPS = 400_000
-
-
-class InputError(ValueError):
-    """Bad command-line input: exit code 2."""
 
 
 class Interrupted(BaseException):
@@ -64,7 +59,7 @@ def parser() -> argparse.ArgumentParser:
                    help=f"builtin name ({', '.join(scenarios.builtin_names())}) or a TOML file")
     p.add_argument("--model", help=f"builtin model flown: one of {', '.join(BUILTIN)} "
                                    "(default: the scenario's, ahv)")
-    p.add_argument("--controller", help=f"one of {', '.join(scenarios.CONTROLLERS)}")
+    p.add_argument("--controller", help=f"one of {', '.join(controllers.NAMES)}")
     p.add_argument("--delta", type=float, help="parameter uncertainty, e.g. 0.2 for 20 %%")
     p.add_argument("--t-final", type=float, help="run length [s]")
     p.add_argument("--dt", type=float, help="step [s]")
@@ -143,7 +138,7 @@ def summary_table(result: SimResult) -> str:
     return "\n".join(lines)
 
 
-COMPARED = ("dsc", "rbf-dsc-nodamp", "rbf-dsc", "rbf-dsc-robust")
+COMPARED = controllers.NAMES
 
 
 def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tuple[str, list]:
@@ -207,10 +202,9 @@ def _main(argv: list[str] | None) -> int:
             print(f"warning: design rule: {rule}", file=sys.stderr)
         result = run_one(s, args.quiet)
         write_outputs(out, result)
-    except (scenarios.ScenarioError, InputError, TrimError, OutputError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except (BuildError, OSError) as exc:  # toolchain or I/O (outputs.WriteError): one line
+    except AhvError as exc:  # bad input 2, the toolchain or a write 1: one line
+        return report(exc)
+    except OSError as exc:  # any other I/O failure: one line
         print(f"error: {exc}", file=sys.stderr)
         return 1
     if not args.quiet:
