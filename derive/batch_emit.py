@@ -16,14 +16,13 @@ from __future__ import annotations
 import casadi as ca
 
 from .controller import ClosedLoop
-from .loop_emit import _n_head, driver_values, kernel_values, loop_names
+from .loop_emit import _n_head, driver_values, kernel_values
 from .loop_layout import Structure, net_names
 from .render import render
 from .terms import derive
 from .model_def import ModelDefinition
 from .models import DEFAULT_MODEL
 
-BATCH_BASENAME = loop_names(DEFAULT_MODEL).batch  # default model; for the runtime until it passes its model
 
 #: CasADi operations and their C, as CasADi's printer writes them for casadi_real (sin and cos
 #: go to the closed loop's own, as in the scalar loop: loop_emit.libm_calls_to_fast_math; "{p}"

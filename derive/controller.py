@@ -17,7 +17,6 @@ from .loop_layout import (Layout, Structure, actuator_slots, authority_channel, 
                           controller_param_layout, controller_state_layout, lagged_index,
                           loop_param_layout, loop_spec, loop_state_layout, net_channels,
                           net_inputs, net_names, terms_layout)
-from .models import DEFAULT_MODEL
 from .terms import Derivation, dense_function
 
 
@@ -45,7 +44,6 @@ class ControlLaw:
     filter_errors: ca.SX  # (filters) y_i = x_id - xbar_i
 
 
-N_TERMS = terms_layout(DEFAULT_MODEL).size  # default model; for the runtime until it passes its model
 
 
 class Controller:

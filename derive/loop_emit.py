@@ -59,8 +59,6 @@ def loop_names(model: ModelDefinition = DEFAULT_MODEL) -> LoopNames:
                      batch_rollout=f"{p}_clb_rollout", batch_lanes=f"{p}_clb_lanes")
 
 
-CLOSED_LOOP_BASENAME = loop_names(DEFAULT_MODEL).closed_loop  # default model; for the runtime until it passes its model
-CONTROLLER_BASENAME = loop_names(DEFAULT_MODEL).controller  # default model; for the runtime until it passes its model
 
 
 def _loop_notes(n: LoopNames) -> tuple[str, ...]:

@@ -427,12 +427,10 @@ def run_layout(model: ModelDefinition = DEFAULT_MODEL) -> Layout:
 
 
 # the default model's values, by the functions above ----------------------------------------
-NET_NAMES = net_names(DEFAULT_MODEL)  # default model; for the runtime until it passes its model
-NET_INPUTS = net_inputs(DEFAULT_MODEL)  # default model; for the runtime until it passes its model
-CHANNEL_STATE_NAMES = channel_state_names(DEFAULT_MODEL)  # default model; for the runtime until it passes its model
-VELOCITY_SURFACES, ALTITUDE_SURFACES = DEFAULT_MODEL.channel_sizes  # default model; for the runtime until it passes its model
-NOISE_CHANNELS = noise_channels(DEFAULT_MODEL)  # default model; for the runtime until it passes its model
-RUN_LAYOUT = run_layout(DEFAULT_MODEL)  # default model; for the runtime until it passes its model
-STEP_METRICS = step_metrics(DEFAULT_MODEL)  # default model; for the runtime until it passes its model
-SUMMARY_FIELDS = summary_fields(DEFAULT_MODEL)  # default model; for the runtime until it passes its model
-STATUS = status_texts(DEFAULT_MODEL)  # default model; for the runtime until it passes its model
+#: The default model's names and layouts, for what studies the seed's loop itself (the paper's
+#: report and figures, and tests of the default loop); everything else passes its model.
+NET_NAMES = net_names(DEFAULT_MODEL)
+NET_INPUTS = net_inputs(DEFAULT_MODEL)
+RUN_LAYOUT = run_layout(DEFAULT_MODEL)
+STEP_METRICS = step_metrics(DEFAULT_MODEL)
+SUMMARY_FIELDS = summary_fields(DEFAULT_MODEL)

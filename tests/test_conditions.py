@@ -110,13 +110,13 @@ def test_the_same_seed_gives_the_same_run_and_another_seed_another() -> None:
 
 def test_the_sensor_noise_is_standard_normal_and_counter_based() -> None:
     key = noise_key(3)
-    samples = np.array([standard_normals(key, k) for k in range(40_000)])
+    samples = np.array([standard_normals(key, k, 5) for k in range(40_000)])
     assert samples.shape == (40_000, 5)
     assert np.abs(samples.mean(axis=0)).max() < 0.02
     assert np.abs(samples.std(axis=0) - 1).max() < 0.02
     assert np.abs(np.corrcoef(samples.T) - np.eye(5)).max() < 0.03
-    assert standard_normals(key, 123) == standard_normals(noise_key(3), 123)
-    assert standard_normals(key, 123) != standard_normals(noise_key(4), 123)
+    assert standard_normals(key, 123, 5) == standard_normals(noise_key(3), 123, 5)
+    assert standard_normals(key, 123, 5) != standard_normals(noise_key(4), 123, 5)
 
 
 @pytest.mark.parametrize("V, h", [(4000.0, 30000.0), (5200.0, 36000.0)])

@@ -27,10 +27,13 @@ class UnknownModelError(ModelDefinitionError):
 @functools.lru_cache(maxsize=None)
 def load(name_or_path: str = DEFAULT) -> ModelDefinition:
     """The model called name_or_path, or defined by the Python file at that path."""
+    path = Path(name_or_path)
+    if path.suffix == ".py" and path.is_file() and path.resolve().parent == Path(__file__).parent \
+            and path.stem in BUILTIN:  # a builtin model given by its path: the same module
+        name_or_path = path.stem
     if name_or_path in BUILTIN:
         module = importlib.import_module(f"{__name__}.{name_or_path}")
     else:
-        path = Path(name_or_path)
         if path.suffix != ".py" or not path.is_file():
             raise UnknownModelError(f"unknown model {name_or_path!r}: give one of "
                                     f"{', '.join(BUILTIN)} or the path of a model file (.py)")

@@ -35,7 +35,7 @@ import numpy as np
 from . import scenario as scenarios
 from .atomic import write_atomic
 from .cli import OneLineParser
-from .derive.loop_layout import NOISE_CHANNELS, RUN_LAYOUT, SUMMARY_FIELDS
+from .derive.loop_layout import noise_channels, run_layout, summary_fields
 from .derive.models import DEFAULT_MODEL
 from .loop_library import load_loop
 from .params import RunInputs, run_inputs
@@ -77,7 +77,7 @@ def _workload(overrides: dict | None = None) -> tuple[dict, RunInputs, np.ndarra
 def compiled_rollout(inputs: RunInputs, xi0: np.ndarray) -> Callable[[], Any]:
     """(a), (e): the whole of W in one call."""
     loop = load_loop(inputs.structure)
-    acc = np.zeros(len(SUMMARY_FIELDS))
+    acc = np.zeros(len(summary_fields(DEFAULT_MODEL)))
     return lambda: loop.rollout(xi0, inputs.P, inputs.run, acc)
 
 
@@ -111,7 +111,7 @@ def slice_call_seconds(calls: int = 2000) -> float:
     _, inputs, xi0 = _workload()
     io = _RolloutBuffers(load_loop(inputs.structure), inputs, xi0)
     for name in ("k_start", "k_end", "log_end"):  # no step, no row
-        io.run[RUN_LAYOUT.slice(name)] = 0.0
+        io.run[run_layout(DEFAULT_MODEL).slice(name)] = 0.0
     start = time.perf_counter()
     for _ in range(calls):
         io.call()
@@ -121,14 +121,14 @@ def slice_call_seconds(calls: int = 2000) -> float:
 def steps_done(inputs: RunInputs, xi0: np.ndarray) -> int:
     """Steps the rollout of inputs completes (all of them unless it diverges)."""
     summary = np.asarray(compiled_rollout(inputs, xi0)()[2]).ravel()
-    return int(summary[SUMMARY_FIELDS.index("steps_done")])
+    return int(summary[summary_fields(DEFAULT_MODEL).index("steps_done")])
 
 
 def _python_loop(step: ca.Function, inputs: RunInputs, xi0: np.ndarray, steps: int) -> None:
     dt = inputs.P[0]
     xi = ca.DM(xi0)
     P = ca.DM(inputs.P)
-    quiet = ca.DM.zeros(len(NOISE_CHANNELS))
+    quiet = ca.DM.zeros(len(noise_channels(DEFAULT_MODEL)))
     for k in range(steps):
         xi, _ = step(xi, P, k * dt, 1.0 if k >= inputs.k_switch else 0.0, quiet)
 
@@ -177,7 +177,7 @@ def batched_rollout(lanes: int) -> tuple[Callable[[], Any], int]:
         "delta": 0.2, "signs": list(corner_signs(i))}}) for i in range(lanes)])
     loop = load_batch(runs[0].inputs.structure, lanes)
     X, P = np.stack([r.xi for r in runs]), np.stack([r.inputs.P for r in runs])
-    R, A = np.stack([r.inputs.run for r in runs]), np.zeros((lanes, len(SUMMARY_FIELDS)))
+    R, A = np.stack([r.inputs.run for r in runs]), np.zeros((lanes, len(summary_fields(DEFAULT_MODEL))))
     X_out, A_out = np.empty_like(X), np.empty_like(A)
     buffer, call = loop.rollout.buffer()
     for i, array in enumerate((X, P, R, A)):
@@ -190,7 +190,7 @@ def batched_rollout(lanes: int) -> tuple[Callable[[], Any], int]:
     def once() -> None:
         assert arrays
         call()
-        if buffer.ret() or A_out[:, SUMMARY_FIELDS.index("status")].any():
+        if buffer.ret() or A_out[:, summary_fields(DEFAULT_MODEL).index("status")].any():
             raise RuntimeError("the batched rollout of W failed")
 
     return once, lanes * runs[0].inputs.n_steps

@@ -39,9 +39,10 @@ def generation_key(structure: Structure, model_name: str = DEFAULT) -> str:
     if model_name not in BUILTIN:  # a model file outside derive/: its own text
         digest.update(b"\0" + Path(model_name).read_bytes())
     digest.update(ca.__version__.encode())
-    for folder, pattern in ((DERIVE_DIR, "*.py"), (TEMPLATE_DIR, "*.j2")):
+    for folder, pattern in ((DERIVE_DIR, "**/*.py"), (TEMPLATE_DIR, "**/*.j2")):  # models, fmu/
         for path in sorted(folder.glob(pattern)):
-            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+            name = path.relative_to(folder).as_posix()
+            digest.update(name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 
 

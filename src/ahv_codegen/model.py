@@ -124,7 +124,7 @@ def model_source(name: str = DEFAULT) -> Path:
     demand into the build cache under the hash of the file and of the toolchain's sources."""
     definition = load(name)
     stem = f"{definition.prefix}_model"
-    if name in BUILTIN:
+    if definition.name in BUILTIN and load(definition.name) is definition:  # by name or path
         return model_folder(definition) / f"{stem}.c"
     import hashlib
 

@@ -626,7 +626,7 @@ def run_reference(xi0: np.ndarray, P: np.ndarray, structure: Structure, n_steps:
     with np.errstate(over="ignore", invalid="ignore"):  # non-finite results are checked below
         for k in range(n_steps):
             try:
-                noise = standard_normals(key, k) if idx.noise else quiet
+                noise = standard_normals(key, k, idx.n_noise) if idx.noise else quiet
                 xi, metrics[k] = _step(xi, prm, idx, k * prm.dt, k >= k_switch, noise)
             except ARITHMETIC_FAULTS as err:
                 failed = f"non-finite state at step {k} ({type(err).__name__}: {err})"

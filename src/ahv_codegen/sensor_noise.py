@@ -1,15 +1,14 @@
 """The sensor noise of the closed loop, in Python: the definition the rollout driver's C follows.
 
 Counter-based, so step k's samples depend on the seed and k alone (the same in one call or in
-chunks, in C and here): uniform j of step k is SplitMix64's output mix(key + (6 k + j + 1) G)
-with key = mix(seed + G); pairs of uniforms go through Box-Muller.
+chunks, in C and here): with n noisy channels and s = n rounded up to even, uniform j of step k
+is SplitMix64's output mix(key + (s k + j + 1) G) with key = mix(seed + G); pairs of uniforms
+go through Box-Muller.
 """
 
 from __future__ import annotations
 
 import math
-
-from .derive.loop_layout import NOISE_CHANNELS
 
 _MASK = (1 << 64) - 1
 _GOLDEN = 0x9E3779B97F4A7C15
@@ -28,11 +27,11 @@ def noise_key(seed: int) -> int:
     return mix((seed + _GOLDEN) & _MASK)
 
 
-def standard_normals(key: int, k: int) -> list[float]:
-    """The len(NOISE_CHANNELS) standard normal samples of step k."""
+def standard_normals(key: int, k: int, n: int) -> list[float]:
+    """The n standard normal samples of step k (n: the model's noisy channels)."""
     out: list[float] = []
-    base = 6 * k
-    for i in range((len(NOISE_CHANNELS) + 1) // 2):
+    base = (n + n % 2) * k
+    for i in range((n + 1) // 2):
         b1 = mix((key + (base + 2 * i + 1) * _GOLDEN) & _MASK)
         b2 = mix((key + (base + 2 * i + 2) * _GOLDEN) & _MASK)
         u1 = ((b1 >> 11) + 1) * _ULP  # in (0, 1]
@@ -40,4 +39,4 @@ def standard_normals(key: int, k: int) -> list[float]:
         r = math.sqrt(-2 * math.log(u1))
         a = _TWO_PI * u2
         out += [r * math.cos(a), r * math.sin(a)]
-    return out[:len(NOISE_CHANNELS)]
+    return out[:n]
