@@ -354,7 +354,7 @@ def test_a_structure_generated_by_one_user_is_run_by_another(
 
     text = "/* the first user's structure */\n"
     monkeypatch.setenv("AHV_CODEGEN_CACHE", str(shared))
-    monkeypatch.setattr(generate, "structure_files", lambda structure: {"ahv_closed_loop.c": text})
+    monkeypatch.setattr(generate, "structure_files", lambda structure, model=None: {"ahv_closed_loop.c": text})
     source = loop_source(Structure(log_rows=7))
     if private:
         source.parent.chmod(0o700)
