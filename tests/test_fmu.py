@@ -770,3 +770,22 @@ def test_the_curved_plant_cs_driven_by_the_curved_loops_commands_reproduces_its_
     flat = Path(extract(str(built("plant") / "ahv_plant.fmu"), str(tmp_path / "flat")))
     parted = np.abs(_replay(flat, x, u, 0, len(u), s["dt"]) - x).max(axis=0) / scale
     assert parted.max() > 1e3 * max(worst.max(), 1e-15)
+
+
+def test_the_tutorials_model_file_exports_a_plant_fmu_that_holds_its_trim(tmp_path: Path) -> None:
+    """docs/extending.md's gimbal (torque in N m, voltage in V): its plant FMU validates and,
+    started at its trim, stays there under Model Exchange; its controller does not exist."""
+    from conftest import tutorial_model_source
+
+    model = tmp_path / "gimbal.py"
+    model.write_text(tutorial_model_source())
+    assert fmu_main(["--out", str(tmp_path), "--model", str(model)]) == 0
+    fmu = tmp_path / "gimbal_plant.fmu"
+    assert validate_fmu(str(fmu)) == [] and sorted(p.name for p in tmp_path.glob("*.fmu")) == [
+        "gimbal_plant.fmu"]
+    md = read_model_description(str(fmu))
+    start = {v.name[:-2]: float(v.start) for v in md.modelVariables if v.name.endswith("_0")}
+    result = fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=1.0,
+                               output=list(start))
+    np.testing.assert_allclose([result[-1][n] for n in start], list(start.values()), atol=1e-12)
+    assert fmu_main(["--out", str(tmp_path), "--model", str(model), "--fmus", "controller"]) == 2

@@ -36,10 +36,11 @@ DERIVED: dict[str, dict[str, int]] = {
 
 def parse_unit(name: str) -> Unit:
     """"m/s^4/rad" -> m^1 s^-4 rad^-1: the first group is the numerator, each "/" divides; a
-    group may be a product ("N*m", "kg*m^2"), and SI derived units count as their base units."""
+    group may be a product ("N*m", "N m", "kg*m^2"), and SI derived units count as their base
+    units."""
     exponents = dict.fromkeys(BASE_UNITS, 0)
     for i, group in enumerate(name.split("/")):
-        for factor in group.split("*"):
+        for factor in group.replace(" ", "*").split("*"):  # "N*m" or "N m"
             match = _FACTOR.match(factor.strip())
             if not match:
                 raise ValueError(f"unit {name!r}: cannot read the factor {factor!r}")
