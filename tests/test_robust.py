@@ -12,15 +12,16 @@ from ahv_codegen.simulate import simulate
 ROBUST = "rbf-dsc-robust"
 EVERY_STEP = {"log_interval": 0.001}
 PAPER = scenarios.load("paper")
-#: the estimator and the authority schedule off (p_hat stays 0, sigma_h 1)
-NO_ESTIMATE = {"estimator_rate": 0.0, "authority": [0.0, 0.3]}
+#: the estimator and the authority schedule off (p_hat stays 0, sigma_h 1, also at a limit)
+NO_ESTIMATE = {"estimator_rate": 0.0, "authority": [0.0, 0.3], "limit_authority": [0.0] * 3}
 OFF = {"theta_max": [0.0] * 7, "dead_zone": [0.0] * 7, "sat_hold": False, "priority": False,
        "follow_reference": False, "kappa_rate": [0.0, 0.0],
-       "rho_h": PAPER["gains"]["rho_h"], "gamma": PAPER["rbf"]["gamma"],  # the paper's
+       "c_h": PAPER["gains"]["c_h"], "rho_h": PAPER["gains"]["rho_h"],  # the paper's
+       "gamma": PAPER["rbf"]["gamma"],
        "tau_v": PAPER["gains"]["tau_v"], "tau_h": PAPER["gains"]["tau_h"], **NO_ESTIMATE}
-#: the tuning before the estimator: the paper's filters and adaptation rates
-BEFORE = {**NO_ESTIMATE, "gamma": PAPER["rbf"]["gamma"], "tau_v": PAPER["gains"]["tau_v"],
-          "tau_h": PAPER["gains"]["tau_h"]}
+#: the tuning before the estimator: the paper's surface gains, filters and adaptation rates
+BEFORE = {**NO_ESTIMATE, "c_h": PAPER["gains"]["c_h"], "gamma": PAPER["rbf"]["gamma"],
+          "tau_v": PAPER["gains"]["tau_v"], "tau_h": PAPER["gains"]["tau_h"]}
 #: the corner whose elevator is weakest (m +, S -, rho -, Iyy +, cbar -, ce -)
 WEAK_ELEVATOR = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]
 
@@ -157,19 +158,23 @@ def _estimator_state(r, name: str) -> np.ndarray:
 def test_the_estimate_finds_what_the_model_terms_depend_on() -> None:
     """Corner (+--+--) at Delta = 35 %: p itself is not identifiable (the forces depend on
     rho S / m, the moment on rho S cbar / Iyy and its product with ce), those combinations are:
-    at the end of the run they are within 2 % of the true ones. With the rate 0, p_hat stays 0."""
+    at the end of the run they are within 2 % of the true ones at rate 50. The moment's are
+    excited only in the re-trim (at trim the moment is 0 whatever its scale): at the default
+    rate 20 they stop 6 % short, the force's is found all the same. With the rate 0, p_hat
+    stays 0."""
     corner = {"uncertainty": {"delta": 0.35, "signs": WEAK_ELEVATOR}}
-    r = run(**corner)
-    assert r.metrics["status"] == "ok"
 
     def combinations(p: np.ndarray) -> np.ndarray:
         m, S, rho, Iyy, cbar, ce = 1 + np.asarray(p)
         return np.array([rho * S / m, rho * S * cbar / Iyy, rho * S * cbar * ce / Iyy])
 
     true = combinations(0.35 * np.array(WEAK_ELEVATOR))
-    found = combinations(_estimator_state(r, "p_hat"))
-    np.testing.assert_allclose(found, true, rtol=0.02)
-    assert np.all(np.abs(_estimator_state(r, "p_hat")) <= r.scenario["robust"]["estimator_box"])
+    for rate, rtol in ((50.0, [0.02] * 3), (None, [0.02, 0.07, 0.07])):
+        r = run({} if rate is None else {"estimator_rate": rate}, **corner)
+        assert r.metrics["status"] == "ok"
+        found = combinations(_estimator_state(r, "p_hat"))
+        assert np.all(np.abs(found / true - 1) <= rtol), (rate, found / true - 1)
+        assert np.all(np.abs(_estimator_state(r, "p_hat")) <= r.scenario["robust"]["estimator_box"])
     still = run({"estimator_rate": 0.0}, t_final=90.0, **corner)
     assert np.all(_estimator_state(still, "p_hat") == 0.0)
 
@@ -187,16 +192,18 @@ def test_without_the_estimate_or_the_authority_schedule_the_weak_corner_diverges
     assert run({"authority": [0.0, 0.3]}, **corner).diverged
 
 
-def test_the_peaks_tuning_meets_the_papers_claims_and_still_flies_a_rate_limit() -> None:
-    """`robust-peaks` (an altitude loop 1.875 times faster): within the paper's peak claims at
-    10 % and 20 %; a 1 rad/s elevator rate limit is flown only with the gain cut while the
-    elevator lags its command (limit_authority), without it the loop diverges."""
+def test_it_meets_the_papers_peak_claims_and_still_flies_a_rate_limit() -> None:
+    """Its altitude loop (1.875 times the paper's gains): within the paper's peak claims at
+    10 % and 20 %, which the previous tuning (the paper's gains, filters 0.05 s) missed; a 1 rad/s
+    elevator rate limit is flown only with the gain cut while the elevator lags its command
+    (limit_authority), without it the loop diverges."""
+    previous = {"c_h": PAPER["gains"]["c_h"], "tau_h": [0.05] * 3, "authority": [0.5, 0.3],
+                "limit_authority": [0.0] * 3, "estimator_rate": 50.0}
     for delta, (claim_V, claim_h) in ((0.1, (0.05, 0.02)), (0.2, (0.08, 0.05))):
-        r = simulate(scenarios.load("robust-peaks", {"uncertainty": {"delta": delta}}))
+        r = run(uncertainty={"delta": delta})
         assert r.metrics["status"] == "ok"
         assert r.metrics["max_abs_V"] < claim_V and r.metrics["max_abs_h"] < claim_h, delta
+        assert run(previous, uncertainty={"delta": delta}).metrics["max_abs_h"] > claim_h
     rate = {"actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}}
-    assert simulate(scenarios.load("robust-peaks", rate)).metrics["status"] == "ok"
-    s = scenarios.load("robust-peaks", rate)
-    s["robust"]["limit_authority"] = [0.0, 0.0, 0.0]
-    assert simulate(s).diverged
+    assert run(**rate).metrics["status"] == "ok"
+    assert run({"limit_authority": [0.0, 0.0, 0.0]}, **rate).diverged

@@ -30,11 +30,18 @@ from .sim import fmt
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
 #: rbf-dsc-robust tuned to those sensors (the other controllers ignore [robust]): the law reads
 #: its observer, slow on h, faster on V and the angles [rad/s per state], and the estimate of p
-#: moves ten times slower than with perfect sensors (the noise would drive it: at the default
-#: rate 13 of the 64 corners diverge in the combined row)
+#: moves slower than with perfect sensors (the noise would drive it: at the perfect-sensor rate 13
+#: of the 64 corners diverge in the combined row). The altitude loop is the paper's, slower than
+#: the perfect-sensor one, its filters 0.05 s, the authority schedule milder and not cut at the
+#: limits (noise keeps the elevator's input off its command): with the perfect-sensor altitude
+#: loop 8 of the 64 corners diverge in the combined row after the switch.
 OBSERVER = {"V": 5.0, "h": 0.2, "gamma": 2.0, "alpha": 2.0, "q": 5.0}  # 0: the other states
-NOISY_SENSORS = {"robust": {"observer": [OBSERVER.get(n, 0.0) for n in DEFAULT_MODEL.state_names],
-                            "estimator_rate": 5.0}}
+NOISY_SENSORS = {"robust": {
+    "observer": [OBSERVER.get(n, 0.0) for n in DEFAULT_MODEL.state_names],
+    "estimator_rate": 5.0,
+    "c_h": scenarios.load("paper")["gains"]["c_h"],
+    "tau_h": [0.05] * (DEFAULT_MODEL.channel_sizes[-1] - 1),
+    "authority": [0.5, 0.3], "limit_authority": [0.0, 0.0, 0.0]}}
 
 CONDITIONS: dict[str, dict[str, Any]] = {
     "paper (50 m/s and 50 m steps)": {},

@@ -33,9 +33,10 @@ def broken_rules(s: dict[str, Any]) -> list[str]:
     out = []
     for key, offsets, symbol in (("c_v", surface_offsets(r_v), "c"),
                                  ("c_h", surface_offsets(r_h), "ch")):
-        for i, (c, offset) in enumerate(zip(g[key], offsets)):
+        name, gains = tuned(s, key)  # the gains the controller runs with
+        for i, (c, offset) in enumerate(zip(gains, offsets)):
             if c < offset + r:
-                out.append(f"gains.{key}[{i}] ({symbol}{i + 1}) = {c:g} breaks "
+                out.append(f"{name}[{i}] ({symbol}{i + 1}) = {c:g} breaks "
                            f"c >= {offset:g} + r = {offset + r:g}")
     for key, symbol in (("tau_v", "tau"), ("tau_h", "tau_h")):
         name, taus = tuned(s, key)  # the filters the controller runs with

@@ -89,9 +89,9 @@ def structure_of(s: dict[str, Any]) -> Structure:
                      estimator=controllers.spec(s["controller"]).estimator)
 
 
-#: gains and rates a controller with the estimator (rbf-dsc-robust) reads from its own [robust]
-#: section instead
-ROBUST_OWN = ("rho_h", "tau_v", "tau_h", "gamma")
+#: gains, filters and rates a controller with the estimator (rbf-dsc-robust) reads from its own
+#: [robust] section instead
+ROBUST_OWN = ("c_h", "rho_h", "tau_v", "tau_h", "gamma")
 
 
 def tuned(s: dict[str, Any], key: str) -> tuple[str, Any]:
@@ -162,7 +162,7 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     robust = c.estimator
     rho = np.array(g["rho_v"] + tuned(s, "rho_h")[1])
     values: dict[str, Any] = {
-        "dt": s["dt"], "c_v": g["c_v"], "c_h": g["c_h"],
+        "dt": s["dt"], "c_v": g["c_v"], "c_h": tuned(s, "c_h")[1],
         "tau_v": tuned(s, "tau_v")[1], "tau_h": tuned(s, "tau_h")[1],
         "damping": rho**2 / (2 * g["epsilon"]) if c.damped else 0.0,
         "use_rbf": 1.0 if c.use_rbf else 0.0,
