@@ -24,28 +24,50 @@ from .model_def import ModelDefinition
 from .models import DEFAULT_MODEL
 
 
-#: CasADi operations and their C, as CasADi's printer writes them for casadi_real (sin and cos
-#: go to the closed loop's own, as in the scalar loop: loop_emit.libm_calls_to_fast_math; "{p}"
-#: is the model's prefix).
+#: CasADi operations on vectors of lanes ({p}_vd, GCC/Clang vector extensions: each work slot a
+#: local vector the compiler keeps in registers), each as CasADi's printer writes it for one
+#: casadi_real applied to every lane: the same IEEE operation, so each lane's bits are the
+#: scalar code's. Comparisons and logic give 1.0 or 0.0 as the scalar int-to-double does; fmin and
+#: fmax are compare and select, for ordered operands what the C library's fmin / fmax return
+#: (x86-64 glibc's minsd / maxsd: the second operand on a tie, so the sign of a zero too), the
+#: other operand when one is a NaN. "{p}" is the model's prefix.
 _BINARY = {ca.OP_ADD: "({0}+{1})", ca.OP_SUB: "({0}-{1})", ca.OP_MUL: "({0}*{1})",
-           ca.OP_DIV: "({0}/{1})", ca.OP_LT: "({0}<{1})", ca.OP_LE: "({0}<={1})",
-           ca.OP_EQ: "({0}=={1})", ca.OP_NE: "({0}!={1})", ca.OP_AND: "({0}&&{1})",
-           ca.OP_OR: "({0}||{1})", ca.OP_IF_ELSE_ZERO: "({0}?{1}:0)",
-           # fmin and fmax as compare and select (vectorised): for ordered operands what the C
-           # library's fmin / fmax return (x86-64 glibc's minsd / maxsd: the second operand on
-           # a tie, so the sign of a zero too), the other operand when one is a NaN
-           ca.OP_FMIN: "(({0}<{1}||{1}!={1})?{0}:{1})", ca.OP_FMAX: "(({0}>{1}||{1}!={1})?{0}:{1})",
-           ca.OP_POW: "pow({0},{1})", ca.OP_CONSTPOW: "pow({0},{1})",
-           ca.OP_ATAN2: "atan2({0},{1})", ca.OP_COPYSIGN: "copysign({0},{1})",
-           ca.OP_FMOD: "fmod({0},{1})", ca.OP_HYPOT: "hypot({0},{1})"}
-_UNARY = {ca.OP_ASSIGN: "{0}", ca.OP_NEG: "(-{0})", ca.OP_NOT: "(!{0})", ca.OP_SQ: "({0}*{0})",
-          ca.OP_TWICE: "(2.*{0})", ca.OP_INV: "(1./{0})", ca.OP_EXP: "exp({0})",
-          ca.OP_LOG: "log({0})", ca.OP_SQRT: "sqrt({0})", ca.OP_FABS: "fabs({0})",
-          ca.OP_SIN: "{p}_cl_sin({0})", ca.OP_COS: "{p}_cl_cos({0})", ca.OP_TAN: "tan({0})",
-          ca.OP_ATAN: "atan({0})", ca.OP_ASIN: "asin({0})", ca.OP_ACOS: "acos({0})",
-          ca.OP_TANH: "tanh({0})", ca.OP_SINH: "sinh({0})", ca.OP_COSH: "cosh({0})",
-          ca.OP_FLOOR: "floor({0})", ca.OP_CEIL: "ceil({0})", ca.OP_ERF: "erf({0})",
-          ca.OP_LOG1P: "log1p({0})", ca.OP_EXPM1: "expm1({0})"}
+           ca.OP_DIV: "({0}/{1})", ca.OP_LT: "{P}_TRUTH({0}<{1})", ca.OP_LE: "{P}_TRUTH({0}<={1})",
+           ca.OP_EQ: "{P}_TRUTH({0}=={1})", ca.OP_NE: "{P}_TRUTH({0}!={1})",
+           ca.OP_AND: "{P}_TRUTH(({0}!=0)&({1}!=0))", ca.OP_OR: "{P}_TRUTH(({0}!=0)|({1}!=0))",
+           ca.OP_IF_ELSE_ZERO: "{p}_vsel({0}!=0,{1},{P}_SPLAT(0.))",
+           ca.OP_FMIN: "{p}_vsel(({0}<{1})|({1}!={1}),{0},{1})",
+           ca.OP_FMAX: "{p}_vsel(({0}>{1})|({1}!={1}),{0},{1})"}
+_UNARY = {ca.OP_ASSIGN: "{0}", ca.OP_NEG: "(-{0})", ca.OP_NOT: "{P}_TRUTH({0}==0)",
+          ca.OP_SQ: "({0}*{0})", ca.OP_TWICE: "(2.*{0})", ca.OP_INV: "(1./{0})",
+          ca.OP_FABS: "{p}_vabs({0})"}
+#: Operations without a vector form: (the C library's function, its arity), called on each lane.
+_PER_LANE = {ca.OP_POW: ("pow", 2), ca.OP_CONSTPOW: ("pow", 2), ca.OP_ATAN2: ("atan2", 2),
+             ca.OP_COPYSIGN: ("copysign", 2), ca.OP_FMOD: ("fmod", 2), ca.OP_HYPOT: ("hypot", 2),
+             **{op: (fn, 1) for op, fn in (
+                 (ca.OP_EXP, "exp"), (ca.OP_LOG, "log"), (ca.OP_SQRT, "sqrt"), (ca.OP_TAN, "tan"),
+                 (ca.OP_ATAN, "atan"), (ca.OP_ASIN, "asin"), (ca.OP_ACOS, "acos"),
+                 (ca.OP_TANH, "tanh"), (ca.OP_SINH, "sinh"), (ca.OP_COSH, "cosh"),
+                 (ca.OP_FLOOR, "floor"), (ca.OP_CEIL, "ceil"), (ca.OP_ERF, "erf"),
+                 (ca.OP_LOG1P, "log1p"), (ca.OP_EXPM1, "expm1"))}}
+#: Per-lane operations the compiler inlines as one instruction a lane (-fno-math-errno): their
+#: helpers are inlined too; the others are calls, kept out of line so that the stage around them
+#: saves its vector registers once per operation, not once per lane.
+_INLINE = {"sqrt", "floor", "ceil", "copysign"}
+
+
+def per_lane_helpers(calls: set[tuple[str, int]], prefix: str) -> str:
+    """<prefix>_lanes_<fn>: the C library's fn on every lane of a vector, for the calls used."""
+    p = prefix
+    out = []
+    for fn, arity in sorted(calls):
+        params = ", ".join(f"{p}_vd {a}" for a in "xy"[:arity])
+        args = ", ".join(f"{a}[l]" for a in "xy"[:arity])
+        attribute = "static inline" if fn in _INLINE else "__attribute__((noinline)) static"
+        out += [f"{attribute} {p}_vd {p}_lanes_{fn}({params}) {{", f"  {p}_vd r;", "  int l;",
+                f"  for (l = 0; l < {prefix.upper()}_VW; ++l) r[l] = {fn}({args});",
+                "  return r;", "}", ""]
+    return "\n".join(out)
 
 
 class UnsupportedOperation(ValueError):
@@ -67,12 +89,15 @@ def _literal(value: float) -> str:
 _TRIG = {ca.OP_SIN: "sin", ca.OP_COS: "cos"}
 
 
-def lanewise_function(f: ca.Function, name: str, prefix: str = DEFAULT_MODEL.prefix) -> str:
+def lanewise_function(f: ca.Function, name: str, prefix: str = DEFAULT_MODEL.prefix,
+                      calls: set[tuple[str, int]] | None = None) -> str:
     """f's instructions as a C function over L lanes: inputs and outputs are arrays [nnz][L]
-    (element i of lane l at i * AHV_LANES + l), one lane loop per operation, in CasADi's order.
+    (element i of lane l at i * L + l); the lanes go in chunks of <P>_VW, every instruction one
+    vector operation on local vectors, in CasADi's order.
 
-    Inputs are read where they are used and constants written into the operation that uses
-    them (both exact), so a work variable w<j>[L] holds only computed values."""
+    Inputs are loaded where they are used and constants written into the operation that uses
+    them (both exact), so a work vector w<j> holds only computed values. An operation without a
+    vector form calls <prefix>_lanes_<libm function> (per_lane_helpers); `calls` collects them."""
     p, P = prefix, prefix.upper()
     lanes = f"{P}_LANES"
     n_w = f.sz_w()
@@ -84,66 +109,71 @@ def lanewise_function(f: ca.Function, name: str, prefix: str = DEFAULT_MODEL.pre
         if j in known:
             return known[j]
         used.add(j)
-        return f"w{j}[l]"
+        return f"w{j}"
+
+    calls = set() if calls is None else calls
 
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
         if op == ca.OP_INPUT:
             (out,) = f.instruction_output(k)
             i, nz = f.instruction_input(k)
-            known[out] = f"arg{i}[{nz} * {lanes} + l]"
+            known[out] = f"{p}_vload(arg{i} + {nz} * {lanes} + c)"
             continue
         if op == ca.OP_CONST:
             (out,) = f.instruction_output(k)
-            known[out] = _literal(f.instruction_constant(k))
+            known[out] = f"{P}_SPLAT({_literal(f.instruction_constant(k))})"
             continue
         if op == ca.OP_OUTPUT:
             (src,) = f.instruction_input(k)
             i, nz = f.instruction_output(k)
-            lines.append(f"  for (l = 0; l < {lanes}; ++l) res{i}[{nz} * {lanes} + l] = "
-                         f"{operand(src)};")
+            lines.append(f"    {p}_vstore(res{i} + {nz} * {lanes} + c, {operand(src)});")
             continue
         (out,) = f.instruction_output(k)
-        if op in _TRIG:  # polynomial on every lane (vectorised), libm where it does not apply
-            lines.append(f"  for (l = 0; l < {lanes}; ++l) t[l] = "
-                         f"{operand(f.instruction_input(k)[0])};")
-            known.pop(out, None)
-            used.add(out)
-            name_ = _TRIG[op]
-            lines.append(f"  for (l = 0; l < {lanes}; ++l) w{out}[l] = {p}_clb_{name_}_poly(t[l]);")
-            lines.append(f"  for (l = 0; l < {lanes}; ++l) if ({P}_CLB_OUTSIDE(t[l])) "
-                         f"w{out}[l] = {p}_cl_{name_}(t[l]);")
-            continue
-        text = _expression(f, k, operand, p)
+        ins = [operand(j) for j in f.instruction_input(k)]
         known.pop(out, None)
         used.add(out)
-        lines.append(f"  for (l = 0; l < {lanes}; ++l) w{out}[l] = {text};")
+        if op in _TRIG:  # polynomial on every lane (vectorised), libm where it does not apply
+            lines.append(f"    w{out} = {p}_clb_{_TRIG[op]}({ins[0]});")
+        elif op in _PER_LANE and len(ins) == _PER_LANE[op][1]:
+            calls.add(_PER_LANE[op])
+            lines.append(f"    w{out} = {p}_lanes_{_PER_LANE[op][0]}({', '.join(ins)});")
+        elif op in _BINARY and len(ins) == 2:
+            lines.append(f"    w{out} = {_BINARY[op].format(*ins, p=p, P=P)};")
+        elif op in _UNARY and len(ins) >= 1:
+            lines.append(f"    w{out} = {_UNARY[op].format(ins[0], p=p, P=P)};")
+        else:
+            raise UnsupportedOperation(f"{f.name()}: operation {op} (instruction {k}) has no "
+                                       "lane-wise C in derive/batch_emit.py")
     args = [f"const casadi_real* {P}_RESTRICT arg{i}" for i in range(f.n_in())]
     args += [f"casadi_real* {P}_RESTRICT res{i}" for i in range(f.n_out())]
-    decl = [f"w{j}[{lanes}]" for j in sorted(used) if j < n_w]
+    decl = [f"w{j}" for j in sorted(used) if j < n_w]
     head = [f"/* {f.name()}, lane-wise: the {f.n_instructions()} instructions of CasADi's "
             f"{f.name()} */",
-            f"static void {name}({', '.join(args)}) {{", "  int l;",
-            f"  casadi_real t[{lanes}]; /* the argument of a sine or cosine */"]
+            f"static void {name}({', '.join(args)}) {{", "  int c;"]
     for start in range(0, len(decl), 10):
-        head.append("  casadi_real " + ", ".join(decl[start:start + 10]) + ";")
-    return "\n".join(head + lines + ["}"])
+        head.append(f"  {p}_vd " + ", ".join(decl[start:start + 10]) + ";")
+    head.append(f"  for (c = 0; c < {lanes}; c += {P}_VW) {{")
+    return "\n".join(head + lines + ["  }", "}"])
 
 
-def _expression(f: ca.Function, k: int, operand, prefix: str) -> str:
-    op, ins = f.instruction_id(k), f.instruction_input(k)
-    if op in _BINARY and len(ins) == 2:
-        return _BINARY[op].format(operand(ins[0]), operand(ins[1]))
-    if op in _UNARY and len(ins) >= 1:
-        return _UNARY[op].format(operand(ins[0]), p=prefix)
-    raise UnsupportedOperation(f"{f.name()}: operation {op} (instruction {k}) has no "
-                               "lane-wise C in derive/batch_emit.py")
+#: The most lanes one vector holds: a batch's lanes go through the stages in chunks of this many
+#: (fewer when it does not divide the lane count).
+VECTOR_LANES = 8
+
+
+def vector_width(lanes: int) -> int:
+    """Lanes per vector: the largest power of two dividing `lanes`, at most VECTOR_LANES."""
+    width = 1
+    while width < VECTOR_LANES and lanes % (2 * width) == 0:
+        width *= 2
+    return width
 
 
 def batch_values(loop: ClosedLoop, lanes: int) -> dict:
     """What templates/batch_rollout.c.j2 needs beside the printed stages."""
     nets = len(net_names(loop.model))
-    return dict(lanes=lanes, n_head=_n_head(loop), n_dots=3 * nets, n_factors=2 * nets,
+    return dict(lanes=lanes, width=vector_width(lanes), n_head=_n_head(loop), n_dots=3 * nets, n_factors=2 * nets,
                 prefix=loop.model.prefix, **driver_values(loop), **kernel_values(loop))
 
 
@@ -153,9 +183,11 @@ def batch_source(structure: Structure, lanes: int, model: ModelDefinition = DEFA
         raise ValueError(f"lanes must be in 1..64, got {lanes}")
     loop = ClosedLoop(derive(model), structure)
     p = model.prefix
-    stages = [lanewise_function(loop.terms_function(), f"{p}_clb_terms", p),
-              lanewise_function(loop.advance_function(), f"{p}_clb_advance", p),
-              lanewise_function(loop.log_function(), f"{p}_clb_log", p)]
+    calls: set[tuple[str, int]] = set()
+    stages = [lanewise_function(loop.terms_function(), f"{p}_clb_terms", p, calls),
+              lanewise_function(loop.advance_function(), f"{p}_clb_advance", p, calls),
+              lanewise_function(loop.log_function(), f"{p}_clb_log", p, calls)]
+    stages.insert(0, per_lane_helpers(calls, p))
     summary = (f"the lane-batched RBF-DSC closed loop, {lanes} lanes, structure "
                f"{structure.centres} centres, {structure.log_rows} log rows "
                f"(sha256 {structure.digest()[:16]})")
