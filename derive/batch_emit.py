@@ -162,6 +162,10 @@ def lanewise_function(f: ca.Function, name: str, prefix: str = DEFAULT_MODEL.pre
 VECTOR_LANES = 8
 
 
+#: Values per call of the batched exp of the Gaussian factors.
+EXP_LANES = 8
+
+
 def vector_width(lanes: int) -> int:
     """Lanes per vector: the largest power of two dividing `lanes`, at most VECTOR_LANES."""
     width = 1
@@ -173,7 +177,7 @@ def vector_width(lanes: int) -> int:
 def batch_values(loop: ClosedLoop, lanes: int) -> dict:
     """What templates/batch_rollout.c.j2 needs beside the printed stages."""
     nets = len(net_names(loop.model))
-    return dict(lanes=lanes, width=vector_width(lanes), n_head=_n_head(loop), n_dots=3 * nets, n_factors=2 * nets,
+    return dict(lanes=lanes, width=vector_width(lanes), exp_width=EXP_LANES, n_head=_n_head(loop), n_dots=3 * nets, n_factors=2 * nets,
                 prefix=loop.model.prefix, **driver_values(loop), **kernel_values(loop))
 
 
