@@ -19,7 +19,8 @@ KEYS = ("compiled_us_per_step", "percall_us_per_step", "numpy_us_per_step", "vm_
         "sliced_over_one_call", "long_run_sliced_same_library_seconds",
         "sliced_default_library_over_one_call", "long_run_slices", "slice_call_us",
         "campaign_runs_per_second", "campaign_scalar_runs_per_second",
-        "lanes", "batched_run_step_ns", "batched_over_scalar")
+        "lanes", "batched_run_step_ns", "batched_over_scalar", "batched_over_scalar_least",
+        "batched_over_scalar_most")
 
 
 @pytest.mark.slow
@@ -40,6 +41,9 @@ def test_bench_writes_every_number_and_consistent_ratios(tmp_path: Path) -> None
     assert result["n_exp"] < result["n_instructions"]
     assert result["batched_over_scalar"] == pytest.approx(
         result["compiled_us_per_step"] * 1e3 / result["batched_run_step_ns"])
+    # one round: the ratio of the medians is that round's ratio
+    assert result["batched_over_scalar_least"] == pytest.approx(result["batched_over_scalar"])
+    assert result["batched_over_scalar_most"] == pytest.approx(result["batched_over_scalar"])
     assert result["sliced_over_one_call"] == pytest.approx(
         result["long_run_sliced_same_library_seconds"] / result["long_run_one_call_seconds"])
     assert "(a) compiled rollout" in done.stdout and "x (a)" in done.stdout

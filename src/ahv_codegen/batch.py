@@ -37,10 +37,10 @@ from .simulate import (SimResult, _chunks, divergence_of, held_signals, metrics_
                        start_conditions, start_trim, summary_index)
 from .trim import TrimPoint
 
-#: Lanes per call, chosen by measurement (W in every lane, interleaved with the scalar rollout,
-#: minimum of 5 to 7 rounds, on this 2-core AVX-512 machine, default flags): 4 lanes 1.63 x the
-#: scalar runs per second, 8 lanes 1.69-1.76 x, 16 lanes 1.64 x; 512-bit vectors (8 lanes 1.70 x,
-#: 16 lanes 1.87 x in one run with contraction, where 256-bit 8 lanes made 1.99 x) no better: 8.
+#: Lanes per call, chosen by measurement (W in every lane, interleaved with the scalar rollout, on
+#: this 2-core AVX-512 machine, default flags, stages on vectors of up to 8 lanes): 4 lanes
+#: 2.25-2.27 x the scalar runs per second, 8 lanes 2.31-2.51 x, 16 lanes 2.11-2.15 x (its
+#: working set no longer fits the first-level cache): 8.
 DEFAULT_LANES = 8
 MAX_LANES = 64
 

@@ -45,11 +45,14 @@ from .simulate import start_trim
 
 
 def _interleaved(ways: dict[str, Callable[[], Any]], rounds: int,
-                 pick: Callable[[list[float]], float] = median) -> dict[str, float]:
+                 pick: Callable[[list[float]], float] = median,
+                 times: dict[str, list[float]] | None = None) -> dict[str, float]:
     """pick (the median) of each way's wall times over rounds, the ways taking turns within
     every round, in reverse order every other round, so a slow spell of a shared machine lands
-    on all of them alike and the ratios stay meaningful."""
-    times: dict[str, list[float]] = {name: [] for name in ways}
+    on all of them alike and the ratios stay meaningful. `times`, if given, receives every
+    round's times."""
+    times = {} if times is None else times
+    times.update({name: [] for name in ways})
     for r in range(rounds):
         for name in (list(ways) if r % 2 == 0 else list(ways)[::-1]):
             start = time.perf_counter()
@@ -249,8 +252,12 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
             "d": per_call(inputs, xi0, numpy_steps, vm_step)}
     for fn in ways.values():  # warm: first calls, caches, allocator
         fn()
-    seconds = _interleaved(ways, repeats)
+    rounds: dict[str, list[float]] = {}
+    seconds = _interleaved(ways, repeats, times=rounds)
     a, b = seconds["a"] / inputs.n_steps, seconds["b"] / short_steps
+    # (f) / (a) in each round: the spread the machine's other work leaves on the ratio
+    per_round = [(ta / inputs.n_steps) / (tf / batched_steps)
+                 for ta, tf in zip(rounds["a"], rounds["batched"])]
     c, d = seconds["c"] / numpy_steps, seconds["d"] / numpy_steps
     e = seconds["e"] / steps_done(inputs_e, xi0_e)
     batched_step = seconds["batched"] / batched_steps  # per run and step
@@ -284,6 +291,7 @@ def measure(repeats: int, short_steps: int, numpy_steps: int, parallel_runs: int
         "campaign_scalar_runs_per_second": campaign_runs_per_second(lanes=1),
         "lanes": DEFAULT_LANES, "batched_run_step_ns": batched_step * 1e9,
         "batched_over_scalar": a / batched_step,
+        "batched_over_scalar_least": min(per_round), "batched_over_scalar_most": max(per_round),
         "cpu_count": os.cpu_count(),
     }
 
@@ -311,7 +319,9 @@ def table(r: dict) -> str:
               f"independent runs of W: {r['runs_per_second_1_worker']:.2f} /s on 1 worker, "
               f"{r['runs_per_second_2_workers']:.2f} /s on 2 workers ({r['cpu_count']} cores)",
               f"batched rollout, {r['lanes']} lanes: {r['batched_run_step_ns']:.0f} ns per run and "
-              f"step, {r['batched_over_scalar']:.2f} x the runs per second of (a) on one core",
+              f"step, {r['batched_over_scalar']:.2f} x the runs per second of (a) on one core "
+              f"({r['batched_over_scalar_least']:.2f}-{r['batched_over_scalar_most']:.2f} x in "
+              "single rounds)",
               f"campaign API, 64 corners at Delta = 0.2, all workers, plots off: "
               f"{r['campaign_runs_per_second']:.2f} runs/s batched, "
               f"{r['campaign_scalar_runs_per_second']:.2f} runs/s with --lanes 1"]
