@@ -207,3 +207,24 @@ def test_it_meets_the_papers_peak_claims_and_still_flies_a_rate_limit() -> None:
     rate = {"actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}}
     assert run(**rate).metrics["status"] == "ok"
     assert run({"limit_authority": [0.0, 0.0, 0.0]}, **rate).diverged
+
+
+def test_the_noisy_sensor_tuning_flies_noise_lag_rate_limits_and_delay() -> None:
+    """The conditions table's combined row (sigma_h 1 m, a 20 ms elevator lag, 1 rad/s and
+    0.5 /s rate limits, a 10 ms delay) at Delta = 20 %: within Table 5's RMS (0.074 m/s,
+    0.038 m, with rounding) at the default corner; the observer's previous gains on gamma, alpha
+    and q ([2, 2, 5] rad/s) left 0.063 m."""
+    from ahv_codegen.conditions import CONDITIONS
+    from ahv_codegen.derive.models import DEFAULT_MODEL
+
+    combined = scenarios.load("paper", {"controller": ROBUST,
+                                        **CONDITIONS["noise, lag, rate limits, delay"]})
+    tuned = simulate(combined)
+    assert not tuned.diverged
+    assert tuned.metrics["rms_V"] < 0.074 and tuned.metrics["rms_h"] < 0.0385
+    slower = {"gamma": 2.0, "alpha": 2.0, "q": 5.0}
+    observer = [slower.get(n, g) for n, g in zip(DEFAULT_MODEL.state_names,
+                                                 tuned.scenario["robust"]["observer"])]
+    combined["robust"]["observer"] = observer
+    previous = simulate(combined)
+    assert previous.metrics["rms_h"] > 0.05

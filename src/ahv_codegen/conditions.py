@@ -29,13 +29,16 @@ from .sim import fmt
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
 #: rbf-dsc-robust tuned to those sensors (the other controllers ignore [robust]): the law reads
-#: its observer, slow on h, faster on V and the angles [rad/s per state], and the estimate of p
-#: moves slower than with perfect sensors (the noise would drive it: at the perfect-sensor rate 13
-#: of the 64 corners diverge in the combined row). The altitude loop is the paper's, slower than
+#: its observer, slow on h, faster on V, the angles and q [rad/s per state] (gamma above 2 or
+#: alpha above 3 diverge in the strong-elevator corners, m -, S and rho +, at the switch; the
+#: faster q and alpha follow the re-trim: altitude RMS 0.038 against 0.063 m with [5, 0.2, 2,
+#: 2, 5] in the combined row, mean over ten noise seeds 0.038 against 0.059), and the estimate of p
+#: moves slower than with perfect sensors (the noise would drive it: at rate 50, 13 of the 64
+#: corners diverge in the combined row). The altitude loop is the paper's, slower than
 #: the perfect-sensor one, its filters 0.05 s, the authority schedule milder and not cut at the
 #: limits (noise keeps the elevator's input off its command): with the perfect-sensor altitude
 #: loop 8 of the 64 corners diverge in the combined row after the switch.
-OBSERVER = {"V": 5.0, "h": 0.2, "gamma": 2.0, "alpha": 2.0, "q": 5.0}  # 0: the other states
+OBSERVER = {"V": 5.0, "h": 0.2, "gamma": 2.0, "alpha": 3.0, "q": 10.0}  # 0: the other states
 NOISY_SENSORS = {"robust": {
     "observer": [OBSERVER.get(n, 0.0) for n in DEFAULT_MODEL.state_names],
     "estimator_rate": 5.0,
