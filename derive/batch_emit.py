@@ -58,15 +58,20 @@ _INLINE = {"sqrt", "floor", "ceil", "copysign"}
 
 def per_lane_helpers(calls: set[tuple[str, int]], prefix: str) -> str:
     """<prefix>_lanes_<fn>: the C library's fn on every lane of a vector, for the calls used."""
-    p = prefix
+    p, P = prefix, prefix.upper()
     out = []
     for fn, arity in sorted(calls):
         params = ", ".join(f"{p}_vd {a}" for a in "xy"[:arity])
         args = ", ".join(f"{a}[l]" for a in "xy"[:arity])
-        attribute = "static inline" if fn in _INLINE else "__attribute__((noinline)) static"
+        call = f"{fn}({args})"
+        if fn in _INLINE:
+            attribute = "static inline"
+        else:  # a lane with the arguments of the lane before takes its result (a pure function)
+            attribute = "__attribute__((noinline)) static"
+            same = " && ".join(f"{P}_SAME({a}, l)" for a in "xy"[:arity])
+            call = f"{same} ? r[l - 1] : {call}"
         out += [f"{attribute} {p}_vd {p}_lanes_{fn}({params}) {{", f"  {p}_vd r;", "  int l;",
-                f"  for (l = 0; l < {prefix.upper()}_VW; ++l) r[l] = {fn}({args});",
-                "  return r;", "}", ""]
+                f"  for (l = 0; l < {P}_VW; ++l) r[l] = {call};", "  return r;", "}", ""]
     return "\n".join(out)
 
 
