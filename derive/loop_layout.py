@@ -14,7 +14,7 @@ import json
 import math
 from dataclasses import asdict, dataclass
 
-from .model_def import Limit, LoopSpec, ModelDefinition, ModelDefinitionError, Output, rate_unit
+from .model_def import Limit, LoopSpec, ModelDefinition, ModelDefinitionError, Output, derivative_unit
 from .models import DEFAULT_MODEL
 
 #: The RBF-DSC design is two-channel: two tracked outputs, two inputs, a 2x2 allocation.
@@ -235,16 +235,10 @@ def _listed(quantities, units: bool = False) -> str:
     return ", ".join(f"{q.name} [{q.unit}]" if units else q.name for q in quantities)
 
 
-def _derivative_unit(unit: str, order: int) -> str:
-    for _ in range(order):
-        unit = rate_unit(unit)
-    return unit
-
-
 def output_unit(model: ModelDefinition, i: int, order: int = 0) -> str:
     """The unit of output i's order-th derivative."""
     state = model.states[model.output_indices[i]]
-    return _derivative_unit(state.unit, order)
+    return derivative_unit(state.unit, order)
 
 
 def gain_symbol(model: ModelDefinition, i: int) -> str:

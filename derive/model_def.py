@@ -242,6 +242,13 @@ def state_derivative(model: ModelDefinition, math: Any, x: Any, u: Any, p: Any) 
     return [rhs[n] for n in model.state_names]
 
 
+def derivative_unit(unit: str, order: int) -> str:
+    """The unit of a quantity's order-th time derivative: m, 3 -> m/s^3."""
+    for _ in range(order):
+        unit = rate_unit(unit)
+    return unit
+
+
 def rate_unit(unit: str) -> str:
     """The unit of a quantity's time derivative: m -> m/s, m/s -> m/s^2, rad/s^2 -> rad/s^3."""
     if unit == "-":

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from .lie import LieTower, lie_tower
-from .model_def import ModelDefinition, rate_unit
+from .model_def import ModelDefinition, derivative_unit, rate_unit
 from .symbolic import SymbolicModel, build_model
 
 
@@ -106,12 +106,6 @@ def _with_unit(name: str, unit: str) -> str:
     return f"{name} [{unit}]"
 
 
-def _rate(unit: str, k: int) -> str:
-    for _ in range(k):
-        unit = rate_unit(unit)
-    return unit
-
-
 def _per(unit: str, input_unit: str) -> str:
     """unit / input_unit in the units' grammar (a numerator, then "/" divisors; "*" products):
     m/s^4 per rad -> m/s^4/rad, m/s^2 per 1/s -> m*s/s^2, per - -> unchanged."""
@@ -150,7 +144,7 @@ def _output_unit(model: ModelDefinition, i: int) -> str:
 def channel_doc(model: ModelDefinition, i: int) -> str:
     """"V [m/s], V' [m/s^2], V'' [m/s^3]": output i's channel states."""
     o, unit = model.outputs[i], _output_unit(model, i)
-    return ", ".join(_with_unit(_primes(o.state, k), _rate(unit, k)) for k in range(o.degree))
+    return ", ".join(_with_unit(_primes(o.state, k), derivative_unit(unit, k)) for k in range(o.degree))
 
 
 # the emitted functions ------------------------------------------------------------------------
@@ -183,7 +177,7 @@ def lie_function(d: Derivation) -> EmittedFunction:
         f"{model.prefix}_lie", [m.x, m.p],
         [*[t.channel_states for t in d.towers], d.drift_terms, d.input_matrix],
         ["x", "p"], [*[f"y{o.short}" for o in outs], "f", "B"])
-    rates = [_rate(_output_unit(model, i), o.degree) for i, o in enumerate(outs)]
+    rates = [derivative_unit(_output_unit(model, i), o.degree) for i, o in enumerate(outs)]
     law = ", ".join(f"{_primes(o.state, o.degree)} = f_{o.short} + B[{i},:] u"
                     for i, o in enumerate(outs))
     entries = [[f"b{i + 1}{j + 1}" for j in range(model.n_inputs)] for i in range(n)]
@@ -218,7 +212,7 @@ def mismatch_function(d: Derivation) -> EmittedFunction:
         parts.append(mismatch[start:start + o.degree])
         start += o.degree
         unit = _output_unit(model, i)
-        docs.append(", ".join(f"f_{o.short}{k + 1} [{_rate(unit, k + 1)}]"
+        docs.append(", ".join(f"f_{o.short}{k + 1} [{derivative_unit(unit, k + 1)}]"
                               for k in range(o.degree)))
     names = [f"d{o.short}" for o in model.outputs]
     fn = dense_function(f"{model.prefix}_mismatch", [m.x, m.u, m.p], parts, ["x", "u", "p"], names)

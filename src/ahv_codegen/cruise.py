@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 
 from .build import BuildError
+from .derive.loop_layout import output_unit
 from .derive.models import BUILTIN, DEFAULT
 from .model import load_model
 from .trim import trim
@@ -34,8 +35,8 @@ def main(argv: list[str] | None = None) -> int:
         unit = "" if units[n] == "-" else f" {units[n]}"
         print(f"  {n:7} = {getattr(point, n):.10g}{unit}")
     print("exact feedback-linearisation terms there:")
-    for o, f in zip(d.outputs, terms.f):
-        print(f"  f_{o.short} = L_f^{o.degree} {o.state} = {f:.10g}")
+    for i, (o, f) in enumerate(zip(d.outputs, terms.f)):
+        print(f"  f_{o.short} = L_f^{o.degree} {o.state} = {f:.10g} {output_unit(d, i, o.degree)}")
     rows = [", ".join(f"{b:.8g}" for b in row) for row in terms.B]
     print("  B = [" + ",\n       ".join(f"[{r}]" for r in rows) + "]")
     return 0
