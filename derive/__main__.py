@@ -45,11 +45,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="regenerate in memory and fail if the output folder differs")
     args = parser.parse_args(argv)
-    start = time.perf_counter()
     try:
-        targets = _targets(args.model, args.out)
-    except AhvError as exc:  # a model file that is wrong (names, relative degrees): one line
+        return _run(args)
+    except AhvError as exc:  # a wrong model file (names, relative degrees), a failed write
         return report(exc, parser.prog)
+    except OSError as exc:  # e.g. no permission to create the output folder: one line
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    targets = _targets(args.model, args.out)
     if args.check:
         stale = 0
         for folder, files in targets:

@@ -10,55 +10,20 @@ from __future__ import annotations
 
 import re
 import textwrap
-from dataclasses import dataclass
 
 import casadi as ca
 
 from .c_emit import casadi_source
 from .controller import ClosedLoop
 from .math_constants import math_constants
-from .loop_layout import (Layout, Structure, axis_points, controller_param_layout,
+from .loop_layout import (Layout, LoopNames, Structure, axis_points, controller_param_layout,
                           controller_state_layout, envelope_checks, lagged_index, log_columns,
                           net_inputs, net_names, output_unit, pseudo_controls, run_layout,
-                          step_metrics, summary_fields)
+                          loop_names, step_metrics, summary_fields)
 from .model_def import ModelDefinition
 from .models import DEFAULT_MODEL
 from .render import environment, render
 from .terms import Derivation, EmittedFunction, Port, dense_function
-
-
-@dataclass(frozen=True)
-class LoopNames:
-    """Every name the closed loop's files give one model: what the runtime loads."""
-
-    prefix: str  # "ahv": of every C identifier
-    PREFIX: str  # "AHV": of every macro
-    closed_loop: str  # basename of the closed loop's .c/.h: "ahv_closed_loop"
-    controller: str  # basename of the controller's .c/.h: "ahv_controller"
-    batch: str  # basename of the lane-batched rollout: "ahv_closed_loop_batch"
-    step: str  # "ahv_cl_step"
-    log: str  # "ahv_cl_log"
-    init: str  # "ahv_cl_init"
-    terms: str  # "ahv_cl_terms"
-    advance: str  # "ahv_cl_advance"
-    rollout: str  # "ahv_cl_rollout"
-    ctrl_step: str  # "ahv_ctrl_step"
-    ctrl_init: str  # "ahv_ctrl_init"
-    batch_rollout: str  # "ahv_clb_rollout"
-    batch_lanes: str  # "ahv_clb_lanes"
-
-
-def loop_names(model: ModelDefinition = DEFAULT_MODEL) -> LoopNames:
-    """The basenames and function names the closed-loop emission gives model."""
-    p = model.prefix
-    return LoopNames(prefix=p, PREFIX=p.upper(), closed_loop=f"{p}_closed_loop",
-                     controller=f"{p}_controller", batch=f"{p}_closed_loop_batch",
-                     step=f"{p}_cl_step", log=f"{p}_cl_log", init=f"{p}_cl_init",
-                     terms=f"{p}_cl_terms", advance=f"{p}_cl_advance", rollout=f"{p}_cl_rollout",
-                     ctrl_step=f"{p}_ctrl_step", ctrl_init=f"{p}_ctrl_init",
-                     batch_rollout=f"{p}_clb_rollout", batch_lanes=f"{p}_clb_lanes")
-
-
 
 
 def _loop_notes(n: LoopNames) -> tuple[str, ...]:

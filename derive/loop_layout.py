@@ -246,6 +246,38 @@ def gain_symbol(model: ModelDefinition, i: int) -> str:
     return f"b{i + 1}{i + 1}"
 
 
+@dataclass(frozen=True)
+class LoopNames:
+    """Every name the closed loop's files give one model: what the runtime loads."""
+
+    prefix: str  # "ahv": of every C identifier
+    PREFIX: str  # "AHV": of every macro
+    closed_loop: str  # basename of the closed loop's .c/.h: "ahv_closed_loop"
+    controller: str  # basename of the controller's .c/.h: "ahv_controller"
+    batch: str  # basename of the lane-batched rollout: "ahv_closed_loop_batch"
+    step: str  # "ahv_cl_step"
+    log: str  # "ahv_cl_log"
+    init: str  # "ahv_cl_init"
+    terms: str  # "ahv_cl_terms"
+    advance: str  # "ahv_cl_advance"
+    rollout: str  # "ahv_cl_rollout"
+    ctrl_step: str  # "ahv_ctrl_step"
+    ctrl_init: str  # "ahv_ctrl_init"
+    batch_rollout: str  # "ahv_clb_rollout"
+    batch_lanes: str  # "ahv_clb_lanes"
+
+
+def loop_names(model: ModelDefinition = DEFAULT_MODEL) -> LoopNames:
+    """The basenames and function names the closed-loop emission gives model."""
+    p = model.prefix
+    return LoopNames(prefix=p, PREFIX=p.upper(), closed_loop=f"{p}_closed_loop",
+                     controller=f"{p}_controller", batch=f"{p}_closed_loop_batch",
+                     step=f"{p}_cl_step", log=f"{p}_cl_log", init=f"{p}_cl_init",
+                     terms=f"{p}_cl_terms", advance=f"{p}_cl_advance", rollout=f"{p}_cl_rollout",
+                     ctrl_step=f"{p}_ctrl_step", ctrl_init=f"{p}_ctrl_init",
+                     batch_rollout=f"{p}_clb_rollout", batch_lanes=f"{p}_clb_lanes")
+
+
 # layouts -----------------------------------------------------------------------------------
 def controller_state_layout(s: Structure, *, model: ModelDefinition = DEFAULT_MODEL) -> Layout:
     """The controller's own state: DSC filter outputs, estimates, RBF weights."""

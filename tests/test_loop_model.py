@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from ahv_codegen.derive.loop_emit import loop_names
+from ahv_codegen.derive.loop_layout import loop_names
 from ahv_codegen.derive.loop_layout import (DEFAULT_STRUCTURE, Structure, channel_state_names,
                                             controller_param_layout, loop_state_layout,
                                             net_inputs, net_names, run_layout, status_texts)

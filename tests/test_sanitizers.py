@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ahv_codegen import scenario as scenarios
-from ahv_codegen.derive.loop_emit import loop_names
+from ahv_codegen.derive.loop_layout import loop_names
 from ahv_codegen.derive.loop_layout import RUN_LAYOUT, net_names
 from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.derive.render import environment

@@ -28,7 +28,7 @@ from .atomic import write_atomic
 from .derive.models import DEFAULT
 from .derive.models import load as load_definition
 from .build import LibrarySpec, ensure_library
-from .derive.loop_emit import loop_names
+from .derive.loop_layout import loop_names
 from .derive.loop_layout import (Structure, log_columns, loop_param_layout, loop_state_layout,
                                  run_layout)
 from .loop_library import generated_source, generation_key, load_loop

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import sys
 
-from .build import BuildError
 from .derive.loop_layout import output_unit
 from .derive.models import BUILTIN, DEFAULT
+from .errors import AhvError, report
 from .model import load_model
 from .trim import trim
 
@@ -24,7 +24,9 @@ def main(argv: list[str] | None = None) -> int:
         d = model.definition
         point = trim(*d.operating_point, model=model)
         terms = model.lie(point.state)
-    except (BuildError, OSError) as exc:  # no compiler, a full or foreign cache: one line
+    except AhvError as exc:  # no compiler, a foreign cache (1), no trim there (2): one line
+        return report(exc)
+    except OSError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     units = {q.name: q.unit for q in d.states + d.inputs}

@@ -19,7 +19,7 @@ from typing import Callable
 import casadi as ca
 
 from .build import BuildError, LibrarySpec, cache_io, ensure_library, locked, make_cache_dir
-from .derive.loop_emit import loop_names
+from .derive.loop_layout import loop_names
 from .derive.loop_layout import (DEFAULT_STRUCTURE, Structure, loop_param_layout,
                                  loop_state_layout)
 from .derive.models import BUILTIN, DEFAULT

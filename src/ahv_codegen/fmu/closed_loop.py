@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..build import BuildError
-from ..derive.loop_emit import loop_names
+from ..derive.loop_layout import loop_names
 from ..derive.loop_layout import (Structure, loop_param_layout, loop_state_layout, output_unit, run_layout,
                                   step_metrics)
 from ..params import model_of, run_inputs

@@ -10,7 +10,7 @@ from dataclasses import replace
 from typing import Any
 
 from .. import scenario as scenarios
-from ..derive.loop_emit import LoopNames, loop_names
+from ..derive.loop_layout import LoopNames, loop_names
 from ..derive.loop_layout import DEFAULT_STRUCTURE
 from ..derive.model_def import ModelDefinition
 from ..params import model_of, structure_of

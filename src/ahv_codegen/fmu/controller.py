@@ -14,7 +14,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..build import BuildError
-from ..derive.loop_emit import loop_names
+from ..derive.loop_layout import loop_names
 from ..derive.loop_layout import (Structure, controller_param_layout, controller_state_layout, loop_state_layout,
                                   output_unit, pseudo_controls)
 from ..derive.model_def import ModelDefinition

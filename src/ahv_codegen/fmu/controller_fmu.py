@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from .. import scenario as scenarios
-from ..derive.loop_emit import LoopNames, loop_names
+from ..derive.loop_layout import LoopNames, loop_names
 from ..derive.loop_layout import Structure
 from ..derive.model_def import ModelDefinition
 from ..params import model_of
