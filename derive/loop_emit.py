@@ -23,6 +23,7 @@ from .loop_layout import (Layout, LoopNames, Structure, axis_points, controller_
 from .model_def import ModelDefinition
 from .models import DEFAULT_MODEL
 from .render import environment, render
+from .stage_print import scalar_function
 from .terms import Derivation, EmittedFunction, Port, dense_function
 
 
@@ -214,7 +215,6 @@ def driver_values(loop: ClosedLoop) -> dict:
         n_zt=loop.controller.terms_layout.sizes["z"], shared=logged_metrics(model), run=run.offsets,
         s=s, ys=ys, us=us, osc=m[lagged], osc_name=lagged, limits=limits,
         pseudo_controls=pseudo, check_note=_check_note(model),
-        n_stage_args=len(_loop_ports(loop)) + 2,  # the stages' inputs: the loop's, terms, dots
         u_raw_checks=" ||\n          ".join(f"!(M({i}) - M({i}) == 0)"
                                              for i in range(m_u_raw, m_u_raw + len(pseudo))),
         PREFIX=names.PREFIX)
@@ -277,9 +277,14 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
               f"{structure.log_rows} log rows (sha256 {structure.digest()[:16]})"
     driver_h = environment().get_template("rollout_driver.h.j2").render(
         prefix=names.prefix).rstrip("\n")
+    stages = "\n\n".join(scalar_function(f, f"{names.prefix}_clr_{part}", names.prefix)
+                           for part, f in (("terms", loop.terms_function()),
+                                           ("advance", loop.advance_function()),
+                                           ("log", loop.log_function())))
     files = {
         f"{names.closed_loop}.c": render("closed_loop.c.j2", language="c", body=body,
-                                         **driver_values(loop), **kernel_values(loop), **common),
+                                         stages=stages, **driver_values(loop),
+                                         **kernel_values(loop), **common),
         f"{names.closed_loop}.h": _header(
             names.closed_loop, summary, (*functions, rollout_doc(loop)), _loop_notes(names),
             loop_layouts, source.declarations, driver_h, common),

@@ -42,11 +42,36 @@ class MathConstants:
     sin_taylor: tuple[str, ...]
     cos_taylor: tuple[str, ...]
     pi_4: str
+    exp_estrin: tuple[tuple[str, str, str, str], ...]  # e^r's polynomial by Estrin (see estrin)
+    exp_estrin_result: str
 
 
 def _taylor(power: int) -> Fraction:
     """The coefficient of x^power in sin (odd powers) or cos (even powers)."""
     return Fraction((-1) ** (power // 2), factorial(power))
+
+
+def estrin(coefficients: tuple[str, ...], x: str = "r") -> tuple[tuple[tuple[str, str, str, str], ...], str]:
+    """The polynomial sum c_j x^j by Estrin's scheme: pairs c_2i + c_2i+1 x, then pairs of those
+    with x^2, x^4, ...: a chain of about log2(degree) fused multiply-adds where Horner's is as
+    long as the degree (the scalar step waits on this exp; the features' many exps are
+    throughput-bound and keep Horner's). Steps (t, a, b, c): t = fma(a, b, c), or t = a * b
+    when c is empty; operands are earlier targets, x or the coefficients' literals. Also the
+    name of the result."""
+    steps, terms, power, level = [], list(coefficients), x, 0
+    while len(terms) > 1:
+        paired = []
+        for i in range(0, len(terms), 2):
+            if i + 1 < len(terms):
+                steps.append((f"e{level}_{i // 2}", terms[i + 1], power, terms[i]))
+                paired.append(f"e{level}_{i // 2}")
+            else:
+                paired.append(terms[i])
+        if len(paired) > 1:
+            steps.append((f"{x}{2 ** (level + 1)}", power, power, ""))
+            power = f"{x}{2 ** (level + 1)}"
+        terms, level = paired, level + 1
+    return tuple(steps), terms[0]
 
 
 def math_constants() -> MathConstants:
@@ -56,9 +81,11 @@ def math_constants() -> MathConstants:
     pi_4 = float(quarter_pi)
     if Fraction(pi_4) > quarter_pi:  # round down: every double the polynomials take is <= pi/4
         pi_4 -= 2.0**-53
+    exp_taylor = tuple(float(Fraction(1, factorial(j))).hex() for j in range(EXP_DEGREE + 1))
+    exp_estrin, exp_estrin_result = estrin(exp_taylor)
     return MathConstants(
         inv_ln2=float(1 / ln2).hex(), ln2_hi=float(hi).hex(), ln2_lo=float(ln2 - hi).hex(),
-        exp_taylor=tuple(float(Fraction(1, factorial(j))).hex() for j in range(EXP_DEGREE + 1)),
+        exp_taylor=exp_taylor, exp_estrin=exp_estrin, exp_estrin_result=exp_estrin_result,
         sin_taylor=tuple(float(_taylor(j)).hex() for j in range(3, SIN_DEGREE + 1, 2)),
         cos_taylor=tuple(float(_taylor(j)).hex() for j in range(4, COS_DEGREE + 1, 2)),
         pi_4=pi_4.hex())

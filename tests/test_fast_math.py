@@ -1,4 +1,5 @@
-"""The closed loop's own exp, sin and cos (templates/fast_math.c.j2) against exact values."""
+"""The closed loop's own exp (both: Horner's and Estrin's polynomial), sin and cos
+(templates/fast_math.c.j2) against exact values."""
 
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ int main(int argc, char** argv) {
   double x;
   char f = argv[1][0];
   while (scanf("%la", &x) == 1)
-    printf("%a\\n", f == 'e' ? ahv_cl_exp(x) : f == 's' ? ahv_cl_sin(x) : ahv_cl_cos(x));
+    printf("%a\\n", f == 'e' ? ahv_cl_exp(x) : f == 'x' ? ahv_cl_exp_estrin(x)
+                    : f == 's' ? ahv_cl_sin(x) : ahv_cl_cos(x));
   return 0;
 }
 """
@@ -78,14 +80,19 @@ def angle_points() -> np.ndarray:
                            rng.uniform(-0.1, 0.1, 2000)])  # angles of attack and flight path
 
 
-def test_exp_is_within_one_ulp_everywhere(binary: Path) -> None:
+EXPS = pytest.mark.parametrize("exp", ["e", "x"])  # ahv_cl_exp (Horner), ahv_cl_exp_estrin
+
+
+@EXPS
+def test_exp_is_within_one_ulp_everywhere(binary: Path, exp: str) -> None:
     xs = exp_points()
-    errors = ulp_errors(xs, evaluate(binary, "e", xs), mpmath.exp)
+    errors = ulp_errors(xs, evaluate(binary, exp, xs), mpmath.exp)
     assert len(errors) > 10_000 and max(errors) <= 1.0, max(errors)
 
 
-def test_exp_of_non_finite_inputs(binary: Path) -> None:
-    got = evaluate(binary, "e", [math.inf, -math.inf, math.nan])
+@EXPS
+def test_exp_of_non_finite_inputs(binary: Path, exp: str) -> None:
+    got = evaluate(binary, exp, [math.inf, -math.inf, math.nan])
     assert got[0] == math.inf and got[1] == 0.0 and math.isnan(got[2])
 
 
