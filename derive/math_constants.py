@@ -19,6 +19,9 @@ from math import factorial
 #: Degree of the Taylor polynomial of e^r on |r| <= ln2 / 2: the remainder
 #: (ln2 / 2)^14 / 14! ~ 4e-18 is below 2^-56 of e^r.
 EXP_DEGREE = 13
+#: Coefficients of e^r's polynomial (from the constant one) that Estrin's evaluation leaves to
+#: Horner's rule, so that it stays within 1 ulp (see estrin_with_head).
+EXP_HORNER_HEAD = 3
 #: Significant bits of ln2_hi: k ln2_hi is exact for |k| < 2^21, far beyond the |k| <= 1076
 #: of the clamped range, so x - k ln2_hi loses nothing.
 LN2_HI_BITS = 32
@@ -74,6 +77,20 @@ def estrin(coefficients: tuple[str, ...], x: str = "r") -> tuple[tuple[tuple[str
     return tuple(steps), terms[0]
 
 
+def estrin_with_head(coefficients: tuple[str, ...], head: int,
+                     x: str = "r") -> tuple[tuple[tuple[str, str, str, str], ...], str]:
+    """As estrin, but the lowest `head` coefficients by Horner's rule after the rest: the last
+    operations then each add a term at least |x| times the ones before, so the rounding errors
+    of the shorter chain shrink before the result (Estrin's scheme alone rounds near the
+    result's magnitude several times and loses up to 2 ulp of e^x)."""
+    steps, value = estrin(coefficients[head:], x)
+    steps = list(steps)
+    for j in range(head - 1, -1, -1):
+        steps.append((f"h{j}", value, x, coefficients[j]))
+        value = f"h{j}"
+    return tuple(steps), value
+
+
 def math_constants() -> MathConstants:
     ln2 = Fraction(Decimal(2).ln(Context(prec=80)))  # 80 digits, ~2^-266
     hi = Fraction(int(ln2 * 2**LN2_HI_BITS), 2**LN2_HI_BITS)  # 1/2 < ln2 < 1: 32 bits
@@ -82,7 +99,7 @@ def math_constants() -> MathConstants:
     if Fraction(pi_4) > quarter_pi:  # round down: every double the polynomials take is <= pi/4
         pi_4 -= 2.0**-53
     exp_taylor = tuple(float(Fraction(1, factorial(j))).hex() for j in range(EXP_DEGREE + 1))
-    exp_estrin, exp_estrin_result = estrin(exp_taylor)
+    exp_estrin, exp_estrin_result = estrin_with_head(exp_taylor, EXP_HORNER_HEAD)
     return MathConstants(
         inv_ln2=float(1 / ln2).hex(), ln2_hi=float(hi).hex(), ln2_lo=float(ln2 - hi).hex(),
         exp_taylor=exp_taylor, exp_estrin=exp_estrin, exp_estrin_result=exp_estrin_result,

@@ -68,23 +68,23 @@ static casadi_real ahv_cl_exp_estrin(casadi_real x) {
   k -= shift;
   r = fma(-k, 0x1.62e42fee00000p-1, x);
   r = fma(-k, 0x1.a39ef35793c76p-33, r);
-  casadi_real e0_0 = fma(0x1.0000000000000p+0, r, 0x1.0000000000000p+0);
-  casadi_real e0_1 = fma(0x1.5555555555555p-3, r, 0x1.0000000000000p-1);
-  casadi_real e0_2 = fma(0x1.1111111111111p-7, r, 0x1.5555555555555p-5);
-  casadi_real e0_3 = fma(0x1.a01a01a01a01ap-13, r, 0x1.6c16c16c16c17p-10);
-  casadi_real e0_4 = fma(0x1.71de3a556c734p-19, r, 0x1.a01a01a01a01ap-16);
-  casadi_real e0_5 = fma(0x1.ae64567f544e4p-26, r, 0x1.27e4fb7789f5cp-22);
-  casadi_real e0_6 = fma(0x1.6124613a86d09p-33, r, 0x1.1eed8eff8d898p-29);
+  casadi_real e0_0 = fma(0x1.5555555555555p-5, r, 0x1.5555555555555p-3);
+  casadi_real e0_1 = fma(0x1.6c16c16c16c17p-10, r, 0x1.1111111111111p-7);
+  casadi_real e0_2 = fma(0x1.a01a01a01a01ap-16, r, 0x1.a01a01a01a01ap-13);
+  casadi_real e0_3 = fma(0x1.27e4fb7789f5cp-22, r, 0x1.71de3a556c734p-19);
+  casadi_real e0_4 = fma(0x1.1eed8eff8d898p-29, r, 0x1.ae64567f544e4p-26);
   casadi_real r2 = r * r;
   casadi_real e1_0 = fma(e0_1, r2, e0_0);
   casadi_real e1_1 = fma(e0_3, r2, e0_2);
-  casadi_real e1_2 = fma(e0_5, r2, e0_4);
+  casadi_real e1_2 = fma(0x1.6124613a86d09p-33, r2, e0_4);
   casadi_real r4 = r2 * r2;
   casadi_real e2_0 = fma(e1_1, r4, e1_0);
-  casadi_real e2_1 = fma(e0_6, r4, e1_2);
   casadi_real r8 = r4 * r4;
-  casadi_real e3_0 = fma(e2_1, r8, e2_0);
-  p = e3_0;
+  casadi_real e3_0 = fma(e1_2, r8, e2_0);
+  casadi_real h2 = fma(e3_0, r, 0x1.0000000000000p-1);
+  casadi_real h1 = fma(h2, r, 0x1.0000000000000p+0);
+  casadi_real h0 = fma(h1, r, 0x1.0000000000000p+0);
+  p = h0;
 
   half = k * 0.5 + shift; /* k = k1 + k2 with k1, k2 in [-538, 512]: 2^k1, 2^k2 are normal */
   memcpy(&bits, &half, sizeof bits);
@@ -13108,8 +13108,10 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout(const casadi_real** arg, casadi_real** r
   casadi_real* log = res[0];
   casadi_real* logged = 0; /* the row logged at this step, until the step's values are in it */
   casadi_real* sum = res[2];
-  casadi_real* xa = w;
-  casadi_real* xb = w + AHV_CL_N_XI;
+  /* the arrays from a 64-byte boundary (the work vector has room for it): the kernel's vector
+   * loads then never straddle two cache lines, whatever the caller's alignment of w */
+  casadi_real* xa = w + (64 - (uintptr_t)w % 64) % 64 / sizeof(casadi_real);
+  casadi_real* xb = xa + AHV_CL_N_XI;
   casadi_real* m = xb + AHV_CL_N_XI;
   casadi_real* tk = m + AHV_CL_N_METRICS;
   casadi_real* active = tk + 1;
@@ -13308,7 +13310,7 @@ CASADI_SYMBOL_EXPORT int ahv_cl_rollout_work(casadi_int* sz_arg, casadi_int* sz_
   if (sz_iw) *sz_iw = 0;
   if (sz_w)
     *sz_w = 2 * AHV_CL_N_XI + AHV_CL_N_METRICS + 2 + AHV_CL_N_NOISE + AHV_CL_N_TERMS + AHV_CL_N_ZT + 5 * AHV_RBF_N_NETS +
-            AHV_RBF_N_AXIS + AHV_RBF_N_PHI;
+            AHV_RBF_N_AXIS + AHV_RBF_N_PHI + 64 / sizeof(casadi_real);
   return 0;
 }
 
