@@ -9659,10 +9659,11 @@ CASADI_SYMBOL_EXPORT int ahv_curved_cl_advance_work_bytes(casadi_int *sz_arg, ca
 } /* extern "C" */
 #endif
 /* ---- The RBF nets of the staged rollout (rendered by ahv-codegen's kernel template) ----
- * ahv_curved_cl_rollout runs each step as ahv_curved_cl_terms (CasADi: nominal terms, normalised channel
- * states zt), ahv_curved_rbf_features (here: Gaussian features phi and the dot products theta . phi),
- * ahv_curved_cl_advance (CasADi: control law, RK4 plant and reference, filters, metrics, the two
- * factors of each net's weight update) and ahv_curved_rbf_update (here: theta <- keep theta + learn phi).
+ * ahv_curved_cl_rollout runs each step as ahv_curved_clr_terms (CasADi's ahv_curved_cl_terms: nominal terms,
+ * normalised channel states zt), ahv_curved_rbf_features (here: Gaussian features phi and the dot
+ * products theta . phi), ahv_curved_clr_advance (CasADi's ahv_curved_cl_advance: control law, RK4 plant and
+ * reference, filters, metrics, the two factors of each net's weight update) and ahv_curved_rbf_update
+ * (here: theta <- keep theta + learn phi); the stages as derive/stage_print.py prints them.
  * Together they compute what ahv_curved_cl_step computes, with the features and weights as loops over
  * flat arrays the compiler vectorises instead of one straight line per centre. */
 

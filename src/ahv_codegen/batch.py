@@ -38,9 +38,9 @@ from .simulate import (SimResult, _chunks, divergence_of, held_signals, metrics_
 from .trim import TrimPoint
 
 #: Lanes per call, chosen by measurement (W in every lane, interleaved with the scalar rollout, on
-#: this 2-core AVX-512 machine, default flags, stages on vectors of up to 8 lanes; median and
-#: least of 11-15 rounds): 4 lanes 2.53-2.54 x the scalar runs per second, 8 lanes 2.65-2.71 x,
-#: 16 lanes 2.29-2.36 x (its working set no longer fits the first-level cache): 8.
+#: this 2-core AVX-512 machine, default flags, stages on vectors of up to 8 lanes; median of 11
+#: rounds): 4 lanes 2.90 x the scalar runs per second, 8 lanes 3.52 x, 16 lanes 3.12 x (its
+#: working set no longer fits the first-level cache): 8.
 DEFAULT_LANES = 8
 MAX_LANES = 64
 
