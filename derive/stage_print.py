@@ -94,7 +94,7 @@ class Stage:
 def rewrite(f: ca.Function) -> Stage:
     """f's instruction list as a Stage: the rewrites of the module docstring, nothing else."""
     slot: dict[int, Ref] = {}  # work index -> the value it holds now
-    instructions: list[tuple[int, int, list[Ref], int]] = []  # (k, op, args, out slot)
+    instructions: list[tuple[int, int, list[Ref]]] = []  # (k, op, args)
     stage = Stage(f.name(), f.n_in(), f.n_out())
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
@@ -110,14 +110,14 @@ def rewrite(f: ca.Function) -> Stage:
         else:
             (out,) = f.instruction_output(k)
             args = [slot[j] for j in f.instruction_input(k)]
-            instructions.append((k, op, args, out))
+            instructions.append((k, op, args))
             slot[out] = ("v", str(k))
     denominators: dict[Ref, int] = {}
-    for _, op, args, _ in instructions:
+    for _, op, args in instructions:
         if op == ca.OP_DIV:
             denominators[args[1]] = denominators.get(args[1], 0) + 1
     inverted: set[Ref] = set()
-    for k, op, args, _ in instructions:
+    for k, op, args in instructions:
         if op == ca.OP_DIV and args[1][0] == "c" and _invertible(args[1][1]):
             stage.nodes.append(Node(str(k), ca.OP_MUL, [args[0], ("c", 1.0 / args[1][1])]))
         elif op == ca.OP_DIV and args[1][0] != "c" and denominators[args[1]] > 1:
