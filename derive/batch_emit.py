@@ -3,8 +3,9 @@
 The closed loop's CasADi stages (ahv_cl_terms, ahv_cl_advance, ahv_cl_log) are printed from
 each Function's own instruction list by derive/stage_print.py, over lanes on arrays [n][L]: the
 operations of the scalar rollout's stages (the same printer, one run wide) in the same order, so
-every lane computes what the scalar rollout computes. The RBF kernel and the driver are templates/batch_rollout.c.j2, the scalar
-kernel and driver written lane-wise. Nothing of the controller is written by hand here.
+every lane computes what the scalar rollout computes. The RBF kernel and the driver are
+templates/batch_rollout.c.j2, the scalar kernel and driver written lane-wise. Nothing of the
+controller is written by hand here.
 
 The text is a pure function of the structure, the lane count and the sources, generated on
 demand into the build cache (ahv_codegen.batch) under a hash of all of them.
@@ -13,8 +14,8 @@ demand into the build cache (ahv_codegen.batch) under a hash of all of them.
 from __future__ import annotations
 
 from .controller import ClosedLoop
-from .loop_emit import _n_head, driver_values, kernel_values
-from .loop_layout import Structure, net_names
+from .loop_emit import driver_values, kernel_values
+from .loop_layout import Structure
 from .render import render
 from .stage_print import lanewise_function, per_lane_helpers
 from .terms import derive
@@ -41,8 +42,7 @@ def vector_width(lanes: int) -> int:
 
 def batch_values(loop: ClosedLoop, lanes: int) -> dict:
     """What templates/batch_rollout.c.j2 needs beside the printed stages."""
-    nets = len(net_names(loop.model))
-    return dict(lanes=lanes, width=vector_width(lanes), exp_width=EXP_LANES, n_head=_n_head(loop), n_dots=3 * nets, n_factors=2 * nets,
+    return dict(lanes=lanes, width=vector_width(lanes), exp_width=EXP_LANES,
                 prefix=loop.model.prefix, **driver_values(loop), **kernel_values(loop))
 
 

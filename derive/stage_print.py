@@ -334,7 +334,7 @@ def lanewise_function(f: ca.Function, name: str, prefix: str,
 #: Per-lane operations the compiler inlines as one instruction a lane (-fno-math-errno): their
 #: helpers are inlined too; the others are calls, kept out of line so that the stage around them
 #: saves its vector registers once per operation, not once per lane.
-_INLINE = {"floor", "ceil", "copysign", "fabs"}
+_INLINE = {"floor", "ceil", "copysign"}
 #: Lane-wise forms of correctly rounded operations where the target has them (the same bits).
 _VECTOR_FORMS = {"sqrt": {8: ("__AVX512F__", "_mm512_sqrt_pd", "__m512d"),
                           4: ("__AVX__", "_mm256_sqrt_pd", "__m256d")}}
