@@ -11,27 +11,27 @@ import sys
 import time
 from pathlib import Path
 
+from ..atomic import check_writable
 from ..errors import AhvError, report
 from ..paths import GENERATED_DIR
 from .generate import differences, generated_files, output_folder, write
 from .model_def import ModelDefinitionError
-from .models import BUILTIN, load
+from .models import BUILTIN, is_builtin, load
 
 
 def _targets(model: str | None, out: Path | None) -> list[tuple[Path, dict[str, str]]]:
-    names = BUILTIN if model is None else (model,)
-    targets = []
-    for name in names:
-        definition = load(name)
+    """(folder, files) of every model asked for, derived in memory (nothing is written yet)."""
+    folders = []
+    for definition in [load(name) for name in (BUILTIN if model is None else (model,))]:
         if out is not None and model is not None:
             folder = out
-        elif name in BUILTIN:
+        elif is_builtin(definition):
             folder = output_folder(out or GENERATED_DIR, definition)
         else:
-            raise ModelDefinitionError(f"model file {name}: give --out DIR (generated/ holds "
+            raise ModelDefinitionError(f"model file {model}: give --out DIR (generated/ holds "
                                        "the builtin models only)")
-        targets.append((folder, generated_files(definition)))
-    return targets
+        folders.append((folder, definition))
+    return [(folder, generated_files(definition)) for folder, definition in folders]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,9 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _run(args)
-    except AhvError as exc:  # a wrong model file (names, relative degrees), a failed write
+    except AhvError as exc:  # a wrong model file, an unusable --out, a failed write
         return report(exc, parser.prog)
-    except OSError as exc:  # e.g. no permission to create the output folder: one line
+    except OSError as exc:  # e.g. a file of the folder compared that cannot be read: one line
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 1
 
@@ -71,6 +71,8 @@ def _run(args: argparse.Namespace) -> int:
             return 1
         print(f"generated/ is up to date ({n} files)")
         return 0
+    for folder, _ in targets:  # every folder usable before the first file is written
+        check_writable(folder)
     for folder, files in targets:
         write(folder, files)
         print(f"wrote {len(files)} files to {folder}")

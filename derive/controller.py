@@ -150,19 +150,20 @@ class Controller:
         scale_h = st["authority"] if self.structure.estimator else None
         scaled_chain = authority_channel(self.model)
 
-        def chain(states, y_d, y_d_dot, gains, taus, filters, nets, drift, first, scaled):
-            """One channel's surfaces: returns (s list, filter derivatives, filter errors, u)."""
+        def chain(c, y_d, y_d_dot, gains, taus, filters, drift, scaled):
+            """One channel's surfaces over its channel states z[c] (net and damping k of the
+            channel are number c[k] of all): (s list, filter derivatives, filter errors, u)."""
             s, fdot, ferr = [], [], []
             target, target_dot = y_d, y_d_dot
-            n = len(states)
+            n = len(c)
             for k in range(n):
-                s_k = states[k] - target
+                s_k = z[c[k]] - target
                 s.append(s_k)
                 if scaled and scale_h is not None:
-                    bar = (-fhat[nets + k] + target_dot
-                           - scale_h * (damping[first + k] + gains[k]) * s_k)
+                    bar = (-fhat[c[k]] + target_dot
+                           - scale_h * (damping[c[k]] + gains[k]) * s_k)
                 else:
-                    bar = -fhat[nets + k] - damping[first + k] * s_k + target_dot - gains[k] * s_k
+                    bar = -fhat[c[k]] - damping[c[k]] * s_k + target_dot - gains[k] * s_k
                 if k == n - 1:
                     return s, fdot, ferr, bar - drift
                 d_dot = (bar - filters[k]) / taus[k]
@@ -171,8 +172,8 @@ class Controller:
                 target, target_dot = filters[k], d_dot
             raise AssertionError("unreachable")
 
-        channels = [chain([z[j] for j in c], ref[2 * i], ref[2 * i + 1], par[f"c_{o.short}"],
-                          par[f"tau_{o.short}"], st[f"filters_{o.short}"], c[0], drift[i], c[0],
+        channels = [chain(c, ref[2 * i], ref[2 * i + 1], par[f"c_{o.short}"],
+                          par[f"tau_{o.short}"], st[f"filters_{o.short}"], drift[i],
                           i == scaled_chain)
                     for i, (o, c) in enumerate(zip(outputs, chains(self.model)))]
         (sv, fdot_v, ferr_v, u_v), (sh, fdot_h, ferr_h, u_h) = channels  # the 2x2 design

@@ -15,9 +15,9 @@ from types import SimpleNamespace
 from ..atomic import write_atomic
 from .c_emit import casadi_source
 from .loop_emit import closed_loop_files
-from .loop_layout import DEFAULT_STRUCTURE, Structure
+from .loop_layout import Structure, default_structure
 from .model_def import ModelDefinition
-from .models import BUILTIN, DEFAULT, DEFAULT_MODEL, load
+from .models import DEFAULT, DEFAULT_MODEL
 from .python_emit import MATH_NAMES, python_function
 from .render import render
 from .terms import derive, model_functions
@@ -38,7 +38,6 @@ def common_values(model: ModelDefinition, source: str | None = None) -> dict:
 def example_values(model: ModelDefinition) -> SimpleNamespace:
     """What templates/example.c.j2 needs: the trim problem and the Lie outputs, as C text."""
     t = model.trim
-    units = {q.name: q.unit for q in model.states + model.inputs}
     macros = [f"CRUISE_{n.upper()}" for n in t.conditions]
     values = {n: m for n, m in zip(t.conditions, macros)}
     values.update({n: f"z[{i}]" for i, n in enumerate(t.unknowns)})
@@ -50,8 +49,8 @@ def example_values(model: ModelDefinition) -> SimpleNamespace:
         unknowns=", ".join(t.unknowns), condition_names=", ".join(t.conditions),
         condition_args=", ".join(f"double {n}" for n in t.conditions),
         condition_macros=", ".join(macros),
-        condition_formats=", ".join(f"{n} = %g {units[n]}" for n in t.conditions),
-        conditions=[dict(macro=m, value=repr(v), unit=units[n])
+        condition_formats=", ".join(f"{n} = %g {model.unit_of(n)}" for n in t.conditions),
+        conditions=[dict(macro=m, value=repr(v), unit=model.unit_of(n))
                     for n, m, v in zip(t.conditions, macros, model.operating_point)],
         x_values=[values.get(n, "0.0") for n in model.state_names],
         channel_decls=", ".join(f"y{o.short}[{o.degree}]" for o in model.outputs),
@@ -95,13 +94,9 @@ def generated_files(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
     model the closed loop can fly (model.loop), the default structure's loop and controller."""
     files = model_files(model)
     if model.loop is not None:
-        files.update(closed_loop_files(derive(model), DEFAULT_STRUCTURE, common_values(model)))
+        files.update(closed_loop_files(derive(model), default_structure(model),
+                                        common_values(model)))
     return files
-
-
-def builtin_files() -> dict[Path, dict[str, str]]:
-    """Every builtin model's files, by the folder (relative to generated/) they belong in."""
-    return {output_folder(Path("."), load(name)): generated_files(load(name)) for name in BUILTIN}
 
 
 def structure_files(structure: Structure, model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:

@@ -22,7 +22,7 @@ from .loop_layout import (Layout, LoopNames, Structure, axis_points, controller_
                           loop_names, step_metrics, summary_fields)
 from .model_def import ModelDefinition
 from .models import DEFAULT_MODEL
-from .render import environment, render
+from .render import render, render_plain
 from .stage_print import scalar_function
 from .terms import Derivation, EmittedFunction, Port, dense_function
 
@@ -275,8 +275,7 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
                     layout_doc("Run vector", f"{P}_RUN", run_layout(model))]
     summary = f"the RBF-DSC closed loop, structure {structure.centres} centres, " \
               f"{structure.log_rows} log rows (sha256 {structure.digest()[:16]})"
-    driver_h = environment().get_template("rollout_driver.h.j2").render(
-        prefix=names.prefix).rstrip("\n")
+    driver_h = render_plain("rollout_driver.h.j2", prefix=names.prefix)
     stages = "\n\n".join(scalar_function(f, f"{names.prefix}_clr_{part}", names.prefix)
                            for part, f in (("terms", loop.terms_function()),
                                            ("advance", loop.advance_function()),

@@ -14,7 +14,8 @@ import json
 import math
 from dataclasses import asdict, dataclass
 
-from .model_def import Limit, LoopSpec, ModelDefinition, ModelDefinitionError, Output, derivative_unit
+from .model_def import Limit, LoopSpec, ModelDefinition, ModelDefinitionError, Output
+from .model_def import output_unit  # noqa: F401 (the loop's emitters import it from here)
 from .models import DEFAULT_MODEL
 
 #: The RBF-DSC design is two-channel: two tracked outputs, two inputs, a 2x2 allocation.
@@ -175,6 +176,13 @@ class Structure:
 
 
 DEFAULT_STRUCTURE = Structure()
+#: Centres of a net in the default structure, by its number of inputs: 9 on one axis, 5 x 5.
+DEFAULT_CENTRES = {1: 9, 2: 25}
+
+
+def default_structure(model: ModelDefinition) -> Structure:
+    """The default structure of model's nets (DEFAULT_STRUCTURE for the builtin vehicle's)."""
+    return Structure(centres=tuple(DEFAULT_CENTRES[len(ins)] for ins in net_inputs(model)))
 
 
 def check_structure(s: Structure, model: ModelDefinition) -> None:
@@ -235,12 +243,6 @@ def _listed(quantities, units: bool = False) -> str:
     return ", ".join(f"{q.name} [{q.unit}]" if units else q.name for q in quantities)
 
 
-def output_unit(model: ModelDefinition, i: int, order: int = 0) -> str:
-    """The unit of output i's order-th derivative."""
-    state = model.states[model.output_indices[i]]
-    return derivative_unit(state.unit, order)
-
-
 def gain_symbol(model: ModelDefinition, i: int) -> str:
     """b22: the entry of B coupling channel i and its own input (the 2x2 allocation's pairing)."""
     return f"b{i + 1}{i + 1}"
@@ -259,12 +261,10 @@ class LoopNames:
     log: str  # "ahv_cl_log"
     init: str  # "ahv_cl_init"
     terms: str  # "ahv_cl_terms"
-    advance: str  # "ahv_cl_advance"
     rollout: str  # "ahv_cl_rollout"
     ctrl_step: str  # "ahv_ctrl_step"
     ctrl_init: str  # "ahv_ctrl_init"
     batch_rollout: str  # "ahv_clb_rollout"
-    batch_lanes: str  # "ahv_clb_lanes"
 
 
 def loop_names(model: ModelDefinition = DEFAULT_MODEL) -> LoopNames:
@@ -273,9 +273,9 @@ def loop_names(model: ModelDefinition = DEFAULT_MODEL) -> LoopNames:
     return LoopNames(prefix=p, PREFIX=p.upper(), closed_loop=f"{p}_closed_loop",
                      controller=f"{p}_controller", batch=f"{p}_closed_loop_batch",
                      step=f"{p}_cl_step", log=f"{p}_cl_log", init=f"{p}_cl_init",
-                     terms=f"{p}_cl_terms", advance=f"{p}_cl_advance", rollout=f"{p}_cl_rollout",
+                     terms=f"{p}_cl_terms", rollout=f"{p}_cl_rollout",
                      ctrl_step=f"{p}_ctrl_step", ctrl_init=f"{p}_ctrl_init",
-                     batch_rollout=f"{p}_clb_rollout", batch_lanes=f"{p}_clb_lanes")
+                     batch_rollout=f"{p}_clb_rollout")
 
 
 # layouts -----------------------------------------------------------------------------------

@@ -18,10 +18,6 @@ from typing import Any
 
 import casadi as ca
 
-NAMES = ("exp", "log", "sqrt", "sin", "cos", "tan", "atan", "atan2", "tanh", "fabs", "fmin",
-         "fmax", "if_else", "pi")
-
-
 def casadi_namespace() -> SimpleNamespace:
     """The SX math an equations function builds the emitted model with."""
     return SimpleNamespace(exp=ca.exp, log=ca.log, sqrt=ca.sqrt, sin=ca.sin, cos=ca.cos,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, is_dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -131,6 +131,13 @@ class ModelDefinition:
         if not self.prefix.isidentifier():
             raise ModelDefinitionError(f"model {self.name!r}: prefix {self.prefix!r} is not a "
                                        "C identifier")
+        if not (is_dataclass(self.constants) or isinstance(self.constants, Mapping)):
+            raise ModelDefinitionError(f"model {self.name!r}: constants must be a dataclass or "
+                                       f"a mapping of numbers, got {type(self.constants).__name__}")
+        shorts = [o.short for o in self.outputs]
+        if len(set(shorts)) != len(shorts) or not all(s.isidentifier() for s in shorts):
+            raise ModelDefinitionError(f"model {self.name!r}: outputs need distinct short names "
+                                       f"that are identifiers (they name ports), got {shorts}")
         for o in self.outputs:
             self.state_index(o.state)
             if o.degree < 1:
@@ -141,6 +148,10 @@ class ModelDefinition:
             self.index_of(n)
         for n in t.residual:
             self.state_index(n)
+        for given, source in t.tied:
+            if given not in self.input_names or source not in t.unknowns + t.conditions:
+                raise ModelDefinitionError(f"model {self.name!r}: trim tie ({given!r}, {source!r}) "
+                                           "must pair an input with a trim unknown or condition")
         if len(t.unknowns) != len(t.residual):
             raise ModelDefinitionError(f"model {self.name!r}: trim has {len(t.unknowns)} "
                                        f"unknowns but {len(t.residual)} residuals")
@@ -198,6 +209,13 @@ class ModelDefinition:
             raise ModelDefinitionError(f"model {self.name!r} has no state {name!r} "
                                        f"(states: {', '.join(self.state_names)})") from None
 
+    def unit_of(self, name: str) -> str:
+        """The unit of a state, input or parameter."""
+        for q in self.states + self.inputs + self.params:
+            if q.name == name:
+                return q.unit
+        raise ModelDefinitionError(f"model {self.name!r} has no state, input or parameter {name!r}")
+
     def index_of(self, name: str) -> tuple[str, int]:
         """("state", i) or ("input", j) for a state or input name."""
         if name in self.state_names:
@@ -232,14 +250,27 @@ def variables(quantities: Sequence[Quantity], vector: Any) -> SimpleNamespace:
 
 def state_derivative(model: ModelDefinition, math: Any, x: Any, u: Any, p: Any) -> list:
     """The equations' right-hand sides in state order, for vectors x, u, p of any algebra."""
-    rhs = model.equations(math, variables(model.states, x), variables(model.inputs, u),
-                          variables(model.params, p), model.constants)
+    try:
+        rhs = model.equations(math, variables(model.states, x), variables(model.inputs, u),
+                              variables(model.params, p), model.constants)
+    except (AttributeError, KeyError, NameError, TypeError, ValueError, ZeroDivisionError) as exc:
+        # a mistake in a model file's equations (a misspelt name, a wrong call): one line
+        raise ModelDefinitionError(f"model {model.name!r}: its equations raised "
+                                   f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(rhs, Mapping):
+        raise ModelDefinitionError(f"model {model.name!r}: equations must return a dict "
+                                   f"{{state name: derivative}}, got {type(rhs).__name__}")
     missing = [n for n in model.state_names if n not in rhs]
     extra = [n for n in rhs if n not in model.state_names]
     if missing or extra:
         raise ModelDefinitionError(f"model {model.name!r}: equations must give one derivative per "
                                    f"state; missing {missing}, unknown {extra}")
     return [rhs[n] for n in model.state_names]
+
+
+def output_unit(model: ModelDefinition, i: int, order: int = 0) -> str:
+    """The unit of output i's order-th derivative."""
+    return derivative_unit(model.states[model.output_indices[i]].unit, order)
 
 
 def derivative_unit(unit: str, order: int) -> str:

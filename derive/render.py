@@ -39,6 +39,6 @@ def render(template: str, *, language: str, source: str, table_digest: str, **va
     return text.rstrip("\n") + "\n"
 
 
-def render_plain(template: str) -> str:
+def render_plain(template: str, **values: Any) -> str:
     """A template without preamble values (fragments included verbatim in another file)."""
-    return environment().get_template(template).render().rstrip("\n")
+    return environment().get_template(template).render(**values).rstrip("\n")

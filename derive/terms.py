@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from .lie import LieTower, lie_tower
-from .model_def import ModelDefinition, derivative_unit, rate_unit
+from .model_def import ModelDefinition, derivative_unit, output_unit, rate_unit
 from .symbolic import SymbolicModel, build_model
 
 
@@ -137,13 +137,9 @@ def ports_x_u_p(model: ModelDefinition) -> tuple[Port, Port, Port]:
             Port("p", model.n_params, 1, f"uncertainty: {param_doc(model)}"))
 
 
-def _output_unit(model: ModelDefinition, i: int) -> str:
-    return model.states[model.output_indices[i]].unit
-
-
 def channel_doc(model: ModelDefinition, i: int) -> str:
     """"V [m/s], V' [m/s^2], V'' [m/s^3]": output i's channel states."""
-    o, unit = model.outputs[i], _output_unit(model, i)
+    o, unit = model.outputs[i], output_unit(model, i)
     return ", ".join(_with_unit(_primes(o.state, k), derivative_unit(unit, k)) for k in range(o.degree))
 
 
@@ -177,7 +173,7 @@ def lie_function(d: Derivation) -> EmittedFunction:
         f"{model.prefix}_lie", [m.x, m.p],
         [*[t.channel_states for t in d.towers], d.drift_terms, d.input_matrix],
         ["x", "p"], [*[f"y{o.short}" for o in outs], "f", "B"])
-    rates = [derivative_unit(_output_unit(model, i), o.degree) for i, o in enumerate(outs)]
+    rates = [derivative_unit(output_unit(model, i), o.degree) for i, o in enumerate(outs)]
     law = ", ".join(f"{_primes(o.state, o.degree)} = f_{o.short} + B[{i},:] u"
                     for i, o in enumerate(outs))
     entries = [[f"b{i + 1}{j + 1}" for j in range(model.n_inputs)] for i in range(n)]
@@ -211,7 +207,7 @@ def mismatch_function(d: Derivation) -> EmittedFunction:
     for i, o in enumerate(model.outputs):
         parts.append(mismatch[start:start + o.degree])
         start += o.degree
-        unit = _output_unit(model, i)
+        unit = output_unit(model, i)
         docs.append(", ".join(f"f_{o.short}{k + 1} [{derivative_unit(unit, k + 1)}]"
                               for k in range(o.degree)))
     names = [f"d{o.short}" for o in model.outputs]
@@ -244,23 +240,19 @@ def trim_functions(d: Derivation) -> tuple[EmittedFunction, EmittedFunction]:
     xdot = ca.substitute(m.xdot, ca.vertcat(m.x, m.u), ca.vertcat(x, u))
     residual = ca.vertcat(*[xdot[model.state_index(n)] for n in t.residual])
 
-    def unit(name: str) -> str:
-        kind, i = model.index_of(name)
-        return (model.states if kind == "state" else model.inputs)[i].unit
-
     tied = ", ".join(f"{a} = {b}" for a, b in t.tied)
     zeros = [n for n in model.state_names if n not in t.conditions + t.unknowns]
     z_port = Port("z", len(t.unknowns), 1, "trim unknowns " + ", ".join(
-        _with_unit(n, unit(n)) for n in t.unknowns) + (f" ({tied})" if tied else ""))
+        _with_unit(n, model.unit_of(n)) for n in t.unknowns) + (f" ({tied})" if tied else ""))
     vh_port = Port("vh", len(t.conditions), 1, f"{t.conditions_label} " + ", ".join(
-        _with_unit(n, unit(n)) for n in t.conditions)
+        _with_unit(n, model.unit_of(n)) for n in t.conditions)
         + (f" ({' = '.join(zeros)} = 0)" if zeros else ""))
     p_port = ports_x_u_p(model)[2]
     res = dense_function(f"{model.prefix}_trim_residual", [z, vh, m.p], [residual],
                          ["z", "vh", "p"], ["r"])
     jac = dense_function(f"{model.prefix}_trim_jacobian", [z, vh, m.p],
                          [ca.jacobian(residual, z)], ["z", "vh", "p"], ["J"])
-    r_doc = ", ".join(f"{n}' [{rate_unit(unit(n))}]" for n in t.residual)
+    r_doc = ", ".join(f"{n}' [{rate_unit(model.unit_of(n))}]" for n in t.residual)
     n_z = len(t.unknowns)
     return (
         EmittedFunction(res, f"{t.what[:1].upper()}{t.what[1:]} residual: zero at a trim point.",

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import pytest
 
-from ahv_codegen import scenario as scenarios
 from ahv_codegen.build import LibrarySpec, ensure_library
 from ahv_codegen.derive.model_def import ModelDefinition
 from ahv_codegen.derive.models import BUILTIN, DEFAULT_MODEL, load
@@ -54,12 +53,6 @@ def compiled_model() -> CompiledModel:
 def cruise(compiled_model: CompiledModel) -> TrimPoint:
     """The default model's trim at its operating point (the AHV: V0, h0 level flight)."""
     return trim(*DEFAULT_MODEL.operating_point, model=compiled_model)
-
-
-@pytest.fixture
-def short_scenario() -> dict:
-    """The paper scenario cut to 3 s (a fresh dict per test: scenarios are mutable)."""
-    return scenarios.load("paper", {"t_final": 3.0})
 
 
 # the tutorial ---------------------------------------------------------------------------------

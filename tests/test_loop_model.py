@@ -9,6 +9,7 @@ import pytest
 
 from ahv_codegen.derive.loop_layout import loop_names
 from ahv_codegen.derive.loop_layout import (DEFAULT_STRUCTURE, Structure, channel_state_names,
+                                            default_structure,
                                             controller_param_layout, loop_state_layout,
                                             net_inputs, net_names, run_layout, status_texts)
 from ahv_codegen.derive.model_def import Limit, ModelDefinitionError, Output
@@ -30,6 +31,8 @@ def test_nets_follow_each_output_chain() -> None:
     assert loop_state_layout(s, model=short).sizes["filters_v"] == 1
     with pytest.raises(ValueError, match="5 positive counts"):
         loop_state_layout(DEFAULT_STRUCTURE, model=short)
+    # the default structure follows the nets: 9 centres on one input, a 5 x 5 grid on two
+    assert default_structure(short) == s and default_structure(DEFAULT_MODEL) == DEFAULT_STRUCTURE
 
 
 def test_a_model_the_design_cannot_fly_is_refused_in_one_line() -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import subprocess
+import sys
 
 import casadi as ca
 import numpy as np
@@ -362,6 +363,20 @@ def test_example_program_prints_the_trim_and_the_lie_terms(case: ModelCase,
         for k in keys:
             np.testing.assert_allclose(values[k], np.array(shown[k], dtype=float), rtol=1e-12,
                                        atol=0, err_msg=k)
+
+
+# a mistake in a model file --------------------------------------------------------------------
+def test_a_misspelt_name_in_the_equations_stops_derive_in_one_line(tmp_path) -> None:
+    """docs/extending.md's model with x.psi_dot misspelt: derive exits 2 with one line naming
+    the model and the error, and writes nothing."""
+    source = tutorial_model_source()
+    assert '"psi": x.psi_dot,' in source
+    (tmp_path / "typo.py").write_text(source.replace('"psi": x.psi_dot,', '"psi": x.psi_dt,'))
+    done = subprocess.run([sys.executable, "-m", "ahv_codegen.derive", "--model", "typo.py",
+                           "--out", "build"], cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and "psi_dt" in done.stderr, done.stderr
+    assert "equations raised AttributeError" in done.stderr and not (tmp_path / "build").exists()
 
 
 # the tutorial, as written -------------------------------------------------------------------

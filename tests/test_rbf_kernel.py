@@ -1,4 +1,4 @@
-"""The staged rollout (templates/rbf_kernel.c.j2 between two CasADi stages) against the
+"""The staged rollout (templates/rbf_kernel.c.j2 between the printed stages) against the
 monolithic ahv_cl_step it replaces."""
 
 from __future__ import annotations
@@ -8,21 +8,19 @@ import pytest
 
 from ahv_codegen import scenario as scenarios
 from ahv_codegen.derive.loop_layout import SUMMARY_FIELDS
-from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.loop_library import load_loop
 from ahv_codegen.params import run_inputs
-from ahv_codegen.trim import trim
 
 
 @pytest.mark.parametrize("controller", ["rbf-dsc", "dsc"])
-def test_staged_rollout_equals_stepping_ahv_cl_step(controller: str) -> None:
+def test_staged_rollout_equals_stepping_ahv_cl_step(controller: str, cruise) -> None:
     """3000 steps through the switch with the unmodeled terms on: the rollout (staged, kernel
     exp) and a loop over the monolithic CasADi step (libm exp) agree to rounding."""
     s = scenarios.load("paper", {"controller": controller, "t_final": 3.0,
                                  "uncertainty": {"t_switch": 1.0},
                                  "unmodeled": {"amplitude": [0.01, 2e-5, 1e-4],
                                                "frequency": [0.5, 0.3, 0.7]}})
-    point = trim(DEFAULT_MODEL.constants.V0, DEFAULT_MODEL.constants.h0)
+    point = cruise
     inputs = run_inputs(s, point.state, point.input)
     loop = load_loop(inputs.structure)
     xi0 = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()

@@ -24,13 +24,20 @@ class UnknownModelError(ModelDefinitionError):
     """Neither a builtin model's name nor a readable model file."""
 
 
-@functools.lru_cache(maxsize=None)
 def load(name_or_path: str = DEFAULT) -> ModelDefinition:
-    """The model called name_or_path, or defined by the Python file at that path."""
+    """The model called name_or_path, or defined by the Python file at that path (one
+    definition per file, however the path is written)."""
     path = Path(name_or_path)
-    if path.suffix == ".py" and path.is_file() and path.resolve().parent == Path(__file__).parent \
-            and path.stem in BUILTIN:  # a builtin model given by its path: the same module
-        name_or_path = path.stem
+    if path.suffix == ".py" and path.is_file():
+        resolved = path.resolve()
+        builtin = resolved.parent == Path(__file__).parent and path.stem in BUILTIN
+        name_or_path = path.stem if builtin else str(resolved)  # a builtin's path: the builtin
+    return _load(str(name_or_path))
+
+
+@functools.lru_cache(maxsize=None)
+def _load(name_or_path: str) -> ModelDefinition:
+    path = Path(name_or_path)
     if name_or_path in BUILTIN:
         module = importlib.import_module(f"{__name__}.{name_or_path}")
     else:
@@ -53,3 +60,8 @@ def load(name_or_path: str = DEFAULT) -> ModelDefinition:
 
 
 DEFAULT_MODEL = load(DEFAULT)
+
+
+def is_builtin(definition: ModelDefinition) -> bool:
+    """definition is a builtin model's (given by name or by its file's path)."""
+    return definition.name in BUILTIN and load(definition.name) is definition

@@ -4,7 +4,8 @@
  */
 /* ---- The closed loop's own exp, sin and cos (rendered by ahv-codegen's fast-math template) ----
  * libm's scalar calls were about half of a step's time. Constants: derive/math_constants.py,
- * exact by construction. tests/test_fast_math.py checks each against exact values. */
+ * exact by construction. tests/test_fast_math.py checks each against exact values. Each is
+ * static inline: a model whose loop needs no cos, say, compiles without an unused function. */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -22,7 +23,7 @@
  * ahv_curved_cl_exp evaluates the polynomial by Horner's rule, the fewest operations: for the RBF
  * features' exps, many at once. ahv_curved_cl_exp_estrin by Estrin's scheme, a shorter chain: for the
  * stages' exps, which the step waits on. */
-static casadi_real ahv_curved_cl_exp(casadi_real x) {
+static inline casadi_real ahv_curved_cl_exp(casadi_real x) {
   const casadi_real shift = 0x1.8p52; /* adding it rounds to an integer, held in the low bits */
   casadi_real k, half, r, p, s1, s2;
   uint64_t bits;
@@ -58,7 +59,7 @@ static casadi_real ahv_curved_cl_exp(casadi_real x) {
   return p * s1 * s2;
 }
 
-static casadi_real ahv_curved_cl_exp_estrin(casadi_real x) {
+static inline casadi_real ahv_curved_cl_exp_estrin(casadi_real x) {
   const casadi_real shift = 0x1.8p52; /* adding it rounds to an integer, held in the low bits */
   casadi_real k, half, r, p, s1, s2;
   uint64_t bits;
@@ -99,7 +100,7 @@ static casadi_real ahv_curved_cl_exp_estrin(casadi_real x) {
 
 /* sin x within 1 ulp for |x| <= pi/4 (every angle of attack and flight-path angle the loop
  * meets): x + x^3 (Taylor to x^17), inlined into the step; libm beyond and for NaN. */
-static casadi_real ahv_curved_cl_sin(casadi_real x) {
+static inline casadi_real ahv_curved_cl_sin(casadi_real x) {
   casadi_real z, p;
   if (!(x >= -0x1.921fb54442d18p-1 && x <= 0x1.921fb54442d18p-1)) return sin(x);
   z = x * x;
@@ -115,7 +116,7 @@ static casadi_real ahv_curved_cl_sin(casadi_real x) {
 }
 
 /* cos x within 1 ulp for |x| <= pi/4: 1 - x^2/2 + x^4 (Taylor to x^16); libm beyond and for NaN. */
-static casadi_real ahv_curved_cl_cos(casadi_real x) {
+static inline casadi_real ahv_curved_cl_cos(casadi_real x) {
   casadi_real z, p, h, w;
   if (!(x >= -0x1.921fb54442d18p-1 && x <= 0x1.921fb54442d18p-1)) return cos(x);
   z = x * x;

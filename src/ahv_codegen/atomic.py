@@ -7,7 +7,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from .errors import ToolchainError
+from .errors import InputError, ToolchainError
 
 
 class WriteError(ToolchainError, OSError):
@@ -45,3 +45,27 @@ def write_atomic(path: Path, data: bytes) -> None:
         if isinstance(exc, OSError) and not isinstance(exc, WriteError):
             raise WriteError(describe(path, exc)) from None
         raise
+
+
+class OutputError(InputError, OSError):
+    """The output folder cannot be created or written."""
+
+
+def check_writable(folder: Path) -> None:
+    """Fail early (before any work) when folder cannot hold the outputs."""
+    try:
+        occupied = folder.exists() and not folder.is_dir()
+    except OSError as exc:  # e.g. a name too long, a folder on the way not readable
+        raise OutputError(f"--out {folder}: cannot use it ({exc.strerror})") from None
+    if occupied:
+        raise OutputError(f"--out {folder}: exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {folder}: cannot create it ({exc.strerror})") from None
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".probe.")
+    except OSError as exc:
+        raise OutputError(f"--out {folder}: not writable ({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)

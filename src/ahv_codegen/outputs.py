@@ -17,31 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from . import scenario as scenarios
-from .atomic import WriteError, describe
-from .errors import InputError
+from .atomic import OutputError, WriteError, check_writable, describe  # noqa: F401 (the commands take them from here)
 from .simulate import SimResult
 
 OUTPUT_FILES = ("metrics.json", "timeseries.csv", "timeseries.npz", "scenario.toml")
-
-
-class OutputError(InputError, OSError):
-    """The output folder cannot be created or written."""
-
-
-def check_writable(folder: Path) -> None:
-    """Fail early (before any work) when folder cannot hold the outputs."""
-    if folder.exists() and not folder.is_dir():
-        raise OutputError(f"--out {folder}: exists and is not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"--out {folder}: cannot create it ({exc.strerror})") from None
-    try:
-        fd, probe = tempfile.mkstemp(dir=folder, prefix=".probe.")
-    except OSError as exc:
-        raise OutputError(f"--out {folder}: not writable ({exc.strerror})") from None
-    os.close(fd)
-    os.unlink(probe)
 
 
 def metrics_record(result: SimResult) -> dict:
