@@ -16,8 +16,8 @@ import pytest
 from ahv_codegen import batch, build, loop_library, model
 from ahv_codegen import scenario as scenarios
 from ahv_codegen.batch import simulate_batch
-from ahv_codegen.derive.loop_layout import loop_state_layout
-from ahv_codegen.params import structure_of
+from ahv_codegen.derive.loop_layout import log_columns, loop_state_layout
+from ahv_codegen.params import model_of, structure_of
 from ahv_codegen.simulate import simulate
 
 CONTRACTING_FLAGS = ("-ffp-contract=fast", "-freciprocal-math")
@@ -71,6 +71,7 @@ def _close(actual: np.ndarray, desired: np.ndarray, rtol: float, groups) -> None
 
 def _compare(batched, scalar, rtol: float) -> None:
     for b, s in zip(batched, scalar, strict=True):
+        assert b.columns == s.columns == log_columns(model_of(s.scenario))
         assert (b.divergence is None) == (s.divergence is None)
         if s.divergence is not None:
             assert (b.divergence.reason, b.divergence.step) == (s.divergence.reason,
@@ -128,6 +129,20 @@ def test_lanes_one_is_the_scalar_path_and_bad_lanes_are_refused() -> None:
     for bad in (0, -1, 65, 2.5, True):
         with pytest.raises(ValueError, match="lanes"):
             simulate_batch([run], lanes=bad)
+
+
+def test_a_batched_library_of_other_layouts_is_a_build_error(monkeypatch) -> None:
+    """A cached library whose sizes are not this code's is refused as a BuildError (one line
+    through the commands), not a bare RuntimeError."""
+    real = batch.loop_param_layout
+    monkeypatch.setattr(batch, "loop_param_layout",
+                        lambda s, *, model: type("L", (), {"size": real(s, model=model).size + 1}))
+    batch.load_batch.cache_clear()
+    try:
+        with pytest.raises(build.BuildError, match="clear the cache"):
+            batch.load_batch(structure_of(scenarios.load("paper")))
+    finally:
+        batch.load_batch.cache_clear()
 
 
 def test_campaign_lanes_flag_bad_value_is_one_line_exit_2(tmp_path) -> None:

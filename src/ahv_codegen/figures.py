@@ -29,6 +29,8 @@ from .report_data import (CONTROLLERS, DELTAS, DENSE_S, NET_TERMS, SPARSE_ROWS, 
                           VARIANT_FACTORS, ApproxError, ReportData, Run, approx_errors, run_key)
 
 DEG = 180.0 / math.pi
+#: the traditional DSC (no RBF nets) whose steady errors the paper's controller removes
+NO_RBF = next(c.name for c in controllers.CONTROLLERS if not c.use_rbf)
 #: Log columns drawn in other units: column -> factor from the log's SI unit.
 SCALE = {"alpha": DEG, "gamma": DEG, "delta_e": DEG}
 
@@ -485,7 +487,7 @@ def plot_rbf_error(data: ReportData) -> Figure:
     if skipped:
         xlabel += "\n(not shown: " + "; ".join(
             f"{NET_LABEL[n]}, whose true term is ≡ 0: absolute RMS output "
-            + " / ".join(f"{errors[run_key('rbf-dsc', d), n].value:.2g}" for d in DELTAS)
+            + " / ".join(f"{errors[run_key(controllers.DEFAULT, d), n].value:.2g}" for d in DELTAS)
             + f" {NET_TERMS[n][1]} at Δ = " + " / ".join(pct(d) for d in DELTAS)
             for n in skipped) + ")"
     ax.set_xlabel(xlabel)
@@ -612,7 +614,7 @@ def _caption_variants(data: ReportData, net: str) -> str:
     text = "; ".join(
         f"{VARIANT_LABELS[name]} ({v[name]['centres'][i]} centres, "
         f"width {v[name]['width'][i]:.3g}): "
-        f"{errors[run_key('rbf-dsc', VARIANT_DELTA, name), net].value:.3g}" for name in v)
+        f"{errors[run_key(controllers.DEFAULT, VARIANT_DELTA, name), net].value:.3g}" for name in v)
     base_run = data.run(controllers.DEFAULT, VARIANT_DELTA)
     return (f"The velocity net {NET_LABEL[net]} at Δ = {pct(VARIANT_DELTA)} with the paper's "
             "structural perturbations, applied to the three velocity nets (the altitude nets "
@@ -661,7 +663,7 @@ def _caption_controllers(data: ReportData, zoom: bool) -> str:
     steady = "; ".join(
         f"Δ = {pct(d)}: " + ", ".join(
             f"{c} {_steady(data.run(c, d), 'e_V', data):.2g} m/s / "
-            f"{_steady(data.run(c, d), 'e_h', data):.2g} m" for c in (controllers.PAPER[0], controllers.DEFAULT))
+            f"{_steady(data.run(c, d), 'e_h', data):.2g} m" for c in (NO_RBF, controllers.DEFAULT))
         for d in DELTAS)
     m = {c: data.run(c, DELTAS[-1]).metrics for c in CONTROLLERS}
     after = ", ".join(f"{c} {m[c]['rms_V_after']:.2g} m/s / {m[c]['rms_h_after']:.2g} m"
@@ -769,7 +771,7 @@ def _caption_response(data: ReportData, what: str) -> str:
                   "The switch is a step in all six parameters at once; the elevator answers "
                   f"with a swing of up to {swing('delta_e')} deg (Δ = {deltas}) lasting a few "
                   "tenths of a second (the log samples it every "
-                  f"{data.run('rbf-dsc', DELTAS[-1]).scenario['log_interval']:g} s), within the "
+                  f"{data.run(controllers.DEFAULT, DELTAS[-1]).scenario['log_interval']:g} s), within the "
                   f"limits of {_limits(data)} deg; otherwise both commands move smoothly, "
                   "without high-frequency oscillation. The loop settles at a new trim: η_c "
                   f"{moved('eta_c')} (Δ = {deltas}), δ_e {moved('delta_e', DEG, ' deg')}. "

@@ -18,7 +18,7 @@ from .build import LibrarySpec, ensure_library
 from .derive.model_def import ModelDefinition
 from .derive.loop_layout import DEFAULT_STRUCTURE
 from .derive.models import BUILTIN, DEFAULT, load
-from .paths import GENERATED_DIR
+from .paths import GENERATED_DIR, output_folder
 
 #: The emitted functions, without the model's prefix (prefix_dynamics, ...).
 MODEL_FUNCTIONS = ("dynamics", "lie", "mismatch", "trim_residual", "trim_jacobian",
@@ -66,15 +66,14 @@ class CompiledModel:
                            for name in MODEL_FUNCTIONS}
 
     def function(self, name: str) -> ca.Function:
-        """The emitted function name, given without or with the prefix ("lie", "ahv_lie")."""
-        prefix = self.definition.prefix + "_"
-        return self._functions[name[len(prefix):] if name.startswith(prefix) else name]
+        """The emitted function name, given without the prefix ("lie" for ahv_lie)."""
+        return self._functions[name]
 
     def _call(self, name: str, *args: np.ndarray) -> list[np.ndarray]:
         """Evaluate name on row-stacked arguments; returns outputs with one row per point."""
         n = max(a.shape[0] for a in args)
         args = tuple(np.broadcast_to(a, (n, a.shape[1])) for a in args)
-        fn = self.function(name)
+        fn = self._functions[name]
         if n > 1:
             fn = fn.map(n)
         out = fn.call([ca.DM(a.T) for a in args])
@@ -116,7 +115,7 @@ class CompiledModel:
 
 def model_folder(definition: ModelDefinition) -> Path:
     """The committed generated folder of a builtin model."""
-    return GENERATED_DIR if definition.name == DEFAULT else GENERATED_DIR / definition.name
+    return output_folder(GENERATED_DIR, definition)
 
 
 def model_source(name: str = DEFAULT) -> Path:

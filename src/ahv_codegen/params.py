@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 
 from . import controllers
-from .derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, axis_points,
-                                 loop_param_layout, net_inputs, net_names, noise_channels,
-                                 run_layout)
+from .derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, authority_channel,
+                                 axis_points, chains, lagged_index, loop_param_layout, net_inputs,
+                                 net_names, noise_channels, run_layout)
 from .derive.model_def import ModelDefinition
 from .derive.models import load as load_definition
 
@@ -72,11 +72,7 @@ def model_of(s: dict[str, Any]) -> ModelDefinition:
 
 def per_output(model: ModelDefinition, values: list[float]) -> list[list[float]]:
     """values (one per channel state, output after output) split into one list per output."""
-    out, start = [], 0
-    for size in model.channel_sizes:
-        out.append(list(values[start:start + size]))
-        start += size
-    return out
+    return [[values[i] for i in chain] for chain in chains(model)]
 
 
 def structure_of(s: dict[str, Any]) -> Structure:
@@ -115,7 +111,7 @@ def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     B = load_model(model.name).lie(x0).B
     return {"est_rate": r["estimator_rate"], "est_bandwidth": r["estimator_bandwidth"],
             "est_weight": weight, "est_box": r["estimator_box"],
-            "authority_ref": float(B[-1, model.input_names.index(model.loop.lagged_input)]),
+            "authority_ref": float(B[authority_channel(model), lagged_index(model)]),
             "authority_law": r["authority"], "authority_rate": r["authority_rate"],
             "limit_authority": r["limit_authority"],
             "obs_gain": r["observer"], "delay_predict": float(r["predict_delay"])}

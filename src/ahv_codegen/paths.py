@@ -13,6 +13,9 @@ from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
 
+from .derive.model_def import ModelDefinition
+from .derive.models import DEFAULT
+
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 """The checkout this module lies in (meaningless in an installed package)."""
 
@@ -34,3 +37,9 @@ def data_folder(name: str) -> Path:
 GENERATED_DIR = data_folder("generated")
 TEMPLATE_DIR = data_folder("templates")
 DERIVE_DIR = _real_path(resources.files(f"{__package__}.derive"))
+
+
+def output_folder(root: Path, definition: ModelDefinition) -> Path:
+    """Where a builtin model's generated files are under root (GENERATED_DIR, or the folder a
+    generation writes): root itself for the default model, root/<name>/ for another. No CasADi."""
+    return root if definition.name == DEFAULT else root / definition.name

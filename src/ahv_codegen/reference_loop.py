@@ -19,12 +19,12 @@ from types import ModuleType
 
 import numpy as np
 
-from .derive.loop_layout import (Structure, loop_param_layout, loop_state_layout, net_inputs,
-                                 net_names, noise_channels, step_metrics)
+from .derive.loop_layout import (Structure, lagged_index, loop_param_layout, loop_state_layout,
+                                 net_inputs, net_names, noise_channels, step_metrics)
 from .derive.model_def import ModelDefinition
 from .derive.models import BUILTIN, DEFAULT
 from .derive.models import load as load_definition
-from .paths import GENERATED_DIR
+from .paths import GENERATED_DIR, output_folder
 from .sensor_noise import noise_key, standard_normals
 
 #: What the emitted Python model raises where the C would return inf or nan.
@@ -63,11 +63,11 @@ class _Plant:
         return self.definition.n_states
 
 
-def _folder(model_name: str) -> Path:
+def _folder(model_name: str, definition: ModelDefinition) -> Path:
     """Where the model's emitted files are: generated/ or generated/<name>/ for a builtin model
     (without importing CasADi), the build cache's folder for a model file."""
     if model_name in BUILTIN:
-        return GENERATED_DIR if model_name == DEFAULT else GENERATED_DIR / model_name
+        return output_folder(GENERATED_DIR, definition)
     from .model import model_source  # emits a model file's sources (CasADi, on demand)
 
     return model_source(model_name).parent
@@ -76,14 +76,14 @@ def _folder(model_name: str) -> Path:
 @functools.lru_cache(maxsize=None)
 def _plant(model_name: str = DEFAULT) -> _Plant:
     d = load_definition(model_name)
-    module = _load_module(d, _folder(model_name))
+    module = _load_module(d, _folder(model_name, d))
     functions = {n: getattr(module, f"{d.prefix}_{n}") for n in ("dynamics", "lie",
                                                                  "dynamics_jac_p")}
     return _Plant(d, functions["dynamics"], functions["lie"], functions["dynamics_jac_p"],
                   (0.0,) * d.n_params, d.output_indices, d.channel_sizes,
                   tuple(tuple((d.state_index(n), sign) for n, sign in component)
                         for component in d.loop.disturbance),
-                  d.input_names.index(d.loop.lagged_input))
+                  lagged_index(d))
 
 
 @dataclass

@@ -14,7 +14,7 @@ import functools
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -27,9 +27,6 @@ from .model import load_model
 from .params import RunInputs, model_of, run_inputs, step_counts
 from .params import steps as steps_of
 from .trim import TrimPoint, trim
-
-COLUMNS = log_columns()  # the default model's
-
 
 @functools.lru_cache(maxsize=None)
 def summary_index(model: ModelDefinition) -> dict[str, int]:
@@ -57,7 +54,11 @@ class SimResult:
     metrics: dict[str, Any]
     final_state: np.ndarray  # loop state xi at the last step reached
     divergence: Divergence | None = None
-    columns: tuple[str, ...] = field(default=COLUMNS)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The log's columns: those of the model the scenario flies."""
+        return log_columns(model_of(self.scenario))
 
     def __getitem__(self, column: str) -> np.ndarray:
         return self.log[:, self.columns.index(column)]
@@ -244,5 +245,4 @@ def _rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: Tr
     acc, xi = io.acc, io.xi
     wall = time.perf_counter() - start
     return SimResult(scenario=s, trim=point, log=io.log[:, :io.rows].T, final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s),
-                     columns=log_columns(model))
+                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s))
