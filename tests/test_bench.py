@@ -60,3 +60,31 @@ def test_bad_arguments_are_one_line_and_exit_2(tmp_path: Path, args: list[str]) 
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert args[0] in done.stderr and "Traceback" not in done.stderr
     assert done.stdout == "" and sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+@pytest.mark.parametrize("failure", ["build", "write"])
+def test_a_toolchain_or_write_failure_is_one_line_and_exit_1(tmp_path: Path, monkeypatch,
+                                                             capsys, failure: str) -> None:
+    """A compiler that refuses (BuildError) or a --json file that cannot be written (WriteError,
+    after the minute of measuring) is one line, exit 1, not a traceback."""
+    from ahv_codegen import bench
+    from ahv_codegen.build import BuildError
+
+    def measure(*args) -> dict:
+        if failure == "build":
+            raise BuildError("cc: not found\nsecond line")
+        return {"n_exp": 1}
+
+    target = tmp_path / "gone" / "bench.json"
+    monkeypatch.setattr(bench, "measure", measure)
+    monkeypatch.setattr(bench, "table", lambda result: "the table")
+    monkeypatch.setattr(bench, "_json_target_error", lambda path: None)  # the write fails
+    assert bench.main(["--json", str(target)]) == 1
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    if failure == "build":
+        assert err[0] == "error: cc: not found" and captured.out == ""
+    else:
+        assert str(target) in err[0] and "No such file or directory" in err[0], err
+        assert captured.out == "the table\n" and not target.parent.exists()

@@ -679,3 +679,23 @@ def test_a_campaign_on_the_curved_model_has_its_2_to_the_n_corners() -> None:
     assert all(len(r.signs) == load("curved").n_params for r in runs)
     with pytest.raises(CampaignError, match="model: got 'flat'"):
         CampaignSpec.create(model="flat", corners=True)
+
+
+def test_each_failure_is_one_line_with_its_exit_code(capsys) -> None:
+    """Bad input 2; a failed run, the toolchain or the disk 1 (finished runs are kept, the line
+    says so; an OSError names its path); anything else is not the campaign's to report."""
+    from ahv_codegen.build import BuildError
+
+    kept = "; finished runs are kept, rerun to resume"
+    cases = [(CampaignError("--delta: got 0.9\nmore"), 2, "error: --delta: got 0.9"),
+             (campaign.RunFailed("run 3 failed: ValueError: x"), 1,
+              f"error: run 3 failed: ValueError: x{kept}"),
+             (BuildError("cc: not found\ndetails"), 1, f"error: cc: not found{kept}"),
+             (PermissionError(13, "Permission denied", "/x/runs/000001.json"), 1,
+              f"error: /x/runs/000001.json: Permission denied{kept}"),
+             (OSError("no such device"), 1, f"error: no such device{kept}")]
+    for exc, code, line in cases:
+        assert campaign.failure_exit(exc) == code
+        assert capsys.readouterr().err.splitlines() == [line], exc
+    assert campaign.failure_exit(ValueError("a bug")) is None
+    assert capsys.readouterr().err == ""

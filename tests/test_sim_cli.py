@@ -192,12 +192,22 @@ def test_the_scenario_key_model_is_what_sim_model_sets(tmp_path: Path) -> None:
 
 
 def test_list_lengths_follow_the_model() -> None:
-    """The lengths of per-parameter, per-net and per-state lists come from the model."""
-    from ahv_codegen.derive.models import load
+    """The lengths of per-parameter, per-net and per-state lists come from the model: the
+    builtin ones and test_loop_model's short chains (outputs of degree 2 and 3, not the AHV's 3
+    and 4), so lengths fixed to the AHV's would not pass."""
+    from dataclasses import replace
 
-    for name in ("ahv", "curved"):
-        d, rules = load(name), scenarios.schema(load(name))
+    from ahv_codegen.derive.model_def import Output
+    from ahv_codegen.derive.models import DEFAULT_MODEL, load
+
+    short = replace(DEFAULT_MODEL, name="short", outputs=(Output("V", 2, "velocity", "v"),
+                                                          Output("h", 3, "altitude", "h")))
+    assert short.channel_sizes == (2, 3) != DEFAULT_MODEL.channel_sizes
+    for d in (load("ahv"), load("curved"), short):
+        rules = scenarios.schema(d)
         assert rules["uncertainty"]["signs"].length == d.n_params
         assert rules["robust"]["observer"].length == d.n_states
         assert rules["rbf"]["centres"].length == sum(d.channel_sizes)
         assert rules["gains"]["c_h"].length == d.channel_sizes[1]
+        assert rules["gains"]["c_v"].length == d.channel_sizes[0]
+        assert rules["gains"]["tau_h"].length == d.channel_sizes[1] - 1

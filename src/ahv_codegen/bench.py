@@ -37,6 +37,7 @@ from .atomic import write_atomic
 from .cli import OneLineParser
 from .derive.loop_layout import noise_channels, run_layout, summary_fields
 from .derive.models import DEFAULT_MODEL
+from .errors import AhvError, report
 from .loop_library import load_loop
 from .params import RunInputs, run_inputs
 from .paths import PROJECT_ROOT
@@ -361,12 +362,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = measure(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs,
                          args.long_seconds)
+        print(table(result))
+        if args.json:
+            write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
+    except (AhvError, OSError) as exc:  # the toolchain (a BuildError), the --json write: 1
+        return report(exc)
     except KeyboardInterrupt:
         print("interrupted: nothing written", file=sys.stderr)
         return 130
-    print(table(result))
-    if args.json:
-        write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
     return 0
 
 

@@ -79,11 +79,10 @@ from .campaign_summary import (SERIES_COLUMNS, STATUSES, print_table, write_plot
 from .cli import OneLineParser
 from .derive.models import DEFAULT_MODEL
 from .derive.models import load as load_definition
-from .errors import InputError, ToolchainError
+from .errors import InputError, ToolchainError, report
 
 #: Uncertain parameters of the default model (the AHV: 6); a campaign uses its scenario's model's.
 N_PARAMS = DEFAULT_MODEL.n_params
-N_CORNERS = 2 ** N_PARAMS  # the default model's sign corners (64)
 RUNS_DIR = "runs"
 DEFINITION_FILE = "campaign.toml"
 LOCK_FILE = ".campaign.lock"
@@ -705,7 +704,7 @@ def _prebuild_batch(spec: CampaignSpec, lanes: int, runs: int) -> None:
         from .batch import load_batch
         from .params import structure_of
 
-        load_batch(structure_of(dict(spec.scenario)), lanes)
+        load_batch(structure_of(dict(spec.scenario)), lanes, spec.scenario["model"])
 
 
 def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers: int | None,
@@ -824,16 +823,13 @@ def failure_exit(exc: BaseException) -> int | None:
     """Print the one line for a campaign command's failure and return its exit code (2 bad
     input, 130 interrupted, 1 a run or the toolchain failed); None: not ours, re-raise."""
     if isinstance(exc, InputError):
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return report(exc)
     if isinstance(exc, KeyboardInterrupt):
         print("interrupted: finished runs are kept; rerun the same command to resume",
               file=sys.stderr)
         return 130
     if isinstance(exc, (RunFailed, ToolchainError, OSError)):  # finished runs are kept
-        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"error: {text}; finished runs are kept, rerun to resume", file=sys.stderr)
-        return 1
+        return report(exc, then="; finished runs are kept, rerun to resume")
     return None
 
 

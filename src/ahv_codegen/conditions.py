@@ -37,7 +37,8 @@ NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
 #: corners diverge in the combined row). The altitude loop is the paper's, slower than
 #: the perfect-sensor one, its filters 0.05 s, the authority schedule milder and not cut at the
 #: limits (noise keeps the elevator's input off its command): with the perfect-sensor altitude
-#: loop 8 of the 64 corners diverge in the combined row after the switch.
+#: loop 8 of the 64 corners diverge in the combined row after the switch. Its c_h here is the
+#: paper's gains.c_h; jobs() sets it from the base scenario's gains.c_h.
 OBSERVER = {"V": 5.0, "h": 0.2, "gamma": 2.0, "alpha": 3.0, "q": 10.0}  # 0: the other states
 NOISY_SENSORS = {"robust": {
     "observer": [OBSERVER.get(n, 0.0) for n in DEFAULT_MODEL.state_names],
@@ -77,8 +78,13 @@ def run_condition(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
 
 def jobs(base: str, overrides: dict[str, Any], controllers: tuple[str, ...]
          ) -> list[tuple[str, str, dict[str, Any]]]:
+    """(condition, controller, resolved scenario) of each cell; a condition's robust.c_h (the
+    noisy-sensor tuning's altitude loop) is the base scenario's gains.c_h."""
+    c_h = scenarios.load(base, overrides)["gains"]["c_h"]
     out = []
     for condition, keys in CONDITIONS.items():
+        if "c_h" in keys.get("robust", {}):
+            keys = {**keys, "robust": {**keys["robust"], "c_h": c_h}}
         for controller in controllers:
             merged = {**overrides, **keys, "controller": controller}
             out.append((condition, controller, scenarios.load(base, merged)))
@@ -139,11 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
-    except AhvError as exc:  # bad input 2, the toolchain or a write 1: one line
+    except (AhvError, OSError) as exc:  # bad input 2, the toolchain or the disk 1: one line
         return report(exc)
-    except OSError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         print("interrupted: nothing written", file=sys.stderr)
         return 130
@@ -155,8 +158,7 @@ def main(argv: list[str] | None = None) -> int:
             write_atomic(args.out / "conditions.json",
                          (json.dumps(records, indent=1) + "\n").encode())
         except OSError as exc:  # e.g. a full disk: one line, nothing half-written
-            print(f"error: {exc}", file=sys.stderr)
-            return 1
+            return report(exc)
     return 0
 
 

@@ -9,7 +9,7 @@ from .derive.loop_layout import output_unit
 from .derive.models import BUILTIN, DEFAULT
 from .errors import AhvError, report
 from .model import load_model
-from .trim import trim
+from .trim import condition_text, trim, unit_suffix
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,18 +24,12 @@ def main(argv: list[str] | None = None) -> int:
         d = model.definition
         point = trim(*d.operating_point, model=model)
         terms = model.lie(point.state)
-    except AhvError as exc:  # no compiler, a foreign cache (1), no trim there (2): one line
+    except (AhvError, OSError) as exc:  # no compiler, a foreign cache, a disk (1), no trim (2)
         return report(exc)
-    except OSError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    units = {q.name: q.unit for q in d.states + d.inputs}
-    where = ", ".join(f"{n} = {v:g} {units[n]}" for n, v in zip(d.trim.conditions,
-                                                                d.operating_point))
-    print(f"{d.trim.what} of {d.summary} at {where} (nominal model):")
+    print(f"{d.trim.what} of {d.summary} at {condition_text(d, d.operating_point)} "
+          "(nominal model):")
     for n in d.trim.unknowns + tuple(i for i, _ in d.trim.tied):
-        unit = "" if units[n] == "-" else f" {units[n]}"
-        print(f"  {n:7} = {getattr(point, n):.10g}{unit}")
+        print(f"  {n:7} = {getattr(point, n):.10g}{unit_suffix(d, n)}")
     print("exact feedback-linearisation terms there:")
     for i, (o, f) in enumerate(zip(d.outputs, terms.f)):
         print(f"  f_{o.short} = L_f^{o.degree} {o.state} = {f:.10g} {output_unit(d, i, o.degree)}")

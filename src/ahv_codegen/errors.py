@@ -2,7 +2,8 @@
 
 Every command catches AhvError at its top, prints its message as one line and exits with its
 exit_code: 2 for bad input (a scenario, an argument, a model definition: fix what you gave),
-1 for the toolchain or the disk (a compiler, the cache, a write: fix the machine). Nothing
+1 for the toolchain or the disk (a compiler, the cache, a write: fix the machine); an OSError
+the project did not wrap (the disk, a permission) is reported the same way, exit 1. Nothing
 else is caught, so a bug still shows its traceback.
 """
 
@@ -27,10 +28,16 @@ class ToolchainError(AhvError):
     exit_code = 1
 
 
-def report(exc: AhvError, prog: str | None = None) -> int:
-    """Print exc as the command's one-line error and return its exit code."""
+def report(exc: BaseException, prog: str | None = None, then: str = "") -> int:
+    """Print exc as the command's one-line error (its first line, then `then`) and return its
+    exit code: an AhvError's own; anything else a command chose to report 1 (an OSError the
+    project did not wrap, e.g. a disk or a permission: '<path>: <what happened>')."""
     import sys
 
-    first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    print(f"{prog}: error: {first}" if prog else f"error: {first}", file=sys.stderr)
-    return exc.exit_code
+    text = str(exc)
+    if isinstance(exc, OSError) and not isinstance(exc, AhvError) and exc.strerror:
+        names = [str(f) for f in (exc.filename, exc.filename2) if f is not None]
+        text = ": ".join([*names, exc.strerror])
+    first = text.splitlines()[0] if text else type(exc).__name__
+    print(f"{prog}: error: {first}{then}" if prog else f"error: {first}{then}", file=sys.stderr)
+    return exc.exit_code if isinstance(exc, AhvError) else 1

@@ -39,9 +39,11 @@ def generation_key(structure: Structure, model_name: str = DEFAULT) -> str:
     if model_name not in BUILTIN:  # a model file outside derive/: its own text
         digest.update(b"\0" + Path(model_name).read_bytes())
     digest.update(ca.__version__.encode())
-    for folder, pattern in ((DERIVE_DIR, "**/*.py"), (TEMPLATE_DIR, "**/*.j2")):  # models, fmu/
+    for folder, pattern in ((DERIVE_DIR, "**/*.py"), (TEMPLATE_DIR, "**/*.j2")):  # models/
         for path in sorted(folder.glob(pattern)):
             name = path.relative_to(folder).as_posix()
+            if folder == TEMPLATE_DIR and name.startswith("fmu/"):  # never in a loop's C
+                continue
             digest.update(name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 

@@ -189,9 +189,10 @@ def _say(text: str, quiet: bool) -> None:
         print(text, flush=True)
 
 
-def margin(config: MarginConfig, executor: Any, *, quiet: bool = False,
+def margin(config: MarginConfig, executor: Any, n_params: int, *, quiet: bool = False,
            progress: bool = False) -> dict[str, Any]:
-    """Bisection over corner campaigns; every Delta tried with its counts and failures."""
+    """Bisection over corner campaigns; every Delta tried with its counts and failures.
+    n_params: the uncertain parameters of the scenario's model (check(config).n_params)."""
     tried: dict[float, dict[str, Any]] = {}
 
     def holds(delta: float) -> bool:
@@ -210,9 +211,8 @@ def margin(config: MarginConfig, executor: Any, *, quiet: bool = False,
 
     result = _bisect_and_say(holds, *config.bracket, config.tol, "margin", quiet)
     at = tried[result.hi]["failures"] if result.hi is not None else []
-    n = config.spec(result.hi).n_params if at else N_PARAMS
     return {**_outcome(result, "margin"), "tried": [tried[d] for d in sorted(tried)],
-            "first_failure": first_failure(result.hi, at, n) if at else None}
+            "first_failure": first_failure(result.hi, at, n_params) if at else None}
 
 
 def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) -> dict[str, Any]:
@@ -293,7 +293,8 @@ def run(config: MarginConfig, *, quiet: bool = False) -> dict[str, Any]:
     ceiling = trim_ceiling(base.scenario, config.tol, quiet=quiet)
     with process_pool(config.workers) as pool:
         try:
-            found = margin(config, pool, quiet=quiet, progress=not quiet and sys.stderr.isatty())
+            found = margin(config, pool, base.n_params, quiet=quiet,
+                           progress=not quiet and sys.stderr.isatty())
         except KeyboardInterrupt:
             stop_workers(pool)
             raise

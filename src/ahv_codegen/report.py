@@ -193,11 +193,8 @@ def _main(argv: list[str] | None) -> int:
         check_writable(args.out)
         data = compute(args.out / "runs", fresh=args.fresh, progress=say)
         written = write_report(args.out, data)
-    except AhvError as exc:  # bad input 2, the toolchain or a write 1: one line
+    except (AhvError, OSError) as exc:  # bad input 2, the toolchain or the disk 1: one line
         return report(exc)
-    except OSError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
     if not args.quiet:
         print(f"wrote {args.out / REPORT} and {len(written) - 1} figure files")
     for run in data.diverged:

@@ -202,11 +202,8 @@ def _main(argv: list[str] | None) -> int:
             print(f"warning: design rule: {rule}", file=sys.stderr)
         result = run_one(s, args.quiet)
         write_outputs(out, result)
-    except AhvError as exc:  # bad input 2, the toolchain or a write 1: one line
+    except (AhvError, OSError) as exc:  # bad input 2, the toolchain or the disk 1: one line
         return report(exc)
-    except OSError as exc:  # any other I/O failure: one line
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
     if not args.quiet:
         print(summary_table(result))
         print(f"wrote {out}/metrics.json, timeseries.csv, timeseries.npz, scenario.toml")

@@ -56,6 +56,19 @@ class TrimPoint:
         return np.array([v.get(n, 0.0) for n in self.definition.input_names])
 
 
+def unit_suffix(definition: ModelDefinition, name: str) -> str:
+    """' <unit>' to print after a value of name; '' for a dimensionless one ('-')."""
+    unit = definition.unit_of(name)
+    return "" if unit == "-" else f" {unit}"
+
+
+def condition_text(definition: ModelDefinition, values) -> str:
+    """The trim conditions at values, as the errors and the cruise table name them: 'V = 4590
+    m/s, h = 33528 m'."""
+    return ", ".join(f"{n} = {v:g}{unit_suffix(definition, n)}"
+                     for n, v in zip(definition.trim.conditions, values))
+
+
 def trim(*conditions: float, p: np.ndarray | None = None,
          model: CompiledModel | None = None) -> TrimPoint:
     """Solve the model's trim residual = 0 at the given conditions (the AHV: V, h) for the
@@ -66,9 +79,8 @@ def trim(*conditions: float, p: np.ndarray | None = None,
     if len(conditions) != len(t.conditions):
         raise TypeError(f"trim of model {d.name!r} takes {len(t.conditions)} conditions "
                         f"({', '.join(t.conditions)}), got {len(conditions)}")
-    units = {q.name: q.unit for q in d.states + d.inputs}
     p = np.zeros(d.n_params) if p is None else np.asarray(p, dtype=float)
-    where = ", ".join(f"{n} = {v:g} {units[n]}" for n, v in zip(t.conditions, conditions))
+    where = condition_text(d, conditions)
     must_be_positive = [n for n in t.conditions if n in t.positive]
     if not np.all(np.isfinite(conditions)) or any(
             v <= 0 for n, v in zip(t.conditions, conditions) if n in t.positive):
@@ -98,10 +110,9 @@ def trim(*conditions: float, p: np.ndarray | None = None,
 
 def _checked(point: TrimPoint, where: str) -> TrimPoint:
     d = point.definition
-    units = {q.name: q.unit for q in d.states + d.inputs}
     problems = []
     for name, value, bound in zip(d.trim.unknowns, point.unknowns, d.trim.bounds):
-        unit = "" if units[name] == "-" else f" {units[name]}"
+        unit = unit_suffix(d, name)
         if name in d.trim.positive and not 0 < value <= bound:
             problems.append(f"{name} = {value:.3g}{unit} (limit 0..{bound})")
         elif name not in d.trim.positive and abs(value) > bound:
