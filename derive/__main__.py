@@ -13,8 +13,8 @@ from pathlib import Path
 
 from ..atomic import check_writable
 from ..errors import AhvError, report
-from ..paths import GENERATED_DIR
-from .generate import differences, generated_files, output_folder, write
+from ..paths import GENERATED_DIR, output_folder
+from .generate import differences, generated_files, write
 from .model_def import ModelDefinitionError
 from .models import BUILTIN, is_builtin, load
 

@@ -17,15 +17,10 @@ from .c_emit import casadi_source
 from .loop_emit import closed_loop_files
 from .loop_layout import Structure, default_structure
 from .model_def import ModelDefinition
-from .models import DEFAULT, DEFAULT_MODEL
+from .models import DEFAULT_MODEL
 from .python_emit import MATH_NAMES, python_function
 from .render import render
 from .terms import derive, model_functions
-
-
-def output_folder(generated_root: Path, model: ModelDefinition) -> Path:
-    """Where a builtin model's files live: generated/ for the default, generated/<name>/ else."""
-    return generated_root if model.name == DEFAULT else generated_root / model.name
 
 
 def common_values(model: ModelDefinition, source: str | None = None) -> dict:

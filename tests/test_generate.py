@@ -8,7 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from ahv_codegen.derive.generate import differences, generated_files, output_folder
+from ahv_codegen.derive.generate import differences, generated_files
+from ahv_codegen.paths import output_folder
 from ahv_codegen.derive.models import BUILTIN, load
 from ahv_codegen.paths import GENERATED_DIR, PROJECT_ROOT
 
