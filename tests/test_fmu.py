@@ -28,12 +28,13 @@ from fmpy.validation import validate_fmu  # noqa: E402
 
 from ahv_codegen import scenario  # noqa: E402
 from ahv_codegen.derive.loop_layout import run_layout, summary_fields  # noqa: E402
+from ahv_codegen.derive.models import load as load_definition  # noqa: E402
 from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
 from ahv_codegen.loop_library import load_loop  # noqa: E402
 from ahv_codegen.model import load_model  # noqa: E402
 from ahv_codegen.params import model_of, run_inputs  # noqa: E402
 from ahv_codegen.simulate import simulate, start_trim  # noqa: E402
-from ahv_codegen.trim import trim  # noqa: E402
+from ahv_codegen.trim import TrimPoint, trim  # noqa: E402
 
 STATE = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
 FMI2_ERROR, FMI2_DISCARD = 3, 2
@@ -41,17 +42,22 @@ BIN = Path(sys.executable).parent
 
 
 @functools.lru_cache(maxsize=8)
+def _exported(*argv: str) -> Path:
+    """`python -m ahv_codegen.fmu --out DIR *argv` once per test session and argv."""
+    out = Path(tempfile.mkdtemp(prefix="ahv-fmu-test-"))
+    atexit.register(shutil.rmtree, out, True)
+    assert fmu_main(["--out", str(out), *argv]) == 0
+    return out
+
+
 def built(*fmus: str, model: str | None = None) -> Path:
     """`python -m ahv_codegen.fmu --out DIR --fmus ... [--model model]` once per test session,
     set of FMUs and model (default plant and controller, which also gives the SSP;
     test_fmu_controller and test_fmu_cosim use it too). The plant's tests build the plant alone,
     so they run while a change to the controller's layout is half-way (when the controller build
     is refused)."""
-    out = Path(tempfile.mkdtemp(prefix="ahv-fmu-test-"))
-    atexit.register(shutil.rmtree, out, True)
-    chosen = ["--model", model] if model else []
-    assert fmu_main(["--out", str(out), "--fmus", *(fmus or ("plant", "controller")), *chosen]) == 0
-    return out
+    chosen = ("--model", model) if model else ()
+    return _exported("--fmus", *(fmus or ("plant", "controller")), *chosen)
 
 
 @pytest.fixture(scope="module")
@@ -409,6 +415,24 @@ def test_bad_arguments_are_one_line_exit_2_and_write_nothing(tmp_path: Path, cap
     assert not out.exists()
 
 
+def test_an_out_one_cannot_look_at_is_one_line_exit_2(tmp_path: Path, capsys) -> None:
+    out = tmp_path / ("x" * 300)  # longer than a file name may be
+    code, err = _cli(["--out", str(out)], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "--out: cannot use" in err and "Traceback" not in err
+
+
+def test_a_scenario_without_a_trim_is_one_line_exit_2_naming_the_trim(tmp_path: Path, capsys) -> None:
+    """The trim's own message, not another option's label: the scenario is what is wrong."""
+    high = tmp_path / "high.toml"
+    high.write_text('name = "high"\n[initial]\nV = 3600.0\nh = 45000.0\n')
+    out = tmp_path / "out"
+    code, err = _cli(["--out", str(out), "--scenario", str(high), "--fmus", "controller"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "no trim at V = 3600 m/s" in err and "--fmi" not in err
+    assert not out.exists()
+
+
 def test_an_out_that_is_a_file_is_refused(tmp_path: Path, capsys) -> None:
     target = tmp_path / "file"
     target.write_text("keep")
@@ -658,7 +682,12 @@ def test_the_wrappers_are_clean_under_asan_and_ubsan_with_random_extreme_and_non
     assert "runtime error" not in run.stderr
 
 
-def test_the_curved_model_exports_its_own_plant_fmu_that_holds_its_own_trim(tmp_path: Path) -> None:
+def curved_trim() -> TrimPoint:
+    """The curved model's trim at its own operating point."""
+    return trim(*load_definition("curved").operating_point, model=load_model("curved"))
+
+
+def test_the_curved_model_exports_its_own_plant_fmu_that_holds_its_own_trim(tmp_path: Path, cruise: TrimPoint) -> None:
     """--model curved: names and prefix from its definition, the curved trim as start, and the
     ME FMU at that start stays there (x' = 0 at a trim), at another alpha than the flat model's."""
     assert fmu_main(["--out", str(tmp_path), "--model", "curved", "--fmus", "plant"]) == 0
@@ -667,7 +696,7 @@ def test_the_curved_model_exports_its_own_plant_fmu_that_holds_its_own_trim(tmp_
     md = read_model_description(str(fmu))
     assert md.modelExchange.modelIdentifier == "ahv_curved_plant"
     start = {v.name: float(v.start) for v in md.modelVariables if v.name.endswith("_0")}
-    flat, curved = trim(4590.288, 33528.0), trim(4590.288, 33528.0, model=load_model("curved"))
+    flat, curved = cruise, curved_trim()
     assert start["alpha_0"] == curved.alpha and abs(curved.alpha - flat.alpha) > 1e-3
     result = fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=0.5,
                                output=list(STATE))
@@ -708,6 +737,12 @@ MODEL = ModelDefinition(
     assert fmu_main(["--out", str(tmp_path), "--model", str(tmp_path / "none.py")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--model" in err[0] and "none.py" in err[0]
+    furlong = tmp_path / "furlong.py"  # a unit that is not SI: the unit, not another option
+    furlong.write_text(model.read_text().replace('Quantity("w", "rad/s")', 'Quantity("w", "furlong/s")'))
+    assert fmu_main(["--out", str(tmp_path / "none"), "--model", str(furlong), "--fmus", "plant"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unit 'furlong/s'" in err[0] and "--fmi" not in err[0], err
+    assert not (tmp_path / "none").exists()
     # a model without a loop: its plant by default, its controller refused
     alone = tmp_path / "alone"
     assert fmu_main(["--out", str(alone), "--model", str(model)]) == 0
@@ -726,8 +761,9 @@ CURVED_FILES = ["ahv_curved_closed_loop.fmu", "ahv_curved_controller.fmu", "ahv_
 
 
 def curved_built() -> Path:
-    """`--model curved` without --fmus: every FMU the curved model has, and its SSP."""
-    return built("plant", "controller", "closed_loop", model="curved")
+    """`--model curved` without --fmus: every FMU the curved model has, and its SSP (the default
+    choice of FMUs for a builtin model with a loop)."""
+    return _exported("--model", "curved")
 
 
 @pytest.mark.parametrize("name", [n for n in CURVED_FILES if n.endswith(".fmu")])
@@ -750,7 +786,7 @@ def test_every_curved_fmu_validates_and_exports_exactly_the_fmi_api(name: str, t
 
 def test_the_default_scenario_flown_by_curved_starts_at_curveds_own_trim() -> None:
     """--model curved sets the scenario's model: every FMU starts at the curved trim."""
-    curved = trim(4590.288, 33528.0, model=load_model("curved"))
+    curved = curved_trim()
     for name in ("ahv_curved_controller.fmu", "ahv_curved_closed_loop.fmu"):
         md = read_model_description(str(curved_built() / name))
         start = {v.name: float(v.start) for v in md.modelVariables if v.start is not None}

@@ -15,11 +15,11 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from ..build import BuildError
 from ..derive.model_def import ModelDefinition, ModelDefinitionError
 from ..derive.models import BUILTIN, DEFAULT
 from ..derive.models import load as load_model_definition
 from ..cli import OneLineParser
+from ..errors import AhvError, InputError, report
 from .archive import write_archives
 from ..scenario import ScenarioError, load
 from .closed_loop_fmu import closed_loop_fmu
@@ -90,32 +90,36 @@ def _loop_refusal(model: ModelDefinition, name: str, asked: list[str]) -> str | 
     return None
 
 
-def _main(argv: list[str] | None) -> int:
-    args = _parser().parse_args(argv)
-    if args.out.exists() and not args.out.is_dir():
-        return _fail(2, f"--out: {args.out} exists and is not a directory")
+def _chosen(args: Any) -> tuple[dict[str, Any], ModelDefinition, dict[str, Fmu]]:
+    """The resolved scenario, the model's definition and the asked FMUs, built in memory."""
+    try:
+        if args.out.exists() and not args.out.is_dir():
+            raise InputError(f"--out: {args.out} exists and is not a directory")
+    except OSError as e:  # a path one may not look at, or too long a name
+        raise InputError(f"--out: cannot use {args.out}: {e.strerror or e}") from None
     try:
         named = load_model_definition(args.model) if args.model else None
     except ModelDefinitionError as e:
-        return _fail(2, f"--model: {e}")
+        raise InputError(f"--model: {e}") from None
     try:  # a builtin --model is the scenario's model: its lists, its operating point
         s = load(args.scenario, {"model": args.model} if args.model in BUILTIN else None)
     except ScenarioError as e:
-        return _fail(2, str(e) if str(e).startswith("--scenario") else f"--scenario: {e}")
+        raise InputError(str(e) if str(e).startswith("--scenario") else f"--scenario: {e}") from None
     name = args.model or s["model"]
     model = named or load_model_definition(name)
-    which = args.fmus or (list(BUILDERS) if model.loop is not None and name in BUILTIN else ["plant"])
+    which = args.fmus or (["plant"] if _loop_refusal(model, name, list(BUILDERS)) else list(BUILDERS))
     refusal = _loop_refusal(model, name, which)
     if refusal:
-        return _fail(2, refusal)
+        raise InputError(refusal)
+    return s, model, build_all(args.fmi, s, which, name)
+
+
+def _main(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
     try:
-        fmus = build_all(args.fmi, s, which, name)
-    except (ScenarioError, ModelDefinitionError) as e:
-        return _fail(2, str(e))
-    except ValueError as e:
-        return _fail(2, f"--fmi {args.fmi}: {e}")
-    except BuildError as e:
-        return _fail(1, str(e).splitlines()[0])
+        s, model, fmus = _chosen(args)
+    except AhvError as e:  # bad input (2), a failing toolchain (1): one line, nothing written
+        return report(e, PROG)
     outputs = {f"{fmu.identifier}.fmu": fmu.files for fmu in fmus.values()}
     if "plant" in fmus and "controller" in fmus and args.fmi == 2:  # SSP of FMI 2 FMUs (libcosim)
         outputs[f"{ssp_name(model)}.ssp"] = ssp_files(ssp_name(model), fmus["plant"], fmus["controller"],

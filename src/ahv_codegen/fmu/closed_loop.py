@@ -21,7 +21,7 @@ from ..derive.loop_layout import loop_names
 from ..derive.loop_layout import (Structure, loop_param_layout, loop_state_layout, output_unit, run_layout,
                                   step_metrics)
 from ..params import model_of, run_inputs
-from .controller import packed
+from .controller import packed, reference_per_output
 from .parameters import parameter_entries
 from .ports import Port, check_port_sizes, header_ports
 from .variables import Unknown, VariableTable
@@ -88,7 +88,7 @@ def loop_structure(s: dict[str, Any], structure: Structure, header: str,
     if with_time:
         t.add_time()
     outputs = tuple(Unknown(v, ()) for g in ("x", "err", "u") for v in t.vrs(g))
-    per_output = xl.sizes["ref"] // len(model.outputs)  # y_d, y_d' of each output
+    per_output = reference_per_output(model, xl.sizes["ref"])
     errors = tuple((xl.offsets["x"] + i, xl.offsets["ref"] + per_output * k)
                    for k, i in enumerate(model.output_indices))
     if not noise and structure.noise:

@@ -58,9 +58,14 @@ def packed(make: Callable[[], np.ndarray]) -> np.ndarray:
         raise BuildError(f"params.py does not fill derive/loop_layout.py's parameter layout: {e.args[0]}") from None
 
 
+def reference_per_output(model: ModelDefinition, ref_size: int) -> int:
+    """Entries of the filtered reference (ref_size in all) per output: y_d, y_d' (the layout's 2)."""
+    return ref_size // len(model.outputs)
+
+
 def reference_starts(model: ModelDefinition, ref_size: int, x0: np.ndarray) -> list[float]:
     """The loop's reference at the trim x0, at rest: per output y_d = y(x0), its derivatives 0."""
-    per_output = ref_size // len(model.outputs)
+    per_output = reference_per_output(model, ref_size)
     return [float(v) for i in model.output_indices for v in [x0[i]] + [0.0] * (per_output - 1)]
 
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from ..build import BuildError
+from ..derive.loop_layout import channel_state_names
 from ..derive.model_def import ModelDefinition, rate_unit
 from ..derive.terms import EmittedFunction, derive, dynamics_function, lie_function
 from ..scenario import SCHEMA
@@ -50,27 +52,21 @@ def _jacobian_rows(fn: EmittedFunction, wrt: tuple[int, ...]) -> list[list[int]]
     return _rows_depending(ca.jacobian(stacked, ca.vertcat(*[symbols[i] for i in wrt])).sparsity())
 
 
-def channel_variable_names(model: ModelDefinition) -> list[str]:
-    """FMI names of each output's channel states: y itself, then y_d1, y_d2, ... (V, V_d1, V_d2,
-    h, h_d1, ...): FMI names cannot hold primes."""
-    return [o.state if k == 0 else f"{o.state}_d{k}" for o in model.outputs for k in range(o.degree)]
-
-
 def _lie_variables(model: ModelDefinition, lie: EmittedFunction) -> tuple[list[dict], list[int]]:
     """Output variables of the model's lie function that are not plant states, and their rows
     in its outputs.
 
-    The channel states take channel_variable_names (the outputs are states themselves, so they
-    are not repeated); f and B take the names their port documentation gives, B in CasADi's
-    column-major storage order.
+    The channel states take channel_state_names (y, y_d1, ...: FMI names hold no primes; the
+    outputs are states themselves, so they are not repeated); f and B take the names their port
+    documentation gives, B in CasADi's column-major storage order.
     """
     items, rows, row = [], [], 0
-    channel = iter(channel_variable_names(model))
+    channel = iter(channel_state_names(model))
     chain_ports = {f"y{o.short}" for o in model.outputs}
     for port in lie.outputs:
         pairs = named_units(port.doc)
         if len(pairs) != port.rows * port.cols:
-            raise ValueError(f"{lie.name} output {port.name}: its documentation names {len(pairs)} "
+            raise BuildError(f"{lie.name} output {port.name}: its documentation names {len(pairs)} "
                              f"entries, the port has {port.rows * port.cols}")
         if port.cols > 1:  # a matrix documented row by row as b11, b12, ...: column-major order
             pairs = [pairs[r * port.cols + c] for c in range(port.cols) for r in range(port.rows)]

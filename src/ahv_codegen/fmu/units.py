@@ -9,12 +9,18 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from ..errors import InputError
+
 #: Base units FMI 2 and 3 know, in the order of their <BaseUnit> attributes.
 BASE_UNITS: tuple[str, ...] = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 #: How the model tables write "dimensionless".
 DIMENSIONLESS = "-"
 
 _FACTOR = re.compile(r"^([A-Za-z]+|1)(?:\^(-?\d+))?$")
+
+
+class UnitError(InputError):
+    """A unit the model's tables write that is not SI (a model file's typo): exit code 2."""
 
 
 @dataclass(frozen=True)
@@ -43,14 +49,14 @@ def parse_unit(name: str) -> Unit:
         for factor in group.replace(" ", "*").split("*"):  # "N*m" or "N m"
             match = _FACTOR.match(factor.strip())
             if not match:
-                raise ValueError(f"unit {name!r}: cannot read the factor {factor!r}")
+                raise UnitError(f"unit {name!r}: cannot read the factor {factor!r}")
             base, power = match.group(1), int(match.group(2) or 1)
             if base == "1":
                 if i != 0 or match.group(2) or "*" in group:
-                    raise ValueError(f"unit {name!r}: 1 only as a numerator")
+                    raise UnitError(f"unit {name!r}: 1 only as a numerator")
                 continue
             if base not in exponents and base not in DERIVED:
-                raise ValueError(f"unit {name!r}: {base!r} is not an SI base or derived unit")
+                raise UnitError(f"unit {name!r}: {base!r} is not an SI base or derived unit")
             sign = 1 if i == 0 else -1
             for b, e in (DERIVED[base] if base in DERIVED else {base: 1}).items():
                 exponents[b] += sign * power * e
