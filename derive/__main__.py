@@ -11,9 +11,9 @@ import sys
 import time
 from pathlib import Path
 
-from ..atomic import check_writable
-from ..errors import AhvError, report
-from ..paths import GENERATED_DIR, output_folder
+from ..core.atomic import check_writable
+from ..core.errors import AhvError, report
+from ..core.paths import GENERATED_DIR, output_folder
 from .generate import differences, generated_files, write
 from .model_def import ModelDefinitionError
 from .models import BUILTIN, is_builtin, load

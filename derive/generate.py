@@ -12,7 +12,7 @@ import difflib
 from pathlib import Path
 from types import SimpleNamespace
 
-from ..atomic import write_atomic
+from ..core.atomic import write_atomic
 from .c_emit import casadi_source
 from .loop_emit import closed_loop_files
 from .loop_layout import Structure, default_structure

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 class RelativeDegreeError(InputError):

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field, is_dataclass
 from types import SimpleNamespace
 from typing import Any
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 
 class ModelDefinitionError(InputError):

@@ -10,7 +10,7 @@ from typing import Any
 import casadi as ca
 import jinja2
 
-from ..paths import TEMPLATE_DIR
+from ..core.paths import TEMPLATE_DIR
 
 _COMMENTS = {
     "c": ("/*", " *", " */"),

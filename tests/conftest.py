@@ -17,12 +17,12 @@ from pathlib import Path
 
 import pytest
 
-from ahv_codegen.build import LibrarySpec, ensure_library
+from ahv_codegen.compiled.build import LibrarySpec, ensure_library
 from ahv_codegen.derive.model_def import ModelDefinition
 from ahv_codegen.derive.models import BUILTIN, DEFAULT_MODEL, load
-from ahv_codegen.model import CompiledModel, load_model, model_folder
-from ahv_codegen.paths import PROJECT_ROOT
-from ahv_codegen.trim import TrimPoint, trim
+from ahv_codegen.compiled.model import CompiledModel, load_model, model_folder
+from ahv_codegen.core.paths import PROJECT_ROOT
+from ahv_codegen.sim.trim import TrimPoint, trim
 
 TUTORIAL = PROJECT_ROOT / "docs" / "extending.md"
 TUTORIAL_ID = "tutorial"

@@ -13,12 +13,13 @@ import sys
 import numpy as np
 import pytest
 
-from ahv_codegen import batch, build, loop_library, model
-from ahv_codegen import scenario as scenarios
-from ahv_codegen.batch import simulate_batch
+from ahv_codegen.sim import batch
+from ahv_codegen.compiled import build, loop_library, model
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.sim.batch import simulate_batch
 from ahv_codegen.derive.loop_layout import log_columns, loop_state_layout
-from ahv_codegen.params import model_of, structure_of
-from ahv_codegen.simulate import simulate
+from ahv_codegen.compiled.params import model_of, structure_of
+from ahv_codegen.sim.simulate import simulate
 
 CONTRACTING_FLAGS = ("-ffp-contract=fast", "-freciprocal-math")
 
@@ -185,7 +186,7 @@ def test_a_run_gives_the_same_numbers_in_any_lane_and_alone() -> None:
 def test_a_batched_campaign_is_the_scalar_campaign(tmp_path) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
-    from ahv_codegen.campaign import CampaignSpec, run_campaign
+    from ahv_codegen.studies.campaign import CampaignSpec, run_campaign
 
     spec = CampaignSpec.create(samples=6, delta=0.2, t_final=4.0, t_switch=1.0, seed=3)
     with ThreadPoolExecutor(1) as pool:

@@ -67,8 +67,8 @@ def test_a_toolchain_or_write_failure_is_one_line_and_exit_1(tmp_path: Path, mon
                                                              capsys, failure: str) -> None:
     """A compiler that refuses (BuildError) or a --json file that cannot be written (WriteError,
     after the minute of measuring) is one line, exit 1, not a traceback."""
-    from ahv_codegen import bench
-    from ahv_codegen.build import BuildError
+    from ahv_codegen.studies import bench
+    from ahv_codegen.compiled.build import BuildError
 
     def measure(*args) -> dict:
         if failure == "build":

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from ahv_codegen.build import (BASE_FLAGS, TUNING_FLAGS, BuildError, LibrarySpec, default_flags,
+from ahv_codegen.compiled.build import (BASE_FLAGS, TUNING_FLAGS, BuildError, LibrarySpec, default_flags,
                                ensure_library)
-from ahv_codegen.paths import GENERATED_DIR
+from ahv_codegen.core.paths import GENERATED_DIR
 
 WRAPPER = """#!/bin/sh
 # a compiler that logs each real compile (not --version or the -### listing), to count them
@@ -87,7 +87,7 @@ def test_concurrent_builders_of_one_key_all_succeed_with_one_compile(
     program = textwrap.dedent(f"""
         from pathlib import Path
         import casadi
-        from ahv_codegen.build import LibrarySpec, ensure_library
+        from ahv_codegen.compiled.build import LibrarySpec, ensure_library
         lib = ensure_library(LibrarySpec('ahv_model', (Path({str(spec.sources[0])!r}),)))
         print(casadi.external('ahv_dynamics', str(lib)).n_in())
     """)

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import pytest
 
-from ahv_codegen import campaign
-from ahv_codegen.campaign import (CampaignError, CampaignSpec, RunSpec, corner_signs, execute, main, process_pool,
+from ahv_codegen.studies import campaign
+from ahv_codegen.studies.campaign import (CampaignError, CampaignSpec, RunSpec, corner_signs, execute, main, process_pool,
                                   run_one, sample_signs)
-from ahv_codegen.campaign_summary import CSV_COLUMNS, METRICS
-from ahv_codegen.paths import PROJECT_ROOT
+from ahv_codegen.studies.campaign_summary import CSV_COLUMNS, METRICS
+from ahv_codegen.core.paths import PROJECT_ROOT
 
 SHORT = ["--t-final", "20", "--t-switch", "8"]
 CORNERS = ["--corners", "--delta", "0.2", *SHORT]  # 64 runs of 20 s: ~3 s on two processes
@@ -413,7 +413,7 @@ def test_the_module_cli_exits_2_without_a_traceback(tmp_path: Path) -> None:
 
 
 def test_runspec_scenarios_are_valid_scenarios() -> None:
-    from ahv_codegen import scenario as scenarios
+    from ahv_codegen.core import scenario as scenarios
 
     r: RunSpec = CampaignSpec.create(samples=1, controller="dsc", t_final=20, t_switch=8).runs()[0]
     assert scenarios.load("paper", {**r.overrides, "t_final": 20.0}) == r.scenario()
@@ -441,7 +441,7 @@ DEFINITION = {"scenario": {"name": "paper"}, "delta": [0.2]}
 
 
 def test_worst_cases_and_percentiles_count_diverged_and_lost_runs() -> None:
-    from ahv_codegen.campaign_summary import aggregates, print_table
+    from ahv_codegen.studies.campaign_summary import aggregates, print_table
 
     records = [_record(0, rms_h=0.1, status="ok"), _record(1, rms_h=0.2, status="ok"),
                _record(2, rms_h=5.0, status="lost", lost_track=True),
@@ -478,7 +478,7 @@ def test_worst_cases_and_percentiles_count_diverged_and_lost_runs() -> None:
 
 
 def test_null_metrics_are_reported_as_null_never_as_zero_nor_averaged() -> None:
-    from ahv_codegen.campaign_summary import aggregates, summary_csv
+    from ahv_codegen.studies.campaign_summary import aggregates, summary_csv
 
     records = [_record(0, rms_h_after=None, osc_delta_e=None, status="ok"),
                _record(1, rms_h_after=0.4, osc_delta_e=0.01, status="ok")]
@@ -494,7 +494,7 @@ def test_null_metrics_are_reported_as_null_never_as_zero_nor_averaged() -> None:
 
 
 def test_records_without_the_status_metrics_are_read_as_diverged_or_ok() -> None:
-    from ahv_codegen.campaign_summary import aggregates, status, summary_csv
+    from ahv_codegen.studies.campaign_summary import aggregates, status, summary_csv
 
     old = [_record(0), _record(1, diverged=True)]  # no status, sat_*, osc_delta_e keys
     assert [status(r) for r in old] == ["ok", "diverged"]
@@ -506,7 +506,7 @@ def test_records_without_the_status_metrics_are_read_as_diverged_or_ok() -> None
 
 
 def test_delta_is_printed_with_enough_digits_everywhere() -> None:
-    from ahv_codegen.campaign_summary import aggregates, describe, print_table
+    from ahv_codegen.studies.campaign_summary import aggregates, describe, print_table
 
     records = [_record(0, delta=0.185), _record(1, delta=0.18)]
     records[1]["definition"]["run"] = records[1]["run"] = 1
@@ -519,7 +519,7 @@ def test_delta_is_printed_with_enough_digits_everywhere() -> None:
 
 
 def test_corners_differing_only_by_swapped_S_and_rho_are_reported_identical() -> None:
-    from ahv_codegen.campaign_summary import aggregates, print_table
+    from ahv_codegen.studies.campaign_summary import aggregates, print_table
 
     spec = CampaignSpec.create(corners=True, delta=0.2, t_final=20, t_switch=8)
     records = [_record(r.index, signs=r.signs) for r in spec.runs()]
@@ -684,7 +684,7 @@ def test_a_campaign_on_the_curved_model_has_its_2_to_the_n_corners() -> None:
 def test_each_failure_is_one_line_with_its_exit_code(capsys) -> None:
     """Bad input 2; a failed run, the toolchain or the disk 1 (finished runs are kept, the line
     says so; an OSError names its path); anything else is not the campaign's to report."""
-    from ahv_codegen.build import BuildError
+    from ahv_codegen.compiled.build import BuildError
 
     kept = "; finished runs are kept, rerun to resume"
     cases = [(CampaignError("--delta: got 0.9\nmore"), 2, "error: --delta: got 0.9"),

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.loop_layout import STEP_METRICS, loop_state_layout
-from ahv_codegen.loop_library import load_loop
-from ahv_codegen.params import run_inputs
-from ahv_codegen.reference_loop import initial_loop_state, run_reference
-from ahv_codegen.simulate import simulate
+from ahv_codegen.compiled.loop_library import load_loop
+from ahv_codegen.compiled.params import run_inputs
+from ahv_codegen.sim.reference_loop import initial_loop_state, run_reference
+from ahv_codegen.sim.simulate import simulate
 
 # exercise every path within 20 s: the reference step, the parameter switch, the unmodeled terms
 OVERRIDES = {"t_final": 20.0, "uncertainty": {"t_switch": 8.0}, "track": {"osc_settle": 2.0},

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.loop_layout import STEP_METRICS, loop_state_layout
-from ahv_codegen.loop_library import load_loop
-from ahv_codegen.params import run_inputs
-from ahv_codegen.sensor_noise import noise_key, standard_normals
-from ahv_codegen.sim import main
-from ahv_codegen.simulate import simulate
-from ahv_codegen.trim import trim
+from ahv_codegen.compiled.loop_library import load_loop
+from ahv_codegen.compiled.params import run_inputs
+from ahv_codegen.core.sensor_noise import noise_key, standard_normals
+from ahv_codegen.cli.sim import main
+from ahv_codegen.sim.simulate import simulate
+from ahv_codegen.sim.trim import trim
 
 EVERY_STEP = {"log_interval": 0.001}
 TINY_NOISE = {"seed": 7, "V": 1e-6, "h": 1e-7, "gamma": 1e-9, "alpha": 1e-9, "q": 1e-9}
@@ -225,7 +225,7 @@ def test_a_late_switch_does_not_dilute_the_oscillation_measure() -> None:
 
 def test_the_conditions_table_runs_each_condition_and_says_how_it_went(tmp_path: Path,
                                                                         monkeypatch, capsys) -> None:
-    from ahv_codegen import conditions
+    from ahv_codegen.studies import conditions
 
     monkeypatch.setattr(conditions, "CONDITIONS", {
         "short": {"t_final": 2.0},
@@ -244,7 +244,7 @@ def test_the_conditions_table_runs_each_condition_and_says_how_it_went(tmp_path:
 @pytest.mark.parametrize("args", [["--controller", "pid"], ["--delta", "0.9"], ["--workers", "0"],
                                   ["--scenario", "nowhere.toml"]])
 def test_the_conditions_table_refuses_bad_arguments_in_one_line(args, capsys) -> None:
-    from ahv_codegen import conditions
+    from ahv_codegen.studies import conditions
 
     assert conditions.main(args) == 2
     err = capsys.readouterr().err
@@ -254,7 +254,7 @@ def test_the_conditions_table_refuses_bad_arguments_in_one_line(args, capsys) ->
 def test_the_noisy_sensor_rows_fly_the_base_scenarios_altitude_gains(tmp_path: Path) -> None:
     """The noisy-sensor tuning's robust.c_h is the base scenario's gains.c_h: paper's by
     default (the table's own value), a --scenario file's when it sets its own."""
-    from ahv_codegen import conditions
+    from ahv_codegen.studies import conditions
 
     paper = scenarios.load("paper")["gains"]["c_h"]
     noisy = [name for name, keys in conditions.CONDITIONS.items() if "robust" in keys]

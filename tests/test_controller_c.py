@@ -5,13 +5,13 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ahv_codegen import scenario as scenarios
-from ahv_codegen.build import LibrarySpec, ensure_library
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.compiled.build import LibrarySpec, ensure_library
 from ahv_codegen.derive.loop_layout import STEP_METRICS, controller_param_layout, loop_state_layout
-from ahv_codegen.loop_library import load_loop
-from ahv_codegen.params import run_inputs
-from ahv_codegen.paths import GENERATED_DIR
-from ahv_codegen.simulate import simulate
+from ahv_codegen.compiled.loop_library import load_loop
+from ahv_codegen.compiled.params import run_inputs
+from ahv_codegen.core.paths import GENERATED_DIR
+from ahv_codegen.sim.simulate import simulate
 
 
 def test_controller_step_equals_the_loops_controller_mid_run() -> None:

@@ -11,8 +11,8 @@ import mpmath
 import numpy as np
 import pytest
 
-from ahv_codegen.build import default_flags
-from ahv_codegen.paths import GENERATED_DIR
+from ahv_codegen.compiled.build import default_flags
+from ahv_codegen.core.paths import GENERATED_DIR
 
 HARNESS = """
 #include <stdio.h>

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import pytest
 
-from ahv_codegen.build import (STALE_SECONDS, CacheError, LibrarySpec, build_key,
+from ahv_codegen.compiled.build import (STALE_SECONDS, CacheError, LibrarySpec, build_key,
                                compiler_command, ensure_library)
-from ahv_codegen.paths import PROJECT_ROOT
-from ahv_codegen.sim import main
+from ahv_codegen.core.paths import PROJECT_ROOT
+from ahv_codegen.cli.sim import main
 
 TINY_C = "double ahv_tiny(double x) { return 2.0 * x; }\n"
 
@@ -202,7 +202,7 @@ def test_sigterm_to_report_ends_its_compiler_and_leaves_no_temporary_file(tmp_pa
 
 BUILD_IN_CACHE = """
 from pathlib import Path
-from ahv_codegen.build import LibrarySpec, ensure_library
+from ahv_codegen.compiled.build import LibrarySpec, ensure_library
 ensure_library(LibrarySpec("tiny", (Path({source!r}),)))
 """
 
@@ -286,7 +286,7 @@ def shared(other_user: OtherUser) -> Iterator[Path]:
 BUILD_TINY = """
 import sys
 from pathlib import Path
-from ahv_codegen.build import BuildError, LibrarySpec, ensure_library
+from ahv_codegen.compiled.build import BuildError, LibrarySpec, ensure_library
 try:
     print(ensure_library(LibrarySpec("tiny", (Path({source!r}),))))
 except BuildError as exc:
@@ -331,9 +331,9 @@ def test_another_users_private_lock_is_one_line(other_user: OtherUser, shared: P
 
 LOAD_SOURCE = """
 import sys
-from ahv_codegen.build import BuildError
+from ahv_codegen.compiled.build import BuildError
 from ahv_codegen.derive.loop_layout import Structure
-from ahv_codegen.loop_library import loop_source
+from ahv_codegen.compiled.loop_library import loop_source
 try:
     print(loop_source(Structure(log_rows=7)).read_text(), end="")
 except BuildError as exc:
@@ -350,7 +350,7 @@ def test_a_structure_generated_by_one_user_is_run_by_another(
     owner-only (as this code did before) is one line naming it."""
     from ahv_codegen.derive import generate
     from ahv_codegen.derive.loop_layout import Structure
-    from ahv_codegen.loop_library import loop_source
+    from ahv_codegen.compiled.loop_library import loop_source
 
     text = "/* the first user's structure */\n"
     monkeypatch.setenv("AHV_CODEGEN_CACHE", str(shared))

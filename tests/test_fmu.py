@@ -26,15 +26,15 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, defaultCallbacks, fmi2CallbackFunct
                        fmi2CallbackLoggerTYPE)
 from fmpy.validation import validate_fmu  # noqa: E402
 
-from ahv_codegen import scenario  # noqa: E402
+from ahv_codegen.core import scenario  # noqa: E402
 from ahv_codegen.derive.loop_layout import run_layout, summary_fields  # noqa: E402
 from ahv_codegen.derive.models import load as load_definition  # noqa: E402
-from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
-from ahv_codegen.loop_library import load_loop  # noqa: E402
-from ahv_codegen.model import load_model  # noqa: E402
-from ahv_codegen.params import model_of, run_inputs  # noqa: E402
-from ahv_codegen.simulate import simulate, start_trim  # noqa: E402
-from ahv_codegen.trim import TrimPoint, trim  # noqa: E402
+from ahv_codegen.cli.fmu import main as fmu_main  # noqa: E402
+from ahv_codegen.compiled.loop_library import load_loop  # noqa: E402
+from ahv_codegen.compiled.model import load_model  # noqa: E402
+from ahv_codegen.compiled.params import model_of, run_inputs  # noqa: E402
+from ahv_codegen.sim.simulate import simulate, start_trim  # noqa: E402
+from ahv_codegen.sim.trim import TrimPoint, trim  # noqa: E402
 
 STATE = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
 FMI2_ERROR, FMI2_DISCARD = 3, 2

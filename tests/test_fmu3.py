@@ -18,9 +18,9 @@ from fmpy.validation import validate_fmu  # noqa: E402
 from test_fmu import STATE, _fmutool_check, applied_commands  # noqa: E402
 from test_fmu_closed_loop import NOISE  # noqa: E402
 
-from ahv_codegen import scenario  # noqa: E402
-from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
-from ahv_codegen.simulate import simulate  # noqa: E402
+from ahv_codegen.core import scenario  # noqa: E402
+from ahv_codegen.cli.fmu import main as fmu_main  # noqa: E402
+from ahv_codegen.sim.simulate import simulate  # noqa: E402
 
 FMI3_DISCARD, FMI3_ERROR = 2, 3
 

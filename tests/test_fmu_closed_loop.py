@@ -15,9 +15,9 @@ from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 from test_fmu import STATE, _fmutool_check, curved_built  # noqa: E402
 
-from ahv_codegen import scenario  # noqa: E402
-from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
-from ahv_codegen.simulate import simulate  # noqa: E402
+from ahv_codegen.core import scenario  # noqa: E402
+from ahv_codegen.cli.fmu import main as fmu_main  # noqa: E402
+from ahv_codegen.sim.simulate import simulate  # noqa: E402
 
 pytestmark = pytest.mark.slow  # compiling the whole loop takes a while
 

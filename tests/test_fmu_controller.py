@@ -17,13 +17,13 @@ from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 from test_fmu import FMI2_ERROR, STATE, Recorder, _fmutool_check, built, curved_built  # noqa: E402
 
-from ahv_codegen import scenario  # noqa: E402
+from ahv_codegen.core import scenario  # noqa: E402
 from ahv_codegen.derive.loop_layout import Structure, controller_param_layout  # noqa: E402
-from ahv_codegen.fmu.cli import main as fmu_main  # noqa: E402
+from ahv_codegen.cli.fmu import main as fmu_main  # noqa: E402
 from ahv_codegen.fmu.controller import controller_structure  # noqa: E402
-from ahv_codegen.paths import GENERATED_DIR  # noqa: E402
-from ahv_codegen.trim import trim  # noqa: E402
-from ahv_codegen.simulate import simulate  # noqa: E402
+from ahv_codegen.core.paths import GENERATED_DIR  # noqa: E402
+from ahv_codegen.sim.trim import trim  # noqa: E402
+from ahv_codegen.sim.simulate import simulate  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -22,10 +22,10 @@ from libcosimpy.CosimManipulator import CosimManipulator  # noqa: E402
 from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
 from test_fmu import STATE, built, curved_built  # noqa: E402
 
-from ahv_codegen import scenario  # noqa: E402
+from ahv_codegen.core import scenario  # noqa: E402
 from ahv_codegen.derive.models import load  # noqa: E402
 from ahv_codegen.fmu.ssp import ssp_name  # noqa: E402
-from ahv_codegen.simulate import simulate  # noqa: E402
+from ahv_codegen.sim.simulate import simulate  # noqa: E402
 
 REFERENCE = ("V_d", "V_d_dot", "h_d", "h_d_dot")
 

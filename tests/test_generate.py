@@ -9,9 +9,9 @@ import time
 from pathlib import Path
 
 from ahv_codegen.derive.generate import differences, generated_files
-from ahv_codegen.paths import output_folder
+from ahv_codegen.core.paths import output_folder
 from ahv_codegen.derive.models import BUILTIN, load
-from ahv_codegen.paths import GENERATED_DIR, PROJECT_ROOT
+from ahv_codegen.core.paths import GENERATED_DIR, PROJECT_ROOT
 
 
 def generate_into(folder: Path) -> float:

@@ -18,11 +18,11 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ahv_codegen import scenario as scenarios
-from ahv_codegen.build import BuildError, LibrarySpec, ensure_library
-from ahv_codegen.paths import GENERATED_DIR, PROJECT_ROOT
-from ahv_codegen.sim import main
-from ahv_codegen.simulate import simulate
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.compiled.build import BuildError, LibrarySpec, ensure_library
+from ahv_codegen.core.paths import GENERATED_DIR, PROJECT_ROOT
+from ahv_codegen.cli.sim import main
+from ahv_codegen.sim.simulate import simulate
 
 LEAVES = [(section, key, rule) for section, table in scenarios.SCHEMA.items()
           if isinstance(table, dict) for key, rule in table.items()]
@@ -191,8 +191,8 @@ def test_an_unwritable_cache_gives_exit_1_with_one_line(tmp_path: Path) -> None:
 
 def test_a_non_finite_controller_state_stops_the_run() -> None:
     """A NaN weight that the saturated commands would hide is still caught, one step later."""
-    from ahv_codegen.loop_library import load_loop
-    from ahv_codegen.params import run_inputs
+    from ahv_codegen.compiled.loop_library import load_loop
+    from ahv_codegen.compiled.params import run_inputs
     from ahv_codegen.derive.loop_layout import SUMMARY_FIELDS, loop_state_layout
 
     s = scenarios.load("paper", {"t_final": 1.0})

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from ahv_codegen.build import CACHE_ENV
-from ahv_codegen.paths import GENERATED_DIR, PROJECT_ROOT, TEMPLATE_DIR
+from ahv_codegen.compiled.build import CACHE_ENV
+from ahv_codegen.core.paths import GENERATED_DIR, PROJECT_ROOT, TEMPLATE_DIR
 
 pytestmark = pytest.mark.slow
 

@@ -14,7 +14,7 @@ from ahv_codegen.derive.loop_layout import (DEFAULT_STRUCTURE, Structure, channe
                                             net_inputs, net_names, run_layout, status_texts)
 from ahv_codegen.derive.model_def import Limit, ModelDefinitionError, Output
 from ahv_codegen.derive.models import DEFAULT_MODEL, load
-from ahv_codegen.paths import GENERATED_DIR
+from ahv_codegen.core.paths import GENERATED_DIR
 
 
 def test_nets_follow_each_output_chain() -> None:

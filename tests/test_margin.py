@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ahv_codegen import margin as m
-from ahv_codegen import scenario as scenarios
-from ahv_codegen.campaign import corner_signs
-from ahv_codegen.campaign_summary import status
-from ahv_codegen.paths import PROJECT_ROOT
+from ahv_codegen.studies import margin as m
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.studies.campaign import corner_signs
+from ahv_codegen.studies.campaign_summary import status
+from ahv_codegen.core.paths import PROJECT_ROOT
 
 # A tight alpha limit: the lift-deficit corners leave it soon after the switch, more of them the
 # larger Delta; 3 s runs with the switch at 1 s keep each campaign of 64 corners about a second.
@@ -100,7 +100,7 @@ def test_records_without_a_status_fail_only_when_diverged() -> None:
 # --------------------------------------------------------------------------- trim ceiling
 
 def test_the_trim_ceiling_brackets_where_a_corner_loses_its_trim() -> None:
-    from ahv_codegen.trim import TrimError, trim
+    from ahv_codegen.sim.trim import TrimError, trim
 
     base = scenarios.load("paper")
     ceiling = m.trim_ceiling(base, 0.01, quiet=True)

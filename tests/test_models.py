@@ -22,8 +22,8 @@ import pytest
 from ahv_codegen.derive.lie import RelativeDegreeError
 from ahv_codegen.derive.model_def import ModelDefinition
 from ahv_codegen.derive.terms import derive
-from ahv_codegen.model import CompiledModel
-from ahv_codegen.trim import TrimPoint, trim
+from ahv_codegen.compiled.model import CompiledModel
+from ahv_codegen.sim.trim import TrimPoint, trim
 from conftest import (TUTORIAL_ID, ModelCase, run, tutorial_argv, tutorial_line,
                       tutorial_model_source, tutorial_output)
 from sympy_reference import reference

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
-from ahv_codegen.simulate import SimResult, simulate
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.sim.simulate import SimResult, simulate
 
 PAPER_RMS_V, PAPER_RMS_H = 0.074, 0.038  # Table 5, the paper's RBF-DSC at Delta = 20 %
 

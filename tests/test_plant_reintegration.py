@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.models import DEFAULT_MODEL
-from ahv_codegen.simulate import simulate
+from ahv_codegen.sim.simulate import simulate
 from sympy_reference import spec_state_derivative
 
 STATE = DEFAULT_MODEL.state_names

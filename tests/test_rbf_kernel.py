@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.loop_layout import SUMMARY_FIELDS
-from ahv_codegen.loop_library import load_loop
-from ahv_codegen.params import run_inputs
+from ahv_codegen.compiled.loop_library import load_loop
+from ahv_codegen.compiled.params import run_inputs
 
 
 @pytest.mark.parametrize("controller", ["rbf-dsc", "dsc"])

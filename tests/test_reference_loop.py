@@ -11,10 +11,10 @@ import pytest
 
 from ahv_codegen.derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, STEP_METRICS,
                                             Structure, loop_param_layout, loop_state_layout)
-from ahv_codegen.reference_loop import (allocate, initial_loop_state, rbf_features,
+from ahv_codegen.sim.reference_loop import (allocate, initial_loop_state, rbf_features,
                                         reference_step, run_reference)
-from ahv_codegen.params import run_inputs
-from ahv_codegen.trim import trim
+from ahv_codegen.compiled.params import run_inputs
+from ahv_codegen.sim.trim import trim
 
 NEVER = 10**9  # k_switch that never comes
 
@@ -65,7 +65,7 @@ def plain_dsc(x0: np.ndarray) -> np.ndarray:
 
 
 def test_the_module_does_not_import_casadi() -> None:
-    code = "import sys, ahv_codegen.reference_loop; sys.exit('casadi' in sys.modules)"
+    code = "import sys, ahv_codegen.sim.reference_loop; sys.exit('casadi' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
@@ -205,9 +205,9 @@ def test_the_unmodeled_terms_enter_V_gamma_and_q_and_leave_the_pitch_rate(x0: np
 def test_the_curved_reference_matches_the_compiled_curved_loop() -> None:
     """The reference built from generated/curved/ (its emitted Python model) against the compiled
     curved loop: the same plant states over 3 s with a switch, far apart from the flat model's."""
-    from ahv_codegen import scenario as scenarios
+    from ahv_codegen.core import scenario as scenarios
     from ahv_codegen.derive.models import load
-    from ahv_codegen.simulate import simulate
+    from ahv_codegen.sim.simulate import simulate
 
     def both(model: str) -> tuple[np.ndarray, np.ndarray]:
         s = scenarios.load("paper", {"model": model, "t_final": 3.0,

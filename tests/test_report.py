@@ -18,13 +18,14 @@ from matplotlib.image import AxesImage, imread
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
-from ahv_codegen import report, report_data
+from ahv_codegen.report import data as report_data
+from ahv_codegen.report import writer as report
 from ahv_codegen.derive.loop_layout import NET_NAMES
-from ahv_codegen.figures import FIGURES, SCALE
-from ahv_codegen.paths import PROJECT_ROOT
-from ahv_codegen.report_data import (DELTAS, ReportData, approx_error, approx_errors, compute,
+from ahv_codegen.report.figures import FIGURES, SCALE
+from ahv_codegen.core.paths import PROJECT_ROOT
+from ahv_codegen.report.data import (DELTAS, ReportData, approx_error, approx_errors, compute,
                                      run_key, scaled_count, variant_overrides)
-from ahv_codegen.sim import PAPER_TABLE5
+from ahv_codegen.cli.sim import PAPER_TABLE5
 
 SHORT = {"t_final": 100.0, "uncertainty": {"t_switch": 40.0}}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

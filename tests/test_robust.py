@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.loop_layout import NET_NAMES
-from ahv_codegen.simulate import simulate
+from ahv_codegen.sim.simulate import simulate
 
 ROBUST = "rbf-dsc-robust"
 EVERY_STEP = {"log_interval": 0.001}
@@ -90,7 +90,7 @@ def test_saturation_awareness_lets_the_vehicle_follow_a_50_m_s_deceleration() ->
 
 
 def test_priority_allocation_meets_the_altitude_row_with_the_throttle_held() -> None:
-    from ahv_codegen.reference_loop import prioritised
+    from ahv_codegen.sim.reference_loop import prioritised
 
     class P:
         priority, u_min, u_max = True, (0.05, -0.35), (1.5, 0.35)
@@ -135,7 +135,7 @@ def test_the_input_gain_estimate_damps_the_weak_elevator_corner() -> None:
     (eig of B_true B_nominal^-1: 0.53, 0.18), rings for a minute after the switch; the adaptive
     allocation raises its gain estimate and the ringing is gone."""
     from ahv_codegen.derive.loop_layout import loop_state_layout
-    from ahv_codegen.params import structure_of
+    from ahv_codegen.compiled.params import structure_of
 
     corner = {"uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
     fixed = run({**BEFORE, "kappa_rate": [0.0, 0.0]}, **corner)
@@ -150,7 +150,7 @@ def test_the_input_gain_estimate_damps_the_weak_elevator_corner() -> None:
 
 def _estimator_state(r, name: str) -> np.ndarray:
     from ahv_codegen.derive.loop_layout import loop_state_layout
-    from ahv_codegen.params import structure_of
+    from ahv_codegen.compiled.params import structure_of
 
     return r.final_state[loop_state_layout(structure_of(r.scenario)).slice(name)]
 
@@ -214,7 +214,7 @@ def test_the_noisy_sensor_tuning_flies_noise_lag_rate_limits_and_delay() -> None
     0.5 /s rate limits, a 10 ms delay) at Delta = 20 %: within Table 5's RMS (0.074 m/s,
     0.038 m, with rounding) at the default corner; the observer's previous gains on gamma, alpha
     and q ([2, 2, 5] rad/s) left 0.063 m."""
-    from ahv_codegen.conditions import CONDITIONS
+    from ahv_codegen.studies.conditions import CONDITIONS
     from ahv_codegen.derive.models import DEFAULT_MODEL
 
     combined = scenarios.load("paper", {"controller": ROBUST,

@@ -10,15 +10,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.loop_layout import loop_names
 from ahv_codegen.derive.loop_layout import RUN_LAYOUT, net_names
 from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.derive.render import environment
-from ahv_codegen.loop_library import load_loop
-from ahv_codegen.params import pack, run_inputs
-from ahv_codegen.paths import GENERATED_DIR
-from ahv_codegen.trim import trim
+from ahv_codegen.compiled.loop_library import load_loop
+from ahv_codegen.compiled.params import pack, run_inputs
+from ahv_codegen.core.paths import GENERATED_DIR
+from ahv_codegen.sim.trim import trim
 
 SANITIZE = ["-fsanitize=address,undefined,float-cast-overflow", "-fno-sanitize-recover=all",
             "-fno-omit-frame-pointer", "-g", "-O1"]

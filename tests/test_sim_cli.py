@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
-from ahv_codegen.outputs import OUTPUT_FILES
-from ahv_codegen.sim import main
-from ahv_codegen.paths import PROJECT_ROOT
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.sim.outputs import OUTPUT_FILES
+from ahv_codegen.cli.sim import main
+from ahv_codegen.core.paths import PROJECT_ROOT
 
 SHORT = ["--t-final", "2"]
 

@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.loop_layout import DEFAULT_STRUCTURE
-from ahv_codegen.loop_library import load_loop
-from ahv_codegen.params import run_inputs
-from ahv_codegen.simulate import _rollout, simulate
-from ahv_codegen.trim import trim
+from ahv_codegen.compiled.loop_library import load_loop
+from ahv_codegen.compiled.params import run_inputs
+from ahv_codegen.sim.simulate import _rollout, simulate
+from ahv_codegen.sim.trim import trim
 
 
 def test_a_long_run_in_slices_equals_one_call() -> None:

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from ahv_codegen.build import compiler_command, default_flags
+from ahv_codegen.compiled.build import compiler_command, default_flags
 from ahv_codegen.derive.math_constants import math_constants
 from ahv_codegen.derive.render import environment
 from ahv_codegen.derive.stage_print import (lanewise_function, per_lane_helpers, rewrite,

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.optimize import fsolve
 
 from ahv_codegen.derive.models import DEFAULT_MODEL
-from ahv_codegen.model import CompiledModel
+from ahv_codegen.compiled.model import CompiledModel
 from sympy_reference import spec_state_derivative
 
 RTOL_RMS = 1e-13

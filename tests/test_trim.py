@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ahv_codegen.model import CompiledModel
-from ahv_codegen.trim import TrimError, TrimPoint, trim
+from ahv_codegen.compiled.model import CompiledModel
+from ahv_codegen.sim.trim import TrimError, TrimPoint, trim
 
 
 def residual_rows(model: CompiledModel) -> list[int]:

@@ -2,6 +2,6 @@
 
 import sys
 
-from .sim import main
+from .cli.sim import main
 
 sys.exit(main())

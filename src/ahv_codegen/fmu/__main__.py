@@ -1,5 +1,5 @@
 """`python -m ahv_codegen.fmu`: see cli.py."""
 
-from .cli import main
+from ..cli.fmu import main
 
 raise SystemExit(main())

@@ -13,7 +13,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from ..atomic import write_atomic
+from ..core.atomic import write_atomic
 
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 

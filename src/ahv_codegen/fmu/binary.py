@@ -13,7 +13,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from ..build import BuildError, compiler_command
+from ..compiled.build import BuildError, compiler_command
 
 FLAGS: tuple[str, ...] = ("-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden",
                           "-Werror=implicit-function-declaration")

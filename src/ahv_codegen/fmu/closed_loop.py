@@ -16,11 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from ..build import BuildError
+from ..compiled.build import BuildError
 from ..derive.loop_layout import loop_names
 from ..derive.loop_layout import (Structure, loop_param_layout, loop_state_layout, output_unit, run_layout,
                                   step_metrics)
-from ..params import model_of, run_inputs
+from ..compiled.params import model_of, run_inputs
 from .controller import packed, reference_per_output
 from .parameters import parameter_entries
 from .ports import Port, check_port_sizes, header_ports

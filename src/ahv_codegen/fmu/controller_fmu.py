@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from .. import scenario as scenarios
+from ..core import scenario as scenarios
 from ..derive.loop_layout import LoopNames, loop_names
 from ..derive.loop_layout import Structure
 from ..derive.model_def import ModelDefinition
-from ..params import model_of
-from ..simulate import start_trim
+from ..compiled.params import model_of
+from ..sim.simulate import start_trim
 from .controller import ControllerStructure, controller_structure
 from .loop_sources import loop_sources
 from .ports import port_indices

@@ -10,7 +10,7 @@ from __future__ import annotations
 from ..derive.generate import structure_files
 from ..derive.loop_layout import DEFAULT_STRUCTURE, Structure
 from ..derive.model_def import ModelDefinition
-from ..model import model_folder
+from ..compiled.model import model_folder
 
 
 def loop_sources(model: ModelDefinition, structure: Structure, basename: str) -> dict[str, bytes]:

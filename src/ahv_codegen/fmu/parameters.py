@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from ..derive.loop_layout import Layout
-from ..scenario import SCHEMA
+from ..core.scenario import SCHEMA
 from .units import parse_unit
 
 

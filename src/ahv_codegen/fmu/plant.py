@@ -11,11 +11,11 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from ..build import BuildError
+from ..compiled.build import BuildError
 from ..derive.loop_layout import channel_state_names
 from ..derive.model_def import ModelDefinition, rate_unit
 from ..derive.terms import EmittedFunction, derive, dynamics_function, lie_function
-from ..scenario import SCHEMA
+from ..core.scenario import SCHEMA
 from .variables import Unknown, VariableTable, named_units
 
 #: The largest relative uncertainty a scenario may ask for (delta times a sign).

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from importlib import metadata
 
-from .. import scenario
+from ..core import scenario
 from ..derive.models import DEFAULT, load
-from ..model import load_model, model_source
-from ..trim import trim
+from ..compiled.model import load_model, model_source
+from ..sim.trim import trim
 from .package import LOG_CATEGORIES, Fmu, assemble, wrapper_name
 from .plant import PlantStructure, plant_structure
 from .render import render

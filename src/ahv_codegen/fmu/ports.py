@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from ..build import BuildError
+from ..compiled.build import BuildError
 
 _PORT = re.compile(r"^\s*\*\s+(in|out)\s+(\w+)\[(\d+)(?:x(\d+))?\]:(.*)$", re.M)
 

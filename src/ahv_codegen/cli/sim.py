@@ -1,0 +1,220 @@
+"""`python -m ahv_codegen.sim`: run a closed-loop scenario and write its numbers and time series.
+
+Exit codes: 0 done, 2 bad input (one line on stderr, nothing written), 3 the run diverged
+(outputs written up to the divergence), 1 the toolchain failed (e.g. no C compiler), 130 and
+143 interrupted by SIGINT or SIGTERM (no outputs of the run are left: they are complete or absent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from ..core import controllers
+from ..core import scenario as scenarios
+from ..core.atomic import write_atomic
+from ..core.errors import AhvError, InputError, report
+from .app import OneLineParser
+from ..derive.models import BUILTIN, DEFAULT
+from ..core.design_rules import broken_rules
+from ..sim.outputs import check_writable, write_outputs
+from ..compiled.params import step_counts
+from ..sim.simulate import SimResult, simulate
+
+#: The paper's Table 5 (Delta = 20 %), RMS tracking errors: V [m/s], h [m], and its names.
+PAPER_TABLE5 = {c.name: (c.paper.rms_V, c.paper.rms_h) for c in controllers.CONTROLLERS if c.paper}
+PAPER_NAMES = {c.name: c.paper.name for c in controllers.CONTROLLERS if c.paper}
+#: Above this many steps on a terminal, a progress bar follows the run's slices (~1 s).
+PROGRESS_STEPS = 400_000
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived: stop, write nothing more, exit 128 + signal number."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.exit_code = 128 + signum
+
+
+def _raise_interrupted(signum: int, _frame) -> None:
+    raise Interrupted(signum)
+
+
+def install_signal_handlers() -> None:
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _raise_interrupted)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="python -m ahv_codegen.sim",
+                description="Run the RBF-DSC closed loop on a model (default: the AHV, the paper "
+                            "scenario).")
+    p.add_argument("--scenario", default="paper",
+                   help=f"builtin name ({', '.join(scenarios.builtin_names())}) or a TOML file")
+    p.add_argument("--model", help=f"builtin model flown: one of {', '.join(BUILTIN)} "
+                                   "(default: the scenario's, ahv)")
+    p.add_argument("--controller", help=f"one of {', '.join(controllers.NAMES)}")
+    p.add_argument("--delta", type=float, help="parameter uncertainty, e.g. 0.2 for 20 %%")
+    p.add_argument("--t-final", type=float, help="run length [s]")
+    p.add_argument("--dt", type=float, help="step [s]")
+    p.add_argument("--out", type=Path, help="output folder (default: results/<scenario name>)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--compare", action="store_true",
+                   help="run dsc, rbf-dsc-nodamp, rbf-dsc and rbf-dsc-robust at 10 %% and 20 %% "
+                        "(Table 5; at "
+                        "--delta only if given; with --out also compare.txt and compare.json)")
+    return p
+
+
+_FLAG_KEYS = {"model": ("model",), "controller": ("controller",), "delta": ("uncertainty", "delta"),
+              "t_final": ("t_final",), "dt": ("dt",)}
+
+
+def overrides_from(args: argparse.Namespace) -> dict[str, Any]:
+    """The scenario keys the flags set, each validated under its flag's name."""
+    out: dict[str, Any] = {}
+    for attr, path in _FLAG_KEYS.items():
+        value = getattr(args, attr)
+        if value is None:
+            continue
+        piece: dict[str, Any] = {path[-1]: value}
+        for key in reversed(path[:-1]):
+            piece = {key: piece}
+        try:
+            scenarios.validate(piece)
+        except scenarios.ScenarioError as exc:
+            raise InputError(f"--{attr.replace('_', '-')}: {exc}") from None
+        for key, val in piece.items():
+            out[key] = {**out.get(key, {}), **val} if isinstance(val, dict) else val
+    return out
+
+
+def results_name(s: dict[str, Any]) -> str:
+    """The default output folder's name: the scenario's, and the model's unless the default."""
+    return s["name"] if s["model"] == DEFAULT else f"{s['name']}-{s['model']}"
+
+
+def run_one(s: dict[str, Any], quiet: bool) -> SimResult:
+    n_steps = step_counts(s)[0]
+    if quiet or not sys.stderr.isatty() or n_steps < PROGRESS_STEPS:
+        return simulate(s)
+    with tqdm(total=n_steps, unit="step", unit_scale=True, desc=s["controller"],
+              file=sys.stderr) as bar:
+        return simulate(s, on_chunk=bar.update)
+
+
+def fmt(value: float | None, spec: str = "12.4g") -> str:
+    """A metric for the console: 'n/a' where it has no data (JSON null)."""
+    if value is not None:
+        return format(value, spec)
+    width = spec.split(".")[0]
+    return format("n/a", f">{width}" if width else "")
+
+
+def summary_table(result: SimResult) -> str:
+    m = result.metrics
+    paper = PAPER_TABLE5.get(m["controller"]) if abs(m["delta"] - 0.2) < 1e-12 else None
+    model = "" if result.scenario["model"] == DEFAULT else f" on {result.scenario['model']}"
+    lines = [f"{result.scenario['name']}{model}: {m['controller']}, Delta = {m['delta']:g}, "
+             f"{m['t_final']:g} s at dt = {m['dt']:g} s, {m['steps']} steps, "
+             f"{m['wall_seconds']:.2f} s wall, status {m['status']}",
+             f"{'':24}{'V [m/s]':>12}{'h [m]':>12}",
+             f"{'RMS error, whole run':24}{fmt(m['rms_V'])}{fmt(m['rms_h'])}",
+             f"{'RMS error, after switch':24}{fmt(m['rms_V_after'])}{fmt(m['rms_h_after'])}",
+             f"{'max |error|':24}{fmt(m['max_abs_V'])}{fmt(m['max_abs_h'])}",
+             f"{'max |error|, final':24}{fmt(m['max_abs_V_final'])}{fmt(m['max_abs_h_final'])}"]
+    if paper:
+        lines.append(f"{'paper Table 5 (RMS)':24}{paper[0]:12.4g}{paper[1]:12.4g}")
+    lines.append(f"controls: total variation {fmt(m['tv_eta_c'], '.4g')} /s (eta_c), "
+                 f"{fmt(m['tv_delta_e'], '.4g')} rad/s (delta_e); at a limit "
+                 f"{fmt(m['sat_eta_c'], '.3%')} (eta_c), {fmt(m['sat_delta_e'], '.3%')} (delta_e) "
+                 f"of the steps; oscillation of delta_e {fmt(m['osc_delta_e'], '.3g')} rad/s")
+    return "\n".join(lines)
+
+
+COMPARED = controllers.NAMES
+
+
+def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tuple[str, list]:
+    """Table-5-style comparison: the three controllers at each Delta; (table, metrics list)."""
+    rows = [f"{'controller':18}{'Delta':>7}{'rms_V':>10}{'rms_h':>10}{'rms_V_after':>13}"
+            f"{'rms_h_after':>13}{'max|e_V|':>10}{'max|e_h|':>10}  status     paper (Table 5, 20 %)"]
+    records = []
+    for delta in deltas:
+        for controller in COMPARED:
+            s = {**base, "controller": controller,
+                 "uncertainty": {**base["uncertainty"], "delta": delta}}
+            m = run_one(s, quiet).metrics
+            records.append(m)
+            paper = PAPER_TABLE5.get(controller) if abs(delta - 0.2) < 1e-12 else None
+            note = f"{paper[0]:.3f} / {paper[1]:.3f}  {PAPER_NAMES[controller]}" if paper else ""
+            if controller not in PAPER_TABLE5:
+                note = "this project's robust controller (not in the paper)"
+            rows.append(f"{controller:18}{delta:>7g}{fmt(m['rms_V'], '10.4f')}"
+                        f"{fmt(m['rms_h'], '10.4f')}{fmt(m['rms_V_after'], '13.4f')}"
+                        f"{fmt(m['rms_h_after'], '13.4f')}{fmt(m['max_abs_V'], '10.4f')}"
+                        f"{fmt(m['max_abs_h'], '10.4f')}  {m['status']:11}{note}")
+    return "\n".join(rows), records
+
+
+def write_compare(out: Path, table: str, records: list) -> None:
+    """compare.txt (the table) and compare.json (every run's metrics), each renamed into place."""
+    write_atomic(out / "compare.txt", (table + "\n").encode())
+    write_atomic(out / "compare.json", (json.dumps(records, indent=2) + "\n").encode())
+
+
+def main(argv: list[str] | None = None) -> int:
+    install_signal_handlers()
+    try:
+        return _main(argv)
+    except Interrupted as stop:
+        print(f"interrupted by signal {stop.exit_code - 128}: no outputs written",
+              file=sys.stderr)
+        return stop.exit_code
+
+
+def _main(argv: list[str] | None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        if args.compare and args.controller:
+            raise InputError("--controller: not with --compare, which runs "
+                             + ", ".join(COMPARED))
+        s = scenarios.load(args.scenario, overrides_from(args))
+        out = args.out or Path("results") / results_name(s)
+        if args.compare:
+            if args.out:
+                check_writable(out)
+            table, records = compare(s, args.quiet, (s["uncertainty"]["delta"],)
+                                     if args.delta is not None else (0.1, 0.2))
+            print(table)
+            if args.out:
+                write_compare(out, table, records)
+                print(f"wrote {out}/compare.txt, compare.json")
+            return 0
+        check_writable(out)
+        for rule in broken_rules(s):
+            print(f"warning: design rule: {rule}", file=sys.stderr)
+        result = run_one(s, args.quiet)
+        write_outputs(out, result)
+    except (AhvError, OSError) as exc:  # bad input 2, the toolchain or the disk 1: one line
+        return report(exc)
+    if not args.quiet:
+        print(summary_table(result))
+        print(f"wrote {out}/metrics.json, timeseries.csv, timeseries.npz, scenario.toml")
+    if result.divergence:
+        d = result.divergence
+        state = ", ".join(f"{v:.6g}" for v in d.state)
+        print(f"diverged: {d.reason} at t = {d.time:.6g} s (step {d.step}); state x = [{state}]",
+              file=sys.stderr)
+        return 3
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""From a resolved scenario to the flat vectors the compiled loop takes: P, run, structure.
+
+The packing follows the layouts of derive/loop_layout.py, field by field, so an offset is never
+typed here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..core import controllers
+from ..derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, authority_channel,
+                                 axis_points, chains, lagged_index, loop_param_layout, net_inputs,
+                                 net_names, noise_channels, run_layout)
+from ..derive.model_def import ModelDefinition
+from ..derive.models import load as load_definition
+
+
+@dataclass(frozen=True)
+class RunInputs:
+    """Everything one compiled run takes, plus what it needs to report."""
+
+    structure: Structure
+    P: np.ndarray
+    run: np.ndarray
+    x0: np.ndarray
+    u0: np.ndarray
+    n_steps: int
+    log_every: int
+    k_switch: int
+
+
+def pack(layout: Layout, values: dict[str, Any]) -> np.ndarray:
+    """A flat vector with each layout field filled from values (all fields required)."""
+    missing = [f.name for f in layout.fields if f.name not in values]
+    if missing:
+        raise KeyError(f"fields without a value: {', '.join(missing)}")
+    vector = np.empty(layout.size)
+    for f in layout.fields:
+        vector[layout.slice(f.name)] = np.broadcast_to(np.asarray(values[f.name], float), (f.size,))
+    return vector
+
+
+def grid_axes(count: int, n_inputs: int, span: float) -> np.ndarray:
+    """The axes of a regular grid of count centres over [-span, span]^n_inputs, concatenated."""
+    per_axis = axis_points(count, n_inputs)
+    axis = np.linspace(-span, span, per_axis) if per_axis > 1 else np.zeros(1)
+    return np.tile(axis, n_inputs)
+
+
+def steps(seconds: float, dt: float) -> int:
+    """A duration on the integer step grid (scenario validation makes it a whole number)."""
+    return round(seconds / dt)
+
+
+def step_counts(s: dict[str, Any]) -> tuple[int, int, int]:
+    """(n_steps, log_every, k_switch) on the integer step grid."""
+    n_steps = steps(s["t_final"], s["dt"])
+    log_every = max(1, steps(s["log_interval"], s["dt"]))
+    k_switch = steps(s["uncertainty"]["t_switch"], s["dt"])
+    return n_steps, log_every, k_switch
+
+
+def model_of(s: dict[str, Any]) -> ModelDefinition:
+    """The definition of the model a resolved scenario flies."""
+    return load_definition(s["model"])
+
+
+def per_output(model: ModelDefinition, values: list[float]) -> list[list[float]]:
+    """values (one per channel state, output after output) split into one list per output."""
+    return [[values[i] for i in chain] for chain in chains(model)]
+
+
+def structure_of(s: dict[str, Any]) -> Structure:
+    """The compiled structure a scenario needs: its centres, its delays, noise or not (the log
+    buffer is the default's: a longer run is rolled out in slices that each fill at most it)."""
+    return Structure(centres=tuple(s["rbf"]["centres"]), log_rows=DEFAULT_STRUCTURE.log_rows,
+                     delay_measurement=steps(s["delay"]["measurement"], s["dt"]),
+                     delay_command=steps(s["delay"]["command"], s["dt"]),
+                     noise=any(s["noise"][c] > 0 for c in noise_channels(model_of(s))),
+                     estimator=controllers.spec(s["controller"]).estimator)
+
+
+#: gains, filters and rates a controller with the estimator (rbf-dsc-robust) reads from its own
+#: [robust] section instead
+ROBUST_OWN = ("c_h", "rho_h", "tau_v", "tau_h", "gamma")
+
+
+def tuned(s: dict[str, Any], key: str) -> tuple[str, Any]:
+    """(the scenario key the controller reads for gains.KEY or rbf.KEY, its value), so the
+    packing and the design-rule check read the same one."""
+    if controllers.spec(s["controller"]).estimator and key in ROBUST_OWN:
+        return f"robust.{key}", s["robust"][key]
+    section = "rbf" if key == "gamma" else "gains"
+    return f"{section}.{key}", s[section][key]
+
+
+def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
+    """The estimator's and the authority schedule's fields of P (rbf-dsc-robust's structure):
+    est_weight = 1 / scale^2 per state (0 where the scale is 0), the reference authority (the
+    AHV: b22) the nominal one at the initial trim: the last channel's gain on the lagged input."""
+    from .model import load_model  # the compiled model, already loaded for the trim
+
+    r, model = s["robust"], model_of(s)
+    scale = np.asarray(r["estimator_scale"], float)
+    weight = np.divide(1.0, scale**2, out=np.zeros_like(scale), where=scale > 0)
+    B = load_model(model.name).lie(x0).B
+    return {"est_rate": r["estimator_rate"], "est_bandwidth": r["estimator_bandwidth"],
+            "est_weight": weight, "est_box": r["estimator_box"],
+            "authority_ref": float(B[authority_channel(model), lagged_index(model)]),
+            "authority_law": r["authority"], "authority_rate": r["authority_rate"],
+            "limit_authority": r["limit_authority"],
+            "obs_gain": r["observer"], "delay_predict": float(r["predict_delay"])}
+
+
+def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:
+    """The robust tools' fields of P: the scenario's [robust] keys, or all off (0)."""
+    if r is None:
+        return {"theta_max": 0.0, "proj_eps": 1.0, "dead_zone": 0.0, "sat_hold": 0.0,
+                "priority": 0.0, "kappa_rate": 0.0, "kappa_range": [1.0, 1.0]}
+    return {"theta_max": r["theta_max"], "proj_eps": r["proj_eps"], "dead_zone": r["dead_zone"],
+            "sat_hold": float(r["sat_hold"]), "priority": float(r["priority"]),
+            "kappa_rate": r["kappa_rate"], "kappa_range": r["kappa_range"]}
+
+
+def rbf_scales(s: dict[str, Any]) -> list[float]:
+    """z_scale following the reference: the velocity channel's scales grow with |dV| beyond the
+    step the base scales are tuned for (robust.scale_step), the altitude channel's with |dh|, so
+    the reference's range spans the same part of the grid whatever the step."""
+    z = list(s["rbf"]["z_scale"])
+    if not s["robust"]["follow_reference"]:
+        return z
+    model = model_of(s)
+    return [v * max(1.0, abs(s["reference"][f"d{o.state}"]) / step)
+            for o, step, chain in zip(model.outputs, s["robust"]["scale_step"],
+                                      per_output(model, z))
+            for v in chain]
+
+
+def condition_values(s: dict[str, Any]) -> dict[str, Any]:
+    """The sensor and actuator fields of P: noise sigmas, elevator lag, rate limits per step."""
+    act, dt, model = s["actuators"], s["dt"], model_of(s)
+    bandwidth = act[f"{model.loop.lagged_input}_bandwidth"]
+    return {"noise_sigma": [s["noise"][c] for c in noise_channels(model)],
+            "lag_gain": -math.expm1(-bandwidth * dt) if bandwidth > 0 else 1.0,
+            "rate_step": [act[f"{u}_rate"] * dt for u in model.input_names],
+            "grid_edge": s["rbf"]["span"] + max(s["rbf"]["width"])}
+
+
+def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
+    """The controller's parameter fields (names of controller_param_layout)."""
+    g, rbf, ref, model = s["gains"], s["rbf"], s["reference"], model_of(s)
+    c = controllers.spec(s["controller"])
+    robust = c.estimator
+    rho = np.array(g["rho_v"] + tuned(s, "rho_h")[1])
+    values: dict[str, Any] = {
+        "dt": s["dt"], "c_v": g["c_v"], "c_h": tuned(s, "c_h")[1],
+        "tau_v": tuned(s, "tau_v")[1], "tau_h": tuned(s, "tau_h")[1],
+        "damping": rho**2 / (2 * g["epsilon"]) if c.damped else 0.0,
+        "use_rbf": 1.0 if c.use_rbf else 0.0,
+        "gamma": tuned(s, "gamma")[1], "leak": rbf["leak"],
+        # the middle of each output's step, its derivatives 0
+        "z_op": [x0[i] + ref[f"d{o.state}"] / 2 if k == 0 else 0.0
+                 for o, i in zip(model.outputs, model.output_indices) for k in range(o.degree)],
+        "z_scale": rbf_scales(s) if robust else rbf["z_scale"], "width": rbf["width"],
+        "u_min": [s["limits"][u][0] for u in model.input_names],
+        "u_max": [s["limits"][u][1] for u in model.input_names],
+        "det_floor": rbf["det_floor"],
+        **robust_values(s["robust"] if robust else None),
+        **(estimator_values(s, x0) if robust else {}),
+    }
+    for name, count, inputs in zip(net_names(model), rbf["centres"], net_inputs(model)):
+        values[f"axes_{name}"] = grid_axes(count, len(inputs), rbf["span"])
+    return values
+
+
+def envelope_values(model: ModelDefinition, envelope: dict[str, Any]) -> dict[str, Any]:
+    """The run vector's envelope fields from the scenario's [envelope]: a range limit's key is
+    its state (envelope.V = [min, max]), an abs limit's its field (envelope.alpha_max)."""
+    return {limit.field: envelope[limit.state if limit.kind == "range" else limit.field]
+            for limit in model.envelope if limit.field}
+
+
+def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
+    """P, run vector and structure for scenario s started at the trim (x0, u0)."""
+    structure = structure_of(s)
+    n_steps, log_every, k_switch = step_counts(s)
+    ref, unc, model = s["reference"], s["uncertainty"], model_of(s)
+    values = controller_values(s, x0)
+    values.update({
+        "p_true": unc["delta"] * np.array(unc["signs"]),
+        "ref_cmd": [x0[i] + ref[f"d{o.state}"]
+                    for o, i in zip(model.outputs, model.output_indices)],
+        "ref_filter": [ref["a1"], ref["a0"]],
+        "dist_amp": s["unmodeled"]["amplitude"], "dist_freq": s["unmodeled"]["frequency"],
+        **condition_values(s),
+    })
+    track, dt = s["track"], s["dt"]
+    osc_sample = steps(track["osc_sample"], dt)
+    osc_window = round(track["osc_window"] / track["osc_sample"])
+    run = pack(run_layout(model), {"k_start": 0, "k_end": n_steps, "log_end": 1,
+                            "log_every": log_every, "k_switch": k_switch,
+                            **envelope_values(model, s["envelope"]),
+                            "noise_on": 1.0 if any(values["noise_sigma"]) else 0.0,
+                            "noise_seed": s["noise"]["seed"],
+                            "k_final": max(0, n_steps - steps(track["final_window"], dt)),
+                            # the re-trim after the switch is not an oscillation
+                            "k_osc": k_switch + steps(track["osc_settle"], dt),
+                            "osc_sample": osc_sample, "osc_window": osc_window})
+    return RunInputs(structure, pack(loop_param_layout(structure, model=model), values), run,
+                     np.asarray(x0, float), np.asarray(u0, float), n_steps, log_every, k_switch)

@@ -1,0 +1,53 @@
+"""The paper's parameter design rules (seed section 3.3), checked for a scenario's gains.
+
+With the design margin r (scenario key gains.design_r), the proof of Theorem 1 needs
+  c1 >= 3/2 + r, c2 >= 2 + r, c3 >= 1 + r                       (velocity, three surfaces)
+  1/tau_i >= 1/2 + M_i^2 / (2 eps) + r                           (DSC filters)
+  eta_i >= 2 r lambda_max(Gamma_i^-1) = 2 r / gamma_i            (sigma-modification)
+For the altitude channel's four surfaces the same Young's-inequality bookkeeping gives
+  ch1 >= 3/2 + r, ch2 >= 2 + r, ch3 >= 2 + r, ch4 >= 1 + r.
+M_i bounds the filter-error dynamics on the compact set of the proof and is not known before a
+run, so the filter rule is checked in its necessary part 1/tau_i >= 1/2 + r. The rules are
+sufficient conditions: breaking one is a warning, not an error.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from . import controllers
+from ..derive.loop_layout import net_names
+from ..compiled.params import model_of, tuned
+
+
+def surface_offsets(n: int) -> tuple[float, ...]:
+    """The floors of a chain of n surfaces' gains before + r: 3/2, then 2, the last 1."""
+    return (1.5,) + (2.0,) * (n - 2) + (1.0,)
+
+
+def broken_rules(s: dict[str, Any]) -> list[str]:
+    """One sentence per rule the scenario's gains break (empty: all hold)."""
+    g, rbf = s["gains"], s["rbf"]
+    r = g["design_r"]
+    r_v, r_h = model_of(s).channel_sizes
+    out = []
+    for key, offsets, symbol in (("c_v", surface_offsets(r_v), "c"),
+                                 ("c_h", surface_offsets(r_h), "ch")):
+        name, gains = tuned(s, key)  # the gains the controller runs with
+        for i, (c, offset) in enumerate(zip(gains, offsets)):
+            if c < offset + r:
+                out.append(f"{name}[{i}] ({symbol}{i + 1}) = {c:g} breaks "
+                           f"c >= {offset:g} + r = {offset + r:g}")
+    for key, symbol in (("tau_v", "tau"), ("tau_h", "tau_h")):
+        name, taus = tuned(s, key)  # the filters the controller runs with
+        for i, tau in enumerate(taus):
+            if 1 / tau < 0.5 + r:
+                out.append(f"{name}[{i}] ({symbol}{i + 2}) = {tau:g} breaks "
+                           f"1/tau >= 1/2 + r = {0.5 + r:g}")
+    if controllers.spec(s["controller"]).use_rbf:
+        for i, (name, gamma, leak) in enumerate(zip(net_names(model_of(s)), tuned(s, "gamma")[1],
+                                                    rbf["leak"])):
+            if gamma > 0 and leak < 2 * r / gamma:
+                out.append(f"rbf.leak[{i}] (net {name}) = {leak:g} breaks eta >= 2 r / gamma = "
+                           f"{2 * r / gamma:g}")
+    return out

@@ -1,0 +1,316 @@
+"""Scenarios: TOML data (never code), validated field by field, resolved over the paper's.
+
+A scenario file lists only what it changes; everything else comes from the shipped `paper`
+scenario (src/ahv_codegen/scenarios/paper.toml), the one place the tuned numbers live. Every
+key is checked against its type and allowed range, unknown keys are errors, and a ScenarioError
+message names the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from ..derive.model_def import ModelDefinition
+from ..derive.loop_layout import net_inputs, net_names
+from ..derive.models import BUILTIN, DEFAULT, DEFAULT_MODEL
+from ..derive.models import load as load_definition
+from . import controllers
+from .errors import InputError
+
+
+
+class ScenarioError(InputError):
+    """An invalid scenario: the message names the key and what it allows."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """What one key accepts: a number (or a list of `length` numbers) in [lo, hi], or a choice."""
+
+    kind: str  # "float", "int", "str", "bool"
+    lo: float = -math.inf
+    hi: float = math.inf
+    length: int = 0  # 0: a scalar; n: a list of n
+    choices: tuple[str, ...] = ()
+    positive: bool = False  # lo is exclusive
+
+    def describe(self) -> str:
+        if self.kind == "str":
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "bool":
+            return "true or false"
+        low = "(" if self.positive else "["
+        span = f"{low}{self.lo:g}, {self.hi:g}]"
+        what = "an integer" if self.kind == "int" else "a number"
+        if self.length:
+            what = f"a list of {self.length} {'integers' if self.kind == 'int' else 'numbers'}"
+            return f"{what}, each in {span}"
+        return f"{what} in {span}"
+
+
+def _f(lo: float, hi: float, n: int = 0, positive: bool = False) -> Rule:
+    return Rule("float", lo, hi, n, positive=positive)
+
+
+def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] | Rule]:
+    """What each key accepts for model: lists one per parameter, net, state or surface."""
+    n_p, n_x, n_nets = model.n_params, model.n_states, len(net_names(model))
+    r_v, r_h = model.channel_sizes
+    n_y = len(model.outputs)
+    n_dist = len(model.loop.disturbance) if model.loop else 0
+    return {
+        "name": Rule("str", choices=()),
+        "model": Rule("str", choices=BUILTIN),
+        "controller": Rule("str", choices=controllers.NAMES),
+        "t_final": _f(0, 1e5, positive=True),
+        "dt": _f(1e-5, 0.05),
+        "log_interval": _f(1e-5, 1e4),
+        "reference": {"dV": _f(-500, 500), "dh": _f(-2000, 2000), "a1": _f(0, 100, positive=True),
+                      "a0": _f(0, 100, positive=True)},
+        "uncertainty": {"delta": _f(0, 0.5), "t_switch": _f(0, 1e5), "signs": _f(-1, 1, n_p)},
+        "unmodeled": {"amplitude": _f(-1, 1, n_dist), "frequency": _f(0, 1e3, n_dist)},
+        "limits": {"eta_c": _f(0, 5, 2), "delta_e": _f(-1, 1, 2)},
+        "envelope": {"V": _f(0, 1e5, 2), "h": _f(-1e4, 1e6, 2),
+                     "alpha_max": _f(0, 1.5, positive=True)},
+        "gains": {"c_v": _f(0, 1e4, r_v), "c_h": _f(0, 1e4, r_h),
+                  "tau_v": _f(0, 10, r_v - 1, positive=True),
+                  "tau_h": _f(0, 10, r_h - 1, positive=True), "epsilon": _f(0, 1e6, positive=True),
+                  "rho_v": _f(0, 1e4, r_v), "rho_h": _f(0, 1e4, r_h),
+                  "design_r": _f(0, 1e4, positive=True)},
+        "initial": {"V": _f(0, 1e5, positive=True), "h": _f(-1e4, 1e6)},
+        "actuators": {"delta_e_bandwidth": _f(0, 1e6), "delta_e_rate": _f(0, 1e3),
+                      "eta_c_rate": _f(0, 1e3)},
+        "delay": {"measurement": _f(0, 1), "command": _f(0, 1)},
+        "noise": {"seed": Rule("int", 0, 2**53), "V": _f(0, 100), "h": _f(0, 1e3),
+                  "gamma": _f(0, 0.1), "alpha": _f(0, 0.1), "q": _f(0, 1)},
+        "track": {"peak_V": _f(0, 1e5, positive=True), "peak_h": _f(0, 1e6, positive=True),
+                  "final_V": _f(0, 1e5, positive=True), "final_h": _f(0, 1e6, positive=True),
+                  "final_window": _f(0, 1e5, positive=True),
+                  "osc_delta_e": _f(0, 100, positive=True),
+                  "osc_settle": _f(0, 1e5),
+                  "osc_window": _f(0, 1e4, positive=True), "osc_sample": _f(0, 100, positive=True)},
+        "robust": {"theta_max": _f(0, 1e6, n_nets), "proj_eps": _f(0, 10, positive=True),
+                   "dead_zone": _f(0, 1e6, n_nets), "sat_hold": Rule("bool"),
+                   "priority": Rule("bool"),
+                   "follow_reference": Rule("bool"), "scale_step": _f(0, 1e4, n_y, positive=True),
+                   "kappa_rate": _f(0, 1e6, n_y), "kappa_range": _f(0, 1e3, 2, positive=True),
+                   "c_h": _f(0, 1e4, r_h), "rho_h": _f(0, 1e4, r_h),
+                   "gamma": _f(0, 1e8, n_nets),
+                   "estimator_rate": _f(0, 1e6), "estimator_bandwidth": _f(0, 1e4),
+                   "estimator_scale": _f(0, 1e6, n_x), "estimator_box": _f(0, 0.9, positive=True),
+                   "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2),
+                   "limit_authority": _f(0, 1, 3),
+                   "observer": _f(0, 1e4, n_x), "predict_delay": Rule("bool"),
+                   "tau_v": _f(0, 10, r_v - 1, positive=True),
+                   "tau_h": _f(0, 10, r_h - 1, positive=True)},
+        "rbf": {"centres": Rule("int", 1, 400, n_nets), "span": _f(0, 100, positive=True),
+                "width": _f(0, 100, n_nets, positive=True), "gamma": _f(0, 1e8, n_nets),
+                "leak": _f(0, 1e4, n_nets), "z_scale": _f(0, 1e9, n_nets, positive=True),
+                "det_floor": _f(0, 1, positive=True)},
+    }
+
+
+#: The default model's schema (what the FMUs and the tests read).
+SCHEMA = schema()
+
+
+def _check_value(key: str, rule: Rule, value: Any) -> Any:
+    def bad(detail: str) -> ScenarioError:
+        return ScenarioError(f"{key}: {detail}; expected {rule.describe()}")
+
+    if rule.kind == "bool":
+        if not isinstance(value, bool):
+            raise bad(f"got {type(value).__name__} {value!r}")
+        return value
+    if rule.kind == "str":
+        if not isinstance(value, str):
+            raise bad(f"got {type(value).__name__}")
+        if rule.choices and value not in rule.choices:
+            raise bad(f"got {value!r}")
+        if not value.strip():
+            raise bad("got an empty string")
+        return value
+    items = value if rule.length else [value]
+    if rule.length and (not isinstance(value, list) or len(value) != rule.length):
+        raise bad(f"got {type(value).__name__}" + (f" of length {len(value)}"
+                                                   if isinstance(value, list) else ""))
+    out = []
+    for item in items:
+        if isinstance(item, bool) or not isinstance(item, (int, float)):
+            raise bad(f"got {type(item).__name__} {item!r}")
+        if rule.kind == "int" and not isinstance(item, int):
+            raise bad(f"got non-integer {item!r}")
+        if not math.isfinite(item):
+            raise bad(f"got non-finite {item!r}")
+        low_ok = item > rule.lo if rule.positive else item >= rule.lo
+        if not (low_ok and item <= rule.hi):
+            raise bad(f"got {item!r}")
+        out.append(int(item) if rule.kind == "int" else float(item))
+    return out if rule.length else out[0]
+
+
+def model_of(data: dict[str, Any], default: str = DEFAULT) -> ModelDefinition:
+    """The builtin model data's `model` key names (default when it has none)."""
+    name = data.get("model", default) if isinstance(data, dict) else default
+    return load_definition(_check_value("model", SCHEMA["model"], name))
+
+
+def validate(data: dict[str, Any], model: ModelDefinition | None = None) -> dict[str, Any]:
+    """A copy of data with every key checked against the schema of model (default: the one
+    data's `model` key names) and numbers normalised; raises ScenarioError."""
+    if not isinstance(data, dict):
+        raise ScenarioError("a scenario must be a TOML table")
+    rules = schema(model or model_of(data))
+    clean: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in rules:
+            raise ScenarioError(f"{key}: unknown key; allowed: {', '.join(rules)}")
+        rule = rules[key]
+        if isinstance(rule, dict):
+            if not isinstance(value, dict):
+                raise ScenarioError(f"{key}: expected a table [{key}], got {type(value).__name__}")
+            section = {}
+            for sub, sub_value in value.items():
+                if sub not in rule:
+                    raise ScenarioError(f"{key}.{sub}: unknown key; allowed in [{key}]: "
+                                        f"{', '.join(rule)}")
+                section[sub] = _check_value(f"{key}.{sub}", rule[sub], sub_value)
+            clean[key] = section
+        else:
+            clean[key] = _check_value(key, rule, value)
+    return clean
+
+
+def _cross_check(s: dict[str, Any]) -> None:
+    """Constraints between keys."""
+    def ordered(key: str, pair: list[float]) -> None:
+        if not pair[0] < pair[1]:
+            raise ScenarioError(f"{key}: lower limit {pair[0]!r} must be below upper {pair[1]!r}")
+
+    ordered("limits.eta_c", s["limits"]["eta_c"])
+    ordered("limits.delta_e", s["limits"]["delta_e"])
+    ordered("envelope.V", s["envelope"]["V"])
+    ordered("envelope.h", s["envelope"]["h"])
+    low, high = s["robust"]["kappa_range"]
+    if not low <= 1 <= high:
+        raise ScenarioError(f"robust.kappa_range: [{low!r}, {high!r}] must hold 1 (the nominal "
+                            "B, where the estimates start)")
+    floor = s["robust"]["authority"][1]
+    if not 0 < floor <= 1:
+        raise ScenarioError(f"robust.authority: floor {floor!r} must be in (0, 1] (the share of "
+                            "the tuned altitude gains kept at the least elevator authority)")
+    for key, rate in (("robust.estimator_bandwidth", s["robust"]["estimator_bandwidth"]),
+                      ("robust.observer", max(s["robust"]["observer"])),
+                      ("robust.authority_rate", max(s["robust"]["authority_rate"]))):
+        if rate * s["dt"] >= 1:
+            raise ScenarioError(f"{key}: {rate!r} times dt {s['dt']!r} must be below 1 (the "
+                                "forward-Euler step would overshoot)")
+    if s["dt"] >= s["t_final"]:
+        raise ScenarioError(f"dt: {s['dt']!r} must be below t_final {s['t_final']!r}")
+    if s["log_interval"] < s["dt"]:
+        raise ScenarioError(f"log_interval: {s['log_interval']!r} must be at least dt {s['dt']!r}")
+    for key, value in (("t_final", s["t_final"]), ("log_interval", s["log_interval"]),
+                       ("delay.measurement", s["delay"]["measurement"]),
+                       ("delay.command", s["delay"]["command"]),
+                       ("track.osc_sample", s["track"]["osc_sample"]),
+                       ("track.osc_settle", s["track"]["osc_settle"])):
+        _whole_multiple(key, value, s["dt"], "dt", "steps")
+    _whole_multiple("track.osc_window", s["track"]["osc_window"], s["track"]["osc_sample"],
+                    "track.osc_sample", "samples")
+    for axis in ("V", "h"):
+        low, high = s["envelope"][axis]
+        if not low <= s["initial"][axis] <= high:
+            raise ScenarioError(f"initial.{axis}: {s['initial'][axis]!r} is outside "
+                                f"envelope.{axis} [{low!r}, {high!r}]")
+    for section, key in (("gains", "tau_v"), ("gains", "tau_h"), ("robust", "tau_v"),
+                         ("robust", "tau_h")):
+        for tau in s[section][key]:
+            if tau < 2 * s["dt"]:
+                raise ScenarioError(f"{section}.{key}: {tau!r} is below 2 dt = {2 * s['dt']!r}; "
+                                    "the forward-Euler DSC filter would be unstable")
+    for i, (n, inputs) in enumerate(zip(s["rbf"]["centres"], net_inputs(model_of(s)))):
+        if len(inputs) == 2 and math.isqrt(n) ** 2 != n:
+            raise ScenarioError(f"rbf.centres: entry {i + 1} ({n}) belongs to a two-input net and "
+                                "must be a perfect square (a square grid of centres)")
+    if round(s["t_final"] / s["dt"]) > 10**8:
+        raise ScenarioError(f"t_final: {s['t_final']!r} s at dt {s['dt']!r} s is over 1e8 steps")
+
+
+def _whole_multiple(key: str, value: float, unit: float, unit_key: str, what: str) -> None:
+    """value must be a whole number of units (to rounding), else the run would silently differ."""
+    n = round(value / unit)
+    if abs(n * unit - value) > 1e-9 * max(abs(value), unit):
+        raise ScenarioError(f"{key}: {value!r} is not a whole number of {what} of {unit_key} = "
+                            f"{unit!r} (nearest: {n} {what} = {n * unit!r})")
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+    for key, value in over.items():
+        if isinstance(value, dict):
+            out[key] = {**out.get(key, {}), **value}
+        else:
+            out[key] = value
+    return out
+
+
+def builtin_names() -> list[str]:
+    folder = resources.files("ahv_codegen") / "scenarios"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def _read_toml(text: str, where: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
+
+
+def _builtin(name: str) -> dict[str, Any]:
+    path = resources.files("ahv_codegen") / "scenarios" / f"{name}.toml"
+    return _read_toml(path.read_text(), f"scenario {name!r}")
+
+
+def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The resolved, validated scenario: a builtin name or a TOML file, over `paper`."""
+    base = _builtin("paper")
+    text_spec = str(spec)
+    if text_spec in builtin_names():
+        data = _builtin(text_spec)
+    else:
+        path = Path(text_spec)
+        if not path.suffix == ".toml" and not path.exists():
+            raise ScenarioError(f"--scenario: {text_spec!r} is neither a builtin scenario "
+                                f"({', '.join(builtin_names())}) nor a .toml file")
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ScenarioError(f"--scenario: cannot read {text_spec!r} ({exc.strerror})") from None
+        except UnicodeDecodeError:
+            raise ScenarioError(f"--scenario: {text_spec!r} is not UTF-8 text") from None
+        data = _read_toml(text, text_spec)
+        if isinstance(data, dict) and "name" not in data:  # never over another scenario's results
+            data["name"] = path.stem
+    overrides = overrides or {}
+    # the model decides the lengths of the lists: the last of paper, file and overrides naming it
+    model = model_of(overrides, model_of(data, model_of(base).name).name)
+    resolved = _merge(validate(base, model), validate(data, model))
+    resolved = _merge(resolved, validate(overrides, model))
+    resolved["model"] = model.name
+    # the condition the loop starts trimmed at: the model's operating point by default
+    resolved["initial"] = {**dict(zip(model.trim.conditions, model.operating_point)),
+                           **resolved.get("initial", {})}
+    _cross_check(resolved)
+    return resolved
+
+
+def dumps(scenario: dict[str, Any]) -> str:
+    """The resolved scenario as TOML that `load` accepts back."""
+    return tomli_w.dumps(scenario)

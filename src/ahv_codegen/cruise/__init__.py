@@ -1,0 +1,1 @@
+"""`python -m ahv_codegen.cruise`: an alias of `ahv cruise` (ahv_codegen.cli), kept for old scripts."""

@@ -1,0 +1,355 @@
+"""The report's numbers: every run the figures need, computed once (or read back from a cache).
+
+This is step (1) of the report: simulate into a `ReportData`, which the plotting functions of
+`figures.py` only read. Runs are cached in a folder as one .npz per run, named by the sha256 of
+the resolved scenario, the replay schedule and the closed loop's generation key, so a second
+report reuses them and a change of scenario or of the controller's derivation re-simulates.
+
+The log holds only the norms of the RBF weights. The components over time come from a replay of
+the same run in short chunks: the compiled driver carries its whole state (and its metric
+accumulators) across calls, so the chunked trajectory is the very same run, and the loop state
+between two chunks holds every weight. The replay stops at every logged row during the first
+`DENSE_S` seconds after the start and after the parameter switch (the transients), and at
+every `SPARSE_ROWS`-th logged row elsewhere.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..core import controllers
+from ..core import scenario as scenarios
+from ..core.atomic import WriteError, describe, write_atomic
+from ..derive.loop_layout import (NET_INPUTS, NET_NAMES, Structure, axis_points,
+                                 loop_state_layout, run_layout)
+from ..compiled.loop_library import generation_key, load_loop
+from ..sim.outputs import metrics_record
+from ..compiled.params import grid_axes, model_of, run_inputs, structure_of
+from ..sim.simulate import simulate, start_trim, summary_index
+
+CACHE_VERSION = 1
+DELTAS = (0.1, 0.2)
+CONTROLLERS = controllers.PAPER
+VELOCITY_NETS = NET_NAMES[:3]
+#: Seconds of dense weight snapshots (every logged row) after the start and after the switch.
+DENSE_S = 10.0
+#: Elsewhere, one weight snapshot every this many logged rows.
+SPARSE_ROWS = 10
+#: The RBF approximation error is measured from this long after the switch to the end.
+SETTLE_S = 20.0
+#: The end-of-run approximation error is measured over the last this many seconds.
+END_S = 10.0
+#: The after-switch zoom starts this long before the switch.
+ZOOM_LEAD_S = 2.0
+#: The structural variants of seed Figures 15-17, applied to the velocity nets only:
+#: name -> (width factor, centre-count factor).
+VARIANT_FACTORS = {"narrow": (0.7, 1.3), "wide": (1.3, 0.7)}
+VARIANT_DELTA = 0.2
+#: A true term whose RMS over the window is at most this is treated as identically zero.
+ZERO_RMS = 1e-12
+
+#: What each net approximates: the mismatch (true minus nominal) in the derivative of its
+#: channel state, with units.
+NET_TERMS = {
+    "v1": ("V'", "m/s²"), "v2": ("V''", "m/s³"), "v3": ("V'''", "m/s⁴"),
+    "h1": ("h'", "m/s"), "h2": ("h''", "m/s²"), "h3": ("h'''", "m/s³"), "h4": ("h''''", "m/s⁴"),
+}
+
+
+def scaled_count(count: int, n_inputs: int, factor: float) -> int:
+    """A centre count scaled by factor, rounded to what the net admits.
+
+    1-D nets: round(factor * count). 2-D nets (a square grid): the nearest perfect square to
+    factor * count, i.e. round(sqrt(factor * count))^2; 25 -> 36 (6 x 6) for +30 %, 16 (4 x 4)
+    for -30 %. At least one centre (per axis).
+    """
+    if n_inputs == 1:
+        return max(1, round(factor * count))
+    return max(1, round(math.sqrt(factor * count))) ** 2
+
+
+def variant_overrides(base: dict[str, Any], name: str) -> dict[str, Any]:
+    """The rbf section of a structural variant: velocity nets rescaled, altitude nets kept."""
+    width_factor, count_factor = VARIANT_FACTORS[name]
+    rbf = base["rbf"]
+    centres, widths = list(rbf["centres"]), list(rbf["width"])
+    for i, net in enumerate(NET_NAMES):
+        if net in VELOCITY_NETS:
+            centres[i] = scaled_count(centres[i], len(NET_INPUTS[i]), count_factor)
+            widths[i] = widths[i] * width_factor
+    return {"rbf": {"centres": centres, "width": widths}}
+
+
+def merge(*overrides: dict[str, Any]) -> dict[str, Any]:
+    """Scenario overrides combined left to right (tables merged key by key)."""
+    out: dict[str, Any] = {}
+    for over in overrides:
+        for key, value in over.items():
+            out[key] = {**out.get(key, {}), **value} if isinstance(value, dict) else value
+    return out
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run as the report needs it: the log, the metrics and (if replayed) the weights."""
+
+    key: str  # e.g. "rbf-dsc@0.2", "rbf-dsc@0.2+narrow"
+    controller: str
+    delta: float
+    variant: str | None
+    scenario: dict[str, Any]
+    columns: tuple[str, ...]
+    log: np.ndarray
+    metrics: dict[str, Any]
+    final_state: np.ndarray
+    weight_t: np.ndarray | None = None  # snapshot times [s]
+    weight_xi: np.ndarray | None = None  # loop state at each snapshot (rows)
+
+    def __getitem__(self, column: str) -> np.ndarray:
+        return self.log[:, self.columns.index(column)]
+
+    @property
+    def label(self) -> str:
+        text = f"{self.controller}, Δ = {self.delta:.0%}".replace("%", " %")
+        return f"{text}, {self.variant}" if self.variant else text
+
+    @property
+    def structure(self) -> Structure:
+        return Structure(centres=tuple(self.scenario["rbf"]["centres"]))
+
+    def _theta(self, state: np.ndarray, net: str) -> np.ndarray:
+        return state[..., loop_state_layout(self.structure).slice(f"theta_{net}")]
+
+    def weights(self, net: str) -> np.ndarray:
+        """The weights of net at every snapshot: (snapshots, centres)."""
+        if self.weight_xi is None:
+            raise ValueError(f"run {self.key} was not replayed for its weights")
+        return self._theta(self.weight_xi, net)
+
+    def final_weights(self, net: str) -> np.ndarray:
+        return self._theta(self.final_state, net)
+
+    def centre_coords(self, net: str) -> np.ndarray:
+        """Centres of net in normalised input units: (centres, inputs).
+
+        A tensor grid (docs/closed-loop.md, step 2): centre (a, b) = (axis1[a], axis2[b]) is
+        number a n + b.
+        """
+        i = NET_NAMES.index(net)
+        count, n_in = self.scenario["rbf"]["centres"][i], len(NET_INPUTS[i])
+        n = axis_points(count, n_in)
+        axes = grid_axes(count, n_in, self.scenario["rbf"]["span"]).reshape(n_in, n)
+        mesh = np.meshgrid(*axes, indexing="ij")
+        return np.stack([m.ravel() for m in mesh], axis=1)
+
+
+@dataclass(frozen=True)
+class ApproxError:
+    """RMS of (rbf_i - true_i) over a window, normalised by RMS(true_i) over the settled window
+    if that is not zero (else absolute: normalised is False)."""
+
+    value: float
+    normalised: bool
+    rms_error: float
+    rms_true: float
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """Every run of the report and the windows its figures and tables use."""
+
+    runs: dict[str, Run]
+    t_final: float
+    t_switch: float
+    window: tuple[float, float]  # where the RBF approximation error is measured [s]
+    end_window: tuple[float, float]  # the last seconds of the run, for the end-of-run error
+    zoom_from: float  # start of the after-switch zoom [s]
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)  # name -> rbf overrides
+
+    def run(self, controller: str, delta: float, variant: str | None = None) -> Run:
+        return self.runs[run_key(controller, delta, variant)]
+
+    @property
+    def diverged(self) -> list[Run]:
+        return [r for r in self.runs.values() if r.metrics["diverged"]]
+
+
+def run_key(controller: str, delta: float, variant: str | None = None) -> str:
+    return f"{controller}@{delta:g}" + (f"+{variant}" if variant else "")
+
+
+def _rms(run: Run, column: str, window: tuple[float, float], minus: str | None = None) -> float:
+    t = run["t"]
+    sel = (t >= window[0]) & (t <= window[1])
+    if not sel.any():
+        return math.nan
+    x = run[column][sel] - (run[minus][sel] if minus else 0.0)
+    return float(np.sqrt(np.mean(x**2)))
+
+
+def approx_error(run: Run, net: str, window: tuple[float, float],
+                 norm_window: tuple[float, float] | None = None) -> ApproxError:
+    """The error of net over window, normalised by the true term's RMS over norm_window
+    (default: window itself). A term that vanishes late (v1) would blow up a ratio over a short
+    late window, hence the separate normalising window."""
+    rms_err = _rms(run, f"rbf_{net}", window, minus=f"true_{net}")
+    rms_true = _rms(run, f"true_{net}", norm_window or window)
+    if math.isnan(rms_err) or math.isnan(rms_true):
+        return ApproxError(math.nan, False, rms_err, rms_true)
+    if rms_true <= ZERO_RMS:
+        return ApproxError(rms_err, False, rms_err, rms_true)
+    return ApproxError(rms_err / rms_true, True, rms_err, rms_true)
+
+
+def approx_errors(data: ReportData, nets: tuple[str, ...] = NET_NAMES,
+                  keys: list[str] | None = None, *,
+                  end: bool = False) -> dict[tuple[str, str], ApproxError]:
+    """(run key, net) -> error over the settled window (end: over the last END_S seconds, still
+    normalised by the RMS of the term over the settled window), for the rbf-dsc runs (or the
+    given keys)."""
+    keys = keys or [run_key(controllers.DEFAULT, d) for d in DELTAS]
+    window = data.end_window if end else data.window
+    return {(k, n): approx_error(data.runs[k], n, window, data.window)
+            for k in keys for n in nets}
+
+
+# ---------------------------------------------------------------- simulation and replay
+
+def snapshot_steps(n_steps: int, log_every: int, k_switch: int, dt: float) -> list[int]:
+    """Steps at which the replay stops to read the weights (on the log's grid, both ends)."""
+    dense = round(DENSE_S / dt)
+    steps = []
+    for row, k in enumerate(range(0, n_steps + 1, log_every)):
+        if k < dense or k_switch <= k < k_switch + dense or row % SPARSE_ROWS == 0:
+            steps.append(k)
+    if steps[-1] != n_steps:
+        steps.append(n_steps)
+    return steps
+
+
+def replay_weights(s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """(times, loop states) at the snapshot steps of a chunked rollout of scenario s."""
+    point = start_trim(s)
+    inputs = run_inputs(s, point.state, point.input)
+    loop = load_loop(inputs.structure, s["model"])
+    xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
+    at, layout = summary_index(model_of(s)), run_layout(model_of(s))
+    acc = np.zeros(len(at))
+    run = inputs.run.copy()
+    steps = snapshot_steps(inputs.n_steps, inputs.log_every, inputs.k_switch, s["dt"])
+    times, states = [0.0], [xi]
+    status = at["status"]
+    for k_start, k_end in zip(steps[:-1], steps[1:]):
+        run[layout.slice("k_start")] = k_start
+        run[layout.slice("k_end")] = k_end
+        run[layout.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
+        _, xi_out, acc_out = loop.rollout(xi, inputs.P, run, acc)  # the log is not read
+        acc = acc_out.full().ravel()
+        xi = xi_out.full().ravel()
+        if acc[status]:
+            break
+        times.append(k_end * s["dt"])
+        states.append(xi)
+    return np.array(times), np.array(states)
+
+
+def cache_key(s: dict[str, Any], replay: bool) -> str:
+    record = {"version": CACHE_VERSION, "scenario": s, "replay": replay,
+              "schedule": [DENSE_S, SPARSE_ROWS] if replay else None,
+              "loop": generation_key(structure_of(s), s["model"])}
+    return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def _save(path: Path, run: Run) -> None:
+    arrays = {"log": run.log, "columns": np.array(run.columns), "final_state": run.final_state,
+              "metrics": np.array(json.dumps(run.metrics)),
+              "scenario": np.array(json.dumps(run.scenario))}
+    if run.weight_t is not None:
+        arrays.update(weight_t=run.weight_t, weight_xi=run.weight_xi)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    write_atomic(path, buffer.getvalue())
+
+
+def _load(path: Path, key: str, controller: str, delta: float, variant: str | None) -> Run | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return Run(key, controller, delta, variant, json.loads(str(z["scenario"])),
+                       tuple(str(c) for c in z["columns"]), z["log"],
+                       json.loads(str(z["metrics"])), z["final_state"],
+                       z["weight_t"] if "weight_t" in z else None,
+                       z["weight_xi"] if "weight_xi" in z else None)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None  # missing or unreadable: simulate again
+
+
+def _simulate(key: str, controller: str, delta: float, variant: str | None,
+              s: dict[str, Any], replay: bool) -> Run:
+    r = simulate(s)
+    weight_t = weight_xi = None
+    if replay:
+        weight_t, weight_xi = replay_weights(s)
+    return Run(key, controller, delta, variant, s, r.columns, r.log, metrics_record(r),
+               r.final_state, weight_t, weight_xi)
+
+
+def plan(overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[tuple]]:
+    """The resolved base scenario and the runs.
+
+    Each run is (key, controller, delta, variant, resolved scenario, replay for the weights).
+    """
+    base_over = overrides or {}
+    base = scenarios.load("paper", base_over)
+    specs = []
+    for delta in DELTAS:
+        for controller in CONTROLLERS:
+            s = scenarios.load("paper", merge(base_over, {"controller": controller,
+                                                          "uncertainty": {"delta": delta}}))
+            specs.append((run_key(controller, delta), controller, delta, None, s,
+                          controller == controllers.DEFAULT))
+    for name in VARIANT_FACTORS:
+        s = scenarios.load("paper", merge(base_over, {"controller": controllers.DEFAULT,
+                                                      "uncertainty": {"delta": VARIANT_DELTA}},
+                                          variant_overrides(base, name)))
+        specs.append((run_key(controllers.DEFAULT, VARIANT_DELTA, name), controllers.DEFAULT, VARIANT_DELTA, name,
+                      s, False))
+    return base, specs
+
+
+def compute(cache: Path | None, overrides: dict[str, Any] | None = None, *, fresh: bool = False,
+            progress: Callable[[str], None] | None = None) -> ReportData:
+    """Run (or read back from cache) every run of the report; cache=None caches nothing."""
+    base, specs = plan(overrides)
+    if cache is not None:
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise WriteError(describe(cache, exc, "choose another --out")) from None
+    runs: dict[str, Run] = {}
+    for key, controller, delta, variant, s, replay in specs:
+        path = cache / f"{cache_key(s, replay)}.npz" if cache is not None else None
+        run = None if fresh or path is None else _load(path, key, controller, delta, variant)
+        if run is None:
+            if progress:
+                progress(f"simulating {key}")
+            run = _simulate(key, controller, delta, variant, s, replay)
+            if path is not None:
+                _save(path, run)
+        runs[key] = run
+    t_final, t_switch = base["t_final"], base["uncertainty"]["t_switch"]
+    settle = min(SETTLE_S, max(t_final - t_switch, 0.0) / 2)
+    return ReportData(runs=runs, t_final=t_final, t_switch=t_switch,
+                      window=(t_switch + settle, t_final),
+                      end_window=(max(t_switch + settle, t_final - END_S), t_final),
+                      zoom_from=max(0.0, t_switch - ZOOM_LEAD_S),
+                      variants={name: variant_overrides(base, name)["rbf"]
+                                for name in VARIANT_FACTORS})

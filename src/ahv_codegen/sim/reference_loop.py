@@ -1,0 +1,641 @@
+"""Pure-numpy reference of the closed loop of docs/closed-loop.md, with no CasADi anywhere.
+
+It has two jobs: to cross-check the compiled CasADi loop, which is written separately from the
+same document, and to be the speed baseline that loop is measured against. The model functions
+come from the emitted straight-line Python print of the model's C (<prefix>_model_py.py, floats
+in, lists out), so nothing here shares code with the SX derivation except the layouts. Sizes,
+output indices and the disturbance's entries come from the model definition.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from ..derive.loop_layout import (Structure, lagged_index, loop_param_layout, loop_state_layout,
+                                 net_inputs, net_names, noise_channels, step_metrics)
+from ..derive.model_def import ModelDefinition
+from ..derive.models import BUILTIN, DEFAULT
+from ..derive.models import load as load_definition
+from ..core.paths import GENERATED_DIR, output_folder
+from ..core.sensor_noise import noise_key, standard_normals
+
+#: What the emitted Python model raises where the C would return inf or nan.
+ARITHMETIC_FAULTS = (ZeroDivisionError, OverflowError, ValueError)
+
+
+def _load_module(definition: ModelDefinition, folder: Path) -> ModuleType:
+    """Import <prefix>_model_py.py by path: it is a generated file, not a package module."""
+    name = f"{definition.prefix}_model_py"
+    path = folder / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load the emitted Python model {path}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@dataclass(frozen=True)
+class _Plant:
+    """The emitted Python model of one definition and the sizes and indices the loop reads."""
+
+    definition: ModelDefinition
+    dynamics: Callable
+    lie: Callable
+    jac_p: Callable
+    nominal: tuple[float, ...]  # p = 0: all the controller ever sees
+    outputs: tuple[int, ...]  # state index of each tracked output
+    degrees: tuple[int, ...]  # relative degree of each output: its chain's length
+    #: per additive disturbance component, (state index, sign) of the entries it enters
+    disturbance: tuple[tuple[tuple[int, float], ...], ...]
+    lagged: int  # index of the input behind the actuator lag (the AHV: delta_e)
+
+    @property
+    def n_x(self) -> int:
+        return self.definition.n_states
+
+
+def _folder(model_name: str, definition: ModelDefinition) -> Path:
+    """Where the model's emitted files are: generated/ or generated/<name>/ for a builtin model
+    (without importing CasADi), the build cache's folder for a model file."""
+    if model_name in BUILTIN:
+        return output_folder(GENERATED_DIR, definition)
+    from ..compiled.model import model_source  # emits a model file's sources (CasADi, on demand)
+
+    return model_source(model_name).parent
+
+
+@functools.lru_cache(maxsize=None)
+def _plant(model_name: str = DEFAULT) -> _Plant:
+    d = load_definition(model_name)
+    module = _load_module(d, _folder(model_name, d))
+    functions = {n: getattr(module, f"{d.prefix}_{n}") for n in ("dynamics", "lie",
+                                                                 "dynamics_jac_p")}
+    return _Plant(d, functions["dynamics"], functions["lie"], functions["dynamics_jac_p"],
+                  (0.0,) * d.n_params, d.output_indices, d.channel_sizes,
+                  tuple(tuple((d.state_index(n), sign) for n, sign in component)
+                        for component in d.loop.disturbance),
+                  lagged_index(d))
+
+
+@dataclass
+class ReferenceRun:
+    """A reference rollout: what the compiled rollout is compared against."""
+
+    states: np.ndarray  # (n_recorded, n_xi): xi at steps 0, every, 2 every, ... (row 0 = xi0)
+    metrics: np.ndarray  # (steps_done, len(step_metrics(model))): one row per completed step
+    steps_done: int
+    failed: str | None  # None, or why the run stopped early
+
+
+class _Indices:
+    """Where each field sits in xi and P for one structure, plus the stacked-RBF bookkeeping.
+
+    All nets are evaluated as one array of centres (the order of the theta blocks), so a step
+    costs a handful of numpy calls, not one set per net.
+    """
+
+    def __init__(self, structure: Structure, model_name: str) -> None:
+        self.plant = _plant(model_name)
+        model = self.plant.definition
+        self.net_names, self.net_inputs = net_names(model), net_inputs(model)
+        self.n_noise, self.n_metrics = len(noise_channels(model)), len(step_metrics(model))
+        xl = loop_state_layout(structure, model=model)
+        pl = loop_param_layout(structure, model=model)
+        self.n_xi, self.n_p = xl.size, pl.size
+        self.x, self.ref, self.act = xl.slice("x"), xl.slice("ref"), xl.slice("act")
+        self.delay_meas, self.delay_cmd = structure.delay_measurement, structure.delay_command
+        self.noise = structure.noise
+        self.meas_buf = xl.slice("meas_buf") if self.delay_meas else slice(0, 0)
+        self.cmd_buf = xl.slice("cmd_buf") if self.delay_cmd else slice(0, 0)
+        self.u_buf = (xl.slice("u_buf") if structure.estimator and self.delay_meas
+                      else slice(0, 0))
+        self.filters_v, self.filters_h = xl.slice("filters_v"), xl.slice("filters_h")
+        self.gain_est = xl.slice("gain_est")
+        self.estimator = structure.estimator
+        self.p_hat, self.x_hat, self.authority, self.x_obs = (
+            (xl.slice("p_hat"), xl.slice("x_hat"), xl.slice("authority"), xl.slice("x_obs"))
+            if self.estimator else (slice(0, 0),) * 4)
+        self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in self.net_names)]  # in order
+        self.p = {f.name: pl.slice(f.name) for f in pl.fields}
+        counts = np.array(structure.centres)
+        self.net_of_row = np.repeat(np.arange(len(self.net_names)), counts)
+        self.starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        # inputs[r, j]: index into the padded normalised state (the n_z channel states, then a 0
+        # that pads single-input nets, whose padded centre coordinate is 0 too)
+        self.n_z = sum(self.plant.degrees)
+        self.n_pad = max(len(ins) for ins in self.net_inputs)
+        self.inputs = np.array([ins + (self.n_z,) * (self.n_pad - len(ins))
+                                for ins, count in zip(self.net_inputs, structure.centres)
+                                for _ in range(count)])
+
+
+@functools.lru_cache(maxsize=None)
+def _indices(structure: Structure, model_name: str = DEFAULT) -> _Indices:
+    return _Indices(structure, model_name)
+
+
+@dataclass(frozen=True)
+class _Params:
+    """P unpacked once per run: Python floats for the scalar laws, per-centre arrays for nets."""
+
+    dt: float
+    c_v: list[float]
+    c_h: list[float]
+    tau_v: list[float]
+    tau_h: list[float]
+    damping: list[float]
+    use_rbf: float
+    z_op: np.ndarray
+    z_scale: np.ndarray
+    centres: np.ndarray  # (n_centres, n_pad), padded with 0
+    two_b2: np.ndarray  # 2 b_i^2, per centre
+    u_min: list[float]
+    u_max: list[float]
+    det_floor: float
+    p_true: list[float]
+    ref_cmd: list[float]
+    a1: float
+    a0: float
+    dist_amp: list[float]
+    dist_freq: list[float]
+    noise_sigma: list[float]
+    lag_gain: float
+    rate_step: list[float]
+    grid_edge: float
+    net_rate: list[float]  # use_rbf * gamma_i, per net
+    net_leak: list[float]
+    theta_max: list[float]
+    proj_eps: float
+    dead_zone: list[float]
+    sat_hold: bool
+    priority: bool
+    kappa_rate: list[float]
+    kappa_range: list[float]
+    # the estimator and authority schedule (a structure with the estimator; else unused)
+    est_rate: float
+    est_bandwidth: float
+    est_weight: np.ndarray
+    est_box: float
+    authority_ref: float
+    authority_law: list[float]
+    authority_rate: list[float]
+    limit_authority: list[float]
+    obs_gain: list[float]
+    delay_predict: bool
+
+
+def _params(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) -> _Params:
+    idx = _indices(structure, model_name)
+    P = np.asarray(P, dtype=float)
+    if P.shape != (idx.n_p,):
+        raise ValueError(f"P must have shape ({idx.n_p},) for {structure}, got {P.shape}")
+    field = {name: P[s] for name, s in idx.p.items()}
+    centres = np.zeros((len(idx.inputs), idx.n_pad))
+    for n, ins, start, count in zip(idx.net_names, idx.net_inputs, idx.starts, structure.centres):
+        centres[start:start + count, :len(ins)] = grid_centres(field[f"axes_{n}"], len(ins))
+    use_rbf = float(field["use_rbf"][0])
+    width = field["width"][idx.net_of_row]
+    absent = np.zeros(idx.plant.n_x)  # estimator fields of a structure without one
+    est = {name: field.get(name, absent) for name in (
+        "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
+        "authority_rate", "limit_authority", "obs_gain", "delay_predict")}
+    return _Params(
+        dt=float(field["dt"][0]), c_v=field["c_v"].tolist(), c_h=field["c_h"].tolist(),
+        tau_v=field["tau_v"].tolist(), tau_h=field["tau_h"].tolist(),
+        damping=field["damping"].tolist(), use_rbf=use_rbf,
+        z_op=field["z_op"].copy(), z_scale=field["z_scale"].copy(), centres=centres,
+        two_b2=2.0 * (width * width), u_min=field["u_min"].tolist(),
+        u_max=field["u_max"].tolist(), det_floor=float(field["det_floor"][0]),
+        p_true=field["p_true"].tolist(), ref_cmd=field["ref_cmd"].tolist(),
+        a1=float(field["ref_filter"][0]), a0=float(field["ref_filter"][1]),
+        dist_amp=field["dist_amp"].tolist(), dist_freq=field["dist_freq"].tolist(),
+        noise_sigma=field["noise_sigma"].tolist(), lag_gain=float(field["lag_gain"][0]),
+        rate_step=field["rate_step"].tolist(), grid_edge=float(field["grid_edge"][0]),
+        net_rate=(use_rbf * field["gamma"]).tolist(), net_leak=field["leak"].tolist(),
+        theta_max=field["theta_max"].tolist(), proj_eps=float(field["proj_eps"][0]),
+        dead_zone=field["dead_zone"].tolist(), sat_hold=bool(field["sat_hold"][0] > 0),
+        priority=bool(field["priority"][0] > 0), kappa_rate=field["kappa_rate"].tolist(),
+        kappa_range=field["kappa_range"].tolist(),
+        est_rate=float(est["est_rate"][0]), est_bandwidth=float(est["est_bandwidth"][0]),
+        est_weight=est["est_weight"].copy(), est_box=float(est["est_box"][0]),
+        authority_ref=float(est["authority_ref"][0]),
+        authority_law=est["authority_law"][:2].tolist(),
+        authority_rate=est["authority_rate"][:2].tolist(),
+        limit_authority=est["limit_authority"][:3].tolist(), obs_gain=est["obs_gain"].tolist(),
+        delay_predict=bool(est["delay_predict"][0] > 0))
+
+
+def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
+    """The centres (count, n_inputs) of a tensor grid from its concatenated axes, row-major:
+    centre (a, b) = (axis1[a], axis2[b]) is number a * n + b."""
+    per_axis = np.split(np.asarray(axes, dtype=float), n_inputs)
+    mesh = np.meshgrid(*per_axis, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=1)
+
+
+def _normalised(z: Sequence[float], prm: _Params) -> np.ndarray:
+    """zt (one per channel state) and a padding 0: the RBF inputs."""
+    n_z = len(prm.z_op)
+    zt = np.zeros(n_z + 1)
+    zt[:n_z] = (np.asarray(z) - prm.z_op) / prm.z_scale
+    return zt
+
+
+def _features(z: Sequence[float], prm: _Params, idx: _Indices) -> np.ndarray:
+    """phi of all nets, stacked in theta order (seed eq. 9 on the normalised channel states)."""
+    d = _normalised(z, prm)[idx.inputs] - prm.centres
+    return np.exp(-(d * d).sum(axis=1) / prm.two_b2)
+
+
+def rbf_features(z: Sequence[float], P: np.ndarray, structure: Structure,
+                 model_name: str = DEFAULT) -> np.ndarray:
+    """phi_i of every net at channel states z, concatenated v1..h4 like the theta blocks."""
+    return _features(z, _params(P, structure, model_name), _indices(structure, model_name))
+
+
+def _law(fhat: float, k: float, s: float, f: float, target_dot: float, c: float) -> float:
+    """-fhat - k s - f + target' - c s: a virtual control (f = 0) or the channel input u."""
+    return -fhat - k * s - f + target_dot - c * s
+
+
+def _channel(z: Sequence[float], y_d: float, y_d_dot: float, filters: Sequence[float],
+             fhat: Sequence[float], k: Sequence[float], c: Sequence[float],
+             tau: Sequence[float], f: float) -> tuple[list[float], list[float], float]:
+    """Surfaces, DSC filter derivatives and input u of one channel (steps 3 and 4).
+
+    Velocity and altitude are the same chain, of 3 and 4 surfaces: one function for both.
+    """
+    s = [z[0] - y_d]
+    target_dot = y_d_dot
+    filter_dots = []
+    for i, x_d in enumerate(filters):
+        target_dot = (_law(fhat[i], k[i], s[i], 0.0, target_dot, c[i]) - x_d) / tau[i]
+        filter_dots.append(target_dot)
+        s.append(z[i + 1] - x_d)
+    n = len(filters)
+    return s, filter_dots, _law(fhat[n], k[n], s[n], f, target_dot, c[n])
+
+
+def _initial_filters(z: Sequence[float], y_d: float, y_d_dot: float, k: Sequence[float],
+                     c: Sequence[float]) -> list[float]:
+    """DSC filters started at their inputs, in order (seed eq. 21).
+
+    theta = 0, so fhat = 0; each filter then has zero derivative, which is the target' the
+    next virtual control sees.
+    """
+    filters = []
+    s, target_dot = z[0] - y_d, y_d_dot
+    for i in range(len(z) - 1):
+        x_d = _law(0.0, k[i], s, 0.0, target_dot, c[i])
+        filters.append(x_d)
+        s, target_dot = z[i + 1] - x_d, 0.0
+    return filters
+
+
+def allocate(uv: float, uh: float, B: Sequence[float], det_floor: float,
+             u_min: Sequence[float], u_max: Sequence[float]
+             ) -> tuple[float, float, float, tuple[float, float]]:
+    """(eta_c, delta_e, guard, saturated) solving B u = (u_v, u_h), det floored, then saturated
+    (step 6).
+
+    B is column-major (b11, b21, b12, b22), as ahv_lie returns it. guard is 1.0 when the floor
+    replaced det, else 0.0; saturated[i] is 1.0 where command i was outside its limits.
+    """
+    b11, b21, b12, b22 = B
+    det = b11 * b22 - b12 * b21
+    floor = det_floor * (b11 * b11 + b12 * b12 + b21 * b21 + b22 * b22)
+    guard = 0.0
+    if abs(det) < floor:
+        det, guard = (floor if det >= 0.0 else -floor), 1.0
+    eta_c = (b22 * uv - b12 * uh) / det
+    delta_e = (-b21 * uv + b11 * uh) / det
+    raw = (eta_c, delta_e)
+    saturated = tuple(float(v < lo or v > hi) for v, lo, hi in zip(raw, u_min, u_max))
+    return (min(max(eta_c, u_min[0]), u_max[0]), min(max(delta_e, u_min[1]), u_max[1]), guard,
+            saturated)
+
+
+def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: float,
+               prm: _Params, plant: _Plant) -> list[float]:
+    """The true plant: model at p plus the unmodeled additive terms d(t_k) (step 8), each
+    component a_k sin(w_k t) entering its states with their signs."""
+    xdot = plant.dynamics(x, u, p)[0]
+    for entries, a, w in zip(plant.disturbance, prm.dist_amp, prm.dist_freq):
+        d = a * math.sin(w * t)
+        for i, sign in entries:
+            xdot[i] += sign * d
+    return xdot
+
+
+def _ref_rhs(r: Sequence[float], prm: _Params) -> list[float]:
+    """Both reference filters y'' = a0 (cmd - y) - a1 y' on (V_d, V_d', h_d, h_d') (step 9)."""
+    v_cmd, h_cmd = prm.ref_cmd
+    return [r[1], prm.a0 * (v_cmd - r[0]) - prm.a1 * r[1],
+            r[3], prm.a0 * (h_cmd - r[2]) - prm.a1 * r[3]]
+
+
+def _rk4(rhs: Callable[[list[float], float], list[float]], x: list[float], t: float,
+         dt: float) -> list[float]:
+    """One classical RK4 step, stages at t, t + dt/2, t + dt/2, t + dt."""
+    half = dt / 2
+    k1 = rhs(x, t)
+    k2 = rhs([a + half * b for a, b in zip(x, k1)], t + half)
+    k3 = rhs([a + half * b for a, b in zip(x, k2)], t + half)
+    k4 = rhs([a + dt * b for a, b in zip(x, k3)], t + dt)
+    sixth = dt / 6
+    return [a + sixth * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+
+
+def _measured(xi: np.ndarray, prm: _Params, idx: _Indices, noise: Sequence[float]) -> list[float]:
+    """What the controller reads: x delay steps ago (buffer newest first), plus sensor noise."""
+    n_x = idx.plant.n_x
+    seen = (xi[idx.meas_buf][-n_x:] if idx.delay_meas else xi[idx.x]).tolist()
+    if idx.noise:
+        for j, (sigma, n) in enumerate(zip(prm.noise_sigma, noise)):
+            seen[j] += sigma * n
+    return seen
+
+
+def prioritised(eta_c: float, delta_e: float, saturated: Sequence[float], uv: float, uh: float,
+                B: Sequence[float], prm: _Params) -> tuple[float, float]:
+    """With priority allocation and exactly one input at a limit, the other input solves its
+    own channel's row of B u = (u_v, u_h) with the limited one held."""
+    if not prm.priority or saturated[0] == saturated[1]:
+        return eta_c, delta_e
+    b11, b21, b12, b22 = B
+    if saturated[0]:
+        return eta_c, min(max((uh - b21 * eta_c) / b22, prm.u_min[1]), prm.u_max[1])
+    return min(max((uv - b12 * delta_e) / b11, prm.u_min[0]), prm.u_max[0]), delta_e
+
+
+def adaptation(i: int, s: float, dot: float, norm2: float, saturated: bool,
+               prm: _Params) -> tuple[float, float]:
+    """(gain, decay) of net i, theta_i' = gain phi_i - decay theta_i: sigma modification, held
+    while the channel's input is at a limit (sat_hold) or |s| within the dead zone, and the
+    smooth projection onto |theta_i| <= theta_max_i (docs/closed-loop.md)."""
+    gain, decay = prm.net_rate[i] * s, prm.net_rate[i] * prm.net_leak[i]
+    if (prm.sat_hold and saturated) or abs(s) < prm.dead_zone[i]:
+        return 0.0, 0.0
+    bound = prm.theta_max[i]
+    if bound > 0:
+        f = ((1 + prm.proj_eps) * norm2 - bound * bound) / (prm.proj_eps * bound * bound)
+        outward = gain * dot - decay * norm2
+        if f > 0 and outward > 0:
+            decay += f * outward / norm2
+    return gain, decay
+
+
+def weight_factors(gain: float, decay: float, dt: float, bound: float, dot: float, norm2: float,
+                   phi2: float) -> tuple[float, float]:
+    """(keep, learn), theta_next = keep theta + learn phi: forward Euler, and with a norm bound
+    the step never reverses theta and ends inside |theta| <= bound (scaled back radially)."""
+    keep, learn = 1 - dt * decay, dt * gain
+    if bound <= 0:
+        return keep, learn
+    keep = max(keep, 0.0)
+    trial2 = keep * keep * norm2 + 2 * keep * learn * dot + learn * learn * phi2
+    r = bound / math.sqrt(trial2) if trial2 > bound * bound else 1.0
+    return r * keep, r * learn
+
+
+def kappa_next(kappa: Sequence[float], last: Sequence[float], pseudo: Sequence[float],
+               saturated: Sequence[float], prm: _Params) -> list[float]:
+    """The input-gain estimates after one Euler step of kappa_i' = -rate_i s_i u_i (held at a
+    limit with sat_hold), projected onto kappa_range."""
+    out = []
+    for i in range(2):
+        if prm.kappa_rate[i] <= 0:
+            out.append(kappa[i])
+            continue
+        step = 0.0 if (prm.sat_hold and saturated[i]) else -prm.dt * prm.kappa_rate[i] * last[i] * pseudo[i]
+        out.append(min(max(kappa[i] + step, prm.kappa_range[0]), prm.kappa_range[1]))
+    return out
+
+
+def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Sequence[float],
+               prm: _Params, plant: _Plant) -> list[float]:
+    """What the law reads with the estimator: per state the observer's where its gain is on,
+    else the measurement; then, with a measurement delay and delay_predict, carried over the
+    delay by Euler steps of the model at p_hat with the inputs applied since (u_buf, newest
+    first)."""
+    z = [o if g > 0 else v for o, v, g in zip(x_obs, y, prm.obs_gain)]
+    if u_buf and prm.delay_predict:
+        for j in range(len(u_buf) // 2 - 1, -1, -1):  # oldest pair last in the buffer
+            xdot = plant.dynamics(z, u_buf[2 * j:2 * j + 2], p_hat)[0]
+            z = [a + prm.dt * b for a, b in zip(z, xdot)]
+    return z
+
+
+def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[float],
+              y: list[float], u: Sequence[float], b22: float, delta_e_cmd: float,
+              at_limit: bool, prm: _Params, plant: _Plant
+              ) -> tuple[list[float], list[float], float, list[float]]:
+    """(p_hat, x_hat, sigma_h, x_obs) at the next sample: the series-parallel predictor
+    x_hat' = F(y, u, p_hat) - L (x_hat - y), the gradient law p_hat' = -rate J^T W (x_hat - y)
+    projected onto the box, sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1), and the
+    observer x_obs' = F(x_obs, u, p_hat) - K (x_obs - y) (holding y where K is 0)."""
+    dt = prm.dt
+    xdot = plant.dynamics(y, u, p_hat)[0]
+    J = np.array(plant.jac_p(y, u, p_hat)[0]).reshape(len(p_hat), plant.n_x)  # row j: dx'/dp_j
+    error = np.array(x_hat) - np.array(y)
+    x_next = [xh + dt * (xd - prm.est_bandwidth * e) for xh, xd, e in zip(x_hat, xdot, error)]
+    step = prm.est_rate * (J @ (prm.est_weight * error))
+    p_next = [min(max(ph - dt * g, -prm.est_box), prm.est_box) for ph, g in zip(p_hat, step)]
+    exponent, floor = prm.authority_law
+    target = (min(max(max(b22 / prm.authority_ref, 1e-6) ** exponent, floor), 1.0)
+              if exponent > 0 else 1.0)
+    cap_limit, threshold, cap_behind = prm.limit_authority
+    if cap_limit > 0 and at_limit:  # the elevator command at a position limit
+        target = min(target, cap_limit)
+    if threshold > 0 and cap_behind > 0 and abs(delta_e_cmd - u[plant.lagged]) > threshold:
+        target = min(target, cap_behind)  # the elevator held back (rate limit, lag)
+    rate = prm.authority_rate[0] if target < sigma else prm.authority_rate[1]
+    observed = plant.dynamics(x_obs, u, p_hat)[0]
+    obs_next = [xo + dt * (f - g * (xo - v)) if g > 0 else v
+                for xo, f, g, v in zip(x_obs, observed, prm.obs_gain, y)]
+    return p_next, x_next, sigma + dt * rate * (target - sigma), obs_next
+
+
+def _rate_limited(value: float, last: float, step: float) -> float:
+    return last + min(max(value - last, -step), step) if step > 0 else value
+
+
+def actuators(u_cmd: Sequence[float], xi: np.ndarray, prm: _Params, idx: _Indices
+              ) -> tuple[tuple[float, float], list[float], list[float]]:
+    """(plant input, next actuator state, next command buffer): the saturated command through
+    the command delay, the elevator's first-order lag, then the rate limits."""
+    eta_last, lag_state, de_last = xi[idx.act].tolist()
+    buf = xi[idx.cmd_buf].tolist()
+    arriving = buf[-2:] if idx.delay_cmd else list(u_cmd)
+    lagged = (lag_state + prm.lag_gain * (arriving[1] - lag_state) if prm.lag_gain < 1
+              else arriving[1])
+    u = (_rate_limited(arriving[0], eta_last, prm.rate_step[0]),
+         _rate_limited(lagged, de_last, prm.rate_step[1]))
+    buf_next = (list(u_cmd) + buf[:-2]) if idx.delay_cmd else []
+    return u, [u[0], lagged, u[1]], buf_next
+
+
+def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
+          noise: Sequence[float]) -> tuple[np.ndarray, tuple[float, ...]]:
+    """Steps 1-10 of docs/closed-loop.md on an unpacked P."""
+    plant = idx.plant
+    r_v = plant.degrees[0]  # the velocity chain's surfaces; the altitude chain's follow
+    x, ref = xi[idx.x].tolist(), xi[idx.ref].tolist()
+    filters_v, filters_h = xi[idx.filters_v].tolist(), xi[idx.filters_h].tolist()
+    theta = xi[idx.theta]
+    y = _measured(xi, prm, idx, noise)
+    p_hat = xi[idx.p_hat].tolist() if idx.estimator else plant.nominal  # certainty equivalence
+    u_buf = xi[idx.u_buf].tolist()  # inputs applied since the measured state (newest first)
+    seen = (seen_state(y, xi[idx.x_obs].tolist(), u_buf, p_hat, prm, plant) if idx.estimator
+            else y)
+    yv, yh, f, B = plant.lie(seen, p_hat)
+    phi = _features(yv + yh, prm, idx)
+    dots = np.add.reduceat(theta * phi, idx.starts).tolist()
+    norms2 = np.add.reduceat(theta * theta, idx.starts).tolist()
+    fhat = [prm.use_rbf * d for d in dots]
+    k = prm.damping
+    s_v, dots_v, uv = _channel(yv, ref[0], ref[1], filters_v, fhat[:r_v], k[:r_v], prm.c_v,
+                               prm.tau_v, f[0])
+    k_h, c_h = k[r_v:], prm.c_h
+    if idx.estimator:  # authority scheduling: the altitude chain's gains times sigma_h
+        sigma = float(xi[idx.authority][0])
+        k_h, c_h = [0.0] * len(k_h), [sigma * (d + c) for d, c in zip(k_h, c_h)]
+    s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[r_v:], k_h, c_h,
+                               prm.tau_h, f[1])
+    kappa = xi[idx.gain_est].tolist()
+    # adaptive allocation: kappa scales the feedback part v = u + f + fhat of each pseudo-control
+    v_fb = (uv + f[0] + fhat[r_v - 1], uh + f[1] + fhat[-1])
+    av, ah = uv + (kappa[0] - 1) * v_fb[0], uh + (kappa[1] - 1) * v_fb[1]
+    eta_c, delta_e, guard, saturated = allocate(av, ah, B, prm.det_floor, prm.u_min, prm.u_max)
+    eta_c, delta_e = prioritised(eta_c, delta_e, saturated, av, ah, B, prm)
+    surfaces = s_v + s_h
+    learning = np.array([adaptation(i, surfaces[i], dots[i], norms2[i],
+                                    bool(saturated[0 if i < len(s_v) else 1]), prm)
+                         for i in range(len(idx.net_names))])
+    phis2 = np.add.reduceat(phi * phi, idx.starts).tolist()
+    factors = np.array([weight_factors(g, d, prm.dt, prm.theta_max[i], dots[i], norms2[i],
+                                       phis2[i]) for i, (g, d) in enumerate(learning)])
+    keep, learn = factors[idx.net_of_row, 0], factors[idx.net_of_row, 1]
+    off_grid = float(np.abs(_normalised(yv + yh, prm)[:idx.n_z]).max() > prm.grid_edge)
+    u, act_next, cmd_next = actuators((eta_c, delta_e), xi, prm, idx)
+    p = prm.p_true if active else plant.nominal
+    dt = prm.dt
+    xi_next = np.empty(idx.n_xi)
+    # the unmodeled terms are sampled at t_k and held over the step, like the commands
+    xi_next[idx.x] = _rk4(lambda xs, _ts: _plant_rhs(xs, u, p, t, prm, plant), x, t, dt)
+    xi_next[idx.ref] = _rk4(lambda rs, _ts: _ref_rhs(rs, prm), ref, t, dt)
+    xi_next[idx.act] = act_next
+    xi_next[idx.meas_buf] = ((x + xi[idx.meas_buf].tolist()[:-plant.n_x]) if idx.delay_meas
+                             else [])
+    xi_next[idx.cmd_buf] = cmd_next
+    xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
+    xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
+    xi_next[idx.gain_est] = kappa_next(kappa, (s_v[-1], s_h[-1]), v_fb, saturated, prm)
+    if idx.estimator:
+        held = u_buf[-2:] if u_buf else list(u)  # the input applied when the measured state was
+        xi_next[idx.u_buf] = (list(u) + u_buf[:-2]) if u_buf else []
+        (xi_next[idx.p_hat], xi_next[idx.x_hat], xi_next[idx.authority],
+         xi_next[idx.x_obs]) = estimates(p_hat, xi[idx.x_hat].tolist(), sigma,
+                                         xi[idx.x_obs].tolist(), y, held, B[3], delta_e,
+                                         bool(saturated[1]), prm, plant)
+    xi_next[idx.theta] = keep * theta + learn * phi
+    # tracking errors of the true state (the controller's surfaces see the measured one)
+    i_v, i_h = plant.outputs
+    return xi_next, (x[i_v] - ref[0], x[i_h] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
+                     *saturated, off_grid)
+
+
+def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:
+    xi = np.asarray(xi, dtype=float)
+    if xi.shape != (idx.n_xi,):
+        raise ValueError(f"xi must have shape ({idx.n_xi},), got {xi.shape}")
+    return xi
+
+
+def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
+                       structure: Structure, model_name: str = DEFAULT) -> np.ndarray:
+    """xi0 at the trim (x0, u0): ref = (V_0, 0, h_0, 0), actuators and delay buffers holding the
+    trim as if flown so before t = 0, theta = 0, DSC filters at their inputs."""
+    idx, prm = _indices(structure, model_name), _params(P, structure, model_name)
+    plant = idx.plant
+    x = np.asarray(x0, dtype=float).tolist()
+    u = np.asarray(u0, dtype=float).tolist()
+    n_u = plant.definition.n_inputs
+    if len(x) != plant.n_x or len(u) != n_u:
+        raise ValueError(f"x0 must be the {plant.n_x} plant states and u0 the {n_u} inputs, got "
+                         f"{len(x)}, {len(u)}")
+    ref = [v for i in plant.outputs for v in (x[i], 0.0)]  # each output's filter at rest
+    yv, yh, _, _ = plant.lie(x, plant.nominal)
+    xi = np.zeros(idx.n_xi)
+    xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[0], u[1], u[1]]
+    xi[idx.gain_est] = 1.0
+    if idx.estimator:  # p_hat = 0, the predictor at x0, the tuned gains
+        xi[idx.x_hat], xi[idx.authority], xi[idx.x_obs] = x, 1.0, x
+    xi[idx.meas_buf] = x * idx.delay_meas
+    xi[idx.cmd_buf] = u * idx.delay_cmd
+    xi[idx.u_buf] = u * (idx.delay_meas if idx.estimator else 0)
+    r_v = plant.degrees[0]
+    xi[idx.filters_v] = _initial_filters(yv, ref[0], ref[1], prm.damping[:r_v], prm.c_v)
+    xi[idx.filters_h] = _initial_filters(yh, ref[2], ref[3], prm.damping[r_v:], prm.c_h)
+    return xi
+
+
+def reference_step(xi: np.ndarray, P: np.ndarray, structure: Structure, t: float,
+                   active: bool, noise: Sequence[float] | None = None,
+                   model_name: str = DEFAULT) -> tuple[np.ndarray, np.ndarray]:
+    """One closed-loop step from xi at t_k; active = [k >= k_switch]; noise the standard normal
+    samples of the step (None: none). Returns (xi_next, metrics).
+
+    For comparing single steps; it unpacks P on every call, which run_reference does once.
+    Arithmetic faults of the model (ARITHMETIC_FAULTS) propagate.
+    """
+    idx = _indices(structure, model_name)
+    noise = (0.0,) * idx.n_noise if noise is None else noise
+    xi_next, row = _step(_checked_state(xi, idx), _params(P, structure, model_name), idx, t,
+                         active, noise)
+    return xi_next, np.array(row)
+
+
+def run_reference(xi0: np.ndarray, P: np.ndarray, structure: Structure, n_steps: int,
+                  k_switch: int, record_every: int = 1, noise_seed: int = 0,
+                  model_name: str = DEFAULT) -> ReferenceRun:
+    """n_steps steps from xi0 at t_k = k dt, stopping at the first non-finite state; with the
+    sensor noise of noise_seed in a structure with noise (sensor_noise, as the driver draws it).
+
+    A step that raises an arithmetic fault or yields a non-finite xi is not counted (steps_done
+    is the number of steps before it) and its metrics row is dropped.
+    """
+    if n_steps < 0 or record_every < 1:
+        raise ValueError(f"need n_steps >= 0 and record_every >= 1, got {n_steps}, {record_every}")
+    idx, prm = _indices(structure, model_name), _params(P, structure, model_name)
+    xi = _checked_state(xi0, idx)
+    states = np.empty((n_steps // record_every + 1, idx.n_xi))
+    states[0] = xi
+    metrics = np.empty((n_steps, idx.n_metrics))
+    steps_done, failed = 0, None
+    key, quiet = noise_key(noise_seed), (0.0,) * idx.n_noise
+    with np.errstate(over="ignore", invalid="ignore"):  # non-finite results are checked below
+        for k in range(n_steps):
+            try:
+                noise = standard_normals(key, k, idx.n_noise) if idx.noise else quiet
+                xi, metrics[k] = _step(xi, prm, idx, k * prm.dt, k >= k_switch, noise)
+            except ARITHMETIC_FAULTS as err:
+                failed = f"non-finite state at step {k} ({type(err).__name__}: {err})"
+                break
+            if not np.isfinite(xi).all():
+                failed = f"non-finite state at step {k}"
+                break
+            steps_done = k + 1
+            if steps_done % record_every == 0:
+                states[steps_done // record_every] = xi
+    return ReferenceRun(states=states[:steps_done // record_every + 1],
+                        metrics=metrics[:steps_done], steps_done=steps_done, failed=failed)

@@ -1,0 +1,400 @@
+"""A campaign's summary: summary.csv (a row per run), summary.json (aggregates) and PNG plots.
+
+Everything here is computed from the run records alone (the JSON of DIR/runs/*.json), sorted by
+run, so a resumed campaign summarises exactly like an uninterrupted one. Wall-clock numbers are
+kept out of summary.csv and sit under "timing" in summary.json, the one part that varies.
+
+Aggregates never drop a failure: worst cases and percentiles are over every run, a diverged run
+ranking above every finished run in every metric (reported as the string "diverged" with its
+run: JSON has no infinity); lost and oscillating runs count with their numbers, and each kind is
+listed separately. A null metric (no data, e.g. after the switch in a run that never reached it)
+is reported as null and listed, never counted as 0 nor averaged. Percentiles are order
+statistics with the index rounded up (numpy's "higher"), so each is one run's value.
+
+A record may predate the status metrics (status, sat_*, osc_delta_e, max_abs_*_final): its
+status is then "diverged" if it diverged else "ok", and its missing metrics are absent, not
+invented.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from ..core.atomic import write_atomic
+from ..derive.models import DEFAULT_MODEL
+
+#: One column per uncertain parameter, from the default model's names: d_m -> p_m (the builtin
+#: models share them)
+PARAM_COLUMNS = tuple(f"p_{n.removeprefix('d_')}" for n in DEFAULT_MODEL.param_names)
+METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
+           "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps",
+           "max_abs_V_final", "max_abs_h_final", "sat_eta_c", "sat_delta_e", "osc_delta_e",
+           "rbf_off_grid")
+STATUSES = ("ok", "oscillating", "lost", "diverged")  # from best to worst
+DEFINITION_COLUMNS = ("run", "kind", "point", "label", "delta", "controller", "t_switch")
+CSV_COLUMNS = (*DEFINITION_COLUMNS, *PARAM_COLUMNS, *METRICS, "steps", "status", "diverged",
+               "diverged_reason", "diverged_time")
+PERCENTILES = (50, 90, 99)
+SERIES_COLUMNS = ("t", "V", "h", "V_ref", "h_ref", "e_V", "e_h", "eta_c", "delta_e", "alpha")
+GROUP_KEYS = ("delta", "controller", "t_switch")
+LOST_METRICS = ("max_abs_V", "max_abs_h", "max_abs_V_final", "max_abs_h_final", "rms_V_after",
+                "rms_h_after")  # the errors a lost-track bound is set on ([track] peak_*, final_*)
+DIVERGED = "diverged"  # how a value that ranks as +infinity is written
+IDENTICAL_NOTE = "S and rho enter the model only as the product (1 + d_S)(1 + d_rho)"
+
+
+def status(record: Mapping[str, Any]) -> str:
+    """The run's status; a record without one is "diverged" if it diverged, else "ok"."""
+    m = record["metrics"]
+    given = m.get("status")
+    if given in STATUSES:
+        return given
+    return "diverged" if m["diverged"] else "ok"
+
+
+def model_key(p: Sequence[float]) -> tuple[float, ...]:
+    """What the model sees of p: S and rho only as their product (the AHV's equations, and so
+    the curved model's: derive/models/ahv.py)."""
+    return (p[0], (1 + p[1]) * (1 + p[2]), *p[3:])
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def csv_row(record: Mapping[str, Any]) -> list[str]:
+    d, m, stop = record["definition"], record["metrics"], record["divergence"]
+    values = [d[k] for k in DEFINITION_COLUMNS] + list(d["p"]) + [m.get(k) for k in METRICS]
+    values += [m["steps"], status(record), m["diverged"], stop and stop["reason"],
+               stop and stop["time"]]
+    return [_cell(v) for v in values]
+
+
+def summary_csv(records: Sequence[Mapping[str, Any]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for record in sorted(records, key=lambda r: r["run"]):
+        writer.writerow(csv_row(record))
+    return buffer.getvalue()
+
+
+def describe(record: Mapping[str, Any]) -> str:
+    d = record["definition"]
+    corner = d["kind"] == "corner"
+    what = f"corner {d['point']} ({d['label']})" if corner else f"sample {d['point']}"
+    return f"{what}, Delta = {d['delta']:g}, {d['controller']}, t_switch = {d['t_switch']:g} s"
+
+
+# --------------------------------------------------------------------------- aggregates
+
+def _rank_value(record: Mapping[str, Any], name: str) -> float | None:
+    """+inf for a diverged run, None for no data, else the metric."""
+    if status(record) == "diverged":
+        return math.inf
+    value = record["metrics"].get(name)
+    return None if value is None else float(value)
+
+
+def _shown(value: float) -> float | str:
+    return DIVERGED if value == math.inf else value
+
+
+def _metric(records: Sequence[Mapping[str, Any]], name: str) -> dict[str, Any]:
+    """Worst with its run, percentiles with their runs and the means of one metric."""
+    ranked = [(v, r) for r in records if (v := _rank_value(r, name)) is not None]
+    nulls = [r["run"] for r in records if _rank_value(r, name) is None]
+    out: dict[str, Any] = {"runs": len(ranked), "null_runs": nulls}
+    if not ranked:
+        return {**out, "worst": None, "worst_run": None}
+    # ascending value, equal values by descending run: the last is the worst, the lowest run
+    ranked.sort(key=lambda vr: (vr[0], -vr[1]["run"]))
+    worst_value, worst = ranked[-1]
+    out.update({"worst": _shown(worst_value), "worst_run": worst["run"],
+                "worst_case": describe(worst), "worst_status": status(worst)})
+    n = len(ranked)
+    for q in PERCENTILES:
+        value, record = ranked[math.ceil((n - 1) * q / 100)]
+        out[f"p{q}"], out[f"p{q}_run"] = _shown(value), record["run"]
+    finite = [(v, r) for v, r in ranked if v != math.inf]
+    out["diverged"] = n - len(finite)
+    out["mean"] = sum(v for v, _ in finite) / n if len(finite) == n else DIVERGED
+    out["mean_not_diverged"] = sum(v for v, _ in finite) / len(finite) if finite else None
+    if finite:
+        out["worst_not_diverged"], last = finite[-1][0], finite[-1][1]
+        out["worst_not_diverged_run"] = last["run"]
+    return out
+
+
+def metric_aggregates(records: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """Each metric present in a record, over every run (diverged = worst, null = listed)."""
+    if not records:
+        return None
+    present = [name for name in METRICS if any(name in r["metrics"] for r in records)]
+    return {name: _metric(records, name) for name in present}
+
+
+def _entry(record: Mapping[str, Any]) -> dict[str, Any]:
+    return {"run": record["run"], "case": describe(record), "p": record["definition"]["p"]}
+
+
+def failed_runs(records: Sequence[Mapping[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Diverged (reason, time), lost (the error metrics) and oscillating (osc_delta_e) runs."""
+    out: dict[str, list[dict[str, Any]]] = {"diverged": [], "lost": [], "oscillating": []}
+    for r in records:
+        kind, m = status(r), r["metrics"]
+        if kind == "diverged":
+            stop = r["divergence"] or {}
+            out[kind].append({**_entry(r), "reason": stop.get("reason"), "time": stop.get("time")})
+        elif kind == "lost":
+            out[kind].append({**_entry(r), **{k: m.get(k) for k in LOST_METRICS}})
+        elif kind == "oscillating":
+            out[kind].append({**_entry(r), "osc_delta_e": m.get("osc_delta_e")})
+    return out
+
+
+def identical_classes(records: Sequence[Mapping[str, Any]]) -> list[list[Mapping[str, Any]]]:
+    """Runs of one group whose models are the same (p differing only where the model cannot
+    tell: S and rho swapped), two or more to a class, by lowest run."""
+    classes: dict[tuple, list[Mapping[str, Any]]] = {}
+    for r in sorted(records, key=lambda r: r["run"]):
+        d = r["definition"]
+        key = (*(d[k] for k in GROUP_KEYS), model_key(d["p"]))
+        classes.setdefault(key, []).append(r)
+    return [rs for rs in classes.values() if len(rs) > 1]
+
+
+def _largest_difference(records: Sequence[Mapping[str, Any]]) -> float | None:
+    """The largest relative difference of a metric between runs of one class (rounding only
+    if the model really is the same)."""
+    worst = 0.0
+    for name in METRICS:
+        values = [r["metrics"].get(name) for r in records]
+        if any(v is None for v in values):
+            continue
+        lo, hi = min(values), max(values)
+        if math.isfinite(lo) and math.isfinite(hi) and hi != lo:
+            worst = max(worst, (hi - lo) / max(abs(lo), abs(hi)))
+    return worst
+
+
+def identical_corners(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    return [{"runs": [r["run"] for r in rs], "labels": [r["definition"]["label"] for r in rs],
+             "statuses": [status(r) for r in rs],
+             "largest_relative_metric_difference": _largest_difference(rs)}
+            for rs in identical_classes(records)]
+
+
+def _counts(records: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    kinds = [status(r) for r in records]
+    return {s: kinds.count(s) for s in STATUSES}
+
+
+def aggregates(definition: Mapping[str, Any], records: Sequence[Mapping[str, Any]]
+               ) -> dict[str, Any]:
+    """summary.json without "timing": overall and per (delta, controller, t_switch) group."""
+    records = sorted(records, key=lambda r: r["run"])
+    groups: dict[tuple, list] = {}
+    for r in records:
+        groups.setdefault(tuple(r["definition"][k] for k in GROUP_KEYS), []).append(r)
+    campaign = {k: v for k, v in definition.items() if k != "scenario"}
+    campaign["scenario"] = definition["scenario"]["name"]
+    failed = failed_runs(records)
+    same = identical_corners(records)
+
+    def group(key: tuple, rs: list) -> dict[str, Any]:
+        f = failed_runs(rs)
+        return {**dict(zip(GROUP_KEYS, key)), "runs": len(rs), "status_counts": _counts(rs),
+                "diverged": len(f["diverged"]),
+                **{f"{k}_runs": [e["run"] for e in v] for k, v in f.items()},
+                "distinct_models": len(rs) - sum(len(c) - 1 for c in identical_classes(rs)),
+                "metrics": metric_aggregates(rs)}
+
+    return {
+        "campaign": campaign, "runs": len(records), "status_counts": _counts(records),
+        "diverged": len(failed["diverged"]),
+        **{f"{k}_runs": v for k, v in failed.items()},
+        "identical_corners": same, "identical_corners_note": IDENTICAL_NOTE,
+        "metrics_over": ("every run; a diverged run ranks above every finished run "
+                         "(\"diverged\"); null = no data, listed in null_runs, not ranked; "
+                         "percentiles: order statistics, index rounded up; worst = largest"),
+        "metrics": metric_aggregates(records),
+        "groups": [group(key, rs) for key, rs in groups.items()],
+    }
+
+
+def write_summary(out: Path, definition: Mapping[str, Any], records: Sequence[Mapping[str, Any]],
+                  timing: Mapping[str, Any]) -> tuple[dict[str, Any], list[Path]]:
+    summary = {**aggregates(definition, records), "timing": dict(timing)}
+    files = [out / "summary.csv", out / "summary.json"]
+    write_atomic(files[0], summary_csv(records).encode())
+    write_atomic(files[1], (json.dumps(summary, indent=2) + "\n").encode())
+    return summary, files
+
+
+# --------------------------------------------------------------------------- plots
+
+def _plot_cases(summary: Mapping[str, Any]) -> list[tuple[str, int, str]]:
+    """(file, run, why): the worst finished rms_V / rms_h and the first run of each failure."""
+    cases = []
+    for m in ("rms_V", "rms_h"):
+        run = (summary["metrics"] or {}).get(m, {}).get("worst_not_diverged_run")
+        if run is not None:
+            cases.append((f"worst_{m}.png", run, f"worst {m} (not diverged)"))
+    for kind in ("diverged", "lost", "oscillating"):
+        if summary[f"{kind}_runs"]:
+            cases.append((f"first_{kind}.png", summary[f"{kind}_runs"][0]["run"], f"first {kind}"))
+    return cases
+
+
+def worst_runs(summary: Mapping[str, Any]) -> list[int]:
+    """The runs whose trajectories are plotted."""
+    return list(dict.fromkeys(run for _, run, _ in _plot_cases(summary)))
+
+
+def _save(fig: Any, path: Path) -> Path:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    write_atomic(path, buffer.getvalue())
+    return path
+
+
+def _histograms(records: Sequence[Mapping[str, Any]], plt: Any, np: Any) -> Any:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+    kept = [r for r in records if status(r) != "diverged"]
+    groups: dict[tuple, list] = {}
+    for r in kept:
+        groups.setdefault(tuple(r["definition"][k] for k in GROUP_KEYS), []).append(r)
+    for ax, name, unit in zip(axes, ("rms_V", "rms_h"), ("m/s", "m")):
+        values = np.array([r["metrics"][name] for r in kept], dtype=float)
+        logscale = values.size and values.min() > 0 and values.max() > 20 * values.min()
+        if logscale:
+            bins = np.geomspace(values.min(), values.max(), 31)
+            ax.set_xscale("log")
+        else:
+            bins = 30
+        for (delta, controller, t_switch), rs in groups.items():
+            ax.hist([r["metrics"][name] for r in rs], bins=bins, histtype="step", linewidth=1.5,
+                    label=f"{controller}, Delta = {delta:g}, t_s = {t_switch:g} s")
+        ax.set_xlabel(f"{name} [{unit}]")
+        ax.set_ylabel("runs")
+        ax.grid(alpha=0.3)
+    if groups:
+        axes[0].legend(fontsize=8)
+    n_div = len(records) - len(kept)
+    fig.suptitle(f"RMS tracking errors of {len(kept)} runs" +
+                 (f" ({n_div} diverged runs not shown: they rank worst)" if n_div else ""))
+    return fig
+
+
+def _trajectory(record: Mapping[str, Any], series: Mapping[str, Any], why: str, plt: Any,
+                np: Any) -> Any:
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
+    t = np.asarray(series["t"])
+    rows = (("e_V", 1.0, "e_V [m/s]"), ("e_h", 1.0, "e_h [m]"), ("eta_c", 1.0, "eta_c [-]"),
+            ("delta_e", 180 / np.pi, "delta_e [deg]"))
+    for ax, (name, scale, label) in zip(axes, rows):
+        ax.plot(t, np.asarray(series[name]) * scale, linewidth=1.0)
+        ax.axvline(record["definition"]["t_switch"], color="grey", linestyle="--", linewidth=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    m = record["metrics"]
+    kind = status(record)
+    note = f"; diverged: {record['divergence']['reason']}" if m["diverged"] else (
+        f"; {kind}" if kind != "ok" else "")
+    fig.suptitle(f"{why}: run {record['run']}, {describe(record)}\nrms_V = {m['rms_V']:.4g} m/s, "
+                 f"rms_h = {m['rms_h']:.4g} m{note}", fontsize=10)
+    return fig
+
+
+def write_plots(out: Path, records: Sequence[Mapping[str, Any]], summary: Mapping[str, Any],
+                series: Mapping[int, Mapping[str, Any]]) -> list[Path]:
+    """plots/hist_rms.png and the worst trajectories (series: time series keyed by run)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    folder = out / "plots"
+    folder.mkdir(exist_ok=True)
+    by_run = {r["run"]: r for r in records}
+    figures = [("hist_rms.png", _histograms(records, plt, np))]
+    for name, run, why in _plot_cases(summary):
+        figures.append((name, _trajectory(by_run[run], series[run], why, plt, np)))
+    files = []
+    for name, fig in figures:
+        files.append(_save(fig, folder / name))
+        plt.close(fig)
+    return files
+
+
+# --------------------------------------------------------------------------- console
+
+def shown(value: Any, width: int = 0) -> str:
+    """A metric on the console: 4 significant digits, "diverged", or "n/a" for no data."""
+    text = "n/a" if value is None else value if isinstance(value, str) else f"{value:.4g}"
+    return f"{text:>{width}}"
+
+
+def _failure_lines(summary: Mapping[str, Any]) -> list[str]:
+    lines = []
+    for kind in ("diverged", "lost", "oscillating"):
+        entries = summary[f"{kind}_runs"]
+        for e in entries[:10]:
+            if kind == "diverged":
+                why = f"{e['reason']} at t = {shown(e['time'])} s"
+            elif kind == "lost":
+                why = (f"max |e_V| {shown(e['max_abs_V'])} m/s, max |e_h| "
+                       f"{shown(e['max_abs_h'])} m; in the final window "
+                       f"{shown(e['max_abs_V_final'])} m/s, {shown(e['max_abs_h_final'])} m")
+            else:
+                why = f"osc_delta_e = {shown(e['osc_delta_e'])} rad/s"
+            lines.append(f"{kind}: run {e['run']} ({e['case']}): {why}")
+        if len(entries) > 10:
+            lines.append(f"... and {len(entries) - 10} more {kind} (summary.json)")
+    return lines
+
+
+def _identical_line(summary: Mapping[str, Any]) -> list[str]:
+    same = summary["identical_corners"]
+    if not same:
+        return []
+    shown_pairs = ", ".join("=".join(map(str, c["runs"])) for c in same[:4])
+    more = f", ... ({len(same)} classes in summary.json)" if len(same) > 4 else ""
+    return [f"identical corners (the same run: {IDENTICAL_NOTE}): runs {shown_pairs}{more}"]
+
+
+def print_table(summary: Mapping[str, Any], out: Path, plots: bool = True) -> str:
+    """The stdout report: one line per group, worst cases with their runs, every failure."""
+    t = summary["timing"]
+    c = summary["status_counts"]
+    rate = f", {t['runs_per_second']:.2f} runs/s" if t["runs_per_second"] else ""
+    lines = [f"campaign {out}: {summary['runs']} runs ({t['new_runs']} run now, "
+             f"{t['resumed_runs']} already done) in {t['wall_seconds']:.1f} s on "
+             f"{t['executor']}{rate}; {c['diverged']} diverged, {c['lost']} lost, "
+             f"{c['oscillating']} oscillating",
+             f"{'controller':16}{'Delta':>8}{'t_switch':>10}{'runs':>6}{'models':>7}{'div.':>6}"
+             f"{'lost':>6}{'osc.':>6}{'worst rms_V':>13}{'(run)':>7}{'worst rms_h':>13}"
+             f"{'(run)':>7}{'p99 rms_V':>11}{'p99 rms_h':>11}"]
+    for g in summary["groups"]:
+        m, gc = g["metrics"], g["status_counts"]
+        tail = (f"{shown(m['rms_V']['worst'], 13)}{m['rms_V']['worst_run']:7d}"
+                f"{shown(m['rms_h']['worst'], 13)}{m['rms_h']['worst_run']:7d}"
+                f"{shown(m['rms_V']['p99'], 11)}{shown(m['rms_h']['p99'], 11)}")
+        lines.append(f"{g['controller']:16}{g['delta']:>8g}{g['t_switch']:>10g}{g['runs']:>6}"
+                     f"{g['distinct_models']:>7}{gc['diverged']:>6}{gc['lost']:>6}"
+                     f"{gc['oscillating']:>6}{tail}")
+    lines += _failure_lines(summary) + _identical_line(summary)
+    lines.append(f"wrote {out}/summary.csv, summary.json, runs/" + (", plots/" if plots else ""))
+    return "\n".join(lines)

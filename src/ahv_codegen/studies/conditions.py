@@ -1,0 +1,168 @@
+"""`python -m ahv_codegen.conditions`: what each controller does under the conditions a
+flight-control engineer tries first, one at a time, as a table.
+
+Each condition is a set of scenario keys over the base scenario (default: the paper's, at its
+Delta and signs): reference steps of +-50 and +-100 m/s alone and +-200 and +-500 m alone,
+sensor noise, a 20 ms elevator lag, rate limits, a 10 ms measurement delay, and a start at
+another flight condition. Every run is an ordinary closed-loop run; its status is that of
+metrics.json (ok, oscillating, lost, diverged).
+
+Exit codes: 0 done (a run that diverges is a result), 2 bad input (one line), 1 the toolchain
+failed.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..core import controllers
+from ..core import scenario as scenarios
+from ..core.atomic import write_atomic
+from .campaign import process_pool, stop_workers
+from ..cli.app import OneLineParser
+from ..derive.models import DEFAULT_MODEL
+from ..cli.sim import fmt
+
+#: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
+NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
+#: rbf-dsc-robust tuned to those sensors (the other controllers ignore [robust]): the law reads
+#: its observer, slow on h, faster on V, the angles and q [rad/s per state] (gamma above 2 or
+#: alpha above 3 diverge in the strong-elevator corners, m -, S and rho +, at the switch; the
+#: faster q and alpha follow the re-trim: altitude RMS 0.038 against 0.063 m with [5, 0.2, 2,
+#: 2, 5] in the combined row, mean over ten noise seeds 0.038 against 0.059), and the estimate of p
+#: moves slower than with perfect sensors (the noise would drive it: at rate 50, 13 of the 64
+#: corners diverge in the combined row). The altitude loop is the paper's, slower than
+#: the perfect-sensor one, its filters 0.05 s, the authority schedule milder and not cut at the
+#: limits (noise keeps the elevator's input off its command): with the perfect-sensor altitude
+#: loop 8 of the 64 corners diverge in the combined row after the switch. Its c_h here is the
+#: paper's gains.c_h; jobs() sets it from the base scenario's gains.c_h.
+OBSERVER = {"V": 5.0, "h": 0.2, "gamma": 2.0, "alpha": 3.0, "q": 10.0}  # 0: the other states
+NOISY_SENSORS = {"robust": {
+    "observer": [OBSERVER.get(n, 0.0) for n in DEFAULT_MODEL.state_names],
+    "estimator_rate": 5.0,
+    "c_h": scenarios.load("paper")["gains"]["c_h"],
+    "tau_h": [0.05] * (DEFAULT_MODEL.channel_sizes[-1] - 1),
+    "authority": [0.5, 0.3], "limit_authority": [0.0, 0.0, 0.0]}}
+
+CONDITIONS: dict[str, dict[str, Any]] = {
+    "paper (50 m/s and 50 m steps)": {},
+    **{f"V step {dv:+g} m/s": {"reference": {"dV": dv, "dh": 0.0}}
+       for dv in (50.0, -50.0, 100.0, -100.0)},
+    **{f"h step {dh:+g} m": {"reference": {"dV": 0.0, "dh": dh}}
+       for dh in (200.0, -200.0, 500.0, -500.0)},
+    "sensor noise": {"noise": NOISE, **NOISY_SENSORS},
+    "elevator lag 20 ms": {"actuators": {"delta_e_bandwidth": 50.0}},
+    "rate limits 1 rad/s, 0.5 /s": {"actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}},
+    "measurement delay 10 ms": {"delay": {"measurement": 0.01}},
+    "noise, lag, rate limits, delay": {
+        "noise": NOISE, **NOISY_SENSORS, "delay": {"measurement": 0.01},
+        "actuators": {"delta_e_bandwidth": 50.0, "delta_e_rate": 1.0, "eta_c_rate": 0.5}},
+    "start at 3000 m/s, 30 km": {"initial": {"V": 3000.0, "h": 30000.0},
+                                 "envelope": {"V": [2500.0, 6000.0]}},
+}
+CONTROLLERS = controllers.PAPER
+
+
+def run_condition(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
+    """One run: (condition, controller, resolved scenario) -> its metrics and divergence."""
+    from ..sim.outputs import metrics_record
+    from ..sim.simulate import simulate
+
+    condition, controller, s = job
+    return {"condition": condition, "controller": controller,
+            **metrics_record(simulate(s))}
+
+
+def jobs(base: str, overrides: dict[str, Any], controllers: tuple[str, ...]
+         ) -> list[tuple[str, str, dict[str, Any]]]:
+    """(condition, controller, resolved scenario) of each cell; a condition's robust.c_h (the
+    noisy-sensor tuning's altitude loop) is the base scenario's gains.c_h."""
+    c_h = scenarios.load(base, overrides)["gains"]["c_h"]
+    out = []
+    for condition, keys in CONDITIONS.items():
+        if "c_h" in keys.get("robust", {}):
+            keys = {**keys, "robust": {**keys["robust"], "c_h": c_h}}
+        for controller in controllers:
+            merged = {**overrides, **keys, "controller": controller}
+            out.append((condition, controller, scenarios.load(base, merged)))
+    return out
+
+
+def cell(record: dict[str, Any]) -> str:
+    """One table cell: the status, and the peak errors or when and how the run diverged."""
+    if record["status"] == "diverged":
+        d = record["divergence"]
+        return f"diverged at {d['time']:.1f} s ({d['reason']})"
+    text = (f"{record['status']}: peak {record['max_abs_V']:.2g} m/s, {record['max_abs_h']:.2g} m;"
+            f" RMS after {fmt(record['rms_V_after'], '.2g')}, {fmt(record['rms_h_after'], '.2g')}")
+    saturated = [f"{name} {record[key]:.1%}" for name, key in (("eta_c", "sat_eta_c"),
+                                                              ("delta_e", "sat_delta_e"))
+                 if record[key] >= 0.001]
+    return text + ("; at a limit " + ", ".join(saturated) if saturated else "")
+
+
+def markdown(records: list[dict[str, Any]], controllers: tuple[str, ...]) -> str:
+    by = {(r["condition"], r["controller"]): r for r in records}
+    lines = ["| condition (Delta, signs, switch of the scenario) | " + " | ".join(controllers) + " |",
+             "|---|" + "---|" * len(controllers)]
+    for condition in CONDITIONS:
+        cells = (cell(by[condition, c]).replace("|", "\\|") for c in controllers)
+        lines.append(f"| {condition} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = OneLineParser(prog="python -m ahv_codegen.conditions", description=__doc__.split("\n")[0])
+    p.add_argument("--scenario", default="paper", help="base scenario (builtin name or TOML file)")
+    p.add_argument("--delta", type=float, help="uncertainty Delta (default: the scenario's)")
+    p.add_argument("--controller", nargs="+", default=list(CONTROLLERS),
+                   help=f"controllers (default: {' '.join(CONTROLLERS)})")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--out", type=Path, help="also write conditions.md and conditions.json here")
+    args = p.parse_args(argv)
+    from ..core.errors import AhvError, report
+    from ..sim.outputs import check_writable
+
+    try:
+        if args.workers is not None and args.workers < 1:
+            raise scenarios.ScenarioError(f"--workers: got {args.workers}; expected >= 1")
+        for c in args.controller:
+            if c not in controllers.NAMES:
+                raise scenarios.ScenarioError(f"--controller: got {c!r}; expected one of "
+                                              + ", ".join(controllers.NAMES))
+        overrides = {} if args.delta is None else {"uncertainty": {"delta": args.delta}}
+        todo = jobs(args.scenario, overrides, tuple(args.controller))
+        if args.out:
+            check_writable(args.out)
+        pool = process_pool(args.workers)  # its workers leave Ctrl-C to this process
+        try:
+            records = list(pool.map(run_condition, todo))
+        except KeyboardInterrupt:  # no run is waited for: nothing is written anyway
+            stop_workers(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    except (AhvError, OSError) as exc:  # bad input 2, the toolchain or the disk 1: one line
+        return report(exc)
+    except KeyboardInterrupt:
+        print("interrupted: nothing written", file=sys.stderr)
+        return 130
+    table = markdown(records, tuple(args.controller))
+    print(table)
+    if args.out:
+        try:
+            write_atomic(args.out / "conditions.md", (table + "\n").encode())
+            write_atomic(args.out / "conditions.json",
+                         (json.dumps(records, indent=1) + "\n").encode())
+        except OSError as exc:  # e.g. a full disk: one line, nothing half-written
+            return report(exc)
+    return 0
+
+
+if __name__ == "__main__":
+    from ahv_codegen.studies.conditions import main as _main  # workers unpickle the package module
+
+    sys.exit(_main())
