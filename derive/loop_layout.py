@@ -450,13 +450,3 @@ def run_layout(model: ModelDefinition = DEFAULT_MODEL) -> Layout:
                                "the oscillation measure"),
         Field("osc_window", 1, "samples per oscillation window"),
     ])
-
-
-# the default model's values, by the functions above ----------------------------------------
-#: The default model's names and layouts, for what studies the seed's loop itself (the paper's
-#: report and figures, and tests of the default loop); everything else passes its model.
-NET_NAMES = net_names(DEFAULT_MODEL)
-NET_INPUTS = net_inputs(DEFAULT_MODEL)
-RUN_LAYOUT = run_layout(DEFAULT_MODEL)
-STEP_METRICS = step_metrics(DEFAULT_MODEL)
-SUMMARY_FIELDS = summary_fields(DEFAULT_MODEL)

@@ -122,6 +122,9 @@ class ModelDefinition:
     noun: str = "the model"  # how prose names the system: "the vehicle"
     source: str = "derive/ (model table, Lie derivatives) and templates/"
     notes: tuple[str, ...] = field(default=())
+    #: pairs of parameters that enter the equations only as the product (1 + a)(1 + b): runs
+    #: that differ by swapping them fly one model (a campaign counts them as one)
+    products: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         names = [q.name for q in self.states + self.inputs + self.params]

@@ -18,11 +18,21 @@ from pathlib import Path
 import pytest
 
 from ahv_codegen.compiled.build import LibrarySpec, ensure_library
+from ahv_codegen.derive.loop_layout import (net_inputs, net_names, run_layout, step_metrics,
+                                            summary_fields)
 from ahv_codegen.derive.model_def import ModelDefinition
 from ahv_codegen.derive.models import BUILTIN, DEFAULT_MODEL, load
-from ahv_codegen.compiled.model import CompiledModel, load_model, model_folder
+from ahv_codegen.compiled.model import CompiledModel, load_model
+from ahv_codegen.compiled.sources import committed_folder
 from ahv_codegen.core.paths import PROJECT_ROOT
 from ahv_codegen.sim.trim import TrimPoint, trim
+
+#: The default model's names and layouts, for the tests of the default loop.
+NET_NAMES = net_names(DEFAULT_MODEL)
+NET_INPUTS = net_inputs(DEFAULT_MODEL)
+RUN_LAYOUT = run_layout(DEFAULT_MODEL)
+STEP_METRICS = step_metrics(DEFAULT_MODEL)
+SUMMARY_FIELDS = summary_fields(DEFAULT_MODEL)
 
 TUTORIAL = PROJECT_ROOT / "docs" / "extending.md"
 TUTORIAL_ID = "tutorial"
@@ -154,7 +164,7 @@ def case(model_name: str, tmp_path_factory: pytest.TempPathFactory) -> ModelCase
         return _model_file_case(model_name, Path(model_name), root)
     definition = load(model_name)
     folder = root / definition.name
-    shutil.copytree(model_folder(definition), folder,
+    shutil.copytree(committed_folder(definition), folder,
                     ignore=shutil.ignore_patterns("*.py", "__pycache__", *(n for n in BUILTIN)))
     return ModelCase(model_name, definition, folder, None, ("make", "-C", str(folder), "run"),
                      root)

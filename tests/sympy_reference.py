@@ -8,7 +8,8 @@ branches (sympy_branches); each branch is derived once and, per sample point, th
 recorded conditions select is evaluated (four derivatives of a sympy Piecewise are slow).
 
 The equations themselves are shared with the emitted model; `spec_state_derivative` re-types
-the seed's x' from the model spec so that the AHV model file's transcription is checked too.
+the AHV's x' from its definition in docs/model.md, so that the model file's transcription is
+checked too.
 """
 
 from __future__ import annotations
@@ -137,10 +138,10 @@ def reference(definition: ModelDefinition) -> SympyModel:
     return SympyModel(definition)
 
 
-# The spec's text, re-typed: the AHV's x' only ------------------------------------------------
+# docs/model.md, re-typed: the AHV's x' only -------------------------------------------------------
 def spec_state_derivative(x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """x' (N, 7) of the seed (eq. 1-3 with the eq. 6 uncertainties) at rows x (N, 7), u (N, 2),
-    p (N, 6), with the constants of the spec's table (SI)."""
+    """x' (N, 7) of docs/model.md (the paper's eq. 1-3 with the eq. 6 uncertainties) at rows
+    x (N, 7), u (N, 2), p (N, 6), with the constants of its table (SI)."""
     V, h, gamma, alpha, q, eta, eta_dot = np.atleast_2d(x).T
     eta_c, delta_e = np.atleast_2d(u).T
     d_m, d_S, d_rho, d_Iyy, d_cbar, d_ce = np.atleast_2d(p).T

@@ -13,12 +13,13 @@ import sys
 import numpy as np
 import pytest
 
-from ahv_codegen.sim import batch
+from ahv_codegen.compiled import batch_library as batch
 from ahv_codegen.compiled import build, loop_library, model
 from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.sim.batch import simulate_batch
 from ahv_codegen.derive.loop_layout import log_columns, loop_state_layout
-from ahv_codegen.compiled.params import model_of, structure_of
+from ahv_codegen.compiled.params import structure_of
+from ahv_codegen.core.scenario import model_of
 from ahv_codegen.sim.simulate import simulate
 
 CONTRACTING_FLAGS = ("-ffp-contract=fast", "-freciprocal-math")

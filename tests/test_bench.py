@@ -67,6 +67,7 @@ def test_a_toolchain_or_write_failure_is_one_line_and_exit_1(tmp_path: Path, mon
                                                              capsys, failure: str) -> None:
     """A compiler that refuses (BuildError) or a --json file that cannot be written (WriteError,
     after the minute of measuring) is one line, exit 1, not a traceback."""
+    from ahv_codegen.cli import bench as bench_cli
     from ahv_codegen.studies import bench
     from ahv_codegen.compiled.build import BuildError
 
@@ -78,8 +79,8 @@ def test_a_toolchain_or_write_failure_is_one_line_and_exit_1(tmp_path: Path, mon
     target = tmp_path / "gone" / "bench.json"
     monkeypatch.setattr(bench, "measure", measure)
     monkeypatch.setattr(bench, "table", lambda result: "the table")
-    monkeypatch.setattr(bench, "_json_target_error", lambda path: None)  # the write fails
-    assert bench.main(["--json", str(target)]) == 1
+    monkeypatch.setattr(bench_cli, "_json_target_error", lambda path: None)  # the write fails
+    assert bench_cli.main(["--json", str(target)]) == 1
     captured = capsys.readouterr()
     err = captured.err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: "), err

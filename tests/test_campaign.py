@@ -16,11 +16,15 @@ from pathlib import Path
 import pytest
 
 from ahv_codegen.studies import campaign
-from ahv_codegen.studies.campaign import (CampaignError, CampaignSpec, RunSpec, corner_signs, execute, main, process_pool,
+from ahv_codegen.cli import campaign as campaign_cli
+from ahv_codegen.cli.campaign import main
+from ahv_codegen.studies.campaign import (CampaignError, CampaignSpec, RunSpec, corner_signs, execute, process_pool,
                                   run_one, sample_signs)
-from ahv_codegen.studies.campaign_summary import CSV_COLUMNS, METRICS
+from ahv_codegen.derive.models import DEFAULT_MODEL
+from ahv_codegen.studies.campaign_summary import METRICS, csv_columns
 from ahv_codegen.core.paths import PROJECT_ROOT
 
+N = DEFAULT_MODEL.n_params  # the AHV's six
 SHORT = ["--t-final", "20", "--t-switch", "8"]
 CORNERS = ["--corners", "--delta", "0.2", *SHORT]  # 64 runs of 20 s: ~3 s on two processes
 
@@ -50,7 +54,7 @@ def reference(tmp_path_factory) -> Path:
 # --------------------------------------------------------------------------- the points
 
 def test_the_64_corners_are_distinct_sign_vectors_in_a_documented_order() -> None:
-    corners = [corner_signs(c) for c in range(64)]
+    corners = [corner_signs(c, N) for c in range(64)]
     assert len(set(corners)) == 64
     assert all(s in (-1.0, 1.0) for signs in corners for s in signs)
     assert corners[0] == (1.0,) * 6 and corners[63] == (-1.0,) * 6
@@ -69,12 +73,12 @@ def test_samples_are_reproducible_per_index_and_independent_of_the_campaign_size
                                                t_switch=8).runs()
     points = {(r.delta, r.point): r.signs for r in large.runs() if r.kind == "sample"}
     for r in small.runs():
-        assert r.signs == sample_signs(7, r.point) == points[(r.delta, r.point)]
+        assert r.signs == sample_signs(7, r.point, N) == points[(r.delta, r.point)]
         assert all(-1 <= u <= 1 for u in r.signs)
         assert all(abs(p) <= r.delta for p in r.p)
-    samples = [sample_signs(7, j) for j in range(50)]
+    samples = [sample_signs(7, j, N) for j in range(50)]
     assert len(set(samples)) == 50  # distinct points
-    assert sample_signs(8, 0) != sample_signs(7, 0)  # the seed matters
+    assert sample_signs(8, 0, N) != sample_signs(7, 0, N)  # the seed matters
 
 
 def test_runs_are_the_cartesian_product_with_the_points_fastest() -> None:
@@ -124,7 +128,7 @@ def test_a_campaign_writes_run_files_and_a_sorted_summary(reference: Path) -> No
     assert record["metrics"]["steps"] == 20_000 and record["divergence"] is None
     with open(reference / "summary.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert tuple(rows[0]) == CSV_COLUMNS and "wall_seconds" not in rows[0]
+    assert tuple(rows[0]) == csv_columns(DEFAULT_MODEL) and "wall_seconds" not in rows[0]
     assert [int(r["run"]) for r in rows] == list(range(64))
     summary = json.loads((reference / "summary.json").read_text())
     assert summary["runs"] == 64 and summary["diverged"] == 0 and summary["diverged_runs"] == []
@@ -373,7 +377,7 @@ def test_flags_override_the_campaign_file_and_errors_name_their_origin(tmp_path:
     file = tmp_path / "c.toml"
     file.write_text("samples = 4\nt_final = 20.0\nt_switch = 8.0\nscenario = \"s.toml\"\n")
     (tmp_path / "s.toml").write_text("controller = \"dsc\"\n")  # relative to the file
-    args = campaign.parser().parse_args(["--campaign", str(file), "--samples", "2"])
+    args = campaign_cli.parser().parse_args(["--campaign", str(file), "--samples", "2"])
     spec = campaign.spec_from_args(args)
     assert spec.samples == 2 and spec.controllers == ("dsc",) and spec.scenario["t_final"] == 20
     assert main(["--campaign", str(file), "--t-final", "5", "--out", str(tmp_path / "o")]) == 2
@@ -486,7 +490,7 @@ def test_null_metrics_are_reported_as_null_never_as_zero_nor_averaged() -> None:
     after = s["metrics"]["rms_h_after"]
     assert after["null_runs"] == [0] and after["runs"] == 1
     assert after["worst"] == after["p50"] == after["mean"] == 0.4  # not (0 + 0.4) / 2
-    rows = list(csv.DictReader(summary_csv(records).splitlines()))
+    rows = list(csv.DictReader(summary_csv(records, DEFAULT_MODEL).splitlines()))
     assert rows[0]["rms_h_after"] == "" and rows[1]["rms_h_after"] == "0.4"
     assert rows[0]["osc_delta_e"] == "" and rows[0]["status"] == "ok"
     everything_null = aggregates(DEFINITION, records[:1])["metrics"]["osc_delta_e"]
@@ -501,7 +505,7 @@ def test_records_without_the_status_metrics_are_read_as_diverged_or_ok() -> None
     s = aggregates(DEFINITION, old)
     assert "sat_eta_c" not in s["metrics"] and "osc_delta_e" not in s["metrics"]
     assert s["status_counts"] == {"ok": 1, "oscillating": 0, "lost": 0, "diverged": 1}
-    rows = list(csv.DictReader(summary_csv(old).splitlines()))
+    rows = list(csv.DictReader(summary_csv(old, DEFAULT_MODEL).splitlines()))
     assert [r["status"] for r in rows] == ["ok", "diverged"] and rows[0]["sat_eta_c"] == ""
 
 
@@ -529,7 +533,7 @@ def test_corners_differing_only_by_swapped_S_and_rho_are_reported_identical() ->
     pairs = [c["runs"] for c in s["identical_corners"]]
     assert len(pairs) == 16 and all(len(p) == 2 for p in pairs)
     for a, b in pairs:  # S is bit 4, rho bit 3: the pair differs in both, nothing else
-        assert a ^ b == 0b011000 and corner_signs(a)[1] != corner_signs(a)[2]
+        assert a ^ b == 0b011000 and corner_signs(a, N)[1] != corner_signs(a, N)[2]
     assert s["groups"][0]["distinct_models"] == 48
     assert [c["labels"] for c in s["identical_corners"]][0] == ["++-+++", "+-++++"]
     s["timing"] = {"runs_per_second": None, "new_runs": 0, "resumed_runs": 64,
@@ -695,7 +699,7 @@ def test_each_failure_is_one_line_with_its_exit_code(capsys) -> None:
               f"error: /x/runs/000001.json: Permission denied{kept}"),
              (OSError("no such device"), 1, f"error: no such device{kept}")]
     for exc, code, line in cases:
-        assert campaign.failure_exit(exc) == code
+        assert campaign_cli.failure_exit(exc) == code
         assert capsys.readouterr().err.splitlines() == [line], exc
-    assert campaign.failure_exit(ValueError("a bug")) is None
+    assert campaign_cli.failure_exit(ValueError("a bug")) is None
     assert capsys.readouterr().err == ""

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ahv_codegen.core import scenario as scenarios
-from ahv_codegen.derive.loop_layout import STEP_METRICS, loop_state_layout
+from ahv_codegen.derive.loop_layout import loop_state_layout
+from conftest import STEP_METRICS
 from ahv_codegen.compiled.loop_library import load_loop
 from ahv_codegen.compiled.params import run_inputs
 from ahv_codegen.sim.reference_loop import initial_loop_state, run_reference

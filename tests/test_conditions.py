@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from ahv_codegen.core import scenario as scenarios
-from ahv_codegen.derive.loop_layout import STEP_METRICS, loop_state_layout
+from ahv_codegen.derive.loop_layout import loop_state_layout
+from conftest import STEP_METRICS
 from ahv_codegen.compiled.loop_library import load_loop
 from ahv_codegen.compiled.params import run_inputs
 from ahv_codegen.core.sensor_noise import noise_key, standard_normals
@@ -225,12 +226,13 @@ def test_a_late_switch_does_not_dilute_the_oscillation_measure() -> None:
 
 def test_the_conditions_table_runs_each_condition_and_says_how_it_went(tmp_path: Path,
                                                                         monkeypatch, capsys) -> None:
+    from ahv_codegen.cli import conditions as conditions_cli
     from ahv_codegen.studies import conditions
 
     monkeypatch.setattr(conditions, "CONDITIONS", {
         "short": {"t_final": 2.0},
         "leaves the h envelope": {"t_final": 5.0, "envelope": {"h": [25000.0, 33530.0]}}})
-    assert conditions.main(["--controller", "dsc", "rbf-dsc", "--workers", "1",
+    assert conditions_cli.main(["--controller", "dsc", "rbf-dsc", "--workers", "1",
                             "--out", str(tmp_path)]) == 0
     records = json.loads((tmp_path / "conditions.json").read_text())
     assert [(r["condition"], r["controller"], r["status"]) for r in records] == [
@@ -244,9 +246,9 @@ def test_the_conditions_table_runs_each_condition_and_says_how_it_went(tmp_path:
 @pytest.mark.parametrize("args", [["--controller", "pid"], ["--delta", "0.9"], ["--workers", "0"],
                                   ["--scenario", "nowhere.toml"]])
 def test_the_conditions_table_refuses_bad_arguments_in_one_line(args, capsys) -> None:
-    from ahv_codegen.studies import conditions
+    from ahv_codegen.cli import conditions as conditions_cli
 
-    assert conditions.main(args) == 2
+    assert conditions_cli.main(args) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("error: ")
 

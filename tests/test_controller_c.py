@@ -7,7 +7,8 @@ import numpy as np
 
 from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.compiled.build import LibrarySpec, ensure_library
-from ahv_codegen.derive.loop_layout import STEP_METRICS, controller_param_layout, loop_state_layout
+from ahv_codegen.derive.loop_layout import controller_param_layout, loop_state_layout
+from conftest import STEP_METRICS
 from ahv_codegen.compiled.loop_library import load_loop
 from ahv_codegen.compiled.params import run_inputs
 from ahv_codegen.core.paths import GENERATED_DIR

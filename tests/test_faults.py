@@ -333,7 +333,7 @@ LOAD_SOURCE = """
 import sys
 from ahv_codegen.compiled.build import BuildError
 from ahv_codegen.derive.loop_layout import Structure
-from ahv_codegen.compiled.loop_library import loop_source
+from ahv_codegen.compiled.sources import loop_source
 try:
     print(loop_source(Structure(log_rows=7)).read_text(), end="")
 except BuildError as exc:
@@ -350,7 +350,7 @@ def test_a_structure_generated_by_one_user_is_run_by_another(
     owner-only (as this code did before) is one line naming it."""
     from ahv_codegen.derive import generate
     from ahv_codegen.derive.loop_layout import Structure
-    from ahv_codegen.compiled.loop_library import loop_source
+    from ahv_codegen.compiled.sources import loop_source
 
     text = "/* the first user's structure */\n"
     monkeypatch.setenv("AHV_CODEGEN_CACHE", str(shared))

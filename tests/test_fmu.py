@@ -32,7 +32,8 @@ from ahv_codegen.derive.models import load as load_definition  # noqa: E402
 from ahv_codegen.cli.fmu import main as fmu_main  # noqa: E402
 from ahv_codegen.compiled.loop_library import load_loop  # noqa: E402
 from ahv_codegen.compiled.model import load_model  # noqa: E402
-from ahv_codegen.compiled.params import model_of, run_inputs  # noqa: E402
+from ahv_codegen.compiled.params import run_inputs  # noqa: E402
+from ahv_codegen.core.scenario import model_of  # noqa: E402
 from ahv_codegen.sim.simulate import simulate, start_trim  # noqa: E402
 from ahv_codegen.sim.trim import TrimPoint, trim  # noqa: E402
 

@@ -193,7 +193,8 @@ def test_a_non_finite_controller_state_stops_the_run() -> None:
     """A NaN weight that the saturated commands would hide is still caught, one step later."""
     from ahv_codegen.compiled.loop_library import load_loop
     from ahv_codegen.compiled.params import run_inputs
-    from ahv_codegen.derive.loop_layout import SUMMARY_FIELDS, loop_state_layout
+    from ahv_codegen.derive.loop_layout import loop_state_layout
+    from conftest import SUMMARY_FIELDS
 
     s = scenarios.load("paper", {"t_final": 1.0})
     point = simulate(scenarios.load("paper", {"t_final": 0.01})).trim

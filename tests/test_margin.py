@@ -10,11 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ahv_codegen.cli import margin as margin_cli
 from ahv_codegen.studies import margin as m
 from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.studies.campaign import corner_signs
 from ahv_codegen.studies.campaign_summary import status
 from ahv_codegen.core.paths import PROJECT_ROOT
+from ahv_codegen.derive.models import DEFAULT_MODEL
+
+N = DEFAULT_MODEL.n_params  # the AHV's six
 
 # A tight alpha limit: the lift-deficit corners leave it soon after the switch, more of them the
 # larger Delta; 3 s runs with the switch at 1 s keep each campaign of 64 corners about a second.
@@ -24,7 +28,7 @@ TOY = ("name = \"toy\"\nt_final = 3.0\n[uncertainty]\nt_switch = 1.0\n"
 
 def run_main(argv: list[str]) -> int:
     try:
-        return m.main(argv)
+        return margin_cli.main(argv)
     except SystemExit as exc:  # argparse errors
         return int(exc.code)
 
@@ -76,17 +80,17 @@ def test_the_first_failure_is_the_worst_then_the_earliest() -> None:
                        "reason": "|alpha| above limit", "time": 4.0}
     assert fail[2]["reason"].endswith("max_abs_V 1, max_abs_h 900")
     assert "= 0.3 rad/s" in fail[3]["reason"]
-    first = m.first_failure(0.2, fail)
+    first = m.first_failure(0.2, fail, DEFAULT_MODEL)
     assert first["delta"] == 0.2 and first["corner"] == 9 and first["status"] == "diverged"
     assert [c["corner"] for c in first["identical_corners"]] == [9, 17]  # S and rho swapped
 
 
 def test_identical_corners_are_the_s_rho_swap_and_everything_at_delta_0() -> None:
     for corner in range(64):
-        same = [c["corner"] for c in m.identical_to(corner, 0.2)]
-        s, rho = corner_signs(corner)[1:3]
+        same = [c["corner"] for c in m.identical_to(corner, 0.2, DEFAULT_MODEL)]
+        s, rho = corner_signs(corner, N)[1:3]
         assert same == ([corner] if s == rho else sorted([corner, corner ^ 0b011000]))
-    assert len(m.identical_to(5, 0.0)) == 64
+    assert len(m.identical_to(5, 0.0, DEFAULT_MODEL)) == 64
 
 
 def test_records_without_a_status_fail_only_when_diverged() -> None:
@@ -107,12 +111,12 @@ def test_the_trim_ceiling_brackets_where_a_corner_loses_its_trim() -> None:
     lo, hi = ceiling["delta_ceiling"], ceiling["upper_bound"]
     assert 0 < lo < hi <= lo + 0.01 and ceiling["V"] > 4000
     for c in range(64):  # every corner trims at the ceiling ...
-        trim(ceiling["V"], ceiling["h"], p=np.array(corner_signs(c)) * lo)
+        trim(ceiling["V"], ceiling["h"], p=np.array(corner_signs(c, N)) * lo)
     failed = {f["corner"] for f in ceiling["failures_at_upper_bound"]}
     assert failed  # ... and these do not just above it
     for c in failed:
         with pytest.raises(TrimError):
-            trim(ceiling["V"], ceiling["h"], p=np.array(corner_signs(c)) * hi)
+            trim(ceiling["V"], ceiling["h"], p=np.array(corner_signs(c, N)) * hi)
     first = ceiling["first_failure"]
     assert first["corner"] in failed and first["reason"].startswith("no trim")
     assert {c["corner"] for c in first["identical_corners"]} <= failed
@@ -173,7 +177,7 @@ def test_margin_resumes_from_its_campaigns(toy, tmp_path) -> None:
     out, scenario, _ = toy
     before = (out / "margin.json").read_bytes()
     runs = {p: p.stat().st_mtime_ns for p in out.glob("runs_delta_*/runs/*.json")}
-    assert m.main(["--controller", "rbf-dsc", "--scenario", str(scenario), "--tol", "0.02",
+    assert margin_cli.main(["--controller", "rbf-dsc", "--scenario", str(scenario), "--tol", "0.02",
                    "--workers", "1", "--out", str(out), "--quiet"]) == 0
     assert (out / "margin.json").read_bytes() == before
     assert {p: p.stat().st_mtime_ns for p in runs} == runs  # nothing was run again
@@ -182,7 +186,7 @@ def test_margin_resumes_from_its_campaigns(toy, tmp_path) -> None:
 def test_an_upper_end_that_holds_is_reported_as_a_lower_bound(toy, tmp_path, capsys) -> None:
     _, scenario, _ = toy
     out = tmp_path / "m"
-    assert m.main(["--controller", "rbf-dsc", "--scenario", str(scenario), "--bracket", "0",
+    assert margin_cli.main(["--controller", "rbf-dsc", "--scenario", str(scenario), "--bracket", "0",
                    "0.005", "--tol", "0.02", "--workers", "1", "--out", str(out)]) == 0
     report = json.loads((out / "margin.json").read_text())
     assert report["delta_margin"] == 0.005 and report["upper_bound"] is None

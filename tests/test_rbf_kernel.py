@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ahv_codegen.core import scenario as scenarios
-from ahv_codegen.derive.loop_layout import SUMMARY_FIELDS
+from conftest import SUMMARY_FIELDS
 from ahv_codegen.compiled.loop_library import load_loop
 from ahv_codegen.compiled.params import run_inputs
 

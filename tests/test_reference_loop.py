@@ -9,10 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from ahv_codegen.derive.loop_layout import (DEFAULT_STRUCTURE, NET_INPUTS, NET_NAMES, STEP_METRICS,
-                                            Structure, loop_param_layout, loop_state_layout)
-from ahv_codegen.sim.reference_loop import (allocate, initial_loop_state, rbf_features,
-                                        reference_step, run_reference)
+from ahv_codegen.derive.loop_layout import DEFAULT_STRUCTURE, Structure, loop_param_layout, loop_state_layout
+from conftest import NET_INPUTS, NET_NAMES, STEP_METRICS
+from ahv_codegen.sim.reference_layout import rbf_features
+from ahv_codegen.sim.reference_loop import allocate, initial_loop_state, reference_step, run_reference
 from ahv_codegen.compiled.params import run_inputs
 from ahv_codegen.sim.trim import trim
 

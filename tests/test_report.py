@@ -20,12 +20,14 @@ from matplotlib.patches import Rectangle
 
 from ahv_codegen.report import data as report_data
 from ahv_codegen.report import writer as report
-from ahv_codegen.derive.loop_layout import NET_NAMES
-from ahv_codegen.report.figures import FIGURES, SCALE
+from conftest import NET_NAMES
+from ahv_codegen.report.figures import FIGURES
+from ahv_codegen.report.labels import SCALE
 from ahv_codegen.core.paths import PROJECT_ROOT
 from ahv_codegen.report.data import (DELTAS, ReportData, approx_error, approx_errors, compute,
                                      run_key, scaled_count, variant_overrides)
-from ahv_codegen.cli.sim import PAPER_TABLE5
+from ahv_codegen.cli import report as report_cli
+from ahv_codegen.core.controllers import PAPER_TABLE5
 
 SHORT = {"t_final": 100.0, "uncertainty": {"t_switch": 40.0}}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -278,7 +280,7 @@ def test_main_computes_into_out_runs_and_writes_there(built, tmp_path, monkeypat
     monkeypatch.setattr(report, "write_report", lambda out, d, figures=None:
                         calls.append(("write", out, d)) or [out / report.REPORT])
     out = tmp_path / "r"
-    assert report.main(["--out", str(out), "--fresh"]) == 0
+    assert report_cli.main(["--out", str(out), "--fresh"]) == 0
     assert calls == [("compute", out / "runs", True), ("write", out, data)]
     assert f"wrote {out / report.REPORT}" in capsys.readouterr().out
 
@@ -296,7 +298,7 @@ def test_a_diverged_run_is_reported_and_exits_3(built, tmp_path, monkeypatch, ca
     assert "(`dsc`) (diverged)" in report.table5(bad)
     monkeypatch.setattr(report, "compute", lambda *a, **k: bad)
     monkeypatch.setattr(report, "write_report", lambda *a, **k: [])
-    assert report.main(["--out", str(tmp_path), "--quiet"]) == 3
+    assert report_cli.main(["--out", str(tmp_path), "--quiet"]) == 3
     err = capsys.readouterr().err.strip()
     assert err == "diverged: dsc, Δ = 20 %: h outside envelope at t = 12.5 s"
 
@@ -328,7 +330,7 @@ def test_bad_input_exits_2(tmp_path: Path, capsys, args: list[str], message: str
     blocker.write_text("")
     argv = [a.format(file=blocker) for a in args]
     try:
-        code = report.main(argv)
+        code = report_cli.main(argv)
     except SystemExit as exc:  # argparse errors
         code = exc.code
     err = capsys.readouterr().err.strip().splitlines()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ahv_codegen.core import scenario as scenarios
-from ahv_codegen.derive.loop_layout import NET_NAMES
+from conftest import NET_NAMES
 from ahv_codegen.sim.simulate import simulate
 
 ROBUST = "rbf-dsc-robust"

@@ -12,7 +12,8 @@ import pytest
 
 from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.loop_layout import loop_names
-from ahv_codegen.derive.loop_layout import RUN_LAYOUT, net_names
+from ahv_codegen.derive.loop_layout import net_names
+from conftest import RUN_LAYOUT
 from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.derive.render import environment
 from ahv_codegen.compiled.loop_library import load_loop

@@ -20,7 +20,7 @@ from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.loop_layout import DEFAULT_STRUCTURE
 from ahv_codegen.compiled.loop_library import load_loop
 from ahv_codegen.compiled.params import run_inputs
-from ahv_codegen.sim.simulate import _rollout, simulate
+from ahv_codegen.sim.simulate import rollout, simulate
 from ahv_codegen.sim.trim import trim
 
 
@@ -35,7 +35,7 @@ def test_a_long_run_in_slices_equals_one_call() -> None:
     inputs = run_inputs(s, point.state, point.input)
     assert inputs.structure.log_rows == DEFAULT_STRUCTURE.log_rows  # no structure per length
     big = inputs.structure.__class__(**{**inputs.structure.__dict__, "log_rows": 30001})
-    whole = _rollout(load_loop(big), inputs, s, point, [(0, inputs.n_steps)], None)
+    whole = rollout(load_loop(big), inputs, s, point, [(0, inputs.n_steps)], None)
     np.testing.assert_array_equal(sliced.log, whole.log)
     np.testing.assert_array_equal(sliced.final_state, whole.final_state)
     assert {k: v for k, v in sliced.metrics.items() if k != "wall_seconds"} == \

@@ -1,9 +1,9 @@
-"""The AHV model file's equations against the spec's text, re-typed (sympy_reference's twin).
+"""The AHV model file's equations against docs/model.md, re-typed (sympy_reference's twin).
 
 The generic sympy cross-check (test_models.py) builds its expressions from the model file's
-own equations, so it cannot see a transcription error in them; this twin is typed from the
-model spec and compared with the compiled default model's x' at random points on both thrust
-branches, and its level-flight trim is the spec's sanity point.
+own equations, so it cannot see a transcription error in them; this twin is typed from
+docs/model.md and compared with the compiled default model's x' at random points on both thrust
+branches, and its level-flight trim is the sanity point docs/model.md gives.
 """
 
 from __future__ import annotations

@@ -151,4 +151,4 @@ MODEL = ModelDefinition(
     name="ahv", prefix="ahv", summary="the AHV model",
     states=STATES, inputs=INPUTS, params=PARAMS, constants=TABLE, equations=equations,
     outputs=OUTPUTS, trim=TRIM, operating_point=(TABLE.V0, TABLE.h0), envelope=ENVELOPE,
-    loop=LOOP, noun="the vehicle")
+    loop=LOOP, noun="the vehicle", products=(("d_S", "d_rho"),))

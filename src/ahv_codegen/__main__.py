@@ -1,7 +1,7 @@
-"""`python -m ahv_codegen` is the simulation CLI (`python -m ahv_codegen.sim`)."""
+"""`python -m ahv_codegen`: an alias of `ahv sim` (the simulation, as it always was)."""
 
 import sys
 
-from .cli.sim import main
+from .cli import alias
 
-sys.exit(main())
+sys.exit(alias("sim"))

@@ -2,6 +2,6 @@
 
 import sys
 
-from ..studies.campaign import main
+from ..cli import alias
 
-sys.exit(main())
+sys.exit(alias("campaign"))

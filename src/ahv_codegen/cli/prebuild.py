@@ -1,45 +1,30 @@
-"""`python -m ahv_codegen.prebuild`: compile every builtin model's committed C (its model and its
-closed loop, generated/ and generated/<name>/) into the build cache.
-
-`make generate` runs it after emission, so the first simulation does not pay for the compile.
-"""
+"""`ahv prebuild`: compile every builtin model's committed C (its model and its closed loop) into
+the build cache, so the first simulation does not pay for the compile (`make generate` runs it;
+exit codes: ahv_codegen.cli)."""
 
 from __future__ import annotations
 
-import sys
+import argparse
 import time
 
-from ..compiled.build import BuildError, LibrarySpec, ensure_library
-from ..derive.loop_layout import DEFAULT_STRUCTURE
-from ..derive.models import BUILTIN
-from ..compiled.loop_library import loop_source
-from ..compiled.model import model_library_spec
+from ..compiled.build import ensure_library
+from ..compiled.prebuild import library_specs
+from . import entry
+from .app import command_parser
 
 
-def library_specs() -> list[LibrarySpec]:
-    """Each builtin model's library and, for a model the loop flies, its closed loop's."""
-    from ..derive.models import load
-
-    specs = []
-    for name in BUILTIN:
-        specs.append(model_library_spec(name))
-        if load(name).loop is not None:
-            source = loop_source(DEFAULT_STRUCTURE, name)
-            specs.append(LibrarySpec(stem=source.stem, sources=(source,)))
-    return specs
+def parser() -> argparse.ArgumentParser:
+    return command_parser("prebuild", "Compile every builtin model's committed C (generated/ and "
+                                      "generated/<name>/: its model and its closed loop) into the "
+                                      "build cache ($AHV_CODEGEN_CACHE).")
 
 
-def main() -> int:
+def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    try:
-        for spec in library_specs():
-            print(f"{spec.stem}: {ensure_library(spec)}")
-    except (BuildError, OSError) as exc:  # no compiler, a full or foreign cache: one line
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    for spec in library_specs():
+        print(f"{spec.stem}: {ensure_library(spec)}")
     print(f"compiled in {time.perf_counter() - start:.2f} s")
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+main = entry("prebuild")

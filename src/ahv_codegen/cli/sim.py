@@ -1,15 +1,10 @@
-"""`python -m ahv_codegen.sim`: run a closed-loop scenario and write its numbers and time series.
-
-Exit codes: 0 done, 2 bad input (one line on stderr, nothing written), 3 the run diverged
-(outputs written up to the divergence), 1 the toolchain failed (e.g. no C compiler), 130 and
-143 interrupted by SIGINT or SIGTERM (no outputs of the run are left: they are complete or absent).
-"""
+"""`ahv sim`: run a closed-loop scenario and write its numbers and time series (exit codes:
+ahv_codegen.cli; 3: the run diverged, its outputs written up to the divergence)."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,42 +14,26 @@ from tqdm import tqdm
 from ..core import controllers
 from ..core import scenario as scenarios
 from ..core.atomic import write_atomic
-from ..core.errors import AhvError, InputError, report
-from .app import OneLineParser
+from ..core.errors import InputError
+from . import entry
+from .app import command_parser
 from ..derive.models import BUILTIN, DEFAULT
 from ..core.design_rules import broken_rules
-from ..sim.outputs import check_writable, write_outputs
+from ..sim.outputs import check_writable, fmt, write_outputs
 from ..compiled.params import step_counts
 from ..sim.simulate import SimResult, simulate
 
-#: The paper's Table 5 (Delta = 20 %), RMS tracking errors: V [m/s], h [m], and its names.
-PAPER_TABLE5 = {c.name: (c.paper.rms_V, c.paper.rms_h) for c in controllers.CONTROLLERS if c.paper}
-PAPER_NAMES = {c.name: c.paper.name for c in controllers.CONTROLLERS if c.paper}
 #: Above this many steps on a terminal, a progress bar follows the run's slices (~1 s).
 PROGRESS_STEPS = 400_000
 
 
-class Interrupted(BaseException):
-    """SIGINT or SIGTERM arrived: stop, write nothing more, exit 128 + signal number."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.exit_code = 128 + signum
-
-
-def _raise_interrupted(signum: int, _frame) -> None:
-    raise Interrupted(signum)
-
-
-def install_signal_handlers() -> None:
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _raise_interrupted)
+#: What an interrupted run leaves: its outputs are complete or absent.
+INTERRUPTED = "no outputs written"
 
 
 def parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="python -m ahv_codegen.sim",
-                description="Run the RBF-DSC closed loop on a model (default: the AHV, the paper "
-                            "scenario).")
+    p = command_parser("sim", "Run the RBF-DSC closed loop on a model (default: the AHV, the "
+                                 "paper scenario).")
     p.add_argument("--scenario", default="paper",
                    help=f"builtin name ({', '.join(scenarios.builtin_names())}) or a TOML file")
     p.add_argument("--model", help=f"builtin model flown: one of {', '.join(BUILTIN)} "
@@ -109,17 +88,18 @@ def run_one(s: dict[str, Any], quiet: bool) -> SimResult:
         return simulate(s, on_chunk=bar.update)
 
 
-def fmt(value: float | None, spec: str = "12.4g") -> str:
-    """A metric for the console: 'n/a' where it has no data (JSON null)."""
-    if value is not None:
-        return format(value, spec)
-    width = spec.split(".")[0]
-    return format("n/a", f">{width}" if width else "")
+def paper_row(s: dict[str, Any]) -> controllers.PaperRow | None:
+    """The paper's Table 5 row for s's controller if s is the paper's experiment (its scenario at
+    Delta = 20 %, whatever the name), else None: the paper's numbers are for that run only."""
+    row = controllers.spec(s["controller"]).paper
+    paper = scenarios.load("paper", {"controller": s["controller"]})
+    same = {**s, "name": paper["name"]} == paper and s["uncertainty"]["delta"] == 0.2
+    return row if same else None
 
 
 def summary_table(result: SimResult) -> str:
     m = result.metrics
-    paper = PAPER_TABLE5.get(m["controller"]) if abs(m["delta"] - 0.2) < 1e-12 else None
+    paper = paper_row(result.scenario)
     model = "" if result.scenario["model"] == DEFAULT else f" on {result.scenario['model']}"
     lines = [f"{result.scenario['name']}{model}: {m['controller']}, Delta = {m['delta']:g}, "
              f"{m['t_final']:g} s at dt = {m['dt']:g} s, {m['steps']} steps, "
@@ -130,7 +110,7 @@ def summary_table(result: SimResult) -> str:
              f"{'max |error|':24}{fmt(m['max_abs_V'])}{fmt(m['max_abs_h'])}",
              f"{'max |error|, final':24}{fmt(m['max_abs_V_final'])}{fmt(m['max_abs_h_final'])}"]
     if paper:
-        lines.append(f"{'paper Table 5 (RMS)':24}{paper[0]:12.4g}{paper[1]:12.4g}")
+        lines.append(f"{'paper Table 5 (RMS)':24}{paper.rms_V:12.4g}{paper.rms_h:12.4g}")
     lines.append(f"controls: total variation {fmt(m['tv_eta_c'], '.4g')} /s (eta_c), "
                  f"{fmt(m['tv_delta_e'], '.4g')} rad/s (delta_e); at a limit "
                  f"{fmt(m['sat_eta_c'], '.3%')} (eta_c), {fmt(m['sat_delta_e'], '.3%')} (delta_e) "
@@ -152,9 +132,9 @@ def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tup
                  "uncertainty": {**base["uncertainty"], "delta": delta}}
             m = run_one(s, quiet).metrics
             records.append(m)
-            paper = PAPER_TABLE5.get(controller) if abs(delta - 0.2) < 1e-12 else None
-            note = f"{paper[0]:.3f} / {paper[1]:.3f}  {PAPER_NAMES[controller]}" if paper else ""
-            if controller not in PAPER_TABLE5:
+            paper = paper_row(s)
+            note = f"{paper.rms_V:.3f} / {paper.rms_h:.3f}  {paper.name}" if paper else ""
+            if controllers.spec(controller).paper is None:
                 note = "this project's robust controller (not in the paper)"
             rows.append(f"{controller:18}{delta:>7g}{fmt(m['rms_V'], '10.4f')}"
                         f"{fmt(m['rms_h'], '10.4f')}{fmt(m['rms_V_after'], '13.4f')}"
@@ -169,41 +149,43 @@ def write_compare(out: Path, table: str, records: list) -> None:
     write_atomic(out / "compare.json", (json.dumps(records, indent=2) + "\n").encode())
 
 
-def main(argv: list[str] | None = None) -> int:
-    install_signal_handlers()
-    try:
-        return _main(argv)
-    except Interrupted as stop:
-        print(f"interrupted by signal {stop.exit_code - 128}: no outputs written",
-              file=sys.stderr)
-        return stop.exit_code
+def warnings(s: dict[str, Any]) -> list[str]:
+    """What the run will do that its scenario may not mean: broken design rules, an uncertainty
+    whose switch time the scenario sets (not the paper's) but the run never reaches (a run
+    shortened below the paper's switch is a short run, not a mistake)."""
+    lines = [f"design rule: {rule}" for rule in broken_rules(s)]
+    unc, paper = s["uncertainty"], scenarios.load("paper")["uncertainty"]
+    if unc["delta"] > 0 and unc["t_switch"] >= s["t_final"] and unc["t_switch"] != paper["t_switch"]:
+        lines.append(f"uncertainty.t_switch = {unc['t_switch']:g} s is not below t_final = "
+                     f"{s['t_final']:g} s: the uncertainty (Delta = {unc['delta']:g}) never "
+                     "switches on")
+    return lines
 
 
-def _main(argv: list[str] | None) -> int:
-    args = parser().parse_args(argv)
-    try:
-        if args.compare and args.controller:
-            raise InputError("--controller: not with --compare, which runs "
-                             + ", ".join(COMPARED))
-        s = scenarios.load(args.scenario, overrides_from(args))
-        out = args.out or Path("results") / results_name(s)
-        if args.compare:
-            if args.out:
-                check_writable(out)
-            table, records = compare(s, args.quiet, (s["uncertainty"]["delta"],)
-                                     if args.delta is not None else (0.1, 0.2))
-            print(table)
-            if args.out:
-                write_compare(out, table, records)
-                print(f"wrote {out}/compare.txt, compare.json")
-            return 0
-        check_writable(out)
-        for rule in broken_rules(s):
-            print(f"warning: design rule: {rule}", file=sys.stderr)
-        result = run_one(s, args.quiet)
-        write_outputs(out, result)
-    except (AhvError, OSError) as exc:  # bad input 2, the toolchain or the disk 1: one line
-        return report(exc)
+def run(args: argparse.Namespace) -> int:
+    if args.compare and args.controller:
+        raise InputError("--controller: not with --compare, which runs "
+                         + ", ".join(COMPARED))
+    s = scenarios.load(args.scenario, overrides_from(args))
+    out = args.out or Path("results") / results_name(s)
+    if args.compare:
+        if args.out:
+            check_writable(out)
+        table, records = compare(s, args.quiet, (s["uncertainty"]["delta"],)
+                                 if args.delta is not None else (0.1, 0.2))
+        print(table)
+        if args.out:
+            write_compare(out, table, records)
+            print(f"wrote {out}/compare.txt, compare.json")
+        return 0
+    if not args.out and (out / "metrics.json").exists() and overrides_from(args):
+        print(f"note: {out}/ holds a run of scenario {s['name']!r}; this run with other "
+              "flags replaces it (give --out to keep both)", file=sys.stderr)
+    check_writable(out)
+    for line in warnings(s):
+        print(f"warning: {line}", file=sys.stderr)
+    result = run_one(s, args.quiet)
+    write_outputs(out, result)
     if not args.quiet:
         print(summary_table(result))
         print(f"wrote {out}/metrics.json, timeseries.csv, timeseries.npz, scenario.toml")
@@ -216,5 +198,5 @@ def _main(argv: list[str] | None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+
+main = entry("sim")

@@ -1,81 +1,24 @@
-"""The compiled closed loop of a model for a Structure: committed for a builtin model's default
-structure (generated/, generated/<name>/), generated on demand else.
-
-Any other structure (other centre counts, more log rows) or a model file given by path is
-derived and emitted into the build cache under the sha256 of everything that decides its text
-(structure, the model's name and constants, derive/ and templates/ sources, a model file's
-text, CasADi version), then compiled like any other library. Only then is the symbolic side
-imported: the default path never builds an SX expression.
-"""
+"""The compiled closed loop of a model for a Structure, loaded through casadi.external (where
+its source is, committed or generated on demand: sources.loop_source)."""
 
 from __future__ import annotations
 
 import functools
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import casadi as ca
 
-from .build import BuildError, LibrarySpec, cache_io, ensure_library, locked, make_cache_dir
+from .build import BuildError, LibrarySpec, ensure_library
 from ..derive.loop_layout import loop_names
 from ..derive.loop_layout import (DEFAULT_STRUCTURE, Structure, loop_param_layout,
                                  loop_state_layout)
-from ..derive.models import BUILTIN, DEFAULT
+from ..derive.models import DEFAULT
 from ..derive.models import load as load_definition
-from .model import model_folder
-from ..core.paths import DERIVE_DIR, TEMPLATE_DIR
+from .sources import loop_source
 
 #: The loop's functions (named by loop_names: ahv_cl_step, ahv_curved_cl_step, ...).
 LOOP_FUNCTIONS = ("step", "log", "init", "rollout")
-
-
-def generation_key(structure: Structure, model_name: str = DEFAULT) -> str:
-    model = load_definition(model_name)
-    digest = hashlib.sha256()
-    digest.update(structure.digest().encode() + model.table_digest().encode())
-    digest.update(b"\0model\0" + model.name.encode())
-    if model_name not in BUILTIN:  # a model file outside derive/: its own text
-        digest.update(b"\0" + Path(model_name).read_bytes())
-    digest.update(ca.__version__.encode())
-    for folder, pattern in ((DERIVE_DIR, "**/*.py"), (TEMPLATE_DIR, "**/*.j2")):  # models/
-        for path in sorted(folder.glob(pattern)):
-            name = path.relative_to(folder).as_posix()
-            if folder == TEMPLATE_DIR and name.startswith("fmu/"):  # never in a loop's C
-                continue
-            digest.update(name.encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
-
-
-def generated_source(key: str, name: str, emit: Callable[[Path], None]) -> Path:
-    """folder/name in the cache's generated/<key>, written by emit(folder) under a lock unless
-    it is there (a folder shared like the cache: another user of a group-shared cache reads
-    what one user generated)."""
-    folder, group = make_cache_dir("generated", key)
-    source = folder / name
-    with cache_io(folder):
-        if source.exists():
-            return source
-        with locked(folder / ".lock", group):
-            if not source.exists():
-                emit(folder)
-    return source
-
-
-def loop_source(structure: Structure, model_name: str = DEFAULT) -> Path:
-    """The C source of model_name's closed loop for structure, generating it if needed."""
-    model = load_definition(model_name)
-    basename = loop_names(model).closed_loop
-    if structure == DEFAULT_STRUCTURE and model_name in BUILTIN:
-        return model_folder(model) / f"{basename}.c"
-
-    def emit(folder: Path) -> None:
-        from ..derive.generate import structure_files, write  # symbolic side, on demand
-
-        write(folder, structure_files(structure, model))
-
-    return generated_source(generation_key(structure, model_name)[:20], f"{basename}.c", emit)
 
 
 @dataclass(frozen=True)

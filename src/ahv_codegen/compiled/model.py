@@ -16,9 +16,8 @@ import numpy as np
 
 from .build import LibrarySpec, ensure_library
 from ..derive.model_def import ModelDefinition
-from ..derive.loop_layout import DEFAULT_STRUCTURE
-from ..derive.models import BUILTIN, DEFAULT, load
-from ..core.paths import GENERATED_DIR, output_folder
+from ..derive.models import DEFAULT, load
+from .sources import model_source
 
 #: The emitted functions, without the model's prefix (prefix_dynamics, ...).
 MODEL_FUNCTIONS = ("dynamics", "lie", "mismatch", "trim_residual", "trim_jacobian",
@@ -69,10 +68,15 @@ class CompiledModel:
         """The emitted function name, given without the prefix ("lie" for ahv_lie)."""
         return self._functions[name]
 
-    def _call(self, name: str, *args: np.ndarray) -> list[np.ndarray]:
-        """Evaluate name on row-stacked arguments; returns outputs with one row per point."""
-        n = max(a.shape[0] for a in args)
-        args = tuple(np.broadcast_to(a, (n, a.shape[1])) for a in args)
+    def _call(self, name: str, **named: np.ndarray) -> list[np.ndarray]:
+        """Evaluate name on row-stacked arguments (one row, or one per point: a batch of another
+        length is a ValueError naming the argument); returns outputs with one row per point."""
+        n = max(a.shape[0] for a in named.values())
+        for arg, a in named.items():
+            if a.shape[0] not in (1, n):
+                raise ValueError(f"{arg} has {a.shape[0]} rows where the batch has {n}: give one "
+                                 f"row or {n}")
+        args = tuple(np.broadcast_to(a, (n, a.shape[1])) for a in named.values())
         fn = self._functions[name]
         if n > 1:
             fn = fn.map(n)
@@ -82,13 +86,13 @@ class CompiledModel:
     def dynamics(self, x, u, p=None) -> np.ndarray:
         """x' for states x, inputs u, uncertainties p (default nominal)."""
         xs, us = _rows(x, self.n_state, "x", None), _rows(u, self.n_input, "u", None)
-        (xdot,) = self._call("dynamics", xs, us, _rows(p, self.n_param, "p", 1))
+        (xdot,) = self._call("dynamics", x=xs, u=us, p=_rows(p, self.n_param, "p", 1))
         return xdot[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else xdot
 
     def lie(self, x, p=None) -> LieTerms:
         """Each output's channel states, the drift terms f (the AHV: f_v, f_h) and B at x."""
         xs = _rows(x, self.n_state, "x", None)
-        *chains, f, B = self._call("lie", xs, _rows(p, self.n_param, "p", 1))
+        *chains, f, B = self._call("lie", x=xs, p=_rows(p, self.n_param, "p", 1))
         n_y = f.shape[1]
         B = B.reshape(-1, self.n_input, n_y).transpose(0, 2, 1)  # CasADi stores B column-major
         if np.ndim(x) == 1:
@@ -99,44 +103,18 @@ class CompiledModel:
         """d x' / d p (n_x x n_p, or N x n_x x n_p for N states) at states x, inputs u,
         uncertainties p (default nominal)."""
         xs, us = _rows(x, self.n_state, "x", None), _rows(u, self.n_input, "u", None)
-        (J,) = self._call("dynamics_jac_p", xs, us, _rows(p, self.n_param, "p", 1))
+        (J,) = self._call("dynamics_jac_p", x=xs, u=us, p=_rows(p, self.n_param, "p", 1))
         J = J.reshape(-1, self.n_param, self.n_state).transpose(0, 2, 1)  # column-major
         return J[0] if np.ndim(x) == 1 and np.ndim(u) == 1 else J
 
     def mismatch(self, x, u, p) -> tuple[np.ndarray, np.ndarray]:
         """Exact uncertainty terms (the AHV: f_v1..3, f_h1..4): true minus nominal channel
         derivatives."""
-        dv, dh = self._call("mismatch", _rows(x, self.n_state, "x", None),
-                            _rows(u, self.n_input, "u", None), _rows(p, self.n_param, "p", 1))
+        dv, dh = self._call("mismatch", x=_rows(x, self.n_state, "x", None),
+                            u=_rows(u, self.n_input, "u", None), p=_rows(p, self.n_param, "p", 1))
         if np.ndim(x) == 1 and np.ndim(u) == 1:
             return dv[0], dh[0]
         return dv, dh
-
-
-def model_folder(definition: ModelDefinition) -> Path:
-    """The committed generated folder of a builtin model."""
-    return output_folder(GENERATED_DIR, definition)
-
-
-def model_source(name: str = DEFAULT) -> Path:
-    """prefix_model.c of a model: committed for a builtin one; for a model file, emitted on
-    demand into the build cache under the hash of the file and of the toolchain's sources."""
-    definition = load(name)
-    stem = f"{definition.prefix}_model"
-    if definition.name in BUILTIN and load(definition.name) is definition:  # by name or path
-        return model_folder(definition) / f"{stem}.c"
-    import hashlib
-
-    from .loop_library import generated_source, generation_key
-
-    key = hashlib.sha256(generation_key(DEFAULT_STRUCTURE).encode() + Path(name).read_bytes())
-
-    def emit(folder: Path) -> None:
-        from ..derive.generate import model_files, write  # symbolic side, on demand
-
-        write(folder, model_files(definition))
-
-    return generated_source(key.hexdigest()[:20], f"{stem}.c", emit)
 
 
 def model_library_spec(name: str = DEFAULT) -> LibrarySpec:

@@ -17,7 +17,8 @@ from ..derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, authorit
                                  axis_points, chains, lagged_index, loop_param_layout, net_inputs,
                                  net_names, noise_channels, run_layout)
 from ..derive.model_def import ModelDefinition
-from ..derive.models import load as load_definition
+from ..core.design_rules import tuned
+from ..core.scenario import model_of
 
 
 @dataclass(frozen=True)
@@ -65,11 +66,6 @@ def step_counts(s: dict[str, Any]) -> tuple[int, int, int]:
     return n_steps, log_every, k_switch
 
 
-def model_of(s: dict[str, Any]) -> ModelDefinition:
-    """The definition of the model a resolved scenario flies."""
-    return load_definition(s["model"])
-
-
 def per_output(model: ModelDefinition, values: list[float]) -> list[list[float]]:
     """values (one per channel state, output after output) split into one list per output."""
     return [[values[i] for i in chain] for chain in chains(model)]
@@ -83,20 +79,6 @@ def structure_of(s: dict[str, Any]) -> Structure:
                      delay_command=steps(s["delay"]["command"], s["dt"]),
                      noise=any(s["noise"][c] > 0 for c in noise_channels(model_of(s))),
                      estimator=controllers.spec(s["controller"]).estimator)
-
-
-#: gains, filters and rates a controller with the estimator (rbf-dsc-robust) reads from its own
-#: [robust] section instead
-ROBUST_OWN = ("c_h", "rho_h", "tau_v", "tau_h", "gamma")
-
-
-def tuned(s: dict[str, Any], key: str) -> tuple[str, Any]:
-    """(the scenario key the controller reads for gains.KEY or rbf.KEY, its value), so the
-    packing and the design-rule check read the same one."""
-    if controllers.spec(s["controller"]).estimator and key in ROBUST_OWN:
-        return f"robust.{key}", s["robust"][key]
-    section = "rbf" if key == "gamma" else "gains"
-    return f"{section}.{key}", s[section][key]
 
 
 def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:

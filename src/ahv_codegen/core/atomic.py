@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 import tempfile
 from pathlib import Path
 
@@ -45,6 +46,37 @@ def write_atomic(path: Path, data: bytes) -> None:
         if isinstance(exc, OSError) and not isinstance(exc, WriteError):
             raise WriteError(describe(path, exc)) from None
         raise
+
+
+def write_all_atomic(folder: Path, contents: dict[str, bytes],
+                     elsewhere: str = "write elsewhere") -> list[Path]:
+    """Every file (name -> bytes) to a temporary name in folder first, then all renamed into
+    place with SIGINT and SIGTERM held off between the renames: the set is complete or absent,
+    never half of it, and no temporary file is left. An OSError is a WriteError naming the file."""
+    staged: list[tuple[str, Path]] = []
+    current = folder
+    try:
+        for name, data in contents.items():
+            current = folder / name
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+            staged.append((tmp, current))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            os.chmod(tmp, 0o644)
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            for tmp, final in staged:
+                current = final
+                os.replace(tmp, final)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    except BaseException as exc:
+        for tmp, _ in staged:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, WriteError):
+            raise WriteError(describe(current, exc, elsewhere)) from None
+        raise
+    return [final for _, final in staged]
 
 
 class OutputError(InputError, OSError):

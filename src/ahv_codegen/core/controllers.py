@@ -49,6 +49,9 @@ NAMES: tuple[str, ...] = tuple(BY_NAME)
 DEFAULT = "rbf-dsc"
 #: the controllers of the paper's Table 5, in its order
 PAPER: tuple[str, ...] = tuple(c.name for c in CONTROLLERS if c.paper is not None)
+#: The paper's Table 5 (Delta = 20 %), RMS tracking errors: V [m/s], h [m], and its names.
+PAPER_TABLE5 = {c.name: (c.paper.rms_V, c.paper.rms_h) for c in CONTROLLERS if c.paper}
+PAPER_NAMES = {c.name: c.paper.name for c in CONTROLLERS if c.paper}
 
 
 def spec(name: str) -> ControllerSpec:

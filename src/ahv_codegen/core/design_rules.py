@@ -17,7 +17,21 @@ from typing import Any
 
 from . import controllers
 from ..derive.loop_layout import net_names
-from ..compiled.params import model_of, tuned
+from .scenario import model_of
+
+
+#: gains, filters and rates a controller with the estimator (rbf-dsc-robust) reads from its own
+#: [robust] section instead
+ROBUST_OWN = ("c_h", "rho_h", "tau_v", "tau_h", "gamma")
+
+
+def tuned(s: dict[str, Any], key: str) -> tuple[str, Any]:
+    """(the scenario key the controller reads for gains.KEY or rbf.KEY, its value), so the
+    packing and the design-rule check read the same one."""
+    if controllers.spec(s["controller"]).estimator and key in ROBUST_OWN:
+        return f"robust.{key}", s["robust"][key]
+    section = "rbf" if key == "gamma" else "gains"
+    return f"{section}.{key}", s[section][key]
 
 
 def surface_offsets(n: int) -> tuple[float, ...]:

@@ -1,10 +1,11 @@
 """The one base class of the errors the commands report, and the exit code each kind means.
 
-Every command catches AhvError at its top, prints its message as one line and exits with its
-exit_code: 2 for bad input (a scenario, an argument, a model definition: fix what you gave),
-1 for the toolchain or the disk (a compiler, the cache, a write: fix the machine); an OSError
-the project did not wrap (the disk, a permission) is reported the same way, exit 1. Nothing
-else is caught, so a bug still shows its traceback.
+The command line's one wrapper (ahv_codegen.cli.app.run_command) catches AhvError, prints its
+message as one line and exits with its exit_code: 2 for bad input (a scenario, an argument, a
+model definition: fix what you gave), 1 for the toolchain or the disk (a compiler, the cache, a
+write: fix the machine); an OSError the project did not wrap (the disk, a permission) is
+reported the same way, exit 1. Nothing else is caught, so a bug still shows its traceback. The
+exit codes of every command are listed once, in ahv_codegen.cli.
 """
 
 from __future__ import annotations

@@ -273,6 +273,22 @@ def _read_toml(text: str, where: str) -> dict[str, Any]:
         raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
 
 
+def read_toml(path: Path, flag: str, error: type[InputError] = ScenarioError,
+              where: str | None = None) -> dict[str, Any]:
+    """A TOML file's table (scenarios, campaign files); a file that cannot be read, is not UTF-8
+    or not TOML is one error naming flag (where: how the TOML error names the file)."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise error(f"{flag}: cannot read {str(path)!r} ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise error(f"{flag}: {str(path)!r} is not UTF-8 text") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{where or path}: not valid TOML ({exc})") from None
+
+
 def _builtin(name: str) -> dict[str, Any]:
     path = resources.files("ahv_codegen") / "scenarios" / f"{name}.toml"
     return _read_toml(path.read_text(), f"scenario {name!r}")
@@ -289,13 +305,7 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
         if not path.suffix == ".toml" and not path.exists():
             raise ScenarioError(f"--scenario: {text_spec!r} is neither a builtin scenario "
                                 f"({', '.join(builtin_names())}) nor a .toml file")
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ScenarioError(f"--scenario: cannot read {text_spec!r} ({exc.strerror})") from None
-        except UnicodeDecodeError:
-            raise ScenarioError(f"--scenario: {text_spec!r} is not UTF-8 text") from None
-        data = _read_toml(text, text_spec)
+        data = read_toml(path, "--scenario", where=text_spec)
         if isinstance(data, dict) and "name" not in data:  # never over another scenario's results
             data["name"] = path.stem
     overrides = overrides or {}

@@ -2,6 +2,6 @@
 
 import sys
 
-from ..studies.cruise import main
+from ..cli import alias
 
-sys.exit(main())
+sys.exit(alias("cruise"))

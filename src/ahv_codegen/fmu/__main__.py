@@ -1,5 +1,7 @@
-"""`python -m ahv_codegen.fmu`: see cli.py."""
+"""`python -m ahv_codegen.fmu`: an alias of `ahv fmu`."""
 
-from ..cli.fmu import main
+import sys
 
-raise SystemExit(main())
+from ..cli import alias
+
+sys.exit(alias("fmu"))

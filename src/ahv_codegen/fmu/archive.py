@@ -2,18 +2,16 @@
 
 Fixed timestamps and permissions, names sorted: the same inputs give the same bytes. The archive
 is written under a temporary name beside the target and renamed into place, so a reader sees
-the old FMU or the new one, never half of one (a set of them: all renamed after all are written).
+the old FMU or the new one, never half of one (a set of them: all renamed after all are written, with signals held off between the renames).
 """
 
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
-from ..core.atomic import write_atomic
+from ..core.atomic import write_all_atomic, write_atomic
 
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 
@@ -37,18 +35,4 @@ def write_fmu(path: Path, files: dict[str, bytes]) -> None:
 def write_archives(out_dir: Path, archives: dict[str, dict[str, bytes]]) -> list[Path]:
     """Each archive (file name -> members) under a temporary name in out_dir first, then all
     renamed into place: a failure leaves none of them new, half-written or stray."""
-    staged: list[tuple[Path, Path]] = []
-    try:
-        for name, files in archives.items():
-            fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{name}.", suffix=".tmp")
-            staged.append((Path(tmp), out_dir / name))
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(zip_bytes(files))
-            os.chmod(tmp, 0o644)
-        for tmp, target in staged:
-            os.replace(tmp, target)
-    except BaseException:
-        for tmp, _ in staged:
-            tmp.unlink(missing_ok=True)
-        raise
-    return [target for _, target in staged]
+    return write_all_atomic(out_dir, {name: zip_bytes(files) for name, files in archives.items()})

@@ -20,7 +20,8 @@ from ..compiled.build import BuildError
 from ..derive.loop_layout import loop_names
 from ..derive.loop_layout import (Structure, loop_param_layout, loop_state_layout, output_unit, run_layout,
                                   step_metrics)
-from ..compiled.params import model_of, run_inputs
+from ..compiled.params import run_inputs
+from ..core.scenario import model_of
 from .controller import packed, reference_per_output
 from .parameters import parameter_entries
 from .ports import Port, check_port_sizes, header_ports

@@ -13,10 +13,11 @@ from ..core import scenario as scenarios
 from ..derive.loop_layout import LoopNames, loop_names
 from ..derive.loop_layout import DEFAULT_STRUCTURE
 from ..derive.model_def import ModelDefinition
-from ..compiled.params import model_of, structure_of
+from ..compiled.params import structure_of
+from ..core.scenario import model_of
+from ..compiled.sources import loop_files
 from ..sim.simulate import start_trim
 from .closed_loop import LoopStructure, loop_structure
-from .loop_sources import loop_sources
 from .ports import port_indices
 from .package import Fmu, assemble, cosimulation_description, wrapper_name
 from .render import render
@@ -55,7 +56,7 @@ def closed_loop_fmu(s: dict[str, Any] | None = None, fmi_version: int = 2) -> Fm
     names = loop_names(model)
     structure = replace(structure_of(s), log_rows=DEFAULT_STRUCTURE.log_rows)
     point = start_trim(s)
-    sources = loop_sources(model, structure, names.closed_loop)
+    sources = loop_files(structure, s["model"], names.closed_loop)
     c = loop_structure(s, structure, sources[f"{names.closed_loop}.h"].decode(), point.state, point.input,
                        with_time=fmi_version == 3)
     return assemble(names.closed_loop, lambda guid: _texts(c, names, model, guid, s, fmi_version),

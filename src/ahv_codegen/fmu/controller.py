@@ -18,7 +18,8 @@ from ..derive.loop_layout import loop_names
 from ..derive.loop_layout import (Structure, controller_param_layout, controller_state_layout, loop_state_layout,
                                   output_unit, pseudo_controls)
 from ..derive.model_def import ModelDefinition
-from ..compiled.params import controller_values, model_of, pack
+from ..compiled.params import controller_values, pack
+from ..core.scenario import model_of
 from .parameters import parameter_entries
 from .ports import Port, check_port_sizes, header_ports
 from .variables import Unknown, VariableTable, named_units

@@ -15,10 +15,10 @@ from ..core import scenario as scenarios
 from ..derive.loop_layout import LoopNames, loop_names
 from ..derive.loop_layout import Structure
 from ..derive.model_def import ModelDefinition
-from ..compiled.params import model_of
+from ..core.scenario import model_of
+from ..compiled.sources import loop_files
 from ..sim.simulate import start_trim
 from .controller import ControllerStructure, controller_structure
-from .loop_sources import loop_sources
 from .ports import port_indices
 from .package import Fmu, assemble, cosimulation_description, wrapper_name
 from .render import render
@@ -55,7 +55,7 @@ def controller_fmu(s: dict[str, Any] | None = None, fmi_version: int = 2) -> Fmu
     model = model_of(s)
     names = loop_names(model)
     point, structure = start_trim(s), Structure(centres=tuple(s["rbf"]["centres"]))
-    sources = loop_sources(model, structure, names.controller)
+    sources = loop_files(structure, s["model"], names.controller)
     c = controller_structure(s, structure, sources[f"{names.controller}.h"].decode(), point.state,
                              point.input, with_time=fmi_version == 3)
     return assemble(names.controller, lambda guid: _texts(c, names, model, guid, s, fmi_version),

@@ -6,7 +6,8 @@ from importlib import metadata
 
 from ..core import scenario
 from ..derive.models import DEFAULT, load
-from ..compiled.model import load_model, model_source
+from ..compiled.model import load_model
+from ..compiled.sources import model_source
 from ..sim.trim import trim
 from .package import LOG_CATEGORIES, Fmu, assemble, wrapper_name
 from .plant import PlantStructure, plant_structure

@@ -2,6 +2,6 @@
 
 import sys
 
-from ..cli.prebuild import main
+from ..cli import alias
 
-sys.exit(main())
+sys.exit(alias("prebuild"))

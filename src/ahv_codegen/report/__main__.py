@@ -2,6 +2,6 @@
 
 import sys
 
-from .writer import main
+from ..cli import alias
 
-sys.exit(main())
+sys.exit(alias("report"))

@@ -29,16 +29,22 @@ import numpy as np
 from ..core import controllers
 from ..core import scenario as scenarios
 from ..core.atomic import WriteError, describe, write_atomic
-from ..derive.loop_layout import (NET_INPUTS, NET_NAMES, Structure, axis_points,
-                                 loop_state_layout, run_layout)
-from ..compiled.loop_library import generation_key, load_loop
+from ..derive.loop_layout import (Structure, axis_points, loop_state_layout, net_inputs,
+                                 net_names, run_layout)
+from ..compiled.loop_library import load_loop
+from ..compiled.sources import generation_key
 from ..sim.outputs import metrics_record
-from ..compiled.params import grid_axes, model_of, run_inputs, structure_of
+from ..compiled.params import grid_axes, run_inputs, structure_of
+from ..core.scenario import model_of
 from ..sim.simulate import simulate, start_trim, summary_index
 
 CACHE_VERSION = 1
 DELTAS = (0.1, 0.2)
 CONTROLLERS = controllers.PAPER
+#: The model the report's runs fly (the paper scenario's) and its nets.
+MODEL = scenarios.model_of(scenarios.load("paper"))
+NET_NAMES = net_names(MODEL)
+NET_INPUTS = net_inputs(MODEL)
 VELOCITY_NETS = NET_NAMES[:3]
 #: Seconds of dense weight snapshots (every logged row) after the start and after the switch.
 DENSE_S = 10.0

@@ -1,35 +1,26 @@
-"""`python -m ahv_codegen.report --out DIR`: the paper's figures and Table 5 as a report.
+"""The paper's figures and Table 5 as a report (the command: `ahv report --out DIR`).
 
-(1) compute: every run the report needs, into a ReportData (report_data.py; cached in
+(1) compute: every run the report needs, into a ReportData (data.py; cached in
 DIR/runs/ as .npz keyed by a hash of each resolved scenario, so a second call does not
 simulate); (2) plot: one function per figure (figures.py); (3) write: each figure as PNG and
 PDF and DIR/report.md, every file to a temporary name first and renamed into place.
-
-Exit codes: 0 done, 2 bad input (one line on stderr), 3 a run diverged (the report is written
-and says which), 1 the toolchain failed or a file could not be written (one line), 130 / 143
-SIGINT / SIGTERM (a compile in flight is ended with its temporary file; finished runs are kept).
 """
 
 from __future__ import annotations
 
-import argparse
 import io
-import sys
 from pathlib import Path
 
 from matplotlib import rc_context
 from matplotlib.figure import Figure
 
 from ..core import controllers
+from ..core.controllers import PAPER_NAMES, PAPER_TABLE5
 from ..core.atomic import write_atomic
-from ..core.errors import AhvError, report
-from ..cli.app import OneLineParser
-from ..derive.loop_layout import NET_NAMES
-from .figures import FIGURES, NET_LABEL, STYLE, VARIANT_LABELS, pct
-from ..sim.outputs import check_writable
-from .data import (CONTROLLERS, DELTAS, NET_TERMS, VARIANT_DELTA, VELOCITY_NETS,
-                          ReportData, approx_errors, compute, run_key)
-from ..cli.sim import PAPER_NAMES, PAPER_TABLE5, Interrupted, install_signal_handlers
+from .figures import FIGURES
+from .labels import NET_LABEL, STYLE, VARIANT_LABELS, pct
+from .data import (CONTROLLERS, DELTAS, NET_NAMES, NET_TERMS, VARIANT_DELTA, VELOCITY_NETS,
+                          ReportData, approx_errors, compute, run_key)  # noqa: F401 (compute: the report's runs)
 
 FORMATS = ("png", "pdf")
 PNG_DPI = 150
@@ -164,44 +155,3 @@ def write_report(out: Path, data: ReportData,
     path = out / REPORT
     write_atomic(path, report_markdown(data).encode())
     return written + [path]
-
-
-def parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="python -m ahv_codegen.report",
-                description="Run (or reuse) the paper scenario's runs and write the figures "
-                            "(PNG, PDF) and report.md.")
-    p.add_argument("--out", type=Path, default=Path("results/report"),
-                   help="output folder (default: results/report); runs are cached in OUT/runs")
-    p.add_argument("--fresh", action="store_true", help="simulate again, ignoring the cache")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    install_signal_handlers()  # SIGTERM too ends a compile in flight (its temporary file removed)
-    try:
-        return _main(argv)
-    except Interrupted as stop:
-        print(f"interrupted by signal {stop.exit_code - 128}", file=sys.stderr)
-        return stop.exit_code
-
-
-def _main(argv: list[str] | None) -> int:
-    args = parser().parse_args(argv)
-    say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
-    try:
-        check_writable(args.out)
-        data = compute(args.out / "runs", fresh=args.fresh, progress=say)
-        written = write_report(args.out, data)
-    except (AhvError, OSError) as exc:  # bad input 2, the toolchain or the disk 1: one line
-        return report(exc)
-    if not args.quiet:
-        print(f"wrote {args.out / REPORT} and {len(written) - 1} figure files")
-    for run in data.diverged:
-        print(f"diverged: {run.label}: {run.metrics['divergence']['reason']} at t = "
-              f"{run.metrics['divergence']['time']:g} s", file=sys.stderr)
-    return 3 if data.diverged else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

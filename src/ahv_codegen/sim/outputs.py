@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import signal
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..core import scenario as scenarios
 from ..core.atomic import OutputError, WriteError, check_writable, describe  # noqa: F401 (the commands take them from here)
+from ..core.atomic import write_all_atomic
 from .simulate import SimResult
 
 OUTPUT_FILES = ("metrics.json", "timeseries.csv", "timeseries.npz", "scenario.toml")
@@ -53,28 +51,12 @@ def write_outputs(folder: Path, result: SimResult) -> list[Path]:
         "timeseries.npz": _npz_bytes(result),
         "scenario.toml": scenarios.dumps(result.scenario).encode(),
     }
-    staged: list[tuple[str, Path]] = []
-    current = folder
-    try:
-        for name, data in contents.items():
-            current = folder / name
-            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
-            staged.append((tmp, current))
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
-            os.chmod(tmp, 0o644)
-        # no signal between the renames: the set of outputs is complete or absent
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        try:
-            for tmp, final in staged:
-                current = final
-                os.replace(tmp, final)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-    except BaseException as exc:
-        for tmp, _ in staged:
-            Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, OSError):  # e.g. a full disk: one line, nothing of the run left
-            raise WriteError(describe(current, exc, "choose another --out")) from None
-        raise
-    return [final for _, final in staged]
+    return write_all_atomic(folder, contents, "choose another --out")
+
+
+def fmt(value: float | None, spec: str = "12.4g") -> str:
+    """A metric for the console: 'n/a' where it has no data (JSON null)."""
+    if value is not None:
+        return format(value, spec)
+    width = spec.split(".")[0]
+    return format("n/a", f">{width}" if width else "")

@@ -9,81 +9,17 @@ output indices and the disturbance's entries come from the model definition.
 
 from __future__ import annotations
 
-import functools
-import importlib.util
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 
-from ..derive.loop_layout import (Structure, lagged_index, loop_param_layout, loop_state_layout,
-                                 net_inputs, net_names, noise_channels, step_metrics)
-from ..derive.model_def import ModelDefinition
-from ..derive.models import BUILTIN, DEFAULT
-from ..derive.models import load as load_definition
-from ..core.paths import GENERATED_DIR, output_folder
 from ..core.sensor_noise import noise_key, standard_normals
-
-#: What the emitted Python model raises where the C would return inf or nan.
-ARITHMETIC_FAULTS = (ZeroDivisionError, OverflowError, ValueError)
-
-
-def _load_module(definition: ModelDefinition, folder: Path) -> ModuleType:
-    """Import <prefix>_model_py.py by path: it is a generated file, not a package module."""
-    name = f"{definition.prefix}_model_py"
-    path = folder / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:
-        raise ImportError(f"cannot load the emitted Python model {path}")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@dataclass(frozen=True)
-class _Plant:
-    """The emitted Python model of one definition and the sizes and indices the loop reads."""
-
-    definition: ModelDefinition
-    dynamics: Callable
-    lie: Callable
-    jac_p: Callable
-    nominal: tuple[float, ...]  # p = 0: all the controller ever sees
-    outputs: tuple[int, ...]  # state index of each tracked output
-    degrees: tuple[int, ...]  # relative degree of each output: its chain's length
-    #: per additive disturbance component, (state index, sign) of the entries it enters
-    disturbance: tuple[tuple[tuple[int, float], ...], ...]
-    lagged: int  # index of the input behind the actuator lag (the AHV: delta_e)
-
-    @property
-    def n_x(self) -> int:
-        return self.definition.n_states
-
-
-def _folder(model_name: str, definition: ModelDefinition) -> Path:
-    """Where the model's emitted files are: generated/ or generated/<name>/ for a builtin model
-    (without importing CasADi), the build cache's folder for a model file."""
-    if model_name in BUILTIN:
-        return output_folder(GENERATED_DIR, definition)
-    from ..compiled.model import model_source  # emits a model file's sources (CasADi, on demand)
-
-    return model_source(model_name).parent
-
-
-@functools.lru_cache(maxsize=None)
-def _plant(model_name: str = DEFAULT) -> _Plant:
-    d = load_definition(model_name)
-    module = _load_module(d, _folder(model_name, d))
-    functions = {n: getattr(module, f"{d.prefix}_{n}") for n in ("dynamics", "lie",
-                                                                 "dynamics_jac_p")}
-    return _Plant(d, functions["dynamics"], functions["lie"], functions["dynamics_jac_p"],
-                  (0.0,) * d.n_params, d.output_indices, d.channel_sizes,
-                  tuple(tuple((d.state_index(n), sign) for n, sign in component)
-                        for component in d.loop.disturbance),
-                  lagged_index(d))
+from ..derive.loop_layout import Structure
+from ..derive.models import DEFAULT
+from .reference_layout import (ARITHMETIC_FAULTS, Indices, Params, Plant, features, indices_of,
+                               normalised, params_of)
 
 
 @dataclass
@@ -94,172 +30,6 @@ class ReferenceRun:
     metrics: np.ndarray  # (steps_done, len(step_metrics(model))): one row per completed step
     steps_done: int
     failed: str | None  # None, or why the run stopped early
-
-
-class _Indices:
-    """Where each field sits in xi and P for one structure, plus the stacked-RBF bookkeeping.
-
-    All nets are evaluated as one array of centres (the order of the theta blocks), so a step
-    costs a handful of numpy calls, not one set per net.
-    """
-
-    def __init__(self, structure: Structure, model_name: str) -> None:
-        self.plant = _plant(model_name)
-        model = self.plant.definition
-        self.net_names, self.net_inputs = net_names(model), net_inputs(model)
-        self.n_noise, self.n_metrics = len(noise_channels(model)), len(step_metrics(model))
-        xl = loop_state_layout(structure, model=model)
-        pl = loop_param_layout(structure, model=model)
-        self.n_xi, self.n_p = xl.size, pl.size
-        self.x, self.ref, self.act = xl.slice("x"), xl.slice("ref"), xl.slice("act")
-        self.delay_meas, self.delay_cmd = structure.delay_measurement, structure.delay_command
-        self.noise = structure.noise
-        self.meas_buf = xl.slice("meas_buf") if self.delay_meas else slice(0, 0)
-        self.cmd_buf = xl.slice("cmd_buf") if self.delay_cmd else slice(0, 0)
-        self.u_buf = (xl.slice("u_buf") if structure.estimator and self.delay_meas
-                      else slice(0, 0))
-        self.filters_v, self.filters_h = xl.slice("filters_v"), xl.slice("filters_h")
-        self.gain_est = xl.slice("gain_est")
-        self.estimator = structure.estimator
-        self.p_hat, self.x_hat, self.authority, self.x_obs = (
-            (xl.slice("p_hat"), xl.slice("x_hat"), xl.slice("authority"), xl.slice("x_obs"))
-            if self.estimator else (slice(0, 0),) * 4)
-        self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in self.net_names)]  # in order
-        self.p = {f.name: pl.slice(f.name) for f in pl.fields}
-        counts = np.array(structure.centres)
-        self.net_of_row = np.repeat(np.arange(len(self.net_names)), counts)
-        self.starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-        # inputs[r, j]: index into the padded normalised state (the n_z channel states, then a 0
-        # that pads single-input nets, whose padded centre coordinate is 0 too)
-        self.n_z = sum(self.plant.degrees)
-        self.n_pad = max(len(ins) for ins in self.net_inputs)
-        self.inputs = np.array([ins + (self.n_z,) * (self.n_pad - len(ins))
-                                for ins, count in zip(self.net_inputs, structure.centres)
-                                for _ in range(count)])
-
-
-@functools.lru_cache(maxsize=None)
-def _indices(structure: Structure, model_name: str = DEFAULT) -> _Indices:
-    return _Indices(structure, model_name)
-
-
-@dataclass(frozen=True)
-class _Params:
-    """P unpacked once per run: Python floats for the scalar laws, per-centre arrays for nets."""
-
-    dt: float
-    c_v: list[float]
-    c_h: list[float]
-    tau_v: list[float]
-    tau_h: list[float]
-    damping: list[float]
-    use_rbf: float
-    z_op: np.ndarray
-    z_scale: np.ndarray
-    centres: np.ndarray  # (n_centres, n_pad), padded with 0
-    two_b2: np.ndarray  # 2 b_i^2, per centre
-    u_min: list[float]
-    u_max: list[float]
-    det_floor: float
-    p_true: list[float]
-    ref_cmd: list[float]
-    a1: float
-    a0: float
-    dist_amp: list[float]
-    dist_freq: list[float]
-    noise_sigma: list[float]
-    lag_gain: float
-    rate_step: list[float]
-    grid_edge: float
-    net_rate: list[float]  # use_rbf * gamma_i, per net
-    net_leak: list[float]
-    theta_max: list[float]
-    proj_eps: float
-    dead_zone: list[float]
-    sat_hold: bool
-    priority: bool
-    kappa_rate: list[float]
-    kappa_range: list[float]
-    # the estimator and authority schedule (a structure with the estimator; else unused)
-    est_rate: float
-    est_bandwidth: float
-    est_weight: np.ndarray
-    est_box: float
-    authority_ref: float
-    authority_law: list[float]
-    authority_rate: list[float]
-    limit_authority: list[float]
-    obs_gain: list[float]
-    delay_predict: bool
-
-
-def _params(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) -> _Params:
-    idx = _indices(structure, model_name)
-    P = np.asarray(P, dtype=float)
-    if P.shape != (idx.n_p,):
-        raise ValueError(f"P must have shape ({idx.n_p},) for {structure}, got {P.shape}")
-    field = {name: P[s] for name, s in idx.p.items()}
-    centres = np.zeros((len(idx.inputs), idx.n_pad))
-    for n, ins, start, count in zip(idx.net_names, idx.net_inputs, idx.starts, structure.centres):
-        centres[start:start + count, :len(ins)] = grid_centres(field[f"axes_{n}"], len(ins))
-    use_rbf = float(field["use_rbf"][0])
-    width = field["width"][idx.net_of_row]
-    absent = np.zeros(idx.plant.n_x)  # estimator fields of a structure without one
-    est = {name: field.get(name, absent) for name in (
-        "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
-        "authority_rate", "limit_authority", "obs_gain", "delay_predict")}
-    return _Params(
-        dt=float(field["dt"][0]), c_v=field["c_v"].tolist(), c_h=field["c_h"].tolist(),
-        tau_v=field["tau_v"].tolist(), tau_h=field["tau_h"].tolist(),
-        damping=field["damping"].tolist(), use_rbf=use_rbf,
-        z_op=field["z_op"].copy(), z_scale=field["z_scale"].copy(), centres=centres,
-        two_b2=2.0 * (width * width), u_min=field["u_min"].tolist(),
-        u_max=field["u_max"].tolist(), det_floor=float(field["det_floor"][0]),
-        p_true=field["p_true"].tolist(), ref_cmd=field["ref_cmd"].tolist(),
-        a1=float(field["ref_filter"][0]), a0=float(field["ref_filter"][1]),
-        dist_amp=field["dist_amp"].tolist(), dist_freq=field["dist_freq"].tolist(),
-        noise_sigma=field["noise_sigma"].tolist(), lag_gain=float(field["lag_gain"][0]),
-        rate_step=field["rate_step"].tolist(), grid_edge=float(field["grid_edge"][0]),
-        net_rate=(use_rbf * field["gamma"]).tolist(), net_leak=field["leak"].tolist(),
-        theta_max=field["theta_max"].tolist(), proj_eps=float(field["proj_eps"][0]),
-        dead_zone=field["dead_zone"].tolist(), sat_hold=bool(field["sat_hold"][0] > 0),
-        priority=bool(field["priority"][0] > 0), kappa_rate=field["kappa_rate"].tolist(),
-        kappa_range=field["kappa_range"].tolist(),
-        est_rate=float(est["est_rate"][0]), est_bandwidth=float(est["est_bandwidth"][0]),
-        est_weight=est["est_weight"].copy(), est_box=float(est["est_box"][0]),
-        authority_ref=float(est["authority_ref"][0]),
-        authority_law=est["authority_law"][:2].tolist(),
-        authority_rate=est["authority_rate"][:2].tolist(),
-        limit_authority=est["limit_authority"][:3].tolist(), obs_gain=est["obs_gain"].tolist(),
-        delay_predict=bool(est["delay_predict"][0] > 0))
-
-
-def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:
-    """The centres (count, n_inputs) of a tensor grid from its concatenated axes, row-major:
-    centre (a, b) = (axis1[a], axis2[b]) is number a * n + b."""
-    per_axis = np.split(np.asarray(axes, dtype=float), n_inputs)
-    mesh = np.meshgrid(*per_axis, indexing="ij")
-    return np.stack([m.ravel() for m in mesh], axis=1)
-
-
-def _normalised(z: Sequence[float], prm: _Params) -> np.ndarray:
-    """zt (one per channel state) and a padding 0: the RBF inputs."""
-    n_z = len(prm.z_op)
-    zt = np.zeros(n_z + 1)
-    zt[:n_z] = (np.asarray(z) - prm.z_op) / prm.z_scale
-    return zt
-
-
-def _features(z: Sequence[float], prm: _Params, idx: _Indices) -> np.ndarray:
-    """phi of all nets, stacked in theta order (seed eq. 9 on the normalised channel states)."""
-    d = _normalised(z, prm)[idx.inputs] - prm.centres
-    return np.exp(-(d * d).sum(axis=1) / prm.two_b2)
-
-
-def rbf_features(z: Sequence[float], P: np.ndarray, structure: Structure,
-                 model_name: str = DEFAULT) -> np.ndarray:
-    """phi_i of every net at channel states z, concatenated v1..h4 like the theta blocks."""
-    return _features(z, _params(P, structure, model_name), _indices(structure, model_name))
 
 
 def _law(fhat: float, k: float, s: float, f: float, target_dot: float, c: float) -> float:
@@ -325,7 +95,7 @@ def allocate(uv: float, uh: float, B: Sequence[float], det_floor: float,
 
 
 def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: float,
-               prm: _Params, plant: _Plant) -> list[float]:
+               prm: Params, plant: Plant) -> list[float]:
     """The true plant: model at p plus the unmodeled additive terms d(t_k) (step 8), each
     component a_k sin(w_k t) entering its states with their signs."""
     xdot = plant.dynamics(x, u, p)[0]
@@ -336,7 +106,7 @@ def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: fl
     return xdot
 
 
-def _ref_rhs(r: Sequence[float], prm: _Params) -> list[float]:
+def _ref_rhs(r: Sequence[float], prm: Params) -> list[float]:
     """Both reference filters y'' = a0 (cmd - y) - a1 y' on (V_d, V_d', h_d, h_d') (step 9)."""
     v_cmd, h_cmd = prm.ref_cmd
     return [r[1], prm.a0 * (v_cmd - r[0]) - prm.a1 * r[1],
@@ -355,7 +125,7 @@ def _rk4(rhs: Callable[[list[float], float], list[float]], x: list[float], t: fl
     return [a + sixth * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
 
-def _measured(xi: np.ndarray, prm: _Params, idx: _Indices, noise: Sequence[float]) -> list[float]:
+def _measured(xi: np.ndarray, prm: Params, idx: Indices, noise: Sequence[float]) -> list[float]:
     """What the controller reads: x delay steps ago (buffer newest first), plus sensor noise."""
     n_x = idx.plant.n_x
     seen = (xi[idx.meas_buf][-n_x:] if idx.delay_meas else xi[idx.x]).tolist()
@@ -366,7 +136,7 @@ def _measured(xi: np.ndarray, prm: _Params, idx: _Indices, noise: Sequence[float
 
 
 def prioritised(eta_c: float, delta_e: float, saturated: Sequence[float], uv: float, uh: float,
-                B: Sequence[float], prm: _Params) -> tuple[float, float]:
+                B: Sequence[float], prm: Params) -> tuple[float, float]:
     """With priority allocation and exactly one input at a limit, the other input solves its
     own channel's row of B u = (u_v, u_h) with the limited one held."""
     if not prm.priority or saturated[0] == saturated[1]:
@@ -378,7 +148,7 @@ def prioritised(eta_c: float, delta_e: float, saturated: Sequence[float], uv: fl
 
 
 def adaptation(i: int, s: float, dot: float, norm2: float, saturated: bool,
-               prm: _Params) -> tuple[float, float]:
+               prm: Params) -> tuple[float, float]:
     """(gain, decay) of net i, theta_i' = gain phi_i - decay theta_i: sigma modification, held
     while the channel's input is at a limit (sat_hold) or |s| within the dead zone, and the
     smooth projection onto |theta_i| <= theta_max_i (docs/closed-loop.md)."""
@@ -408,7 +178,7 @@ def weight_factors(gain: float, decay: float, dt: float, bound: float, dot: floa
 
 
 def kappa_next(kappa: Sequence[float], last: Sequence[float], pseudo: Sequence[float],
-               saturated: Sequence[float], prm: _Params) -> list[float]:
+               saturated: Sequence[float], prm: Params) -> list[float]:
     """The input-gain estimates after one Euler step of kappa_i' = -rate_i s_i u_i (held at a
     limit with sat_hold), projected onto kappa_range."""
     out = []
@@ -422,7 +192,7 @@ def kappa_next(kappa: Sequence[float], last: Sequence[float], pseudo: Sequence[f
 
 
 def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Sequence[float],
-               prm: _Params, plant: _Plant) -> list[float]:
+               prm: Params, plant: Plant) -> list[float]:
     """What the law reads with the estimator: per state the observer's where its gain is on,
     else the measurement; then, with a measurement delay and delay_predict, carried over the
     delay by Euler steps of the model at p_hat with the inputs applied since (u_buf, newest
@@ -437,7 +207,7 @@ def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Se
 
 def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[float],
               y: list[float], u: Sequence[float], b22: float, delta_e_cmd: float,
-              at_limit: bool, prm: _Params, plant: _Plant
+              at_limit: bool, prm: Params, plant: Plant
               ) -> tuple[list[float], list[float], float, list[float]]:
     """(p_hat, x_hat, sigma_h, x_obs) at the next sample: the series-parallel predictor
     x_hat' = F(y, u, p_hat) - L (x_hat - y), the gradient law p_hat' = -rate J^T W (x_hat - y)
@@ -469,7 +239,7 @@ def _rate_limited(value: float, last: float, step: float) -> float:
     return last + min(max(value - last, -step), step) if step > 0 else value
 
 
-def actuators(u_cmd: Sequence[float], xi: np.ndarray, prm: _Params, idx: _Indices
+def actuators(u_cmd: Sequence[float], xi: np.ndarray, prm: Params, idx: Indices
               ) -> tuple[tuple[float, float], list[float], list[float]]:
     """(plant input, next actuator state, next command buffer): the saturated command through
     the command delay, the elevator's first-order lag, then the rate limits."""
@@ -484,7 +254,7 @@ def actuators(u_cmd: Sequence[float], xi: np.ndarray, prm: _Params, idx: _Indice
     return u, [u[0], lagged, u[1]], buf_next
 
 
-def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
+def _step(xi: np.ndarray, prm: Params, idx: Indices, t: float, active: bool,
           noise: Sequence[float]) -> tuple[np.ndarray, tuple[float, ...]]:
     """Steps 1-10 of docs/closed-loop.md on an unpacked P."""
     plant = idx.plant
@@ -498,7 +268,7 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     seen = (seen_state(y, xi[idx.x_obs].tolist(), u_buf, p_hat, prm, plant) if idx.estimator
             else y)
     yv, yh, f, B = plant.lie(seen, p_hat)
-    phi = _features(yv + yh, prm, idx)
+    phi = features(yv + yh, prm, idx)
     dots = np.add.reduceat(theta * phi, idx.starts).tolist()
     norms2 = np.add.reduceat(theta * theta, idx.starts).tolist()
     fhat = [prm.use_rbf * d for d in dots]
@@ -525,7 +295,7 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
     factors = np.array([weight_factors(g, d, prm.dt, prm.theta_max[i], dots[i], norms2[i],
                                        phis2[i]) for i, (g, d) in enumerate(learning)])
     keep, learn = factors[idx.net_of_row, 0], factors[idx.net_of_row, 1]
-    off_grid = float(np.abs(_normalised(yv + yh, prm)[:idx.n_z]).max() > prm.grid_edge)
+    off_grid = float(np.abs(normalised(yv + yh, prm)[:idx.n_z]).max() > prm.grid_edge)
     u, act_next, cmd_next = actuators((eta_c, delta_e), xi, prm, idx)
     p = prm.p_true if active else plant.nominal
     dt = prm.dt
@@ -554,7 +324,7 @@ def _step(xi: np.ndarray, prm: _Params, idx: _Indices, t: float, active: bool,
                      *saturated, off_grid)
 
 
-def _checked_state(xi: np.ndarray, idx: _Indices) -> np.ndarray:
+def _checked_state(xi: np.ndarray, idx: Indices) -> np.ndarray:
     xi = np.asarray(xi, dtype=float)
     if xi.shape != (idx.n_xi,):
         raise ValueError(f"xi must have shape ({idx.n_xi},), got {xi.shape}")
@@ -565,7 +335,7 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
                        structure: Structure, model_name: str = DEFAULT) -> np.ndarray:
     """xi0 at the trim (x0, u0): ref = (V_0, 0, h_0, 0), actuators and delay buffers holding the
     trim as if flown so before t = 0, theta = 0, DSC filters at their inputs."""
-    idx, prm = _indices(structure, model_name), _params(P, structure, model_name)
+    idx, prm = indices_of(structure, model_name), params_of(P, structure, model_name)
     plant = idx.plant
     x = np.asarray(x0, dtype=float).tolist()
     u = np.asarray(u0, dtype=float).tolist()
@@ -598,9 +368,9 @@ def reference_step(xi: np.ndarray, P: np.ndarray, structure: Structure, t: float
     For comparing single steps; it unpacks P on every call, which run_reference does once.
     Arithmetic faults of the model (ARITHMETIC_FAULTS) propagate.
     """
-    idx = _indices(structure, model_name)
+    idx = indices_of(structure, model_name)
     noise = (0.0,) * idx.n_noise if noise is None else noise
-    xi_next, row = _step(_checked_state(xi, idx), _params(P, structure, model_name), idx, t,
+    xi_next, row = _step(_checked_state(xi, idx), params_of(P, structure, model_name), idx, t,
                          active, noise)
     return xi_next, np.array(row)
 
@@ -616,7 +386,7 @@ def run_reference(xi0: np.ndarray, P: np.ndarray, structure: Structure, n_steps:
     """
     if n_steps < 0 or record_every < 1:
         raise ValueError(f"need n_steps >= 0 and record_every >= 1, got {n_steps}, {record_every}")
-    idx, prm = _indices(structure, model_name), _params(P, structure, model_name)
+    idx, prm = indices_of(structure, model_name), params_of(P, structure, model_name)
     xi = _checked_state(xi0, idx)
     states = np.empty((n_steps // record_every + 1, idx.n_xi))
     states[0] = xi

@@ -24,7 +24,9 @@ from ..derive.model_def import ModelDefinition
 from ..derive.models import load as load_definition
 from ..compiled.loop_library import CompiledLoop, load_loop
 from ..compiled.model import load_model
-from ..compiled.params import RunInputs, model_of, run_inputs, step_counts
+from ..compiled.params import RunInputs, run_inputs, step_counts
+from ..core.scenario import model_of
+from ..core.statuses import run_status
 from ..compiled.params import steps as steps_of
 from .trim import TrimPoint, trim
 
@@ -70,8 +72,6 @@ class SimResult:
 
 #: Metrics that need samples after the uncertainty switch: None (JSON null) without any.
 AFTER_SWITCH = ("rms_V_after", "rms_h_after", "max_abs_V_after", "max_abs_h_after")
-#: A run's status, worst first: what the campaign and margin classify by.
-STATUSES = ("diverged", "lost", "oscillating", "ok")
 
 
 def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, Any]:
@@ -100,7 +100,7 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
         a["max_abs_V"] > track["peak_V"] or a["max_abs_h"] > track["peak_h"]
         or a["max_abs_V_final"] > track["final_V"] or a["max_abs_h_final"] > track["final_h"])
     oscillating = osc is not None and osc > track["osc_delta_e"]
-    status = "diverged" if diverged else "lost" if lost else "oscillating" if oscillating else "ok"
+    status = run_status(diverged, lost, oscillating)
     out = {
         "rms_V": rms(a["sum_e_V2"], steps), "rms_h": rms(a["sum_e_h2"], steps),
         "rms_V_after": rms(a["sum_e_V2_after"], after),
@@ -129,7 +129,7 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
 MAX_SLICE_STEPS = 800_000
 
 
-def _chunks(inputs: RunInputs, chunk_steps: int | None) -> list[tuple[int, int]]:
+def chunk_bounds(inputs: RunInputs, chunk_steps: int | None) -> list[tuple[int, int]]:
     """Step ranges of the calls: slices aligned to the log interval, each short enough to be
     interrupted within a second and to log no more rows than the compiled buffer holds."""
     n, every = inputs.n_steps, inputs.log_every
@@ -190,10 +190,10 @@ def simulate(scenario: dict[str, Any], *, chunk_steps: int | None = None,
     point = start_trim(scenario)
     inputs = run_inputs(scenario, point.state, point.input)
     loop = load_loop(inputs.structure, scenario["model"])
-    return _rollout(loop, inputs, scenario, point, _chunks(inputs, chunk_steps), on_chunk)
+    return rollout(loop, inputs, scenario, point, chunk_bounds(inputs, chunk_steps), on_chunk)
 
 
-class _RolloutBuffers:
+class RolloutBuffers:
     """The rollout's inputs and outputs as numpy memory CasADi reads and writes in place
     (Function.buffer): no DM is made per call, and each slice's logged rows land straight at
     their place in one log array for the whole run, so the log is written once."""
@@ -226,12 +226,12 @@ class _RolloutBuffers:
         self.acc[:] = self.acc_out
 
 
-def _rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: TrimPoint,
+def rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: TrimPoint,
              chunks: list[tuple[int, int]], on_chunk: Callable[[int], None] | None) -> SimResult:
     start = time.perf_counter()
     model = load_definition(loop.model_name)
     run = run_layout(model)
-    io = _RolloutBuffers(loop, inputs, np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel())
+    io = RolloutBuffers(loop, inputs, np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel())
     with held_signals() as noted:
         for k_start, k_end in chunks:
             io.run[run.slice("k_start")] = k_start

@@ -1,4 +1,4 @@
-"""`python -m ahv_codegen.bench`: the closed loop's speed, four ways, measured in one process.
+"""The closed loop's speed, five ways, measured in one process (the command: `ahv bench`).
 
 Workload W: the paper scenario, 200 s at dt = 1 ms (200,000 steps), default structure, rbf-dsc.
   (a) the compiled rollout, one casadi.external call for the whole run;
@@ -7,17 +7,16 @@ Workload W: the paper scenario, 200 s at dt = 1 ms (200,000 steps), default stru
   (d) the CasADi SX virtual machine per step (the same step function, not code-generated);
   (e) as (a), with the conditions of a flight-control test on: sensor noise on every channel,
       a 50 rad/s elevator lag, rate limits and a 10 ms measurement delay.
-(b)-(d) run a shorter horizon and are reported per step. The four take turns in each of
+(b)-(d) run a shorter horizon and are reported per step. The five take turns in each of
 --repeats rounds (in reverse order every other round) and the median of each is kept (the least
 for the long runs); the ratios come from this one run. Also: whole-process time of the sim CLI on W (warm cache),
 generation + compile from a clean cache, independent runs per second on 1 and 2 workers, the
-lane-batched rollout (W in every lane, taking its turn with the four ways; per run and step) and
+lane-batched rollout (W in every lane, taking its turn with the five ways; per run and step) and
 the 64 corners through the campaign API (batched, and with --lanes 1).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -33,11 +32,8 @@ import casadi as ca
 import numpy as np
 
 from ..core import scenario as scenarios
-from ..core.atomic import write_atomic
-from ..cli.app import OneLineParser
 from ..derive.loop_layout import noise_channels, run_layout, summary_fields
 from ..derive.models import DEFAULT_MODEL
-from ..core.errors import AhvError, report
 from ..compiled.loop_library import load_loop
 from ..compiled.params import RunInputs, run_inputs
 from ..core.paths import PROJECT_ROOT
@@ -94,26 +90,26 @@ def long_run_ways(t_final: float = 4000.0) -> tuple[dict[str, Callable[[], Any]]
     Also the number of slices."""
     from dataclasses import replace
 
-    from ..sim.simulate import _chunks, _rollout
+    from ..sim.simulate import chunk_bounds, rollout
 
     s = scenarios.load("paper", {"t_final": t_final})
     point = start_trim(s)
     inputs = run_inputs(s, point.state, point.input)
     whole = replace(inputs.structure, log_rows=inputs.n_steps // inputs.log_every + 1)
     sliced, one = load_loop(inputs.structure), load_loop(whole)
-    slices = _chunks(inputs, None)
-    return {"sliced": lambda: _rollout(sliced, inputs, s, point, slices, None),
-            "sliced_same_library": lambda: _rollout(one, inputs, s, point, slices, None),
-            "one": lambda: _rollout(one, inputs, s, point, [(0, inputs.n_steps)], None)}, len(slices)
+    slices = chunk_bounds(inputs, None)
+    return {"sliced": lambda: rollout(sliced, inputs, s, point, slices, None),
+            "sliced_same_library": lambda: rollout(one, inputs, s, point, slices, None),
+            "one": lambda: rollout(one, inputs, s, point, [(0, inputs.n_steps)], None)}, len(slices)
 
 
 def slice_call_seconds(calls: int = 2000) -> float:
     """What a slice costs beyond its steps: one call of the rollout through the run's buffers
     (arguments set, the compiled call, state and accumulators carried on) advancing no step."""
-    from ..sim.simulate import _RolloutBuffers
+    from ..sim.simulate import RolloutBuffers
 
     _, inputs, xi0 = _workload()
-    io = _RolloutBuffers(load_loop(inputs.structure), inputs, xi0)
+    io = RolloutBuffers(load_loop(inputs.structure), inputs, xi0)
     for name in ("k_start", "k_end", "log_end"):  # no step, no row
         io.run[run_layout(DEFAULT_MODEL).slice(name)] = 0.0
     start = time.perf_counter()
@@ -174,11 +170,12 @@ def runs_per_second(workers: int, runs: int) -> float:
 def batched_rollout(lanes: int) -> tuple[Callable[[], Any], int]:
     """W in `lanes` lanes of one batched call (the sign corners 0, 1, ... at Delta = 0.2, so the
     lanes differ), no log, as a campaign runs it; the callable and the run-steps of one call."""
-    from ..sim.batch import _prepare, load_batch
-    from .campaign import corner_signs
+    from ..compiled.batch_library import load_batch
+    from ..sim.batch import prepare_runs
+    from .points import corner_signs
 
-    runs = _prepare([scenarios.load("paper", {"uncertainty": {
-        "delta": 0.2, "signs": list(corner_signs(i))}}) for i in range(lanes)])
+    runs = prepare_runs([scenarios.load("paper", {"uncertainty": {
+        "delta": 0.2, "signs": list(corner_signs(i, DEFAULT_MODEL.n_params))}}) for i in range(lanes)])
     loop = load_batch(runs[0].inputs.structure, lanes)
     X, P = np.stack([r.xi for r in runs]), np.stack([r.inputs.P for r in runs])
     R, A = np.stack([r.inputs.run for r in runs]), np.zeros((lanes, len(summary_fields(DEFAULT_MODEL))))
@@ -203,7 +200,8 @@ def batched_rollout(lanes: int) -> tuple[Callable[[], Any], int]:
 def campaign_runs_per_second(lanes: int | None = None, delta: float = 0.2) -> float:
     """The 64 sign corners at delta through the campaign API (run_campaign, a process pool of
     every core, plots off), into a fresh folder: runs per second of the whole call."""
-    from .campaign import CampaignSpec, run_campaign
+    from .campaign import run_campaign
+    from .spec import CampaignSpec
 
     spec = CampaignSpec.create(corners=True, delta=delta)
     with tempfile.TemporaryDirectory() as out:
@@ -327,51 +325,3 @@ def table(r: dict) -> str:
               f"{r['campaign_runs_per_second']:.2f} runs/s batched, "
               f"{r['campaign_scalar_runs_per_second']:.2f} runs/s with --lanes 1"]
     return "\n".join(lines)
-
-
-def _json_target_error(path: Path) -> str | None:
-    """Why the JSON could not be written to path, checked before the minute of measuring."""
-    if path.is_dir():
-        return f"--json {path} is a directory"
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        return f"--json {path}: cannot create its folder ({exc.strerror})"
-    if not os.access(path.parent, os.W_OK | os.X_OK):
-        return f"--json {path}: its folder is not writable"
-    return None
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = OneLineParser(prog="python -m ahv_codegen.bench", description=__doc__.split("\n")[0])
-    p.add_argument("--json", type=Path, help="also write the numbers to this file")
-    p.add_argument("--repeats", type=int, default=5, help="rounds in which the four ways take turns")
-    p.add_argument("--short-steps", type=int, default=20_000, help="horizon of (b)")
-    p.add_argument("--numpy-steps", type=int, default=2_000, help="horizon of (c) and (d)")
-    p.add_argument("--parallel-runs", type=int, default=16)
-    p.add_argument("--long-seconds", type=float, default=4000.0,
-                   help="length of the long run timed in slices and in one call [s]")
-    args = p.parse_args(argv)
-    if min(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs) < 1:
-        p.error("--repeats, --short-steps, --numpy-steps and --parallel-runs must be >= 1")
-    if not 1 <= args.long_seconds <= 1e5:
-        p.error("--long-seconds must be in [1, 1e5]")
-    problem = args.json and _json_target_error(args.json)
-    if problem:
-        p.error(problem)
-    try:
-        result = measure(args.repeats, args.short_steps, args.numpy_steps, args.parallel_runs,
-                         args.long_seconds)
-        print(table(result))
-        if args.json:
-            write_atomic(args.json, (json.dumps(result, indent=2) + "\n").encode())
-    except (AhvError, OSError) as exc:  # the toolchain (a BuildError), the --json write: 1
-        return report(exc)
-    except KeyboardInterrupt:
-        print("interrupted: nothing written", file=sys.stderr)
-        return 130
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

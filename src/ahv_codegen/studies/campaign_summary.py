@@ -26,26 +26,34 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from ..core.atomic import write_atomic
-from ..derive.models import DEFAULT_MODEL
+from ..core.scenario import model_of
+from ..core.statuses import STATUSES
+from ..derive.model_def import ModelDefinition
 
-#: One column per uncertain parameter, from the default model's names: d_m -> p_m (the builtin
-#: models share them)
-PARAM_COLUMNS = tuple(f"p_{n.removeprefix('d_')}" for n in DEFAULT_MODEL.param_names)
 METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
            "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps",
            "max_abs_V_final", "max_abs_h_final", "sat_eta_c", "sat_delta_e", "osc_delta_e",
            "rbf_off_grid")
-STATUSES = ("ok", "oscillating", "lost", "diverged")  # from best to worst
 DEFINITION_COLUMNS = ("run", "kind", "point", "label", "delta", "controller", "t_switch")
-CSV_COLUMNS = (*DEFINITION_COLUMNS, *PARAM_COLUMNS, *METRICS, "steps", "status", "diverged",
-               "diverged_reason", "diverged_time")
+OUTCOME_COLUMNS = ("steps", "status", "diverged", "diverged_reason", "diverged_time")
 PERCENTILES = (50, 90, 99)
 SERIES_COLUMNS = ("t", "V", "h", "V_ref", "h_ref", "e_V", "e_h", "eta_c", "delta_e", "alpha")
 GROUP_KEYS = ("delta", "controller", "t_switch")
 LOST_METRICS = ("max_abs_V", "max_abs_h", "max_abs_V_final", "max_abs_h_final", "rms_V_after",
                 "rms_h_after")  # the errors a lost-track bound is set on ([track] peak_*, final_*)
 DIVERGED = "diverged"  # how a value that ranks as +infinity is written
-IDENTICAL_NOTE = "S and rho enter the model only as the product (1 + d_S)(1 + d_rho)"
+
+
+def csv_columns(model: ModelDefinition) -> tuple[str, ...]:
+    """summary.csv's header: one column per uncertain parameter of model (d_m -> p_m)."""
+    params = tuple(f"p_{n.removeprefix('d_')}" for n in model.param_names)
+    return (*DEFINITION_COLUMNS, *params, *METRICS, *OUTCOME_COLUMNS)
+
+
+def identical_note(model: ModelDefinition) -> str:
+    """Why some runs are the same model: the parameters that enter it only as a product."""
+    return "; ".join(f"{a.removeprefix('d_')} and {b.removeprefix('d_')} enter the model only as "
+                     f"the product (1 + {a})(1 + {b})" for a, b in model.products)
 
 
 def status(record: Mapping[str, Any]) -> str:
@@ -57,10 +65,16 @@ def status(record: Mapping[str, Any]) -> str:
     return "diverged" if m["diverged"] else "ok"
 
 
-def model_key(p: Sequence[float]) -> tuple[float, ...]:
-    """What the model sees of p: S and rho only as their product (the AHV's equations, and so
-    the curved model's: derive/models/ahv.py)."""
-    return (p[0], (1 + p[1]) * (1 + p[2]), *p[3:])
+def model_key(p: Sequence[float], model: ModelDefinition) -> tuple[float, ...]:
+    """What model sees of p: each pair of its products (the AHV: S and rho) only as (1 + a)(1 + b),
+    in the place of a."""
+    names = model.param_names
+    key, dropped = list(p), set()
+    for a, b in model.products:
+        i, j = names.index(a), names.index(b)
+        key[i] = (1 + p[i]) * (1 + p[j])
+        dropped.add(j)
+    return tuple(v for k, v in enumerate(key) if k not in dropped)
 
 
 def _cell(value: Any) -> str:
@@ -79,10 +93,10 @@ def csv_row(record: Mapping[str, Any]) -> list[str]:
     return [_cell(v) for v in values]
 
 
-def summary_csv(records: Sequence[Mapping[str, Any]]) -> str:
+def summary_csv(records: Sequence[Mapping[str, Any]], model: ModelDefinition) -> str:
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
+    writer.writerow(csv_columns(model))
     for record in sorted(records, key=lambda r: r["run"]):
         writer.writerow(csv_row(record))
     return buffer.getvalue()
@@ -162,13 +176,14 @@ def failed_runs(records: Sequence[Mapping[str, Any]]) -> dict[str, list[dict[str
     return out
 
 
-def identical_classes(records: Sequence[Mapping[str, Any]]) -> list[list[Mapping[str, Any]]]:
+def identical_classes(records: Sequence[Mapping[str, Any]], model: ModelDefinition
+                      ) -> list[list[Mapping[str, Any]]]:
     """Runs of one group whose models are the same (p differing only where the model cannot
     tell: S and rho swapped), two or more to a class, by lowest run."""
     classes: dict[tuple, list[Mapping[str, Any]]] = {}
     for r in sorted(records, key=lambda r: r["run"]):
         d = r["definition"]
-        key = (*(d[k] for k in GROUP_KEYS), model_key(d["p"]))
+        key = (*(d[k] for k in GROUP_KEYS), model_key(d["p"], model))
         classes.setdefault(key, []).append(r)
     return [rs for rs in classes.values() if len(rs) > 1]
 
@@ -187,11 +202,12 @@ def _largest_difference(records: Sequence[Mapping[str, Any]]) -> float | None:
     return worst
 
 
-def identical_corners(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def identical_corners(records: Sequence[Mapping[str, Any]], model: ModelDefinition
+                      ) -> list[dict[str, Any]]:
     return [{"runs": [r["run"] for r in rs], "labels": [r["definition"]["label"] for r in rs],
              "statuses": [status(r) for r in rs],
              "largest_relative_metric_difference": _largest_difference(rs)}
-            for rs in identical_classes(records)]
+            for rs in identical_classes(records, model)]
 
 
 def _counts(records: Sequence[Mapping[str, Any]]) -> dict[str, int]:
@@ -208,22 +224,23 @@ def aggregates(definition: Mapping[str, Any], records: Sequence[Mapping[str, Any
         groups.setdefault(tuple(r["definition"][k] for k in GROUP_KEYS), []).append(r)
     campaign = {k: v for k, v in definition.items() if k != "scenario"}
     campaign["scenario"] = definition["scenario"]["name"]
+    model = model_of(definition["scenario"])
     failed = failed_runs(records)
-    same = identical_corners(records)
+    same = identical_corners(records, model)
 
     def group(key: tuple, rs: list) -> dict[str, Any]:
         f = failed_runs(rs)
         return {**dict(zip(GROUP_KEYS, key)), "runs": len(rs), "status_counts": _counts(rs),
                 "diverged": len(f["diverged"]),
                 **{f"{k}_runs": [e["run"] for e in v] for k, v in f.items()},
-                "distinct_models": len(rs) - sum(len(c) - 1 for c in identical_classes(rs)),
+                "distinct_models": len(rs) - sum(len(c) - 1 for c in identical_classes(rs, model)),
                 "metrics": metric_aggregates(rs)}
 
     return {
         "campaign": campaign, "runs": len(records), "status_counts": _counts(records),
         "diverged": len(failed["diverged"]),
         **{f"{k}_runs": v for k, v in failed.items()},
-        "identical_corners": same, "identical_corners_note": IDENTICAL_NOTE,
+        "identical_corners": same, "identical_corners_note": identical_note(model),
         "metrics_over": ("every run; a diverged run ranks above every finished run "
                          "(\"diverged\"); null = no data, listed in null_runs, not ranked; "
                          "percentiles: order statistics, index rounded up; worst = largest"),
@@ -236,7 +253,7 @@ def write_summary(out: Path, definition: Mapping[str, Any], records: Sequence[Ma
                   timing: Mapping[str, Any]) -> tuple[dict[str, Any], list[Path]]:
     summary = {**aggregates(definition, records), "timing": dict(timing)}
     files = [out / "summary.csv", out / "summary.json"]
-    write_atomic(files[0], summary_csv(records).encode())
+    write_atomic(files[0], summary_csv(records, model_of(definition["scenario"])).encode())
     write_atomic(files[1], (json.dumps(summary, indent=2) + "\n").encode())
     return summary, files
 
@@ -372,7 +389,8 @@ def _identical_line(summary: Mapping[str, Any]) -> list[str]:
         return []
     shown_pairs = ", ".join("=".join(map(str, c["runs"])) for c in same[:4])
     more = f", ... ({len(same)} classes in summary.json)" if len(same) > 4 else ""
-    return [f"identical corners (the same run: {IDENTICAL_NOTE}): runs {shown_pairs}{more}"]
+    note = summary["identical_corners_note"]
+    return [f"identical corners (the same run: {note}): runs {shown_pairs}{more}"]
 
 
 def print_table(summary: Mapping[str, Any], out: Path, plots: bool = True) -> str:

@@ -1,30 +1,22 @@
-"""`python -m ahv_codegen.conditions`: what each controller does under the conditions a
-flight-control engineer tries first, one at a time, as a table.
+"""What each controller does under the conditions a flight-control engineer tries first, one at a
+time, as a table (the command: `ahv conditions`).
 
 Each condition is a set of scenario keys over the base scenario (default: the paper's, at its
 Delta and signs): reference steps of +-50 and +-100 m/s alone and +-200 and +-500 m alone,
 sensor noise, a 20 ms elevator lag, rate limits, a 10 ms measurement delay, and a start at
 another flight condition. Every run is an ordinary closed-loop run; its status is that of
 metrics.json (ok, oscillating, lost, diverged).
-
-Exit codes: 0 done (a run that diverges is a result), 2 bad input (one line), 1 the toolchain
-failed.
 """
 
 from __future__ import annotations
 
-import json
-import sys
-from pathlib import Path
 from typing import Any
 
 from ..core import controllers
 from ..core import scenario as scenarios
-from ..core.atomic import write_atomic
-from .campaign import process_pool, stop_workers
-from ..cli.app import OneLineParser
 from ..derive.models import DEFAULT_MODEL
-from ..cli.sim import fmt
+from ..sim.outputs import fmt
+from .pool import process_pool, stop_workers
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
@@ -114,55 +106,15 @@ def markdown(records: list[dict[str, Any]], controllers: tuple[str, ...]) -> str
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = OneLineParser(prog="python -m ahv_codegen.conditions", description=__doc__.split("\n")[0])
-    p.add_argument("--scenario", default="paper", help="base scenario (builtin name or TOML file)")
-    p.add_argument("--delta", type=float, help="uncertainty Delta (default: the scenario's)")
-    p.add_argument("--controller", nargs="+", default=list(CONTROLLERS),
-                   help=f"controllers (default: {' '.join(CONTROLLERS)})")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--out", type=Path, help="also write conditions.md and conditions.json here")
-    args = p.parse_args(argv)
-    from ..core.errors import AhvError, report
-    from ..sim.outputs import check_writable
-
+def run_all(todo: list[tuple[str, str, dict[str, Any]]], workers: int | None = None
+            ) -> list[dict[str, Any]]:
+    """run_condition of every job on a process pool of `workers` (default: all cores), in
+    order; on Ctrl-C the workers end at once (nothing is waited for, nothing is written)."""
+    pool = process_pool(workers)  # its workers leave Ctrl-C to this process
     try:
-        if args.workers is not None and args.workers < 1:
-            raise scenarios.ScenarioError(f"--workers: got {args.workers}; expected >= 1")
-        for c in args.controller:
-            if c not in controllers.NAMES:
-                raise scenarios.ScenarioError(f"--controller: got {c!r}; expected one of "
-                                              + ", ".join(controllers.NAMES))
-        overrides = {} if args.delta is None else {"uncertainty": {"delta": args.delta}}
-        todo = jobs(args.scenario, overrides, tuple(args.controller))
-        if args.out:
-            check_writable(args.out)
-        pool = process_pool(args.workers)  # its workers leave Ctrl-C to this process
-        try:
-            records = list(pool.map(run_condition, todo))
-        except KeyboardInterrupt:  # no run is waited for: nothing is written anyway
-            stop_workers(pool)
-            raise
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-    except (AhvError, OSError) as exc:  # bad input 2, the toolchain or the disk 1: one line
-        return report(exc)
+        return list(pool.map(run_condition, todo))
     except KeyboardInterrupt:
-        print("interrupted: nothing written", file=sys.stderr)
-        return 130
-    table = markdown(records, tuple(args.controller))
-    print(table)
-    if args.out:
-        try:
-            write_atomic(args.out / "conditions.md", (table + "\n").encode())
-            write_atomic(args.out / "conditions.json",
-                         (json.dumps(records, indent=1) + "\n").encode())
-        except OSError as exc:  # e.g. a full disk: one line, nothing half-written
-            return report(exc)
-    return 0
-
-
-if __name__ == "__main__":
-    from ahv_codegen.studies.conditions import main as _main  # workers unpickle the package module
-
-    sys.exit(_main())
+        stop_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)

@@ -1,4 +1,4 @@
-"""`python -m ahv_codegen.margin`: a controller's robustness margin over the sign corners.
+"""A controller's robustness margin over the sign corners (the command: `ahv margin`).
 
 The corners are the 2^n sign patterns of the scenario's model's n uncertain parameters (the
 AHV: 64). The margin is the largest Delta at which all corners run with status "ok" (not
@@ -18,9 +18,6 @@ hold, null if none), upper_bound (the smallest seen to fail, null if none), stat
 Delta tried with its status counts, the brackets, first_failure (at upper_bound: the corner,
 its label, the corners identical to it, status, reason, time) and trim_ceiling alike
 (delta_ceiling, upper_bound, the corners without a trim at upper_bound and why).
-
-Exit codes: 0 done, 2 bad input (one line on stderr, nothing written), 1 a run or the toolchain
-failed (finished runs are kept: rerun to resume), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -33,10 +30,14 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from ..core.atomic import write_atomic
-from .campaign import (N_PARAMS, CampaignError, CampaignSpec, corner_signs, failure_exit,
-                       process_pool, run_campaign, signs_label, stop_workers)
-from .campaign_summary import LOST_METRICS, STATUSES, model_key, shown, status
-from ..cli.app import OneLineParser
+from .campaign import run_campaign
+from ..core.scenario import model_of
+from ..core.statuses import STATUSES
+from ..derive.model_def import ModelDefinition
+from .campaign_summary import LOST_METRICS, model_key, shown, status
+from .points import corner_signs, signs_label
+from .pool import process_pool, stop_workers
+from .spec import CampaignError, CampaignSpec
 
 DEFAULT_BRACKET = (0.0, 0.45)
 DEFAULT_TOL = 0.005
@@ -161,21 +162,23 @@ def _worst_first(records: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]
     return sorted(failed, key=key)
 
 
-def identical_to(corner: int, delta: float, n: int = N_PARAMS) -> list[dict[str, Any]]:
-    """Every corner of n parameters whose model equals this one's at Delta (itself included)."""
-    key = model_key([delta * s for s in corner_signs(corner, n)])
+def identical_to(corner: int, delta: float, model: ModelDefinition) -> list[dict[str, Any]]:
+    """Every corner of model's parameters whose model equals this one's at Delta (itself
+    included)."""
+    n = model.n_params
+    key = model_key([delta * s for s in corner_signs(corner, n)], model)
     return [{"corner": c, "label": signs_label(corner_signs(c, n))} for c in range(2 ** n)
-            if model_key([delta * s for s in corner_signs(c, n)]) == key]
+            if model_key([delta * s for s in corner_signs(c, n)], model) == key]
 
 
 def first_failure(delta: float, failures: Sequence[Mapping[str, Any]],
-                  n: int = N_PARAMS) -> dict[str, Any] | None:
+                  model: ModelDefinition) -> dict[str, Any] | None:
     """The worst failure at delta, naming its whole class of identical corners."""
     if not failures:
         return None
     first = dict(failures[0])
     return {"delta": delta, **first,
-            "identical_corners": identical_to(first["corner"], delta, n)}
+            "identical_corners": identical_to(first["corner"], delta, model)}
 
 
 # --------------------------------------------------------------------------- the two measures
@@ -189,10 +192,10 @@ def _say(text: str, quiet: bool) -> None:
         print(text, flush=True)
 
 
-def margin(config: MarginConfig, executor: Any, n_params: int, *, quiet: bool = False,
+def margin(config: MarginConfig, executor: Any, model: ModelDefinition, *, quiet: bool = False,
            progress: bool = False) -> dict[str, Any]:
-    """Bisection over corner campaigns; every Delta tried with its counts and failures.
-    n_params: the uncertain parameters of the scenario's model (check(config).n_params)."""
+    """Bisection over corner campaigns of the scenario's model; every Delta tried with its
+    counts and failures."""
     tried: dict[float, dict[str, Any]] = {}
 
     def holds(delta: float) -> bool:
@@ -212,7 +215,7 @@ def margin(config: MarginConfig, executor: Any, n_params: int, *, quiet: bool = 
     result = _bisect_and_say(holds, *config.bracket, config.tol, "margin", quiet)
     at = tried[result.hi]["failures"] if result.hi is not None else []
     return {**_outcome(result, "margin"), "tried": [tried[d] for d in sorted(tried)],
-            "first_failure": first_failure(result.hi, at, n_params) if at else None}
+            "first_failure": first_failure(result.hi, at, model) if at else None}
 
 
 def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) -> dict[str, Any]:
@@ -247,7 +250,7 @@ def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) ->
     return {**_outcome(result, "trim ceiling", "delta_ceiling"),
             **dict(zip(model.definition.trim.conditions, conditions)),
             "failures_at_upper_bound": at,
-            "first_failure": first_failure(result.hi, at, n) if at else None}
+            "first_failure": first_failure(result.hi, at, model.definition) if at else None}
 
 
 def _bisect_and_say(holds: Callable[[float], bool], lo: float, hi: float, tol: float,
@@ -268,32 +271,13 @@ def _line(counts: Mapping[str, int]) -> str:
     return ", ".join(f"{n} {s}" for s, n in counts.items() if n)
 
 
-# --------------------------------------------------------------------------- command line
-
-def parser() -> OneLineParser:
-    p = OneLineParser(prog="python -m ahv_codegen.margin",
-                      description="The largest Delta at which all sign corners are bounded, "
-                                  "not lost and not oscillating (bisection over campaigns), and "
-                                  "the trim ceiling beside it.")
-    p.add_argument("--controller", required=True, help="the controller to measure")
-    p.add_argument("--scenario", default="paper", help="base scenario: name or TOML file")
-    p.add_argument("--tol", type=float, default=DEFAULT_TOL,
-                   help=f"bisection tolerance on Delta (default {DEFAULT_TOL:g})")
-    p.add_argument("--bracket", type=float, nargs=2, metavar=("LO", "HI"),
-                   default=DEFAULT_BRACKET, help="Delta bracket (default %(default)s)")
-    p.add_argument("--workers", type=int, help="worker processes (default: os.cpu_count())")
-    p.add_argument("--out", type=Path, help="output folder (default: results/margin/CONTROLLER)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    return p
-
-
 def run(config: MarginConfig, *, quiet: bool = False) -> dict[str, Any]:
     """Trim ceiling, then the margin; DIR/margin.json written at the end."""
     base = check(config)
     ceiling = trim_ceiling(base.scenario, config.tol, quiet=quiet)
     with process_pool(config.workers) as pool:
         try:
-            found = margin(config, pool, base.n_params, quiet=quiet,
+            found = margin(config, pool, model_of(base.scenario), quiet=quiet,
                            progress=not quiet and sys.stderr.isatty())
         except KeyboardInterrupt:
             stop_workers(pool)
@@ -307,35 +291,3 @@ def run(config: MarginConfig, *, quiet: bool = False) -> dict[str, Any]:
                        "seen to fail; bisection assumes failing is monotone in Delta")}
     write_atomic(config.folder / MARGIN_FILE, (json.dumps(report, indent=2) + "\n").encode())
     return report
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    config = MarginConfig(controller=args.controller, scenario=args.scenario, tol=args.tol,
-                          bracket=tuple(args.bracket), workers=args.workers, out=args.out)
-    try:
-        report = run(config, quiet=args.quiet)
-    except BaseException as exc:
-        code = failure_exit(exc)
-        if code is None:
-            raise
-        return code
-    if not args.quiet:
-        ff, trim = report["first_failure"], report["trim_ceiling"]
-        print(f"{config.controller}: {report['statement']}; {trim['statement']}")
-        if ff:
-            same = ", ".join(f"{c['corner']} ({c['label']})" for c in ff["identical_corners"][:4])
-            if len(ff["identical_corners"]) > 4:
-                same += f", ... ({len(ff['identical_corners'])} corners, {MARGIN_FILE})"
-            when = f" at t = {ff['time']:.6g} s" if ff["time"] is not None else ""
-            print(f"first failure at Delta = {ff['delta']:g}: corner {ff['corner']} "
-                  f"({ff['label']}) {ff['status']}: {ff['reason']}{when}; identical corners: "
-                  f"{same}")
-        print(f"wrote {config.folder / MARGIN_FILE}")
-    return 0
-
-
-if __name__ == "__main__":
-    from ahv_codegen.studies.margin import main as _main  # workers unpickle ahv_codegen.*, not __main__
-
-    sys.exit(_main())

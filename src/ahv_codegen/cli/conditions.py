@@ -1,0 +1,57 @@
+"""`ahv conditions`: what each controller does under the conditions of a flight-control test, one
+at a time, as a table (the conditions: ahv_codegen.studies.conditions; exit codes:
+ahv_codegen.cli; a run that diverges is a result)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..core import controllers
+from ..core import scenario as scenarios
+from ..core.atomic import write_atomic
+from ..sim.outputs import check_writable
+from ..studies import conditions
+from . import entry
+from .app import command_parser
+
+INTERRUPTED = "nothing written"
+
+
+def parser() -> argparse.ArgumentParser:
+    p = command_parser("conditions", "What each controller does under the conditions a "
+                                     "flight-control engineer tries first (reference steps, "
+                                     "sensor noise, an elevator lag, rate limits, a measurement "
+                                     "delay, another flight condition), one at a time, as a "
+                                     "markdown table.")
+    p.add_argument("--scenario", default="paper", help="base scenario (builtin name or TOML file)")
+    p.add_argument("--delta", type=float, help="uncertainty Delta (default: the scenario's)")
+    p.add_argument("--controller", nargs="+", default=list(conditions.CONTROLLERS),
+                   help=f"controllers (default: {' '.join(conditions.CONTROLLERS)})")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--out", type=Path, help="also write conditions.md and conditions.json here")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise scenarios.ScenarioError(f"--workers: got {args.workers}; expected >= 1")
+    for c in args.controller:
+        if c not in controllers.NAMES:
+            raise scenarios.ScenarioError(f"--controller: got {c!r}; expected one of "
+                                          + ", ".join(controllers.NAMES))
+    overrides = {} if args.delta is None else {"uncertainty": {"delta": args.delta}}
+    todo = conditions.jobs(args.scenario, overrides, tuple(args.controller))
+    if args.out:
+        check_writable(args.out)
+    records = conditions.run_all(todo, args.workers)
+    table = conditions.markdown(records, tuple(args.controller))
+    print(table)
+    if args.out:
+        write_atomic(args.out / "conditions.md", (table + "\n").encode())
+        write_atomic(args.out / "conditions.json", (json.dumps(records, indent=1) + "\n").encode())
+    return 0
+
+
+main = entry("conditions")

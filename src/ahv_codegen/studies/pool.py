@@ -1,0 +1,66 @@
+"""Where a campaign's runs execute: a process pool whose workers leave Ctrl-C to the command and
+end with it (a watchdog thread), stopping them at once, or a Dask cluster."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from .spec import CampaignError
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(1)  # the campaign process died (e.g. SIGKILL): do not linger as an orphan
+
+
+def _worker_init(parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the campaign process's to handle
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def stop_workers(executor: Any) -> None:
+    """End a process pool's workers now (on Ctrl-C: a batch in flight would take seconds to
+    finish; its runs are not written, so a rerun does them again). The pool's own thread then
+    finds it broken and may trip over futures already cancelled (InvalidStateError): that is
+    the end we asked for, not an error to print."""
+    from concurrent.futures import InvalidStateError
+
+    previous = threading.excepthook
+
+    def quiet(args: threading.ExceptHookArgs) -> None:
+        if not issubclass(args.exc_type, InvalidStateError):
+            previous(args)
+
+    threading.excepthook = quiet
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        process.terminate()
+
+
+def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
+    """The default executor: `workers` spawned processes (default os.cpu_count()), reused."""
+    import multiprocessing
+
+    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+
+
+def dask_client(address: str) -> Any:
+    """A dask.distributed Client on the scheduler at address (dask imported only here)."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise CampaignError("--scheduler: needs dask.distributed, which is not installed: "
+                            "pip install 'ahv-codegen[dask]'") from None
+    try:
+        return Client(address, timeout="10s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CampaignError(f"--scheduler: cannot connect to {address!r} ({text})") from None
+
