@@ -8,7 +8,7 @@ templates/batch_rollout.c.j2, the scalar kernel and driver written lane-wise. No
 controller is written by hand here.
 
 The text is a pure function of the structure, the lane count and the sources, generated on
-demand into the build cache (ahv_codegen.batch) under a hash of all of them.
+demand into the build cache (ahv_codegen.compiled.batch_library) under a hash of all of them.
 """
 
 from __future__ import annotations

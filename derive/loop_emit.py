@@ -1,7 +1,7 @@
 """Emission of the closed loop (step, log, init, rollout driver) and the embeddable controller.
 
 Both are generated per Structure: the default one is committed in generated/, any other is
-generated on demand into the build cache under its hash (see ahv_codegen.loop_library). Every
+generated on demand into the build cache under its hash (see ahv_codegen.compiled.sources). Every
 emitted identifier carries the model's prefix (loop_names): ahv_cl_step, AHV_XI_X, files
 ahv_closed_loop.{c,h} for the default model, ahv_curved_cl_step ... for the curved one.
 """

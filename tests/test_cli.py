@@ -23,17 +23,15 @@ SHORT = ["--t-final", "2"]
 
 
 def test_a_closed_pipe_ends_the_command_quietly(tmp_path: Path) -> None:
-    """`ahv sim ... | head -2`: the reader stops after two lines; no BrokenPipeError traceback,
-    exit 0 (the outputs are on disk)."""
+    """`ahv sim ... | head -2`: the reader is gone before the summary is printed (its end of the
+    pipe closed at once); no BrokenPipeError traceback, exit 0 (the outputs are on disk)."""
     sim = subprocess.Popen([sys.executable, "-m", "ahv_codegen.sim", *SHORT, "--out",
                             str(tmp_path / "out")], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, cwd=PROJECT_ROOT)
-    head = subprocess.run(["head", "-2"], stdin=sim.stdout, capture_output=True, timeout=120)
     sim.stdout.close()
     err = sim.stderr.read().decode()
     assert sim.wait(timeout=120) == 0, err
-    assert len(head.stdout.decode().splitlines()) == 2
-    assert "Traceback" not in err and "BrokenPipe" not in err, err
+    assert "Traceback" not in err and "BrokenPipe" not in err and err == "", err
     assert (tmp_path / "out" / "metrics.json").exists()
 
 

@@ -68,7 +68,7 @@ def installed(tmp_path_factory) -> Installed:
 
 
 def test_the_package_data_is_found_inside_the_installed_package(installed: Installed) -> None:
-    done = installed.run("-c", "import json, ahv_codegen, ahv_codegen.paths as p; print(json.dumps("
+    done = installed.run("-c", "import json, ahv_codegen, ahv_codegen.core.paths as p; print(json.dumps("
                                "[str(x) for x in (ahv_codegen.__file__, p.GENERATED_DIR, "
                                "p.TEMPLATE_DIR, p.DERIVE_DIR)]))")
     package, generated, templates, derive = (Path(p) for p in json.loads(done.stdout))
@@ -95,7 +95,7 @@ def test_the_sim_runs_a_scenario_from_the_installed_package(installed: Installed
 def test_derive_emits_a_model_that_compiles_from_the_installed_package(installed: Installed) -> None:
     out = installed.cwd / "curved"
     installed.run("-m", "ahv_codegen.derive", "--model", "curved", "--out", str(out))
-    packaged = installed.run("-c", "import ahv_codegen.paths as p; print(p.GENERATED_DIR)")
+    packaged = installed.run("-c", "import ahv_codegen.core.paths as p; print(p.GENERATED_DIR)")
     shipped = Path(packaged.stdout.strip()) / "curved"
     names = sources(out)
     assert names == sources(shipped)

@@ -1,1 +1,1 @@
-"""`python -m ahv_codegen.bench`: an alias of `ahv bench` (ahv_codegen.cli), kept for old scripts."""
+"""`python -m ahv_codegen.bench`: an alias of `ahv bench`, kept for old scripts."""

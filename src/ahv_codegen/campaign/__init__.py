@@ -1,1 +1,1 @@
-"""`python -m ahv_codegen.campaign`: an alias of `ahv campaign` (ahv_codegen.cli), kept for old scripts."""
+"""`python -m ahv_codegen.campaign`: an alias of `ahv campaign`, kept for old scripts."""

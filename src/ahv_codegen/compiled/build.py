@@ -47,8 +47,8 @@ CACHE_ENV = "AHV_CODEGEN_CACHE"
 # clang's default is on) and no reciprocal rewriting, although fused multiply-adds and
 # reciprocals are 20-25 % of the scalar rollout's speed: the compiler fuses and rewrites
 # differently in vector and in scalar code, so with them the lane-batched rollout
-# (ahv_codegen.batch) would agree with the scalar one only to rounding (1e-9 over 3 s, 1e-8 to
-# 5e-6 in metrics over 200 s); without them each lane is its run bit for bit, and the paper's
+# (ahv_codegen.sim.batch) would agree with the scalar one only to rounding (1e-9 over 3 s, 1e-8
+# to 5e-6 in metrics over 200 s); without them each lane is its run bit for bit, and the paper's
 # Table 5 is the same to every printed digit. -fno-math-errno: nothing reads errno. Neither
 # -ffast-math nor -ffinite-math-only: NaN and Inf must keep their meaning for the divergence
 # checks.

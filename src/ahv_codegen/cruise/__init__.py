@@ -1,1 +1,1 @@
-"""`python -m ahv_codegen.cruise`: an alias of `ahv cruise` (ahv_codegen.cli), kept for old scripts."""
+"""`python -m ahv_codegen.cruise`: an alias of `ahv cruise`, kept for old scripts."""

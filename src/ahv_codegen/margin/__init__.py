@@ -1,1 +1,1 @@
-"""`python -m ahv_codegen.margin`: an alias of `ahv margin` (ahv_codegen.cli), kept for old scripts."""
+"""`python -m ahv_codegen.margin`: an alias of `ahv margin`, kept for old scripts."""

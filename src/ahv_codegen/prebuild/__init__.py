@@ -1,1 +1,1 @@
-"""`python -m ahv_codegen.prebuild`: an alias of `ahv prebuild` (ahv_codegen.cli), kept for old scripts."""
+"""`python -m ahv_codegen.prebuild`: an alias of `ahv prebuild`, kept for old scripts."""

@@ -86,8 +86,9 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
 
 
 def run_batch(specs: Sequence[RunSpec], lanes: int) -> list[dict[str, Any]]:
-    """Simulate runs `lanes` at a time in the lane-batched rollout (ahv_codegen.batch), without
-    their logs (a record holds metrics only); the records of run_one, in the order of specs."""
+    """Simulate runs `lanes` at a time in the lane-batched rollout (ahv_codegen.sim.batch),
+    without their logs (a record holds metrics only); the records of run_one, in the order of
+    specs."""
     from ..sim.batch import simulate_batch
 
     results = simulate_batch([s.scenario() for s in specs], lanes=lanes, log=False)
