@@ -141,7 +141,7 @@ def chunk_bounds(inputs: RunInputs, chunk_steps: int | None) -> list[tuple[int, 
 @contextlib.contextmanager
 def held_signals() -> Iterator[list[int]]:
     """SIGINT and SIGTERM noted, not raised, while the body runs (the main thread only); on
-    exit the first one noted goes to the handler that was installed before."""
+    exit each one noted goes to the handler that was installed before (see take_effect)."""
     if threading.current_thread() is not threading.main_thread():
         yield []
         return
@@ -154,12 +154,23 @@ def held_signals() -> Iterator[list[int]]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    if noted:
-        handler = previous[noted[0]]
+    take_effect(list(dict.fromkeys(noted)), previous)
+
+
+def take_effect(signals: list[int], handlers: dict[int, Any]) -> None:
+    """Deliver each signal to its handler in order, the later ones even if an earlier handler
+    raises: a worker that ignores the terminal's SIGINT must still die of the SIGTERM that
+    follows it (else it blocks on a queue nobody reads and its pool waits for it forever)."""
+    if not signals:
+        return
+    signum, handler = signals[0], handlers[signals[0]]
+    try:
         if callable(handler):
-            handler(noted[0], None)
+            handler(signum, None)
         elif handler == signal.SIG_DFL:
-            signal.raise_signal(noted[0])
+            signal.raise_signal(signum)
+    finally:
+        take_effect(signals[1:], handlers)
 
 
 def start_conditions(s: dict[str, Any]) -> tuple[float, ...]:

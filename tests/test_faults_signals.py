@@ -1,0 +1,99 @@
+"""Signals: every signal held during a compiled call takes effect afterwards (a pool worker that
+ignores the terminal's SIGINT still dies of the SIGTERM that stops it, so the pool never waits
+for it), and a Ctrl-C while a command is still importing is one line, exit 130."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ahv_codegen.core.paths import PROJECT_ROOT
+from ahv_codegen.sim.simulate import held_signals
+
+#: A campaign or margin worker (its initializer ignores SIGINT) in a compiled call when the
+#: terminal's SIGINT and then stop_workers' SIGTERM arrive: the order that hung margin.
+WORKER = """
+import os, signal
+from ahv_codegen.studies.pool import _worker_init
+from ahv_codegen.sim.simulate import held_signals
+_worker_init(os.getppid())
+with held_signals():
+    signal.raise_signal(signal.SIGINT)
+    signal.raise_signal(signal.SIGTERM)
+print("still running", flush=True)
+"""
+
+
+def test_a_worker_dies_of_the_sigterm_held_after_an_ignored_sigint() -> None:
+    done = subprocess.run([sys.executable, "-c", WORKER], capture_output=True, text=True,
+                          cwd=PROJECT_ROOT, timeout=60)
+    assert done.returncode == -signal.SIGTERM, (done.returncode, done.stdout, done.stderr)
+    assert done.stdout == ""
+
+
+def test_every_held_signal_reaches_its_handler_even_after_one_raises() -> None:
+    seen: list[int] = []
+
+    def first(signum: int, _frame) -> None:
+        seen.append(signum)
+        raise KeyboardInterrupt
+
+    def second(signum: int, _frame) -> None:
+        seen.append(signum)
+
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, first)
+    signal.signal(signal.SIGTERM, second)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with held_signals() as noted:
+                for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):
+                    signal.raise_signal(signum)
+                assert seen == [] and noted == [signal.SIGINT, signal.SIGTERM, signal.SIGINT]
+        assert seen == [signal.SIGINT, signal.SIGTERM]  # each once, in the order they came
+        assert signal.getsignal(signal.SIGINT) is first
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _importing(pid: int) -> bool:
+    """numpy's core is loaded: the command is in its imports (casadi, the project, ...)."""
+    try:
+        return "_multiarray_umath" in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="reads /proc/<pid>/maps")
+@pytest.mark.parametrize("args", [["ahv_codegen.sim", "--t-final", "1"],
+                                  ["ahv_codegen.campaign", "--samples", "2", "--corners"],
+                                  ["ahv_codegen.margin", "--controller", "dsc"],
+                                  ["ahv_codegen.fmu", "--fmus", "plant"],
+                                  ["ahv_codegen"]],
+                         ids=["sim", "campaign", "margin", "fmu", "package"])
+def test_a_ctrl_c_during_the_imports_is_one_line_exit_130(tmp_path: Path, args: list[str]) -> None:
+    env = {**os.environ, "AHV_CODEGEN_CACHE": str(tmp_path / "cache")}
+    proc = subprocess.Popen([sys.executable, "-m", *args, "--out", str(tmp_path / "out")],
+                            env=env, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not _importing(proc.pid) and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.002)
+        os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C: the whole group
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err and "interrupted" in lines[0], err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
