@@ -9,7 +9,8 @@ On Linux the compiler dies with the process that started it, even a SIGKILLed on
 (PR_SET_PDEATHSIG), and writes into an unnamed file of the cache (O_TMPFILE) that is given its
 name only once the compile succeeded: a killed build leaves nothing behind.
 Files follow the cache folder: owner-only, or group-readable in a group-writable folder (a folder
-every user can write is refused). Temporary files that a killed builder left are swept after an
+every user can write is refused). A folder or entry another user owns is refused, never loaded,
+unless the folder is shared on purpose (check_owner). Temporary files that a killed builder left are swept after an
 hour. Every OSError is a one-line CacheError naming the path and what to do.
 """
 
@@ -23,6 +24,7 @@ import functools
 import hashlib
 import json
 import os
+import pwd
 import secrets
 import shlex
 import signal
@@ -190,6 +192,45 @@ def cache_group(directory: Path) -> int | None:
     return st.st_gid if st.st_mode & stat.S_IWGRP else None
 
 
+def shared_on_purpose(st: os.stat_result) -> bool:
+    """Whether a cache folder is shared with a group on purpose: group-owned by one of this
+    user's groups, setgid (what is made in it keeps that group), group-writable and not
+    writable by others. Only there may another user's entries be loaded."""
+    mode = st.st_mode
+    return (bool(mode & stat.S_ISGID and mode & stat.S_IWGRP) and not mode & stat.S_IWOTH
+            and st.st_gid in {os.getegid(), *os.getgroups()})
+
+
+def _user(uid: int) -> str:
+    try:
+        return f"{pwd.getpwuid(uid).pw_name} (uid {uid})"
+    except KeyError:
+        return f"uid {uid}"
+
+
+def check_owner(path: Path, cache: Path) -> None:
+    """Refuse (CacheError) a folder or entry of the cache folder `cache` that another user
+    owns, unless the cache is shared on purpose (shared_on_purpose) and the entry is of its
+    group, no symbolic link, and writable by nobody else than its owner (a folder: its group
+    too). A library is then vouched for by its manifest's key, which this process computes
+    from its own sources, flags and compiler (build_key), never takes from the cache. A path
+    that does not exist passes: nothing of it is loaded."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if st.st_uid == os.geteuid():
+        return
+    top = os.stat(cache)
+    writers = stat.S_IWOTH | (0 if stat.S_ISDIR(st.st_mode) else stat.S_IWGRP)
+    if (shared_on_purpose(top) and st.st_gid == top.st_gid and not stat.S_ISLNK(st.st_mode)
+            and not st.st_mode & writers):
+        return
+    raise CacheError(f"{path}: owned by {_user(st.st_uid)}, not by you ({_user(os.geteuid())}), "
+                     "and not shared on purpose (a setgid folder of a group of yours, no write for "
+                     f"others): not loaded; set {CACHE_ENV} to a folder of your own")
+
+
 def _share(target: int | str | Path, group: int | None, kind: str = "file") -> None:
     """Give a file, lock or folder of the cache its mode (MODES) and the sharing group."""
     os.chmod(target, MODES[kind][group is not None])
@@ -221,6 +262,8 @@ def open_cache() -> tuple[Path, int | None]:
         raise CacheError(f"cache directory {directory} is not writable: set {CACHE_ENV} "
                          "to a writable folder")
     group = cache_group(directory)
+    with cache_io(directory):
+        check_owner(directory, directory)
     sweep(directory, group)
     return directory, group
 
@@ -228,9 +271,11 @@ def open_cache() -> tuple[Path, int | None]:
 def make_cache_dir(*parts: str) -> tuple[Path, int | None]:
     """cache_dir() / parts..., each folder made shared like the cache, and the sharing group."""
     folder, group = open_cache()
+    root = folder
     for part in parts:
         folder = folder / part
         with cache_io(folder):
+            check_owner(folder, root)
             try:
                 folder.mkdir()
             except FileExistsError:
@@ -344,7 +389,16 @@ def _check(done: subprocess.CompletedProcess, spec: LibrarySpec, cmd: list[str])
     if done.returncode != 0 and os.strerror(errno.ENOSPC) in done.stderr:  # a full cache
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
     if done.returncode != 0:
-        raise BuildError(f"compiling {spec.stem} failed ({' '.join(cmd)}):\n{done.stderr.strip()}")
+        raise BuildError(f"compiling {spec.stem} failed: {first_error(done.stderr)} "
+                         f"({' '.join(cmd)})\n{done.stderr.strip()}")
+
+
+def first_error(text: str, limit: int = 300) -> str:
+    """The compiler's first error line (else its first line), at most limit characters: what
+    the one line a command prints must keep."""
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    line = next((x for x in lines if "error" in x.lower()), lines[0] if lines else "no message")
+    return line if len(line) <= limit else line[:limit - 3] + "..."
 
 
 def _compile(spec: LibrarySpec, command: list[str], target: Path, group: int | None) -> None:
@@ -390,6 +444,9 @@ def ensure_library(spec: LibrarySpec) -> Path:
     stem = f"{spec.stem}-{key[:20]}"
     library = (directory / f"{stem}.so").resolve()
     manifest = directory / f"{stem}.json"
+    with cache_io(library):
+        for entry in (library, manifest):
+            check_owner(entry, directory)
     if _is_valid(library, manifest, key):
         return library
     lock = directory / f"{stem}.lock"

@@ -12,6 +12,8 @@ the symbolic side imported: a committed source is found without CasADi or SX.
 from __future__ import annotations
 
 import hashlib
+import json
+import sys
 from pathlib import Path
 from typing import Callable
 
@@ -21,7 +23,7 @@ from ..derive.loop_layout import DEFAULT_STRUCTURE, Structure, loop_names
 from ..derive.model_def import ModelDefinition
 from ..derive.models import BUILTIN, DEFAULT
 from ..derive.models import load as load_definition
-from .build import cache_io, locked, make_cache_dir
+from .build import cache_dir, cache_io, check_owner, locked, make_cache_dir
 
 
 def is_committed(name: str) -> bool:
@@ -57,17 +59,57 @@ def generation_key(structure: Structure, model_name: str = DEFAULT) -> str:
 
 def generated_source(key: str, name: str, emit: Callable[[Path], None]) -> Path:
     """folder/name in the cache's generated/<key>, written by emit(folder) under a lock unless
-    it is there (a folder shared like the cache: another user of a group-shared cache reads
-    what one user generated)."""
+    it is there with the text recorded when it was generated (a folder shared like the cache:
+    another user of a group-shared cache reads what one user generated). Text that differs
+    from its record (edited, damaged) is generated again, with one warning line."""
     folder, group = make_cache_dir("generated", key)
     source = folder / name
     with cache_io(folder):
-        if source.exists():
+        for entry in (source, folder / RECORD):
+            check_owner(entry, cache_dir())
+        if source.exists() and recorded_intact(folder):
             return source
         with locked(folder / ".lock", group):
-            if not source.exists():
+            intact = recorded_intact(folder)
+            if not (source.exists() and intact):
+                if intact is False:
+                    print(f"warning: {folder}: a generated source is not the text recorded when "
+                          "it was generated (edited or damaged): generating it again",
+                          file=sys.stderr)
                 emit(folder)
+                record_generated(folder)
     return source
+
+
+#: A generated folder's record: the sha256 of each file's text, written after them.
+RECORD = "sha256.json"
+
+
+def record_generated(folder: Path) -> None:
+    """Record the sha256 of every file of folder (not the hidden lock, not the record)."""
+    digests = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())
+               if p.is_file() and not p.name.startswith(".") and p.name != RECORD}
+    write_atomic(folder / RECORD, (json.dumps(digests, indent=1) + "\n").encode())
+
+
+def recorded_intact(folder: Path) -> bool | None:
+    """Whether every file folder's record lists has its recorded text; None: no record (a
+    folder an earlier version generated, regenerated without a warning)."""
+    try:
+        record = json.loads((folder / RECORD).read_text())
+    except FileNotFoundError:
+        return None
+    except ValueError:
+        return False
+    if not isinstance(record, dict) or not record:
+        return False
+    for name, digest in record.items():
+        path = folder / str(name)
+        if "/" in str(name) or not path.is_file():
+            return False
+        if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            return False
+    return True
 
 
 def model_source(name: str = DEFAULT) -> Path:
