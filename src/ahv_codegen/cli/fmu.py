@@ -4,7 +4,8 @@ controller) into DIR (exit codes: ahv_codegen.cli).
 --model sets the scenario's model (its lists and operating point); a model without a loop, or a
 model file (the scenario's model key names builtin models only), has its plant FMU alone.
 Everything is built in memory first; only then is DIR created and each FMU written under a
-temporary name and renamed into place.
+temporary name and renamed into place: an --out one cannot make or write is 2, a disk that
+fills up while they are written 1.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ..core.atomic import check_writable
 from ..core.errors import InputError
 from ..core.scenario import ScenarioError, load
 from ..derive.model_def import ModelDefinition, ModelDefinitionError
@@ -75,11 +77,8 @@ def run(args: argparse.Namespace) -> int:
     if "plant" in fmus and "controller" in fmus and args.fmi == 2:  # SSP of FMI 2 FMUs (libcosim)
         outputs[f"{ssp_name(model)}.ssp"] = ssp_files(ssp_name(model), fmus["plant"], fmus["controller"],
                                                       step=s["dt"], stop_time=s["t_final"])
-    try:
-        args.out.mkdir(parents=True, exist_ok=True)
-        written = write_archives(args.out, outputs)
-    except OSError as e:
-        raise InputError(f"--out: cannot write into {args.out}: {e.strerror or e}") from None
+    check_writable(args.out)  # a folder one cannot make or write into: 2, nothing written
+    written = write_archives(args.out, outputs)  # a full disk: a WriteError, 1 like every command
     for path in written:
         print(path)
     return 0

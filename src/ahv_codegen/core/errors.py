@@ -29,6 +29,31 @@ class ToolchainError(AhvError):
     exit_code = 1
 
 
+#: The longest line a command prints for an error: what it echoes of the input is cut to fit.
+MAX_LINE = 1000
+
+
+def shown(value: object, limit: int = 80) -> str:
+    """repr(value) for a message, at most about limit characters however long or deeply nested
+    value is (a 50 MB name, 10,000 nested lists): what a message echoes of the input."""
+    import reprlib
+
+    brief = reprlib.Repr()
+    brief.maxlevel, brief.maxstring, brief.maxother, brief.maxlong = 3, limit, limit, limit
+    text = brief.repr(value)
+    return text if len(text) <= limit + 10 else text[:limit] + "..."
+
+
+def cut(text: str, limit: int = 80) -> str:
+    """text (a key, a path of the input) as is, or cut to limit characters ending in '...'."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def one_line(text: str) -> str:
+    """The first line of text, cut to MAX_LINE characters."""
+    return cut(text.splitlines()[0] if text else "", MAX_LINE)
+
+
 def report(exc: BaseException, prog: str | None = None, then: str = "") -> int:
     """Print exc as the command's one-line error (its first line, then `then`) and return its
     exit code: an AhvError's own; anything else a command chose to report 1 (an OSError the
@@ -39,6 +64,6 @@ def report(exc: BaseException, prog: str | None = None, then: str = "") -> int:
     if isinstance(exc, OSError) and not isinstance(exc, AhvError) and exc.strerror:
         names = [str(f) for f in (exc.filename, exc.filename2) if f is not None]
         text = ": ".join([*names, exc.strerror])
-    first = text.splitlines()[0] if text else type(exc).__name__
+    first = one_line(text) if text else type(exc).__name__
     print(f"{prog}: error: {first}{then}" if prog else f"error: {first}{then}", file=sys.stderr)
     return exc.exit_code if isinstance(exc, AhvError) else 1

@@ -22,7 +22,12 @@ from ..derive.loop_layout import net_inputs, net_names
 from ..derive.models import BUILTIN, DEFAULT, DEFAULT_MODEL
 from ..derive.models import load as load_definition
 from . import controllers
-from .errors import InputError
+from .errors import InputError, cut, shown
+
+#: The longest string a scenario takes (a name: it names the results folder too).
+MAX_STRING = 255
+#: What a scenario nested deeper than its tables of keys and lists of numbers is told.
+TOO_DEEP = "nesting deeper than the schema allows (tables of keys, lists of numbers)"
 
 
 
@@ -43,6 +48,8 @@ class Rule:
 
     def describe(self) -> str:
         if self.kind == "str":
+            if not self.choices:
+                return f"a string of 1 to {MAX_STRING} characters"
             return "one of " + ", ".join(repr(c) for c in self.choices)
         if self.kind == "bool":
             return "true or false"
@@ -127,13 +134,15 @@ def _check_value(key: str, rule: Rule, value: Any) -> Any:
 
     if rule.kind == "bool":
         if not isinstance(value, bool):
-            raise bad(f"got {type(value).__name__} {value!r}")
+            raise bad(f"got {type(value).__name__} {shown(value)}")
         return value
     if rule.kind == "str":
         if not isinstance(value, str):
             raise bad(f"got {type(value).__name__}")
+        if len(value) > MAX_STRING:
+            raise bad(f"got a string of {len(value)} characters")
         if rule.choices and value not in rule.choices:
-            raise bad(f"got {value!r}")
+            raise bad(f"got {shown(value)}")
         if not value.strip():
             raise bad("got an empty string")
         return value
@@ -144,14 +153,14 @@ def _check_value(key: str, rule: Rule, value: Any) -> Any:
     out = []
     for item in items:
         if isinstance(item, bool) or not isinstance(item, (int, float)):
-            raise bad(f"got {type(item).__name__} {item!r}")
+            raise bad(f"got {type(item).__name__} {shown(item)}")
         if rule.kind == "int" and not isinstance(item, int):
-            raise bad(f"got non-integer {item!r}")
+            raise bad(f"got non-integer {shown(item)}")
         if not math.isfinite(item):
             raise bad(f"got non-finite {item!r}")
         low_ok = item > rule.lo if rule.positive else item >= rule.lo
         if not (low_ok and item <= rule.hi):
-            raise bad(f"got {item!r}")
+            raise bad(f"got {shown(item)}")
         out.append(int(item) if rule.kind == "int" else float(item))
     return out if rule.length else out[0]
 
@@ -171,7 +180,7 @@ def validate(data: dict[str, Any], model: ModelDefinition | None = None) -> dict
     clean: dict[str, Any] = {}
     for key, value in data.items():
         if key not in rules:
-            raise ScenarioError(f"{key}: unknown key; allowed: {', '.join(rules)}")
+            raise ScenarioError(f"{cut(key)}: unknown key; allowed: {', '.join(rules)}")
         rule = rules[key]
         if isinstance(rule, dict):
             if not isinstance(value, dict):
@@ -179,7 +188,7 @@ def validate(data: dict[str, Any], model: ModelDefinition | None = None) -> dict
             section = {}
             for sub, sub_value in value.items():
                 if sub not in rule:
-                    raise ScenarioError(f"{key}.{sub}: unknown key; allowed in [{key}]: "
+                    raise ScenarioError(f"{key}.{cut(sub)}: unknown key; allowed in [{key}]: "
                                         f"{', '.join(rule)}")
                 section[sub] = _check_value(f"{key}.{sub}", rule[sub], sub_value)
             clean[key] = section
@@ -271,6 +280,8 @@ def _read_toml(text: str, where: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
+    except RecursionError:  # the parser recurses once per level: 10,000 nested tables
+        raise ScenarioError(f"{where}: {TOO_DEEP}") from None
 
 
 def read_toml(path: Path, flag: str, error: type[InputError] = ScenarioError,
@@ -280,13 +291,15 @@ def read_toml(path: Path, flag: str, error: type[InputError] = ScenarioError,
     try:
         text = path.read_text()
     except OSError as exc:
-        raise error(f"{flag}: cannot read {str(path)!r} ({exc.strerror})") from None
+        raise error(f"{flag}: cannot read {shown(str(path))} ({exc.strerror})") from None
     except UnicodeDecodeError:
-        raise error(f"{flag}: {str(path)!r} is not UTF-8 text") from None
+        raise error(f"{flag}: {shown(str(path))} is not UTF-8 text") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{where or path}: not valid TOML ({exc})") from None
+    except RecursionError:  # the parser recurses once per level: 10,000 nested tables
+        raise error(f"{where or path}: {TOO_DEEP}") from None
 
 
 def _builtin(name: str) -> dict[str, Any]:
@@ -303,9 +316,9 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
     else:
         path = Path(text_spec)
         if not path.suffix == ".toml" and not path.exists():
-            raise ScenarioError(f"--scenario: {text_spec!r} is neither a builtin scenario "
+            raise ScenarioError(f"--scenario: {shown(text_spec)} is neither a builtin scenario "
                                 f"({', '.join(builtin_names())}) nor a .toml file")
-        data = read_toml(path, "--scenario", where=text_spec)
+        data = read_toml(path, "--scenario", where=cut(text_spec))
         if isinstance(data, dict) and "name" not in data:  # never over another scenario's results
             data["name"] = path.stem
     overrides = overrides or {}

@@ -42,10 +42,24 @@ def stop_workers(executor: Any) -> None:
         process.terminate()
 
 
+def quiet_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker told to keep quiet about 'leaked semaphore
+    objects': when a pool's process is killed (SIGTERM, SIGKILL) the tracker unlinks its
+    semaphores, as it should, then warns on the terminal of what it just cleaned up."""
+    import sys
+    from multiprocessing import resource_tracker
+
+    quiet = "ignore:resource_tracker:UserWarning:multiprocessing.resource_tracker"
+    if quiet not in sys.warnoptions:  # the tracker's command line takes the -W options from here
+        sys.warnoptions.append(quiet)
+    resource_tracker.ensure_running()
+
+
 def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
     """The default executor: `workers` spawned processes (default os.cpu_count()), reused."""
     import multiprocessing
 
+    quiet_resource_tracker()
     return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
                                mp_context=multiprocessing.get_context("spawn"),
                                initializer=_worker_init, initargs=(os.getpid(),))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from typing import Any, Mapping
 
+from ..core.errors import shown
 from ..core.statuses import STATUSES
 
 
@@ -65,10 +66,10 @@ def _schema_problem(record: Any) -> str | None:
         return "metrics is not an object"
     for key, kind in [*REQUIRED_METRICS.items(), *OPTIONAL_METRICS.items()]:
         if (key in REQUIRED_METRICS or key in m) and not _is(m.get(key, ...), kind):
-            return f"metrics.{key}: " + (f"got {m[key]!r}; expected {kind}" if key in m
+            return f"metrics.{key}: " + (f"got {shown(m[key])}; expected {kind}" if key in m
                                          else "missing")
     if "status" in m and m["status"] not in STATUSES:
-        return f"metrics.status: got {m['status']!r}; expected one of {', '.join(STATUSES)}"
+        return f"metrics.status: got {shown(m['status'])}; expected one of {', '.join(STATUSES)}"
     if stop is not None and not (isinstance(stop, dict) and isinstance(stop.get("reason"), str)
                                  and _is(stop.get("time"), _NUMBER)):
         return "divergence is neither null nor a reason and a time"

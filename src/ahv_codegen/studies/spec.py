@@ -12,7 +12,7 @@ from typing import Any, Callable, Mapping, Sequence
 import tomli_w
 
 from ..core import scenario as scenarios
-from ..core.errors import InputError
+from ..core.errors import InputError, cut, shown
 from ..derive.models import load as load_definition
 from .points import RunSpec, corner_signs, sample_signs
 
@@ -120,13 +120,14 @@ def _check_scenario_key(key: str, piece: dict[str, Any], where: Callable[[str], 
 def _no_duplicates(values: list[Any], key: str, where: Callable[[str], str]) -> tuple[Any, ...]:
     for i, v in enumerate(values):
         if v in values[:i]:
-            raise CampaignError(f"{where(key)}: {v!r} is given twice")
+            raise CampaignError(f"{where(key)}: {shown(v)} is given twice")
     return tuple(values)
 
 
 def _integer(value: Any, key: str, where: Callable[[str], str], lo: int, hi: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise CampaignError(f"{where(key)}: got {value!r}; expected an integer in [{lo}, {hi}]")
+        raise CampaignError(f"{where(key)}: got {shown(value)}; expected an integer in "
+                            f"[{lo}, {hi}]")
     return value
 
 
@@ -143,11 +144,12 @@ def _normalise(raw: Mapping[str, Any], where: Callable[[str], str]) -> dict[str,
     out: dict[str, Any] = {}
     for key, value in raw.items():
         if key not in KEYS:
-            raise CampaignError(f"{where(key)}: unknown key; allowed: {', '.join(KEYS)}")
+            raise CampaignError(f"{where(cut(key))}: unknown key; allowed: {', '.join(KEYS)}")
         if key == "scenario":
             if not isinstance(value, (str, dict)) or (isinstance(value, str) and not value.strip()):
-                raise CampaignError(f"{where(key)}: got {type(value).__name__} {value!r}; expected "
-                                    "a builtin scenario name, a .toml file or a [scenario] table")
+                raise CampaignError(f"{where(key)}: got {type(value).__name__} {shown(value)}; "
+                                    "expected a builtin scenario name, a .toml file or a "
+                                    "[scenario] table")
             out[key] = value
         elif key in _LIST_KEYS:
             checked = [_check_scenario_key(key, _LIST_KEYS[key](v), where)
@@ -157,7 +159,7 @@ def _normalise(raw: Mapping[str, Any], where: Callable[[str], str]) -> dict[str,
             out[key] = _check_scenario_key(key, {key: value}, where)
         elif key == "corners":
             if not isinstance(value, bool):
-                raise CampaignError(f"{where(key)}: got {value!r}; expected true or false")
+                raise CampaignError(f"{where(key)}: got {shown(value)}; expected true or false")
             out[key] = value
         elif key == "samples":
             out[key] = _integer(value, key, where, 0, MAX_SAMPLES)

@@ -88,7 +88,7 @@ def finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[int, dict[str, An
             record = json.loads(path.read_text())
         except FileNotFoundError:
             continue
-        except (OSError, ValueError):
+        except (OSError, ValueError, RecursionError):
             print(f"warning: {path} is unreadable; running it again", file=sys.stderr)
             continue
         problem = record_problem(record)
