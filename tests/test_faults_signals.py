@@ -97,3 +97,32 @@ def test_a_ctrl_c_during_the_imports_is_one_line_exit_130(tmp_path: Path, args: 
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err and "interrupted" in lines[0], err
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_margin_with_two_workers_never_hangs(tmp_path: Path) -> None:
+    """The hang took 1 try in about 13: 16 tries, each a Ctrl-C to the whole group while both
+    workers are in compiled rollouts, each must end (130, its one line) within 60 s."""
+    env = {"AHV_CODEGEN_CACHE": str(tmp_path / "cache"), **os.environ}
+    for attempt in range(16):
+        out = tmp_path / f"m{attempt}"
+        proc = subprocess.Popen([sys.executable, "-m", "ahv_codegen.margin", "--controller",
+                                 "rbf-dsc", "--workers", "2", "--out", str(out)], env=env,
+                                cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            deadline = time.monotonic() + 120
+            while not list(out.glob("runs_delta_*/runs/*.json")) and time.monotonic() < deadline:
+                assert proc.poll() is None, proc.communicate()
+                time.sleep(0.02)
+            time.sleep(0.05 * (attempt % 5))  # at other points of the next runs
+            os.killpg(proc.pid, signal.SIGINT)
+            _, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"margin hung after a Ctrl-C (attempt {attempt + 1})")
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+        assert proc.returncode == 130, (attempt, err)
+        assert err.strip().splitlines() == [
+            "interrupted: finished runs are kept; rerun the same command to resume"], err
