@@ -63,15 +63,11 @@ def test_every_held_signal_reaches_its_handler_even_after_one_raises() -> None:
             signal.signal(signum, handler)
 
 
-def _importing(pid: int) -> bool:
-    """numpy's core is loaded: the command is in its imports (casadi, the project, ...)."""
-    try:
-        return "_multiarray_umath" in Path(f"/proc/{pid}/maps").read_text()
-    except OSError:
-        return False
+#: An import every command makes at its top, before the rest of its imports: printed by
+#: -X importtime when it is done, so the Ctrl-C lands among the imports that follow.
+MARKER = "ahv_codegen.derive.models"
 
 
-@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="reads /proc/<pid>/maps")
 @pytest.mark.parametrize("args", [["ahv_codegen.sim", "--t-final", "1"],
                                   ["ahv_codegen.campaign", "--samples", "2", "--corners"],
                                   ["ahv_codegen.margin", "--controller", "dsc"],
@@ -80,19 +76,24 @@ def _importing(pid: int) -> bool:
                          ids=["sim", "campaign", "margin", "fmu", "package"])
 def test_a_ctrl_c_during_the_imports_is_one_line_exit_130(tmp_path: Path, args: list[str]) -> None:
     env = {**os.environ, "AHV_CODEGEN_CACHE": str(tmp_path / "cache")}
-    proc = subprocess.Popen([sys.executable, "-m", *args, "--out", str(tmp_path / "out")],
-                            env=env, cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", *args, "--out",
+                             str(tmp_path / "out")], env=env, cwd=PROJECT_ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     try:
-        deadline = time.monotonic() + 60
-        while not _importing(proc.pid) and time.monotonic() < deadline:
-            assert proc.poll() is None, proc.communicate()
-            time.sleep(0.002)
+        seen = []
+        for line in proc.stderr:
+            seen.append(line)
+            if line.split("|")[-1].strip() == MARKER:
+                break
+        assert seen and seen[-1].split("|")[-1].strip() == MARKER, "".join(seen)
         os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C: the whole group
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+    err = "".join(line for line in [*seen, *err.splitlines(keepends=True)]
+                  if not line.startswith("import time:"))
     assert proc.returncode == 130, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err and "interrupted" in lines[0], err
