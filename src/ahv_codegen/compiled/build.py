@@ -10,8 +10,8 @@ On Linux the compiler dies with the process that started it, even a SIGKILLed on
 name only once the compile succeeded: a killed build leaves nothing behind.
 Files follow the cache folder: owner-only, or group-readable in a group-writable folder (a folder
 every user can write is refused). A folder or entry another user owns is refused, never loaded,
-unless the folder is shared on purpose (check_owner). Temporary files that a killed builder left are swept after an
-hour. Every OSError is a one-line CacheError naming the path and what to do.
+unless the folder is shared on purpose (check_owner). Temporary files that a killed builder left
+are swept after an hour. Every OSError is a one-line CacheError naming the path and what to do.
 """
 
 from __future__ import annotations
