@@ -72,14 +72,21 @@ MARKER = "ahv_codegen.derive.models"
                                   ["ahv_codegen.campaign", "--samples", "2", "--corners"],
                                   ["ahv_codegen.margin", "--controller", "dsc"],
                                   ["ahv_codegen.fmu", "--fmus", "plant"],
-                                  ["ahv_codegen"]],
-                         ids=["sim", "campaign", "margin", "fmu", "package"])
+                                  ["ahv_codegen"], ["ahv-sim"], ["ahv-campaign", "--corners"]],
+                         ids=["sim", "campaign", "margin", "fmu", "package", "ahv-sim",
+                              "ahv-campaign"])
 def test_a_ctrl_c_during_the_imports_is_one_line_exit_130(tmp_path: Path, args: list[str]) -> None:
-    env = {**os.environ, "AHV_CODEGEN_CACHE": str(tmp_path / "cache")}
-    proc = subprocess.Popen([sys.executable, "-X", "importtime", "-m", *args, "--out",
-                             str(tmp_path / "out")], env=env, cwd=PROJECT_ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    """python -m each command, and the console scripts (PYTHONPROFILEIMPORTTIME is -X
+    importtime)."""
+    env = {**os.environ, "AHV_CODEGEN_CACHE": str(tmp_path / "cache"),
+           "PYTHONPROFILEIMPORTTIME": "1"}
+    script = Path(sys.executable).parent / args[0]
+    if args[0].startswith("ahv-") and not script.exists():
+        pytest.skip(f"{args[0]} is not installed beside {sys.executable}")
+    command = [str(script)] if args[0].startswith("ahv-") else [sys.executable, "-m", args[0]]
+    proc = subprocess.Popen([*command, *args[1:], "--out", str(tmp_path / "out")], env=env,
+                            cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
     try:
         seen = []
         for line in proc.stderr:
