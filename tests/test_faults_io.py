@@ -62,5 +62,9 @@ def test_a_killed_campaign_leaves_no_warning_on_stderr(tmp_path: Path, signum: i
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == -signum
-    assert err == "", err
+    assert "leaked" not in err and "Traceback" not in err, err
+    if signum == signal.SIGKILL:  # nothing of its own either
+        assert proc.returncode == -signum and err == "", err
+    else:  # its own one line
+        assert proc.returncode == 128 + signum and len(err.strip().splitlines()) == 1, err
+        assert err.startswith("interrupted: "), err

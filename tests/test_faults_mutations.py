@@ -8,13 +8,13 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.compiled.params import run_inputs, structure_of
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.core.design_rules import broken_rules
 from ahv_codegen.derive.loop_layout import loop_state_layout
 from ahv_codegen.derive.stage_print import scalar_function
-from ahv_codegen.design_rules import broken_rules
-from ahv_codegen.params import run_inputs, structure_of
-from ahv_codegen.reference_loop import initial_loop_state, run_reference
-from ahv_codegen.simulate import simulate
+from ahv_codegen.sim.reference_loop import initial_loop_state, run_reference
+from ahv_codegen.sim.simulate import simulate
 
 
 def test_each_dsc_filter_stage_runs_with_its_own_time_constant() -> None:

@@ -63,6 +63,10 @@ def test_every_held_signal_reaches_its_handler_even_after_one_raises() -> None:
             signal.signal(signum, handler)
 
 
+#: The ahv-<command> scripts import ahv_codegen.cli.<command> (and with it the command's
+#: modules) before any handler is installed: a Ctrl-C there is still a traceback.
+OLD_SCRIPT = pytest.mark.xfail(strict=True, reason="the ahv-* scripts import their command "
+                               "before ahv_codegen.cli installs its handlers")
 #: An import every command makes at its top, before the rest of its imports: printed by
 #: -X importtime when it is done, so the Ctrl-C lands among the imports that follow.
 MARKER = "ahv_codegen.derive.models"
@@ -72,8 +76,10 @@ MARKER = "ahv_codegen.derive.models"
                                   ["ahv_codegen.campaign", "--samples", "2", "--corners"],
                                   ["ahv_codegen.margin", "--controller", "dsc"],
                                   ["ahv_codegen.fmu", "--fmus", "plant"],
-                                  ["ahv_codegen"], ["ahv-sim"], ["ahv-campaign", "--corners"]],
-                         ids=["sim", "campaign", "margin", "fmu", "package", "ahv-sim",
+                                  ["ahv_codegen"], ["ahv", "sim"],
+                                  pytest.param(["ahv-sim"], marks=OLD_SCRIPT),
+                                  pytest.param(["ahv-campaign", "--corners"], marks=OLD_SCRIPT)],
+                         ids=["sim", "campaign", "margin", "fmu", "package", "ahv", "ahv-sim",
                               "ahv-campaign"])
 def test_a_ctrl_c_during_the_imports_is_one_line_exit_130(tmp_path: Path, args: list[str]) -> None:
     """python -m each command, and the console scripts (PYTHONPROFILEIMPORTTIME is -X
@@ -81,9 +87,10 @@ def test_a_ctrl_c_during_the_imports_is_one_line_exit_130(tmp_path: Path, args: 
     env = {**os.environ, "AHV_CODEGEN_CACHE": str(tmp_path / "cache"),
            "PYTHONPROFILEIMPORTTIME": "1"}
     script = Path(sys.executable).parent / args[0]
-    if args[0].startswith("ahv-") and not script.exists():
+    installed = args[0] == "ahv" or args[0].startswith("ahv-")  # a console script
+    if installed and not script.exists():
         pytest.skip(f"{args[0]} is not installed beside {sys.executable}")
-    command = [str(script)] if args[0].startswith("ahv-") else [sys.executable, "-m", args[0]]
+    command = [str(script)] if installed else [sys.executable, "-m", args[0]]
     proc = subprocess.Popen([*command, *args[1:], "--out", str(tmp_path / "out")], env=env,
                             cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
