@@ -172,3 +172,23 @@ def test_a_missing_cross_tool_names_its_package(tmp_path: Path) -> None:
 def test_the_default_structure_is_the_committed_controller() -> None:
     e = prepare(scenarios.load("paper"))
     assert e.structure == default_structure(e.model)
+
+
+@pytest.mark.slow
+def test_static_analysis_of_the_export(tmp_path: Path) -> None:
+    """cppcheck (warning, style, portability) and clang-tidy (clang-analyzer, cert) find nothing
+    in the controller and the project's own files; every MISRA finding in the project's own
+    files is a justified one (docs/embedded.md lists them)."""
+    from ahv_codegen.embedded.analysis import clang_tidy, cppcheck, kind, unjustified
+
+    out = export(tmp_path)
+    (out / "own_math_probe.c").write_text(  # the own exp, sin, cos alone (the wrapper: slow)
+        '#include "ahv_own_math.h"\ndouble probe(double x);\ndouble probe(double x) {\n'
+        "  return ahv_cl_exp(x) + ahv_cl_exp_estrin(x) + ahv_cl_sin(x) + ahv_cl_cos(x);\n}\n")
+    own = ["ahv_ctrl_params.c", "ahv_ctrl_demo.c", "own_math_probe.c", "cortex-m7/start.c",
+           *sorted(str(p.relative_to(out)) for p in (out / "pil").glob("*.c"))]
+    assert cppcheck(out, ["ahv_controller.c", *own], "--enable=warning,style,portability") == []
+    assert clang_tidy(out, ["ahv_controller.c", "ahv_controller_own_math.c", *own]) == []
+    misra = cppcheck(out, own, "--addon=misra")
+    assert any(kind(f.file, "ahv") == "harness" for f in misra)  # the addon ran
+    assert unjustified(misra, "ahv") == []

@@ -152,11 +152,12 @@ def table(r: Resources) -> str:
                      f"{f.bss:,} | {f.stack:,} | {', '.join(f.libm) or 'none'} |")
     own, libm = r.per_step[("-O2 -mfma", True)], r.per_step[("-O2 -mfma", False)]
     base_own, base_libm = r.per_step[("-O2", True)], r.per_step[("-O2", False)]
-    worst = max(f.stack for f in r.footprints)
+    worst = max(r.footprints, key=lambda f: f.stack)
     lines += ["",
-              f"Worst stack path: {' -> '.join(r.footprints[0].stack_path)} (gcc -fcallgraph-info=su; "
-              f"a libm callee counts 0); every function is within the budget -Wstack-usage={r.budget} "
-              f"(the build fails otherwise), the worst step {worst:,} B.",
+              f"The worst stack of a step is {worst.stack:,} B ({worst.target}, "
+              f"{'own' if worst.own_math else 'libm'} math: {' -> '.join(worst.stack_path)}; gcc "
+              f"-fcallgraph-info=su, a C library callee counted 0); every function is within the "
+              f"budget -Wstack-usage={r.budget} (the build fails otherwise).",
               "",
               f"Instructions per step on x86-64 (callgrind, the demo's {DEMO_STEPS} steps): with FMA "
               f"instructions (-mfma, as aarch64 and Cortex-M7 have) {libm:,.0f} with libm's exp, sin "
