@@ -88,6 +88,10 @@ def test_the_export_builds_alone_native_and_cross(tmp_path: Path) -> None:
     assert len(set(lines.values())) == 1 and lines["native"].startswith("u "), lines
     for t in TARGETS:
         assert (elsewhere / "build" / t / "libahv_ctrl.a").exists()
+    tight = subprocess.run(["make", "-s", "STACK_BUDGET=1024", "B=build/tight",
+                            "build/tight/ahv_controller.o"], cwd=elsewhere, capture_output=True,
+                           text=True)  # the budget is enforced: a step's frame is over 2 KB
+    assert tight.returncode != 0 and "stack usage" in tight.stderr
     if shutil.which("cmake"):
         for toolchain in ([], ["-DCMAKE_TOOLCHAIN_FILE=cmake/aarch64.cmake"]):
             build = elsewhere / f"cmake-{len(toolchain)}"

@@ -40,9 +40,10 @@ def parser_export() -> argparse.ArgumentParser:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    from .export import export_files, prepare, write_folder
+    from .export import check_seconds, export_files, prepare, write_folder
 
     e = prepare(_scenario(args))
+    check_seconds(e.scenario, args.seconds)
     text = ""
     if args.resources:
         from .resources import measure, table

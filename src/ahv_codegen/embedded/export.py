@@ -86,6 +86,13 @@ def prepare(s: dict[str, Any]) -> Export:
     return Export(s, model, structure, inputs.x0, inputs.u0, inputs.P[:layout.size], layout)
 
 
+def check_seconds(s: dict[str, Any], seconds: float) -> None:
+    """The PIL run's length: a positive whole number of steps within the scenario."""
+    if not 0 < seconds <= s["t_final"]:
+        raise InputError(f"--seconds: must be in (0, {s['t_final']:g}] (the scenario's t_final), "
+                         f"got {seconds:g}")
+
+
 def controller_sources(e: Export) -> dict[str, str]:
     """<prefix>_controller.c/.h: the committed files for the model's default structure, else
     emitted for the export's structure (CasADi, a few seconds to a minute)."""
@@ -170,6 +177,7 @@ def template_values(e: Export, seconds: float) -> SimpleNamespace:
 
 def export_files(e: Export, seconds: float = 20.0, resources: str = "") -> dict[str, str]:
     """Every file of the export folder, by its path inside it."""
+    check_seconds(e.scenario, seconds)
     v = template_values(e, seconds)
     common = dict(source="templates/embedded/ and the scenario " + repr(e.scenario["name"]),
                   table_digest=e.model.table_digest())

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import InputError, ToolchainError
 from ..params import model_of
-from .export import export_files, prepare, write_folder
+from .export import check_seconds, export_files, prepare, write_folder
 from .targets import CROSS, TARGETS, Target, check_tools
 
 #: a target's PIL run may take this long before it counts as hung [s]
@@ -143,8 +143,7 @@ def run_pil(name: str, s: dict[str, Any], seconds: float = 20.0) -> PilResult:
     if name not in CROSS:
         raise InputError(f"--target: unknown target {name!r} (known: {', '.join(CROSS)})")
     t = TARGETS[name]
-    if not 0 < seconds <= s["t_final"]:
-        raise InputError(f"--seconds: must be in (0, {s['t_final']:g}] (the scenario's t_final)")
+    check_seconds(s, seconds)
     why = pil_refusal(s)
     if why:
         raise InputError(f"--scenario {s['name']}: {why}")
@@ -157,7 +156,7 @@ def run_pil(name: str, s: dict[str, Any], seconds: float = 20.0) -> PilResult:
         report, wall = whole_loop(folder, t) if t.whole_loop else per_step(folder, t)
     steps, rows, digest = parse_report(report, e.model.n_states)
     ref_lines, lines = reference.splitlines(), report.splitlines()
-    first = next((f"line {i + 1}: host {a!r}, {name} {b!r}" for i, (a, b)
+    first = next((_difference(i, a, b, name) for i, (a, b)
                   in enumerate(zip(ref_lines, lines)) if a != b), None)
     if first is None and len(ref_lines) != len(lines):
         first = f"{len(ref_lines)} report lines on the host, {len(lines)} on {name}"
@@ -166,6 +165,15 @@ def run_pil(name: str, s: dict[str, Any], seconds: float = 20.0) -> PilResult:
                      "whole loop on target" if t.whole_loop else "per-step link", wall,
                      first is None and bool(digest), first, digest,
                      sim_deviation(s, seconds, steps, rows[:, :e.model.n_states]))
+
+
+def _difference(i: int, host: str, there: str, name: str) -> str:
+    """Where two report lines first differ: the line, its step and the first differing word."""
+    a, b = host.split(), there.split()
+    j = next((k for k, (u, v) in enumerate(zip(a, b)) if u != v), min(len(a), len(b)))
+    step = f" (step {a[1]})" if a[:1] == ["row"] else ""
+    return (f"report line {i + 1}{step}, word {j + 1}: host {a[j] if j < len(a) else '<end>'}, "
+            f"{name} {b[j] if j < len(b) else '<end>'}")
 
 
 def summary(r: PilResult) -> str:
