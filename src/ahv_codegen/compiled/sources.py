@@ -49,7 +49,7 @@ def generation_key(structure: Structure, model_name: str = DEFAULT) -> str:
     for folder, pattern in ((DERIVE_DIR, "**/*.py"), (TEMPLATE_DIR, "**/*.j2")):  # models/
         for path in sorted(folder.glob(pattern)):
             name = path.relative_to(folder).as_posix()
-            if folder == TEMPLATE_DIR and name.startswith("fmu/"):  # never in a loop's C
+            if folder == TEMPLATE_DIR and name.startswith(("fmu/", "embedded/")):  # never in a loop's C
                 continue
             digest.update(name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()

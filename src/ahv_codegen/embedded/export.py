@@ -23,10 +23,8 @@ from .. import controllers
 from ..atomic import WriteError, describe
 from ..derive.loop_layout import (Layout, Structure, channel_state_names, controller_param_layout,
                                   default_structure, loop_names, net_names)
-from ..derive.math_constants import math_constants
 from ..derive.model_def import ModelDefinition
 from ..derive.models import BUILTIN
-from ..derive.render import render, render_plain
 from ..errors import InputError
 from ..model import model_folder
 from ..params import model_of, pack, run_inputs, step_counts, structure_of
@@ -149,6 +147,7 @@ def template_values(e: Export, seconds: float) -> SimpleNamespace:
     ref0 = [dict(name=n, value=repr(float(v))) for o, i in zip(model.outputs, model.output_indices)
             for n, v in ((f"{o.state}_d", e.x0[i]), (f"{o.state}_d'", 0.0))]
     n_steps, log_every, k_switch = step_counts(s | {"t_final": seconds})
+    z_op = e.layout.offsets["z_op"]
     ref, unc = s["reference"], s["uncertainty"]
     return SimpleNamespace(
         prefix=names.prefix, PREFIX=names.PREFIX, controller=names.controller,
@@ -166,6 +165,9 @@ def template_values(e: Export, seconds: float) -> SimpleNamespace:
         trim_text=", ".join(f"{n} = {v:.6g}" for n, v in zip(model.trim.conditions,
                                                               (e.x0[model.state_index(c)]
                                                                for c in model.trim.conditions))),
+        z_op_text=", ".join(f"{names.PREFIX}_PARAM_Z_OP_{n.upper()} = {e.P[z_op + i]:.10g}"
+                            for i, n in enumerate(channel_state_names(model))
+                            if n in [o.state for o in model.outputs]),
         stack_budget=STACK_BUDGET, demo_steps=1000, robust=robust,
         pil=SimpleNamespace(seconds=seconds, n_steps=n_steps, log_every=log_every,
                             k_switch=k_switch, a1=repr(float(ref["a1"])), a0=repr(float(ref["a0"])),
@@ -177,6 +179,9 @@ def template_values(e: Export, seconds: float) -> SimpleNamespace:
 
 def export_files(e: Export, seconds: float = 20.0, resources: str = "") -> dict[str, str]:
     """Every file of the export folder, by its path inside it."""
+    from ..derive.math_constants import math_constants  # the emission side, on demand
+    from ..derive.render import render, render_plain
+
     check_seconds(e.scenario, seconds)
     v = template_values(e, seconds)
     common = dict(source="templates/embedded/ and the scenario " + repr(e.scenario["name"]),
