@@ -100,16 +100,6 @@ def structure_files(structure: Structure, model: ModelDefinition = DEFAULT_MODEL
     return closed_loop_files(derive(model), structure, common)
 
 
-def structure_controller_files(structure: Structure,
-                               model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
-    """The controller files alone of one (non-default) structure (the embedded export's)."""
-    from .controller import ClosedLoop
-    from .loop_emit import controller_files
-
-    common = common_values(model, "derive/ (on demand, for this structure) and templates/")
-    return controller_files(ClosedLoop(derive(model), structure), common)
-
-
 def write(out_dir: Path, files: dict[str, str]) -> list[Path]:
     """Write files into out_dir, each through a temporary file renamed into place."""
     written = []

@@ -273,7 +273,8 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
     loop_layouts = [layout_doc("Loop state xi", f"{P}_XI", loop.state_layout),
                     layout_doc("Loop parameters P", f"{P}_P", loop.param_layout),
                     layout_doc("Run vector", f"{P}_RUN", run_layout(model))]
-    summary = _summary(structure)
+    summary = f"the RBF-DSC closed loop, structure {structure.centres} centres, " \
+              f"{structure.log_rows} log rows (sha256 {structure.digest()[:16]})"
     driver_h = render_plain("rollout_driver.h.j2", prefix=names.prefix)
     stages = "\n\n".join(scalar_function(f, f"{names.prefix}_clr_{part}", names.prefix)
                            for part, f in (("terms", loop.terms_function()),
@@ -287,29 +288,15 @@ def closed_loop_files(derivation: Derivation, structure: Structure, common: dict
             names.closed_loop, summary, (*functions, rollout_doc(loop)), _loop_notes(names),
             loop_layouts, source.declarations, driver_h, common),
     }
-    files.update(controller_files(loop, common))
-    return files
-
-
-def _summary(structure: Structure) -> str:
-    return (f"the RBF-DSC closed loop, structure {structure.centres} centres, "
-            f"{structure.log_rows} log rows (sha256 {structure.digest()[:16]})")
-
-
-def controller_files(loop: ClosedLoop, common: dict) -> dict[str, str]:
-    """<prefix>_controller.c/.h of one loop's structure (the export emits these alone)."""
-    structure, model, names = loop.structure, loop.model, loop_names(loop.model)
-    P = names.PREFIX
     ctrl = controller_functions(loop)
     ctrl_source = casadi_source(names.controller, ctrl)
     ctrl_layouts = [layout_doc("Controller state", f"{P}_CS",
                                controller_state_layout(structure, model=model)),
                     layout_doc("Controller parameters", f"{P}_CP",
                                controller_param_layout(structure, model=model))]
-    return {
-        f"{names.controller}.c": render("c_source.c.j2", language="c", body=ctrl_source.body,
-                                        **common),
-        f"{names.controller}.h": _header(
-            names.controller, _summary(structure).replace("closed loop", "controller"), ctrl,
-            _controller_notes(names), ctrl_layouts, ctrl_source.declarations, "", common),
-    }
+    files[f"{names.controller}.c"] = render("c_source.c.j2", language="c",
+                                            body=ctrl_source.body, **common)
+    files[f"{names.controller}.h"] = _header(
+        names.controller, summary.replace("closed loop", "controller"), ctrl,
+        _controller_notes(names), ctrl_layouts, ctrl_source.declarations, "", common)
+    return files

@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
+from ahv_codegen.cli import entry
+from ahv_codegen.compiled.params import run_inputs, structure_of
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.core.paths import GENERATED_DIR
 from ahv_codegen.derive.loop_layout import controller_param_layout, default_structure
-from ahv_codegen.embedded import cli
 from ahv_codegen.embedded.export import STACK_BUDGET, prepare
 from ahv_codegen.embedded.targets import CROSS, TARGETS
-from ahv_codegen.params import run_inputs, structure_of
-from ahv_codegen.paths import GENERATED_DIR
-from ahv_codegen.simulate import start_trim
+from ahv_codegen.sim.simulate import start_trim
 
 NUMBER = r"(-?[0-9.]+(?:e[-+]?\d+)?|-?inf|nan)"
 
@@ -38,7 +38,7 @@ def header_values(folder: Path) -> tuple[np.ndarray, dict[str, int], np.ndarray]
 
 def export(tmp_path: Path, *args: str) -> Path:
     out = tmp_path / "export"
-    assert cli.main_export(["--out", str(out), *args]) == 0
+    assert entry("export")(["--out", str(out), *args]) == 0
     return out
 
 

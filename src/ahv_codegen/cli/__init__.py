@@ -4,7 +4,8 @@ handling. Each command is a module here with `parser()` (prog "ahv <command>") a
 run by one wrapper (app.run_command); this module stays light (a Ctrl-C during the command's
 imports is exit 130 too).
 
-May import: every other subpackage (core, compiled, sim, studies, report, fmu) and derive.
+May import: every other subpackage (core, compiled, sim, studies, report, fmu, embedded) and
+derive.
 
 Exit codes, for every command:
   0    done
@@ -76,6 +77,10 @@ COMMANDS = {
     "bench": Command("bench", "the closed loop's speed, five ways, and the campaign's throughput"),
     "cruise": Command("cruise", "trim a builtin model at its operating point and print the exact "
                                 "Lie terms"),
+    "export": Command("export", "a scenario's controller as a folder for a flight computer (C, "
+                                "parameters, trim, Makefile, CMake, PIL drivers)"),
+    "pil": Command("pil", "processor in the loop: the exported controller on aarch64, armhf or "
+                          "Cortex-M7 under QEMU, bit for bit against the host"),
 }
 
 

@@ -14,7 +14,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import ToolchainError
+from ..core.errors import ToolchainError
 
 CPPCHECK = ("cppcheck", "-q", "--std=c99", "--max-configs=1", "-I.", "-Ipil")
 #: cppcheck 2.10 reads a negated hexadecimal float literal wrongly and calls

@@ -1,4 +1,4 @@
-"""`python -m ahv_codegen.export`: the controller of a scenario as a folder for a flight computer.
+"""`ahv export`: the controller of a scenario as a folder for a flight computer.
 
 The folder holds the controller's C (the committed one for the default structure, emitted for
 the scenario's structure else, rbf-dsc-robust's estimator and observer included), the
@@ -19,16 +19,17 @@ from typing import Any
 
 import numpy as np
 
-from .. import controllers
-from ..atomic import WriteError, describe
+from ..compiled.params import run_inputs, step_counts, structure_of
+from ..compiled.sources import committed_folder, loop_files
+from ..core import controllers
+from ..core.atomic import WriteError, describe
+from ..core.errors import InputError
+from ..core.scenario import model_of
 from ..derive.loop_layout import (Layout, Structure, channel_state_names, controller_param_layout,
-                                  default_structure, loop_names, net_names)
+                                  loop_names, net_names)
 from ..derive.model_def import ModelDefinition
 from ..derive.models import BUILTIN
-from ..errors import InputError
-from ..model import model_folder
-from ..params import model_of, pack, run_inputs, step_counts, structure_of
-from ..simulate import start_trim
+from ..sim.simulate import start_trim
 from .targets import TARGETS
 
 #: every function of the controller must fit this stack (-Wstack-usage), in bytes
@@ -93,14 +94,9 @@ def check_seconds(s: dict[str, Any], seconds: float) -> None:
 
 def controller_sources(e: Export) -> dict[str, str]:
     """<prefix>_controller.c/.h: the committed files for the model's default structure, else
-    emitted for the export's structure (CasADi, a few seconds to a minute)."""
-    names = loop_names(e.model)
-    files = (f"{names.controller}.c", f"{names.controller}.h")
-    if e.structure == default_structure(e.model):
-        return {n: (model_folder(e.model) / n).read_text() for n in files}
-    from ..derive.generate import structure_controller_files  # the symbolic side, on demand
-
-    return structure_controller_files(e.structure, e.model)
+    emitted for the export's structure into the build cache (as the FMUs' are)."""
+    files = loop_files(e.structure, e.model.name, loop_names(e.model).controller)
+    return {name: data.decode() for name, data in files.items()}
 
 
 def element_names(e: Export, field: str, size: int) -> list[str]:
@@ -190,7 +186,7 @@ def export_files(e: Export, seconds: float = 20.0, resources: str = "") -> dict[
     def c(template: str, **extra: Any) -> str:
         return render(f"embedded/{template}", language="c", e=v, **common, **extra)
 
-    model_dir = model_folder(e.model)
+    model_dir = committed_folder(e.model)
     files = dict(controller_sources(e))
     files.update({
         f"{v.params}.h": c("ctrl_params.h.j2"),

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, ToolchainError
-from ..params import model_of
+from ..core.errors import InputError, ToolchainError
+from ..core.scenario import model_of
 from .export import check_seconds, export_files, prepare, write_folder
 from .targets import CROSS, TARGETS, Target, check_tools
 
@@ -123,7 +123,7 @@ def parse_report(text: str, n_x: int) -> tuple[np.ndarray, np.ndarray, str]:
 def sim_deviation(s: dict[str, Any], seconds: float, steps: np.ndarray,
                   rows: np.ndarray) -> dict[str, float]:
     """Largest |PIL - sim| per state over the logged rows (the sim's compiled closed loop)."""
-    from ..simulate import simulate
+    from ..sim.simulate import simulate
 
     model = model_of(s)
     result = simulate(s | {"t_final": seconds})

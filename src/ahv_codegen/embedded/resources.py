@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..derive.loop_layout import loop_names
-from ..errors import ToolchainError
+from ..core.errors import ToolchainError
 from .export import STACK_BUDGET, Export, export_files, write_folder
 from .targets import TARGETS, Target
 

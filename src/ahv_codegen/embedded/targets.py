@@ -10,7 +10,7 @@ import shutil
 from pathlib import Path
 from dataclasses import dataclass
 
-from ..errors import InputError, ToolchainError
+from ..core.errors import InputError, ToolchainError
 
 
 @dataclass(frozen=True)

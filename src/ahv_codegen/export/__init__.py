@@ -1,0 +1,1 @@
+"""`python -m ahv_codegen.export`: an alias of `ahv export`."""

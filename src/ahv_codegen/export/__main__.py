@@ -1,0 +1,7 @@
+"""`python -m ahv_codegen.export`: an alias of `ahv export`."""
+
+import sys
+
+from ..cli import alias
+
+sys.exit(alias("export"))

@@ -1,0 +1,1 @@
+"""`python -m ahv_codegen.pil`: an alias of `ahv pil`."""
