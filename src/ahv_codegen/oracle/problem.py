@@ -1,0 +1,190 @@
+"""The oracle's optimal-control problem on the true plant, as a sparse NLP (multiple shooting).
+
+Decisions: the applied inputs U_j at the interval nodes (j = 1..M; U_0 is the last input applied
+before the window). Within interval j the applied input is linear from U_j to U_{j+1}, so the
+per-step rate limit |U_{j+1} - U_j| <= m rate dt is a linear constraint the per-step limiter never
+cuts, and the lagged input's command that makes its lag output equal to that ramp is linear in
+the step too (its position limits checked at the interval's first and last step are checked at
+every step). The plant states X_j at the nodes are decisions as well; continuity X_{j+1} =
+F(X_j, U_j, U_{j+1}) closes the shooting, F being m RK4 steps of the model's CasADi equations at
+dt (casadi Function.map over the M intervals). Constraints every step: the envelope (V, h ranges,
+|alpha|). Cost: the weighted mean squared tracking errors of the outputs against the filtered
+references over the window's steps.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..derive.loop_layout import actuator_slots, lagged_index
+from ..derive.model_def import ModelDefinition
+from ..derive.symbolic import build_model
+from ..open_loop import Drive, Start, disturbed, rk4
+from ..params import condition_values, model_of
+
+#: Constraints of the NLP are tightened by this much (relative) so that the replay of a solution,
+#: which IPOPT meets to its tolerance only, satisfies the scenario's limits themselves.
+TIGHTEN = 1e-6
+
+
+@dataclass(frozen=True)
+class Window:
+    """What is solved: the window's steps from start.k0, the interval in steps, the weights."""
+
+    start: Start
+    n_steps: int
+    interval: int
+    weights: tuple[float, ...]  # one per output (the AHV: V in 1/(m/s)^2, h in 1/m^2)
+
+    @property
+    def n_intervals(self) -> int:
+        return self.n_steps // self.interval
+
+
+@functools.lru_cache(maxsize=8)
+def interval_function(model: ModelDefinition, dt: float, m: int) -> ca.Function:
+    """(x, u_a, u_b, P (n_p x m), D (n_d x m)) -> the states after each of m RK4 steps (n_x x m),
+    the applied input going linearly from u_a to u_b (reaching u_b at the last step)."""
+    sym = build_model(model)
+    f = ca.Function("xdot", [sym.x, sym.u, sym.p], [sym.xdot])
+    n_d = len(model.loop.disturbance)
+    x = ca.SX.sym("x", model.n_states)
+    ua, ub = ca.SX.sym("ua", model.n_inputs), ca.SX.sym("ub", model.n_inputs)
+    P, D = ca.SX.sym("P", model.n_params, m), ca.SX.sym("D", n_d, m)
+    states, xs = [], x
+    for i in range(m):
+        u = ua + (i + 1) / m * (ub - ua)
+        xs = rk4(lambda z, u=u, i=i: disturbed(model, f(z, u, P[:, i]), D[:, i]), xs, dt)
+        states.append(xs)
+    return ca.Function("interval", [x, ua, ub, P, D], [ca.horzcat(*states)])
+
+
+def limited_states(model: ModelDefinition) -> tuple[int, ...]:
+    """The states the envelope limits (a range or |x| <= limit), in the envelope's order."""
+    return tuple(model.state_index(lim.state) for lim in model.envelope if lim.kind != "positive")
+
+
+@functools.lru_cache(maxsize=8)
+def shooting_function(model: ModelDefinition, dt: float, m: int) -> ca.Function:
+    """One shooting interval as the NLP sees it, all in SX so the mapped NLP stays small:
+    (x, u_a, u_b, P, D, R (n_y x m references), W (n_y weights)) -> (x at the interval's end,
+    the limited states after each step (n_limited x m), the sum of the weighted squared errors)."""
+    inner = interval_function(model, dt, m)
+    n_y = len(model.outputs)
+    args = [ca.SX.sym(n, *inner.sparsity_in(i).shape) for i, n in enumerate(inner.name_in())]
+    R, W = ca.SX.sym("R", n_y, m), ca.SX.sym("W", n_y)
+    xs = inner(*args)
+    err = xs[list(model.output_indices), :] - R
+    cost = ca.sum2(W.T @ (err * err))
+    return ca.Function("shooting", [*args, R, W],
+                       [xs[:, -1], xs[list(limited_states(model)), :], cost])
+
+
+@dataclass(frozen=True)
+class Nlp:
+    """The NLP and what is needed to read its solution."""
+
+    problem: dict[str, ca.MX]
+    guess: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    x_scale: np.ndarray
+    u_scale: np.ndarray
+    u_start: np.ndarray  # U_0: the inputs last applied before the window
+    trajectory: ca.Function  # z -> (per-step states n_x x N, per-step applied inputs n_u x N)
+    cost: ca.Function  # z -> window cost
+
+
+def last_applied(model: ModelDefinition, act: np.ndarray) -> np.ndarray:
+    slots = actuator_slots(model)
+    return np.array([act[slots.index(("last", j))] for j in range(model.n_inputs)])
+
+
+def lag_state(model: ModelDefinition, act: np.ndarray) -> float:
+    return float(act[actuator_slots(model).index(("lag", lagged_index(model)))])
+
+
+def _tight(lo: float, hi: float) -> tuple[float, float]:
+    pad = TIGHTEN * max(abs(lo), abs(hi), 1e-12)
+    return lo + pad, hi - pad
+
+
+def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
+    """The NLP of window w on scenario s's true plant driven by drive (p, d, references)."""
+    model = model_of(s)
+    n_x, n_u, m, M = model.n_states, model.n_inputs, w.interval, w.n_intervals
+    cond = condition_values(s)
+    x0, u0 = w.start.x, last_applied(model, w.start.act)
+    x_scale = np.maximum(1e-3 * np.abs(x0), 1e-2)
+    u_scale = np.maximum(1e-2 * np.abs(u0), 1e-2)
+    z = ca.MX.sym("z", (n_x + n_u) * M)
+    zx = ca.reshape(z[:n_x * M], n_x, M)
+    zu = ca.reshape(z[n_x * M:], n_u, M)
+    X = ca.horzcat(ca.DM(x0), ca.repmat(ca.DM(x0), 1, M) + ca.diag(ca.DM(x_scale)) @ zx)
+    U = ca.horzcat(ca.DM(u0), ca.repmat(ca.DM(u0), 1, M) + ca.diag(ca.DM(u_scale)) @ zu)
+    F = shooting_function(model, s["dt"], m).map(M)
+    x_end, limited, costs = F(X[:, :-1], U[:, :-1], U[:, 1:], drive.p.T, drive.d.T,
+                              drive.ref.T, ca.DM(w.weights))
+    g, lbg, ubg = [], [], []
+
+    def add(expr: ca.MX, lo: Any, hi: Any) -> None:
+        expr = ca.vec(expr)
+        g.append(expr)
+        lbg.append(np.broadcast_to(lo, expr.shape[0]))
+        ubg.append(np.broadcast_to(hi, expr.shape[0]))
+
+    add(ca.diag(ca.DM(1 / x_scale)) @ (x_end - X[:, 1:]), 0.0, 0.0)  # continuity
+    env = s["envelope"]
+    lims = [lim for lim in model.envelope if lim.kind != "positive"]
+    bounds = [_tight(*env[lim.state]) if lim.kind == "range"
+              else _tight(-env[lim.field], env[lim.field]) for lim in lims]
+    add(limited, np.tile([b[0] for b in bounds], w.n_steps), np.tile([b[1] for b in bounds], w.n_steps))
+    dU = U[:, 1:] - U[:, :-1]
+    for j in range(n_u):
+        if cond["rate_step"][j] > 0:
+            add(dU[j, :] / (m * cond["rate_step"][j]), -(1 - TIGHTEN), 1 - TIGHTEN)
+    lag_j, gain = lagged_index(model), cond["lag_gain"]
+    if gain < 1:  # the command making the lag output the ramp: at the first and last step
+        slope = dU[lag_j, :] / m
+        lag0 = ca.horzcat(ca.DM(lag_state(model, w.start.act)), U[lag_j, 1:-1])
+        first = lag0 + (U[lag_j, :-1] + slope - lag0) / gain
+        last = U[lag_j, :-1] + (m - 1) * slope + slope / gain
+        lo, hi = _tight(*s["limits"][model.input_names[lag_j]])
+        add(ca.vertcat(first, last), lo, hi)
+    cost = ca.sum2(costs) / w.n_steps
+    lbx = np.empty(z.shape[0])
+    ubx = np.empty(z.shape[0])
+    lbx[:n_x * M], ubx[:n_x * M] = -np.inf, np.inf
+    lo, hi = np.array([_tight(*s["limits"][u]) for u in model.input_names]).T
+    lbx[n_x * M:] = np.tile((lo - u0) / u_scale, M)
+    ubx[n_x * M:] = np.tile((hi - u0) / u_scale, M)
+    per_step_u = ca.horzcat(*[U[:, :-1] + (i + 1) / m * dU for i in range(m)])
+    order = [i * M + j for j in range(M) for i in range(m)]  # step-major: interval j, step i
+    Xs = interval_function(model, s["dt"], m).map(M)(X[:, :-1], U[:, :-1], U[:, 1:],
+                                                      drive.p.T, drive.d.T)
+    return Nlp(problem={"x": z, "f": cost, "g": ca.vertcat(*g)},
+               guess=np.zeros(z.shape[0]), lbx=lbx, ubx=ubx,
+               lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), x_scale=x_scale,
+               u_scale=u_scale, u_start=u0,
+               trajectory=ca.Function("trajectory", [z], [Xs, per_step_u[:, order]]),
+               cost=ca.Function("cost", [z], [cost]))
+
+
+def commands(s: dict[str, Any], start: Start, u: np.ndarray) -> np.ndarray:
+    """The commands (N, n_u) that make the actuators apply u (N, n_u) step by step: u itself,
+    and for the lagged input the command whose lag output is u (the rate limiter never cuts)."""
+    model = model_of(s)
+    gain = condition_values(s)["lag_gain"]
+    cmd = u.copy()
+    if gain < 1:
+        j = lagged_index(model)
+        lag = np.r_[lag_state(model, start.act), u[:-1, j]]
+        cmd[:, j] = lag + (u[:, j] - lag) / gain
+    return cmd

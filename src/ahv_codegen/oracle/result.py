@@ -1,0 +1,121 @@
+"""The oracle's answer as files: oracle.json, and for an optimum its trajectory and inputs.
+
+oracle.json always says what the solve ended as (optimal, infeasible or failed, with IPOPT's own
+status, iterations and seconds); only an optimum carries numbers (cost, rms and peaks) and the
+time series: an infeasible or failed solve removes a previous run's series from the folder, so
+nothing left there looks like a result. Each file is renamed into place, oracle.json last.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..atomic import write_atomic
+from ..open_loop import Replay, timeseries
+from ..params import model_of
+from .problem import Window
+from .solve import Solution
+
+RESULT_FILE = "oracle.json"
+SERIES_FILES = ("timeseries.csv", "timeseries.npz", "inputs.csv")
+EXIT_CODES = {"optimal": 0, "infeasible": 4, "failed": 1}
+BOUND = ("a lower bound on the window cost of any causal controller on this plant: the oracle "
+         "knows p from the switch on, the unmodeled terms and the future reference, and acts "
+         "on the true state (no sensor noise, no delays); within its input class (applied "
+         "inputs linear over each interval, the rate limiter never cutting)")
+
+
+@dataclass(frozen=True)
+class Answer:
+    """One solved window: what was asked and what came out."""
+
+    scenario: dict[str, Any]
+    window: Window
+    solution: Solution
+    signs: tuple[float, ...]
+    start: str  # "trim" or the run folder the state came from
+
+    def record(self) -> dict[str, Any]:
+        s, w, sol = self.scenario, self.window, self.solution
+        model = model_of(s)
+        dt = s["dt"]
+        out: dict[str, Any] = {
+            "status": sol.status, "ipopt_status": sol.ipopt_status,
+            "iterations": sol.iterations, "solve_seconds": sol.seconds,
+            "window": [w.start.k0 * dt, (w.start.k0 + w.n_steps) * dt],
+            "interval": w.interval * dt, "dt": dt, "steps": w.n_steps,
+            "scenario": s["name"], "model": s["model"], "delta": s["uncertainty"]["delta"],
+            "signs": list(self.signs), "start": self.start,
+            "weights": {o.state: wt for o, wt in zip(model.outputs, w.weights)},
+            "cost_definition": "mean over the window's steps of sum_y weight_y * e_y^2, e_y = y "
+                               "- y_ref at the state after each step",
+        }
+        if sol.status != "optimal":
+            out["reason"] = sol.reason or sol.ipopt_status
+            return out
+        e = self.errors()
+        out["cost"] = sol.cost
+        out["lower_bound"] = BOUND
+        for i, o in enumerate(model.outputs):
+            out[f"rms_{o.state}"] = float(np.sqrt(np.mean(e[:, i] ** 2)))
+            out[f"max_abs_{o.state}"] = float(np.abs(e[:, i]).max())
+        return out
+
+    def errors(self) -> np.ndarray:
+        """(N, n_y) tracking errors after each step of the window."""
+        from ..open_loop import drive
+
+        model = model_of(self.scenario)
+        ref = drive(self.scenario, self.window.start, self.window.n_steps).ref
+        return self.solution.x[:, list(model.output_indices)] - ref
+
+    def series(self) -> tuple[tuple[str, ...], np.ndarray]:
+        from ..open_loop import drive
+
+        sol, w = self.solution, self.window
+        ref = drive(self.scenario, w.start, w.n_steps).ref
+        return timeseries(self.scenario, Replay(w.start, sol.x, sol.u, sol.cmd, ref, None))
+
+
+def _csv(columns: tuple[str, ...], rows: np.ndarray) -> bytes:
+    buffer = io.StringIO()
+    np.savetxt(buffer, rows, delimiter=",", fmt="%.17g", header=",".join(columns), comments="")
+    return buffer.getvalue().encode()
+
+
+def _npz(columns: tuple[str, ...], rows: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, columns=np.array(columns), **{c: rows[:, i] for i, c in enumerate(columns)})
+    return buffer.getvalue()
+
+
+def inputs_rows(answer: Answer) -> tuple[tuple[str, ...], np.ndarray]:
+    """The commands per step (t, one column per input): what `sim --inputs` replays."""
+    model = model_of(answer.scenario)
+    w, dt = answer.window, answer.scenario["dt"]
+    t = (w.start.k0 + np.arange(w.n_steps)) * dt
+    return ("t", *model.input_names), np.column_stack([t, answer.solution.cmd])
+
+
+def write(folder: Path, answer: Answer) -> list[Path]:
+    """The files of answer in folder (see the module's docstring); returns those written."""
+    written = []
+    if answer.solution.status == "optimal":
+        columns, rows = answer.series()
+        cmd_cols, cmd_rows = inputs_rows(answer)
+        for name, data in (("timeseries.csv", _csv(columns, rows)),
+                           ("timeseries.npz", _npz(columns, rows)),
+                           ("inputs.csv", _csv(cmd_cols, cmd_rows))):
+            write_atomic(folder / name, data)
+            written.append(folder / name)
+    else:
+        for name in SERIES_FILES:
+            (folder / name).unlink(missing_ok=True)
+    write_atomic(folder / RESULT_FILE, (json.dumps(answer.record(), indent=2) + "\n").encode())
+    return [*written, folder / RESULT_FILE]

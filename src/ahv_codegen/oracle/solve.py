@@ -1,0 +1,89 @@
+"""Solving the oracle's NLP with IPOPT (CasADi's nlpsol, exact derivatives) and checking it.
+
+IPOPT's own status decides between optimal, infeasible and failed; an optimal answer is then
+checked on the per-step trajectory (continuity, every envelope, rate and position limit) and is
+"failed" if it does not hold: a number is reported only for a solution that holds.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..open_loop import Drive, envelope_violation
+from ..params import condition_values, model_of
+from .problem import Nlp, Window, build, commands
+
+#: IPOPT statuses read as an optimum (to IPOPT's tolerance) and as a proof of infeasibility.
+OPTIMAL = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+INFEASIBLE = ("Infeasible_Problem_Detected",)
+#: How far a checked solution may miss a limit or continuity (relative): IPOPT's tolerance.
+CHECK_TOL = 1e-7
+
+IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                 "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 500,
+                 "ipopt.mu_strategy": "adaptive"}
+
+
+@dataclass(frozen=True)
+class Solution:
+    """What IPOPT returned, read: status, and for an optimum the per-step trajectory."""
+
+    status: str  # optimal | infeasible | failed
+    ipopt_status: str
+    iterations: int
+    seconds: float
+    reason: str  # why failed ("" otherwise)
+    cost: float | None = None
+    x: np.ndarray | None = None  # (N, n_x): the state after each step
+    u: np.ndarray | None = None  # (N, n_u): the input applied at each step
+    cmd: np.ndarray | None = None  # (N, n_u): the commands that apply u
+
+
+def check(s: dict[str, Any], w: Window, nlp: Nlp, x: np.ndarray, u: np.ndarray,
+          cmd: np.ndarray) -> str:
+    """'' if the per-step trajectory meets every limit, else what it misses."""
+    model = model_of(s)
+    hit = envelope_violation(s, x)
+    if hit is not None:
+        return f"{hit[1]} at step {w.start.k0 + hit[0] + 1}"
+    cond = condition_values(s)
+    du = np.diff(np.vstack([nlp.u_start, u]), axis=0)
+    for j, name in enumerate(model.input_names):
+        lo, hi = s["limits"][name]
+        if np.any(cmd[:, j] < lo) or np.any(cmd[:, j] > hi):
+            return f"{name} command outside its limits"
+        step = cond["rate_step"][j]
+        if step > 0 and np.abs(du[:, j]).max() > step:
+            return f"{name} faster than its rate limit"
+    return ""
+
+
+def solve(s: dict[str, Any], w: Window, drive: Drive) -> Solution:
+    """Build and solve the window's NLP; read and check what IPOPT returns."""
+    nlp = build(s, w, drive)
+    solver = ca.nlpsol("oracle", "ipopt", nlp.problem, IPOPT_OPTIONS)
+    begin = time.perf_counter()
+    res = solver(x0=nlp.guess, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    seconds = time.perf_counter() - begin
+    stats = solver.stats()
+    ipopt_status, iterations = str(stats["return_status"]), int(stats["iter_count"])
+    if ipopt_status in INFEASIBLE:
+        return Solution("infeasible", ipopt_status, iterations, seconds, "")
+    if ipopt_status not in OPTIMAL:
+        return Solution("failed", ipopt_status, iterations, seconds,
+                        f"IPOPT stopped: {ipopt_status}")
+    z = res["x"]
+    xs, us = (np.asarray(v) for v in nlp.trajectory(z))
+    x, u = xs.T, us.T
+    cmd = commands(s, w.start, u)
+    cost = float(res["f"])
+    problem = check(s, w, nlp, x, u, cmd)
+    if not np.isfinite(cost) or problem:
+        return Solution("failed", ipopt_status, iterations, seconds,
+                        f"the solution does not hold: {problem or 'non-finite cost'}")
+    return Solution("optimal", ipopt_status, iterations, seconds, "", cost, x, u, cmd)
