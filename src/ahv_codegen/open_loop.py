@@ -303,3 +303,87 @@ def timeseries(s: dict[str, Any], r: Replay) -> tuple[tuple[str, ...], np.ndarra
     u = np.vstack([last, r.u])
     cmd = np.vstack([np.full(model.n_inputs, math.nan), r.cmd])
     return wanted, np.column_stack([t, x, ref, e, u, cmd])
+
+
+def state_steps(times: list[float] | None, s: dict[str, Any]) -> tuple[int, ...]:
+    """The steps of --state-at's times (InputError unless on the step grid within the run)."""
+    out = []
+    for t in times or ():
+        k = steps(t, s["dt"])
+        if abs(k * s["dt"] - t) > 1e-9 * max(1.0, abs(t)) or not 0 <= t <= s["t_final"]:
+            raise InputError(f"--state-at: {t:g} s is not a step of the run (multiples of "
+                             f"dt = {s['dt']:g} s in [0, t_final = {s['t_final']:g}])")
+        out.append(k)
+    return tuple(out)
+
+
+def states_bytes(s: dict[str, Any], states: dict[int, np.ndarray]) -> bytes:
+    """STATE_FILE's content: per logged step its full loop state xi and its plant, reference
+    and actuator parts (what --from reads)."""
+    import io
+
+    from .derive.loop_layout import loop_state_layout
+    from .params import structure_of
+
+    layout = loop_state_layout(structure_of(s), model=model_of(s))
+    ks = sorted(states)
+    xi = np.array([states[k] for k in ks]).reshape(len(ks), layout.size)
+    buffer = io.BytesIO()
+    np.savez(buffer, step=np.array(ks, dtype=np.int64), t=np.array(ks) * s["dt"], xi=xi,
+             **{name: xi[:, layout.slice(name)] for name in ("x", "ref", "act")})
+    return buffer.getvalue()
+
+
+def run_metrics(s: dict[str, Any], r: Replay) -> dict[str, Any]:
+    """metrics.json of an open-loop run: its status, the rms and peak tracking errors over its
+    steps (None without a step), where it left the envelope."""
+    model = model_of(s)
+    e = r.x[:, list(model.output_indices)] - r.ref
+    out: dict[str, Any] = {"mode": "open loop (--inputs)", "steps": len(r.x),
+                           "t_start": r.start.k0 * s["dt"],
+                           "status": "diverged" if r.violation else "ok",
+                           "divergence": r.violation}
+    for i, o in enumerate(model.outputs):
+        out[f"rms_{o.state}"] = float(np.sqrt(np.mean(e[:, i] ** 2))) if len(e) else None
+        out[f"max_abs_{o.state}"] = float(np.abs(e[:, i]).max()) if len(e) else None
+    return out
+
+
+def open_loop_run(s: dict[str, Any], path: Path, from_run: Path | None) -> Replay:
+    """The compiled plant driven by the commands of the inputs file from its first row's time
+    to t_final, each row held until the next: from the trim there (as the oracle starts) or
+    from the loop state a run logged then (from_run)."""
+    from .simulate import start_trim
+
+    k, values = read_inputs(path, s)
+    point = start_trim(s)
+    start = run_start(from_run, s, point, int(k[0])) if from_run else trim_start(s, point, int(k[0]))
+    return replay(s, start, held(k, values, steps(s["t_final"], s["dt"])))
+
+
+def open_loop_files(s: dict[str, Any], r: Replay) -> dict[str, bytes]:
+    """metrics.json, timeseries.csv/.npz and scenario.toml of an open-loop run."""
+    import json
+
+    from . import scenario as scenarios
+
+    columns, rows = timeseries(s, r)
+    return {"metrics.json": (json.dumps(run_metrics(s, r), indent=2) + "\n").encode(),
+            "timeseries.csv": csv_bytes(columns, rows), "timeseries.npz": npz_bytes(columns, rows),
+            "scenario.toml": scenarios.dumps(s).encode()}
+
+
+def csv_bytes(columns: tuple[str, ...], rows: np.ndarray) -> bytes:
+    import io
+
+    buffer = io.StringIO()
+    np.savetxt(buffer, rows, delimiter=",", fmt="%.17g", header=",".join(columns), comments="")
+    return buffer.getvalue().encode()
+
+
+def npz_bytes(columns: tuple[str, ...], rows: np.ndarray) -> bytes:
+    import io
+
+    buffer = io.BytesIO()
+    np.savez(buffer, columns=np.array(columns), **{c: rows[:, i] for i, c in enumerate(columns)})
+    return buffer.getvalue()

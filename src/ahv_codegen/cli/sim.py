@@ -21,6 +21,9 @@ from ..derive.models import BUILTIN, DEFAULT
 from ..core.design_rules import broken_rules
 from ..sim.outputs import check_writable, fmt, write_outputs
 from ..compiled.params import step_counts
+from ..core.scenario import model_of
+from ..sim.open_loop import (STATE_FILE, open_loop_files, open_loop_run, run_metrics,
+                             state_steps, states_bytes)
 from ..sim.simulate import SimResult, simulate
 
 #: Above this many steps on a terminal, a progress bar follows the run's slices (~1 s).
@@ -48,6 +51,15 @@ def parser() -> argparse.ArgumentParser:
                    help="run dsc, rbf-dsc-nodamp, rbf-dsc and rbf-dsc-robust at 10 %% and 20 %% "
                         "(Table 5; at "
                         "--delta only if given; with --out also compare.txt and compare.json)")
+    p.add_argument("--state-at", type=float, nargs="+", metavar="T",
+                   help=f"also write the full loop state at these times [s] ({STATE_FILE}: "
+                        "what oracle --from reads)")
+    p.add_argument("--inputs", type=Path, metavar="FILE",
+                   help="no controller: drive the plant open loop through the scenario's "
+                        "actuators by the commands of FILE (CSV: t, then one column per input, "
+                        "each row held until the next), from the trim at its first time")
+    p.add_argument("--from", dest="from_run", type=Path, metavar="RUN_DIR",
+                   help=f"with --inputs: start from the loop state RUN_DIR logged then ({STATE_FILE})")
     return p
 
 
@@ -79,13 +91,31 @@ def results_name(s: dict[str, Any]) -> str:
     return s["name"] if s["model"] == DEFAULT else f"{s['name']}-{s['model']}"
 
 
-def run_one(s: dict[str, Any], quiet: bool) -> SimResult:
+def run_one(s: dict[str, Any], quiet: bool, state_at: tuple[int, ...] = ()) -> SimResult:
     n_steps = step_counts(s)[0]
     if quiet or not sys.stderr.isatty() or n_steps < PROGRESS_STEPS:
-        return simulate(s)
+        return simulate(s, state_steps=state_at)
     with tqdm(total=n_steps, unit="step", unit_scale=True, desc=s["controller"],
               file=sys.stderr) as bar:
-        return simulate(s, on_chunk=bar.update)
+        return simulate(s, on_chunk=bar.update, state_steps=state_at)
+
+
+def open_loop_main(args: argparse.Namespace, s: dict[str, Any], out: Path) -> int:
+    """sim --inputs: the open-loop run's files; exit 3 if it left the envelope."""
+    check_writable(out)
+    r = open_loop_run(s, args.inputs, args.from_run)
+    for name, data in open_loop_files(s, r).items():
+        write_atomic(out / name, data)
+    if not args.quiet:
+        m = run_metrics(s, r)
+        print(f"open loop from t = {m['t_start']:g} s, {m['steps']} steps: {m['status']}; "
+              + ", ".join(f"rms_{o.state} {fmt(m[f'rms_{o.state}'], '.4g')}"
+                          for o in model_of(s).outputs))
+        print(f"wrote {out}/metrics.json, timeseries.csv, timeseries.npz, scenario.toml")
+    if r.violation:
+        print(f"diverged: {r.violation}", file=sys.stderr)
+        return 3
+    return 0
 
 
 def paper_row(s: dict[str, Any]) -> controllers.PaperRow | None:
@@ -181,11 +211,18 @@ def run(args: argparse.Namespace) -> int:
     if not args.out and (out / "metrics.json").exists() and overrides_from(args):
         print(f"note: {out}/ holds a run of scenario {s['name']!r}; this run with other "
               "flags replaces it (give --out to keep both)", file=sys.stderr)
+    if args.from_run and not args.inputs:
+        raise InputError("--from: only with --inputs")
+    if args.inputs:
+        return open_loop_main(args, s, out)
+    state_at = state_steps(args.state_at, s)
     check_writable(out)
     for line in warnings(s):
         print(f"warning: {line}", file=sys.stderr)
-    result = run_one(s, args.quiet)
+    result = run_one(s, args.quiet, state_at)
     write_outputs(out, result)
+    if state_at:
+        write_atomic(out / STATE_FILE, states_bytes(s, result.states))
     if not args.quiet:
         print(summary_table(result))
         print(f"wrote {out}/metrics.json, timeseries.csv, timeseries.npz, scenario.toml")

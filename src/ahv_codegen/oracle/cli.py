@@ -149,8 +149,9 @@ def run(args: argparse.Namespace) -> int:
     write(out, answer)
     if not args.quiet:
         print(summary(answer))
-        print(f"wrote {out}/oracle.json" + (", timeseries.csv, timeseries.npz, inputs.csv"
-                                            if answer.solution.status == "optimal" else ""))
+        print(f"wrote {out}/oracle.json, scenario.toml"
+              + (", timeseries.csv, timeseries.npz, inputs.csv"
+                 if answer.solution.status == "optimal" else ""))
     if answer.solution.status == "failed":
         print(f"oracle: failed: {answer.solution.reason}", file=sys.stderr)
     return EXIT_CODES[answer.solution.status]

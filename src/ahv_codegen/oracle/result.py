@@ -8,7 +8,6 @@ nothing left there looks like a result. Each file is renamed into place, oracle.
 
 from __future__ import annotations
 
-import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,13 +15,15 @@ from typing import Any
 
 import numpy as np
 
+from .. import scenario as scenarios
 from ..atomic import write_atomic
-from ..open_loop import Replay, timeseries
+from ..open_loop import Replay, csv_bytes, npz_bytes, timeseries
 from ..params import model_of
 from .problem import Window
 from .solve import Solution
 
 RESULT_FILE = "oracle.json"
+SCENARIO_FILE = "scenario.toml"  # the scenario with its p: sim --scenario replays on it
 SERIES_FILES = ("timeseries.csv", "timeseries.npz", "inputs.csv")
 EXIT_CODES = {"optimal": 0, "infeasible": 4, "failed": 1}
 BOUND = ("a lower bound on the window cost of any causal controller on this plant: the oracle "
@@ -48,7 +49,7 @@ class Answer:
         out: dict[str, Any] = {
             "status": sol.status, "ipopt_status": sol.ipopt_status,
             "iterations": sol.iterations, "solve_seconds": sol.seconds,
-            "window": [w.start.k0 * dt, (w.start.k0 + w.n_steps) * dt],
+            "window": [round(w.start.k0 * dt, 12), round((w.start.k0 + w.n_steps) * dt, 12)],
             "interval": w.interval * dt, "dt": dt, "steps": w.n_steps,
             "scenario": s["name"], "model": s["model"], "delta": s["uncertainty"]["delta"],
             "signs": list(self.signs), "start": self.start,
@@ -57,7 +58,8 @@ class Answer:
                                "- y_ref at the state after each step",
         }
         if sol.status != "optimal":
-            out["reason"] = sol.reason or sol.ipopt_status
+            out["reason"] = sol.reason or ("IPOPT converged to a point of local infeasibility: no "
+                                           "inputs meet every limit")
             return out
         e = self.errors()
         out["cost"] = sol.cost
@@ -83,18 +85,6 @@ class Answer:
         return timeseries(self.scenario, Replay(w.start, sol.x, sol.u, sol.cmd, ref, None))
 
 
-def _csv(columns: tuple[str, ...], rows: np.ndarray) -> bytes:
-    buffer = io.StringIO()
-    np.savetxt(buffer, rows, delimiter=",", fmt="%.17g", header=",".join(columns), comments="")
-    return buffer.getvalue().encode()
-
-
-def _npz(columns: tuple[str, ...], rows: np.ndarray) -> bytes:
-    buffer = io.BytesIO()
-    np.savez(buffer, columns=np.array(columns), **{c: rows[:, i] for i, c in enumerate(columns)})
-    return buffer.getvalue()
-
-
 def inputs_rows(answer: Answer) -> tuple[tuple[str, ...], np.ndarray]:
     """The commands per step (t, one column per input): what `sim --inputs` replays."""
     model = model_of(answer.scenario)
@@ -109,13 +99,14 @@ def write(folder: Path, answer: Answer) -> list[Path]:
     if answer.solution.status == "optimal":
         columns, rows = answer.series()
         cmd_cols, cmd_rows = inputs_rows(answer)
-        for name, data in (("timeseries.csv", _csv(columns, rows)),
-                           ("timeseries.npz", _npz(columns, rows)),
-                           ("inputs.csv", _csv(cmd_cols, cmd_rows))):
+        for name, data in (("timeseries.csv", csv_bytes(columns, rows)),
+                           ("timeseries.npz", npz_bytes(columns, rows)),
+                           ("inputs.csv", csv_bytes(cmd_cols, cmd_rows))):
             write_atomic(folder / name, data)
             written.append(folder / name)
     else:
         for name in SERIES_FILES:
             (folder / name).unlink(missing_ok=True)
+    write_atomic(folder / SCENARIO_FILE, scenarios.dumps(answer.scenario).encode())
     write_atomic(folder / RESULT_FILE, (json.dumps(answer.record(), indent=2) + "\n").encode())
-    return [*written, folder / RESULT_FILE]
+    return [*written, folder / SCENARIO_FILE, folder / RESULT_FILE]

@@ -56,6 +56,7 @@ class SimResult:
     metrics: dict[str, Any]
     final_state: np.ndarray  # loop state xi at the last step reached
     divergence: Divergence | None = None
+    states: dict[int, np.ndarray] | None = None  # loop state xi at the steps asked for
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -184,13 +185,26 @@ def divergence_of(acc: np.ndarray, xi: np.ndarray, s: dict[str, Any]) -> Diverge
                       xi[:model.n_states].copy())
 
 
+def split_at(chunks: list[tuple[int, int]], at: tuple[int, ...]) -> list[tuple[int, int]]:
+    """chunks cut at the steps in at, so a call ends at each of them."""
+    cuts = sorted(set(at))
+    out = []
+    for a, b in chunks:
+        inner = [k for k in cuts if a < k < b]
+        out += list(zip([a, *inner], [*inner, b]))
+    return out
+
+
 def simulate(scenario: dict[str, Any], *, chunk_steps: int | None = None,
-             on_chunk: Callable[[int], None] | None = None) -> SimResult:
-    """Run the resolved scenario; chunk_steps splits it into calls (progress via on_chunk)."""
+             on_chunk: Callable[[int], None] | None = None,
+             state_steps: tuple[int, ...] = ()) -> SimResult:
+    """Run the resolved scenario; chunk_steps splits it into calls (progress via on_chunk);
+    the loop state at each of state_steps is kept (SimResult.states)."""
     point = start_trim(scenario)
     inputs = run_inputs(scenario, point.state, point.input)
     loop = load_loop(inputs.structure, scenario["model"])
-    return rollout(loop, inputs, scenario, point, chunk_bounds(inputs, chunk_steps), on_chunk)
+    chunks = split_at(chunk_bounds(inputs, chunk_steps), state_steps)
+    return rollout(loop, inputs, scenario, point, chunks, on_chunk, state_steps)
 
 
 class RolloutBuffers:
@@ -227,17 +241,21 @@ class RolloutBuffers:
 
 
 def rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: TrimPoint,
-             chunks: list[tuple[int, int]], on_chunk: Callable[[int], None] | None) -> SimResult:
+             chunks: list[tuple[int, int]], on_chunk: Callable[[int], None] | None,
+             state_steps: tuple[int, ...] = ()) -> SimResult:
     start = time.perf_counter()
     model = load_definition(loop.model_name)
     run = run_layout(model)
     io = RolloutBuffers(loop, inputs, np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel())
+    states = {0: io.xi.copy()} if 0 in state_steps else {}
     with held_signals() as noted:
         for k_start, k_end in chunks:
             io.run[run.slice("k_start")] = k_start
             io.run[run.slice("k_end")] = k_end
             io.run[run.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
             io.call()
+            if k_end in state_steps and int(io.acc[io.summary["steps_done"]]) == k_end:
+                states[k_end] = io.xi.copy()
             if on_chunk:
                 on_chunk(int(io.acc[io.summary["steps_done"]]) - k_start)
             if io.acc[io.summary["status"]] or noted:
@@ -245,4 +263,5 @@ def rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: Tri
     acc, xi = io.acc, io.xi
     wall = time.perf_counter() - start
     return SimResult(scenario=s, trim=point, log=io.log[:, :io.rows].T, final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s))
+                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s),
+                     states=states)

@@ -1,0 +1,150 @@
+"""The oracle (python -m ahv_codegen.oracle): its solutions replayed through the compiled plant
+(sim --inputs) are the oracle's trajectories and meet every limit at every step; it is below a
+controller's cost from the same state; an impossible window ends infeasible; bad input is one
+line, exit 2, nothing written."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ahv_codegen import scenario as scenarios
+from ahv_codegen.oracle.cli import main as oracle
+from ahv_codegen.sim import main as sim
+
+#: The elevator with a 20 ms lag and both rate limits: the actuators the oracle must model.
+ACTUATORS = "[actuators]\ndelta_e_bandwidth = 50.0\ndelta_e_rate = 0.5\neta_c_rate = 0.5\n"
+#: How much the oracle's window cost may exceed a controller's (relative): the oracle's inputs
+#: are linear over each 10 ms interval while a controller's change every 1 ms step, so the
+#: oracle's optimum over its input class can sit above the true optimum by the discretisation's
+#: loss, O(interval^2) and measured far below this (the controller's cost is orders above).
+DISCRETISATION_TOL = 0.01
+
+
+def _scenario_file(tmp_path: Path, name: str, text: str) -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _series(folder: Path) -> dict[str, np.ndarray]:
+    with np.load(folder / "timeseries.npz") as data:
+        return {c: data[c] for c in data["columns"]}
+
+
+@pytest.mark.parametrize("actuators", ["", ACTUATORS], ids=["ideal", "lag-and-rate-limits"])
+def test_replay_equals_the_oracle_and_meets_every_limit(tmp_path: Path, actuators: str) -> None:
+    scen = _scenario_file(tmp_path, "s", actuators)
+    out, replayed = tmp_path / "oracle", tmp_path / "replay"
+    assert oracle(["--scenario", str(scen), "--corner", "27", "--window", "80", "80.4",
+                   "--out", str(out), "--quiet"]) == 0
+    record = json.loads((out / "oracle.json").read_text())
+    assert record["status"] == "optimal" and record["cost"] > 0
+    assert sim(["--scenario", str(out / "scenario.toml"), "--inputs", str(out / "inputs.csv"),
+                "--t-final", "80.4", "--out", str(replayed), "--quiet"]) == 0
+    a, b = _series(out), _series(replayed)
+    s = scenarios.load(out / "scenario.toml")
+    states = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
+    assert len(a["t"]) == len(b["t"]) == 401
+    for c in states:
+        np.testing.assert_allclose(b[c], a[c], rtol=1e-6, atol=1e-9, err_msg=c)
+    env, dt = s["envelope"], s["dt"]
+    assert np.all(np.abs(b["alpha"]) <= env["alpha_max"])
+    assert np.all((b["V"] >= env["V"][0]) & (b["V"] <= env["V"][1]))
+    assert np.all((b["h"] >= env["h"][0]) & (b["h"] <= env["h"][1]))
+    for u in ("eta_c", "delta_e"):
+        lo, hi = s["limits"][u]
+        cmd = b[f"{u}_cmd"][1:]
+        assert np.all((cmd >= lo) & (cmd <= hi)), u
+        rate = s["actuators"][f"{u}_rate"]
+        if rate > 0:  # the applied input never moves faster than the limit
+            assert np.abs(np.diff(b[u])).max() <= rate * dt * (1 + 1e-9), u
+    if actuators:  # the commands are not the applied inputs: the lag sits between them
+        assert np.abs(b["delta_e_cmd"][1:] - b["delta_e"][1:]).max() > 1e-4
+    np.testing.assert_allclose(record["rms_h"], np.sqrt(np.mean(b["e_h"][1:] ** 2)), rtol=1e-6)
+
+
+def test_the_oracle_is_below_a_controller_that_flies_the_window(tmp_path: Path) -> None:
+    """rbf-dsc-robust at Delta = 20 %, corner 27, from its own state at the switch: its window
+    cost from its own time series is above the oracle's (within DISCRETISATION_TOL)."""
+    run = tmp_path / "run"
+    t0, t1 = 80.0, 81.0
+    assert sim(["--controller", "rbf-dsc-robust", "--scenario", str(_scenario_file(
+        tmp_path, "c", "[uncertainty]\nsigns = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]\n")),
+        "--t-final", str(t1), "--out", str(run), "--state-at", str(t0), "--quiet"]) == 0
+    # the controller's own series at every step over the window (log_interval = dt)
+    fine = _scenario_file(tmp_path, "fine", "log_interval = 0.001\n[uncertainty]\n"
+                          "signs = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]\n")
+    assert sim(["--controller", "rbf-dsc-robust", "--scenario", str(fine), "--t-final", str(t1),
+                "--out", str(tmp_path / "fine"), "--quiet"]) == 0
+    c = _series(tmp_path / "fine")
+    inside = (c["t"] > t0 + 1e-9) & (c["t"] <= t1 + 1e-9)
+    assert inside.sum() == 1000
+    controller_cost = float(np.mean(c["e_V"][inside] ** 2 + c["e_h"][inside] ** 2))
+    out = tmp_path / "oracle"
+    assert oracle(["--corner", "27", "--window", str(t0), str(t1), "--from", str(run),
+                   "--out", str(out), "--quiet"]) == 0
+    record = json.loads((out / "oracle.json").read_text())
+    assert record["start"] == str(run)
+    assert record["cost"] <= controller_cost * (1 + DISCRETISATION_TOL)
+    # the oracle starts where the controller was at T0
+    o = _series(out)
+    assert o["V"][0] == pytest.approx(c["V"][np.argmin(np.abs(c["t"] - t0))], rel=1e-12)
+
+
+def test_an_alpha_limit_below_the_trim_alpha_is_infeasible(tmp_path: Path, capsys) -> None:
+    """|alpha| <= 0.03 rad with the trim at alpha = 0.047 rad: alpha moves by about q dt per step
+    and q starts at 0, so no input brings alpha under the limit by the first step."""
+    out = tmp_path / "oracle"
+    out.mkdir()
+    for stale in ("timeseries.csv", "timeseries.npz", "inputs.csv"):
+        (out / stale).write_text("an earlier answer\n")
+    scen = _scenario_file(tmp_path, "tight", "[envelope]\nalpha_max = 0.03\n")
+    assert oracle(["--scenario", str(scen), "--window", "80", "80.1", "--out", str(out),
+                   "--quiet"]) == 4
+    record = json.loads((out / "oracle.json").read_text())
+    assert record["status"] == "infeasible"
+    assert record["ipopt_status"] == "Infeasible_Problem_Detected"
+    assert not {"cost", "rms_V", "rms_h", "max_abs_V", "max_abs_h", "lower_bound"} & set(record)
+    assert sorted(p.name for p in out.iterdir()) == ["oracle.json", "scenario.toml"]
+
+
+@pytest.mark.parametrize("flags, says", [
+    (["--window", "190", "210"], "--window"),
+    (["--window", "80", "80.5", "--interval", "0.0015"], "--interval"),
+    (["--window", "80", "80.5", "--interval", "0.3"], "--interval"),
+    (["--corner", "64"], "--corner"),
+    (["--window", "80", "80.5", "--weights", "1"], "--weights"),
+    (["--signs", "1", "1"], "--signs"),
+], ids=["window-outside", "interval-not-steps", "interval-not-dividing", "corner", "weights",
+        "signs"])
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys, flags: list[str],
+                                          says: str) -> None:
+    out = tmp_path / "out"
+    assert oracle([*flags, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_from_a_run_without_the_state_at_t0_is_bad_input(tmp_path: Path, capsys) -> None:
+    run = tmp_path / "run"
+    assert sim(["--t-final", "2", "--state-at", "1", "--out", str(run), "--quiet"]) == 0
+    out = tmp_path / "out"
+    assert oracle(["--window", "1.5", "2", "--from", str(run), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--from" in err and "t = 1.5 s" in err
+    assert oracle(["--window", "1.5", "2", "--from", str(tmp_path), "--out", str(out)]) == 2
+    assert "--from" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_sim_inputs_off_the_step_grid_is_bad_input(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "in.csv"
+    path.write_text("t,eta_c,delta_e\n0,0.2,0\n0.0005,0.2,0\n")
+    assert sim(["--inputs", str(path), "--t-final", "1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--inputs" in err
