@@ -148,3 +148,45 @@ def test_sim_inputs_off_the_step_grid_is_bad_input(tmp_path: Path, capsys) -> No
     assert sim(["--inputs", str(path), "--t-final", "1", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--inputs" in err
+
+
+def test_the_compiled_derivatives_are_casadis(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The NLP's Jacobian, gradient and Lagrangian Hessian assembled from the compiled interval
+    blocks equal CasADi's own derivatives of the same NLP (values by the SX interval)."""
+    import dataclasses
+
+    import casadi as ca
+
+    from ahv_codegen.campaign import corner_signs
+    from ahv_codegen.oracle import compiled, problem
+    from ahv_codegen.open_loop import drive, trim_start
+    from ahv_codegen.simulate import start_trim
+
+    real = problem.local_functions
+
+    def with_sx_values(model, dt, m):
+        sx = compiled.local_sx(problem.shooting_function(model, dt, m))[0]
+        return dataclasses.replace(real(model, dt, m), local=sx)
+
+    monkeypatch.setattr(problem, "local_functions", with_sx_values)
+    s = scenarios.load("paper", {"uncertainty": {"signs": list(corner_signs(27, 6))},
+                                 "actuators": {"delta_e_bandwidth": 50.0, "delta_e_rate": 0.5,
+                                               "eta_c_rate": 0.5}})
+    start = trim_start(s, start_trim(s), 80000)
+    nlp = problem.build(s, problem.Window(start, 30, 10, (1.0, 2.0)), drive(s, start, 30))
+    z, g, f = nlp.problem["x"], nlp.problem["g"], nlp.problem["f"]
+    rng = np.random.default_rng(1)
+    z0, lam, lam_f = rng.normal(size=z.shape[0]) * 0.1, rng.normal(size=g.shape[0]), 0.7
+
+    def dense(value) -> np.ndarray:
+        return np.array(ca.densify(value))
+
+    J = dense(nlp.options["jac_g"](z0, [])[1])
+    J_ref = dense(ca.Function("J", [z], [ca.jacobian(g, z)])(z0))
+    np.testing.assert_allclose(J, J_ref, rtol=1e-9, atol=1e-9 * np.abs(J_ref).max())
+    grad = dense(nlp.options["grad_f"](z0, [])[1])
+    grad_ref = dense(ca.Function("G", [z], [ca.gradient(f, z)])(z0))
+    np.testing.assert_allclose(grad, grad_ref, rtol=1e-9, atol=1e-12)
+    H = dense(nlp.options["hess_lag"](z0, [], lam_f, lam))
+    H_ref = dense(ca.Function("H", [z], [ca.hessian(lam_f * f + ca.dot(ca.DM(lam), g), z)[0]])(z0))
+    np.testing.assert_allclose(H, np.triu(H_ref), rtol=1e-9, atol=1e-9 * np.abs(H_ref).max())

@@ -31,6 +31,9 @@ def parser() -> argparse.ArgumentParser:
                    help=f"controllers (default: {' '.join(conditions.CONTROLLERS)})")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, help="also write conditions.md and conditions.json here")
+    p.add_argument("--oracle", action="store_true",
+                   help="add the oracle's column over [t_switch, t_switch + 20 s] and each "
+                        "controller's ratio to it (docs/oracle.md; minutes per condition)")
     return p
 
 
@@ -46,11 +49,21 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         check_writable(args.out)
     records = conditions.run_all(todo, args.workers)
-    table = conditions.markdown(records, tuple(args.controller))
+    oracle, windows = None, []
+    if args.oracle:
+        first = {condition: s for condition, _c, s in reversed(todo)}
+        oracle = {r["condition"]: r for r in conditions.run_all(
+            list(first.items()), args.workers, conditions.oracle_condition)}
+        windows = conditions.run_all(todo, args.workers, conditions.window_run)
+    table = conditions.markdown(records, tuple(args.controller), oracle, windows)
     print(table)
     if args.out:
         write_atomic(args.out / "conditions.md", (table + "\n").encode())
         write_atomic(args.out / "conditions.json", (json.dumps(records, indent=1) + "\n").encode())
+        if oracle:
+            write_atomic(args.out / "conditions_oracle.json", (json.dumps(
+                {"oracle": list(oracle.values()), "window_runs": windows}, indent=1)
+                + "\n").encode())
     return 0
 
 

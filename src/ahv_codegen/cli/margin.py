@@ -25,6 +25,9 @@ def parser() -> argparse.ArgumentParser:
                    default=margin.DEFAULT_BRACKET, help="Delta bracket (default %(default)s)")
     p.add_argument("--workers", type=int, help="worker processes (default: os.cpu_count())")
     p.add_argument("--out", type=Path, help="output folder (default: results/margin/CONTROLLER)")
+    p.add_argument("--oracle", action="store_true",
+                   help="also the flyable ceiling: the largest Delta at which the oracle finds a "
+                        "recovery in every corner (docs/oracle.md)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return p
 
@@ -32,7 +35,7 @@ def parser() -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     config = margin.MarginConfig(controller=args.controller, scenario=args.scenario,
                                  tol=args.tol, bracket=tuple(args.bracket), workers=args.workers,
-                                 out=args.out)
+                                 out=args.out, oracle=args.oracle)
     try:
         found = margin.run(config, quiet=args.quiet)
     except Exception as exc:
@@ -42,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
         return code
     if not args.quiet:
         ff, trim = found["first_failure"], found["trim_ceiling"]
-        print(f"{config.controller}: {found['statement']}; {trim['statement']}")
+        print(f"{config.controller}: {found['statement']}; {trim['statement']}"
+              + (f"; {found['oracle_ceiling']['statement']}" if config.oracle else ""))
         if ff:
             same = ", ".join(f"{c['corner']} ({c['label']})" for c in ff["identical_corners"][:4])
             if len(ff["identical_corners"]) > 4:

@@ -26,6 +26,7 @@ from ..derive.model_def import ModelDefinition
 from ..derive.symbolic import build_model
 from ..open_loop import Drive, Start, disturbed, rk4
 from ..params import condition_values, model_of
+from .compiled import local_functions
 
 #: Constraints of the NLP are tightened by this much (relative) so that the replay of a solution,
 #: which IPOPT meets to its tolerance only, satisfies the scenario's limits themselves.
@@ -100,6 +101,7 @@ class Nlp:
     u_start: np.ndarray  # U_0: the inputs last applied before the window
     trajectory: ca.Function  # z -> (per-step states n_x x N, per-step applied inputs n_u x N)
     cost: ca.Function  # z -> window cost
+    options: dict[str, ca.Function]  # nlpsol's jac_g, grad_f, hess_lag from compiled.py
 
 
 def last_applied(model: ModelDefinition, act: np.ndarray) -> np.ndarray:
@@ -129,9 +131,11 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
     zu = ca.reshape(z[n_x * M:], n_u, M)
     X = ca.horzcat(ca.DM(x0), ca.repmat(ca.DM(x0), 1, M) + ca.diag(ca.DM(x_scale)) @ zx)
     U = ca.horzcat(ca.DM(u0), ca.repmat(ca.DM(u0), 1, M) + ca.diag(ca.DM(u_scale)) @ zu)
-    F = shooting_function(model, s["dt"], m).map(M)
-    x_end, limited, costs = F(X[:, :-1], U[:, :-1], U[:, 1:], drive.p.T, drive.d.T,
-                              drive.ref.T, ca.DM(w.weights))
+    local = local_functions(model, s["dt"], m)
+    V = ca.vertcat(X[:, :-1], U[:, :-1], U[:, 1:])
+    data = (drive.p.T, drive.d.T, drive.ref.T, ca.DM(w.weights))
+    r_all, costs = local.local.map(M)(V, *data)
+    x_end, limited = r_all[:n_x, :], r_all[n_x:, :]
     g, lbg, ubg = [], [], []
 
     def add(expr: ca.MX, lo: Any, hi: Any) -> None:
@@ -145,7 +149,9 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
     lims = [lim for lim in model.envelope if lim.kind != "positive"]
     bounds = [_tight(*env[lim.state]) if lim.kind == "range"
               else _tight(-env[lim.field], env[lim.field]) for lim in lims]
-    add(limited, np.tile([b[0] for b in bounds], w.n_steps), np.tile([b[1] for b in bounds], w.n_steps))
+    add(limited, np.tile([b[0] for b in bounds], w.n_steps),
+        np.tile([b[1] for b in bounds], w.n_steps))
+    n_nonlinear = sum(e.shape[0] for e in g)
     dU = U[:, 1:] - U[:, :-1]
     for j in range(n_u):
         if cond["rate_step"][j] > 0:
@@ -169,12 +175,116 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
     order = [i * M + j for j in range(M) for i in range(m)]  # step-major: interval j, step i
     Xs = interval_function(model, s["dt"], m).map(M)(X[:, :-1], U[:, :-1], U[:, 1:],
                                                       drive.p.T, drive.d.T)
-    return Nlp(problem={"x": z, "f": cost, "g": ca.vertcat(*g)},
+    layout = _Layout(n_x, n_u, M, x_scale, u_scale)
+    g_all = ca.vertcat(*g)
+    # g with its nonlinear parts (the intervals' x_end and limited states) zeroed: the rest is
+    # linear in z and CasADi's own Jacobian of it is a constant sparse matrix
+    g_linear = ca.vertcat(ca.vec(-ca.diag(ca.DM(1 / x_scale)) @ X[:, 1:]),
+                          ca.MX.zeros(n_nonlinear - n_x * M), *g[2:])
+    J_all, _ = local.jac.map(M)(V, *data)
+    jac = layout.jacobian(J_all, g_all.shape[0]) + ca.jacobian(g_linear, z)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g_all.shape[0])
+    n_r = r_all.shape[0]
+    lam_r = ca.vertcat(ca.diag(ca.DM(1 / x_scale)) @ ca.reshape(lam_g[:n_x * M], n_x, M),
+                       ca.reshape(lam_g[n_x * M:n_x * M + (n_r - n_x) * M], n_r - n_x, M))
+    H_all = local.hess.map(M)(V, *data, lam_r, lam_f / w.n_steps)
+    p = ca.MX.sym("p", 0)
+    options = {
+        "jac_g": ca.Function("jac_g", [z, p], [g_all, jac]),
+        "grad_f": ca.Function("grad_f", [z, p], [cost, ca.densify(layout.gradient(
+            local.grad.map(M)(V, *data)[1])) / w.n_steps]),
+        "hess_lag": ca.Function("hess_lag", [z, p, lam_f, lam_g], [layout.hessian(H_all)]),
+    }
+    return Nlp(problem={"x": z, "f": cost, "g": g_all},
                guess=np.zeros(z.shape[0]), lbx=lbx, ubx=ubx,
                lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), x_scale=x_scale,
                u_scale=u_scale, u_start=u0,
                trajectory=ca.Function("trajectory", [z], [Xs, per_step_u[:, order]]),
-               cost=ca.Function("cost", [z], [cost]))
+               cost=ca.Function("cost", [z], [cost]), options=options)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where interval j's variables v_j = [X_j; U_j; U_{j+1}] sit in z (scaled), and the
+    placement of the intervals' dense derivative blocks into the NLP's sparse ones."""
+
+    n_x: int
+    n_u: int
+    M: int
+    x_scale: np.ndarray
+    u_scale: np.ndarray
+
+    @functools.cached_property
+    def columns(self) -> tuple[np.ndarray, np.ndarray]:
+        """(z index or -1 for a constant, scale) of v_j's entries, (M, n_v) each."""
+        n_x, n_u, M = self.n_x, self.n_u, self.M
+        j = np.arange(M)[:, None]
+        a, b = np.arange(n_x)[None, :], np.arange(n_u)[None, :]
+        x_col = np.where(j >= 1, (j - 1) * n_x + a, -1)
+        ua_col = np.where(j >= 1, n_x * M + (j - 1) * n_u + b, -1)
+        ub_col = n_x * M + j * n_u + b
+        scale = np.r_[self.x_scale, self.u_scale, self.u_scale]
+        return np.hstack([x_col, ua_col, ub_col]), np.broadcast_to(scale, (M, scale.size))
+
+    @property
+    def n_z(self) -> int:
+        return (self.n_x + self.n_u) * self.M
+
+    def jacobian(self, J_all: ca.MX, n_g: int) -> ca.MX:
+        """The intervals' dr/dv blocks (n_r x n_v M) placed at their rows of g: x_end's in the
+        continuity rows (divided by the state scales), the limited states' after those."""
+        n_x, M = self.n_x, self.M
+        n_r, n_v = J_all.shape[0], J_all.shape[1] // M
+        cols, scale = self.columns
+        j, r, c = np.meshgrid(np.arange(M), np.arange(n_r), np.arange(n_v), indexing="ij")
+        flat = (j * n_v + c) * n_r + r
+        row = np.where(r < n_x, j * n_x + r, n_x * M + j * (n_r - n_x) + (r - n_x))
+        col = cols[j, c]
+        weight = scale[j, c] / np.where(r < n_x, self.x_scale[np.minimum(r, n_x - 1)], 1.0)
+        keep = col >= 0
+        row, col, weight, flat = row[keep], col[keep], weight[keep], flat[keep]
+        order = np.lexsort((row, col))  # compressed columns: by column, then row
+        position = np.empty_like(order)
+        position[order] = np.arange(order.size)
+        sp = ca.Sparsity.triplet(n_g, self.n_z, row[order].tolist(), col[order].tolist())
+        S = _placing(position, weight, flat, order.size, n_r * n_v * M)
+        return ca.MX(sp, S @ ca.vec(J_all))
+
+    def gradient(self, grads: ca.MX) -> ca.MX:
+        """The intervals' dc/dv (n_v x M) summed into dc/dz."""
+        cols, scale = self.columns
+        n_v = cols.shape[1]
+        j, c = np.meshgrid(np.arange(self.M), np.arange(n_v), indexing="ij")
+        flat = j * n_v + c
+        col = cols[j, c]
+        keep = col >= 0
+        S = _placing(col[keep], scale[j, c][keep], flat[keep], self.n_z, n_v * self.M)
+        return S @ ca.vec(grads)
+
+    def hessian(self, H_all: ca.MX) -> ca.MX:
+        """The intervals' Lagrangian Hessians (n_v x n_v M) summed into the upper triangle of
+        the NLP's (shared variables U_j appear in two intervals)."""
+        cols, scale = self.columns
+        n_v = cols.shape[1]
+        j, a, b = np.meshgrid(np.arange(self.M), np.arange(n_v), np.arange(n_v), indexing="ij")
+        flat = (j * n_v + b) * n_v + a
+        row, col = cols[j, a], cols[j, b]
+        weight = scale[j, a] * scale[j, b]
+        keep = (row >= 0) & (col >= 0) & (row <= col)
+        row, col, weight, flat = row[keep], col[keep], weight[keep], flat[keep]
+        codes, position = np.unique(col * self.n_z + row, return_inverse=True)
+        sp = ca.Sparsity.triplet(self.n_z, self.n_z, (codes % self.n_z).tolist(),
+                                 (codes // self.n_z).tolist())
+        S = _placing(position, weight, flat, codes.size, n_v * n_v * self.M)
+        return ca.MX(sp, S @ ca.vec(H_all))
+
+
+def _placing(target: np.ndarray, weight: np.ndarray, source: np.ndarray, n_target: int,
+             n_source: int) -> ca.DM:
+    """S (n_target x n_source), S[target[e], source[e]] = weight[e] (repeated targets add)."""
+    order = np.lexsort((target, source))
+    return ca.DM(ca.Sparsity.triplet(n_target, n_source, target[order].tolist(),
+                                     source[order].tolist()), weight[order].tolist())
 
 
 def commands(s: dict[str, Any], start: Start, u: np.ndarray) -> np.ndarray:

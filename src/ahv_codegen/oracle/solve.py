@@ -26,7 +26,10 @@ CHECK_TOL = 1e-7
 
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                  "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 500,
-                 "ipopt.mu_strategy": "adaptive"}
+                 "ipopt.mu_strategy": "adaptive",
+                 # the final multipliers of the bounds would need derivatives of the
+                 # compiled intervals CasADi does not have (its own: see compiled.py)
+                 "calc_lam_p": False, "calc_lam_x": False}
 
 
 @dataclass(frozen=True)
@@ -66,7 +69,7 @@ def check(s: dict[str, Any], w: Window, nlp: Nlp, x: np.ndarray, u: np.ndarray,
 def solve(s: dict[str, Any], w: Window, drive: Drive) -> Solution:
     """Build and solve the window's NLP; read and check what IPOPT returns."""
     nlp = build(s, w, drive)
-    solver = ca.nlpsol("oracle", "ipopt", nlp.problem, IPOPT_OPTIONS)
+    solver = ca.nlpsol("oracle", "ipopt", nlp.problem, {**IPOPT_OPTIONS, **nlp.options})
     begin = time.perf_counter()
     res = solver(x0=nlp.guess, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     seconds = time.perf_counter() - begin

@@ -68,6 +68,40 @@ def run_condition(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
             **metrics_record(simulate(s))}
 
 
+def oracle_condition(job: tuple[str, dict[str, Any]]) -> dict[str, Any]:
+    """The oracle over a condition's recovery window (docs/oracle.md)."""
+    from ..oracle.recovery import recovery
+
+    condition, s = job
+    return {"condition": condition, **recovery(s)}
+
+
+def window_run(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
+    """A cell's run stopped at the end of the oracle's window: its after-switch metrics are over
+    [t_switch, t_switch + 20 s], what the ratio to the oracle compares."""
+    from ..oracle.cli import RECOVERY
+
+    condition, controller, s = job
+    s = {**s, "t_final": s["uncertainty"]["t_switch"] + RECOVERY}
+    return run_condition((condition, controller, s))
+
+
+def ratio_text(run: dict[str, Any], oracle: dict[str, Any]) -> str:
+    """'; x a, b the oracle's rms (V, h)' for a run that flew the window, '' otherwise."""
+    if oracle["status"] != "optimal" or run["status"] == "diverged":
+        return ""
+    ratios = [run[f"rms_{y}_after"] / oracle[f"rms_{y}"] if oracle[f"rms_{y}"] > 0 else None
+              for y in ("V", "h")]
+    return "; rms x " + ", ".join(fmt(r, ".3g").strip() for r in ratios) + " the oracle's"
+
+
+def oracle_cell(oracle: dict[str, Any]) -> str:
+    if oracle["status"] != "optimal":
+        return f"{oracle['status']} ({oracle['ipopt_status']})"
+    return (f"peak {oracle['max_abs_V']:.2g} m/s, {oracle['max_abs_h']:.2g} m; "
+            f"RMS {oracle['rms_V']:.2g}, {oracle['rms_h']:.2g}")
+
+
 def jobs(base: str, overrides: dict[str, Any], controllers: tuple[str, ...]
          ) -> list[tuple[str, str, dict[str, Any]]]:
     """(condition, controller, resolved scenario) of each cell; a condition's robust.c_h (the
@@ -96,23 +130,35 @@ def cell(record: dict[str, Any]) -> str:
     return text + ("; at a limit " + ", ".join(saturated) if saturated else "")
 
 
-def markdown(records: list[dict[str, Any]], controllers: tuple[str, ...]) -> str:
+def markdown(records: list[dict[str, Any]], controllers: tuple[str, ...],
+             oracle: dict[str, dict[str, Any]] | None = None,
+             windows: list[dict[str, Any]] = ()) -> str:
+    """The table; with the oracle's records (by condition) its column over [t_switch, t_switch
+    + 20 s] and each controller's ratio to it over the same window (windows: those runs)."""
     by = {(r["condition"], r["controller"]): r for r in records}
-    lines = ["| condition (Delta, signs, switch of the scenario) | " + " | ".join(controllers) + " |",
-             "|---|" + "---|" * len(controllers)]
+    window = {(r["condition"], r["controller"]): r for r in windows}
+    extra = " oracle (switch + 20 s) |" if oracle else ""
+    lines = ["| condition (Delta, signs, switch of the scenario) | " + " | ".join(controllers)
+             + " |" + extra, "|---|" + "---|" * (len(controllers) + bool(oracle))]
     for condition in CONDITIONS:
-        cells = (cell(by[condition, c]).replace("|", "\\|") for c in controllers)
-        lines.append(f"| {condition} | " + " | ".join(cells) + " |")
+        cells = [cell(by[condition, c]) + (ratio_text(window[condition, c], oracle[condition])
+                                            if oracle else "") for c in controllers]
+        if oracle:
+            cells.append(oracle_cell(oracle[condition]))
+        lines.append(f"| {condition} | " + " | ".join(x.replace("|", "\\|") for x in cells)
+                     + " |")
     return "\n".join(lines)
 
 
-def run_all(todo: list[tuple[str, str, dict[str, Any]]], workers: int | None = None
+def run_all(todo: list[tuple], workers: int | None = None, job: Any = None
             ) -> list[dict[str, Any]]:
-    """run_condition of every job on a process pool of `workers` (default: all cores), in
-    order; on Ctrl-C the workers end at once (nothing is waited for, nothing is written)."""
+    """job (default run_condition) of every item of todo on a process pool of `workers`
+    (default: all cores), in order; on Ctrl-C the workers end at once (nothing is waited for,
+    nothing is written)."""
+    job = job or run_condition
     pool = process_pool(workers)  # its workers leave Ctrl-C to this process
     try:
-        return list(pool.map(run_condition, todo))
+        return list(pool.map(job, todo))
     except KeyboardInterrupt:
         stop_workers(pool)
         raise

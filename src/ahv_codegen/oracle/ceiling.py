@@ -1,0 +1,56 @@
+"""The flyable ceiling (margin --oracle): the largest Delta at which the oracle finds, for every
+sign corner, a recovery over [t_switch, t_switch + 20 s] from the trim before the switch that
+meets every limit (status optimal), by the margin's bisection.
+
+A Delta fails when the oracle finds any corner infeasible or cannot solve it (a failed solve
+counts as not flyable: it never hides in a pass). Each Delta tried keeps every corner's status.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from .cli import DEFAULT_INTERVAL, RECOVERY
+
+
+def corner_status(job: tuple[dict[str, Any], int]) -> dict[str, Any]:
+    """One corner's oracle over the recovery window: (scenario, corner) -> its record."""
+    from ..campaign import corner_signs
+    from ..params import model_of
+    from .recovery import recovery
+
+    base, corner = job
+    n = model_of(base).n_params
+    s = {**base, "uncertainty": {**base["uncertainty"], "signs": list(corner_signs(corner, n))}}
+    return {"corner": corner, **recovery(s)}
+
+
+def oracle_ceiling(base: Mapping[str, Any], tol: float, bracket: tuple[float, float],
+                   executor: Any, *, quiet: bool = False) -> dict[str, Any]:
+    """Bisection of the flyable ceiling over bracket; every Delta tried with its corners."""
+    from ..campaign import corner_signs, signs_label
+    from ..margin import _bisect_and_say, _outcome, _say
+    from ..params import model_of
+
+    n = model_of(dict(base)).n_params
+    tried: dict[float, list[dict[str, Any]]] = {}
+
+    def holds(delta: float) -> bool:
+        s = {**base, "uncertainty": {**base["uncertainty"], "delta": delta}}
+        done: list[dict[str, Any]] = []
+        jobs = [(s, c) for c in range(2 ** n)]
+        for record in executor.map(corner_status, jobs):
+            done.append({**record, "label": signs_label(corner_signs(record["corner"], n))})
+        tried[delta] = done
+        bad = [r for r in done if r["status"] != "optimal"]
+        _say(f"oracle: Delta = {delta:g} {'holds' if not bad else 'fails'} "
+             f"({len(bad)} of {len(done)} corners not flyable"
+             + (f"; first: corner {bad[0]['corner']} ({bad[0]['label']}) {bad[0]['status']})"
+                if bad else ")"), quiet)
+        return not bad
+
+    result = _bisect_and_say(holds, *bracket, tol, "oracle", quiet, "flyable ceiling")
+    return {**_outcome(result, "flyable ceiling", "delta_ceiling"),
+            "window": f"[t_switch, t_switch + {RECOVERY:g} s] from the trim before the switch",
+            "interval": DEFAULT_INTERVAL,
+            "tried": [{"delta": d, "corners": tried[d]} for d in sorted(tried)]}

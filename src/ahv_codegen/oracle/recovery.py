@@ -1,0 +1,36 @@
+"""The oracle over the recovery window [t_switch, t_switch + 20 s] from the trim before the
+switch: what margin --oracle and the conditions' column ask of it, one scenario at a time."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .cli import DEFAULT_INTERVAL, DEFAULT_WEIGHTS, RECOVERY
+
+
+def recovery(s: dict[str, Any]) -> dict[str, Any]:
+    """The oracle's record (status, IPOPT's status, seconds; for an optimum the cost and the rms
+    and peak errors) over scenario s's recovery window."""
+    from ..open_loop import drive, trim_start
+    from ..params import model_of, steps
+    from ..simulate import start_trim
+    from .problem import Window
+    from .solve import solve
+
+    dt, t0 = s["dt"], s["uncertainty"]["t_switch"]
+    start = trim_start(s, start_trim(s), steps(t0, dt))
+    w = Window(start, steps(RECOVERY, dt), steps(DEFAULT_INTERVAL, dt), DEFAULT_WEIGHTS)
+    dr = drive(s, start, w.n_steps)
+    sol = solve(s, w, dr)
+    out: dict[str, Any] = {"status": sol.status, "ipopt_status": sol.ipopt_status,
+                           "iterations": sol.iterations, "solve_seconds": sol.seconds}
+    if sol.status == "optimal":
+        model = model_of(s)
+        e = sol.x[:, list(model.output_indices)] - dr.ref
+        out["cost"] = sol.cost
+        for i, o in enumerate(model.outputs):
+            out[f"rms_{o.state}"] = float(np.sqrt(np.mean(e[:, i] ** 2)))
+            out[f"max_abs_{o.state}"] = float(np.abs(e[:, i]).max())
+    return out
