@@ -22,6 +22,7 @@ ACTUATORS = "[actuators]\ndelta_e_bandwidth = 50.0\ndelta_e_rate = 0.5\neta_c_ra
 #: oracle's optimum over its input class can sit above the true optimum by the discretisation's
 #: loss, O(interval^2) and measured far below this (the controller's cost is orders above).
 DISCRETISATION_TOL = 0.01
+CORNER_27 = "[1.0, -1.0, -1.0, 1.0, -1.0, -1.0]"  # +--+--: the weakest elevator
 
 
 def _scenario_file(tmp_path: Path, name: str, text: str) -> Path:
@@ -35,21 +36,17 @@ def _series(folder: Path) -> dict[str, np.ndarray]:
         return {c: data[c] for c in data["columns"]}
 
 
-@pytest.mark.parametrize("actuators", ["", ACTUATORS], ids=["ideal", "lag-and-rate-limits"])
-def test_replay_equals_the_oracle_and_meets_every_limit(tmp_path: Path, actuators: str) -> None:
-    scen = _scenario_file(tmp_path, "s", actuators)
-    out, replayed = tmp_path / "oracle", tmp_path / "replay"
-    assert oracle(["--scenario", str(scen), "--corner", "27", "--window", "80", "80.4",
-                   "--out", str(out), "--quiet"]) == 0
+def assert_replay_holds(out: Path, replayed: Path, t1: float) -> None:
+    """sim --inputs on the oracle's answer in out: its states are the oracle's (1e-6) and every
+    limit holds at every step."""
     record = json.loads((out / "oracle.json").read_text())
     assert record["status"] == "optimal" and record["cost"] > 0
     assert sim(["--scenario", str(out / "scenario.toml"), "--inputs", str(out / "inputs.csv"),
-                "--t-final", "80.4", "--out", str(replayed), "--quiet"]) == 0
+                "--t-final", str(t1), "--out", str(replayed), "--quiet"]) == 0
     a, b = _series(out), _series(replayed)
     s = scenarios.load(out / "scenario.toml")
-    states = ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot")
-    assert len(a["t"]) == len(b["t"]) == 401
-    for c in states:
+    assert len(a["t"]) == len(b["t"]) == record["steps"] + 1
+    for c in ("V", "h", "gamma", "alpha", "q", "eta", "eta_dot"):
         np.testing.assert_allclose(b[c], a[c], rtol=1e-6, atol=1e-9, err_msg=c)
     env, dt = s["envelope"], s["dt"]
     assert np.all(np.abs(b["alpha"]) <= env["alpha_max"])
@@ -62,9 +59,32 @@ def test_replay_equals_the_oracle_and_meets_every_limit(tmp_path: Path, actuator
         rate = s["actuators"][f"{u}_rate"]
         if rate > 0:  # the applied input never moves faster than the limit
             assert np.abs(np.diff(b[u])).max() <= rate * dt * (1 + 1e-9), u
-    if actuators:  # the commands are not the applied inputs: the lag sits between them
+    if s["actuators"]["delta_e_bandwidth"] > 0:  # the lag sits between command and input
         assert np.abs(b["delta_e_cmd"][1:] - b["delta_e"][1:]).max() > 1e-4
     np.testing.assert_allclose(record["rms_h"], np.sqrt(np.mean(b["e_h"][1:] ** 2)), rtol=1e-6)
+
+
+@pytest.mark.parametrize("actuators", ["", ACTUATORS], ids=["ideal", "lag-and-rate-limits"])
+def test_replay_equals_the_oracle_and_meets_every_limit(tmp_path: Path, actuators: str) -> None:
+    scen = _scenario_file(tmp_path, "s", actuators)
+    out = tmp_path / "oracle"
+    assert oracle(["--scenario", str(scen), "--corner", "27", "--window", "80", "80.4",
+                   "--out", str(out), "--quiet"]) == 0
+    assert_replay_holds(out, tmp_path / "replay", 80.4)
+
+
+def controller_window_cost(tmp_path: Path, controller: str, signs: str, t1: float,
+                           t0: float) -> float:
+    """The controller's mean of e_V^2 + e_h^2 over the steps in (t0, t1], from its own time
+    series logged at every step."""
+    fine = _scenario_file(tmp_path, "fine", f"log_interval = 0.001\n[uncertainty]\n"
+                          f"signs = {signs}\n")
+    assert sim(["--controller", controller, "--scenario", str(fine), "--t-final", str(t1),
+                "--out", str(tmp_path / "fine"), "--quiet"]) == 0
+    c = _series(tmp_path / "fine")
+    inside = (c["t"] > t0 + 1e-9) & (c["t"] <= t1 + 1e-9)
+    assert inside.sum() == round((t1 - t0) / 0.001)
+    return float(np.mean(c["e_V"][inside] ** 2 + c["e_h"][inside] ** 2))
 
 
 def test_the_oracle_is_below_a_controller_that_flies_the_window(tmp_path: Path) -> None:
@@ -73,17 +93,9 @@ def test_the_oracle_is_below_a_controller_that_flies_the_window(tmp_path: Path) 
     run = tmp_path / "run"
     t0, t1 = 80.0, 81.0
     assert sim(["--controller", "rbf-dsc-robust", "--scenario", str(_scenario_file(
-        tmp_path, "c", "[uncertainty]\nsigns = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]\n")),
+        tmp_path, "c", f"[uncertainty]\nsigns = {CORNER_27}\n")),
         "--t-final", str(t1), "--out", str(run), "--state-at", str(t0), "--quiet"]) == 0
-    # the controller's own series at every step over the window (log_interval = dt)
-    fine = _scenario_file(tmp_path, "fine", "log_interval = 0.001\n[uncertainty]\n"
-                          "signs = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]\n")
-    assert sim(["--controller", "rbf-dsc-robust", "--scenario", str(fine), "--t-final", str(t1),
-                "--out", str(tmp_path / "fine"), "--quiet"]) == 0
-    c = _series(tmp_path / "fine")
-    inside = (c["t"] > t0 + 1e-9) & (c["t"] <= t1 + 1e-9)
-    assert inside.sum() == 1000
-    controller_cost = float(np.mean(c["e_V"][inside] ** 2 + c["e_h"][inside] ** 2))
+    controller_cost = controller_window_cost(tmp_path, "rbf-dsc-robust", CORNER_27, t1, t0)
     out = tmp_path / "oracle"
     assert oracle(["--corner", "27", "--window", str(t0), str(t1), "--from", str(run),
                    "--out", str(out), "--quiet"]) == 0
@@ -91,8 +103,20 @@ def test_the_oracle_is_below_a_controller_that_flies_the_window(tmp_path: Path) 
     assert record["start"] == str(run)
     assert record["cost"] <= controller_cost * (1 + DISCRETISATION_TOL)
     # the oracle starts where the controller was at T0
-    o = _series(out)
-    assert o["V"][0] == pytest.approx(c["V"][np.argmin(np.abs(c["t"] - t0))], rel=1e-12)
+    with np.load(run / "states.npz") as logged:
+        assert _series(out)["V"][0] == logged["x"][0][0]
+
+
+@pytest.mark.slow
+def test_the_recovery_window_of_corner_27(tmp_path: Path) -> None:
+    """The README's case: corner 27 at Delta = 20 % over [80, 100] s from the trim, replayed
+    through the compiled plant, below rbf-dsc-robust's cost over the same window."""
+    out = tmp_path / "oracle"
+    assert oracle(["--corner", "27", "--window", "80", "100", "--out", str(out), "--quiet"]) == 0
+    assert_replay_holds(out, tmp_path / "replay", 100.0)
+    cost = json.loads((out / "oracle.json").read_text())["cost"]
+    assert cost <= controller_window_cost(tmp_path, "rbf-dsc-robust", CORNER_27, 100.0, 80.0) * (
+        1 + DISCRETISATION_TOL)
 
 
 def test_an_alpha_limit_below_the_trim_alpha_is_infeasible(tmp_path: Path, capsys) -> None:
