@@ -3,7 +3,8 @@ sign corner, a recovery over [t_switch, t_switch + 20 s] from the trim before th
 meets every limit (status optimal), by the margin's bisection.
 
 A Delta fails when the oracle finds any corner infeasible or cannot solve it (a failed solve
-counts as not flyable: it never hides in a pass). Each Delta tried keeps every corner's status.
+counts as not flyable: it never hides in a pass); the corners not started then are cancelled.
+Each Delta tried keeps the status of every corner solved.
 """
 
 from __future__ import annotations
@@ -37,14 +38,20 @@ def oracle_ceiling(base: Mapping[str, Any], tol: float, bracket: tuple[float, fl
 
     def holds(delta: float) -> bool:
         s = {**base, "uncertainty": {**base["uncertainty"], "delta": delta}}
+        from concurrent.futures import as_completed
+
         done: list[dict[str, Any]] = []
-        jobs = [(s, c) for c in range(2 ** n)]
-        for record in executor.map(corner_status, jobs):
+        futures = [executor.submit(corner_status, (s, c)) for c in range(2 ** n)]
+        for future in as_completed(futures):
+            record = future.result()
             done.append({**record, "label": signs_label(corner_signs(record["corner"], n))})
-        tried[delta] = done
+            if record["status"] != "optimal":  # the Delta fails: the corners not started wait
+                for other in futures:
+                    other.cancel()
+        tried[delta] = sorted(done, key=lambda r: r["corner"])
         bad = [r for r in done if r["status"] != "optimal"]
         _say(f"oracle: Delta = {delta:g} {'holds' if not bad else 'fails'} "
-             f"({len(bad)} of {len(done)} corners not flyable"
+             f"({len(bad)} of {len(done)} corners solved not flyable"
              + (f"; first: corner {bad[0]['corner']} ({bad[0]['label']}) {bad[0]['status']})"
                 if bad else ")"), quiet)
         return not bad

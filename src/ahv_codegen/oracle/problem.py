@@ -65,6 +65,16 @@ def interval_function(model: ModelDefinition, dt: float, m: int) -> ca.Function:
     return ca.Function("interval", [x, ua, ub, P, D], [ca.horzcat(*states)])
 
 
+def rollout(model: ModelDefinition, dt: float, x0: np.ndarray, u: np.ndarray,
+            drive: Drive) -> np.ndarray:
+    """The states (N, n_x) after each step from x0 with the applied inputs u (N, n_u) held over
+    their steps: the plant itself (one interval of one step, accumulated), not the shooting
+    nodes, so a solution's trajectory is what its inputs do whatever IPOPT's tolerance left
+    in the continuity constraints."""
+    step = interval_function(model, dt, 1).mapaccum(len(u))
+    return np.asarray(step(x0, u.T, u.T, drive.p.T, drive.d.T)).T
+
+
 def limited_states(model: ModelDefinition) -> tuple[int, ...]:
     """The states the envelope limits (a range or |x| <= limit), in the envelope's order."""
     return tuple(model.state_index(lim.state) for lim in model.envelope if lim.kind != "positive")
@@ -99,7 +109,7 @@ class Nlp:
     x_scale: np.ndarray
     u_scale: np.ndarray
     u_start: np.ndarray  # U_0: the inputs last applied before the window
-    trajectory: ca.Function  # z -> (per-step states n_x x N, per-step applied inputs n_u x N)
+    inputs: ca.Function  # z -> the applied inputs at every step (n_u x N)
     cost: ca.Function  # z -> window cost
     options: dict[str, ca.Function]  # nlpsol's jac_g, grad_f, hess_lag from compiled.py
 
@@ -173,8 +183,6 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
     ubx[n_x * M:] = np.tile((hi - u0) / u_scale, M)
     per_step_u = ca.horzcat(*[U[:, :-1] + (i + 1) / m * dU for i in range(m)])
     order = [i * M + j for j in range(M) for i in range(m)]  # step-major: interval j, step i
-    Xs = interval_function(model, s["dt"], m).map(M)(X[:, :-1], U[:, :-1], U[:, 1:],
-                                                      drive.p.T, drive.d.T)
     layout = _Layout(n_x, n_u, M, x_scale, u_scale)
     g_all = ca.vertcat(*g)
     # g with its nonlinear parts (the intervals' x_end and limited states) zeroed: the rest is
@@ -199,7 +207,7 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
                guess=np.zeros(z.shape[0]), lbx=lbx, ubx=ubx,
                lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), x_scale=x_scale,
                u_scale=u_scale, u_start=u0,
-               trajectory=ca.Function("trajectory", [z], [Xs, per_step_u[:, order]]),
+               inputs=ca.Function("inputs", [z], [per_step_u[:, order]]),
                cost=ca.Function("cost", [z], [cost]), options=options)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..open_loop import Drive, envelope_violation
 from ..params import condition_values, model_of
-from .problem import Nlp, Window, build, commands
+from .problem import Nlp, Window, build, commands, rollout
 
 #: IPOPT statuses read as an optimum (to IPOPT's tolerance) and as a proof of infeasibility.
 OPTIMAL = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -26,7 +26,7 @@ CHECK_TOL = 1e-7
 
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                  "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 500,
-                 "ipopt.mu_strategy": "adaptive",
+                 "ipopt.mu_strategy": "adaptive", "ipopt.acceptable_constr_viol_tol": 1e-6,
                  # the final multipliers of the bounds would need derivatives of the
                  # compiled intervals CasADi does not have (its own: see compiled.py)
                  "calc_lam_p": False, "calc_lam_x": False}
@@ -34,7 +34,8 @@ IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
 
 @dataclass(frozen=True)
 class Solution:
-    """What IPOPT returned, read: status, and for an optimum the per-step trajectory."""
+    """What IPOPT returned, read: status, and for an optimum the per-step trajectory of the
+    plant under its inputs and the cost of that trajectory."""
 
     status: str  # optimal | infeasible | failed
     ipopt_status: str
@@ -80,11 +81,12 @@ def solve(s: dict[str, Any], w: Window, drive: Drive) -> Solution:
     if ipopt_status not in OPTIMAL:
         return Solution("failed", ipopt_status, iterations, seconds,
                         f"IPOPT stopped: {ipopt_status}")
-    z = res["x"]
-    xs, us = (np.asarray(v) for v in nlp.trajectory(z))
-    x, u = xs.T, us.T
+    model = model_of(s)
+    u = np.asarray(nlp.inputs(res["x"])).T
+    x = rollout(model, s["dt"], w.start.x, u, drive)
     cmd = commands(s, w.start, u)
-    cost = float(res["f"])
+    e = x[:, list(model.output_indices)] - drive.ref
+    cost = float(np.mean(e**2 @ np.asarray(w.weights)))
     problem = check(s, w, nlp, x, u, cmd)
     if not np.isfinite(cost) or problem:
         return Solution("failed", ipopt_status, iterations, seconds,
