@@ -214,3 +214,26 @@ def test_the_compiled_derivatives_are_casadis(monkeypatch: pytest.MonkeyPatch) -
     H = dense(nlp.options["hess_lag"](z0, [], lam_f, lam))
     H_ref = dense(ca.Function("H", [z], [ca.hessian(lam_f * f + ca.dot(ca.DM(lam), g), z)[0]])(z0))
     np.testing.assert_allclose(H, np.triu(H_ref), rtol=1e-9, atol=1e-9 * np.abs(H_ref).max())
+
+
+@pytest.mark.slow
+def test_the_flyable_ceiling_bisects_over_the_corners(monkeypatch: pytest.MonkeyPatch) -> None:
+    """margin --oracle's bisection on a 0.1 s recovery window: Delta 0.45 holds in every corner
+    (nothing leaves the envelope in 0.1 s); with alpha_max below the trim's, Delta 0 fails at
+    its first corner and the rest are cancelled."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ahv_codegen.oracle import ceiling, recovery
+
+    monkeypatch.setattr(recovery, "RECOVERY", 0.1)
+    base = scenarios.load("paper")
+    with ThreadPoolExecutor(1) as pool:
+        held = ceiling.oracle_ceiling(base, 0.2, (0.0, 0.45), pool, quiet=True)
+        tight = scenarios.load("paper", {"envelope": {"alpha_max": 0.03}})
+        failed = ceiling.oracle_ceiling(tight, 0.2, (0.0, 0.45), pool, quiet=True)
+    assert held["delta_ceiling"] == 0.45 and held["upper_bound"] is None
+    assert len(held["tried"][0]["corners"]) == 64
+    assert all(c["status"] == "optimal" for c in held["tried"][0]["corners"])
+    assert failed["delta_ceiling"] is None and failed["upper_bound"] == 0.0
+    statuses = [c["status"] for t in failed["tried"] for c in t["corners"]]
+    assert "infeasible" in statuses and len(statuses) < 2 * 64

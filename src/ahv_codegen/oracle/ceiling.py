@@ -43,6 +43,8 @@ def oracle_ceiling(base: Mapping[str, Any], tol: float, bracket: tuple[float, fl
         done: list[dict[str, Any]] = []
         futures = [executor.submit(corner_status, (s, c)) for c in range(2 ** n)]
         for future in as_completed(futures):
+            if future.cancelled():
+                continue
             record = future.result()
             done.append({**record, "label": signs_label(corner_signs(record["corner"], n))})
             if record["status"] != "optimal":  # the Delta fails: the corners not started wait
