@@ -110,7 +110,6 @@ class Nlp:
     u_scale: np.ndarray
     u_start: np.ndarray  # U_0: the inputs last applied before the window
     inputs: ca.Function  # z -> the applied inputs at every step (n_u x N)
-    cost: ca.Function  # z -> window cost
     options: dict[str, ca.Function]  # nlpsol's jac_g, grad_f, hess_lag from compiled.py
 
 
@@ -207,8 +206,7 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
                guess=np.zeros(z.shape[0]), lbx=lbx, ubx=ubx,
                lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), x_scale=x_scale,
                u_scale=u_scale, u_start=u0,
-               inputs=ca.Function("inputs", [z], [per_step_u[:, order]]),
-               cost=ca.Function("cost", [z], [cost]), options=options)
+               inputs=ca.Function("inputs", [z], [per_step_u[:, order]]), options=options)
 
 
 @dataclass(frozen=True)
