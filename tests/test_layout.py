@@ -19,13 +19,14 @@ from ahv_codegen.core.paths import PROJECT_ROOT
 SRC = PROJECT_ROOT / "src" / "ahv_codegen"
 DERIVE = PROJECT_ROOT / "derive"
 #: Each subpackage's rank: a module may import its own subpackage and those of lower rank only.
-RANKS = {"core": 0, "compiled": 1, "sim": 2, "studies": 3, "report": 3, "fmu": 3, "cli": 4}
+RANKS = {"core": 0, "compiled": 1, "sim": 2, "oracle": 2.5, "studies": 3, "report": 3, "fmu": 3,
+         "cli": 4}
 #: derive's plain tables (no CasADi, no SX): what the runtime may import at the top of a module.
 TABLES = ("ahv_codegen.derive.models", "ahv_codegen.derive.model_def",
           "ahv_codegen.derive.loop_layout")
 #: The old entry points, each an alias of `ahv <command>`: `python -m ahv_codegen.<name>`.
 ALIASES = ("sim", "report", "campaign", "margin", "conditions", "bench", "cruise", "prebuild",
-           "fmu", "derive")
+           "fmu", "derive", "oracle")
 MAX_LINES = 500
 
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ahv_codegen import scenario as scenarios
-from ahv_codegen.oracle.cli import main as oracle
-from ahv_codegen.sim import main as sim
+from ahv_codegen.core import scenario as scenarios
+from ahv_codegen.cli.oracle import main as oracle
+from ahv_codegen.cli.sim import main as sim
 
 #: The elevator with a 20 ms lag and both rate limits: the actuators the oracle must model.
 ACTUATORS = "[actuators]\ndelta_e_bandwidth = 50.0\ndelta_e_rate = 0.5\neta_c_rate = 0.5\n"
@@ -181,10 +181,10 @@ def test_the_compiled_derivatives_are_casadis(monkeypatch: pytest.MonkeyPatch) -
 
     import casadi as ca
 
-    from ahv_codegen.campaign import corner_signs
+    from ahv_codegen.studies.points import corner_signs
     from ahv_codegen.oracle import compiled, problem
-    from ahv_codegen.open_loop import drive, trim_start
-    from ahv_codegen.simulate import start_trim
+    from ahv_codegen.sim.open_loop import drive, trim_start
+    from ahv_codegen.sim.simulate import start_trim
 
     real = problem.local_functions
 
@@ -223,14 +223,15 @@ def test_the_flyable_ceiling_bisects_over_the_corners(monkeypatch: pytest.Monkey
     its first corner and the rest are cancelled."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from ahv_codegen.oracle import ceiling, recovery
+    from ahv_codegen.oracle import recovery
+    from ahv_codegen.studies import flyable
 
     monkeypatch.setattr(recovery, "RECOVERY", 0.1)
     base = scenarios.load("paper")
     with ThreadPoolExecutor(1) as pool:
-        held = ceiling.oracle_ceiling(base, 0.2, (0.0, 0.45), pool, quiet=True)
+        held = flyable.oracle_ceiling(base, 0.2, (0.0, 0.45), pool, quiet=True)
         tight = scenarios.load("paper", {"envelope": {"alpha_max": 0.03}})
-        failed = ceiling.oracle_ceiling(tight, 0.2, (0.0, 0.45), pool, quiet=True)
+        failed = flyable.oracle_ceiling(tight, 0.2, (0.0, 0.45), pool, quiet=True)
     assert held["delta_ceiling"] == 0.45 and held["upper_bound"] is None
     assert len(held["tried"][0]["corners"]) == 64
     assert all(c["status"] == "optimal" for c in held["tried"][0]["corners"])

@@ -1,5 +1,7 @@
+"""`python -m ahv_codegen.oracle`: an alias of `ahv oracle`."""
+
 import sys
 
-from .cli import main
+from ..cli import alias
 
-sys.exit(main())
+sys.exit(alias("oracle"))

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from ..build import LibrarySpec, ensure_library
+from ..compiled.build import LibrarySpec, ensure_library
 from ..derive.model_def import ModelDefinition
 
 #: The interval's functions are large straight-line code: -O1 compiles them in about a minute
@@ -62,7 +62,7 @@ def local_sx(shooting: ca.Function) -> tuple[ca.Function, ...]:
 @functools.lru_cache(maxsize=8)
 def local_functions(model: ModelDefinition, dt: float, m: int) -> LocalFunctions:
     """The compiled interval functions of model at dt over m steps (built on first use)."""
-    from ..loop_library import generated_source
+    from ..compiled.sources import generated_source
     from .problem import shooting_function
 
     functions = local_sx(shooting_function(model, dt, m))

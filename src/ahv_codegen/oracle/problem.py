@@ -23,9 +23,9 @@ import numpy as np
 
 from ..derive.loop_layout import actuator_slots, lagged_index
 from ..derive.model_def import ModelDefinition
-from ..derive.symbolic import build_model
-from ..open_loop import Drive, Start, disturbed, rk4
-from ..params import condition_values, model_of
+from ..compiled.params import condition_values
+from ..core.scenario import model_of
+from ..sim.open_loop import Drive, Start, disturbed, rk4
 from .compiled import local_functions
 
 #: Constraints of the NLP are tightened by this much (relative) so that the replay of a solution,
@@ -51,6 +51,8 @@ class Window:
 def interval_function(model: ModelDefinition, dt: float, m: int) -> ca.Function:
     """(x, u_a, u_b, P (n_p x m), D (n_d x m)) -> the states after each of m RK4 steps (n_x x m),
     the applied input going linearly from u_a to u_b (reaching u_b at the last step)."""
+    from ..derive.symbolic import build_model  # the symbolic side, where the NLP is made
+
     sym = build_model(model)
     f = ca.Function("xdot", [sym.x, sym.u, sym.p], [sym.xdot])
     n_d = len(model.loop.disturbance)

@@ -7,15 +7,16 @@ from typing import Any
 
 import numpy as np
 
-from .cli import DEFAULT_INTERVAL, DEFAULT_WEIGHTS, RECOVERY
+from .request import DEFAULT_INTERVAL, DEFAULT_WEIGHTS, RECOVERY
 
 
 def recovery(s: dict[str, Any]) -> dict[str, Any]:
     """The oracle's record (status, IPOPT's status, seconds; for an optimum the cost and the rms
     and peak errors) over scenario s's recovery window."""
-    from ..open_loop import drive, trim_start
-    from ..params import model_of, steps
-    from ..simulate import start_trim
+    from ..compiled.params import steps
+    from ..core.scenario import model_of
+    from ..sim.open_loop import drive, trim_start
+    from ..sim.simulate import start_trim
     from .problem import Window
     from .solve import solve
 

@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from .. import scenario as scenarios
-from ..atomic import write_atomic
-from ..open_loop import Replay, csv_bytes, npz_bytes, timeseries
-from ..params import model_of
+from ..core import scenario as scenarios
+from ..core.atomic import write_atomic
+from ..core.scenario import model_of
+from ..sim.open_loop import Replay, csv_bytes, npz_bytes, timeseries
 from .problem import Window
 from .solve import Solution
 
@@ -71,14 +71,14 @@ class Answer:
 
     def errors(self) -> np.ndarray:
         """(N, n_y) tracking errors after each step of the window."""
-        from ..open_loop import drive
+        from ..sim.open_loop import drive
 
         model = model_of(self.scenario)
         ref = drive(self.scenario, self.window.start, self.window.n_steps).ref
         return self.solution.x[:, list(model.output_indices)] - ref
 
     def series(self) -> tuple[tuple[str, ...], np.ndarray]:
-        from ..open_loop import drive
+        from ..sim.open_loop import drive
 
         sol, w = self.solution, self.window
         ref = drive(self.scenario, w.start, w.n_steps).ref

@@ -14,8 +14,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..open_loop import Drive, envelope_violation
-from ..params import condition_values, model_of
+from ..compiled.params import condition_values
+from ..core.scenario import model_of
+from ..sim.open_loop import Drive, envelope_violation
 from .problem import Nlp, Window, build, commands, rollout
 
 #: IPOPT statuses read as an optimum (to IPOPT's tolerance) and as a proof of infeasibility.

@@ -79,7 +79,7 @@ def oracle_condition(job: tuple[str, dict[str, Any]]) -> dict[str, Any]:
 def window_run(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     """A cell's run stopped at the end of the oracle's window: its after-switch metrics are over
     [t_switch, t_switch + 20 s], what the ratio to the oracle compares."""
-    from ..oracle.cli import RECOVERY
+    from ..oracle.request import RECOVERY
 
     condition, controller, s = job
     s = {**s, "t_final": s["uncertainty"]["t_switch"] + RECOVERY}

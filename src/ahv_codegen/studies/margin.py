@@ -56,7 +56,7 @@ class MarginConfig:
     bracket: tuple[float, float] = DEFAULT_BRACKET
     workers: int | None = None
     out: Path | None = None
-    oracle: bool = False  # also the flyable ceiling (oracle/ceiling.py)
+    oracle: bool = False  # also the flyable ceiling (studies/flyable.py)
 
     @property
     def folder(self) -> Path:
@@ -281,7 +281,7 @@ def run(config: MarginConfig, *, quiet: bool = False) -> dict[str, Any]:
             found = margin(config, pool, model_of(base.scenario), quiet=quiet,
                            progress=not quiet and sys.stderr.isatty())
             if config.oracle:
-                from ..oracle.ceiling import oracle_ceiling
+                from .flyable import oracle_ceiling
 
                 found["oracle_ceiling"] = oracle_ceiling(base.scenario, config.tol,
                                                          config.bracket, pool, quiet=quiet)

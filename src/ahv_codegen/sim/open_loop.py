@@ -19,10 +19,11 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
-from .derive.loop_layout import actuator_slots, lagged_index, log_columns
-from .derive.model_def import ModelDefinition
-from .errors import InputError
-from .params import condition_values, model_of, steps
+from ..derive.loop_layout import actuator_slots, lagged_index, log_columns
+from ..derive.model_def import ModelDefinition
+from ..core.errors import InputError
+from ..core.scenario import model_of
+from ..compiled.params import condition_values, steps
 from .trim import TrimPoint
 
 #: The file a run writes with its full loop state at the requested times (sim --state-at).
@@ -85,7 +86,7 @@ def trim_start(s: dict[str, Any], point: TrimPoint, k0: int) -> Start:
     """The trim at step k0 where the references are then: the references filtered from t = 0
     (at rest at the start trim point's outputs), the plant trimmed (nominal p) at their values
     at k0 and its actuators holding that trim, as a controller tracking them would be near."""
-    from .model import load_model
+    from ..compiled.model import load_model
     from .trim import trim
 
     model = model_of(s)
@@ -183,7 +184,7 @@ def actuator_step(s: dict[str, Any], cmd: Any, act: Any) -> tuple[Any, Any]:
 
 def compiled_step(s: dict[str, Any]) -> ca.Function:
     """(x, act, cmd, p, d) -> (x_next, act_next, u): one step of the compiled plant."""
-    from .model import load_model
+    from ..compiled.model import load_model
 
     model = model_of(s)
     dyn = load_model(s["model"]).function("dynamics")
@@ -322,8 +323,8 @@ def states_bytes(s: dict[str, Any], states: dict[int, np.ndarray]) -> bytes:
     and actuator parts (what --from reads)."""
     import io
 
-    from .derive.loop_layout import loop_state_layout
-    from .params import structure_of
+    from ..compiled.params import structure_of
+    from ..derive.loop_layout import loop_state_layout
 
     layout = loop_state_layout(structure_of(s), model=model_of(s))
     ks = sorted(states)
@@ -365,7 +366,7 @@ def open_loop_files(s: dict[str, Any], r: Replay) -> dict[str, bytes]:
     """metrics.json, timeseries.csv/.npz and scenario.toml of an open-loop run."""
     import json
 
-    from . import scenario as scenarios
+    from ..core import scenario as scenarios
 
     columns, rows = timeseries(s, r)
     return {"metrics.json": (json.dumps(run_metrics(s, r), indent=2) + "\n").encode(),

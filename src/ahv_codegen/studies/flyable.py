@@ -11,14 +11,14 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from .cli import DEFAULT_INTERVAL, RECOVERY
+from ..oracle.request import DEFAULT_INTERVAL, RECOVERY
 
 
 def corner_status(job: tuple[dict[str, Any], int]) -> dict[str, Any]:
     """One corner's oracle over the recovery window: (scenario, corner) -> its record."""
-    from ..campaign import corner_signs
-    from ..params import model_of
-    from .recovery import recovery
+    from ..core.scenario import model_of
+    from ..oracle.recovery import recovery
+    from .points import corner_signs
 
     base, corner = job
     n = model_of(base).n_params
@@ -29,9 +29,13 @@ def corner_status(job: tuple[dict[str, Any], int]) -> dict[str, Any]:
 def oracle_ceiling(base: Mapping[str, Any], tol: float, bracket: tuple[float, float],
                    executor: Any, *, quiet: bool = False) -> dict[str, Any]:
     """Bisection of the flyable ceiling over bracket; every Delta tried with its corners."""
-    from ..campaign import corner_signs, signs_label
-    from ..margin import _bisect_and_say, _outcome, _say
-    from ..params import model_of
+    from ..core.scenario import model_of
+    from .margin import bisect
+    from .points import corner_signs, signs_label
+
+    def say(text: str) -> None:
+        if not quiet:
+            print(text, flush=True)
 
     n = model_of(dict(base)).n_params
     tried: dict[float, list[dict[str, Any]]] = {}
@@ -52,14 +56,16 @@ def oracle_ceiling(base: Mapping[str, Any], tol: float, bracket: tuple[float, fl
                     other.cancel()
         tried[delta] = sorted(done, key=lambda r: r["corner"])
         bad = [r for r in done if r["status"] != "optimal"]
-        _say(f"oracle: Delta = {delta:g} {'holds' if not bad else 'fails'} "
-             f"({len(bad)} of {len(done)} corners solved not flyable"
-             + (f"; first: corner {bad[0]['corner']} ({bad[0]['label']}) {bad[0]['status']})"
-                if bad else ")"), quiet)
+        say(f"oracle: Delta = {delta:g} {'holds' if not bad else 'fails'} "
+            f"({len(bad)} of {len(done)} corners solved not flyable"
+            + (f"; first: corner {bad[0]['corner']} ({bad[0]['label']}) {bad[0]['status']})"
+               if bad else ")"))
         return not bad
 
-    result = _bisect_and_say(holds, *bracket, tol, "oracle", quiet, "flyable ceiling")
-    return {**_outcome(result, "flyable ceiling", "delta_ceiling"),
+    result = bisect(holds, *bracket, tol, lambda a, b: say(f"oracle: bracket [{a:g}, {b:g}]"))
+    say(f"oracle: {result.statement('flyable ceiling')}")
+    return {"delta_ceiling": result.lo, "upper_bound": result.hi,
+            "statement": result.statement("flyable ceiling"), "brackets": result.brackets,
             "window": f"[t_switch, t_switch + {RECOVERY:g} s] from the trim before the switch",
             "interval": DEFAULT_INTERVAL,
             "tried": [{"delta": d, "corners": tried[d]} for d in sorted(tried)]}
