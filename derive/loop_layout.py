@@ -22,11 +22,28 @@ from .models import DEFAULT_MODEL
 CHANNELS = 2
 
 
+def no_loop_reason(model: ModelDefinition) -> str:
+    """Why a model without a LoopSpec is not flown: its decoupling matrix, when an input enters
+    none of the outputs' derivatives at their relative degrees (no loop can exist), else that
+    it declares none."""
+    from .lie import is_identically_zero  # CasADi: only on this path
+    from .terms import derive
+
+    B = derive(model).input_matrix
+    absent = [q.name for j, q in enumerate(model.inputs) if is_identically_zero(B[:, j])]
+    if absent:
+        tops = ", ".join(o.state + "'" * o.degree for o in model.outputs)
+        return (f"model {model.name!r} cannot be flown by the RBF-DSC loop: its decoupling matrix "
+                f"of ({', '.join(o.state for o in model.outputs)}) is singular, "
+                f"{' and '.join(absent)} entering none of {tops}")
+    return (f"model {model.name!r} has no loop (LoopSpec): it is emitted and cross-checked, not "
+            "flown by the RBF-DSC loop")
+
+
 def loop_spec(model: ModelDefinition) -> LoopSpec:
     """The model's loop needs, once its shape is the one the RBF-DSC design handles."""
     if model.loop is None:
-        raise ModelDefinitionError(f"model {model.name!r} has no loop (LoopSpec): it is emitted "
-                                   "and cross-checked, not flown by the RBF-DSC loop")
+        raise ModelDefinitionError(no_loop_reason(model))
     n_y, n_u = len(model.outputs), model.n_inputs
     if (n_y, n_u) != (CHANNELS, CHANNELS):
         raise ModelDefinitionError(f"the RBF-DSC loop needs two outputs and two inputs; model "

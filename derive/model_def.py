@@ -86,6 +86,17 @@ class Limit:
 
 
 @dataclass(frozen=True)
+class PublishedTrim:
+    """A trim the sources print, shown beside the model's own (ahv cruise) with the residuals
+    the model's equations leave there: a check of the transcription, and a sign of what the
+    model leaves out when they are not zero. values: (name, value) for the trim's conditions
+    and unknowns (SI; a tied input follows its state)."""
+
+    label: str
+    values: tuple[tuple[str, float], ...]
+
+
+@dataclass(frozen=True)
 class LoopSpec:
     """What the RBF-DSC closed loop needs beyond the equations (None: the model is emitted and
     cross-checked, not flown)."""
@@ -125,6 +136,7 @@ class ModelDefinition:
     #: pairs of parameters that enter the equations only as the product (1 + a)(1 + b): runs
     #: that differ by swapping them fly one model (a campaign counts them as one)
     products: tuple[tuple[str, str], ...] = ()
+    published_trims: tuple[PublishedTrim, ...] = ()
 
     def __post_init__(self) -> None:
         names = [q.name for q in self.states + self.inputs + self.params]
@@ -173,6 +185,12 @@ class ModelDefinition:
             if self.loop.lagged_input not in self.input_names:
                 raise ModelDefinitionError(f"model {self.name!r} has no input "
                                            f"{self.loop.lagged_input!r} (loop.lagged_input)")
+        for published in self.published_trims:
+            names = sorted(n for n, _ in published.values)
+            needed = sorted(t.conditions + t.unknowns)
+            if names != needed:
+                raise ModelDefinitionError(f"model {self.name!r}: published trim "
+                                           f"{published.label!r} gives {names}, not {needed}")
         for limit in self.envelope:
             self.state_index(limit.state)
             if limit.kind not in ("positive", "range", "abs") or limit.code < 2:

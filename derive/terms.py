@@ -8,7 +8,7 @@ sizes and docs all come from the model definition.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 
@@ -94,6 +94,10 @@ def derive(model: ModelDefinition) -> Derivation:
     sym = build_model(model)
     towers = tuple(lie_tower(o.state, sym.x[i], sym.x, sym.f, sym.G, o.degree)
                    for o, i in zip(model.outputs, model.output_indices))
+    if not sym.affine:  # the degrees were checked with G(x, u); B is emitted at u = 0
+        zero = ca.SX.zeros(sym.u.shape)
+        towers = tuple(replace(t, input_row=ca.substitute(t.input_row, sym.u, zero))
+                       for t in towers)
     return Derivation(model=sym, towers=towers)
 
 
@@ -181,8 +185,12 @@ def lie_function(d: Derivation) -> EmittedFunction:
     units = ", ".join(f"{entries[i][j]} [{_per(rates[i], q.unit)}]"
                       for i in range(n) for j, q in enumerate(model.inputs))
     x_port, _, p_port = ports_x_u_p(model)
+    doc = (f"Exact feedback-linearisation terms: {law}." if d.model.affine else
+           f"The model is not control-affine: f and B are the outputs' derivatives "
+           f"{', '.join(_primes(o.state, o.degree) for o in outs)} and their Jacobian in u, "
+           f"both at u = 0 ({law} to first order in u).")
     return EmittedFunction(
-        fn, f"Exact feedback-linearisation terms: {law}.",
+        fn, doc,
         (x_port, p_port),
         (*[Port(f"y{o.short}", o.degree, 1, f"{o.label} channel states {channel_doc(model, i)}")
            for i, o in enumerate(outs)],

@@ -62,10 +62,12 @@ class SympyModel:
 
     def lie_exprs(self, branch: Branch) -> dict[str, list[sp.Expr]]:
         """Channel states (y, .., y^(r-1)) of every output in order, drift terms L_f^r y, B rows
-        L_G L_f^(r-1) y (row-major) and the rows L_G L_f^k y, k < r-1, that must vanish."""
+        L_G L_f^(r-1) y (row-major), the rows L_G L_f^k y, k < r-1, that must vanish, and each
+        y^(r) along the whole field (f + B u, unless the model is not control-affine)."""
         drift = branch.xdot.subs({u: 0 for u in self.u})
         G = branch.xdot.jacobian(self.u)
-        out: dict[str, list[sp.Expr]] = {"channels": [], "f": [], "B": [], "lower": []}
+        out: dict[str, list[sp.Expr]] = {"channels": [], "f": [], "B": [], "lower": [],
+                                         "top": []}
         for o, i in zip(self.definition.outputs, self.definition.output_indices):
             chain = [self.x[i]]
             for _ in range(o.degree):
@@ -76,6 +78,7 @@ class SympyModel:
             out["f"].append(chain[-1])
             out["B"] += rows[-1]
             out["lower"] += [e for row in rows[:-1] for e in row]
+            out["top"].append(lie_derivative(chain[-2], self.x, branch.xdot))
         return out
 
     @functools.lru_cache(maxsize=None)

@@ -242,14 +242,25 @@ def _assert_close(fd: np.ndarray, exact: np.ndarray, rtol: float, what: str) -> 
         f"(RMS {rms:.3g}, allowed {rtol * rms:.3g})")
 
 
+def output_derivatives(compiled: CompiledModel, X: np.ndarray, U: np.ndarray,
+                       P: np.ndarray) -> np.ndarray:
+    """Each output's y^(r) at the rows (N, n_y): the compiled f + B u for a control-affine
+    model; sympy's derivative along the whole field for one that is not (its emitted f and B
+    are taken at u = 0, and their own check is test_c_matches_sympy)."""
+    if derive(compiled.definition).model.affine:
+        terms = lie_terms(compiled, X, P)
+        return terms["f"] + np.einsum("nij,nj->ni", terms["B"], U)
+    return reference(compiled.definition).evaluate("top", X, U, P)
+
+
 def test_output_derivative_matches_finite_differences(case: ModelCase, compiled: CompiledModel,
                                                        trajectory: Trajectory) -> None:
     """y^(r) from r-th differences of the simulated y equals f + B u: no formula involved."""
     d, tr = case.definition, trajectory
     ks = np.arange(SKIP, STEPS - HALF_WIDTH * SPACING, 25)
     window, offsets = _stencil(ks)
-    terms = lie_terms(compiled, tr.x0 + tr.dx[ks], np.broadcast_to(tr.p, (len(ks), d.n_params)))
-    exact = terms["f"] + np.einsum("nij,nj->ni", terms["B"], tr.u[ks])
+    X, P = tr.x0 + tr.dx[ks], np.broadcast_to(tr.p, (len(ks), d.n_params))
+    exact = output_derivatives(compiled, X, tr.u[ks], P)
     H = SPACING * DT
     for channel, (o, i) in enumerate(zip(d.outputs, d.output_indices)):
         fd = tr.dx[window, i] @ fd_weights(o.degree, offsets) / H**o.degree
@@ -263,9 +274,9 @@ def test_channel_chain_matches_finite_differences(case: ModelCase, compiled: Com
     last one's is f + B u."""
     d, tr = case.definition, trajectory
     every = np.arange(0, STEPS + 1)
-    terms = lie_terms(compiled, tr.x0 + tr.dx, np.broadcast_to(tr.p, (len(every), d.n_params)))
-    chain, u = terms["channels"], tr.u
-    top = terms["f"] + np.einsum("nij,nj->ni", terms["B"], u)
+    X, P = tr.x0 + tr.dx, np.broadcast_to(tr.p, (len(every), d.n_params))
+    chain = lie_terms(compiled, X, P)["channels"]
+    top = output_derivatives(compiled, X, tr.u, P)
     ks = np.arange(SKIP, STEPS - HALF_WIDTH * SPACING, 50)
     window, offsets = _stencil(ks)
     w1 = fd_weights(1, offsets) / (SPACING * DT)

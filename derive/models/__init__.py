@@ -16,7 +16,7 @@ from pathlib import Path
 from ..model_def import ModelDefinition, ModelDefinitionError
 
 #: Builtin models by name; the first is the default (the seed's vehicle, emitted into generated/).
-BUILTIN: tuple[str, ...] = ("ahv", "curved")
+BUILTIN: tuple[str, ...] = ("ahv", "curved", "parker", "parker-design")
 DEFAULT = BUILTIN[0]
 
 
@@ -30,16 +30,22 @@ def load(name_or_path: str = DEFAULT) -> ModelDefinition:
     path = Path(name_or_path)
     if path.suffix == ".py" and path.is_file():
         resolved = path.resolve()
-        builtin = resolved.parent == Path(__file__).parent and path.stem in BUILTIN
-        name_or_path = path.stem if builtin else str(resolved)  # a builtin's path: the builtin
+        name = path.stem.replace("_", "-")
+        builtin = resolved.parent == Path(__file__).parent and name in BUILTIN
+        name_or_path = name if builtin else str(resolved)  # a builtin's path: the builtin
     return _load(str(name_or_path))
+
+
+def module_name(name: str) -> str:
+    """The module of a builtin model: its name with "-" written "_" (parker-design)."""
+    return name.replace("-", "_")
 
 
 @functools.lru_cache(maxsize=None)
 def _load(name_or_path: str) -> ModelDefinition:
     path = Path(name_or_path)
     if name_or_path in BUILTIN:
-        module = importlib.import_module(f"{__name__}.{name_or_path}")
+        module = importlib.import_module(f"{__name__}.{module_name(name_or_path)}")
     else:
         if path.suffix != ".py" or not path.is_file():
             raise UnknownModelError(f"unknown model {name_or_path!r}: give one of "

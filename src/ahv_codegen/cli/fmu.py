@@ -56,8 +56,9 @@ def chosen(args: Any) -> tuple[dict[str, Any], ModelDefinition, dict[str, Fmu]]:
         named = load_model_definition(args.model) if args.model else None
     except ModelDefinitionError as e:
         raise InputError(f"--model: {e}") from None
-    try:  # a builtin --model is the scenario's model: its lists, its operating point
-        s = load(args.scenario, {"model": args.model} if args.model in BUILTIN else None)
+    flown = args.model in BUILTIN and named.loop is not None
+    try:  # a builtin --model with a loop is the scenario's model: its lists, its operating point
+        s = load(args.scenario, {"model": args.model} if flown else None)
     except ScenarioError as e:
         raise InputError(str(e) if str(e).startswith("--scenario") else f"--scenario: {e}") from None
     name = args.model or s["model"]

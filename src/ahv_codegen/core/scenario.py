@@ -18,7 +18,7 @@ from typing import Any
 import tomli_w
 
 from ..derive.model_def import ModelDefinition
-from ..derive.loop_layout import net_inputs, net_names
+from ..derive.loop_layout import net_inputs, net_names, no_loop_reason
 from ..derive.models import BUILTIN, DEFAULT, DEFAULT_MODEL
 from ..derive.models import load as load_definition
 from . import controllers
@@ -311,6 +311,8 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
     overrides = overrides or {}
     # the model decides the lengths of the lists: the last of paper, file and overrides naming it
     model = model_of(overrides, model_of(data, model_of(base).name).name)
+    if model.loop is None:  # its lists have no length to check against
+        raise ScenarioError(no_loop_reason(model))
     resolved = _merge(validate(base, model), validate(data, model))
     resolved = _merge(resolved, validate(overrides, model))
     resolved["model"] = model.name

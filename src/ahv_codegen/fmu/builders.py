@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+from ..derive.loop_layout import no_loop_reason
 from ..derive.model_def import ModelDefinition
 from ..derive.models import BUILTIN
 from .closed_loop_fmu import closed_loop_fmu
@@ -36,8 +37,7 @@ def loop_refusal(model: ModelDefinition, name: str, asked: list[str]) -> str | N
     if not loop:
         return None
     if model.loop is None:
-        return (f"--fmus {' '.join(loop)}: model {model.name!r} has no closed loop (no LoopSpec); "
-                "only its plant FMU exists")
+        return f"--fmus {' '.join(loop)}: {no_loop_reason(model)}; only its plant FMU exists"
     if name not in BUILTIN:
         return (f"--fmus {' '.join(loop)}: the closed loop flies builtin models only "
                 f"({', '.join(BUILTIN)}); a model file gives its plant FMU")
