@@ -36,8 +36,8 @@ def no_loop_reason(model: ModelDefinition) -> str:
         return (f"model {model.name!r} cannot be flown by the RBF-DSC loop: its decoupling matrix "
                 f"of ({', '.join(o.state for o in model.outputs)}) is singular, "
                 f"{' and '.join(absent)} entering none of {tops}")
-    return (f"model {model.name!r} has no loop (LoopSpec): it is emitted and cross-checked, not "
-            "flown by the RBF-DSC loop")
+    return (f"model {model.name!r} has no loop (LoopSpec): it is emitted and cross-checked, no "
+            "closed loop flies it")
 
 
 def loop_spec(model: ModelDefinition) -> LoopSpec:

@@ -704,6 +704,29 @@ def test_the_curved_model_exports_its_own_plant_fmu_that_holds_its_own_trim(tmp_
     np.testing.assert_allclose([result[-1][n] for n in STATE], curved.state, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.parametrize("name", ["parker", "parker-design"])
+def test_parkers_models_export_their_plant_fmu_alone_valid_and_holding_their_trim(
+        tmp_path: Path, name: str) -> None:
+    """A builtin model without a loop: `--model NAME` alone gives its plant FMU (no scenario of
+    another model's lists is asked for); both validators pass it, and the ME FMU started at the
+    model's trim stays there (the vehicle is open-loop unstable: 0.5 s keeps rounding small)."""
+    assert fmu_main(["--out", str(tmp_path), "--model", name]) == 0
+    d = load_definition(name)
+    fmu = tmp_path / f"{d.prefix}_plant.fmu"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [fmu.name]
+    assert validate_fmu(str(fmu)) == []
+    done = _fmutool_check(fmu)
+    assert done.returncode == 0 and "ERROR" not in done.stdout + done.stderr, done.stdout
+    point = trim(*d.operating_point, model=load_model(name))
+    start = {v.name: float(v.start) for v in read_model_description(str(fmu)).modelVariables
+             if v.name.endswith("_0")}
+    assert [start[f"{n}_0"] for n in d.state_names] == point.state.tolist()
+    result = fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=0.5,
+                               output=list(d.state_names))
+    np.testing.assert_allclose([result[-1][n] for n in d.state_names], point.state, rtol=1e-9,
+                               atol=1e-9)
+
+
 def test_a_model_file_exports_a_plant_fmu_and_a_bad_model_is_one_line_exit_2(
         tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """Any model file: emitted, compiled and wrapped on demand; units with products and SI
