@@ -13,7 +13,7 @@ demand into the build cache (ahv_codegen.compiled.batch_library) under a hash of
 
 from __future__ import annotations
 
-from .controller import ClosedLoop
+from .closed_loop import ClosedLoop
 from .loop_emit import driver_values, kernel_values
 from .loop_layout import Structure
 from .render import render

@@ -14,7 +14,7 @@ import textwrap
 import casadi as ca
 
 from .c_emit import casadi_source
-from .controller import ClosedLoop
+from .closed_loop import ClosedLoop
 from .math_constants import math_constants
 from .loop_layout import (Layout, LoopNames, Structure, axis_points, controller_param_layout,
                           controller_state_layout, envelope_checks, lagged_index, log_columns,

@@ -37,9 +37,9 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+#: Every module written by hand: the runtime and the symbolic side, derive/models included (the
+#: emitted Python prints in generated/ are output, like the C).
 FILES = {module_name(p): p for p in sorted([*SRC.rglob("*.py"), *DERIVE.rglob("*.py")])}
-#: The runtime, whose modules stay under MAX_LINES (derive/ is the symbolic side: not yet).
-RUNTIME = [name for name, path in FILES.items() if path.is_relative_to(SRC)]
 
 
 def imports(name: str) -> list[tuple[str, str | None, bool]]:
@@ -146,8 +146,9 @@ def test_only_the_command_line_parses_arguments() -> None:
     assert parsing and all(stage(n) == "cli" for n in parsing), parsing
 
 
-def test_no_runtime_module_is_over_500_lines() -> None:
-    long = {name: n for name in RUNTIME
+def test_no_module_is_over_500_lines() -> None:
+    assert any(path.is_relative_to(DERIVE / "models") for path in FILES.values())
+    long = {name: n for name in FILES
             if (n := len(FILES[name].read_text().splitlines())) > MAX_LINES}
     assert long == {}
 

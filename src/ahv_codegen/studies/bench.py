@@ -140,7 +140,7 @@ def per_call(inputs: RunInputs, xi0: np.ndarray, steps: int, step: ca.Function) 
 
 def symbolic_step() -> ca.Function:
     """The closed-loop step as an SX Function (the VM evaluates it; nothing is compiled)."""
-    from ..derive.controller import ClosedLoop
+    from ..derive.closed_loop import ClosedLoop
     from ..derive.loop_layout import DEFAULT_STRUCTURE
     from ..derive.terms import derive
 
