@@ -20,7 +20,7 @@ from .model_def import ModelDefinition
 from .models import DEFAULT_MODEL
 from .python_emit import MATH_NAMES, python_function
 from .render import render
-from .terms import derive, model_functions
+from .terms import derive, drift_entries, input_matrix_entries, model_functions
 
 
 def common_values(model: ModelDefinition, source: str | None = None) -> dict:
@@ -30,15 +30,27 @@ def common_values(model: ModelDefinition, source: str | None = None) -> dict:
                 input_names=model.input_names, param_names=model.param_names)
 
 
+def example_names(model: ModelDefinition) -> dict[str, list[tuple[str, str]]]:
+    """Per line the example prints, the (name, unit) of each of its numbers, in order."""
+    return {"trim": [(n, model.unit_of(n)) for n in model.trim.unknowns],
+            "x": [(q.name, q.unit) for q in model.states],
+            **{f"f_{o.short}": [entry] for o, entry in zip(model.outputs, drift_entries(model))},
+            "B": [entry for row in input_matrix_entries(model) for entry in row]}
+
+
 def example_values(model: ModelDefinition) -> SimpleNamespace:
-    """What templates/example.c.j2 needs: the trim problem and the Lie outputs, as C text."""
+    """What templates/example.c.j2 needs: the trim problem and the Lie outputs, as C text; the
+    comment line naming each printed line's numbers ("# x: V [m/s], h [m], ..."), a C string."""
     t = model.trim
+    heads = {key: (f"# {key}: " + ", ".join(f"{n} [{u}]" for n, u in entries))
+             .replace("\\", "\\\\").replace('"', '\\"')
+             for key, entries in example_names(model).items()}
     macros = [f"CRUISE_{n.upper()}" for n in t.conditions]
     values = {n: m for n, m in zip(t.conditions, macros)}
     values.update({n: f"z[{i}]" for i, n in enumerate(t.unknowns)})
     n_y, n_u = len(model.outputs), model.n_inputs
     return SimpleNamespace(
-        what=t.what, noun=model.noun, point_label="cruise point", n=len(t.unknowns), n_x=model.n_states,
+        what=t.what, noun=model.noun, heads=heads, point_label="cruise point", n=len(t.unknowns), n_x=model.n_states,
         n_p=model.n_params, n_y=n_y, n_u=n_u, outputs=model.outputs,
         p_zeros=", ".join("0" for _ in model.params),
         unknowns=", ".join(t.unknowns), condition_names=", ".join(t.conditions),

@@ -147,6 +147,18 @@ def channel_doc(model: ModelDefinition, i: int) -> str:
     return ", ".join(_with_unit(_primes(o.state, k), derivative_unit(unit, k)) for k in range(o.degree))
 
 
+def drift_entries(model: ModelDefinition) -> list[tuple[str, str]]:
+    """Per output, (name, unit) of its drift term f_i: ("L_f^3 V", "m/s^4")."""
+    return [(f"L_f^{o.degree} {o.state}", derivative_unit(output_unit(model, i), o.degree))
+            for i, o in enumerate(model.outputs)]
+
+
+def input_matrix_entries(model: ModelDefinition) -> list[list[tuple[str, str]]]:
+    """B's rows of (name, unit): b_ij, f_i's unit per input j's, so b_ij u_j is in f_i's."""
+    return [[(f"b{i + 1}{j + 1}", _per(unit, q.unit)) for j, q in enumerate(model.inputs)]
+            for i, (_, unit) in enumerate(drift_entries(model))]
+
+
 # the emitted functions ------------------------------------------------------------------------
 def dynamics_function(d: Derivation) -> EmittedFunction:
     m, model = d.model, d.definition
@@ -177,13 +189,11 @@ def lie_function(d: Derivation) -> EmittedFunction:
         f"{model.prefix}_lie", [m.x, m.p],
         [*[t.channel_states for t in d.towers], d.drift_terms, d.input_matrix],
         ["x", "p"], [*[f"y{o.short}" for o in outs], "f", "B"])
-    rates = [derivative_unit(output_unit(model, i), o.degree) for i, o in enumerate(outs)]
     law = ", ".join(f"{_primes(o.state, o.degree)} = f_{o.short} + B[{i},:] u"
                     for i, o in enumerate(outs))
-    entries = [[f"b{i + 1}{j + 1}" for j in range(model.n_inputs)] for i in range(n)]
-    matrix = "[" + ", ".join("[" + ", ".join(row) + "]" for row in entries) + "]"
-    units = ", ".join(f"{entries[i][j]} [{_per(rates[i], q.unit)}]"
-                      for i in range(n) for j, q in enumerate(model.inputs))
+    entries = input_matrix_entries(model)
+    matrix = "[" + ", ".join("[" + ", ".join(n for n, _ in row) + "]" for row in entries) + "]"
+    units = ", ".join(_with_unit(*entry) for row in entries for entry in row)
     x_port, _, p_port = ports_x_u_p(model)
     doc = (f"Exact feedback-linearisation terms: {law}." if d.model.affine else
            f"The model is not control-affine: f and B are the outputs' derivatives "
@@ -195,7 +205,7 @@ def lie_function(d: Derivation) -> EmittedFunction:
         (*[Port(f"y{o.short}", o.degree, 1, f"{o.label} channel states {channel_doc(model, i)}")
            for i, o in enumerate(outs)],
          Port("f", n, 1, "drift terms " + ", ".join(
-             f"f_{o.short} = L_f^{o.degree} {o.state} [{rates[i]}]" for i, o in enumerate(outs))),
+             f"f_{o.short} = {_with_unit(*e)}" for o, e in zip(outs, drift_entries(model)))),
          Port("B", n, model.n_inputs, f"input matrix {matrix} (column-major): {units}")))
 
 

@@ -8,6 +8,7 @@ doc's own derive command) and every `--model-file PATH` given to pytest.
 
 from __future__ import annotations
 
+import re
 import shlex
 import shutil
 import subprocess
@@ -88,12 +89,30 @@ def tutorial_model_source() -> str:
     return blocks[0]
 
 
-def tutorial_output() -> dict[str, list[str]]:
+ExampleOutput = tuple[dict[str, list[tuple[str, str]]], dict[str, list[str]]]
+
+
+def example_output(text: str) -> ExampleOutput:
+    """(names, values) of the example program's output: per key, the (name, unit) pairs of its
+    comment line `# key: name [unit], ...` and the values of its line `key value...` (other
+    lines, make's, are skipped)."""
+    names, values = {}, {}
+    for line in text.splitlines():
+        if line.startswith("# "):
+            key, _, rest = line[2:].partition(": ")
+            names[key] = re.findall(r"(.+?) \[([^\]]*)\](?:, |$)", rest)
+            assert ", ".join(f"{n} [{u}]" for n, u in names[key]) == rest, line
+        elif line.split()[:1] and line.split()[0] in names:
+            values[line.split()[0]] = line.split()[1:]
+    return names, values
+
+
+def tutorial_output() -> ExampleOutput:
     """The example program's output as docs/extending.md shows it (the block that starts with
-    `trim`): the values of each line by its first word."""
+    `# trim:`), read as example_output reads the program's."""
     for _, block in tutorial_blocks():
-        if block.startswith("trim "):
-            return {line.split()[0]: line.split()[1:] for line in block.splitlines() if line}
+        if block.startswith("# trim: "):
+            return example_output(block)
     raise AssertionError(f"{TUTORIAL} shows no output of the example program")
 
 

@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 
 from ahv_codegen.derive.lie import RelativeDegreeError
-from ahv_codegen.derive.model_def import ModelDefinition
+from ahv_codegen.derive.model_def import ModelDefinition, output_unit
 from ahv_codegen.derive.terms import derive
 from ahv_codegen.compiled.model import CompiledModel
 from ahv_codegen.sim.trim import TrimPoint, trim
-from conftest import (TUTORIAL_ID, ModelCase, run, tutorial_argv, tutorial_line,
+from conftest import (TUTORIAL_ID, ModelCase, example_output, run, tutorial_argv, tutorial_line,
                       tutorial_model_source, tutorial_output)
 from sympy_reference import reference
 
@@ -349,13 +349,23 @@ def test_a_degree_off_by_one_is_rejected(case: ModelCase) -> None:
 def test_example_program_prints_the_trim_and_the_lie_terms(case: ModelCase,
                                                            compiled: CompiledModel) -> None:
     """`make -C FOLDER run` (the tutorial's: as docs/extending.md prints it): a trim of zero
-    residual, equal to Python's trim, and the Lie terms of the compiled model at it."""
+    residual, equal to Python's trim, and the Lie terms of the compiled model at it, each
+    number named (with its unit) by the comment line above its line, in the model's order."""
     d = case.definition
     out = run(list(case.example_argv), case.cwd).stdout
-    keys = {"trim", "x", "B", *(f"f_{o.short}" for o in d.outputs)}
-    values = {line.split()[0]: np.array(line.split()[1:], dtype=float)
-              for line in out.splitlines() if line.split()[:1] and line.split()[0] in keys}
-    assert set(values) == keys, out
+    names, printed = example_output(out)
+    named = {"trim": [(n, d.unit_of(n)) for n in d.trim.unknowns],
+             "x": [(q.name, q.unit) for q in d.states],
+             **{f"f_{o.short}": [(f"L_f^{o.degree} {o.state}", output_unit(d, i, o.degree))]
+                for i, o in enumerate(d.outputs)}}
+    assert set(printed) == set(names) == {*named, "B"}, out
+    for key, expected in named.items():
+        assert names[key] == expected, (key, out)
+    assert [n for n, _ in names["B"]] == [f"b{i + 1}{j + 1}" for i in range(len(d.outputs))
+                                          for j in range(d.n_inputs)], out
+    assert all(len(names[key]) == len(printed[key]) for key in printed), out
+    values = {key: np.array(v, dtype=float) for key, v in printed.items()}
+    keys = set(values)
     p0 = np.zeros((1, d.n_params))
     conditions = np.array([d.operating_point])
     residual = call(compiled, "trim_residual", values["trim"][None], conditions, p0)["r"].ravel()
@@ -369,8 +379,8 @@ def test_example_program_prints_the_trim_and_the_lie_terms(case: ModelCase,
         np.testing.assert_allclose(values[f"f_{o.short}"], terms["f"][0, i], rtol=1e-12, atol=0)
     np.testing.assert_allclose(values["B"], terms["B"][0].ravel(), rtol=1e-12, atol=0)
     if case.name == TUTORIAL_ID:  # and it is what docs/extending.md shows
-        shown = tutorial_output()
-        assert set(shown) == keys, shown
+        shown_names, shown = tutorial_output()
+        assert shown_names == names and set(shown) == keys, shown
         for k in keys:
             np.testing.assert_allclose(values[k], np.array(shown[k], dtype=float), rtol=1e-12,
                                        atol=0, err_msg=k)

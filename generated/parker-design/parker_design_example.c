@@ -6,7 +6,8 @@
  * Embedding example: trim the vehicle at the cruise point with Newton's method on
  * parker_design_trim_residual / parker_design_trim_jacobian, then evaluate the exact feedback-linearisation terms
  * with parker_design_lie and print them. Build with the Makefile beside this file: `make example`.
- * Output: one "name value..." line per quantity, values printed with 17 significant digits.
+ * Output: per quantity, a line "# key: name [unit], ..." naming its numbers, then the line
+ * "key value..." with the values in that order, printed with 17 significant digits.
  */
 #include <math.h>
 #include <stdio.h>
@@ -107,11 +108,16 @@ int main(void) {
   res[2] = f;
   res[3] = B;
   if (parker_design_lie(arg, res, iw, w, 0)) return 1;
+  puts("# trim: theta [rad], Phi [-], delta_e [rad]");
   printf("trim %.17g %.17g %.17g\n", z[0], z[1], z[2]);
+  puts("# x: V [m/s], h [m], gamma [rad], theta [rad], Q [rad/s], Phi [-], Phi_dot [1/s]");
   printf("x %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", x[0], x[1], x[2], x[3], x[4], x[5], x[6]);
+  puts("# f_v: L_f^3 V [m/s^4]");
   printf("f_v %.17g\n", f[0]);
+  puts("# f_h: L_f^4 h [m/s^4]");
   printf("f_h %.17g\n", f[1]);
-  /* B is column-major: B[0] = b11, B[1] = b21, B[2] = b12, B[3] = b22. */
+  /* B is column-major: B[0] = b11, B[1] = b21, B[2] = b12, B[3] = b22; printed row by row. */
+  puts("# B: b11 [m/s^4], b12 [m/s^4/rad], b21 [m/s^4], b22 [m/s^4/rad]");
   printf("B %.17g %.17g %.17g %.17g\n", B[0], B[2], B[1], B[3]);
   return 0;
 }
