@@ -63,10 +63,6 @@ def test_every_held_signal_reaches_its_handler_even_after_one_raises() -> None:
             signal.signal(signum, handler)
 
 
-#: The ahv-<command> scripts import ahv_codegen.cli.<command> (and with it the command's
-#: modules) before any handler is installed: a Ctrl-C there is still a traceback.
-OLD_SCRIPT = pytest.mark.xfail(strict=True, reason="the ahv-* scripts import their command "
-                               "before ahv_codegen.cli installs its handlers")
 #: An import every command makes at its top, before the rest of its imports: printed by
 #: -X importtime when it is done, so the Ctrl-C lands among the imports that follow.
 MARKER = "ahv_codegen.derive.models"
@@ -77,8 +73,8 @@ MARKER = "ahv_codegen.derive.models"
                                   ["ahv_codegen.margin", "--controller", "dsc"],
                                   ["ahv_codegen.fmu", "--fmus", "plant"],
                                   ["ahv_codegen"], ["ahv", "sim"],
-                                  pytest.param(["ahv-sim"], marks=OLD_SCRIPT),
-                                  pytest.param(["ahv-campaign", "--corners"], marks=OLD_SCRIPT)],
+                                  ["ahv-sim"],
+                                  ["ahv-campaign", "--corners"]],
                          ids=["sim", "campaign", "margin", "fmu", "package", "ahv", "ahv-sim",
                               "ahv-campaign"])
 def test_a_ctrl_c_during_the_imports_is_one_line_exit_130(tmp_path: Path, args: list[str]) -> None:

@@ -205,9 +205,9 @@ def test_the_old_scripts_and_python_m_ahv_codegen_are_aliases() -> None:
             continue
         command = script.removeprefix("ahv-")
         module, _, attr = target.partition(":")
-        assert command in COMMANDS and module == f"ahv_codegen.cli.{command}" and attr == "main"
-        done = run(sys.executable, "-c", f"import sys; from {module} import main; "
-                                         "sys.exit(main(['--help']))")
+        assert command in COMMANDS and module == "ahv_codegen.cli.scripts" and attr == command
+        done = run(sys.executable, "-c", f"import sys; from {module} import {attr}; "
+                                         f"sys.exit({attr}(['--help']))")
         assert done.returncode == 0 and done.stdout.startswith(f"usage: ahv {command}")
     done = run(sys.executable, "-m", "ahv_codegen", "--help")
     assert done.returncode == 0 and done.stdout.startswith("usage: ahv sim")
