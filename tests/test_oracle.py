@@ -238,3 +238,47 @@ def test_the_flyable_ceiling_bisects_over_the_corners(monkeypatch: pytest.Monkey
     assert failed["delta_ceiling"] is None and failed["upper_bound"] == 0.0
     statuses = [c["status"] for t in failed["tried"] for c in t["corners"]]
     assert "infeasible" in statuses and len(statuses) < 2 * 64
+
+
+def test_the_conditions_oracle_column_is_the_oracles_and_the_ratio_the_controllers(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """conditions --oracle on a 0.5 s recovery window: the column's numbers are those of `ahv
+    oracle` over the same window, the ratio is the controller's rms over that window (from its
+    own time series) over the oracle's; an infeasible window is a word, never a number."""
+    import re
+
+    from ahv_codegen.oracle import recovery
+    from ahv_codegen.studies import conditions
+
+    monkeypatch.setattr(recovery, "RECOVERY", 0.5)
+    condition, controller = "paper (50 m/s and 50 m steps)", "rbf-dsc-robust"
+    (s,) = [s for cond, c, s in conditions.jobs("paper", {}, (controller,)) if cond == condition]
+    t0 = s["uncertainty"]["t_switch"]
+    row = conditions.oracle_condition((condition, s))
+    out = tmp_path / "oracle"
+    assert oracle(["--window", str(t0), str(t0 + 0.5), "--out", str(out), "--quiet"]) == 0
+    direct = json.loads((out / "oracle.json").read_text())
+    assert row["status"] == direct["status"] == "optimal"
+    for key in ("cost", "rms_V", "rms_h", "max_abs_V", "max_abs_h"):
+        assert row[key] == pytest.approx(direct[key], rel=1e-9), key
+    assert conditions.oracle_cell(row) == (
+        f"peak {direct['max_abs_V']:.2g} m/s, {direct['max_abs_h']:.2g} m; "
+        f"RMS {direct['rms_V']:.2g}, {direct['rms_h']:.2g}")
+
+    fine = _scenario_file(tmp_path, "fine", "log_interval = 0.001\n")
+    assert sim(["--controller", controller, "--scenario", str(fine), "--t-final", str(t0 + 0.5),
+                "--out", str(tmp_path / "fine"), "--quiet"]) == 0
+    c = _series(tmp_path / "fine")
+    inside = (c["t"] > t0 + 1e-9) & (c["t"] <= t0 + 0.5 + 1e-9)
+    expected = [np.sqrt(np.mean(c[f"e_{y}"][inside] ** 2)) / direct[f"rms_{y}"] for y in "Vh"]
+    text = conditions.ratio_text(conditions.window_run((condition, controller, s)), row)
+    shown = [float(x) for x in re.fullmatch(r"; rms x (\S+), (\S+) the oracle's", text).groups()]
+    np.testing.assert_allclose(shown, expected, rtol=5e-3)
+
+    tight = scenarios.load("paper", {"envelope": {"alpha_max": 0.03}})
+    infeasible = conditions.oracle_condition((condition, tight))
+    assert infeasible["status"] == "infeasible"
+    assert not re.search(r"\d", conditions.oracle_cell(infeasible).replace(
+        infeasible["ipopt_status"], ""))
+    assert conditions.ratio_text(conditions.window_run((condition, controller, s)),
+                                 infeasible) == ""

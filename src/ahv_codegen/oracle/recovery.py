@@ -10,6 +10,11 @@ import numpy as np
 from .request import DEFAULT_INTERVAL, DEFAULT_WEIGHTS, RECOVERY
 
 
+def window_end(s: dict[str, Any]) -> float:
+    """The end of s's recovery window [s]: where a controller's run compared with it stops."""
+    return s["uncertainty"]["t_switch"] + RECOVERY
+
+
 def recovery(s: dict[str, Any]) -> dict[str, Any]:
     """The oracle's record (status, IPOPT's status, seconds; for an optimum the cost and the rms
     and peak errors) over scenario s's recovery window."""

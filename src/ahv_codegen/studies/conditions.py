@@ -79,10 +79,10 @@ def oracle_condition(job: tuple[str, dict[str, Any]]) -> dict[str, Any]:
 def window_run(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     """A cell's run stopped at the end of the oracle's window: its after-switch metrics are over
     [t_switch, t_switch + 20 s], what the ratio to the oracle compares."""
-    from ..oracle.request import RECOVERY
+    from ..oracle.recovery import window_end
 
     condition, controller, s = job
-    s = {**s, "t_final": s["uncertainty"]["t_switch"] + RECOVERY}
+    s = {**s, "t_final": window_end(s)}
     return run_condition((condition, controller, s))
 
 
