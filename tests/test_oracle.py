@@ -6,7 +6,10 @@ line, exit 2, nothing written."""
 from __future__ import annotations
 
 import json
+import signal
 from pathlib import Path
+
+import casadi as ca
 
 import numpy as np
 import pytest
@@ -282,3 +285,60 @@ def test_the_conditions_oracle_column_is_the_oracles_and_the_ratio_the_controlle
         infeasible["ipopt_status"], ""))
     assert conditions.ratio_text(conditions.window_run((condition, controller, s)),
                                  infeasible) == ""
+
+
+class _SignalInTheSolve(ca.Callback):
+    """IPOPT's iteration callback raising signum at the first iteration: a Ctrl-C (or a SIGTERM)
+    arriving while IPOPT runs, inside CasADi, deterministically."""
+
+    def __init__(self, signum: int, nx: int, ng: int) -> None:
+        ca.Callback.__init__(self)
+        self.signum, self.nx, self.ng, self.calls = signum, nx, ng, 0
+        self.construct("signal_in_the_solve", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        n = {"f": 1, "x": self.nx, "lam_x": self.nx, "g": self.ng, "lam_g": self.ng}
+        name = ca.nlpsol_out(i)
+        return ca.Sparsity.dense(n[name]) if name in n else ca.Sparsity(0, 0)
+
+    def eval(self, arg: list) -> list:
+        self.calls += 1
+        if self.calls == 1:
+            signal.raise_signal(self.signum)
+        return [0]
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
+                         ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_the_solve_is_an_interruption_not_a_failed_answer(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys, signum: int, code: int) -> None:
+    """CasADi turns what the handler raises inside IPOPT into a status: without the solve's
+    own handling the command wrote oracle.json `failed` and exited 1."""
+    from ahv_codegen.oracle import solve as solving
+
+    callbacks = []  # alive while IPOPT calls them
+    real = solving.ca.nlpsol
+
+    def nlpsol(name: str, plugin: str, problem: dict, options: dict) -> ca.Function:
+        callbacks.append(_SignalInTheSolve(signum, problem["x"].numel(), problem["g"].numel()))
+        return real(name, plugin, problem, {**options, "iteration_callback": callbacks[-1]})
+
+    monkeypatch.setattr(solving.ca, "nlpsol", nlpsol)
+    out = tmp_path / "oracle"
+    assert oracle(["--window", "80", "80.1", "--out", str(out), "--quiet"]) == code
+    assert callbacks and callbacks[-1].calls >= 1
+    assert not out.exists() or not any(out.iterdir())
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("\n") <= 1

@@ -7,7 +7,11 @@ checked on the per-step trajectory (continuity, every envelope, rate and positio
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,6 +21,7 @@ import numpy as np
 from ..compiled.params import condition_values
 from ..core.scenario import model_of
 from ..sim.open_loop import Drive, envelope_violation
+from ..sim.simulate import take_effect
 from .problem import Nlp, Window, build, commands, rollout
 
 #: IPOPT statuses read as an optimum (to IPOPT's tolerance) and as a proof of infeasibility.
@@ -68,12 +73,47 @@ def check(s: dict[str, Any], w: Window, nlp: Nlp, x: np.ndarray, u: np.ndarray,
     return ""
 
 
+@contextlib.contextmanager
+def interruptible() -> Iterator[list[int]]:
+    """A SIGINT or SIGTERM during the solve stops IPOPT, then takes effect as anywhere else.
+
+    CasADi runs Python's handler inside the solve and turns what it raises into an IPOPT status
+    (NonIpopt_Exception_Thrown, User_Requested_Stop): the command's Interrupted (exit 130/143,
+    nothing written) would come back as a failed solve, written as a result. So each signal is
+    noted and raised as KeyboardInterrupt to stop IPOPT, and once the solve has returned it goes
+    to the handler installed before (see take_effect). A signal ignored before stays ignored;
+    outside the main thread nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield []
+        return
+    noted: list[int] = []
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def stop(signum: int, _frame: object) -> None:
+        noted.append(signum)
+        raise KeyboardInterrupt
+
+    for sig, handler in previous.items():
+        if handler != signal.SIG_IGN:
+            signal.signal(sig, stop)
+    try:
+        yield noted
+    except KeyboardInterrupt:
+        if not noted:
+            raise
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    take_effect(list(dict.fromkeys(noted)), previous)
+
+
 def solve(s: dict[str, Any], w: Window, drive: Drive) -> Solution:
     """Build and solve the window's NLP; read and check what IPOPT returns."""
     nlp = build(s, w, drive)
     solver = ca.nlpsol("oracle", "ipopt", nlp.problem, {**IPOPT_OPTIONS, **nlp.options})
     begin = time.perf_counter()
-    res = solver(x0=nlp.guess, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    with interruptible():
+        res = solver(x0=nlp.guess, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     seconds = time.perf_counter() - begin
     stats = solver.stats()
     ipopt_status, iterations = str(stats["return_status"]), int(stats["iter_count"])
