@@ -275,13 +275,14 @@ def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
-def _read_toml(text: str, where: str) -> dict[str, Any]:
+def _read_toml(text: str, where: str,
+               error: type[InputError] = ScenarioError) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{where}: not valid TOML ({exc})") from None
+        raise error(f"{where}: not valid TOML ({exc})") from None
     except RecursionError:  # the parser recurses once per level: 10,000 nested tables
-        raise ScenarioError(f"{where}: {TOO_DEEP}") from None
+        raise error(f"{where}: {TOO_DEEP}") from None
 
 
 def read_toml(path: Path, flag: str, error: type[InputError] = ScenarioError,
@@ -294,12 +295,7 @@ def read_toml(path: Path, flag: str, error: type[InputError] = ScenarioError,
         raise error(f"{flag}: cannot read {shown(str(path))} ({exc.strerror})") from None
     except UnicodeDecodeError:
         raise error(f"{flag}: {shown(str(path))} is not UTF-8 text") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{where or path}: not valid TOML ({exc})") from None
-    except RecursionError:  # the parser recurses once per level: 10,000 nested tables
-        raise error(f"{where or path}: {TOO_DEEP}") from None
+    return _read_toml(text, where or str(path), error)
 
 
 def _builtin(name: str) -> dict[str, Any]:
