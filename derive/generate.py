@@ -14,6 +14,7 @@ from types import SimpleNamespace
 
 from ..core.atomic import write_atomic
 from .c_emit import casadi_source
+from .decoupling import check_decoupling
 from .loop_emit import closed_loop_files
 from .loop_layout import Structure, default_structure
 from .model_def import ModelDefinition
@@ -73,6 +74,7 @@ def model_files(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, str]:
     """The model's own files (C source and header, example, Makefile, Python print), by name."""
     base = f"{model.prefix}_model"
     derivation = derive(model)
+    check_decoupling(derivation)
     functions = model_functions(derivation)
     source = casadi_source(base, functions)
     common = common_values(model)

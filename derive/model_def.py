@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, is_dataclass
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -269,15 +271,36 @@ def variables(quantities: Sequence[Quantity], vector: Any) -> SimpleNamespace:
     return SimpleNamespace(**{q.name: vector[i] for i, q in enumerate(quantities)})
 
 
+#: What CasADi's RuntimeError says when Python asks a symbol for its truth value.
+TRUTH_VALUE = "Cannot compute the truth value"
+
+
+def _where(model: ModelDefinition, exc: BaseException) -> str:
+    """' (gimbal.py line 47)': the last line of the equations' file the error passed, or ''."""
+    code = getattr(model.equations, "__code__", None)
+    frames = [f for f in traceback.extract_tb(exc.__traceback__)
+              if code is not None and f.filename == code.co_filename]
+    return f" ({Path(frames[-1].filename).name} line {frames[-1].lineno})" if frames else ""
+
+
 def state_derivative(model: ModelDefinition, math: Any, x: Any, u: Any, p: Any) -> list:
     """The equations' right-hand sides in state order, for vectors x, u, p of any algebra."""
     try:
         rhs = model.equations(math, variables(model.states, x), variables(model.inputs, u),
                               variables(model.params, p), model.constants)
+    except RuntimeError as exc:
+        if TRUTH_VALUE not in str(exc):
+            raise
+        # CasADi's 40-line traceback says only that a symbol has no truth value
+        raise ModelDefinitionError(
+            f"model {model.name!r}: its equations{_where(model, exc)} branch in Python on a "
+            "state, input or parameter (an `if`, `and`/`or`, `bool()`, `min`/`max`); a symbol "
+            "has no truth value: write m.if_else(condition, when_true, when_false) "
+            "(m.fmin, m.fmax for min, max)") from None
     except (AttributeError, KeyError, NameError, TypeError, ValueError, ZeroDivisionError) as exc:
         # a mistake in a model file's equations (a misspelt name, a wrong call): one line
         raise ModelDefinitionError(f"model {model.name!r}: its equations raised "
-                                   f"{type(exc).__name__}: {exc}") from None
+                                   f"{type(exc).__name__}{_where(model, exc)}: {exc}") from None
     if not isinstance(rhs, Mapping):
         raise ModelDefinitionError(f"model {model.name!r}: equations must return a dict "
                                    f"{{state name: derivative}}, got {type(rhs).__name__}")

@@ -415,3 +415,103 @@ def test_tutorial_wrong_degree_stops_derive_with_the_message_the_doc_shows(tmp_p
     assert done.returncode != 0 and expected in done.stderr, done.stderr
     assert not (tmp_path / "build").exists()
 
+
+
+# model files hardened -------------------------------------------------------------------------
+def derive_in(folder, model_file: str) -> subprocess.CompletedProcess:
+    """`python -m ahv_codegen.derive --model FILE --out build` in folder."""
+    return subprocess.run([sys.executable, "-m", "ahv_codegen.derive", "--model", model_file,
+                           "--out", "build"], cwd=folder, capture_output=True, text=True)
+
+
+def assert_refused(done: subprocess.CompletedProcess, folder, *phrases: str) -> None:
+    """Exit 2, one line on stderr holding every phrase, nothing written."""
+    assert done.returncode == 2, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert all(p in done.stderr for p in phrases), done.stderr
+    assert not (folder / "build").exists()
+
+
+@pytest.mark.parametrize("branch", [
+    '"psi": x.psi_dot if x.theta > 0 else 0 * x.psi_dot,',
+    '"psi": x.psi_dot * bool(x.theta),',
+    '"psi": (x.theta > 0 and x.psi_dot) or x.psi_dot,',
+    '"psi": min(x.psi_dot, 1.0),',
+    '"psi": max(x.psi_dot, u.tau_pan),',
+])
+def test_a_python_branch_on_a_symbol_points_to_if_else(branch: str, tmp_path) -> None:
+    """docs/extending.md's model with a Python `if` (bool(), and/or, min/max) on a state or
+    input: one line naming the file's line and m.if_else, exit 2, nothing written (CasADi
+    alone prints a 40-line traceback)."""
+    source = tutorial_model_source()
+    (tmp_path / "branchy.py").write_text(source.replace('"psi": x.psi_dot,', branch))
+    line = 1 + source.splitlines().index('        "psi": x.psi_dot,')
+    assert_refused(derive_in(tmp_path, "branchy.py"), tmp_path, "m.if_else(",
+                   f"(branchy.py line {line})")
+
+
+#: A model file for the decoupling checks: tanks x_k, FEEDS their x', the first as many as there
+#: are inputs u_k the outputs; the inputs' values are the trim's conditions.
+TANKS = '''
+from ahv_codegen.derive.model_def import LoopSpec, ModelDefinition, Output, Quantity, TrimSpec
+
+FEEDS = {feeds}
+N, M = len(FEEDS), {inputs}
+
+
+def equations(m, x, u, p, c):
+    return {{f"x{{k + 1}}": eval(rhs, {{}}, {{"x": x, "u": u}}) for k, rhs in enumerate(FEEDS)}}
+
+
+MODEL = ModelDefinition(
+    name="tanks", prefix="tanks", summary="tanks fed through pipes",
+    states=tuple(Quantity(f"x{{k + 1}}", "m") for k in range(N)),
+    inputs=tuple(Quantity(f"u{{k + 1}}", "m/s") for k in range(M)), params=(Quantity("d", "-"),),
+    constants={{}}, equations=equations,
+    outputs=tuple(Output(f"x{{k + 1}}", 1, f"level {{k + 1}}", f"l{{k + 1}}") for k in range(M)),
+    trim=TrimSpec(conditions=tuple(f"u{{k + 1}}" for k in range(M)),
+                  unknowns=tuple(f"x{{k + 1}}" for k in range(N)),
+                  residual=tuple(f"x{{k + 1}}" for k in range(N)),
+                  guess=(0.0,) * N, bounds=(10.0,) * N),
+    operating_point=(0.5,) * M, {loop})
+'''
+LOOP = 'loop=LoopSpec(noise_states=("x1",), disturbance=(), disturbance_doc="", lagged_input="u1")'
+
+
+@pytest.mark.parametrize("feeds, inputs, phrases", [
+    # a typo in docs/extending.md's model: the tilt motor fed the pan torque, v_tilt read nowhere
+    (None, 0, ("input 'v_tilt' enters none of the equations",)),
+    (("u.u1 - x.x1", "u.u1 - x.x2", "u.u2 - x.x3"), 2,
+     ("input 'u2' enters no output's chain", "B = [L_G L_f^0 x1, L_G L_f^0 x2]")),
+    (("u.u1 - x.x1", "u.u1 - x.x2", "u.u2 + u.u3 - x.x3"), 3,
+     ("is structurally singular (rank 2 of 3)",)),
+    (("u.u1 + u.u2 - x.x1", "u.u1 + u.u2 - x.x2"), 2,
+     ("is singular at the trim at u1 = 0.5 m/s, u2 = 0.5 m/s (numerical rank 1 of 2)",)),
+], ids=["unused-input", "no-chain", "structural", "at-trim"])
+def test_a_singular_decoupling_matrix_is_refused_at_derive(feeds, inputs, phrases,
+                                                           tmp_path) -> None:
+    """An input no equation reads (any model), or, for a model the loop flies, a B with an
+    input in no output's chain, of structural rank below its size, or singular at the trim:
+    one line, exit 2, nothing written (before, derive emitted them)."""
+    if feeds is None:
+        source = tutorial_model_source()
+        assert '"i": (u.v_tilt - R' in source
+        source = source.replace('"i": (u.v_tilt - R', '"i": (u.tau_pan - R')
+    else:
+        source = TANKS.format(feeds=repr(feeds), inputs=inputs, loop=LOOP)
+    (tmp_path / "model.py").write_text(source)
+    assert_refused(derive_in(tmp_path, "model.py"), tmp_path, *phrases)
+
+
+def test_a_plant_may_have_a_singular_decoupling_matrix() -> None:
+    """Parker's plant is emitted though its B is singular (V and h steered by the elevator
+    alone): no loop flies it. The same B with a loop would be refused."""
+    from ahv_codegen.derive.decoupling import check_decoupling
+    from ahv_codegen.derive.model_def import LoopSpec, ModelDefinitionError
+    from ahv_codegen.derive.models import load
+
+    plant = load("parker")
+    check_decoupling(derive(plant))
+    flown = dataclasses.replace(plant, loop=LoopSpec((), (), "", plant.input_names[0]))
+    with pytest.raises(ModelDefinitionError, match="enters no output's chain"):
+        check_decoupling(derive(flown))
