@@ -17,8 +17,8 @@ from .c_emit import casadi_source
 from .decoupling import check_decoupling
 from .loop_emit import closed_loop_files
 from .loop_layout import Structure, default_structure
-from .model_def import ModelDefinition
-from .models import DEFAULT_MODEL
+from .model_def import ModelDefinition, unit_suffix
+from .models import DEFAULT_MODEL, regenerate_command
 from .python_emit import MATH_NAMES, python_function
 from .render import render
 from .terms import derive, drift_entries, input_matrix_entries, model_functions
@@ -27,7 +27,7 @@ from .terms import derive, drift_entries, input_matrix_entries, model_functions
 def common_values(model: ModelDefinition, source: str | None = None) -> dict:
     """What every template of one model is rendered with (preamble, names, prefix)."""
     return dict(source=source or model.source, table_digest=model.table_digest(),
-                prefix=model.prefix, state_names=model.state_names,
+                regenerate=regenerate_command(model), prefix=model.prefix, state_names=model.state_names,
                 input_names=model.input_names, param_names=model.param_names)
 
 
@@ -50,6 +50,10 @@ def example_values(model: ModelDefinition) -> SimpleNamespace:
     values = {n: m for n, m in zip(t.conditions, macros)}
     values.update({n: f"z[{i}]" for i, n in enumerate(t.unknowns)})
     n_y, n_u = len(model.outputs), model.n_inputs
+    suffix = {n: unit_suffix(model, n) for n in t.conditions + t.unknowns}
+    bounds = [dict(index=i, name=n, bound=repr(float(b)), positive=n in t.positive,
+                   unit=suffix[n], limit=f"0..{b}" if n in t.positive else f"{b}")
+              for i, (n, b) in enumerate(zip(t.unknowns, t.bounds))]
     return SimpleNamespace(
         what=t.what, noun=model.noun, heads=heads, point_label="cruise point", n=len(t.unknowns), n_x=model.n_states,
         n_p=model.n_params, n_y=n_y, n_u=n_u, outputs=model.outputs,
@@ -58,6 +62,7 @@ def example_values(model: ModelDefinition) -> SimpleNamespace:
         condition_args=", ".join(f"double {n}" for n in t.conditions),
         condition_macros=", ".join(macros),
         condition_formats=", ".join(f"{n} = %g {model.unit_of(n)}" for n in t.conditions),
+        conditions_port=t.conditions_port, where_format=", ".join(f"{n} = %g{suffix[n]}" for n in t.conditions), bounds=bounds,
         conditions=[dict(macro=m, value=repr(v), unit=model.unit_of(n))
                     for n, m, v in zip(t.conditions, macros, model.operating_point)],
         x_values=[values.get(n, "0.0") for n in model.state_names],

@@ -68,6 +68,7 @@ class TrimSpec:
     step_tol: float = 1e-13
     what: str = "trim"  # how docs name it: "level-flight trim"
     conditions_label: str = "condition"  # how docs name the given values: "flight condition"
+    conditions_port: str = "c"  # the given values' port of the emitted trim functions: "vh"
 
 
 @dataclass(frozen=True)
@@ -139,6 +140,9 @@ class ModelDefinition:
     #: that differ by swapping them fly one model (a campaign counts them as one)
     products: tuple[tuple[str, str], ...] = ()
     published_trims: tuple[PublishedTrim, ...] = ()
+    #: s, how long a run of a model no loop flies lasts by default (its plant FMU's default
+    #: experiment); a flown model's runs last its scenario's t_final
+    stop_time: float = 10.0
 
     def __post_init__(self) -> None:
         names = [q.name for q in self.states + self.inputs + self.params]
@@ -169,6 +173,10 @@ class ModelDefinition:
             if given not in self.input_names or source not in t.unknowns + t.conditions:
                 raise ModelDefinitionError(f"model {self.name!r}: trim tie ({given!r}, {source!r}) "
                                            "must pair an input with a trim unknown or condition")
+        if not t.conditions_port.isidentifier() or t.conditions_port in ("z", "p"):
+            raise ModelDefinitionError(f"model {self.name!r}: trim conditions_port "
+                                       f"{t.conditions_port!r} must be an identifier other "
+                                       "than z and p (the trim functions' other ports)")
         if len(t.unknowns) != len(t.residual):
             raise ModelDefinitionError(f"model {self.name!r}: trim has {len(t.unknowns)} "
                                        f"unknowns but {len(t.residual)} residuals")
@@ -193,6 +201,9 @@ class ModelDefinition:
             if names != needed:
                 raise ModelDefinitionError(f"model {self.name!r}: published trim "
                                            f"{published.label!r} gives {names}, not {needed}")
+        if not self.stop_time > 0:
+            raise ModelDefinitionError(f"model {self.name!r}: stop_time must be above 0 s, "
+                                       f"got {self.stop_time!r}")
         for limit in self.envelope:
             self.state_index(limit.state)
             if limit.kind not in ("positive", "range", "abs") or limit.code < 2:
@@ -310,6 +321,12 @@ def state_derivative(model: ModelDefinition, math: Any, x: Any, u: Any, p: Any) 
         raise ModelDefinitionError(f"model {model.name!r}: equations must give one derivative per "
                                    f"state; missing {missing}, unknown {extra}")
     return [rhs[n] for n in model.state_names]
+
+
+def unit_suffix(model: ModelDefinition, name: str) -> str:
+    """' <unit>' to print after a value of name; '' for a dimensionless one ('-')."""
+    unit = model.unit_of(name)
+    return "" if unit == "-" else f" {unit}"
 
 
 def output_unit(model: ModelDefinition, i: int, order: int = 0) -> str:

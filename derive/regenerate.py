@@ -14,7 +14,7 @@ from ..core.atomic import check_writable
 from ..core.paths import GENERATED_DIR, output_folder
 from .generate import differences, generated_files, write
 from .model_def import ModelDefinitionError
-from .models import BUILTIN, is_builtin, load
+from .models import BUILTIN, is_builtin, load, regenerate_command
 
 
 def _targets(model: str | None, out: Path | None) -> list[tuple[Path, dict[str, str]]]:
@@ -45,11 +45,13 @@ def generate_or_check(model: str | None, out: Path | None, check: bool = False) 
                 sys.stdout.write(diff)
             stale += len(diffs)
         n = sum(len(files) for _, files in targets)
+        where = "generated/" if model is None or is_builtin(load(model)) else str(out)
         if stale:
-            print(f"generated/ is stale: {stale} file(s) differ; run `make generate`",
-                  file=sys.stderr)
+            command = ("`make generate`" if model is None
+                       else regenerate_command(load(model), out or GENERATED_DIR))
+            print(f"{where} is stale: {stale} file(s) differ; run {command}", file=sys.stderr)
             return 1
-        print(f"generated/ is up to date ({n} files)")
+        print(f"{where} is up to date ({n} files)")
         return 0
     for folder, _ in targets:  # every folder usable before the first file is written
         check_writable(folder)

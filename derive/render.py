@@ -30,12 +30,15 @@ def environment() -> jinja2.Environment:
     )
 
 
-def render(template: str, *, language: str, source: str, table_digest: str, **values: Any) -> str:
-    """Render one template with the shared "generated, do not edit" preamble values."""
+def render(template: str, *, language: str, source: str, table_digest: str,
+           regenerate: str = "`make generate`", **values: Any) -> str:
+    """Render one template with the shared "generated, do not edit" preamble values
+    (regenerate: the command that writes the file again, for a builtin model make's)."""
     opening, continuation, closing = _COMMENTS[language]
     text = environment().get_template(template).render(
         comment_open=opening, comment_cont=continuation, comment_close=closing,
-        source=source, table_digest=table_digest, casadi_version=ca.__version__, **values)
+        source=source, table_digest=table_digest, regenerate=regenerate,
+        casadi_version=ca.__version__, **values)
     return text.rstrip("\n") + "\n"
 
 

@@ -110,17 +110,27 @@ def _with_unit(name: str, unit: str) -> str:
     return f"{name} [{unit}]"
 
 
+def _factors(unit: str) -> tuple[list[str], list[str]]:
+    """(numerator, denominator) factors of a unit: "rad/s^2" -> (["rad"], ["s^2"]),
+    "rad/(s^2 N m)" -> (["rad"], ["s^2", "N", "m"]), "N m" -> (["N", "m"], []), "-" -> ([], [])."""
+    def split(group: str) -> list[str]:
+        return [f for f in group.strip("()").replace("*", " ").split() if f not in ("1", "-")]
+
+    num, *dens = unit.split("/")
+    return split(num), [f for group in dens for f in split(group)]
+
+
 def _per(unit: str, input_unit: str) -> str:
-    """unit / input_unit in the units' grammar (a numerator, then "/" divisors; "*" products):
-    m/s^4 per rad -> m/s^4/rad, m/s^2 per 1/s -> m*s/s^2, per - -> unchanged."""
+    """unit / input_unit with one "/" and the denominator's factors in parentheses when there
+    are several: rad/s^2 per N m -> rad/(s^2 N m), m/s^4 per rad -> m/(s^4 rad), m/s^2 per 1/s
+    -> m s/s^2, per - -> unchanged."""
     if input_unit == "-":
         return unit
-    if "/" not in input_unit:
-        return f"{unit}/{input_unit}"
-    num, *dens = input_unit.split("/")
-    u_num, *u_dens = unit.split("/")
-    numerator = "*".join(f for f in (u_num if u_num not in ("1", "-") else "", *dens) if f) or "1"
-    return numerator + "".join(f"/{d}" for d in u_dens) + ("" if num == "1" else f"/{num}")
+    (num, den), (in_num, in_den) = _factors(unit), _factors(input_unit)
+    top, bottom = " ".join(num + in_den) or "1", den + in_num
+    if not bottom:
+        return top
+    return f"{top}/{bottom[0]}" if len(bottom) == 1 else f"{top}/({' '.join(bottom)})"
 
 
 def state_doc(model: ModelDefinition) -> str:
@@ -253,7 +263,8 @@ def trim_functions(d: Derivation) -> tuple[EmittedFunction, EmittedFunction]:
     m, model = d.model, d.definition
     t = model.trim
     z = ca.SX.sym("z", len(t.unknowns))
-    vh = ca.SX.sym("vh", len(t.conditions))
+    port = t.conditions_port
+    vh = ca.SX.sym(port, len(t.conditions))
     x, u = trim_point(model, z, vh)
     xdot = ca.substitute(m.xdot, ca.vertcat(m.x, m.u), ca.vertcat(x, u))
     residual = ca.vertcat(*[xdot[model.state_index(n)] for n in t.residual])
@@ -262,14 +273,14 @@ def trim_functions(d: Derivation) -> tuple[EmittedFunction, EmittedFunction]:
     zeros = [n for n in model.state_names if n not in t.conditions + t.unknowns]
     z_port = Port("z", len(t.unknowns), 1, "trim unknowns " + ", ".join(
         _with_unit(n, model.unit_of(n)) for n in t.unknowns) + (f" ({tied})" if tied else ""))
-    vh_port = Port("vh", len(t.conditions), 1, f"{t.conditions_label} " + ", ".join(
+    vh_port = Port(port, len(t.conditions), 1, f"{t.conditions_label} " + ", ".join(
         _with_unit(n, model.unit_of(n)) for n in t.conditions)
         + (f" ({' = '.join(zeros)} = 0)" if zeros else ""))
     p_port = ports_x_u_p(model)[2]
     res = dense_function(f"{model.prefix}_trim_residual", [z, vh, m.p], [residual],
-                         ["z", "vh", "p"], ["r"])
+                         ["z", port, "p"], ["r"])
     jac = dense_function(f"{model.prefix}_trim_jacobian", [z, vh, m.p],
-                         [ca.jacobian(residual, z)], ["z", "vh", "p"], ["J"])
+                         [ca.jacobian(residual, z)], ["z", port, "p"], ["J"])
     r_doc = ", ".join(f"{n}' [{rate_unit(model.unit_of(n))}]" for n in t.residual)
     n_z = len(t.unknowns)
     return (

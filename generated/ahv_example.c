@@ -82,6 +82,34 @@ static int trim(double V, double h, double z[3]) {
   return 1;
 }
 
+/* Start the line that names the unknowns outside their bounds, or continue it. */
+static void name_outside(int outside) {
+  if (outside)
+    fputs(", ", stderr);
+  else
+    fprintf(stderr, "no trim at V = %g m/s, h = %g m within the model's validity: ", CRUISE_V, CRUISE_H);
+}
+
+/* A level-flight trim counts only within the model's validity, as Python's trim: print the unknowns
+ * outside their bounds in one line, return how many. */
+static int outside_bounds(const double z[3]) {
+  int outside = 0;
+  if (!(fabs(z[0]) <= 0.35)) {
+    name_outside(outside++);
+    fprintf(stderr, "alpha = %.3g rad (limit 0.35)", z[0]);
+  }
+  if (!(z[1] > 0.0 && z[1] <= 2.0)) {
+    name_outside(outside++);
+    fprintf(stderr, "eta = %.3g (limit 0..2.0)", z[1]);
+  }
+  if (!(fabs(z[2]) <= 0.35)) {
+    name_outside(outside++);
+    fprintf(stderr, "delta_e = %.3g rad (limit 0.35)", z[2]);
+  }
+  if (outside) fputc('\n', stderr);
+  return outside;
+}
+
 int main(void) {
   double z[3];
   double x[7], yv[3], yh[4], f[2], B[4];
@@ -94,6 +122,7 @@ int main(void) {
     fprintf(stderr, "trim did not converge at V = %g m/s, h = %g m\n", CRUISE_V, CRUISE_H);
     return 1;
   }
+  if (outside_bounds(z)) return 1;
   x[0] = CRUISE_V;
   x[1] = CRUISE_H;
   x[2] = 0.0;
@@ -117,7 +146,7 @@ int main(void) {
   puts("# f_h: L_f^4 h [m/s^4]");
   printf("f_h %.17g\n", f[1]);
   /* B is column-major: B[0] = b11, B[1] = b21, B[2] = b12, B[3] = b22; printed row by row. */
-  puts("# B: b11 [m/s^4], b12 [m/s^4/rad], b21 [m/s^4], b22 [m/s^4/rad]");
+  puts("# B: b11 [m/s^4], b12 [m/(s^4 rad)], b21 [m/s^4], b22 [m/(s^4 rad)]");
   printf("B %.17g %.17g %.17g %.17g\n", B[0], B[2], B[1], B[3]);
   return 0;
 }

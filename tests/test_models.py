@@ -165,6 +165,9 @@ STEPS = 6000
 SKIP = 1500  # the first 1.5 s: fast modes excited by the start decay
 FD_RTOL = {1: 1e-8, 2: 1e-8, 3: 1e-6, 4: 1e-4}  # per derivative order, of the RMS (10x+ margin)
 CHAIN_RTOL = 1e-7  # first differences of the channel states
+#: An unstable trim whose fastest mode grows more than e^MAX_GROWTH (a millionfold) over the run
+#: is held near the trim (the builtins' grow at most e^11 and fly open loop)
+MAX_GROWTH = math.log(1e6)
 
 
 def fd_weights(order: int, offsets: np.ndarray) -> np.ndarray:
@@ -176,12 +179,12 @@ def fd_weights(order: int, offsets: np.ndarray) -> np.ndarray:
 
 
 def integrate(model: CompiledModel, x0: np.ndarray, inputs, p: np.ndarray) -> np.ndarray:
-    """RK4 of the compiled dynamics from x0 under inputs(t); the deviations x(t_k) - x0 (kept as
-    deviations so that a fourth difference does not amplify the rounding of large states)."""
+    """RK4 of the compiled dynamics from x0 under inputs(t, dx); the deviations x(t_k) - x0 (kept
+    as deviations so that a fourth difference does not amplify the rounding of large states)."""
     dynamics = model.function("dynamics")
 
     def field(dx: np.ndarray, t: float) -> np.ndarray:
-        return np.asarray(dynamics(x0 + dx, inputs(t), p)).ravel()
+        return np.asarray(dynamics(x0 + dx, inputs(t, dx), p)).ravel()
 
     dx = np.zeros(len(x0))
     out = [dx]
@@ -200,32 +203,97 @@ def integrate(model: CompiledModel, x0: np.ndarray, inputs, p: np.ndarray) -> np
 class Trajectory:
     x0: np.ndarray
     dx: np.ndarray  # (STEPS + 1, n_x) deviations from x0
-    u: np.ndarray  # (STEPS + 1, n_u)
+    u: np.ndarray  # (STEPS + 1, n_u): the inputs applied at each step
     p: np.ndarray
+
+
+def linearisation(d: ModelDefinition, point: TrimPoint,
+                  p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(d x'/d x, d x'/d u) at the trim point: where the open-loop excitation starts."""
+    s = derive(d).model
+    jac = ca.Function("AB", [s.x, s.u, s.p], [ca.jacobian(s.xdot, s.x), ca.jacobian(s.xdot, s.u)])
+    return tuple(np.asarray(M) for M in jac(point.state, point.input, p))
+
+
+def holding_gain(d: ModelDefinition, point: TrimPoint, p: np.ndarray) -> np.ndarray:
+    """An LQR gain K (u = u_trim - K dx) that holds an unstable trim: states and inputs weighted
+    by the samples' scales, the states a millionth (nearly the least effort: the unstable poles
+    mirrored, slow enough for the RK4 step); an AssertionError when they cannot be reached."""
+    from scipy.linalg import solve_continuous_are
+
+    A, Bu = linearisation(d, point, p)
+    R = np.diag(1 / input_scales(d) ** 2)
+    try:
+        P = solve_continuous_are(A, Bu, 1e-6 * np.diag(1 / state_spreads(d, point) ** 2), R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise AssertionError(f"{d.name}: the trim is unstable and its linearisation cannot be "
+                             f"held by state feedback ({exc}): the trajectory tests need a "
+                             "trim they can stay near") from None
+    return np.linalg.solve(R, Bu.T @ P)
+
+
+def excursion(d: ModelDefinition, point: TrimPoint, dx: np.ndarray) -> tuple[float, str]:
+    """The largest |x - x_trim| over the run in units of the samples' spread, and its state."""
+    ratio = np.max(np.abs(dx), axis=0) / state_spreads(d, point)
+    ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+    worst = int(np.argmax(ratio))
+    return float(ratio[worst]), d.state_names[worst]
+
+
+def simulate(compiled: CompiledModel, point: TrimPoint, p: np.ndarray,
+             gain: np.ndarray | None = None) -> Trajectory:
+    """From the trim, inputs a percent of their bounds around the trim's, sines of 0.7, 1.3, ..
+    rad/s, minus gain dx when a gain holds the state near the trim."""
+    d = compiled.definition
+    amplitude = 0.01 * input_scales(d)
+    omega = 0.7 + 0.6 * np.arange(d.n_inputs)
+    feedback = np.zeros((d.n_inputs, d.n_states)) if gain is None else gain
+
+    def inputs(t: float, dx: np.ndarray) -> np.ndarray:
+        return (point.input + amplitude * np.sin(omega * t + 0.4 * np.arange(d.n_inputs))
+                - feedback @ dx)
+
+    with np.errstate(over="ignore", invalid="ignore"):
+        dx = integrate(compiled, point.state, inputs, p)
+        u = np.array([inputs(k * DT, dx[k]) for k in range(STEPS + 1)])
+    return Trajectory(point.state, dx, u, p)
+
+
+def trajectory_near_trim(compiled: CompiledModel, point: TrimPoint, p: np.ndarray) -> Trajectory:
+    """Open loop when the trim's fastest unstable mode grows at most e^MAX_GROWTH over the run;
+    else the same excitation with the state held near the trim by holding_gain (the derivatives
+    along any trajectory are what is tested, and a fall makes motion too fast for the
+    differences). A failure names what failed: the trim, not the terms."""
+    d = compiled.definition
+    growth = float(np.max(np.linalg.eigvals(linearisation(d, point, p)[0]).real))
+    if growth * STEPS * DT <= MAX_GROWTH:
+        tr = simulate(compiled, point, p)
+        assert np.all(np.isfinite(tr.dx)), (
+            f"{d.name}: the open-loop trajectory from the trim diverged (its fastest mode grows "
+            f"at {growth:.3g}/s): the excitation, a percent of trim.bounds, is too strong")
+        return tr
+    held = simulate(compiled, point, p, holding_gain(d, point, p))
+    worst, state = excursion(d, point, held.dx)
+    assert worst <= 1.0, (
+        f"{d.name}: the trim is unstable (growth rate {growth:.3g}/s) and held by state "
+        f"feedback {state} still reached {worst:.3g} times its sample spread: the trajectory "
+        "tests cannot stay near this trim (a limit of the test's excitation, not an error of "
+        "the derivation)")
+    return held
 
 
 @pytest.fixture(scope="session", params=["nominal", "uncertain"])
 def trajectory(request, case: ModelCase, compiled: CompiledModel,
                operating_trim: TrimPoint) -> Trajectory:
-    """From the trim, inputs a percent of their bounds around the trim's, sines of 0.7, 1.3, ..
-    rad/s; p zero or a fixed draw within +-0.1."""
+    """Near the trim (trajectory_near_trim); p zero or a fixed draw within +-0.1."""
     d = case.definition
     p = (np.zeros(d.n_params) if request.param == "nominal"
          else np.random.default_rng(7).uniform(-0.1, 0.1, d.n_params))
-    amplitude = 0.01 * input_scales(d)
-    omega = 0.7 + 0.6 * np.arange(d.n_inputs)
-
-    def inputs(t: float) -> np.ndarray:
-        return operating_trim.input + amplitude * np.sin(omega * t + 0.4 * np.arange(d.n_inputs))
-
-    x0 = operating_trim.state
-    dx = integrate(compiled, x0, inputs, p)
-    assert np.all(np.isfinite(dx)), f"{case.name}: the trajectory diverged"
-    u = np.array([inputs(k * DT) for k in range(STEPS + 1)])
-    X = x0 + dx
-    branches = reference(d).branch_index(X, u, np.broadcast_to(p, (len(X), d.n_params)))
+    tr = trajectory_near_trim(compiled, operating_trim, p)
+    X = tr.x0 + tr.dx
+    branches = reference(d).branch_index(X, tr.u, np.broadcast_to(p, (len(X), d.n_params)))
     assert np.all(branches == branches[0]), f"{case.name}: the trajectory changes if_else branch"
-    return Trajectory(x0, dx, u, p)
+    return tr
 
 
 def _stencil(ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,8 +306,8 @@ def _assert_close(fd: np.ndarray, exact: np.ndarray, rtol: float, what: str) -> 
     rms = np.sqrt(np.mean(exact**2))
     worst = int(np.argmax(err))
     assert err[worst] <= rtol * rms + 1e-12, (
-        f"{what}: differences and exact terms differ by {err[worst]:.3g} at sample {worst} "
-        f"(RMS {rms:.3g}, allowed {rtol * rms:.3g})")
+        f"{what}: finite differences of the simulated trajectory and the emitted terms differ "
+        f"by {err[worst]:.3g} at sample {worst} (RMS {rms:.3g}, allowed {rtol * rms:.3g})")
 
 
 def output_derivatives(compiled: CompiledModel, X: np.ndarray, U: np.ndarray,
@@ -256,7 +324,11 @@ def output_derivatives(compiled: CompiledModel, X: np.ndarray, U: np.ndarray,
 def test_output_derivative_matches_finite_differences(case: ModelCase, compiled: CompiledModel,
                                                        trajectory: Trajectory) -> None:
     """y^(r) from r-th differences of the simulated y equals f + B u: no formula involved."""
-    d, tr = case.definition, trajectory
+    check_output_derivative(compiled, trajectory, case.name)
+
+
+def check_output_derivative(compiled: CompiledModel, tr: Trajectory, name: str) -> None:
+    d = compiled.definition
     ks = np.arange(SKIP, STEPS - HALF_WIDTH * SPACING, 25)
     window, offsets = _stencil(ks)
     X, P = tr.x0 + tr.dx[ks], np.broadcast_to(tr.p, (len(ks), d.n_params))
@@ -265,14 +337,18 @@ def test_output_derivative_matches_finite_differences(case: ModelCase, compiled:
     for channel, (o, i) in enumerate(zip(d.outputs, d.output_indices)):
         fd = tr.dx[window, i] @ fd_weights(o.degree, offsets) / H**o.degree
         _assert_close(fd, exact[:, channel], FD_RTOL[min(o.degree, 4)],
-                      f"{case.name}: {o.state}^({o.degree})")
+                      f"{name}: {o.state}^({o.degree})")
 
 
 def test_channel_chain_matches_finite_differences(case: ModelCase, compiled: CompiledModel,
                                                   trajectory: Trajectory) -> None:
     """Along the trajectory each channel state's derivative is the next channel state, and the
     last one's is f + B u."""
-    d, tr = case.definition, trajectory
+    check_channel_chain(compiled, trajectory, case.name)
+
+
+def check_channel_chain(compiled: CompiledModel, tr: Trajectory, name: str) -> None:
+    d = compiled.definition
     every = np.arange(0, STEPS + 1)
     X, P = tr.x0 + tr.dx, np.broadcast_to(tr.p, (len(every), d.n_params))
     chain = lie_terms(compiled, X, P)["channels"]
@@ -286,7 +362,7 @@ def test_channel_chain_matches_finite_differences(case: ModelCase, compiled: Com
             fd = chain[window, start + k] @ w1
             exact = chain[ks, start + k + 1] if k < o.degree - 1 else top[ks, channel]
             _assert_close(fd, exact, CHAIN_RTOL,
-                          f"{case.name}: d/dt of {o.state} channel state {k}")
+                          f"{name}: d/dt of {o.state} channel state {k}")
         start += o.degree
 
 
@@ -515,3 +591,111 @@ def test_a_plant_may_have_a_singular_decoupling_matrix() -> None:
     flown = dataclasses.replace(plant, loop=LoopSpec((), (), "", plant.input_names[0]))
     with pytest.raises(ModelDefinitionError, match="enters no output's chain"):
         check_decoupling(derive(flown))
+
+
+#: An inverted pendulum: a correct model whose trim is unstable (it falls over at sqrt(g/l)).
+PENDULUM = '''
+from ahv_codegen.derive.model_def import ModelDefinition, Output, Quantity, TrimSpec
+
+G_OVER_L, INERTIA, FRICTION = 100.0, 0.5, 0.05  # 1/s^2 (a 10 cm pendulum), kg m^2, N m s
+
+
+def equations(m, x, u, p, c):
+    return {"theta": x.omega, "omega": G_OVER_L * m.sin(x.theta)
+            - FRICTION * (1 + p.d_b) / INERTIA * x.omega + u.tau / INERTIA}
+
+
+MODEL = ModelDefinition(
+    name="pendulum", prefix="pendulum", summary="the inverted pendulum model",
+    states=(Quantity("theta", "rad", "angle from upright"), Quantity("omega", "rad/s", "rate")),
+    inputs=(Quantity("tau", "N m", "torque"),), params=(Quantity("d_b", "-", "friction error"),),
+    constants={}, equations=equations, outputs=(Output("theta", 2, "angle", "a"),),
+    trim=TrimSpec(conditions=("theta",), unknowns=("tau",), residual=("omega",), guess=(0.0,),
+                  bounds=(12.0,)),
+    operating_point=(0.2,))
+'''
+
+
+def test_a_correct_model_with_an_unstable_trim_passes_the_trajectory_tests(tmp_path) -> None:
+    """The pendulum falls over within the 6 s open-loop run (before, the trajectory tests failed
+    it as if its terms were wrong): held near the trim, its derivatives check out."""
+    from ahv_codegen.compiled.model import load_model
+
+    (tmp_path / "pendulum.py").write_text(PENDULUM)
+    compiled = load_model(str(tmp_path / "pendulum.py"))
+    point = trim(*compiled.definition.operating_point, model=compiled)
+    for p in (np.zeros(1), np.array([0.1])):
+        with pytest.raises(AssertionError, match="finite differences"):  # fallen: too fast
+            check_output_derivative(compiled, simulate(compiled, point, p), "pendulum")
+        tr = trajectory_near_trim(compiled, point, p)
+        check_output_derivative(compiled, tr, "pendulum")
+        check_channel_chain(compiled, tr, "pendulum")
+
+
+def test_a_trim_that_cannot_be_held_fails_saying_so(tmp_path) -> None:
+    """The pendulum beside an unstable mode z the torque cannot reach: the trajectory tests say
+    the trim cannot be held (the test's limit), not that a term is wrong."""
+    from ahv_codegen.compiled.model import load_model
+
+    source = (PENDULUM.replace('"omega": G_OVER_L', '"z": 5 * x.z + p.d_b, "omega": G_OVER_L')
+              .replace('Quantity("omega", "rad/s", "rate")',
+                       'Quantity("omega", "rad/s", "rate"), Quantity("z", "-", "unreachable")'))
+    (tmp_path / "unreachable.py").write_text(source)
+    compiled = load_model(str(tmp_path / "unreachable.py"))
+    point = trim(*compiled.definition.operating_point, model=compiled)
+    with pytest.raises(AssertionError, match="the trim is unstable and its linearisation cannot "
+                                             "be held by state feedback"):
+        trajectory_near_trim(compiled, point, np.array([0.1]))
+
+
+def test_the_example_program_enforces_the_trim_bounds_python_does(tmp_path) -> None:
+    """docs/extending.md's model with the current's bound below the hold's 0.38 A: Python's
+    trim refuses it and the example program prints the same line and fails (before, it
+    printed the trim as valid)."""
+    from ahv_codegen.compiled.model import load_model
+    from ahv_codegen.sim.trim import TrimError
+
+    source = tutorial_model_source()
+    assert "bounds=(5.0, 1.0, 24.0)" in source
+    (tmp_path / "tight.py").write_text(source.replace("bounds=(5.0, 1.0, 24.0)",
+                                                      "bounds=(0.3, 1.0, 24.0)"))
+    with pytest.raises(TrimError) as refused:
+        trim(*load_model(str(tmp_path / "tight.py")).definition.operating_point,
+             model=load_model(str(tmp_path / "tight.py")))
+    assert "i = 0.384 A (limit 0.3)" in str(refused.value)
+    run(derive_in(tmp_path, "tight.py").args, tmp_path)
+    done = subprocess.run(["make", "-s", "-C", "build", "run"], cwd=tmp_path,
+                          capture_output=True, text=True)
+    assert done.returncode != 0 and "trim " not in done.stdout, done.stdout
+    assert str(refused.value) in done.stderr.splitlines(), done.stderr
+
+
+def test_a_model_given_by_path_gets_texts_of_its_own(tmp_path) -> None:
+    """docs/extending.md's model: its files say how to regenerate them (derive with its file,
+    not `make generate`), name the trim's conditions port c, not the AHV's vh, print compound
+    units with one "/" (rad/(s^2 N m), not rad/s^2/N m), and its plant FMU proposes the
+    model's own run length, not the paper's 200 s; `derive --check` names the command too."""
+    from ahv_codegen.derive.models import load
+    from ahv_codegen.fmu.plant_fmu import plant_fmu
+
+    (tmp_path / "gimbal.py").write_text(tutorial_model_source())
+    run(derive_in(tmp_path, "gimbal.py").args, tmp_path)
+    command = "`python -m ahv_codegen.derive --model gimbal.py --out <this folder>`"
+    for path in (tmp_path / "build").iterdir():
+        text = path.read_text()
+        assert f"Regenerate with {command}." in text and "make generate" not in text, path.name
+    header = " ".join((tmp_path / "build" / "gimbal_model.h").read_text().replace(" *", " ")
+                      .split())  # the comments' words, their wrapping undone
+    assert "in c[2]: pointing psi [rad], theta [rad]" in header and " vh" not in header
+    assert "b11 [rad/(s^2 N m)], b12 [rad/(s^2 V)], b21 [rad/(s^3 N m)]" in header
+    assert "/N m" not in header
+    definition = load(str(tmp_path / "gimbal.py"))
+    description = plant_fmu(str(tmp_path / "gimbal.py")).files["modelDescription.xml"].decode()
+    assert f'stopTime="{definition.stop_time!r}"' in description and definition.stop_time != 200
+    (tmp_path / "build" / "gimbal_model.c").write_text("stale")
+    done = subprocess.run([sys.executable, "-m", "ahv_codegen.derive", "--model", "gimbal.py",
+                           "--out", "build", "--check"], cwd=tmp_path, capture_output=True,
+                          text=True)
+    assert done.returncode == 1 and done.stderr.strip() == (
+        "build is stale: 1 file(s) differ; run "
+        "`python -m ahv_codegen.derive --model gimbal.py --out build`"), done.stderr

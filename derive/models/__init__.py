@@ -18,6 +18,8 @@ from ..model_def import ModelDefinition, ModelDefinitionError
 #: Builtin models by name; the first is the default (the seed's vehicle, emitted into generated/).
 BUILTIN: tuple[str, ...] = ("ahv", "curved", "parker", "parker-design")
 DEFAULT = BUILTIN[0]
+#: The file each model given by path was loaded from (the builtins are not in it).
+_FILES: dict[ModelDefinition, Path] = {}
 
 
 class UnknownModelError(ModelDefinitionError):
@@ -62,10 +64,26 @@ def _load(name_or_path: str) -> ModelDefinition:
     model = getattr(module, "MODEL", None)
     if not isinstance(model, ModelDefinition):
         raise UnknownModelError(f"model {name_or_path!r} defines no MODEL (a ModelDefinition)")
+    if name_or_path not in BUILTIN:
+        _FILES.setdefault(model, path)
     return model
 
 
 DEFAULT_MODEL = load(DEFAULT)
+
+
+def model_file(definition: ModelDefinition) -> Path | None:
+    """The file a model given by path was loaded from; None for a builtin model."""
+    return None if is_builtin(definition) else _FILES.get(definition)
+
+
+def regenerate_command(definition: ModelDefinition, out: Path | str = "<this folder>") -> str:
+    """The command, in backquotes, that emits a model's files again: `make generate` for a
+    builtin model, derive with the file's name and out for one given by path."""
+    path = model_file(definition)
+    if path is None:
+        return "`make generate`"
+    return f"`python -m ahv_codegen.derive --model {path.name} --out {out}`"
 
 
 def is_builtin(definition: ModelDefinition) -> bool:

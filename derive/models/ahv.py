@@ -131,7 +131,8 @@ TRIM = TrimSpec(conditions=("V", "h"), unknowns=("alpha", "eta", "delta_e"),
                 # |alpha| beyond 0.35 rad leaves the aerodynamic fits (~20 deg); a throttle
                 # beyond 2 is not an engine setting
                 bounds=(0.35, 2.0, 0.35), positive=("V", "eta"), max_iter=50, step_tol=1e-13,
-                what="level-flight trim", conditions_label="flight condition")
+                what="level-flight trim", conditions_label="flight condition",
+                conditions_port="vh")
 
 ENVELOPE = (
     Limit("V", "positive", 2, "V <= 0"),

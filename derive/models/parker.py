@@ -158,7 +158,7 @@ TRIM = TrimSpec(conditions=("V", "h"), unknowns=("theta", "Phi", "delta_e"),
                 # limits above
                 bounds=(10 * DEG, PHI_RANGE[1], DELTA_E_MAX), positive=("V", "Phi"),
                 max_iter=50, step_tol=1e-13, what="level-flight trim",
-                conditions_label="flight condition")
+                conditions_label="flight condition", conditions_port="vh")
 
 #: The limits a closed-loop flight of this vehicle stops at (for the design model's loop): V
 #: above 0 and within, h within the ranges a scenario gives at run time, and |theta| within the

@@ -30,8 +30,8 @@
  *   out yv[3]: velocity channel states V [m/s], V' [m/s^2], V'' [m/s^3]
  *   out yh[4]: altitude channel states h [m], h' [m/s], h'' [m/s^2], h''' [m/s^3]
  *   out f[2]: drift terms f_v = L_f^3 V [m/s^4], f_h = L_f^4 h [m/s^4]
- *   out B[2x2]: input matrix [[b11, b12], [b21, b22]] (column-major): b11 [m/s^4], b12
- *         [m/s^4/rad], b21 [m/s^4], b22 [m/s^4/rad]
+ *   out B[2x2]: input matrix [[b11, b12], [b21, b22]] (column-major): b11 [m/s^4], b12 [m/(s^4
+ *         rad)], b21 [m/s^4], b22 [m/(s^4 rad)]
  *
  * ahv_curved_mismatch: Exact uncertainty terms of the strict-feedback form: the true minus the nominal
  *   derivative of each nominal channel state (the functions the RBF nets learn).

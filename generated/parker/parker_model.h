@@ -32,8 +32,8 @@
  *   out yv[1]: velocity channel states V [m/s]
  *   out yh[2]: altitude channel states h [m], h' [m/s]
  *   out f[2]: drift terms f_v = L_f^1 V [m/s^2], f_h = L_f^2 h [m/s^2]
- *   out B[2x2]: input matrix [[b11, b12], [b21, b22]] (column-major): b11 [m/s^2], b12
- *         [m/s^2/rad], b21 [m/s^2], b22 [m/s^2/rad]
+ *   out B[2x2]: input matrix [[b11, b12], [b21, b22]] (column-major): b11 [m/s^2], b12 [m/(s^2
+ *         rad)], b21 [m/s^2], b22 [m/(s^2 rad)]
  *
  * parker_mismatch: Exact uncertainty terms of the strict-feedback form: the true minus the nominal
  *   derivative of each nominal channel state (the functions the RBF nets learn).

@@ -59,6 +59,7 @@ def plant_fmu(model_name: str = DEFAULT, fmi_version: int = 2) -> Fmu:
                         with_time=fmi_version == 3)
     source = model_source(model_name)
     sources = {p.name: p.read_bytes() for p in (source, source.with_suffix(".h"))}
+    stop_time = paper["t_final"] if model.loop is not None else model.stop_time
     return assemble(plant_identifier(model_name),
-                    lambda guid: _texts(s, guid, model_name, paper["t_final"], paper["dt"],
+                    lambda guid: _texts(s, guid, model_name, stop_time, paper["dt"],
                                         fmi_version), sources, fmi_version)

@@ -1,4 +1,4 @@
-"""SI unit strings of the model's tables ("m/s^2", "m/s^4/rad", "1/s") as FMI base units.
+"""SI unit strings of the model's tables ("m/s^2", "m/(s^4 rad)", "1/s") as FMI base units.
 
 FMI tools convert and check units through <UnitDefinitions>: each unit a variable names must be
 defined there with its exponents of the SI base units, so they are parsed, not typed.
@@ -41,12 +41,13 @@ DERIVED: dict[str, dict[str, int]] = {
 
 
 def parse_unit(name: str) -> Unit:
-    """"m/s^4/rad" -> m^1 s^-4 rad^-1: the first group is the numerator, each "/" divides; a
-    group may be a product ("N*m", "N m", "kg*m^2"), and SI derived units count as their base
-    units."""
+    """"m/(s^4 rad)" or "m/s^4/rad" -> m^1 s^-4 rad^-1: the first group is the numerator, each
+    "/" divides; a group may be a product ("N*m", "N m", "kg*m^2", after a "/" in parentheses:
+    "(s^2 N m)"), and SI derived units count as their base units."""
     exponents = dict.fromkeys(BASE_UNITS, 0)
     for i, group in enumerate(name.split("/")):
-        for factor in group.replace(" ", "*").split("*"):  # "N*m" or "N m"
+        group = group[1:-1] if i and group.startswith("(") and group.endswith(")") else group
+        for factor in group.replace(" ", "*").split("*"):  # "N*m" or "N m", "(s^2 N m)"
             match = _FACTOR.match(factor.strip())
             if not match:
                 raise UnitError(f"unit {name!r}: cannot read the factor {factor!r}")

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..derive.model_def import ModelDefinition
+from ..derive.model_def import ModelDefinition, unit_suffix
 from ..core.errors import InputError
 from ..compiled.model import CompiledModel, load_model
 
@@ -54,12 +54,6 @@ class TrimPoint:
     def input(self) -> np.ndarray:
         v = self.values()
         return np.array([v.get(n, 0.0) for n in self.definition.input_names])
-
-
-def unit_suffix(definition: ModelDefinition, name: str) -> str:
-    """' <unit>' to print after a value of name; '' for a dimensionless one ('-')."""
-    unit = definition.unit_of(name)
-    return "" if unit == "-" else f" {unit}"
 
 
 def condition_text(definition: ModelDefinition, values) -> str:
