@@ -24,8 +24,8 @@ from ahv_codegen.derive.model_def import ModelDefinition, output_unit
 from ahv_codegen.derive.terms import derive
 from ahv_codegen.compiled.model import CompiledModel
 from ahv_codegen.sim.trim import TrimPoint, trim
-from conftest import (TUTORIAL_ID, ModelCase, example_output, run, tutorial_argv, tutorial_line,
-                      tutorial_model_source, tutorial_output)
+from conftest import (TUTORIAL, TUTORIAL_ID, ModelCase, example_output, run, tutorial_argv,
+                      tutorial_line, tutorial_model_source, tutorial_output)
 from sympy_reference import reference
 
 RTOL_RMS = 1e-11  # max |C - sympy| over the samples / RMS(sympy), per component
@@ -477,20 +477,38 @@ def test_a_misspelt_name_in_the_equations_stops_derive_in_one_line(tmp_path) -> 
 
 
 # the tutorial, as written -------------------------------------------------------------------
-def test_tutorial_wrong_degree_stops_derive_with_the_message_the_doc_shows(tmp_path) -> None:
-    """docs/extending.md's model with the tilt declared of degree 2: derive fails, writes
-    nothing and prints the doc's RelativeDegreeError line."""
-    source = tutorial_model_source()
-    declared = 'Output("theta", 3,'
-    assert declared in source
-    (tmp_path / "wrong.py").write_text(source.replace(declared, 'Output("theta", 2,'))
-    argv = tutorial_argv("python -m ahv_codegen.derive --model")
-    argv[argv.index("--model") + 1] = "wrong.py"
-    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True)
-    expected = tutorial_line("RelativeDegreeError: ").removeprefix("RelativeDegreeError: ")
-    assert done.returncode != 0 and expected in done.stderr, done.stderr
-    assert not (tmp_path / "build").exists()
+#: The mistakes docs/extending.md makes in its model file to show derive's errors: (the text
+#: replaced, the doc's replacement).
+DOC_MISTAKES = (
+    ('Output("theta", 3,', 'Output("theta", 2,'),
+    ('Output("theta", 3,', 'Output("theta", 4,'),
+    ('"psi": x.psi_dot,', '"psi": x.psi_dot if x.theta > 0 else 0 * x.psi_dot,'),
+    ('"psi": x.psi_dot,', '"psi": x.psi_dt,'),
+    ('"i": (u.v_tilt - R', '"i": (u.tau_pan - R'),
+)
 
+
+def test_every_error_line_the_doc_quotes_is_what_derive_prints(tmp_path) -> None:
+    """Each mistake docs/extending.md shows, made in its model file and derived with its own
+    command: exit 2, one line, nothing written; the `error:` lines the doc quotes are exactly
+    the lines printed (a message changed in the code and not in the doc fails here)."""
+    doc = TUTORIAL.read_text()
+    quoted = {line.strip() for line in doc.splitlines() if line.strip().startswith("error: ")}
+    source = tutorial_model_source()
+    argv = tutorial_argv("python -m ahv_codegen.derive --model")
+    model_file = argv[argv.index("--model") + 1]
+    printed = set()
+    for k, (old, new) in enumerate(DOC_MISTAKES):
+        assert old in source and new in doc, (old, new)
+        folder = tmp_path / f"mistake{k}"
+        folder.mkdir()
+        (folder / model_file).write_text(source.replace(old, new))
+        done = subprocess.run(argv, cwd=folder, capture_output=True, text=True)
+        assert done.returncode == 2 and not (folder / "build").exists(), done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+        printed.add(done.stderr.strip())
+    assert quoted == printed, (f"quoted, not printed: {sorted(quoted - printed)}; "
+                               f"printed, not quoted: {sorted(printed - quoted)}")
 
 
 # model files hardened -------------------------------------------------------------------------
@@ -662,7 +680,7 @@ def test_the_example_program_enforces_the_trim_bounds_python_does(tmp_path) -> N
     with pytest.raises(TrimError) as refused:
         trim(*load_model(str(tmp_path / "tight.py")).definition.operating_point,
              model=load_model(str(tmp_path / "tight.py")))
-    assert "i = 0.384 A (limit 0.3)" in str(refused.value)
+    assert tutorial_line("no trim at ") == str(refused.value)  # as docs/extending.md shows
     run(derive_in(tmp_path, "tight.py").args, tmp_path)
     done = subprocess.run(["make", "-s", "-C", "build", "run"], cwd=tmp_path,
                           capture_output=True, text=True)
