@@ -64,15 +64,16 @@ def _check_at_trim(d: Derivation, needed: int, rows: str) -> None:
         return
     B = np.asarray(ca.Function("B", [m.x, m.p], [d.input_matrix])(point.state,
                                                                     np.zeros(model.n_params)))
-    scaled = _equilibrated(B)
-    singular = np.linalg.svd(scaled, compute_uv=False)
-    if not np.all(np.isfinite(B)) or singular[needed - 1] * MAX_CONDITION <= singular[0]:
-        rank = int(np.sum(singular * MAX_CONDITION > singular[0])) if np.all(np.isfinite(B)) \
-            else 0
+    finite = bool(np.all(np.isfinite(B)))
+    singular = np.linalg.svd(_equilibrated(B), compute_uv=False) if finite else np.zeros(needed)
+    rank = int(np.sum(singular * MAX_CONDITION > singular[0]))
+    if rank < needed:
         raise ModelDefinitionError(
-            f"model {model.name!r}: B = [{rows}] is singular at the {model.trim.what} at "
-            f"{condition_text(model, model.operating_point)} (numerical rank {rank} of {needed}): "
-            "no input reaches the outputs independently there")
+            f"model {model.name!r}: B = [{rows}] is "
+            + ("singular" if finite else "not finite")
+            + f" at the {model.trim.what} at {condition_text(model, model.operating_point)} "
+            f"(numerical rank {rank} of {needed}): no input reaches the outputs independently "
+            "there")
 
 
 def _equilibrated(B: np.ndarray) -> np.ndarray:
