@@ -17,6 +17,10 @@ class PaperRow:
     name: str
     rms_V: float  # m/s
     rms_h: float  # m
+    #: False: our controller only stands beside the paper's row, it is not the scheme the row
+    #: names (rbf-dsc-nodamp is RBF-DSC without the damping terms; ref. [22]'s design is not
+    #: available), so no table or caption may call it that scheme
+    same_scheme: bool = True
 
 
 @dataclass(frozen=True)
@@ -37,7 +41,7 @@ CONTROLLERS: tuple[ControllerSpec, ...] = (
                    estimator=False, paper=PaperRow("traditional DSC", 0.089, 0.052)),
     ControllerSpec("rbf-dsc-nodamp", "RBF-DSC without damping", "tab:orange", use_rbf=True,
                    damped=False, estimator=False, paper=PaperRow("RBF + DSC of ref. [22]", 0.078,
-                                                                 0.044)),
+                                                                 0.044, same_scheme=False)),
     ControllerSpec("rbf-dsc", "RBF-DSC (the paper's)", "tab:green", use_rbf=True, damped=True,
                    estimator=False, paper=PaperRow("the paper's RBF-DSC", 0.074, 0.038)),
     ControllerSpec("rbf-dsc-robust", "RBF-DSC robust (online p estimate)", "tab:purple",

@@ -10,7 +10,7 @@ import numpy as np
 from ..core import controllers
 from .data import (CONTROLLERS, DELTAS, NET_NAMES, DENSE_S, NET_TERMS, SPARSE_ROWS, VARIANT_DELTA,
                    ApproxError, ReportData, Run, approx_errors, run_key)
-from .labels import COMPONENTS, DEG, NET_LABEL, NO_RBF, VARIANT_LABELS, pct
+from .labels import COMPONENTS, DEG, NET_LABEL, NO_RBF, VARIANT_LABELS, paper_row_text, pct
 
 #: Small counts in words, as the captions write them.
 NUMBERS = {2: "two", 3: "three", 4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight"}
@@ -126,9 +126,10 @@ def caption_weights(data: ReportData, net: str) -> str:
             f"{COMPONENTS} components largest at the end of the Δ = {pct(DELTAS[-1])} run, "
             f"over time, solid Δ = {pct(DELTAS[-1])} and dotted Δ = {pct(DELTAS[0])} (the "
             "two runs are identical before the switch); the legend gives each component's "
-            "centre in normalised input units. The log holds only the norm, so the components "
-            "come from a replay of the same run in short chunks: the compiled driver carries "
-            "its whole state across calls, so the trajectory is the same, and the weights are "
+            "centre in normalised input units, the input on panel (c)'s x axis first. The "
+            "log holds only the norm, so the components come from a replay of the same run "
+            "in short chunks: the compiled driver carries its whole state across calls, so the "
+            "trajectory is the same, and the weights are "
             f"read between chunks (every {every:g} s for {DENSE_S:g} s after the start and "
             f"after the switch, every {every * SPARSE_ROWS:g} s elsewhere). (c) The weights at "
             f"the end of the run per centre, {shape}. Notice the fast transient in the first "
@@ -205,8 +206,9 @@ def caption_controllers(data: ReportData, zoom: bool) -> str:
              if zoom else
              "The tracking errors e_V [m/s] (top) and e_h [m] (bottom) of the three "
              "controllers: traditional DSC (`dsc`, no RBF nets), RBF-DSC without the nonlinear "
-             "damping terms (`rbf-dsc-nodamp`, the scheme of the paper's reference [22] in "
-             "Table 5) and the paper's RBF-DSC (`rbf-dsc`); left Δ = "
+             "damping terms (`rbf-dsc-nodamp`: the paper's controller with the damping switched "
+             "off; Table 5 sets it beside "
+             f"{paper_row_text('rbf-dsc-nodamp')}) and the paper's RBF-DSC (`rbf-dsc`); left Δ = "
              f"{pct(DELTAS[0])}, right Δ = {pct(DELTAS[1])}.")
     return (start + " After the switch DSC keeps steady errors (the means below), which the "
             "RBF nets remove, and the damping terms shrink the oscillating transients of the "
@@ -270,14 +272,16 @@ def caption_response(data: ReportData, what: str) -> str:
         return (f"from {first:.3g}{unit} before the switch to "
                 + " / ".join(f"{x:.3g}" for x in lasts) + f"{unit} at the end")
 
-    def swing(column: str) -> str:
-        values = []
+    def swing(column: str, t0: float) -> str:
+        """The extremes of column over every step in [t0, t0 + 1] s, per Delta, with times."""
+        parts = []
         for d in DELTAS:
-            run = data.run(controllers.DEFAULT, d)
-            t = run["t"]
-            values.append(float(np.max(np.abs(run[column][(t >= data.t_switch)
-                                                          & (t <= data.t_switch + 1)]))) * DEG)
-        return " / ".join(f"{v:.2g}" for v in values)
+            rows = data.run(controllers.DEFAULT, d).peaks[column]
+            part = rows[(rows[:, 0] >= t0) & (rows[:, 0] <= t0 + 1.0)]
+            lo, hi = part[np.argmin(part[:, 1])], part[np.argmax(part[:, 1])]
+            parts.append(f"Δ = {pct(d)}: {lo[1] * DEG:.3g} deg at t = {lo[0]:.4g} s and "
+                         f"{hi[1] * DEG:+.3g} deg at t = {hi[0]:.4g} s")
+        return "; ".join(parts)
 
     deltas = " / ".join(pct(d) for d in DELTAS)
     s = data.run(controllers.DEFAULT, DELTAS[-1]).scenario
@@ -296,19 +300,23 @@ def caption_response(data: ReportData, what: str) -> str:
                   + "; ".join(f"Δ = {pct(d)}: {m[d]['max_abs_V']:.2g} m/s and "
                               f"{m[d]['max_abs_h']:.2g} m" for d in DELTAS)
                   + "; after the switch: "
-                  + "; ".join(f"{m[d]['max_abs_V_after']:.2g} m/s and "
+                  + "; ".join(f"Δ = {pct(d)}: {m[d]['max_abs_V_after']:.2g} m/s and "
                               f"{m[d]['max_abs_h_after']:.2g} m" for d in DELTAS)
-                  + " (the paper: V below 0.05 / 0.08, h below 0.02 / 0.05 at 10 / 20 %). "
+                  + " (the paper: at Δ = 10 %, |e_V| below 0.05 m/s and |e_h| below 0.02 m; "
+                  "at Δ = 20 %, below 0.08 m/s and 0.05 m). "
                   "The velocity error is largest with the start of the reference step and "
                   "after the switch; the altitude error is largest right after the switch and "
                   "decays over some 40 s as the slow altitude nets learn."),
         "fig03": ("Throttle command η_c [–] (top) and elevator δ_e [deg] (bottom) of RBF-DSC. "
-                  f"The switch is a step in all {NUMBERS.get(n_params, n_params)} parameters at once; the "
-                  "elevator answers "
-                  f"with a swing of up to {swing('delta_e')} deg (Δ = {deltas}) lasting a few "
-                  "tenths of a second (the log samples it every "
-                  f"{data.run(controllers.DEFAULT, DELTAS[-1]).scenario['log_interval']:g} s), within the "
-                  f"limits of {_limits(data)} deg; otherwise both commands move smoothly, "
+                  "Both are drawn from every step of the run: the log samples every "
+                  f"{s['log_interval']:g} s, so each curve passes through the smallest and the "
+                  "largest value of each log interval, and no short swing is lost. "
+                  f"The switch is a step in all {NUMBERS.get(n_params, n_params)} parameters at "
+                  "once; the elevator answers with a swing lasting a few tenths of a second, "
+                  f"its extremes in the second after the switch {swing('delta_e', data.t_switch)} "
+                  f"(limits {_limits(data)} deg). In the first second of the run, as the "
+                  f"reference steps start, {swing('delta_e', 0.0)}. Otherwise both commands "
+                  "move smoothly, "
                   "without high-frequency oscillation. The loop settles at a new trim: η_c "
                   f"{moved('eta_c')} (Δ = {deltas}), δ_e {moved('delta_e', DEG, ' deg')}. "
                   "Total variation per second: "

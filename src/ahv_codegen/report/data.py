@@ -11,6 +11,11 @@ accumulators) across calls, so the chunked trajectory is the very same run, and 
 between two chunks holds every weight. The replay stops at every logged row during the first
 `DENSE_S` seconds after the start and after the parameter switch (the transients), and at
 every `SPARSE_ROWS`-th logged row elsewhere.
+
+The log samples every `log_interval`; the elevator's swing at the switch lasts a few steps, so a
+figure drawn from the log alone misses its extremes. The RBF-DSC runs are therefore also run once
+with a row per step, kept only as the smallest and largest value of each of `PEAK_COLUMNS` in
+every log interval, in time order (`Run.peaks`): a line through them passes every extreme.
 """
 
 from __future__ import annotations
@@ -34,11 +39,11 @@ from ..derive.loop_layout import (Structure, axis_points, loop_state_layout, net
 from ..compiled.loop_library import load_loop
 from ..compiled.sources import generation_key
 from ..sim.outputs import metrics_record
-from ..compiled.params import grid_axes, run_inputs, structure_of
+from ..compiled.params import grid_axes, run_inputs, steps, structure_of
 from ..core.scenario import model_of
 from ..sim.simulate import simulate, start_trim, summary_index
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 DELTAS = (0.1, 0.2)
 CONTROLLERS = controllers.PAPER
 #: The model the report's runs fly (the paper scenario's) and its nets.
@@ -50,6 +55,8 @@ VELOCITY_NETS = NET_NAMES[:3]
 DENSE_S = 10.0
 #: Elsewhere, one weight snapshot every this many logged rows.
 SPARSE_ROWS = 10
+#: Columns whose extremes over every step the figures draw (the controls of Figure 3).
+PEAK_COLUMNS = ("eta_c", "delta_e")
 #: The RBF approximation error is measured from this long after the switch to the end.
 SETTLE_S = 20.0
 #: The end-of-run approximation error is measured over the last this many seconds.
@@ -119,6 +126,8 @@ class Run:
     final_state: np.ndarray
     weight_t: np.ndarray | None = None  # snapshot times [s]
     weight_xi: np.ndarray | None = None  # loop state at each snapshot (rows)
+    #: column -> (t, value) rows: the min and max over every step of each log interval
+    peaks: dict[str, np.ndarray] | None = None
 
     def __getitem__(self, column: str) -> np.ndarray:
         return self.log[:, self.columns.index(column)]
@@ -180,6 +189,8 @@ class ReportData:
     end_window: tuple[float, float]  # the last seconds of the run, for the end-of-run error
     zoom_from: float  # start of the after-switch zoom [s]
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)  # name -> rbf overrides
+    #: what the runs are: a hash of their cache keys ("": not known, nothing is reused)
+    digest: str = ""
 
     def run(self, controller: str, delta: float, variant: str | None = None) -> Run:
         return self.runs[run_key(controller, delta, variant)]
@@ -270,7 +281,7 @@ def replay_weights(s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
 
 def cache_key(s: dict[str, Any], replay: bool) -> str:
     record = {"version": CACHE_VERSION, "scenario": s, "replay": replay,
-              "schedule": [DENSE_S, SPARSE_ROWS] if replay else None,
+              "schedule": [DENSE_S, SPARSE_ROWS, PEAK_COLUMNS] if replay else None,
               "loop": generation_key(structure_of(s), s["model"])}
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:24]
 
@@ -281,6 +292,8 @@ def _save(path: Path, run: Run) -> None:
               "scenario": np.array(json.dumps(run.scenario))}
     if run.weight_t is not None:
         arrays.update(weight_t=run.weight_t, weight_xi=run.weight_xi)
+    for column, rows in (run.peaks or {}).items():
+        arrays[f"peaks_{column}"] = rows
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     write_atomic(path, buffer.getvalue())
@@ -293,19 +306,44 @@ def _load(path: Path, key: str, controller: str, delta: float, variant: str | No
                        tuple(str(c) for c in z["columns"]), z["log"],
                        json.loads(str(z["metrics"])), z["final_state"],
                        z["weight_t"] if "weight_t" in z else None,
-                       z["weight_xi"] if "weight_xi" in z else None)
+                       z["weight_xi"] if "weight_xi" in z else None,
+                       {name.removeprefix("peaks_"): z[name] for name in z.files
+                        if name.startswith("peaks_")} or None)
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
         return None  # missing or unreadable: simulate again
+
+
+def interval_peaks(t: np.ndarray, values: np.ndarray, every: int) -> np.ndarray:
+    """(t, value) rows: the smallest and the largest value in each block of every samples
+    (the last block may be shorter), the two in the order they occur."""
+    n = len(values)
+    blocks = -(-n // every)
+    padded = np.full(blocks * every, np.nan)
+    padded[:n] = values
+    grid = padded.reshape(blocks, every)
+    base = np.arange(blocks) * every
+    lo, hi = base + np.nanargmin(grid, axis=1), base + np.nanargmax(grid, axis=1)
+    first, second = np.minimum(lo, hi), np.maximum(lo, hi)
+    index = np.stack([first, second], axis=1).ravel()
+    return np.stack([t[index], values[index]], axis=1)
+
+
+def step_peaks(s: dict[str, Any], columns: tuple[str, ...] = PEAK_COLUMNS) -> dict[str, np.ndarray]:
+    """The run of s once more with a row per step, reduced to interval_peaks per log interval."""
+    dense = simulate({**s, "log_interval": s["dt"]})
+    every = max(1, steps(s["log_interval"], s["dt"]))  # as run_inputs reads it
+    return {c: interval_peaks(dense["t"], dense[c], every) for c in columns}
 
 
 def _simulate(key: str, controller: str, delta: float, variant: str | None,
               s: dict[str, Any], replay: bool) -> Run:
     r = simulate(s)
-    weight_t = weight_xi = None
+    weight_t = weight_xi = peaks = None
     if replay:
         weight_t, weight_xi = replay_weights(s)
+        peaks = step_peaks(s)
     return Run(key, controller, delta, variant, s, r.columns, r.log, metrics_record(r),
-               r.final_state, weight_t, weight_xi)
+               r.final_state, weight_t, weight_xi, peaks)
 
 
 def plan(overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[tuple]]:
@@ -333,7 +371,8 @@ def plan(overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[
 
 def compute(cache: Path | None, overrides: dict[str, Any] | None = None, *, fresh: bool = False,
             progress: Callable[[str], None] | None = None) -> ReportData:
-    """Run (or read back from cache) every run of the report; cache=None caches nothing."""
+    """Run (or read back from cache) every run of the report; cache=None caches nothing. Fresh
+    or uncached data has no digest, so its figures are all drawn again."""
     base, specs = plan(overrides)
     if cache is not None:
         try:
@@ -341,8 +380,9 @@ def compute(cache: Path | None, overrides: dict[str, Any] | None = None, *, fres
         except OSError as exc:
             raise WriteError(describe(cache, exc, "choose another --out")) from None
     runs: dict[str, Run] = {}
-    for key, controller, delta, variant, s, replay in specs:
-        path = cache / f"{cache_key(s, replay)}.npz" if cache is not None else None
+    keys = [cache_key(s, replay) for *_, s, replay in specs]
+    for (key, controller, delta, variant, s, replay), name in zip(specs, keys):
+        path = cache / f"{name}.npz" if cache is not None else None
         run = None if fresh or path is None else _load(path, key, controller, delta, variant)
         if run is None:
             if progress:
@@ -358,4 +398,6 @@ def compute(cache: Path | None, overrides: dict[str, Any] | None = None, *, fres
                       end_window=(max(t_switch + settle, t_final - END_S), t_final),
                       zoom_from=max(0.0, t_switch - ZOOM_LEAD_S),
                       variants={name: variant_overrides(base, name)["rbf"]
-                                for name in VARIANT_FACTORS})
+                                for name in VARIANT_FACTORS},
+                      digest="" if fresh or cache is None
+                      else hashlib.sha256(" ".join(keys).encode()).hexdigest())

@@ -28,8 +28,8 @@ from matplotlib.lines import Line2D
 from ..core import controllers
 from .captions import (caption_controllers, caption_lyapunov, caption_net, caption_rbf_error,
                        caption_response, caption_variants, caption_weights)
-from .data import (CONTROLLERS, DELTAS, NET_NAMES, NET_TERMS, VARIANT_DELTA, VARIANT_FACTORS, VELOCITY_NETS,
-                   ReportData, Run, approx_errors, run_key)
+from .data import (CONTROLLERS, DELTAS, NET_NAMES, NET_TERMS, PEAK_COLUMNS, VARIANT_DELTA,
+                   VARIANT_FACTORS, VELOCITY_NETS, ReportData, Run, approx_errors, run_key)
 from .labels import (COMPONENTS, DELTA_COLOURS, NET_LABEL, REF_STYLE, SCALE, STYLE, T_LABEL,
                      TRUE_STYLE, VARIANT_LABELS, pct)
 
@@ -46,6 +46,14 @@ def _line(ax: Axes, run: Run, column: str, *, t_from: float | None = None, **sty
         t, y = t[keep], y[keep]
     (line,) = ax.plot(t, y, **style)
     line.set_gid(f"{run.key}|{column}")
+    return line
+
+
+def _peak_line(ax: Axes, run: Run, column: str, **style) -> Line2D:
+    """Draw column through its extremes over every step (Run.peaks), tagged "peaks_<column>"."""
+    rows = run.peaks[column]
+    (line,) = ax.plot(rows[:, 0], rows[:, 1] * SCALE.get(column, 1.0), **style)
+    line.set_gid(f"{run.key}|peaks_{column}")
     return line
 
 
@@ -83,8 +91,12 @@ def _responses(data: ReportData, rows: list[tuple[str, str, str | None]], title:
     axes = fig.subplots(len(rows), 1, sharex=True)
     for ax, (column, ylabel, ref) in zip(axes, rows):
         for delta in reversed(DELTAS):  # the smaller Delta on top: before the switch they agree
-            _line(ax, data.run(controllers.DEFAULT, delta), column, color=DELTA_COLOURS[delta],
-                  label=f"Δ = {pct(delta)}")
+            run = data.run(controllers.DEFAULT, delta)
+            style = {"color": DELTA_COLOURS[delta], "label": f"Δ = {pct(delta)}"}
+            if column in PEAK_COLUMNS:
+                _peak_line(ax, run, column, **style)
+            else:
+                _line(ax, run, column, **style)
         if ref:
             _line(ax, data.run(controllers.DEFAULT, DELTAS[-1]), ref, label="reference", **REF_STYLE)
         _switch(ax, data)
@@ -139,8 +151,11 @@ def largest_components(run: Run, net: str, count: int = COMPONENTS) -> list[int]
 
 
 def _centre_text(run: Run, net: str, k: int) -> str:
-    c = run.centre_coords(net)[k]
-    return f"θ[{k}] at ({', '.join(f'{v:+.1f}' for v in c)})"
+    """θ[k] and its centre, the inputs in the order of panel (c)'s axes: x first (a 2-D net puts
+    its second input on x), each named."""
+    c, names = run.centre_coords(net)[k], _input_names(net)
+    order = range(len(c)) if len(c) == 1 else (1, 0)
+    return f"θ[{k}]: " + ", ".join(f"{names[i]} {c[i]:+.1f}" for i in order)
 
 
 def _weights(data: ReportData, net: str, number: int) -> Figure:
@@ -159,12 +174,19 @@ def _weights(data: ReportData, net: str, number: int) -> Figure:
 
     big = data.run(controllers.DEFAULT, DELTAS[-1])
     palette = ["tab:purple", "tab:brown", "tab:cyan", "tab:olive", "tab:pink", "tab:gray"]
-    for colour, k in zip(palette, largest_components(big, net)):
+    # each component wider than the next, drawn under it, and marked at its own staggered
+    # places: two components with about the same values (v2's θ[1] and θ[7]) both show
+    widths = np.linspace(3.0, 1.0, COMPONENTS)
+    for rank, (colour, k) in enumerate(zip(palette, largest_components(big, net))):
         for delta, dash in zip(DELTAS, (":", "-")):
             run = data.run(controllers.DEFAULT, delta)
+            every = max(1, len(run.weight_t) // 10)
+            marks = ({"marker": "osD^v"[rank % 5], "markersize": 4.5,
+                      "markevery": (rank * every // COMPONENTS, every)} if dash == "-" else {})
             (line,) = ax_comp.plot(run.weight_t, run.weights(net)[:, k], color=colour,
-                                   linestyle=dash, linewidth=1.0 if dash == ":" else 1.2,
-                                   label=_centre_text(run, net, k) if delta == DELTAS[-1] else None)
+                                   linestyle=dash, linewidth=widths[rank], zorder=2 + rank,
+                                   label=_centre_text(run, net, k) if delta == DELTAS[-1] else None,
+                                   **marks)
             line.set_gid(f"{run.key}|theta_{net}[{k}]")
     ax_comp.plot([], [], color="0.3", linestyle="-", label=f"solid: Δ = {pct(DELTAS[-1])}")
     ax_comp.plot([], [], color="0.3", linestyle=":", label=f"dotted: Δ = {pct(DELTAS[0])}")
@@ -336,11 +358,12 @@ def plot_rbf_error(data: ReportData) -> Figure:
     for i, delta in enumerate(DELTAS):
         key = run_key(controllers.DEFAULT, delta)
         values = [errors[key, n].value for n in nets]
-        bars = ax.bar(x + (i - 0.5) * width, values, width, color=DELTA_COLOURS[delta],
+        bars = ax.bar(x + (i - 0.5) * width, values, width * 0.92, color=DELTA_COLOURS[delta],
                       label=f"Δ = {pct(delta)}")
         for bar, net in zip(bars, nets):
             bar.set_gid(f"{key}|normalised_error_{net}")
-        ax.bar_label(bars, fmt="%.2g", fontsize=7, padding=1)
+        # upright labels: side by side they overlap where two bars are close in height
+        ax.bar_label(bars, fmt="%.2g", fontsize=7, padding=2, rotation=90)
     ax.set_yscale("log")
     ax.set_xticks(x, [NET_LABEL[n] for n in nets])
     ax.axhline(1.0, color="0.3", linestyle="--", linewidth=0.8)
@@ -357,7 +380,8 @@ def plot_rbf_error(data: ReportData) -> Figure:
             + f" {NET_TERMS[n][1]} at Δ = " + " / ".join(pct(d) for d in DELTAS)
             for n in skipped) + ")"
     ax.set_xlabel(xlabel)
-    ax.margins(y=0.15)
+    heights = [errors[run_key(controllers.DEFAULT, d), n].value for d in DELTAS for n in nets]
+    ax.set_ylim(min(heights) / 3, max(max(heights), 1.0) * 30)  # room for the upright labels
     ax.legend(loc="upper center", ncols=2)
     return _finish(fig, "Figure 21: RBF approximation error after convergence (RBF-DSC)")
 

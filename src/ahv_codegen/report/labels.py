@@ -31,6 +31,17 @@ NET_LABEL = {n: f"f_{n[0]}{n[1]}" for n in NET_NAMES}
 ROW_TEXT = {"V": ("V [m/s]", "velocity V"), "h": ("h [m]", "altitude h")}
 
 
+def paper_row_text(name: str) -> str:
+    """The paper's Table 5 row a controller stands beside, saying so where it is another
+    scheme (rbf-dsc-nodamp: ref. [22]'s design is not available, only its numbers)."""
+    row = controllers.spec(name).paper
+    if row is None:
+        return "not in the paper"
+    if row.same_scheme:
+        return row.name
+    return f"the paper's row \"{row.name}\", another scheme, not reproduced here"
+
+
 def pct(delta: float) -> str:
     """0.2 -> '20 %'."""
     return f"{delta:.0%}".replace("%", " %")
