@@ -66,7 +66,8 @@ def test_every_figure_file_is_a_non_empty_image(built) -> None:
         colours = len(np.unique(packed))
         assert ink > 0.02 and colours > 50, (spec.stem, ink, colours)  # drawn, not blank
     files = sorted(p.name for p in out.iterdir() if p.is_file())
-    expected = sorted([f"{s.stem}.{f}" for s in FIGURES for f in report.FORMATS] + [report.REPORT])
+    expected = sorted([f"{s.stem}.{f}" for s in FIGURES for f in report.FORMATS]
+                      + [report.REPORT, report.PAGE])
     assert files == expected  # and nothing else: the temporary files were renamed into place
     assert sorted(p.name for p in extra["written"]) == expected
 
@@ -135,6 +136,9 @@ def _check_artist(artist, run, what: str, data: ReportData) -> None:
         assert isinstance(artist, Rectangle)
         e = approx_error(run, m.group(1), data.window)
         assert e.normalised and artist.get_height() == pytest.approx(e.value, rel=1e-12)
+    elif m := re.fullmatch(r"peaks_(\w+)", what):
+        np.testing.assert_array_equal(x, run.peaks[m.group(1)][:, 0])
+        np.testing.assert_array_equal(y, run.peaks[m.group(1)][:, 1] * SCALE.get(m.group(1), 1.0))
     elif m := re.fullmatch(r"rbf_(\w+)-true_\w+", what):
         part = _contiguous(run["t"], x)
         np.testing.assert_array_equal(y, (run[f"rbf_{m.group(1)}"] - run[f"true_{m.group(1)}"])
@@ -335,3 +339,223 @@ def test_bad_input_exits_2(tmp_path: Path, capsys, args: list[str], message: str
         code = exc.code
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and message in err[0], err
+
+
+# --------------------------------------------------------------------------- faithful figures
+
+def _figure_line(figures: dict, stem: str, gid: str) -> Line2D:
+    found = [ln for ax in figures[stem].axes for ln in ax.get_lines() if ln.get_gid() == gid]
+    assert found, (stem, gid)
+    return found[0]
+
+
+@pytest.fixture(scope="module")
+def every_step(built) -> dict[float, "object"]:
+    """The RBF-DSC runs once more, here, with a logged row per step."""
+    from ahv_codegen.sim.simulate import simulate
+
+    _, data, _ = built
+    runs = {}
+    for delta in DELTAS:
+        s = data.run("rbf-dsc", delta).scenario
+        runs[delta] = simulate({**s, "log_interval": s["dt"]})
+    return runs
+
+
+def test_figure_3_draws_the_extremes_of_every_step(built, every_step) -> None:
+    """The log samples every 50 ms; the elevator's swing after the switch and its saturation at
+    the start last a few steps. The curves must reach the extremes over every step, and the
+    caption must quote those extremes."""
+    _, data, extra = built
+    caption = next(s for s in FIGURES if s.number == 3).caption(data)
+    for delta, dense in every_step.items():
+        run = data.run("rbf-dsc", delta)
+        every = round(run.scenario["log_interval"] / run.scenario["dt"])
+        np.testing.assert_array_equal(dense.log[::every], run.log)  # the same run
+        for column in ("eta_c", "delta_e"):
+            y = _figure_line(extra["figures"], "fig03_controls",
+                             f"{run.key}|peaks_{column}").get_ydata() / SCALE.get(column, 1.0)
+            x = dense[column]
+            assert np.max(y) == pytest.approx(np.max(x), rel=1e-12, abs=1e-15)
+            assert np.min(y) == pytest.approx(np.min(x), rel=1e-12, abs=1e-15)
+        t, de = dense["t"], np.degrees(dense["delta_e"])
+        for t0 in (data.t_switch, 0.0):
+            part = (t >= t0) & (t <= t0 + 1.0)
+            lo, hi = np.argmin(np.where(part, de, np.inf)), np.argmax(np.where(part, de, -np.inf))
+            assert f"{de[lo]:.3g} deg at t = {t[lo]:.4g} s" in caption, (delta, t0, de[lo])
+            assert f"{de[hi]:+.3g} deg at t = {t[hi]:.4g} s" in caption, (delta, t0, de[hi])
+        log_after = np.degrees(run["delta_e"][run["t"] >= data.t_switch])
+        assert de[(t >= data.t_switch)].min() < log_after.min() - 1.0  # the log alone misses it
+
+
+def test_table_5_and_figure_19_do_not_call_the_ablation_the_paper_s_ref_22(built) -> None:
+    """rbf-dsc-nodamp is RBF-DSC without the damping terms: it stands beside the paper's row
+    for ref. [22], whose scheme is not available, and nothing may say it is that scheme."""
+    out, data, _ = built
+    table = report.table5(data)
+    for line in table.splitlines()[2:]:
+        label, paper = line.split("|")[1], line.split("|")[-2]
+        assert "[22]" not in label, line
+        if "rbf-dsc-nodamp" in label:
+            assert "without damping" in label
+            if "[22]" in paper:
+                assert "another scheme, not reproduced here" in paper, line
+    caption = next(s for s in FIGURES if s.number == 19).caption(data)
+    sentence = caption[:caption.index("[22]") + 60]
+    assert "damping switched off" in sentence and "another scheme, not reproduced" in sentence
+    assert "scheme of the paper's reference" not in (out / report.REPORT).read_text()
+
+
+def test_figure_2_says_which_delta_each_pair_is(built) -> None:
+    _, data, _ = built
+    caption = next(s for s in FIGURES if s.number == 2).caption(data)
+    after = caption[caption.index("after the switch:"):]
+    for d in DELTAS:
+        m = data.run("rbf-dsc", d).metrics
+        pair = f"{m['max_abs_V_after']:.2g} m/s and {m['max_abs_h_after']:.2g} m"
+        assert f"Δ = {d:.0%}: {pair}".replace("%", " %") in after, (d, pair)
+
+
+def _drawn(fig):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return canvas.get_renderer(), np.asarray(canvas.buffer_rgba())[..., :3]
+
+
+def test_figure_21_bar_labels_do_not_overlap(built) -> None:
+    _, _, extra = built
+    fig = extra["figures"]["fig21_rbf_error"]
+    renderer, _ = _drawn(fig)
+    ax = fig.axes[0]
+    labels = [t for t in ax.texts if t.get_text() and not t.get_text().startswith("1:")]
+    assert len(labels) >= 2 * 5
+    others = [ax.get_legend(), *(t for t in ax.texts if t.get_text().startswith("1:"))]
+    for label in labels:  # nor do they run into the legend or the note on the line at 1
+        for other in others:
+            assert not label.get_window_extent(renderer).overlaps(
+                other.get_window_extent(renderer)), (label.get_text(), other)
+    boxes = [t.get_window_extent(renderer) for t in labels]
+    # side by side, not only where this run's heights happen to differ: two labels whose
+    # horizontal extents meet would collide on bars of about the same height
+    for i, a in enumerate(boxes):
+        for j in range(i + 1, len(boxes)):
+            b = boxes[j]
+            assert a.x1 + 1 < b.x0 or b.x1 + 1 < a.x0, (labels[i].get_text(), labels[j].get_text())
+
+
+def test_figure_13_legend_follows_its_axes_and_every_component_shows(built) -> None:
+    """Panel (c) puts a 2-D net's second input on x: the legend names the x input first. Every
+    component line of panel (b) must show in the picture (v2's θ[1] and θ[7] are close)."""
+    from matplotlib.colors import to_rgb
+
+    _, data, extra = built
+    fig = extra["figures"]["fig13_weights_v2"]
+    ax_comp, ax_final = fig.axes[1], fig.axes[2]
+    x_name = ax_final.get_xlabel().split("normalised ")[1].split(" ")[0]
+    y_name = ax_final.get_ylabel().split("normalised ")[1].split(" ")[0]
+    run = data.run("rbf-dsc", 0.2)
+    components = [ln for ln in ax_comp.get_lines() if (ln.get_gid() or "").startswith(run.key)]
+    assert len(components) == 4
+    for line in components:
+        k = int(re.search(r"\[(\d+)\]", line.get_gid()).group(1))
+        centre = run.centre_coords("v2")[k]  # (V, V'): the net's input order
+        assert line.get_label() == f"θ[{k}]: {x_name} {centre[1]:+.1f}, {y_name} {centre[0]:+.1f}"
+    renderer, pixels = _drawn(fig)
+    legend = ax_comp.get_legend().get_window_extent(renderer)
+    box = ax_comp.get_window_extent(renderer)
+    height = pixels.shape[0]
+    rows, cols = np.mgrid[0:height, 0:pixels.shape[1]]
+    inside = ((cols >= box.x0) & (cols <= box.x1) & (height - rows >= box.y0)
+              & (height - rows <= box.y1))
+    inside &= ~((cols >= legend.x0) & (cols <= legend.x1) & (height - rows >= legend.y0)
+                & (height - rows <= legend.y1))
+    shown = {}
+    for line in components:
+        colour = np.array(to_rgb(line.get_color())) * 255
+        near = np.all(np.abs(pixels.astype(float) - colour) < 12, axis=-1) & inside
+        shown[line.get_label()] = int(near.sum())
+    assert min(shown.values()) > 0.1 * np.median(list(shown.values())), shown
+
+
+def test_a_second_report_draws_nothing_unless_something_changed(built, tmp_path,
+                                                                  monkeypatch) -> None:
+    """Redrawing costs the figures; with the same runs and code they are kept. A figure file
+    edited or removed is drawn again, and fresh data (no digest) draws everything."""
+    out, data, _ = built
+    folder = tmp_path / "r"
+    (folder / report.RUNS).mkdir(parents=True)
+    report.write_report(folder, data)
+    drawn_now: list[str] = []
+    real = report.figure_bytes
+    monkeypatch.setattr(report, "figure_bytes",
+                        lambda fig, fmt: drawn_now.append(fig.get_suptitle()) or real(fig, fmt))
+    before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+    report.write_report(folder, data)
+    assert drawn_now == []
+    assert {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()} == before
+    (folder / "fig05_rbf_v1.png").write_bytes(b"edited")
+    (folder / "fig21_rbf_error.pdf").unlink()
+    report.write_report(folder, data)
+    assert sorted(set(t.split(":")[0] for t in drawn_now)) == ["Figure 21", "Figure 5"]
+    assert (folder / "fig05_rbf_v1.png").read_bytes() == before["fig05_rbf_v1.png"]
+    drawn_now.clear()
+    report.write_report(folder, dataclasses.replace(data, digest=""))
+    assert len(drawn_now) == 2 * len(FIGURES)
+
+
+# --------------------------------------------------------------------------- the page in a browser
+
+def page_problems(page_file: Path) -> tuple[list[str], int]:
+    """Open page_file in Debian's chromium (headless, through Playwright: its own browser
+    download is not used) and list what went wrong: images not loaded (naturalWidth 0), console
+    errors, page errors and failed requests; and the number of images."""
+    import shutil
+
+    from playwright.sync_api import sync_playwright
+
+    browser_path = shutil.which("chromium") or shutil.which("chromium-browser")
+    assert browser_path, "no chromium on PATH: apt-get install chromium (.ci/run does)"
+    problems: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=browser_path, headless=True,
+                                    args=["--no-sandbox"])
+        try:
+            page = browser.new_page()
+            page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}")
+                    if m.type == "error" else None)
+            page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+            page.on("requestfailed", lambda r: problems.append(f"request failed: {r.url}"))
+            page.goto(page_file.resolve().as_uri(), wait_until="load")
+            images = page.evaluate("Array.from(document.images).map(i => "
+                                   "[i.getAttribute('src'), i.complete, i.naturalWidth])")
+        finally:
+            browser.close()
+    problems += [f"image not loaded: {src}" for src, complete, width in images
+                 if not complete or width == 0]
+    return problems, len(images)
+
+
+def test_the_html_page_shows_every_figure_in_a_browser(built, tmp_path) -> None:
+    """index.html opened from the folder, no server: every figure loads, the console is
+    clean; a folder with one figure missing or broken is caught."""
+    out, data, _ = built
+    page = out / report.PAGE
+    text = page.read_text()
+    srcs = re.findall(r'<img src="([^"]+)"', text)
+    assert srcs == [f"{spec.stem}.png" for spec in FIGURES]  # relative, in order
+    assert "<table>" in text and "rbf-dsc-nodamp" in text and "http" not in text
+    problems, images = page_problems(page)
+    assert problems == [] and images == len(FIGURES), problems
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for path in out.iterdir():
+        if path.is_file():
+            (broken / path.name).write_bytes(path.read_bytes())
+    (broken / "fig07_rbf_v3.png").write_bytes(b"not a png")
+    (broken / "fig12_weights_v1.png").unlink()
+    problems, _ = page_problems(broken / report.PAGE)
+    assert "image not loaded: fig07_rbf_v3.png" in problems
+    assert "image not loaded: fig12_weights_v1.png" in problems
+    assert any(p.startswith("console error") for p in problems), problems

@@ -31,7 +31,7 @@ def parser() -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
     check_writable(args.out)
-    data = writer.compute(args.out / "runs", fresh=args.fresh, progress=say)
+    data = writer.compute(args.out / writer.RUNS, fresh=args.fresh, progress=say)
     written = writer.write_report(args.out, data)
     if not args.quiet:
         print(f"wrote {args.out / writer.REPORT} and {len(written) - 1} figure files")
