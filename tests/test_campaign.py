@@ -703,3 +703,48 @@ def test_each_failure_is_one_line_with_its_exit_code(capsys) -> None:
         assert capsys.readouterr().err.splitlines() == [line], exc
     assert campaign_cli.failure_exit(ValueError("a bug")) is None
     assert capsys.readouterr().err == ""
+
+
+# --------------------------------------------------------------------------- the plotted runs
+
+def _series(late_amplitude: float, early_amplitude: float, t_final: float = 60.0) -> dict:
+    """delta_e with a 3 Hz oscillation of early_amplitude that decays by t = 30 s, plus
+    late_amplitude sustained to the end (log every 50 ms)."""
+    import numpy as np
+
+    t = np.arange(0.0, t_final + 1e-9, 0.05)
+    ring = early_amplitude * np.exp(-np.clip(t - 10.0, 0, None) / 2.0) * (t >= 10.0)
+    x = (ring + late_amplitude) * np.sin(2 * np.pi * 3.0 * t + 0.3)
+    return {"t": t, "delta_e": x}
+
+
+def test_the_oscillation_plot_shows_the_sustained_limit_cycle_not_a_ring_that_died() -> None:
+    """A long ring fills the largest window of osc_delta_e (run 3 first and largest there); the
+    plot picks the run still oscillating at the end (run 7), and worst_runs simulates both."""
+    from ahv_codegen.studies.campaign_summary import (_most_sustained, aggregates,
+                                                      sustained_oscillation, worst_runs)
+
+    records = [_record(0, status="ok"),
+               _record(3, status="oscillating", oscillating=True, osc_delta_e=0.9),
+               _record(7, status="oscillating", oscillating=True, osc_delta_e=0.3)]
+    s = aggregates(DEFINITION, records)
+    assert [e["run"] for e in s["oscillating_runs"]] == [3, 7]
+    assert {3, 7} <= set(worst_runs(s))
+    series = {0: _series(0.0, 0.0), 3: _series(0.0, 0.05), 7: _series(0.005, 0.0)}
+    assert sustained_oscillation(series[3]) < 1e-6  # died out
+    assert sustained_oscillation(series[7]) == pytest.approx(4 * 3.0 * 0.005, rel=0.05)
+    assert [run for _, run, _ in _most_sustained(s, series)] == [7]
+
+
+def test_a_finished_campaign_leaves_no_lock_file(reference: Path, tmp_path: Path) -> None:
+    assert not (reference / ".campaign.lock").exists()
+    from ahv_codegen.studies.store import folder_lock
+
+    out = tmp_path / "c"
+    with folder_lock(out):
+        assert (out / ".campaign.lock").exists()
+        with pytest.raises(CampaignError, match="another campaign process is writing it"):
+            with folder_lock(out):
+                pass
+        assert (out / ".campaign.lock").exists()  # the refused one leaves the holder's file
+    assert not (out / ".campaign.lock").exists()

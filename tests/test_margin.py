@@ -171,6 +171,32 @@ def test_margin_on_a_toy_bracket_finds_the_largest_delta_where_all_corners_hold(
         assert f"margin: bracket [{a:g}, {b:g}]" in stdout
     assert report["trim_ceiling"]["delta_ceiling"] > 0.4  # the trim is not what limits the toy
     assert not list(out.rglob(".*.tmp"))
+    assert not list(out.rglob(".campaign.lock"))  # each campaign removed its lock when done
+
+
+def test_margin_draws_its_figure_from_its_report(toy) -> None:
+    """DIR/margin.png is a picture; the figure's lines are margin.json's counts per Delta."""
+    from matplotlib.image import imread
+
+    from ahv_codegen.studies.margin_figure import FIGURE_FILE, margin_figure
+
+    out, _, _ = toy
+    report = json.loads((out / "margin.json").read_text())
+    png = out / FIGURE_FILE
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    pixels = imread(png)[..., :3]
+    assert pixels.shape[0] > 300 and np.mean(np.any(pixels < 0.9, axis=-1)) > 0.02  # drawn
+    ax = margin_figure(report).axes[0]
+    lines = {ln.get_gid(): ln for ln in ax.get_lines()}
+    tried = sorted(report["tried"], key=lambda t: t["delta"])
+    for kind in ("ok", "oscillating", "lost", "diverged"):
+        line = lines[f"status_{kind}"]
+        assert list(line.get_xdata()) == [t["delta"] for t in tried]
+        assert list(line.get_ydata()) == [t["status_counts"][kind] for t in tried]
+    assert lines["delta_margin"].get_xdata()[0] == report["delta_margin"]
+    assert lines["upper_bound"].get_xdata()[0] == report["upper_bound"]
+    assert lines["trim_ceiling"].get_xdata()[0] == report["trim_ceiling"]["delta_ceiling"]
+    assert report["statement"] in ax.get_title(loc="left")
 
 
 def test_margin_resumes_from_its_campaigns(toy, tmp_path) -> None:

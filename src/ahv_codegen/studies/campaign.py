@@ -32,8 +32,10 @@ The output folder DIR:
     DIR/summary.json      aggregates over every run (a diverged run ranks worst; see
                           campaign_summary), the diverged, lost and oscillating runs, the
                           identical corners (S and rho swapped); "timing" aside
-    DIR/plots/*.png       histograms of rms_V / rms_h, trajectories of the worst runs
-    DIR/.campaign.lock    held while a campaign process writes DIR (one at a time)
+    DIR/plots/*.png       histograms of rms_V / rms_h, trajectories of the worst runs (rms_V,
+                          rms_h, the first diverged and lost) and of the oscillating run
+                          still oscillating most at the end (most_oscillating.png)
+    DIR/.campaign.lock    held while a campaign process writes DIR (one at a time), then removed
 
 Every file is written to a temporary name and renamed into place, so a run file is complete
 or absent. Rerunning the same command into DIR resumes: finished runs are skipped. A run file

@@ -260,22 +260,51 @@ def write_summary(out: Path, definition: Mapping[str, Any], records: Sequence[Ma
 
 # --------------------------------------------------------------------------- plots
 
+#: The late part of a run where an oscillation counts as sustained [s]: the trajectory plots
+#: pick the oscillating run with the most of it, and say how much each plotted run has.
+LATE_S = 10.0
+
+
 def _plot_cases(summary: Mapping[str, Any]) -> list[tuple[str, int, str]]:
-    """(file, run, why): the worst finished rms_V / rms_h and the first run of each failure."""
+    """(file, run, why): the worst finished rms_V / rms_h and the first diverged and lost run
+    (the oscillating one is picked from its trajectory: see sustained_oscillation)."""
     cases = []
     for m in ("rms_V", "rms_h"):
         run = (summary["metrics"] or {}).get(m, {}).get("worst_not_diverged_run")
         if run is not None:
             cases.append((f"worst_{m}.png", run, f"worst {m} (not diverged)"))
-    for kind in ("diverged", "lost", "oscillating"):
+    for kind in ("diverged", "lost"):
         if summary[f"{kind}_runs"]:
             cases.append((f"first_{kind}.png", summary[f"{kind}_runs"][0]["run"], f"first {kind}"))
     return cases
 
 
 def worst_runs(summary: Mapping[str, Any]) -> list[int]:
-    """The runs whose trajectories are plotted."""
-    return list(dict.fromkeys(run for _, run, _ in _plot_cases(summary)))
+    """The runs whose trajectories are simulated again: those plotted and every oscillating run
+    (the candidates for the most sustained oscillation)."""
+    oscillating = [e["run"] for e in summary["oscillating_runs"]]
+    return list(dict.fromkeys([run for _, run, _ in _plot_cases(summary)] + oscillating))
+
+
+def sustained_oscillation(series: Mapping[str, Any], late: float = LATE_S) -> float:
+    """Total variation of delta_e per second over the last `late` seconds of the trajectory
+    [rad/s]: a ring that has died out leaves about nothing, a limit cycle its whole rate (the
+    osc_delta_e metric takes the largest window after the switch, which a long ring also fills)."""
+    import numpy as np
+
+    t, x = np.asarray(series["t"], float), np.asarray(series["delta_e"], float)
+    keep = t >= t[-1] - late
+    span = t[keep][-1] - t[keep][0] if keep.sum() > 1 else 0.0
+    return float(np.sum(np.abs(np.diff(x[keep]))) / span) if span > 0 else 0.0
+
+
+def _most_sustained(summary: Mapping[str, Any], series: Mapping[int, Mapping[str, Any]]
+                    ) -> list[tuple[str, int, str]]:
+    runs = [e["run"] for e in summary["oscillating_runs"]]
+    if not runs:
+        return []
+    best = max(runs, key=lambda r: (sustained_oscillation(series[r]), -r))
+    return [("most_oscillating.png", best, "the oscillating run most sustained at the end")]
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -330,7 +359,8 @@ def _trajectory(record: Mapping[str, Any], series: Mapping[str, Any], why: str, 
     note = f"; diverged: {record['divergence']['reason']}" if m["diverged"] else (
         f"; {kind}" if kind != "ok" else "")
     fig.suptitle(f"{why}: run {record['run']}, {describe(record)}\nrms_V = {m['rms_V']:.4g} m/s, "
-                 f"rms_h = {m['rms_h']:.4g} m{note}", fontsize=10)
+                 f"rms_h = {m['rms_h']:.4g} m{note}; delta_e oscillation in the last "
+                 f"{LATE_S:g} s: {sustained_oscillation(series):.3g} rad/s", fontsize=10)
     return fig
 
 
@@ -347,7 +377,7 @@ def write_plots(out: Path, records: Sequence[Mapping[str, Any]], summary: Mappin
     folder.mkdir(exist_ok=True)
     by_run = {r["run"]: r for r in records}
     figures = [("hist_rms.png", _histograms(records, plt, np))]
-    for name, run, why in _plot_cases(summary):
+    for name, run, why in _plot_cases(summary) + _most_sustained(summary, series):
         figures.append((name, _trajectory(by_run[run], series[run], why, plt, np)))
     files = []
     for name, fig in figures:

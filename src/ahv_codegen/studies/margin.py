@@ -13,8 +13,9 @@ Beside it, the trim ceiling: the largest Delta at which a level-flight trim exis
 scenario's start point (the cruise point unless [initial] moves it) in all corners, by the
 same bisection with trim() and no simulation. No controller holds a corner beyond it.
 
-DIR/margin.json (written once, atomically, at the end): delta_margin (the largest Delta seen to
-hold, null if none), upper_bound (the smallest seen to fail, null if none), statement, every
+DIR/margin.png (margin_figure.py) draws the corners of each status at each Delta tried, the
+bracket and the trim ceiling. DIR/margin.json (written once, atomically, at the end, after the
+figure): delta_margin (the largest Delta seen to hold, null if none), upper_bound (the smallest seen to fail, null if none), statement, every
 Delta tried with its status counts, the brackets, first_failure (at upper_bound: the corner,
 its label, the corners identical to it, status, reason, time) and trim_ceiling alike
 (delta_ceiling, upper_bound, the corners without a trim at upper_bound and why).
@@ -35,6 +36,7 @@ from ..core.scenario import model_of
 from ..core.statuses import STATUSES
 from ..derive.model_def import ModelDefinition
 from .campaign_summary import LOST_METRICS, model_key, shown, status
+from .margin_figure import write_margin_figure
 from .points import corner_signs, signs_label
 from .pool import process_pool, stop_workers
 from .spec import CampaignError, CampaignSpec
@@ -295,5 +297,6 @@ def run(config: MarginConfig, *, quiet: bool = False) -> dict[str, Any]:
               **found, "trim_ceiling": ceiling,
               "note": ("delta_margin is the largest Delta seen to hold, upper_bound the smallest "
                        "seen to fail; bisection assumes failing is monotone in Delta")}
+    write_margin_figure(config.folder, report)
     write_atomic(config.folder / MARGIN_FILE, (json.dumps(report, indent=2) + "\n").encode())
     return report

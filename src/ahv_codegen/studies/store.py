@@ -35,21 +35,39 @@ def _normal_toml(data: Mapping[str, Any]) -> dict[str, Any]:
 @contextlib.contextmanager
 def folder_lock(out: Path) -> Iterator[None]:
     """Create DIR and hold DIR/.campaign.lock: one campaign process writes a folder at a time
-    (the lock goes with the process, SIGKILL included)."""
+    (the lock goes with the process, SIGKILL included). The file is removed when the campaign
+    ends, so a finished folder holds only results (a SIGKILL leaves it: harmless, the next
+    campaign takes it)."""
     from ..sim.outputs import OutputError, check_writable
 
     try:
         check_writable(out)
     except OutputError as exc:
         raise CampaignError(str(exc)) from None
-    fd = os.open(out / LOCK_FILE, os.O_CREAT | os.O_RDWR, 0o644)
+    path = out / LOCK_FILE
+    fd = _take_lock(path, out)
     try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)  # while held: no other process holds this file
+        os.close(fd)
+
+
+def _take_lock(path: Path, out: Path) -> int:
+    """The descriptor of path, locked. A lock taken on a file its holder removed meanwhile is
+    of no use (the next process creates a new one): then try again on the new file."""
+    while True:
+        fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            os.close(fd)
             raise CampaignError(f"--out {out}: another campaign process is writing it") from None
-        yield
-    finally:
+        try:
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                return fd
+        except FileNotFoundError:
+            pass
         os.close(fd)
 
 
