@@ -34,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
     data = writer.compute(args.out / writer.RUNS, fresh=args.fresh, progress=say)
     written = writer.write_report(args.out, data)
     if not args.quiet:
-        print(f"wrote {args.out / writer.REPORT} and {len(written) - 1} figure files")
+        figures = [p for p in written if p.name not in (writer.REPORT, writer.PAGE)]
+        print(f"wrote {args.out / writer.REPORT}, {writer.PAGE} and {len(figures)} figure files")
     for diverged in data.diverged:
         print(f"diverged: {diverged.label}: {diverged.metrics['divergence']['reason']} at t = "
               f"{diverged.metrics['divergence']['time']:g} s", file=sys.stderr)

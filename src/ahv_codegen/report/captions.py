@@ -279,8 +279,8 @@ def caption_response(data: ReportData, what: str) -> str:
             rows = data.run(controllers.DEFAULT, d).peaks[column]
             part = rows[(rows[:, 0] >= t0) & (rows[:, 0] <= t0 + 1.0)]
             lo, hi = part[np.argmin(part[:, 1])], part[np.argmax(part[:, 1])]
-            parts.append(f"Δ = {pct(d)}: {lo[1] * DEG:.3g} deg at t = {lo[0]:.4g} s and "
-                         f"{hi[1] * DEG:+.3g} deg at t = {hi[0]:.4g} s")
+            parts.append(f"{lo[1] * DEG:.3g} deg at t = {lo[0]:.4g} s and "
+                         f"{hi[1] * DEG:+.3g} deg at t = {hi[0]:.4g} s (Δ = {pct(d)})")
         return "; ".join(parts)
 
     deltas = " / ".join(pct(d) for d in DELTAS)
@@ -312,11 +312,11 @@ def caption_response(data: ReportData, what: str) -> str:
                   f"{s['log_interval']:g} s, so each curve passes through the smallest and the "
                   "largest value of each log interval, and no short swing is lost. "
                   f"The switch is a step in all {NUMBERS.get(n_params, n_params)} parameters at "
-                  "once; the elevator answers with a swing lasting a few tenths of a second, "
-                  f"its extremes in the second after the switch {swing('delta_e', data.t_switch)} "
-                  f"(limits {_limits(data)} deg). In the first second of the run, as the "
-                  f"reference steps start, {swing('delta_e', 0.0)}. Otherwise both commands "
-                  "move smoothly, "
+                  "once; the elevator answers with a swing lasting a few tenths of a second: "
+                  f"in the second after the switch it reaches {swing('delta_e', data.t_switch)}"
+                  f" (limits {_limits(data)} deg). In the first second of the run, as the "
+                  f"reference steps start, it reaches {swing('delta_e', 0.0)}. Otherwise both "
+                  "commands move smoothly, "
                   "without high-frequency oscillation. The loop settles at a new trim: η_c "
                   f"{moved('eta_c')} (Δ = {deltas}), δ_e {moved('delta_e', DEG, ' deg')}. "
                   "Total variation per second: "

@@ -10,6 +10,7 @@ a figure is drawn again unless both match (a file edited or removed is drawn aga
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from pathlib import Path
@@ -22,8 +23,10 @@ from ..core.atomic import write_atomic
 RECORD = "figures.json"
 
 
+@functools.lru_cache(maxsize=1)
 def code_digest() -> str:
-    """The source the figures are drawn by: this package, the controllers' labels, matplotlib."""
+    """The source the figures are drawn by: this package, the controllers' labels, matplotlib
+    (read once per process: the code a process draws with is the code it imported)."""
     sources = sorted(Path(__file__).parent.glob("*.py")) + [Path(controllers.__file__)]
     h = hashlib.sha256(matplotlib.__version__.encode())
     for path in sources:
