@@ -4,11 +4,11 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: setup generate check-generated run compare figures campaign margin bench cruise fmu test test-fast clean
+.PHONY: setup generate check-generated run compare figures campaign margin bench cruise fmu docs test test-fast clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test,docs]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -26,11 +26,11 @@ check-generated: $(STAMP)
 run: $(STAMP)
 	$(PY) -m ahv_codegen.sim
 
-## Table 5: three controllers at Delta = 10 % and 20 %.
+## Table 5: the four controllers at Delta = 10 % and 20 %.
 compare: $(STAMP)
 	$(PY) -m ahv_codegen.sim --compare
 
-## The paper's figures 1-17 and Table 5 as PNG/PDF with a report (results/report/).
+## The paper's figures 1-18, three beyond it (19-21) and Table 5 as PNG/PDF with a report (results/report/).
 figures: $(STAMP)
 	$(PY) -m ahv_codegen.report --out results/report
 
@@ -54,8 +54,13 @@ cruise: $(STAMP)
 fmu: $(STAMP)
 	$(PY) -m ahv_codegen.fmu --out dist
 
-## Everything CI runs: generated/ up to date, the whole test suite including slow tests.
-test: check-generated
+## The documentation site (site/), built strictly: a broken link, reference or page fails it.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --quiet
+
+## Everything CI runs: generated/ up to date, the documentation built, the whole test suite
+## including slow tests.
+test: check-generated docs
 	$(PY) -m pytest -q -m "slow or not slow"
 
 ## The default (fast) suite only.
@@ -63,4 +68,4 @@ test-fast: $(STAMP)
 	$(PY) -m pytest -q
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build site *.egg-info

@@ -1,0 +1,173 @@
+"""The README and the documentation site: the README stays a front door (size, one row and one
+page per command, CI's test command), its Table 5 and C example are what the files and the
+compiler say, the guarantees cite tests that exist, and the generated pages cover every key.
+(`make docs`, which `make test` runs, builds the site strictly: broken links fail there.)"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ahv_codegen.cli import COMMANDS
+from ahv_codegen.core import controllers
+from ahv_codegen.core import scenario
+from ahv_codegen.core.paths import PROJECT_ROOT
+
+README = PROJECT_ROOT / "README.md"
+DOCS = PROJECT_ROOT / "docs"
+MAX_README_BYTES = 12 * 1024
+
+
+def _pages():
+    spec = importlib.util.spec_from_file_location("docs_pages", DOCS / "gen" / "pages.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+pages = _pages()
+
+
+def test_the_readme_is_a_front_door_of_at_most_12_kb() -> None:
+    assert len(README.read_bytes()) <= MAX_README_BYTES
+
+
+def readme_table5() -> list[tuple[str, str, list[str], str]]:
+    """(controller, Delta, the six numbers, the paper column) of each row of the README's Table 5."""
+    rows = []
+    for line in README.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] in controllers.NAMES:
+            rows.append((cells[0], cells[1], cells[2:8], cells[8] if len(cells) > 8 else ""))
+    return rows
+
+
+def test_the_readmes_table5_is_the_committed_compare_json() -> None:
+    """Every row of the README's Table 5 is a run of docs/results/compare.json as printed, in
+    its order, and the paper column is the paper's Table 5 beside its controllers at 20 %."""
+    committed = pages.table5_rows(json.loads((DOCS / "results" / "compare.json").read_text()))
+    readme = readme_table5()
+    assert [(c, d, n) for c, d, n, _ in readme] == committed
+    for controller, delta, _, paper in readme:
+        if controller in controllers.PAPER_TABLE5 and delta == "20 %":
+            rms_V, rms_h = controllers.PAPER_TABLE5[controller]
+            assert paper.startswith(f"{rms_V:.3f} / {rms_h:.3f}"), controller
+
+
+def test_every_command_has_a_readme_row_and_a_page_in_the_site() -> None:
+    """A new command gets its README row (its summary, linking its page) and its page in the
+    site's navigation."""
+    readme = README.read_text()
+    nav = (PROJECT_ROOT / "mkdocs.yml").read_text()
+    for name, command in COMMANDS.items():
+        page = f"docs/commands/{name}.md"
+        assert (PROJECT_ROOT / page).is_file(), page
+        assert f"| `ahv {name}` | {command.summary} | [{page}]({page}) |" in readme, name
+        assert re.search(rf"^\s+- {name}: commands/{name}\.md$", nav, re.M), name
+
+
+def test_ci_runs_the_readmes_test_command() -> None:
+    """.ci/run's one command after its installs is `make test`, the README's, which builds the
+    documentation too."""
+    run = [line.strip() for line in (PROJECT_ROOT / ".ci" / "run").read_text().splitlines()
+           if line.strip() and not line.startswith("#")]
+    assert run[-1] == "make test"
+    assert re.search(r"^make test\s+#", README.read_text(), re.M)
+    makefile = (PROJECT_ROOT / "Makefile").read_text()
+    assert re.search(r"^test: .*\bdocs\b", makefile, re.M)
+    assert re.search(r"^docs: .*\n\t.*mkdocs build --strict", makefile, re.M)
+
+
+def cited_tests(table: str) -> list[tuple[str, str, str]]:
+    """(guarantee, test file, test function or '') for every test a guarantees row cites; a
+    `::name` without a file belongs to the file cited before it in the same cell."""
+    found = []
+    for line in table.splitlines():
+        if not line.startswith("| ") or line.startswith("| guarantee"):
+            continue
+        claim, cell = line.rstrip().rstrip("|").rsplit("|", 1)
+        current = ""
+        for ref in re.findall(r"`((?:tests/[\w/]+\.py)?(?:::[\w*]+)?)`", cell):
+            path, _, function = ref.partition("::")
+            current = path or current
+            found.append((claim.strip("| "), current, function))
+    return found
+
+
+def missing_tests(table: str) -> list[str]:
+    out = []
+    for claim, path, function in cited_tests(table):
+        file = PROJECT_ROOT / path
+        if not path or not file.is_file():
+            out.append(f"{path or '(no file)'}: missing ({claim[:60]})")
+            continue
+        name = re.escape(function.rstrip("*")) + (r"\w*" if function.endswith("*") else r"\b")
+        if function and not re.search(rf"^\s*def {name}", file.read_text(), re.M):
+            out.append(f"{path}::{function}: no such test ({claim[:60]})")
+    return out
+
+
+def test_every_test_the_guarantees_cite_exists_and_holds_the_claims_function() -> None:
+    table = (DOCS / "guarantees.md").read_text()
+    assert len(cited_tests(table)) > 50
+    assert missing_tests(table) == []
+
+
+def test_a_guarantee_citing_a_test_that_is_gone_is_found() -> None:
+    """The check above on rows it must refuse: a file that is gone, a function that is not in
+    its file, a continuation `::name` of the file before it."""
+    table = ("| gone | `tests/test_fd_trajectory.py` |\n"
+             "| renamed | `tests/test_trim.py::test_no_such_thing*` |\n"
+             "| continued | `tests/test_docs.py::test_ci_runs*`, `::test_absent` |\n")
+    assert [m.split(":")[0] for m in missing_tests(table)] == [
+        "tests/test_fd_trajectory.py", "tests/test_trim.py", "tests/test_docs.py"]
+
+
+def test_the_scenario_page_lists_every_key_the_validator_accepts() -> None:
+    """Each key of the schema appears with what it accepts; paper.toml's comments come along."""
+    text = pages.scenario_keys()
+    for key, rule in scenario.SCHEMA.items():
+        rules = rule.items() if isinstance(rule, dict) else [("", rule)]
+        for sub, r in rules:
+            name = f"{key}.{sub}" if sub else key
+            assert f"| `{name}` | {r.describe()} |" in text, name
+    assert "s: controller sample time and RK4 step" in text  # dt's comment
+    assert "leaving it stops the run as diverged" in text  # [envelope]'s
+
+
+def test_the_readmes_c_example_compiles_as_strict_c99(tmp_path: Path) -> None:
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    block = re.search(r"```c\n(.*?)```", README.read_text(), re.S).group(1)
+    source = tmp_path / "example.c"
+    source.write_text(block)
+    subprocess.run([cc, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror",
+                    "-Wno-unused-parameter", "-I", str(PROJECT_ROOT / "generated"), "-c",
+                    str(source), "-o", str(tmp_path / "example.o")], check=True)
+
+
+def test_the_cli_reference_has_every_commands_help() -> None:
+    text = pages.cli()
+    for name in COMMANDS:
+        assert f"## ahv {name}\n" in text and f"usage: ahv {name}" in text, name
+
+
+@pytest.mark.slow
+def test_the_committed_table5_is_what_sim_compare_gives(tmp_path: Path) -> None:
+    """docs/results/compare.json is what `ahv sim --compare` writes now, to the printed digits:
+    the paper's controller and the others cannot move without the committed file (and the
+    README's table, checked above) moving with them."""
+    subprocess.run([sys.executable, "-m", "ahv_codegen.sim", "--compare", "--quiet", "--out",
+                    str(tmp_path)], check=True)
+    fresh = json.loads((tmp_path / "compare.json").read_text())
+    committed = json.loads((DOCS / "results" / "compare.json").read_text())
+    assert pages.table5_rows(fresh) == pages.table5_rows(committed)
+    assert [m["status"] for m in fresh] == [m["status"] for m in committed]
