@@ -152,7 +152,7 @@ COMPARED = controllers.NAMES
 
 
 def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tuple[str, list]:
-    """Table-5-style comparison: the three controllers at each Delta; (table, metrics list)."""
+    """Table-5-style comparison: every controller at each Delta; (table, metrics list)."""
     rows = [f"{'controller':18}{'Delta':>7}{'rms_V':>10}{'rms_h':>10}{'rms_V_after':>13}"
             f"{'rms_h_after':>13}{'max|e_V|':>10}{'max|e_h|':>10}  status     paper (Table 5, 20 %)"]
     records = []
