@@ -171,3 +171,27 @@ def test_the_committed_table5_is_what_sim_compare_gives(tmp_path: Path) -> None:
     committed = json.loads((DOCS / "results" / "compare.json").read_text())
     assert pages.table5_rows(fresh) == pages.table5_rows(committed)
     assert [m["status"] for m in fresh] == [m["status"] for m in committed]
+
+
+@pytest.mark.slow
+def test_the_committed_conditions_table_is_what_conditions_gives(tmp_path: Path) -> None:
+    """docs/results/conditions.md is what `ahv conditions` writes now for the four controllers
+    (each cell to its printed digits, every status and divergence time)."""
+    subprocess.run([sys.executable, "-m", "ahv_codegen.conditions", "--controller",
+                    *controllers.NAMES, "--out", str(tmp_path)], check=True,
+                   stdout=subprocess.DEVNULL)
+    committed = (DOCS / "results" / "conditions.md").read_text()
+    assert (tmp_path / "conditions.md").read_text() == committed
+
+
+@pytest.mark.slow
+def test_the_committed_margin_of_the_papers_controller_is_what_margin_gives(
+        tmp_path: Path) -> None:
+    """docs/results/margin-rbf-dsc.json's margin, first failure and trim ceiling are what
+    `ahv margin --controller rbf-dsc` finds now."""
+    subprocess.run([sys.executable, "-m", "ahv_codegen.margin", "--controller",
+                    controllers.DEFAULT, "--quiet", "--out", str(tmp_path)], check=True)
+    fresh = json.loads((tmp_path / "margin.json").read_text())
+    committed = json.loads((DOCS / "results" / f"margin-{controllers.DEFAULT}.json").read_text())
+    for key in ("statement", "first_failure", "trim_ceiling"):
+        assert fresh[key] == committed[key], key

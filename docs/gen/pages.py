@@ -36,7 +36,7 @@ def paper_comments(text: str) -> dict[str, str]:
         if head:
             section, last = head.group(1), f"[{head.group(1)}]"
             comments[last] = head.group(2) or ""
-        elif item and "#" not in line.split("=", 1)[1].split("#")[0]:
+        elif item:
             last = f"{section}.{item.group(1)}" if section else item.group(1)
             comments[last] = item.group(2) or ""
         elif more and last is not None:
@@ -122,10 +122,15 @@ def docstring(module: str) -> str:
 
 # --- result files ----------------------------------------------------------------------------
 
-def read_json(path: Path) -> Any:
+def result_text(path: Path) -> str:
+    """A committed result file's text; a missing one fails the build, naming it."""
     if not path.is_file():
-        raise FileNotFoundError(f"docs: the result file {path.relative_to(ROOT)} is missing")
-    return json.loads(path.read_text())
+        raise FileNotFoundError(f"the result file {path.relative_to(ROOT)} is missing")
+    return path.read_text()
+
+
+def read_json(path: Path) -> Any:
+    return json.loads(result_text(path))
 
 
 def f4(x: float | None) -> str:
@@ -186,7 +191,7 @@ def margins() -> str:
     out = ["| controller | margin | first failure just above it |", "|---|---|---|"]
     files = sorted(RESULTS.glob("margin-*.json"))
     if not files:
-        raise FileNotFoundError("docs: no docs/results/margin-*.json")
+        raise FileNotFoundError("no docs/results/margin-*.json")
     ceiling = None
     for path in files:
         found = read_json(path)
@@ -201,10 +206,7 @@ def margins() -> str:
 
 def include(name: str) -> str:
     """A committed result file that a command wrote as markdown (conditions.md), verbatim."""
-    path = RESULTS / name
-    if not path.is_file():
-        raise FileNotFoundError(f"docs: the result file {path.relative_to(ROOT)} is missing")
-    return path.read_text().rstrip()
+    return result_text(RESULTS / name).rstrip()
 
 
 BENCH_ROWS = (
@@ -289,12 +291,12 @@ RENDERERS: dict[str, Callable[..., str]] = {
 }
 
 
-def render(markdown: str, where: str = "") -> str:
-    """markdown with every marker replaced; an unknown one is an error naming the page."""
+def render(markdown: str) -> str:
+    """markdown with every marker replaced; an unknown one is a ValueError."""
     def one(match: re.Match[str]) -> str:
         name, arg = match.group(1), match.group(2)
         if name not in RENDERERS:
-            raise ValueError(f"{where}: unknown generated part {name!r}; known: "
+            raise ValueError(f"unknown generated part {name!r}; known: "
                              f"{', '.join(RENDERERS)}")
         text = RENDERERS[name](*([arg] if arg else []))
         return f"```text\n$ ahv {arg} --help\n{text}\n```" if name == "help" else text
@@ -308,6 +310,6 @@ def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
     from mkdocs.exceptions import PluginError
 
     try:
-        return render(markdown, page.file.src_uri)
+        return render(markdown)
     except (FileNotFoundError, ValueError) as exc:
         raise PluginError(f"{page.file.src_uri}: {exc}") from None
