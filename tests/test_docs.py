@@ -40,7 +40,7 @@ def test_the_readme_is_a_front_door_of_at_most_12_kb() -> None:
 
 
 def readme_table5() -> list[tuple[str, str, list[str], str]]:
-    """(controller, Delta, the six numbers, the paper column) of each row of the README's Table 5."""
+    """(controller, Delta, the six numbers, the paper column) per row of the README's Table 5."""
     rows = []
     for line in README.read_text().splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]

@@ -23,7 +23,7 @@ from ahv_codegen.core.paths import GENERATED_DIR, PROJECT_ROOT, TEMPLATE_DIR
 pytestmark = pytest.mark.slow
 
 #: What a copy of the checkout leaves out: environments, history, outputs, build products.
-NOT_SOURCES = shutil.ignore_patterns(".venv", ".git", "results", "build", "dist", "out",
+NOT_SOURCES = shutil.ignore_patterns(".venv", ".git", "results", "build", "dist", "out", "site",
                                      "*.egg-info", "__pycache__", ".pytest_cache", ".ci-cache")
 
 

@@ -164,7 +164,7 @@ def table5(name: str = "compare.json") -> str:
     return "\n".join(out)
 
 
-#: The paper's peak-error claims for its RBF-DSC (seed section 4): Delta -> (|e_V| [m/s], |e_h| [m]).
+#: The paper's peak-error claims for its RBF-DSC (seed section 4): Delta -> (|e_V|, |e_h|) [m/s, m].
 PEAK_CLAIMS = {0.1: (0.05, 0.02), 0.2: (0.08, 0.05)}
 
 
@@ -201,6 +201,24 @@ def margins() -> str:
         out.append(f"| {found['controller']} | {found['statement']} | {failure} |")
         ceiling = found["trim_ceiling"]["statement"]
     out.append(f"| trim ceiling | {ceiling} | |")
+    return "\n".join(out)
+
+
+def campaign(name: str) -> str:
+    """A committed campaign summary (`ahv campaign ... --out DIR`, its summary.json copied to
+    docs/results/NAME): the runs by status and every run that did not end `ok`."""
+    summary = read_json(RESULTS / name)
+    counts = ", ".join(f"{n} {status}" for status, n in summary["status_counts"].items())
+    out = [f"{summary['runs']} runs: {counts}.", ""]
+    flagged = [(kind, run) for kind in ("diverged", "lost", "oscillating")
+               for run in summary[f"{kind}_runs"]]
+    if flagged:
+        out += ["| run | status | |", "|---|---|---|"]
+        for kind, run in flagged:
+            what = (f"osc_delta_e {run['osc_delta_e']:.3g} rad/s" if kind == "oscillating"
+                    else f"{run.get('reason')} at {run.get('time')} s" if kind == "diverged"
+                    else "")
+            out.append(f"| {run['case']} | {kind} | {what} |")
     return "\n".join(out)
 
 
@@ -286,7 +304,8 @@ def oracle_cases(cases: str) -> str:
 
 RENDERERS: dict[str, Callable[..., str]] = {
     "scenario-keys": scenario_keys, "cli": cli, "exit-codes": exit_codes,
-    "docstring": docstring, "table5": table5, "peaks": peaks, "margins": margins, "include": include,
+    "docstring": docstring, "table5": table5, "peaks": peaks, "margins": margins,
+    "campaign": campaign, "include": include,
     "bench": bench, "oracle-cases": oracle_cases, "help": command_help,
 }
 

@@ -53,8 +53,8 @@ CONDITIONS: dict[str, dict[str, Any]] = {
         "noise": NOISE, **NOISY_SENSORS, "delay": {"measurement": 0.01},
         "actuators": {"delta_e_bandwidth": 50.0, "delta_e_rate": 1.0, "eta_c_rate": 0.5}},
     # the paper's envelope.V starts at 3500 m/s: the row says that it widens it
-    "start at 3000 m/s, 30 km (envelope.V from 2500 m/s)": {"initial": {"V": 3000.0, "h": 30000.0},
-                                 "envelope": {"V": [2500.0, 6000.0]}},
+    "start at 3000 m/s, 30 km (envelope.V from 2500 m/s)": {
+        "initial": {"V": 3000.0, "h": 30000.0}, "envelope": {"V": [2500.0, 6000.0]}},
 }
 CONTROLLERS = controllers.PAPER
 
