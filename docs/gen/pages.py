@@ -115,6 +115,21 @@ def exit_codes() -> str:
     return "```text\n" + block + "\n```"
 
 
+def exit_code_extras() -> str:
+    """What each command adds to the common exit codes, as its module's docstring says it
+    ("exit codes: ahv_codegen.cli; ...")."""
+    from ahv_codegen.cli import COMMANDS
+
+    out = ["| command | beyond the codes above |", "|---|---|"]
+    for name, command in COMMANDS.items():
+        doc = " ".join((importlib.import_module(f"ahv_codegen.cli.{command.module}").__doc__
+                        or "").split())
+        found = re.search(r"exit codes: ahv_codegen\.cli[;,]?\s*(.*?)\)(?:[.\s]|$)", doc)
+        extra = found.group(1).removeprefix("and ") if found and found.group(1) else "nothing"
+        out.append(f"| `ahv {name}` | {_cell(extra)} |")
+    return "\n".join(out)
+
+
 def docstring(module: str) -> str:
     """A module's docstring, verbatim."""
     return "```text\n" + (importlib.import_module(module).__doc__ or "").strip() + "\n```"
@@ -304,6 +319,7 @@ def oracle_cases(cases: str) -> str:
 
 RENDERERS: dict[str, Callable[..., str]] = {
     "scenario-keys": scenario_keys, "cli": cli, "exit-codes": exit_codes,
+    "exit-code-extras": exit_code_extras,
     "docstring": docstring, "table5": table5, "peaks": peaks, "margins": margins,
     "campaign": campaign, "include": include,
     "bench": bench, "oracle-cases": oracle_cases, "help": command_help,
