@@ -203,19 +203,22 @@ def peaks() -> str:
 def margins() -> str:
     """Each controller's margin and the trim ceiling, from the committed margin files
     (`ahv margin --controller NAME`, its margin.json copied to docs/results/margin-NAME.json)."""
+    from ahv_codegen.core import controllers
+
     out = ["| controller | margin | first failure just above it |", "|---|---|---|"]
-    files = sorted(RESULTS.glob("margin-*.json"))
+    files = [RESULTS / f"margin-{c}.json" for c in controllers.NAMES
+             if (RESULTS / f"margin-{c}.json").is_file()]
     if not files:
         raise FileNotFoundError("no docs/results/margin-*.json")
-    ceiling = None
     for path in files:
         found = read_json(path)
         ff = found["first_failure"]
-        failure = (f"Δ = {ff['delta']:g}: corner {ff['corner']} ({ff['label']}) {ff['status']}"
-                   if ff else "none")
-        out.append(f"| {found['controller']} | {found['statement']} | {failure} |")
-        ceiling = found["trim_ceiling"]["statement"]
-    out.append(f"| trim ceiling | {ceiling} | |")
+        failure = (f"Δ = {ff['delta']:g}: corner {ff['corner']} ({ff['label']}) {ff['status']}: "
+                   f"{ff['reason']}" if ff else "none")
+        out.append(f"| {found['controller']} | {found['statement']} | {_cell(failure)} |")
+    trim = found["trim_ceiling"]  # the same in every file: the model's, not a controller's
+    out.append(f"| trim ceiling | {trim['statement']} | {len(trim['failures_at_upper_bound'])} "
+               f"corners without a trim at Δ = {trim['upper_bound']:g} |")
     return "\n".join(out)
 
 
