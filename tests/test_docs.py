@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ahv_codegen.cli import COMMANDS
@@ -195,3 +196,23 @@ def test_the_committed_margin_of_the_papers_controller_is_what_margin_gives(
     committed = json.loads((DOCS / "results" / f"margin-{controllers.DEFAULT}.json").read_text())
     for key in ("statement", "first_failure", "trim_ceiling"):
         assert fresh[key] == committed[key], key
+
+
+@pytest.mark.slow
+def test_the_fmpy_snippet_runs_the_papers_experiment(tmp_path: Path, monkeypatch) -> None:
+    """docs/commands/fmu.md's fmpy block, run as printed against freshly built FMUs: its closed
+    loop switches the uncertainty on at 80 s, so its altitude error after the switch is Table
+    5's for rbf-dsc at 20 % (sampled every 10 ms; without the switch it would be ~1e-6 m)."""
+    subprocess.run([sys.executable, "-m", "ahv_codegen.fmu", "--out", str(tmp_path / "dist")],
+                   check=True, stdout=subprocess.DEVNULL)
+    block = re.search(r"```python\n(.*?)```", (DOCS / "commands" / "fmu.md").read_text(),
+                      re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    names: dict = {}
+    exec(compile(block, "fmu.md", "exec"), names)
+    loop = names["loop"]
+    after = loop["time"] >= 80.0
+    rms_h_after = float(np.sqrt(np.mean(loop["e_h"][after] ** 2)))
+    paper = next(m for m in json.loads((DOCS / "results" / "compare.json").read_text())
+                 if m["controller"] == controllers.DEFAULT and m["delta"] == 0.2)
+    assert rms_h_after == pytest.approx(paper["rms_h_after"], rel=0.01)
