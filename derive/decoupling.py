@@ -52,14 +52,14 @@ def check_decoupling(d: Derivation) -> None:
 def _check_at_trim(d: Derivation, needed: int, rows: str) -> None:
     """B at the operating point's trim, nominal p, rows and columns equilibrated; no trim
     found there is the example's and the tests' to report, not this check's."""
-    from ahv_codegen.sim.trim import TrimError, condition_text, trim  # the Newton the C mirrors
+    from .trim_solve import TrimError, condition_text, solve_trim  # the Newton the C mirrors
 
     model, m = d.definition, d.model
     residual, jacobian = trim_functions(d)
     functions = {"trim_residual": residual.function, "trim_jacobian": jacobian.function}
     solver = SimpleNamespace(definition=model, function=functions.__getitem__)
     try:
-        point = trim(*model.operating_point, model=solver)
+        point = solve_trim(*model.operating_point, model=solver)
     except TrimError:
         return
     B = np.asarray(ca.Function("B", [m.x, m.p], [d.input_matrix])(point.state,

@@ -70,7 +70,7 @@ COMMANDS = {
                                         "test, one at a time"),
     "oracle": Command("oracle", "the best any controller could do over a window: optimal "
                                 "control on the true plant (IPOPT), a lower bound"),
-    "report": Command("report", "the paper's figures and Table 5 as PNG, PDF and report.md"),
+    "report": Command("report", "the paper's figures and Table 5: PNG, PDF, report.md, index.html"),
     "fmu": Command("fmu", "a model's plant, controller and closed loop as FMUs (and an SSP)"),
     "derive": Command("derive", "derive a model's exact terms and emit its C (or --check "
                                 "generated/)"),

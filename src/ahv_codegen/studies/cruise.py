@@ -6,7 +6,8 @@ from __future__ import annotations
 from ..compiled.model import CompiledModel, load_model
 from ..derive.loop_layout import output_unit
 from ..derive.model_def import PublishedTrim, rate_unit
-from ..sim.trim import TrimPoint, condition_text, trim, unit_suffix
+from ..derive.model_def import unit_suffix
+from ..sim.trim import TrimPoint, condition_text, trim
 
 
 def published_point(model: CompiledModel, published: PublishedTrim) -> TrimPoint:
