@@ -63,6 +63,108 @@ def test_every_held_signal_reaches_its_handler_even_after_one_raises() -> None:
             signal.signal(signum, handler)
 
 
+def test_a_signal_ignored_before_a_compiled_call_is_not_noted_during_it() -> None:
+    """A pool worker ignores the terminal's SIGINT: it must not cut the worker's run short."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with held_signals() as noted:
+            signal.raise_signal(signal.SIGINT)
+        assert noted == []
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+#: The pool's wait with its loop over the futures' locks slowed down (a busy main thread
+#: preempted there): a SIGINT raised inside it left a lock taken, the manager thread blocked on
+#: it and shutdown waited for that thread forever. Runs are abs(i), so the main thread is busy.
+PREEMPTED = """
+import os, signal, sys, threading, time
+from concurrent.futures import _base
+def slow_enter(self):
+    for future in self.futures:
+        future._condition.acquire()
+        time.sleep(0.001)
+_base._AcquireFutures.__enter__ = slow_enter
+from ahv_codegen.cli import install_signal_handlers
+install_signal_handlers()
+from ahv_codegen.studies import campaign
+from ahv_codegen.studies.pool import process_pool, stop_workers
+campaign.run_one = abs
+done = []
+def on_record(record):
+    done.append(record)
+    if len(done) == 100:
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+try:
+    with process_pool(2) as pool:
+        try:
+            while True:
+                campaign.execute(range(200), pool, window=32, on_record=on_record)
+        except KeyboardInterrupt:
+            stop_workers(pool)
+            raise
+except KeyboardInterrupt:
+    sys.exit(130)
+"""
+
+
+def test_a_ctrl_c_inside_the_pools_wait_does_not_hang_its_shutdown(tmp_path: Path) -> None:
+    for attempt in range(3):
+        try:
+            done = subprocess.run([sys.executable, "-c", PREEMPTED], capture_output=True,
+                                  text=True, cwd=PROJECT_ROOT, timeout=60,
+                                  env={**os.environ, "AHV_CODEGEN_CACHE": str(tmp_path)})
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the pool's shutdown hung after a Ctrl-C in its wait (try {attempt})")
+        assert done.returncode == 130 and done.stderr == "", (done.returncode, done.stderr)
+
+
+#: Two workers started and the group interrupted at once, while they still import.
+STARTING = """
+import sys, time
+from ahv_codegen.cli import install_signal_handlers
+install_signal_handlers()
+from ahv_codegen.studies.pool import process_pool, stop_workers
+pool = process_pool(2)
+try:
+    futures = [pool.submit(abs, i) for i in range(4)]
+    print("started", flush=True)
+    [f.result() for f in futures]
+except KeyboardInterrupt:
+    time.sleep(3)  # a parent slow to stop them (a loaded machine): what would they print?
+    stop_workers(pool)
+    pool.shutdown(wait=True, cancel_futures=True)
+    sys.exit(130)
+"""
+
+
+#: A worker's start made slow (a loaded machine): the Ctrl-C lands while it starts.
+SLOW_START = """
+import sys, time
+if "--multiprocessing-fork" in sys.orig_argv:
+    time.sleep(2)
+"""
+
+
+def test_a_ctrl_c_while_the_workers_start_is_no_traceback_of_theirs(tmp_path: Path) -> None:
+    (tmp_path / "sitecustomize.py").write_text(SLOW_START)
+    path = os.pathsep.join([str(tmp_path), *filter(None, [os.environ.get("PYTHONPATH")])])
+    proc = subprocess.Popen([sys.executable, "-c", STARTING], cwd=PROJECT_ROOT,
+                            env={**os.environ, "AHV_CODEGEN_CACHE": str(tmp_path / "cache"),
+                                 "PYTHONPATH": path},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        assert proc.stdout.readline() == "started\n"
+        time.sleep(1.0)  # the workers are in their slow start
+        os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C: the workers too
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and err == "", err
+
+
 #: An import every command makes at its top, before the rest of its imports: printed by
 #: -X importtime when it is done, so the Ctrl-C lands among the imports that follow.
 MARKER = "ahv_codegen.derive.models"
@@ -111,9 +213,6 @@ def test_a_ctrl_c_during_the_imports_is_one_line_exit_130(tmp_path: Path, args: 
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="a hang is left: a clean-clone run of the whole suite "
-                   "hung at the 6th of 16 Ctrl-Cs (runs of this test alone passed); open in "
-                   "the faults issue, not yet found")
 def test_ctrl_c_to_margin_with_two_workers_never_hangs(tmp_path: Path) -> None:
     """The hang took 1 try in about 13: 16 tries, each a Ctrl-C to the whole group while both
     workers are in compiled rollouts, each must end (130, its one line) within 60 s."""

@@ -142,14 +142,16 @@ def chunk_bounds(inputs: RunInputs, chunk_steps: int | None) -> list[tuple[int, 
 @contextlib.contextmanager
 def held_signals() -> Iterator[list[int]]:
     """SIGINT and SIGTERM noted, not raised, while the body runs (the main thread only); on
-    exit each one noted goes to the handler that was installed before (see take_effect)."""
+    exit each one noted goes to the handler that was installed before (see take_effect). An
+    ignored one stays ignored: a pool worker's Ctrl-C must not cut its run short."""
     if threading.current_thread() is not threading.main_thread():
         yield []
         return
     noted: list[int] = []
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-    for sig in previous:
-        signal.signal(sig, lambda signum, _frame: noted.append(signum))
+    for sig, handler in previous.items():
+        if handler != signal.SIG_IGN:
+            signal.signal(sig, lambda signum, _frame: noted.append(signum))
     try:
         yield noted
     finally:

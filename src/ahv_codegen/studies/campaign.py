@@ -61,10 +61,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from ..sim.simulate import held_signals
 from .campaign_summary import print_table, write_plots, write_summary, worst_runs  # noqa: F401
 from .points import (RunSpec, corner_signs, run_batch, run_one, run_series,  # noqa: F401
                      sample_signs, signs_label)
-from .pool import dask_client, process_pool, stop_workers  # noqa: F401
+from .pool import POLL_SECONDS, dask_client, process_pool, stop_workers  # noqa: F401
 from .records import checksum, json_normal, record_problem, sealed  # noqa: F401
 from .spec import CampaignError, CampaignSpec, spec_from_args  # noqa: F401
 from .store import finished_runs, folder_lock, prepare_folder, run_path, write_record  # noqa: F401
@@ -103,28 +104,34 @@ def execute(specs: Iterable[RunSpec], executor: Executor, *, window: int = 64,
                 for spec in batch:
                     running[executor.submit(run_one, spec)] = [spec]
 
+    def take(finished: set[Future]) -> None:
+        for future in finished:
+            batch = running.pop(future)
+            try:
+                result = future.result()
+            except Exception as exc:
+                what = batch[0].describe() if len(batch) == 1 else \
+                    f"runs {batch[0].index}-{batch[-1].index} (a batch)"
+                raise RunFailed(f"{what} failed: "
+                                f"{type(exc).__name__}: {exc}".splitlines()[0]) from exc
+            for record in (result if isinstance(result, list) else [result]):
+                record = json_normal(record)
+                records.append(record)
+                if on_record:
+                    on_record(record)
+
     try:
-        fill()
-        while running:
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in finished:
-                batch = running.pop(future)
-                try:
-                    result = future.result()
-                except Exception as exc:
-                    what = batch[0].describe() if len(batch) == 1 else \
-                        f"runs {batch[0].index}-{batch[-1].index} (a batch)"
-                    raise RunFailed(f"{what} failed: "
-                                    f"{type(exc).__name__}: {exc}".splitlines()[0]) from exc
-                for record in (result if isinstance(result, list) else [result]):
-                    record = json_normal(record)
-                    records.append(record)
-                    if on_record:
-                        on_record(record)
+        with held_signals():  # a signal takes effect between two polls (see pool.py)
             fill()
+        while running:
+            with held_signals():
+                finished, _ = wait(running, POLL_SECONDS, return_when=FIRST_COMPLETED)
+                take(finished)
+                fill()
     finally:
-        for future in running:
-            future.cancel()
+        with held_signals():
+            for future in running:
+                future.cancel()
     return sorted(records, key=lambda r: r["run"])
 
 

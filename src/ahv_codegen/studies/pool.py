@@ -1,8 +1,16 @@
 """Where a campaign's runs execute: a process pool whose workers leave Ctrl-C to the command and
-end with it (a watchdog thread), stopping them at once, or a Dask cluster."""
+end with it (a watchdog thread), stopping them at once, or a Dask cluster.
+
+The command's main thread touches a pool only with SIGINT and SIGTERM held (held_signals): an
+interrupt raised inside concurrent.futures' own locking (wait() takes every future's lock in a
+loop) leaves a lock taken, the pool's manager thread blocks on it for good and shutdown waits
+for that thread forever. So a wait polls (POLL_SECONDS) and a signal takes effect between
+polls."""
 
 from __future__ import annotations
 
+import multiprocessing
+import multiprocessing.context
 import os
 import signal
 import threading
@@ -10,7 +18,14 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+from ..sim.simulate import held_signals
 from .spec import CampaignError
+
+#: The longest a wait on the pool holds off a Ctrl-C.
+POLL_SECONDS = 0.1
+
+#: How long stopped workers get to die of SIGTERM before they are killed.
+STOP_GRACE_SECONDS = 5.0
 
 
 def _watch_parent(parent: int) -> None:
@@ -21,7 +36,24 @@ def _watch_parent(parent: int) -> None:
 
 def _worker_init(parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the campaign process's to handle
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked since it started
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+class _Worker(multiprocessing.context.SpawnProcess):
+    """A pool process started with SIGINT blocked (the mask outlives exec) until _worker_init
+    ignores it: a Ctrl-C while it still imports is not its traceback on the terminal."""
+
+    def start(self) -> None:
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            super().start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+
+class _Spawn(multiprocessing.context.SpawnContext):
+    Process = _Worker
 
 
 def stop_workers(executor: Any) -> None:
@@ -38,8 +70,19 @@ def stop_workers(executor: Any) -> None:
             previous(args)
 
     threading.excepthook = quiet
-    for process in list((getattr(executor, "_processes", None) or {}).values()):
-        process.terminate()
+    with held_signals():  # a second Ctrl-C takes effect once they are gone
+        calls = getattr(executor, "_call_queue", None)
+        if calls is not None:  # its feeder may block on a pipe no worker reads (gh-107219)
+            calls.cancel_join_thread()
+        processes = list((getattr(executor, "_processes", None) or {}).values())
+        for process in processes:
+            process.terminate()
+        deadline = time.monotonic() + STOP_GRACE_SECONDS
+        for process in processes:
+            process.join(max(0.0, deadline - time.monotonic()))
+            if process.is_alive():  # the pool's manager thread would wait for it forever
+                process.kill()
+                process.join()
 
 
 def quiet_resource_tracker() -> None:
@@ -57,11 +100,8 @@ def quiet_resource_tracker() -> None:
 
 def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
     """The default executor: `workers` spawned processes (default os.cpu_count()), reused."""
-    import multiprocessing
-
     quiet_resource_tracker()
-    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                               mp_context=multiprocessing.get_context("spawn"),
+    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1, mp_context=_Spawn(),
                                initializer=_worker_init, initargs=(os.getpid(),))
 
 
