@@ -65,7 +65,7 @@ from ..sim.simulate import held_signals
 from .campaign_summary import print_table, write_plots, write_summary, worst_runs  # noqa: F401
 from .points import (RunSpec, corner_signs, run_batch, run_one, run_series,  # noqa: F401
                      sample_signs, signs_label)
-from .pool import POLL_SECONDS, dask_client, process_pool, stop_workers  # noqa: F401
+from .pool import POLL_SECONDS, dask_client, gather, process_pool, stop_workers  # noqa: F401
 from .records import checksum, json_normal, record_problem, sealed  # noqa: F401
 from .spec import CampaignError, CampaignSpec, spec_from_args  # noqa: F401
 from .store import finished_runs, folder_lock, prepare_folder, run_path, write_record  # noqa: F401
@@ -216,8 +216,8 @@ def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers
         summary, files = write_summary(out, spec.definition(), records, timing)
         if plots:
             wanted = worst_runs(summary)
-            series = {r["run"]: r["series"] for r in
-                      (f.result() for f in [executor.submit(run_series, specs[k]) for k in wanted])}
+            series = {r["run"]: r["series"]
+                      for r in gather(executor, run_series, [specs[k] for k in wanted])}
             files += write_plots(out, records, summary, series)
     except KeyboardInterrupt:
         if owned:

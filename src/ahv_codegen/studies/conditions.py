@@ -16,7 +16,7 @@ from ..core import controllers
 from ..core import scenario as scenarios
 from ..derive.models import DEFAULT_MODEL
 from ..sim.outputs import fmt
-from .pool import process_pool, stop_workers
+from .pool import gather, process_pool, stop_workers
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
@@ -158,7 +158,7 @@ def run_all(todo: list[tuple], workers: int | None = None, job: Any = None
     job = job or run_condition
     pool = process_pool(workers)  # its workers leave Ctrl-C to this process
     try:
-        return list(pool.map(job, todo))
+        return gather(pool, job, todo)
     except KeyboardInterrupt:
         stop_workers(pool)
         raise

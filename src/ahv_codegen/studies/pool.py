@@ -15,7 +15,8 @@ import os
 import signal
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ProcessPoolExecutor, wait
 from typing import Any
 
 from ..sim.simulate import held_signals
@@ -83,6 +84,23 @@ def stop_workers(executor: Any) -> None:
             if process.is_alive():  # the pool's manager thread would wait for it forever
                 process.kill()
                 process.join()
+
+
+def gather(executor: Any, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+    """fn of every item on executor, the results in order (the first task's error raised, as
+    Executor.map), waited for in polls with SIGINT and SIGTERM held."""
+    futures: list[Future] = []
+    try:
+        with held_signals():
+            futures = [executor.submit(fn, item) for item in items]
+        while True:
+            with held_signals():
+                if not wait(futures, POLL_SECONDS).not_done:
+                    return [future.result() for future in futures]
+    finally:
+        with held_signals():
+            for future in futures:
+                future.cancel()
 
 
 def quiet_resource_tracker() -> None:
