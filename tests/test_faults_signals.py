@@ -239,3 +239,28 @@ def test_ctrl_c_to_margin_with_two_workers_never_hangs(tmp_path: Path) -> None:
         assert proc.returncode == 130, (attempt, err)
         assert err.strip().splitlines() == [
             "interrupted: finished runs are kept; rerun the same command to resume"], err
+
+
+def test_a_ctrl_c_while_the_command_wrapper_imports_is_one_line(monkeypatch, capsys) -> None:
+    """The Ctrl-C lands while `ahv_codegen.cli.app` itself is imported (an interrupt raised by
+    the import: the handlers are installed just before it)."""
+    import ahv_codegen.cli as cli
+    from ahv_codegen.cli import Interrupted
+
+    class Interrupting:
+        def find_spec(self, name, path=None, target=None):
+            if name == "ahv_codegen.cli.app":
+                raise Interrupted(signal.SIGINT)
+            return None
+
+    monkeypatch.setattr(cli, "install_signal_handlers", lambda: None)  # keep pytest's own
+    monkeypatch.delitem(sys.modules, "ahv_codegen.cli.app", raising=False)
+    monkeypatch.delattr(cli, "app", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [Interrupting(), *sys.meta_path])
+    try:
+        code = cli.alias("sim", [])
+    except KeyboardInterrupt:
+        pytest.fail("the interrupt escaped the wrapper (a traceback)")
+    assert code == 130
+    out = capsys.readouterr()
+    assert out.err == "interrupted: stopped\n" and out.out == ""

@@ -97,8 +97,6 @@ def usage() -> str:
 def main(argv: list[str] | None = None) -> int:
     """The console script `ahv`: the command named first, with the rest of argv."""
     install_signal_handlers()  # before the command's imports: Ctrl-C there is exit 130 too
-    from .app import run_command
-
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(usage())
@@ -108,15 +106,23 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ahv: error: unknown command {name!r}; expected one of {', '.join(COMMANDS)}",
               file=sys.stderr)
         return 2
-    return run_command(name, rest)
+    return _run(name, rest)
 
 
 def alias(name: str, argv: list[str] | None = None) -> int:
     """An old entry point of command name (`python -m ahv_codegen.<name>`, `ahv-<name>`)."""
     install_signal_handlers()
-    from .app import run_command
+    return _run(name, sys.argv[1:] if argv is None else argv)
 
-    return run_command(name, sys.argv[1:] if argv is None else argv)
+
+def _run(name: str, argv: list[str]) -> int:
+    """app.run_command(name, argv); a Ctrl-C while app itself imports is its one line too."""
+    try:
+        from .app import run_command
+    except KeyboardInterrupt as stop:
+        print("interrupted: stopped", file=sys.stderr)
+        return getattr(stop, "exit_code", 130)
+    return run_command(name, argv)
 
 
 def entry(name: str) -> Callable[[list[str] | None], int]:
