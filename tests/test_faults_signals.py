@@ -264,3 +264,28 @@ def test_a_ctrl_c_while_the_command_wrapper_imports_is_one_line(monkeypatch, cap
     assert code == 130
     out = capsys.readouterr()
     assert out.err == "interrupted: stopped\n" and out.out == ""
+
+
+def test_a_ctrl_c_during_a_trim_is_not_dropped(monkeypatch) -> None:
+    """CasADi runs Python's handler inside a call and drops what it raises: a Ctrl-C during
+    margin's trim ceiling was lost and the command ran on. The trim holds it and delivers it."""
+    from ahv_codegen.compiled.model import load_model
+    from ahv_codegen.sim.trim import trim
+
+    model = load_model()
+    real = model.function
+
+    def swallowing(name: str):
+        function = real(name)
+
+        def call(*args):
+            try:
+                signal.raise_signal(signal.SIGINT)  # the handler runs inside the call ...
+            except KeyboardInterrupt:
+                pass  # ... and what it raises is dropped
+            return function(*args)
+        return call
+
+    monkeypatch.setattr(model, "function", swallowing)
+    with pytest.raises(KeyboardInterrupt):
+        trim(4700.0, 34000.0, model=model)

@@ -154,10 +154,10 @@ def held_signals() -> Iterator[list[int]]:
             signal.signal(sig, lambda signum, _frame: noted.append(signum))
     try:
         yield noted
-    finally:
+    finally:  # even when the body raised: the interrupt wins over its error
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    take_effect(list(dict.fromkeys(noted)), previous)
+        take_effect(list(dict.fromkeys(noted)), previous)
 
 
 def take_effect(signals: list[int], handlers: dict[int, Any]) -> None:

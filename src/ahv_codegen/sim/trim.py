@@ -87,8 +87,16 @@ def trim(*conditions: float, p: np.ndarray | None = None,
         raise TrimError(f"no trim at {where}: " + " and ".join(
             [f"{n} must be finite and positive" for n in must_be_positive]
             + [f"{', '.join(n for n in t.conditions if n not in t.positive)} finite"]))
+    from .simulate import held_signals  # (simulate imports this module)
+
+    with held_signals():  # CasADi runs Python's handler inside a call and drops what it raises
+        return _newton(model, vh=np.array(conditions, dtype=float), p=p, where=where)
+
+
+def _newton(model: CompiledModel, vh: np.ndarray, p: np.ndarray, where: str) -> TrimPoint:
+    d, t = model.definition, model.definition.trim
+    conditions = tuple(map(float, vh))
     residual, jacobian = model.function("trim_residual"), model.function("trim_jacobian")
-    vh = np.array(conditions, dtype=float)
     z = np.array(t.guess, dtype=float)
     for _ in range(t.max_iter):
         r = np.asarray(residual(z, vh, p)).ravel()
