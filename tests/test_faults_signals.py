@@ -289,3 +289,29 @@ def test_a_ctrl_c_during_a_trim_is_not_dropped(monkeypatch) -> None:
     monkeypatch.setattr(model, "function", swallowing)
     with pytest.raises(KeyboardInterrupt):
         trim(4700.0, 34000.0, model=model)
+
+
+def test_a_ctrl_c_that_a_library_import_turns_into_its_error_is_still_one_line(
+        monkeypatch, capsys) -> None:
+    """numpy's import turned an interrupt into ImportError (a traceback, exit 1): the signals
+    are held while the command imports and delivered after."""
+    import ahv_codegen.cli as cli
+    from ahv_codegen.cli.app import run_command
+
+    class NumpyLike:
+        def find_spec(self, name, path=None, target=None):
+            if name == "ahv_codegen.cli.cruise":
+                try:
+                    signal.raise_signal(signal.SIGINT)
+                except KeyboardInterrupt as exc:
+                    raise ImportError("importing the C-extensions failed") from exc
+            return None
+
+    previous = signal.signal(signal.SIGINT, cli.raise_interrupted)
+    try:
+        monkeypatch.delitem(sys.modules, "ahv_codegen.cli.cruise", raising=False)
+        monkeypatch.setattr(sys, "meta_path", [NumpyLike(), *sys.meta_path])
+        code = run_command("cruise", ["--help"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert code == 130 and capsys.readouterr().err.startswith("interrupted:")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 from typing import NoReturn
 
@@ -40,7 +41,11 @@ def run_command(name: str, argv: list[str]) -> int:
 
     what = "stopped"
     try:
-        command = importlib.import_module(f"{__package__}.{COMMANDS[name].module}")
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:  # held while the command imports: numpy turns an interrupt there into ImportError
+            command = importlib.import_module(f"{__package__}.{COMMANDS[name].module}")
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         what = getattr(command, "INTERRUPTED", what)
         return command.run(command.parser().parse_args(argv))
     except KeyboardInterrupt as stop:
