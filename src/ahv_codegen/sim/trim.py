@@ -15,4 +15,8 @@ def trim(*conditions: float, p: np.ndarray | None = None,
          model: CompiledModel | None = None) -> TrimPoint:
     """Solve the model's trim residual = 0 at the given conditions (the AHV: V, h) for the
     unknowns (alpha, eta, delta_e)."""
-    return solve_trim(*conditions, model=model or load_model(), p=p)
+    from .simulate import held_signals  # (simulate imports this module)
+
+    model = model or load_model()
+    with held_signals():  # CasADi runs Python's handler inside a call and drops what it raises
+        return solve_trim(*conditions, model=model, p=p)
