@@ -35,6 +35,17 @@ def test_a_closed_pipe_ends_the_command_quietly(tmp_path: Path) -> None:
     assert (tmp_path / "out" / "metrics.json").exists()
 
 
+def test_the_command_list_into_a_closed_pipe_ends_quietly() -> None:
+    """`ahv --help | head -1`: the list of commands printed into a pipe already closed is exit 0
+    and nothing on stderr (it was a BrokenPipeError traceback)."""
+    ahv = subprocess.Popen([sys.executable, "-c", "import sys; from ahv_codegen.cli import main; "
+                            "sys.exit(main(['--help']))"], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, cwd=PROJECT_ROOT)
+    ahv.stdout.close()
+    err = ahv.stderr.read().decode()
+    assert ahv.wait(timeout=60) == 0 and err == "", err
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_during_the_first_imports_is_one_line_and_128_plus_n(signum: int) -> None:
     """The handlers are in place before the command's imports (numpy, CasADi, the build cache):
