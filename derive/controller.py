@@ -4,7 +4,8 @@ nets and their adaptation, the allocation, the estimator; the loop around them i
 Follows docs/closed-loop.md line by line. Everything numeric is a symbol of the parameter
 vector (layout in loop_layout), so gains, centres and widths are tuned without regenerating;
 only the Structure (centres per net, log rows) is compiled in. Sizes, chains and names come
-from the model definition (derivation.definition); the design is two-channel (2x2 allocation).
+from the model definition (derivation.definition): m outputs of relative degrees r_i and m
+inputs (m = 1, 2, 3), allocated by B^-1.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from .allocation import adjugate, determinant, row_norms, rows_of
 from .loop_layout import (Layout, Structure, authority_channel, axis_points, chains,
                           controller_param_layout, controller_state_layout, lagged_index, loop_spec,
                           net_channels, net_inputs, net_names, terms_layout)
@@ -143,7 +145,6 @@ class Controller:
         st = fields_of(cstate, self.state_layout)
         tl, outputs, n_nets = self.terms_layout, self.model.outputs, len(self.nets)
         z, drift = terms[tl.slice("z")], terms[tl.slice("f")]
-        b11, b21, b12, b22 = (terms[tl.offsets["B"] + j] for j in range(tl.sizes["B"]))
         use_rbf = par["use_rbf"]
         fhat = [use_rbf * dots[i] for i in range(n_nets)]
         damping = par["damping"]
@@ -177,6 +178,15 @@ class Controller:
                           par[f"tau_{o.short}"], st[f"filters_{o.short}"], drift[i],
                           i == scaled_chain)
                     for i, (o, c) in enumerate(zip(outputs, chains(self.model)))]
+        if len(outputs) == 2:
+            return self._allocate_two(terms, dots, phis, par, st, fhat, channels, drift)
+        return self._allocate(terms, dots, phis, par, st, fhat, channels, drift)
+
+    def _allocate_two(self, terms, dots, phis, par, st, fhat, channels, drift) -> ControlLaw:
+        """The 2x2 allocation written out (the paper's vehicle: its emitted C is this text),
+        with the priority allocation of the robust tools."""
+        tl, n_nets = self.terms_layout, len(self.nets)
+        b11, b21, b12, b22 = (terms[tl.offsets["B"] + j] for j in range(tl.sizes["B"]))
         (sv, fdot_v, ferr_v, u_v), (sh, fdot_h, ferr_h, u_h) = channels  # the 2x2 design
         f_v, f_h = drift[0], drift[1]
         last_v, last_h = (c[-1] for c in chains(self.model))
@@ -213,6 +223,40 @@ class Controller:
                           dots=dots, theta_max=par["theta_max"],
                           rbf=ca.vertcat(*fhat), surfaces=ca.vertcat(*surfaces),
                           filter_errors=ca.vertcat(*ferr_v, *ferr_h))
+
+    def _allocate(self, terms, dots, phis, par, st, fhat, channels, drift) -> ControlLaw:
+        """The m x m allocation u = adj(B) a / det B (m = 1 or 3: cofactors), det floored at
+        det_floor times the product of B's row norms (Hadamard's bound on |det B|: the ratio
+        does not change with each output's units, which a 3x3 B of a heater and a motor spans
+        by orders of magnitude); no priority allocation (the robust tool of the 2x2 design,
+        refused for other m)."""
+        tl, n_nets, m = self.terms_layout, len(self.nets), len(self.model.outputs)
+        B = rows_of([terms[tl.offsets["B"] + k] for k in range(m * m)], m)
+        surfaces = [s for ch in channels for s in ch[0]]
+        lasts = [c[-1] for c in chains(self.model)]
+        det = determinant(B)
+        floor = par["det_floor"] * row_norms(B, ca.sqrt)
+        guarded = ca.fabs(det) < floor
+        det_used = ca.if_else(guarded, ca.if_else(det < 0, -floor, floor), det)
+        kappa = st["gain_est"]
+        v_fb = tuple(ch[3] + drift[i] + fhat[lasts[i]] for i, ch in enumerate(channels))
+        a = [ch[3] + (kappa[i] - 1) * v_fb[i] for i, ch in enumerate(channels)]
+        adj = adjugate(B)
+        raw = ca.vertcat(*[sum(adj[j][i] * a[i] for i in range(m)) / det_used for j in range(m)])
+        u_min, u_max = par["u_min"], par["u_max"]
+        u = ca.fmin(ca.fmax(raw, u_min), u_max)
+        saturated = ca.logic_or(raw < u_min, raw > u_max)
+        learning = [self.adaptation(i, surfaces[i], dots[i], dots[n_nets + i],
+                                    saturated[channel], par)
+                    for i, channel in enumerate(net_channels(self.model))]
+        return ControlLaw(terms=terms, u=u, saturated=saturated,
+                          u_raw=ca.vertcat(*[ch[3] for ch in channels]), guard=guarded,
+                          filters_dot=ca.vertcat(*[d for ch in channels for d in ch[1]]),
+                          kappa_next=self.kappa_update(kappa, tuple(ch[0][-1] for ch in channels),
+                                                       v_fb, saturated, par),
+                          phis=phis, learning=learning, dots=dots, theta_max=par["theta_max"],
+                          rbf=ca.vertcat(*fhat), surfaces=ca.vertcat(*surfaces),
+                          filter_errors=ca.vertcat(*[e for ch in channels for e in ch[2]]))
 
     @staticmethod
     def adaptation(i: int, s: ca.SX, dot: ca.SX, norm2: ca.SX, saturated: ca.SX,

@@ -18,8 +18,8 @@ from .model_def import Limit, LoopSpec, ModelDefinition, ModelDefinitionError, O
 from .model_def import output_unit  # noqa: F401 (the loop's emitters import it from here)
 from .models import DEFAULT_MODEL
 
-#: The RBF-DSC design is two-channel: two tracked outputs, two inputs, a 2x2 allocation.
-CHANNELS = 2
+#: The RBF-DSC design flies a square model of 1 to MAX_CHANNELS outputs (u = B^-1 (...)).
+MAX_CHANNELS = 3
 
 
 def no_loop_reason(model: ModelDefinition) -> str:
@@ -45,9 +45,14 @@ def loop_spec(model: ModelDefinition) -> LoopSpec:
     if model.loop is None:
         raise ModelDefinitionError(no_loop_reason(model))
     n_y, n_u = len(model.outputs), model.n_inputs
-    if (n_y, n_u) != (CHANNELS, CHANNELS):
-        raise ModelDefinitionError(f"the RBF-DSC loop needs two outputs and two inputs; model "
-                                   f"{model.name!r} has {n_y} outputs and {n_u} inputs")
+    if n_y != n_u or not 1 <= n_y <= MAX_CHANNELS:
+        raise ModelDefinitionError(f"the RBF-DSC loop needs as many outputs as inputs (1 to "
+                                   f"{MAX_CHANNELS}); model {model.name!r} has {n_y} outputs and "
+                                   f"{n_u} inputs")
+    total = sum(model.channel_sizes)
+    if total > model.n_states:
+        raise ModelDefinitionError(f"model {model.name!r}: its relative degrees sum to {total}, "
+                                   f"above its {model.n_states} states (no loop can exist)")
     return model.loop
 
 

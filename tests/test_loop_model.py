@@ -37,8 +37,8 @@ def test_nets_follow_each_output_chain() -> None:
 
 def test_a_model_the_design_cannot_fly_is_refused_in_one_line() -> None:
     one = replace(DEFAULT_MODEL, name="one", outputs=DEFAULT_MODEL.outputs[:1])
-    with pytest.raises(ModelDefinitionError, match="needs two outputs and two inputs; model "
-                                                   "'one' has 1 outputs and 2 inputs"):
+    with pytest.raises(ModelDefinitionError, match=r"needs as many outputs as inputs \(1 to 3\); "
+                                                   "model 'one' has 1 outputs and 2 inputs"):
         loop_state_layout(Structure(centres=(9, 25, 25)), model=one)
     with pytest.raises(ModelDefinitionError, match="has no loop"):
         loop_state_layout(DEFAULT_STRUCTURE, model=replace(DEFAULT_MODEL, loop=None))

@@ -81,7 +81,8 @@ BAD_SCENARIOS = {
     "filter below two steps": ("[gains]\ntau_v = [0.001, 0.02]\n", "gains.tau_v: 0.001 is below 2 dt"),
     "non-square centre grid": ("[rbf]\ncentres = [9, 24, 25, 9, 25, 25, 25]\n", "perfect square"),
     "log interval below dt": ("log_interval = 0.0001\n", "log_interval:"),
-    "unknown model": ("model = \"flat\"\n", "model: got 'flat'; expected one of 'ahv', 'curved'"),
+    "unknown model": ("model = \"flat\"\n", "model: unknown model 'flat': give one of ahv, "
+                      "curved, parker, parker-design or the path of a model file (.py)"),
     "model not a name": ("model = 3\n", "model: got int"),
     "signs not one per parameter": ("[uncertainty]\nsigns = [1.0, 1.0]\n",
                                     "uncertainty.signs: got list of length 2"),
@@ -109,8 +110,7 @@ BAD_FLAGS = {
     "controller": (["--controller", "lqr"], "--controller: controller: got 'lqr'"),
     "missing file": (["--scenario", "no/such/file.toml"], "cannot read 'no/such/file.toml'"),
     "unknown name": (["--scenario", "nonesuch"], "neither a builtin scenario"),
-    "unknown model": (["--model", "flat"], "--model: model: got 'flat'; expected one of"),
-    "model file path": (["--model", "derive/models/curved.py"], "--model: model: got"),
+    "unknown model": (["--model", "flat"], "--model: model: unknown model 'flat': give one of"),
 }
 
 

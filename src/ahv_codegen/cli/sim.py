@@ -39,8 +39,8 @@ def parser() -> argparse.ArgumentParser:
                                  "paper scenario).")
     p.add_argument("--scenario", default="paper",
                    help=f"builtin name ({', '.join(scenarios.builtin_names())}) or a TOML file")
-    p.add_argument("--model", help=f"builtin model flown: one of {', '.join(BUILTIN)} "
-                                   "(default: the scenario's, ahv)")
+    p.add_argument("--model", help=f"model flown: a builtin one ({', '.join(BUILTIN)}) or the "
+                                   "path of a model file (default: the scenario's, ahv)")
     p.add_argument("--controller", help=f"one of {', '.join(controllers.NAMES)}")
     p.add_argument("--delta", type=float, help="parameter uncertainty, e.g. 0.2 for 20 %%")
     p.add_argument("--t-final", type=float, help="run length [s]")
@@ -88,7 +88,8 @@ def overrides_from(args: argparse.Namespace) -> dict[str, Any]:
 
 def results_name(s: dict[str, Any]) -> str:
     """The default output folder's name: the scenario's, and the model's unless the default."""
-    return s["name"] if s["model"] == DEFAULT else f"{s['name']}-{s['model']}"
+    name = model_of(s).name
+    return s["name"] if name in (DEFAULT, s["name"]) else f"{s['name']}-{name}"
 
 
 def run_one(s: dict[str, Any], quiet: bool, state_at: tuple[int, ...] = ()) -> SimResult:
@@ -130,21 +131,34 @@ def paper_row(s: dict[str, Any]) -> controllers.PaperRow | None:
 def summary_table(result: SimResult) -> str:
     m = result.metrics
     paper = paper_row(result.scenario)
-    model = "" if result.scenario["model"] == DEFAULT else f" on {result.scenario['model']}"
+    definition = model_of(result.scenario)
+    name = definition.name
+    model = "" if name in (DEFAULT, result.scenario["name"]) else f" on {name}"
+    ys = [o.state for o in definition.outputs]
+
+    def row(label: str, key: str) -> str:
+        return f"{label:24}" + "".join(fmt(m[key.format(y)]) for y in ys)
+
+    units = "".join(f"{f'{y} [{definition.unit_of(y)}]':>12}" for y in ys)
     lines = [f"{result.scenario['name']}{model}: {m['controller']}, Delta = {m['delta']:g}, "
              f"{m['t_final']:g} s at dt = {m['dt']:g} s, {m['steps']} steps, "
              f"{m['wall_seconds']:.2f} s wall, status {m['status']}",
-             f"{'':24}{'V [m/s]':>12}{'h [m]':>12}",
-             f"{'RMS error, whole run':24}{fmt(m['rms_V'])}{fmt(m['rms_h'])}",
-             f"{'RMS error, after switch':24}{fmt(m['rms_V_after'])}{fmt(m['rms_h_after'])}",
-             f"{'max |error|':24}{fmt(m['max_abs_V'])}{fmt(m['max_abs_h'])}",
-             f"{'max |error|, final':24}{fmt(m['max_abs_V_final'])}{fmt(m['max_abs_h_final'])}"]
+             f"{'':24}{units}",
+             row("RMS error, whole run", "rms_{}"),
+             row("RMS error, after switch", "rms_{}_after"),
+             row("max |error|", "max_abs_{}"),
+             row("max |error|, final", "max_abs_{}_final")]
     if paper:
         lines.append(f"{'paper Table 5 (RMS)':24}{paper.rms_V:12.4g}{paper.rms_h:12.4g}")
-    lines.append(f"controls: total variation {fmt(m['tv_eta_c'], '.4g')} /s (eta_c), "
-                 f"{fmt(m['tv_delta_e'], '.4g')} rad/s (delta_e); at a limit "
-                 f"{fmt(m['sat_eta_c'], '.3%')} (eta_c), {fmt(m['sat_delta_e'], '.3%')} (delta_e) "
-                 f"of the steps; oscillation of delta_e {fmt(m['osc_delta_e'], '.3g')} rad/s")
+    us = [(u, definition.unit_of(u)) for u in definition.input_names]
+    lagged = definition.loop.lagged_input
+    rate = ", ".join(f"{fmt(m[f'tv_{u}'], '.4g')} {'/s' if unit == '-' else unit + '/s'} ({u})"
+                     for u, unit in us)
+    sat = ", ".join(f"{fmt(m[f'sat_{u}'], '.3%')} ({u})" for u, _ in us)
+    lag_unit = definition.unit_of(lagged)
+    lines.append(f"controls: total variation {rate}; at a limit {sat} of the steps; oscillation "
+                 f"of {lagged} {fmt(m[f'osc_{lagged}'], '.3g')} "
+                 f"{'/s' if lag_unit == '-' else lag_unit + '/s'}")
     return "\n".join(lines)
 
 
@@ -153,8 +167,11 @@ COMPARED = controllers.NAMES
 
 def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tuple[str, list]:
     """Table-5-style comparison: the three controllers at each Delta; (table, metrics list)."""
-    rows = [f"{'controller':18}{'Delta':>7}{'rms_V':>10}{'rms_h':>10}{'rms_V_after':>13}"
-            f"{'rms_h_after':>13}{'max|e_V|':>10}{'max|e_h|':>10}  status     paper (Table 5, 20 %)"]
+    ys = [o.state for o in model_of(base).outputs]
+    head = ("".join(f"{'rms_' + y:>10}" for y in ys)
+            + "".join(f"{'rms_' + y + '_after':>13}" for y in ys)
+            + "".join(f"{'max|e_' + y + '|':>10}" for y in ys))
+    rows = [f"{'controller':18}{'Delta':>7}{head}  status     paper (Table 5, 20 %)"]
     records = []
     for delta in deltas:
         for controller in COMPARED:
@@ -166,10 +183,10 @@ def compare(base: dict[str, Any], quiet: bool, deltas: tuple[float, ...]) -> tup
             note = f"{paper.rms_V:.3f} / {paper.rms_h:.3f}  {paper.name}" if paper else ""
             if controllers.spec(controller).paper is None:
                 note = "this project's robust controller (not in the paper)"
-            rows.append(f"{controller:18}{delta:>7g}{fmt(m['rms_V'], '10.4f')}"
-                        f"{fmt(m['rms_h'], '10.4f')}{fmt(m['rms_V_after'], '13.4f')}"
-                        f"{fmt(m['rms_h_after'], '13.4f')}{fmt(m['max_abs_V'], '10.4f')}"
-                        f"{fmt(m['max_abs_h'], '10.4f')}  {m['status']:11}{note}")
+            values = ("".join(fmt(m[f"rms_{y}"], "10.4f") for y in ys)
+                      + "".join(fmt(m[f"rms_{y}_after"], "13.4f") for y in ys)
+                      + "".join(fmt(m[f"max_abs_{y}"], "10.4f") for y in ys))
+            rows.append(f"{controller:18}{delta:>7g}{values}  {m['status']:11}{note}")
     return "\n".join(rows), records
 
 

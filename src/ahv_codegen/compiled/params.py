@@ -18,6 +18,7 @@ from ..derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, authorit
                                  net_names, noise_channels, run_layout)
 from ..derive.model_def import ModelDefinition
 from ..core.design_rules import tuned
+from ..core.errors import InputError
 from ..core.scenario import model_of
 
 
@@ -90,7 +91,7 @@ def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     r, model = s["robust"], model_of(s)
     scale = np.asarray(r["estimator_scale"], float)
     weight = np.divide(1.0, scale**2, out=np.zeros_like(scale), where=scale > 0)
-    B = load_model(model.name).lie(x0).B
+    B = load_model(s["model"]).lie(x0).B
     return {"est_rate": r["estimator_rate"], "est_bandwidth": r["estimator_bandwidth"],
             "est_weight": weight, "est_box": r["estimator_box"],
             "authority_ref": float(B[authority_channel(model), lagged_index(model)]),
@@ -138,10 +139,12 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     g, rbf, ref, model = s["gains"], s["rbf"], s["reference"], model_of(s)
     c = controllers.spec(s["controller"])
     robust = c.estimator
-    rho = np.array(g["rho_v"] + tuned(s, "rho_h")[1])
+    rho = np.array([r for o in model.outputs for r in tuned(s, f"rho_{o.short}")[1]])
     values: dict[str, Any] = {
-        "dt": s["dt"], "c_v": g["c_v"], "c_h": tuned(s, "c_h")[1],
-        "tau_v": tuned(s, "tau_v")[1], "tau_h": tuned(s, "tau_h")[1],
+        "dt": s["dt"],
+        **{f"c_{o.short}": tuned(s, f"c_{o.short}")[1] for o in model.outputs},
+        **{f"tau_{o.short}": tuned(s, f"tau_{o.short}")[1] if o.degree > 1 else []
+           for o in model.outputs},
         "damping": rho**2 / (2 * g["epsilon"]) if c.damped else 0.0,
         "use_rbf": 1.0 if c.use_rbf else 0.0,
         "gamma": tuned(s, "gamma")[1], "leak": rbf["leak"],
@@ -167,8 +170,24 @@ def envelope_values(model: ModelDefinition, envelope: dict[str, Any]) -> dict[st
             for limit in model.envelope if limit.field}
 
 
+def check_decoupling(s: dict[str, Any], x0: np.ndarray) -> None:
+    """Refuse a start where the nominal decoupling matrix B is singular (|det B| below 1e-12 of
+    the product of its row norms, Hadamard's bound): B^-1 does not exist there, the guard
+    would fly on a floored determinant from the first step."""
+    from .model import load_model  # the compiled model, already loaded for the trim
+
+    B = np.atleast_2d(load_model(s["model"]).lie(x0).B)
+    bound = float(np.prod(np.linalg.norm(B, axis=1)))
+    if not abs(np.linalg.det(B)) > 1e-12 * bound:
+        model = model_of(s)
+        raise InputError(f"model {model.name!r}: its decoupling matrix B of "
+                         f"({', '.join(o.state for o in model.outputs)}) is singular at the trim "
+                         f"it starts from (det B = {np.linalg.det(B):.3g}): no loop can invert it")
+
+
 def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
     """P, run vector and structure for scenario s started at the trim (x0, u0)."""
+    check_decoupling(s, x0)
     structure = structure_of(s)
     n_steps, log_every, k_switch = step_counts(s)
     ref, unc, model = s["reference"], s["uncertainty"], model_of(s)

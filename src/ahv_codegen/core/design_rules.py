@@ -20,39 +20,45 @@ from ..derive.loop_layout import net_names
 from .scenario import model_of
 
 
-#: gains, filters and rates a controller with the estimator (rbf-dsc-robust) reads from its own
-#: [robust] section instead
-ROBUST_OWN = ("c_h", "rho_h", "tau_v", "tau_h", "gamma")
+def robust_own(s: dict[str, Any]) -> tuple[str, ...]:
+    """The gains, filters and rates a controller with the estimator (rbf-dsc-robust) reads from
+    its own [robust] section instead: the scheduled (last) channel's surface and damping gains,
+    every channel's filters, the adaptation gains (the AHV: c_h, rho_h, tau_v, tau_h, gamma)."""
+    ys = model_of(s).outputs
+    return (f"c_{ys[-1].short}", f"rho_{ys[-1].short}",
+            *(f"tau_{o.short}" for o in ys if o.degree > 1), "gamma")
 
 
 def tuned(s: dict[str, Any], key: str) -> tuple[str, Any]:
     """(the scenario key the controller reads for gains.KEY or rbf.KEY, its value), so the
     packing and the design-rule check read the same one."""
-    if controllers.spec(s["controller"]).estimator and key in ROBUST_OWN:
+    if controllers.spec(s["controller"]).estimator and key in robust_own(s):
         return f"robust.{key}", s["robust"][key]
     section = "rbf" if key == "gamma" else "gains"
     return f"{section}.{key}", s[section][key]
 
 
 def surface_offsets(n: int) -> tuple[float, ...]:
-    """The floors of a chain of n surfaces' gains before + r: 3/2, then 2, the last 1."""
-    return (1.5,) + (2.0,) * (n - 2) + (1.0,)
+    """The floors of a chain of n surfaces' gains before + r: 3/2, then 2, the last 1 (one
+    surface: 1)."""
+    return (1.0,) if n == 1 else (1.5,) + (2.0,) * (n - 2) + (1.0,)
 
 
 def broken_rules(s: dict[str, Any]) -> list[str]:
     """One sentence per rule the scenario's gains break (empty: all hold)."""
     g, rbf = s["gains"], s["rbf"]
     r = g["design_r"]
-    r_v, r_h = model_of(s).channel_sizes
+    ys = model_of(s).outputs
     out = []
-    for key, offsets, symbol in (("c_v", surface_offsets(r_v), "c"),
-                                 ("c_h", surface_offsets(r_h), "ch")):
+    for key, offsets, symbol in ((f"c_{o.short}", surface_offsets(o.degree),
+                                  "c" + ("" if i == 0 else o.short)) for i, o in enumerate(ys)):
         name, gains = tuned(s, key)  # the gains the controller runs with
         for i, (c, offset) in enumerate(zip(gains, offsets)):
             if c < offset + r:
                 out.append(f"{name}[{i}] ({symbol}{i + 1}) = {c:g} breaks "
                            f"c >= {offset:g} + r = {offset + r:g}")
-    for key, symbol in (("tau_v", "tau"), ("tau_h", "tau_h")):
+    for key, symbol in ((f"tau_{o.short}", "tau" + ("" if i == 0 else f"_{o.short}"))
+                        for i, o in enumerate(ys) if o.degree > 1):
         name, taus = tuned(s, key)  # the filters the controller runs with
         for i, tau in enumerate(taus):
             if 1 / tau < 0.5 + r:

@@ -18,8 +18,8 @@ from typing import Any
 import tomli_w
 
 from ..derive.model_def import ModelDefinition
-from ..derive.loop_layout import net_inputs, net_names, no_loop_reason
-from ..derive.models import BUILTIN, DEFAULT, DEFAULT_MODEL
+from ..derive.loop_layout import loop_spec, net_inputs, net_names, no_loop_reason
+from ..derive.models import DEFAULT, DEFAULT_MODEL, is_builtin
 from ..derive.models import load as load_definition
 from . import controllers
 from .errors import InputError, cut, shown
@@ -66,62 +66,115 @@ def _f(lo: float, hi: float, n: int = 0, positive: bool = False) -> Rule:
     return Rule("float", lo, hi, n, positive=positive)
 
 
+#: The ranges the paper's vehicle validates its keys with (keys of that name in any model);
+#: a key of another name takes the generic range of its kind (NAMED_DEFAULT).
+NAMED: dict[str, dict[str, Rule]] = {
+    "reference": {"dV": _f(-500, 500), "dh": _f(-2000, 2000)},
+    "limits": {"eta_c": _f(0, 5, 2), "delta_e": _f(-1, 1, 2)},
+    "envelope": {"V": _f(0, 1e5, 2), "h": _f(-1e4, 1e6, 2),
+                 "alpha_max": _f(0, 1.5, positive=True)},
+    "initial": {"V": _f(0, 1e5, positive=True), "h": _f(-1e4, 1e6)},
+    "actuators": {"delta_e_bandwidth": _f(0, 1e6), "delta_e_rate": _f(0, 1e3),
+                  "eta_c_rate": _f(0, 1e3)},
+    "noise": {"V": _f(0, 100), "h": _f(0, 1e3), "gamma": _f(0, 0.1), "alpha": _f(0, 0.1),
+              "q": _f(0, 1)},
+    "track": {"peak_V": _f(0, 1e5, positive=True), "peak_h": _f(0, 1e6, positive=True),
+              "final_V": _f(0, 1e5, positive=True), "final_h": _f(0, 1e6, positive=True),
+              "osc_delta_e": _f(0, 100, positive=True)},
+}
+#: The range of a key the paper's vehicle does not have, by its section.
+NAMED_DEFAULT: dict[str, Rule] = {
+    "reference": _f(-1e6, 1e6), "limits": _f(-1e9, 1e9, 2), "envelope": _f(-1e9, 1e9, 2),
+    "initial": _f(-1e9, 1e9), "actuators": _f(0, 1e6), "noise": _f(0, 1e6),
+    "track": _f(0, 1e9, positive=True)}
+
+
+def _named(section: str, key: str, rule: Rule | None = None) -> Rule:
+    return NAMED.get(section, {}).get(key, rule or NAMED_DEFAULT[section])
+
+
+def _chain_lists(outputs, prefix: str, lo: float, hi: float, filters: bool = False,
+                 positive: bool = False) -> list[tuple[str, Rule]]:
+    """One list per output (prefix_<short>): its surfaces', or its DSC filters' (one fewer;
+    none for an output of degree 1)."""
+    return [(f"{prefix}_{o.short}", _f(lo, hi, o.degree - filters, positive=positive))
+            for o in outputs if o.degree - filters > 0]
+
+
+def _table(model: ModelDefinition, section: str, pairs: list[tuple[str, Rule]]) -> dict[str, Rule]:
+    """A section's keys; a key made twice (an output named like a reserved key: `window` makes
+    track.final_window) refuses the model."""
+    keys = [k for k, _ in pairs]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        raise ScenarioError(f"model {model.name!r}: its names make the scenario key "
+                            f"{section}.{twice[0]} twice (an output, input or state named like "
+                            "a reserved key): rename it")
+    return dict(pairs)
+
+
 def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] | Rule]:
-    """What each key accepts for model: lists one per parameter, net, state or surface."""
+    """What each key accepts for model: lists one per parameter, net, state or surface; keys
+    per output (reference.d<state>, gains.c_<short>, track.peak_<state>), per input
+    (limits.<input>), per noise state, per envelope limit and per trim condition (initial)."""
     n_p, n_x, n_nets = model.n_params, model.n_states, len(net_names(model))
-    r_v, r_h = model.channel_sizes
-    n_y = len(model.outputs)
+    ys, n_y = model.outputs, len(model.outputs)
     n_dist = len(model.loop.disturbance) if model.loop else 0
-    return {
-        "name": Rule("str", choices=()),
-        "model": Rule("str", choices=BUILTIN),
-        "controller": Rule("str", choices=controllers.NAMES),
-        "t_final": _f(0, 1e5, positive=True),
-        "dt": _f(1e-5, 0.05),
-        "log_interval": _f(1e-5, 1e4),
-        "reference": {"dV": _f(-500, 500), "dh": _f(-2000, 2000), "a1": _f(0, 100, positive=True),
-                      "a0": _f(0, 100, positive=True)},
-        "uncertainty": {"delta": _f(0, 0.5), "t_switch": _f(0, 1e5), "signs": _f(-1, 1, n_p)},
-        "unmodeled": {"amplitude": _f(-1, 1, n_dist), "frequency": _f(0, 1e3, n_dist)},
-        "limits": {"eta_c": _f(0, 5, 2), "delta_e": _f(-1, 1, 2)},
-        "envelope": {"V": _f(0, 1e5, 2), "h": _f(-1e4, 1e6, 2),
-                     "alpha_max": _f(0, 1.5, positive=True)},
-        "gains": {"c_v": _f(0, 1e4, r_v), "c_h": _f(0, 1e4, r_h),
-                  "tau_v": _f(0, 10, r_v - 1, positive=True),
-                  "tau_h": _f(0, 10, r_h - 1, positive=True), "epsilon": _f(0, 1e6, positive=True),
-                  "rho_v": _f(0, 1e4, r_v), "rho_h": _f(0, 1e4, r_h),
-                  "design_r": _f(0, 1e4, positive=True)},
-        "initial": {"V": _f(0, 1e5, positive=True), "h": _f(-1e4, 1e6)},
-        "actuators": {"delta_e_bandwidth": _f(0, 1e6), "delta_e_rate": _f(0, 1e3),
-                      "eta_c_rate": _f(0, 1e3)},
-        "delay": {"measurement": _f(0, 1), "command": _f(0, 1)},
-        "noise": {"seed": Rule("int", 0, 2**53), "V": _f(0, 100), "h": _f(0, 1e3),
-                  "gamma": _f(0, 0.1), "alpha": _f(0, 0.1), "q": _f(0, 1)},
-        "track": {"peak_V": _f(0, 1e5, positive=True), "peak_h": _f(0, 1e6, positive=True),
-                  "final_V": _f(0, 1e5, positive=True), "final_h": _f(0, 1e6, positive=True),
-                  "final_window": _f(0, 1e5, positive=True),
-                  "osc_delta_e": _f(0, 100, positive=True),
-                  "osc_settle": _f(0, 1e5),
-                  "osc_window": _f(0, 1e4, positive=True), "osc_sample": _f(0, 100, positive=True)},
-        "robust": {"theta_max": _f(0, 1e6, n_nets), "proj_eps": _f(0, 10, positive=True),
-                   "dead_zone": _f(0, 1e6, n_nets), "sat_hold": Rule("bool"),
-                   "priority": Rule("bool"),
-                   "follow_reference": Rule("bool"), "scale_step": _f(0, 1e4, n_y, positive=True),
-                   "kappa_rate": _f(0, 1e6, n_y), "kappa_range": _f(0, 1e3, 2, positive=True),
-                   "c_h": _f(0, 1e4, r_h), "rho_h": _f(0, 1e4, r_h),
-                   "gamma": _f(0, 1e8, n_nets),
-                   "estimator_rate": _f(0, 1e6), "estimator_bandwidth": _f(0, 1e4),
-                   "estimator_scale": _f(0, 1e6, n_x), "estimator_box": _f(0, 0.9, positive=True),
-                   "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2),
-                   "limit_authority": _f(0, 1, 3),
-                   "observer": _f(0, 1e4, n_x), "predict_delay": Rule("bool"),
-                   "tau_v": _f(0, 10, r_v - 1, positive=True),
-                   "tau_h": _f(0, 10, r_h - 1, positive=True)},
-        "rbf": {"centres": Rule("int", 1, 400, n_nets), "span": _f(0, 100, positive=True),
-                "width": _f(0, 100, n_nets, positive=True), "gamma": _f(0, 1e8, n_nets),
-                "leak": _f(0, 1e4, n_nets), "z_scale": _f(0, 1e9, n_nets, positive=True),
-                "det_floor": _f(0, 1, positive=True)},
+    lagged = model.loop.lagged_input if model.loop else ""
+    authority = ys[-1:]  # the channel the robust controller schedules (loop_layout)
+    envelope = [((limit.state if limit.kind == "range" else limit.field),
+                 _named("envelope", limit.state if limit.kind == "range" else limit.field,
+                        _f(0, 1e9, positive=True) if limit.kind == "abs" else None))
+                for limit in model.envelope if limit.field]
+    positive = model.trim.positive
+    tables = {
+        "reference": [(f"d{o.state}", _named("reference", f"d{o.state}")) for o in ys]
+        + [("a1", _f(0, 100, positive=True)), ("a0", _f(0, 100, positive=True))],
+        "uncertainty": [("delta", _f(0, 0.5)), ("t_switch", _f(0, 1e5)),
+                        ("signs", _f(-1, 1, n_p))],
+        "unmodeled": [("amplitude", _f(-1, 1, n_dist)), ("frequency", _f(0, 1e3, n_dist))],
+        "limits": [(u, _named("limits", u)) for u in model.input_names],
+        "envelope": envelope,
+        "gains": _chain_lists(ys, "c", 0, 1e4) + _chain_lists(ys, "tau", 0, 10, True, True)
+        + [("epsilon", _f(0, 1e6, positive=True))] + _chain_lists(ys, "rho", 0, 1e4)
+        + [("design_r", _f(0, 1e4, positive=True))],
+        "initial": [(c, _named("initial", c, _f(0, 1e9, positive=True) if c in positive
+                               else None)) for c in model.trim.conditions],
+        "actuators": [(f"{u}_{what}", _named("actuators", f"{u}_{what}"))
+                      for u, what in ([(lagged, "bandwidth"), (lagged, "rate")] if lagged else [])
+                      + [(u, "rate") for u in model.input_names if u != lagged]],
+        "delay": [("measurement", _f(0, 1)), ("command", _f(0, 1))],
+        "noise": [("seed", Rule("int", 0, 2**53))]
+        + [(n, _named("noise", n)) for n in (model.loop.noise_states if model.loop else ())],
+        "track": [(f"peak_{o.state}", _named("track", f"peak_{o.state}")) for o in ys]
+        + [(f"final_{o.state}", _named("track", f"final_{o.state}")) for o in ys]
+        + [("final_window", _f(0, 1e5, positive=True)),
+           (f"osc_{lagged}", _named("track", f"osc_{lagged}")), ("osc_settle", _f(0, 1e5)),
+           ("osc_window", _f(0, 1e4, positive=True)), ("osc_sample", _f(0, 100, positive=True))],
+        "robust": [("theta_max", _f(0, 1e6, n_nets)), ("proj_eps", _f(0, 10, positive=True)),
+                   ("dead_zone", _f(0, 1e6, n_nets)), ("sat_hold", Rule("bool")),
+                   ("priority", Rule("bool")), ("follow_reference", Rule("bool")),
+                   ("scale_step", _f(0, 1e4, n_y, positive=True)),
+                   ("kappa_rate", _f(0, 1e6, n_y)), ("kappa_range", _f(0, 1e3, 2, positive=True))]
+        + _chain_lists(authority, "c", 0, 1e4) + _chain_lists(authority, "rho", 0, 1e4)
+        + [("gamma", _f(0, 1e8, n_nets)), ("estimator_rate", _f(0, 1e6)),
+           ("estimator_bandwidth", _f(0, 1e4)), ("estimator_scale", _f(0, 1e6, n_x)),
+           ("estimator_box", _f(0, 0.9, positive=True)), ("authority", _f(0, 4, 2)),
+           ("authority_rate", _f(0, 1e4, 2)), ("limit_authority", _f(0, 1, 3)),
+           ("observer", _f(0, 1e4, n_x)), ("predict_delay", Rule("bool"))]
+        + _chain_lists(ys, "tau", 0, 10, True, True),
+        "rbf": [("centres", Rule("int", 1, 400, n_nets)), ("span", _f(0, 100, positive=True)),
+                ("width", _f(0, 100, n_nets, positive=True)), ("gamma", _f(0, 1e8, n_nets)),
+                ("leak", _f(0, 1e4, n_nets)), ("z_scale", _f(0, 1e9, n_nets, positive=True)),
+                ("det_floor", _f(0, 1, positive=True))],
     }
+    top = {"name": Rule("str", choices=()), "model": Rule("str", choices=()),
+           "controller": Rule("str", choices=controllers.NAMES),
+           "t_final": _f(0, 1e5, positive=True), "dt": _f(1e-5, 0.05),
+           "log_interval": _f(1e-5, 1e4)}
+    order = ("reference", "uncertainty", "unmodeled", "limits", "envelope", "gains", "initial",
+             "actuators", "delay", "noise", "track", "robust", "rbf")
+    return {**top, **{section: _table(model, section, tables[section]) for section in order}}
 
 
 #: The default model's schema (what the FMUs and the tests read).
@@ -166,9 +219,25 @@ def _check_value(key: str, rule: Rule, value: Any) -> Any:
 
 
 def model_of(data: dict[str, Any], default: str = DEFAULT) -> ModelDefinition:
-    """The builtin model data's `model` key names (default when it has none)."""
+    """The model data's `model` key names, a builtin name or a model file's path (default
+    when it has none)."""
     name = data.get("model", default) if isinstance(data, dict) else default
-    return load_definition(_check_value("model", SCHEMA["model"], name))
+    try:
+        return load_definition(_check_value("model", SCHEMA["model"], name))
+    except ScenarioError:
+        raise
+    except InputError as exc:  # an unknown name, a model file with a mistake: one line
+        raise ScenarioError(f"model: {exc}") from None
+
+
+def same_vehicle(model: ModelDefinition) -> bool:
+    """model is the paper's vehicle or a variant of it (the same states, inputs, parameters
+    and outputs, as curved): the paper scenario is its base."""
+    def names(d: ModelDefinition) -> tuple:
+        return (d.state_names, d.input_names, d.param_names,
+                tuple((o.state, o.degree, o.short) for o in d.outputs))
+
+    return names(model) == names(DEFAULT_MODEL)
 
 
 def validate(data: dict[str, Any], model: ModelDefinition | None = None) -> dict[str, Any]:
@@ -203,10 +272,12 @@ def _cross_check(s: dict[str, Any]) -> None:
         if not pair[0] < pair[1]:
             raise ScenarioError(f"{key}: lower limit {pair[0]!r} must be below upper {pair[1]!r}")
 
-    ordered("limits.eta_c", s["limits"]["eta_c"])
-    ordered("limits.delta_e", s["limits"]["delta_e"])
-    ordered("envelope.V", s["envelope"]["V"])
-    ordered("envelope.h", s["envelope"]["h"])
+    model = model_of(s)
+    for u, pair in s["limits"].items():
+        ordered(f"limits.{u}", pair)
+    ranged = [limit.state for limit in model.envelope if limit.kind == "range"]
+    for axis in ranged:
+        ordered(f"envelope.{axis}", s["envelope"][axis])
     low, high = s["robust"]["kappa_range"]
     if not low <= 1 <= high:
         raise ScenarioError(f"robust.kappa_range: [{low!r}, {high!r}] must hold 1 (the nominal "
@@ -233,13 +304,13 @@ def _cross_check(s: dict[str, Any]) -> None:
         _whole_multiple(key, value, s["dt"], "dt", "steps")
     _whole_multiple("track.osc_window", s["track"]["osc_window"], s["track"]["osc_sample"],
                     "track.osc_sample", "samples")
-    for axis in ("V", "h"):
+    for axis in (a for a in ranged if a in s["initial"]):
         low, high = s["envelope"][axis]
         if not low <= s["initial"][axis] <= high:
             raise ScenarioError(f"initial.{axis}: {s['initial'][axis]!r} is outside "
                                 f"envelope.{axis} [{low!r}, {high!r}]")
-    for section, key in (("gains", "tau_v"), ("gains", "tau_h"), ("robust", "tau_v"),
-                         ("robust", "tau_h")):
+    taus = [f"tau_{o.short}" for o in model.outputs if o.degree > 1]
+    for section, key in [("gains", k) for k in taus] + [("robust", k) for k in taus]:
         for tau in s[section][key]:
             if tau < 2 * s["dt"]:
                 raise ScenarioError(f"{section}.{key}: {tau!r} is below 2 dt = {2 * s['dt']!r}; "
@@ -248,6 +319,10 @@ def _cross_check(s: dict[str, Any]) -> None:
         if len(inputs) == 2 and math.isqrt(n) ** 2 != n:
             raise ScenarioError(f"rbf.centres: entry {i + 1} ({n}) belongs to a two-input net and "
                                 "must be a perfect square (a square grid of centres)")
+    if (s["robust"]["priority"] and len(model.outputs) != 2
+            and controllers.spec(s["controller"]).estimator):
+        raise ScenarioError(f"robust.priority: the priority allocation is the 2x2 design's; model "
+                            f"{model.name!r} has {len(model.outputs)} outputs (set it false)")
     if round(s["t_final"] / s["dt"]) > 10**8:
         raise ScenarioError(f"t_final: {s['t_final']!r} s at dt {s['dt']!r} s is over 1e8 steps")
 
@@ -303,9 +378,14 @@ def _builtin(name: str) -> dict[str, Any]:
     return _read_toml(path.read_text(), f"scenario {name!r}")
 
 
+def model_key(model: ModelDefinition, given: str) -> str:
+    """How a resolved scenario names its model: the builtin name, or the model file's path."""
+    return model.name if is_builtin(model) else str(Path(given).resolve())
+
+
 def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The resolved, validated scenario: a builtin name or a TOML file, over `paper`."""
-    base = _builtin("paper")
+    """The resolved, validated scenario: a builtin name or a TOML file, over the model's base
+    (`paper` for the paper's vehicle and its variants, model_scenario's for another model)."""
     text_spec = str(spec)
     if text_spec in builtin_names():
         data = _builtin(text_spec)
@@ -318,18 +398,45 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
         if isinstance(data, dict) and "name" not in data:  # never over another scenario's results
             data["name"] = path.stem
     overrides = overrides or {}
-    # the model decides the lengths of the lists: the last of paper, file and overrides naming it
-    model = model_of(overrides, model_of(data, model_of(base).name).name)
+    # the model decides the lengths of the lists: the last of file and overrides naming it
+    given = next((d["model"] for d in (overrides, data) if isinstance(d, dict) and "model" in d),
+                 DEFAULT)
+    model = model_of({"model": given})
     if model.loop is None:  # its lists have no length to check against
         raise ScenarioError(no_loop_reason(model))
-    resolved = _merge(validate(base, model), validate(data, model))
+    loop_spec(model)  # a shape the design flies: square, degrees within the states
+    key = model_key(model, _check_value("model", SCHEMA["model"], given))
+    if same_vehicle(model):
+        base = validate(_builtin("paper"), model)
+    else:
+        from .model_scenario import base_scenario
+
+        base = base_scenario(model, key)
+        if text_spec == "paper":  # the paper's vehicle's scenario is not this model's
+            data = {}
+    check_names(model)
+    resolved = _merge(base, validate(data, model))
     resolved = _merge(resolved, validate(overrides, model))
-    resolved["model"] = model.name
+    resolved["model"] = key
     # the condition the loop starts trimmed at: the model's operating point by default
     resolved["initial"] = {**dict(zip(model.trim.conditions, model.operating_point)),
                            **resolved.get("initial", {})}
     _cross_check(resolved)
     return resolved
+
+
+def check_names(model: ModelDefinition) -> None:
+    """Refuse a model whose output, input or state names make one scenario key, log column or
+    accumulator twice (an output named `window` makes track.final_window, a reserved key)."""
+    from ..derive.loop_layout import log_columns, summary_fields
+
+    schema(model)  # its keys
+    made = [f"log column {c}" for c in log_columns(model)]
+    made += [f"accumulator {c}" for c in summary_fields(model)]
+    twice = sorted({n for n in made if made.count(n) > 1})
+    if twice:
+        raise ScenarioError(f"model {model.name!r}: its names make {twice[0]} twice (an output, "
+                            "input or state named like a reserved key): rename it")
 
 
 def dumps(scenario: dict[str, Any]) -> str:

@@ -14,7 +14,7 @@ from types import ModuleType
 import numpy as np
 
 from ..compiled.sources import emitted_folder  # a builtin model's without CasADi
-from ..derive.loop_layout import (Structure, lagged_index, loop_param_layout, loop_state_layout,
+from ..derive.loop_layout import (Structure, actuator_slots, chains, lagged_index, loop_param_layout, loop_state_layout,
                                  net_inputs, net_names, noise_channels, step_metrics)
 from ..derive.model_def import ModelDefinition
 from ..derive.models import DEFAULT
@@ -50,6 +50,7 @@ class Plant:
     #: per additive disturbance component, (state index, sign) of the entries it enters
     disturbance: tuple[tuple[tuple[int, float], ...], ...]
     lagged: int  # index of the input behind the actuator lag (the AHV: delta_e)
+    slots: tuple[tuple[str, int], ...]  # the actuator state's entries (loop_layout.actuator_slots)
 
     @property
     def n_x(self) -> int:
@@ -66,7 +67,7 @@ def plant_of(model_name: str = DEFAULT) -> Plant:
                   (0.0,) * d.n_params, d.output_indices, d.channel_sizes,
                   tuple(tuple((d.state_index(n), sign) for n, sign in component)
                         for component in d.loop.disturbance),
-                  lagged_index(d))
+                  lagged_index(d), actuator_slots(d))
 
 
 class Indices:
@@ -91,7 +92,8 @@ class Indices:
         self.cmd_buf = xl.slice("cmd_buf") if self.delay_cmd else slice(0, 0)
         self.u_buf = (xl.slice("u_buf") if structure.estimator and self.delay_meas
                       else slice(0, 0))
-        self.filters_v, self.filters_h = xl.slice("filters_v"), xl.slice("filters_h")
+        self.filters = tuple(xl.slice(f"filters_{o.short}") for o in model.outputs)
+        self.spans = tuple(slice(c[0], c[-1] + 1) for c in chains(model))  # each chain's nets
         self.gain_est = xl.slice("gain_est")
         self.estimator = structure.estimator
         self.p_hat, self.x_hat, self.authority, self.x_obs = (
@@ -121,10 +123,8 @@ class Params:
     """P unpacked once per run: Python floats for the scalar laws, per-centre arrays for nets."""
 
     dt: float
-    c_v: list[float]
-    c_h: list[float]
-    tau_v: list[float]
-    tau_h: list[float]
+    c: list[list[float]]  # per output: its surface gains
+    tau: list[list[float]]  # per output: its DSC filter time constants
     damping: list[float]
     use_rbf: float
     z_op: np.ndarray
@@ -182,8 +182,9 @@ def params_of(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) ->
         "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
         "authority_rate", "limit_authority", "obs_gain", "delay_predict")}
     return Params(
-        dt=float(field["dt"][0]), c_v=field["c_v"].tolist(), c_h=field["c_h"].tolist(),
-        tau_v=field["tau_v"].tolist(), tau_h=field["tau_h"].tolist(),
+        dt=float(field["dt"][0]),
+        c=[field[f"c_{o.short}"].tolist() for o in idx.plant.definition.outputs],
+        tau=[field[f"tau_{o.short}"].tolist() for o in idx.plant.definition.outputs],
         damping=field["damping"].tolist(), use_rbf=use_rbf,
         z_op=field["z_op"].copy(), z_scale=field["z_scale"].copy(), centres=centres,
         two_b2=2.0 * (width * width), u_min=field["u_min"].tolist(),

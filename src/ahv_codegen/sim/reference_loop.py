@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.sensor_noise import noise_key, standard_normals
+from ..derive.allocation import adjugate, determinant, row_norms, rows_of
 from ..derive.loop_layout import Structure
 from ..derive.models import DEFAULT
 from .reference_layout import (ARITHMETIC_FAULTS, Indices, Params, Plant, features, indices_of,
@@ -42,7 +43,7 @@ def _channel(z: Sequence[float], y_d: float, y_d_dot: float, filters: Sequence[f
              tau: Sequence[float], f: float) -> tuple[list[float], list[float], float]:
     """Surfaces, DSC filter derivatives and input u of one channel (steps 3 and 4).
 
-    Velocity and altitude are the same chain, of 3 and 4 surfaces: one function for both.
+    Every output's chain is this, whatever its length (the AHV: 3 and 4 surfaces).
     """
     s = [z[0] - y_d]
     target_dot = y_d_dot
@@ -107,10 +108,28 @@ def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: fl
 
 
 def _ref_rhs(r: Sequence[float], prm: Params) -> list[float]:
-    """Both reference filters y'' = a0 (cmd - y) - a1 y' on (V_d, V_d', h_d, h_d') (step 9)."""
-    v_cmd, h_cmd = prm.ref_cmd
-    return [r[1], prm.a0 * (v_cmd - r[0]) - prm.a1 * r[1],
-            r[3], prm.a0 * (h_cmd - r[2]) - prm.a1 * r[3]]
+    """Each output's reference filter y'' = a0 (cmd - y) - a1 y' on (y_d, y_d') (step 9)."""
+    return [e for i, cmd in enumerate(prm.ref_cmd)
+            for e in (r[2 * i + 1], prm.a0 * (cmd - r[2 * i]) - prm.a1 * r[2 * i + 1])]
+
+
+def allocate_m(a: Sequence[float], B: Sequence[float], det_floor: float,
+               u_min: Sequence[float], u_max: Sequence[float]
+               ) -> tuple[list[float], float, tuple[float, ...]]:
+    """(u, guard, saturated) solving B u = a for m = 1 or 3 outputs: u = adj(B) a / det B,
+    det floored at det_floor times the product of B's row norms, then saturated (the 2x2 case
+    is allocate)."""
+    m = len(a)
+    rows = rows_of(list(B), m)
+    det = determinant(rows)
+    floor = det_floor * row_norms(rows, math.sqrt)
+    guard = 0.0
+    if abs(det) < floor:
+        det, guard = (floor if det >= 0.0 else -floor), 1.0
+    adj = adjugate(rows)
+    raw = [sum(adj[j][i] * a[i] for i in range(m)) / det for j in range(m)]
+    saturated = tuple(float(v < lo or v > hi) for v, lo, hi in zip(raw, u_min, u_max))
+    return [min(max(v, lo), hi) for v, lo, hi in zip(raw, u_min, u_max)], guard, saturated
 
 
 def _rk4(rhs: Callable[[list[float], float], list[float]], x: list[float], t: float,
@@ -182,7 +201,7 @@ def kappa_next(kappa: Sequence[float], last: Sequence[float], pseudo: Sequence[f
     """The input-gain estimates after one Euler step of kappa_i' = -rate_i s_i u_i (held at a
     limit with sat_hold), projected onto kappa_range."""
     out = []
-    for i in range(2):
+    for i in range(len(kappa)):
         if prm.kappa_rate[i] <= 0:
             out.append(kappa[i])
             continue
@@ -198,20 +217,22 @@ def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Se
     delay by Euler steps of the model at p_hat with the inputs applied since (u_buf, newest
     first)."""
     z = [o if g > 0 else v for o, v, g in zip(x_obs, y, prm.obs_gain)]
+    n_u = plant.definition.n_inputs
     if u_buf and prm.delay_predict:
-        for j in range(len(u_buf) // 2 - 1, -1, -1):  # oldest pair last in the buffer
-            xdot = plant.dynamics(z, u_buf[2 * j:2 * j + 2], p_hat)[0]
+        for j in range(len(u_buf) // n_u - 1, -1, -1):  # oldest inputs last in the buffer
+            xdot = plant.dynamics(z, u_buf[n_u * j:n_u * (j + 1)], p_hat)[0]
             z = [a + prm.dt * b for a, b in zip(z, xdot)]
     return z
 
 
 def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[float],
-              y: list[float], u: Sequence[float], b22: float, delta_e_cmd: float,
+              y: list[float], u: Sequence[float], b22: float, lag_cmd: float,
               at_limit: bool, prm: Params, plant: Plant
               ) -> tuple[list[float], list[float], float, list[float]]:
     """(p_hat, x_hat, sigma_h, x_obs) at the next sample: the series-parallel predictor
     x_hat' = F(y, u, p_hat) - L (x_hat - y), the gradient law p_hat' = -rate J^T W (x_hat - y)
-    projected onto the box, sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1), and the
+    projected onto the box, sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1) (b22: the
+    last channel's gain on its own input, lag_cmd the lagged input's command), and the
     observer x_obs' = F(x_obs, u, p_hat) - K (x_obs - y) (holding y where K is 0)."""
     dt = prm.dt
     xdot = plant.dynamics(y, u, p_hat)[0]
@@ -226,7 +247,7 @@ def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[
     cap_limit, threshold, cap_behind = prm.limit_authority
     if cap_limit > 0 and at_limit:  # the elevator command at a position limit
         target = min(target, cap_limit)
-    if threshold > 0 and cap_behind > 0 and abs(delta_e_cmd - u[plant.lagged]) > threshold:
+    if threshold > 0 and cap_behind > 0 and abs(lag_cmd - u[plant.lagged]) > threshold:
         target = min(target, cap_behind)  # the elevator held back (rate limit, lag)
     rate = prm.authority_rate[0] if target < sigma else prm.authority_rate[1]
     observed = plant.dynamics(x_obs, u, p_hat)[0]
@@ -240,63 +261,76 @@ def _rate_limited(value: float, last: float, step: float) -> float:
 
 
 def actuators(u_cmd: Sequence[float], xi: np.ndarray, prm: Params, idx: Indices
-              ) -> tuple[tuple[float, float], list[float], list[float]]:
+              ) -> tuple[list[float], list[float], list[float]]:
     """(plant input, next actuator state, next command buffer): the saturated command through
-    the command delay, the elevator's first-order lag, then the rate limits."""
-    eta_last, lag_state, de_last = xi[idx.act].tolist()
+    the command delay, the lagged input's first-order lag, then the rate limits."""
+    plant, n_u = idx.plant, len(u_cmd)
+    act = xi[idx.act].tolist()
+    last = {j: act[k] for k, (kind, j) in enumerate(plant.slots) if kind == "last"}
+    lag_state = act[plant.slots.index(("lag", plant.lagged))]
     buf = xi[idx.cmd_buf].tolist()
-    arriving = buf[-2:] if idx.delay_cmd else list(u_cmd)
-    lagged = (lag_state + prm.lag_gain * (arriving[1] - lag_state) if prm.lag_gain < 1
-              else arriving[1])
-    u = (_rate_limited(arriving[0], eta_last, prm.rate_step[0]),
-         _rate_limited(lagged, de_last, prm.rate_step[1]))
-    buf_next = (list(u_cmd) + buf[:-2]) if idx.delay_cmd else []
-    return u, [u[0], lagged, u[1]], buf_next
+    arriving = buf[-n_u:] if idx.delay_cmd else list(u_cmd)
+    lag = plant.lagged
+    lagged = (lag_state + prm.lag_gain * (arriving[lag] - lag_state) if prm.lag_gain < 1
+              else arriving[lag])
+    u = [_rate_limited(lagged if j == lag else arriving[j], last[j], prm.rate_step[j])
+         for j in range(n_u)]
+    buf_next = (list(u_cmd) + buf[:-n_u]) if idx.delay_cmd else []
+    return u, [lagged if kind == "lag" else u[j] for kind, j in plant.slots], buf_next
 
 
 def _step(xi: np.ndarray, prm: Params, idx: Indices, t: float, active: bool,
           noise: Sequence[float]) -> tuple[np.ndarray, tuple[float, ...]]:
     """Steps 1-10 of docs/closed-loop.md on an unpacked P."""
     plant = idx.plant
-    r_v = plant.degrees[0]  # the velocity chain's surfaces; the altitude chain's follow
+    m, n_u = len(plant.outputs), plant.definition.n_inputs
     x, ref = xi[idx.x].tolist(), xi[idx.ref].tolist()
-    filters_v, filters_h = xi[idx.filters_v].tolist(), xi[idx.filters_h].tolist()
+    filters = [xi[f].tolist() for f in idx.filters]
     theta = xi[idx.theta]
     y = _measured(xi, prm, idx, noise)
     p_hat = xi[idx.p_hat].tolist() if idx.estimator else plant.nominal  # certainty equivalence
     u_buf = xi[idx.u_buf].tolist()  # inputs applied since the measured state (newest first)
     seen = (seen_state(y, xi[idx.x_obs].tolist(), u_buf, p_hat, prm, plant) if idx.estimator
             else y)
-    yv, yh, f, B = plant.lie(seen, p_hat)
-    phi = features(yv + yh, prm, idx)
+    *zs, f, B = plant.lie(seen, p_hat)
+    z = [v for chain in zs for v in chain]
+    phi = features(z, prm, idx)
     dots = np.add.reduceat(theta * phi, idx.starts).tolist()
     norms2 = np.add.reduceat(theta * theta, idx.starts).tolist()
     fhat = [prm.use_rbf * d for d in dots]
     k = prm.damping
-    s_v, dots_v, uv = _channel(yv, ref[0], ref[1], filters_v, fhat[:r_v], k[:r_v], prm.c_v,
-                               prm.tau_v, f[0])
-    k_h, c_h = k[r_v:], prm.c_h
-    if idx.estimator:  # authority scheduling: the altitude chain's gains times sigma_h
-        sigma = float(xi[idx.authority][0])
-        k_h, c_h = [0.0] * len(k_h), [sigma * (d + c) for d, c in zip(k_h, c_h)]
-    s_h, dots_h, uh = _channel(yh, ref[2], ref[3], filters_h, fhat[r_v:], k_h, c_h,
-                               prm.tau_h, f[1])
+    s_all, filter_dots, pseudo = [], [], []
+    for i, span in enumerate(idx.spans):
+        k_i, c_i = k[span], prm.c[i]
+        if idx.estimator and i == m - 1:  # authority scheduling: the last chain's gains times sigma
+            sigma = float(xi[idx.authority][0])
+            k_i, c_i = [0.0] * len(k_i), [sigma * (d + c) for d, c in zip(k_i, c_i)]
+        s_i, dots_i, u_i = _channel(zs[i], ref[2 * i], ref[2 * i + 1], filters[i], fhat[span],
+                                    k_i, c_i, prm.tau[i], f[i])
+        s_all.append(s_i)
+        filter_dots.append(dots_i)
+        pseudo.append(u_i)
     kappa = xi[idx.gain_est].tolist()
     # adaptive allocation: kappa scales the feedback part v = u + f + fhat of each pseudo-control
-    v_fb = (uv + f[0] + fhat[r_v - 1], uh + f[1] + fhat[-1])
-    av, ah = uv + (kappa[0] - 1) * v_fb[0], uh + (kappa[1] - 1) * v_fb[1]
-    eta_c, delta_e, guard, saturated = allocate(av, ah, B, prm.det_floor, prm.u_min, prm.u_max)
-    eta_c, delta_e = prioritised(eta_c, delta_e, saturated, av, ah, B, prm)
-    surfaces = s_v + s_h
+    v_fb = [pseudo[i] + f[i] + fhat[span.stop - 1] for i, span in enumerate(idx.spans)]
+    a = [pseudo[i] + (kappa[i] - 1) * v_fb[i] for i in range(m)]
+    if m == 2:
+        eta_c, delta_e, guard, saturated = allocate(a[0], a[1], B, prm.det_floor, prm.u_min,
+                                                    prm.u_max)
+        cmd = list(prioritised(eta_c, delta_e, saturated, a[0], a[1], B, prm))
+    else:
+        cmd, guard, saturated = allocate_m(a, B, prm.det_floor, prm.u_min, prm.u_max)
+    surfaces = [v for s_i in s_all for v in s_i]
+    channel = [i for i, s_i in enumerate(s_all) for _ in s_i]
     learning = np.array([adaptation(i, surfaces[i], dots[i], norms2[i],
-                                    bool(saturated[0 if i < len(s_v) else 1]), prm)
+                                    bool(saturated[channel[i]]), prm)
                          for i in range(len(idx.net_names))])
     phis2 = np.add.reduceat(phi * phi, idx.starts).tolist()
     factors = np.array([weight_factors(g, d, prm.dt, prm.theta_max[i], dots[i], norms2[i],
                                        phis2[i]) for i, (g, d) in enumerate(learning)])
     keep, learn = factors[idx.net_of_row, 0], factors[idx.net_of_row, 1]
-    off_grid = float(np.abs(normalised(yv + yh, prm)[:idx.n_z]).max() > prm.grid_edge)
-    u, act_next, cmd_next = actuators((eta_c, delta_e), xi, prm, idx)
+    off_grid = float(np.abs(normalised(z, prm)[:idx.n_z]).max() > prm.grid_edge)
+    u, act_next, cmd_next = actuators(cmd, xi, prm, idx)
     p = prm.p_true if active else plant.nominal
     dt = prm.dt
     xi_next = np.empty(idx.n_xi)
@@ -307,21 +341,22 @@ def _step(xi: np.ndarray, prm: Params, idx: Indices, t: float, active: bool,
     xi_next[idx.meas_buf] = ((x + xi[idx.meas_buf].tolist()[:-plant.n_x]) if idx.delay_meas
                              else [])
     xi_next[idx.cmd_buf] = cmd_next
-    xi_next[idx.filters_v] = [a + dt * b for a, b in zip(filters_v, dots_v)]
-    xi_next[idx.filters_h] = [a + dt * b for a, b in zip(filters_h, dots_h)]
-    xi_next[idx.gain_est] = kappa_next(kappa, (s_v[-1], s_h[-1]), v_fb, saturated, prm)
+    for where, values, rates in zip(idx.filters, filters, filter_dots):
+        xi_next[where] = [a + dt * b for a, b in zip(values, rates)]
+    xi_next[idx.gain_est] = kappa_next(kappa, [s_i[-1] for s_i in s_all], v_fb, saturated, prm)
     if idx.estimator:
-        held = u_buf[-2:] if u_buf else list(u)  # the input applied when the measured state was
-        xi_next[idx.u_buf] = (list(u) + u_buf[:-2]) if u_buf else []
+        held = u_buf[-n_u:] if u_buf else list(u)  # the input applied when the measured state was
+        xi_next[idx.u_buf] = (list(u) + u_buf[:-n_u]) if u_buf else []
+        a_b = B[(m - 1) * m + m - 1]  # the last channel's gain on its own input
         (xi_next[idx.p_hat], xi_next[idx.x_hat], xi_next[idx.authority],
          xi_next[idx.x_obs]) = estimates(p_hat, xi[idx.x_hat].tolist(), sigma,
-                                         xi[idx.x_obs].tolist(), y, held, B[3], delta_e,
-                                         bool(saturated[1]), prm, plant)
+                                         xi[idx.x_obs].tolist(), y, held, a_b,
+                                         cmd[plant.lagged], bool(saturated[plant.lagged]), prm,
+                                         plant)
     xi_next[idx.theta] = keep * theta + learn * phi
     # tracking errors of the true state (the controller's surfaces see the measured one)
-    i_v, i_h = plant.outputs
-    return xi_next, (x[i_v] - ref[0], x[i_h] - ref[2], u[0], u[1], guard, uv, uh, eta_c, delta_e,
-                     *saturated, off_grid)
+    errors = [x[j] - ref[2 * i] for i, j in enumerate(plant.outputs)]
+    return xi_next, (*errors, *u, guard, *pseudo, *cmd, *saturated, off_grid)
 
 
 def _checked_state(xi: np.ndarray, idx: Indices) -> np.ndarray:
@@ -344,18 +379,18 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
         raise ValueError(f"x0 must be the {plant.n_x} plant states and u0 the {n_u} inputs, got "
                          f"{len(x)}, {len(u)}")
     ref = [v for i in plant.outputs for v in (x[i], 0.0)]  # each output's filter at rest
-    yv, yh, _, _ = plant.lie(x, plant.nominal)
+    *zs, _, _ = plant.lie(x, plant.nominal)
     xi = np.zeros(idx.n_xi)
-    xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[0], u[1], u[1]]
+    xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[j] for _kind, j in plant.slots]
     xi[idx.gain_est] = 1.0
     if idx.estimator:  # p_hat = 0, the predictor at x0, the tuned gains
         xi[idx.x_hat], xi[idx.authority], xi[idx.x_obs] = x, 1.0, x
     xi[idx.meas_buf] = x * idx.delay_meas
     xi[idx.cmd_buf] = u * idx.delay_cmd
     xi[idx.u_buf] = u * (idx.delay_meas if idx.estimator else 0)
-    r_v = plant.degrees[0]
-    xi[idx.filters_v] = _initial_filters(yv, ref[0], ref[1], prm.damping[:r_v], prm.c_v)
-    xi[idx.filters_h] = _initial_filters(yh, ref[2], ref[3], prm.damping[r_v:], prm.c_h)
+    for i, (where, span) in enumerate(zip(idx.filters, idx.spans)):
+        xi[where] = _initial_filters(zs[i], ref[2 * i], ref[2 * i + 1], prm.damping[span],
+                                     prm.c[i])
     return xi
 
 

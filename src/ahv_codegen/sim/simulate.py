@@ -71,20 +71,26 @@ class SimResult:
         return self.divergence is not None
 
 
-#: Metrics that need samples after the uncertainty switch: None (JSON null) without any.
-AFTER_SWITCH = ("rms_V_after", "rms_h_after", "max_abs_V_after", "max_abs_h_after")
+def after_switch(model: ModelDefinition) -> tuple[str, ...]:
+    """Metrics that need samples after the uncertainty switch: None (JSON null) without any."""
+    ys = [o.state for o in model.outputs]
+    return tuple(f"rms_{y}_after" for y in ys) + tuple(f"max_abs_{y}_after" for y in ys)
 
 
 def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, Any]:
-    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators.
+    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators,
+    named by the model's outputs and inputs (the AHV: rms_V, rms_h, tv_eta_c, osc_delta_e).
 
     A metric without data is None, never 0: the after-switch ones of a run that stopped before
-    the switch, the final-window ones of a run that stopped before that window, osc_delta_e
+    the switch, the final-window ones of a run that stopped before that window, osc_<lagged>
     without a whole window after the switch, all of them for a run with no step.
     """
-    a = {name: float(acc[i]) for name, i in summary_index(model_of(s)).items()}
+    model = model_of(s)
+    a = {name: float(acc[i]) for name, i in summary_index(model).items()}
     steps, after = int(a["steps_done"]), int(a["steps_after"])
     track = s["track"]
+    ys, us = [o.state for o in model.outputs], model.input_names
+    lagged = model.loop.lagged_input
 
     def ratio(value: float, count: int) -> float | None:
         return value / count if count else None
@@ -98,23 +104,20 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
     osc = a["osc_max"] / track["osc_window"] if windows else None
     diverged = int(a["status"]) != 0
     lost = not diverged and steps > 0 and (
-        a["max_abs_V"] > track["peak_V"] or a["max_abs_h"] > track["peak_h"]
-        or a["max_abs_V_final"] > track["final_V"] or a["max_abs_h_final"] > track["final_h"])
-    oscillating = osc is not None and osc > track["osc_delta_e"]
+        any(a[f"max_abs_{y}"] > track[f"peak_{y}"] for y in ys)
+        or any(a[f"max_abs_{y}_final"] > track[f"final_{y}"] for y in ys))
+    oscillating = osc is not None and osc > track[f"osc_{lagged}"]
     status = run_status(diverged, lost, oscillating)
     out = {
-        "rms_V": rms(a["sum_e_V2"], steps), "rms_h": rms(a["sum_e_h2"], steps),
-        "rms_V_after": rms(a["sum_e_V2_after"], after),
-        "rms_h_after": rms(a["sum_e_h2_after"], after),
-        "max_abs_V": a["max_abs_V"] if steps else None,
-        "max_abs_h": a["max_abs_h"] if steps else None,
-        "max_abs_V_after": a["max_abs_V_after"], "max_abs_h_after": a["max_abs_h_after"],
-        "tv_eta_c": ratio(a["tv_eta_c"], duration), "tv_delta_e": ratio(a["tv_delta_e"], duration),
-        "sat_eta_c": ratio(a["sat_eta_c_steps"], steps),
-        "sat_delta_e": ratio(a["sat_delta_e_steps"], steps),
+        **{f"rms_{y}": rms(a[f"sum_e_{y}2"], steps) for y in ys},
+        **{f"rms_{y}_after": rms(a[f"sum_e_{y}2_after"], after) for y in ys},
+        **{f"max_abs_{y}": a[f"max_abs_{y}"] if steps else None for y in ys},
+        **{f"max_abs_{y}_after": a[f"max_abs_{y}_after"] for y in ys},
+        **{f"tv_{u}": ratio(a[f"tv_{u}"], duration) for u in us},
+        **{f"sat_{u}": ratio(a[f"sat_{u}_steps"], steps) for u in us},
         "rbf_off_grid": ratio(a["off_grid_steps"], steps),
-        "osc_delta_e": osc, "max_abs_V_final": a["max_abs_V_final"] if in_final else None,
-        "max_abs_h_final": a["max_abs_h_final"] if in_final else None,
+        f"osc_{lagged}": osc,
+        **{f"max_abs_{y}_final": a[f"max_abs_{y}_final"] if in_final else None for y in ys},
         "guard_steps": int(a["guard_steps"]),
         "t_final": s["t_final"], "dt": s["dt"], "steps": steps,
         "controller": s["controller"], "delta": s["uncertainty"]["delta"],
@@ -122,7 +125,7 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
         "wall_seconds": wall,
     }
     if not after:
-        out.update(dict.fromkeys(AFTER_SWITCH))
+        out.update(dict.fromkeys(after_switch(model)))
     return out
 
 

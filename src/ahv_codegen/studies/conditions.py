@@ -17,6 +17,7 @@ from ..core import scenario as scenarios
 from ..derive.models import DEFAULT_MODEL
 from ..sim.outputs import fmt
 from .pool import process_pool, stop_workers
+from .spec import paper_vehicle_only
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
@@ -106,7 +107,11 @@ def jobs(base: str, overrides: dict[str, Any], controllers: tuple[str, ...]
          ) -> list[tuple[str, str, dict[str, Any]]]:
     """(condition, controller, resolved scenario) of each cell; a condition's robust.c_h (the
     noisy-sensor tuning's altitude loop) is the base scenario's gains.c_h."""
-    c_h = scenarios.load(base, overrides)["gains"]["c_h"]
+    resolved = scenarios.load(base, overrides)
+    refusal = paper_vehicle_only(resolved)
+    if refusal:
+        raise scenarios.ScenarioError(refusal)
+    c_h = resolved["gains"]["c_h"]
     out = []
     for condition, keys in CONDITIONS.items():
         if "c_h" in keys.get("robust", {}):

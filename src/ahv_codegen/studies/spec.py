@@ -168,6 +168,17 @@ def _normalise(raw: Mapping[str, Any], where: Callable[[str], str]) -> dict[str,
     return out
 
 
+def paper_vehicle_only(s: dict[str, Any]) -> str:
+    """Why a study (campaign, margin, conditions) does not fly s's model: its summaries, plots
+    and conditions are the AHV's columns and keys; "" for the AHV and its variants."""
+    model = scenarios.model_of(s)
+    if scenarios.same_vehicle(model):
+        return ""
+    return (f"model {model.name!r}: campaigns, margins and conditions summarise the paper's "
+            "vehicle's outputs (rms_V, rms_h) and fly it and its variants only; fly this model "
+            "with sim")
+
+
 def _resolve(values: Mapping[str, Any], where: Callable[[str], str]) -> CampaignSpec:
     """The CampaignSpec of normalised values: the base scenario, defaults, cross-key checks."""
     source = values.get("scenario", "paper")
@@ -180,6 +191,9 @@ def _resolve(values: Mapping[str, Any], where: Callable[[str], str]) -> Campaign
     except scenarios.ScenarioError as exc:
         text = str(exc).removeprefix("--scenario: ")
         raise CampaignError(f"{where('scenario')}: {text}") from None
+    refusal = paper_vehicle_only(base)
+    if refusal:
+        raise CampaignError(f"{where('model')}: {refusal}")
     unc = base["uncertainty"]
     spec = CampaignSpec(scenario=base,
                         deltas=tuple(values.get("delta", (unc["delta"],))),
