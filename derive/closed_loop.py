@@ -8,9 +8,21 @@ from __future__ import annotations
 import casadi as ca
 
 from .controller import ControlLaw, Controller, fields_of
-from .loop_layout import (Structure, actuator_slots, chains, lagged_index, loop_param_layout,
+from .loop_layout import (Structure, actuator_slots, chains, check_plant, lagged_index, loop_param_layout,
                           loop_spec, loop_state_layout)
-from .terms import Derivation, dense_function
+from .model_def import ModelDefinition
+from .models import load as load_definition
+from .terms import Derivation, dense_function, derive
+
+
+def plant_function(design: ModelDefinition, plant_name: str) -> ca.Function:
+    """x' of the plant model plant_name, which the loop integrates while the controller is
+    derived from design: it must have the design's states, inputs and parameters (by name, in
+    order), so the controller reads its state and drives its inputs as they are."""
+    plant = load_definition(plant_name)
+    check_plant(design, plant)
+    m = derive(plant).model
+    return ca.Function(f"{plant.prefix}_plant_rhs", [m.x, m.u, m.p], [m.xdot])
 
 
 class ClosedLoop:
@@ -26,7 +38,9 @@ class ClosedLoop:
         self.param_layout = loop_param_layout(structure, model=model)
         self.n_x, self.n_u = model.n_states, model.n_inputs
         m = derivation.model
+        # the controller's model (its predictor, its nominal terms) and what the plant integrates
         self.plant = ca.Function(f"{model.prefix}_plant_rhs", [m.x, m.u, m.p], [m.xdot])
+        self.truth = plant_function(model, structure.plant) if structure.plant else self.plant
         self.xi = ca.SX.sym("xi", self.state_layout.size)
         self.P = ca.SX.sym("P", self.param_layout.size)
         self.t = ca.SX.sym("t")
@@ -92,7 +106,7 @@ class ClosedLoop:
         cmd = self.par["ref_cmd"]
         ref_dot = ca.vertcat(*[e for i in range(len(self.model.outputs)) for e in
                                (ref[2 * i + 1], a0 * (cmd[i] - ref[2 * i]) - a1 * ref[2 * i + 1])])
-        return self.plant(x, u, p) + d, ref_dot
+        return self.truth(x, u, p) + d, ref_dot
 
     def _advance(self, law: ControlLaw) -> tuple[ca.SX, ca.SX]:
         """Plant and reference by RK4 with the held plant inputs, actuators and delay buffers,

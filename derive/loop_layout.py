@@ -40,6 +40,18 @@ def no_loop_reason(model: ModelDefinition) -> str:
             "closed loop flies it")
 
 
+def check_plant(design: ModelDefinition, plant: ModelDefinition) -> None:
+    """A plant the controller derived from design can fly: the design's states, inputs and
+    parameters, by name and in order (the controller reads its state, drives its inputs)."""
+    for what in ("state_names", "input_names", "param_names"):
+        if getattr(plant, what) != getattr(design, what):
+            raise ModelDefinitionError(
+                f"plant {plant.name!r} has the {what.split('_')[0]}s "
+                f"({', '.join(getattr(plant, what))}), the controller's model {design.name!r} "
+                f"({', '.join(getattr(design, what))}): a plant takes the design model's states, "
+                "inputs and parameters")
+
+
 def loop_spec(model: ModelDefinition) -> LoopSpec:
     """The model's loop needs, once its shape is the one the RBF-DSC design handles."""
     if model.loop is None:
@@ -175,7 +187,9 @@ class Structure:
     estimates p online (rbf-dsc-robust: its model terms are evaluated at the estimate, with p as
     an input of the compiled terms; without, they are the nominal terms, p = 0 folded in).
     The centres' defaults are the default model's nets; check_structure(s, model) checks them
-    against a model's nets (every layout function does)."""
+    against a model's nets (every layout function does). plant: the model the loop's plant
+    integrates when it is not the one the controller is derived from (a builtin name or a model
+    file's path, with the design model's states, inputs and parameters); "" for the same."""
 
     centres: tuple[int, ...] = (9, 25, 25, 9, 25, 25, 25)
     log_rows: int = 4001
@@ -183,6 +197,7 @@ class Structure:
     delay_command: int = 0
     noise: bool = False
     estimator: bool = False
+    plant: str = ""
 
     def __post_init__(self) -> None:
         if not self.centres or min(self.centres) < 1:
@@ -194,7 +209,10 @@ class Structure:
                              f"{self.delay_measurement}, {self.delay_command}")
 
     def digest(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()
+        fields = asdict(self)
+        if not self.plant:  # the digest structures had before a plant could differ
+            del fields["plant"]
+        return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
 
 
 DEFAULT_STRUCTURE = Structure()

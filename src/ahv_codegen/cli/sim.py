@@ -41,6 +41,9 @@ def parser() -> argparse.ArgumentParser:
                    help=f"builtin name ({', '.join(scenarios.builtin_names())}) or a TOML file")
     p.add_argument("--model", help=f"model flown: a builtin one ({', '.join(BUILTIN)}) or the "
                                    "path of a model file (default: the scenario's, ahv)")
+    p.add_argument("--plant", help="the model the plant integrates, when not the controller's "
+                                   "(--model): a builtin name or a model file with its states, "
+                                   "inputs and parameters")
     p.add_argument("--controller", help=f"one of {', '.join(controllers.NAMES)}")
     p.add_argument("--delta", type=float, help="parameter uncertainty, e.g. 0.2 for 20 %%")
     p.add_argument("--t-final", type=float, help="run length [s]")
@@ -63,7 +66,7 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-_FLAG_KEYS = {"model": ("model",), "controller": ("controller",), "delta": ("uncertainty", "delta"),
+_FLAG_KEYS = {"model": ("model",), "plant": ("plant",), "controller": ("controller",), "delta": ("uncertainty", "delta"),
               "t_final": ("t_final",), "dt": ("dt",)}
 
 
@@ -134,6 +137,9 @@ def summary_table(result: SimResult) -> str:
     definition = model_of(result.scenario)
     name = definition.name
     model = "" if name in (DEFAULT, result.scenario["name"]) else f" on {name}"
+    plant = result.scenario.get("plant")
+    if plant and plant != result.scenario["model"]:
+        model += f" (plant {model_of({'model': plant}).name})"
     ys = [o.state for o in definition.outputs]
 
     def row(label: str, key: str) -> str:

@@ -79,7 +79,14 @@ def structure_of(s: dict[str, Any]) -> Structure:
                      delay_measurement=steps(s["delay"]["measurement"], s["dt"]),
                      delay_command=steps(s["delay"]["command"], s["dt"]),
                      noise=any(s["noise"][c] > 0 for c in noise_channels(model_of(s))),
-                     estimator=controllers.spec(s["controller"]).estimator)
+                     estimator=controllers.spec(s["controller"]).estimator,
+                     plant=plant_of(s))
+
+
+def plant_of(s: dict[str, Any]) -> str:
+    """The model s's plant integrates when it is not the controller's ("" when it is)."""
+    plant = s.get("plant", "")
+    return "" if plant == s["model"] else plant
 
 
 def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:

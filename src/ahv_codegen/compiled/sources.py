@@ -45,8 +45,9 @@ def generation_key(structure: Structure, model_name: str = DEFAULT) -> str:
     digest = hashlib.sha256()
     digest.update(structure.digest().encode() + model.table_digest().encode())
     digest.update(b"\0model\0" + model.name.encode())
-    if model_name not in BUILTIN:  # a model file outside derive/: its own text
-        digest.update(b"\0" + Path(model_name).read_bytes())
+    for name in (model_name, structure.plant):  # a model file outside derive/: its own text
+        if name and name not in BUILTIN:
+            digest.update(b"\0" + Path(name).read_bytes())
     digest.update(ca.__version__.encode())
     for folder, pattern in ((DERIVE_DIR, "**/*.py"), (TEMPLATE_DIR, "**/*.j2")):  # models/
         for path in sorted(folder.glob(pattern)):

@@ -18,7 +18,7 @@ from typing import Any
 import tomli_w
 
 from ..derive.model_def import ModelDefinition
-from ..derive.loop_layout import loop_spec, net_inputs, net_names, no_loop_reason
+from ..derive.loop_layout import check_plant, loop_spec, net_inputs, net_names, no_loop_reason
 from ..derive.models import DEFAULT, DEFAULT_MODEL, is_builtin
 from ..derive.models import load as load_definition
 from . import controllers
@@ -169,6 +169,7 @@ def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] 
                 ("det_floor", _f(0, 1, positive=True))],
     }
     top = {"name": Rule("str", choices=()), "model": Rule("str", choices=()),
+           "plant": Rule("str", choices=()),
            "controller": Rule("str", choices=controllers.NAMES),
            "t_final": _f(0, 1e5, positive=True), "dt": _f(1e-5, 0.05),
            "log_interval": _f(1e-5, 1e4)}
@@ -418,6 +419,13 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
     resolved = _merge(base, validate(data, model))
     resolved = _merge(resolved, validate(overrides, model))
     resolved["model"] = key
+    if "plant" in resolved:  # the model the plant integrates, the controller's by default
+        plant = model_of({"model": resolved["plant"]})
+        try:
+            check_plant(model, plant)
+        except InputError as exc:
+            raise ScenarioError(f"plant: {exc}") from None
+        resolved["plant"] = model_key(plant, resolved["plant"])
     # the condition the loop starts trimmed at: the model's operating point by default
     resolved["initial"] = {**dict(zip(model.trim.conditions, model.operating_point)),
                            **resolved.get("initial", {})}

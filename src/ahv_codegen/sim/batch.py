@@ -46,7 +46,7 @@ def prepare_runs(scenarios: Sequence[dict[str, Any]]) -> list[_Run]:
     trims: dict[tuple, TrimPoint] = {}
     runs = []
     for s in scenarios:
-        key = (s["model"], start_conditions(s))
+        key = (s["model"], s.get("plant"), start_conditions(s))
         if key not in trims:
             trims[key] = start_trim(s)
         point = trims[key]

@@ -14,7 +14,7 @@ from types import ModuleType
 import numpy as np
 
 from ..compiled.sources import emitted_folder  # a builtin model's without CasADi
-from ..derive.loop_layout import (Structure, actuator_slots, chains, lagged_index, loop_param_layout, loop_state_layout,
+from ..derive.loop_layout import (Structure, actuator_slots, chains, check_plant, lagged_index, loop_param_layout, loop_state_layout,
                                  net_inputs, net_names, noise_channels, step_metrics)
 from ..derive.model_def import ModelDefinition
 from ..derive.models import DEFAULT
@@ -41,7 +41,7 @@ class Plant:
     """The emitted Python model of one definition and the sizes and indices the loop reads."""
 
     definition: ModelDefinition
-    dynamics: Callable
+    dynamics: Callable  # the controller's model (its predictor, its estimator)
     lie: Callable
     jac_p: Callable
     nominal: tuple[float, ...]  # p = 0: all the controller ever sees
@@ -51,6 +51,7 @@ class Plant:
     disturbance: tuple[tuple[tuple[int, float], ...], ...]
     lagged: int  # index of the input behind the actuator lag (the AHV: delta_e)
     slots: tuple[tuple[str, int], ...]  # the actuator state's entries (loop_layout.actuator_slots)
+    truth: Callable  # what the plant integrates: dynamics, or the structure's plant model's
 
     @property
     def n_x(self) -> int:
@@ -58,16 +59,22 @@ class Plant:
 
 
 @functools.lru_cache(maxsize=None)
-def plant_of(model_name: str = DEFAULT) -> Plant:
+def plant_of(model_name: str = DEFAULT, plant_name: str = "") -> Plant:
     d = load_definition(model_name)
     module = load_model_module(d, emitted_folder(model_name))
     functions = {n: getattr(module, f"{d.prefix}_{n}") for n in ("dynamics", "lie",
                                                                  "dynamics_jac_p")}
+    truth = functions["dynamics"]
+    if plant_name:
+        plant = load_definition(plant_name)
+        check_plant(d, plant)
+        truth = getattr(load_model_module(plant, emitted_folder(plant_name)),
+                        f"{plant.prefix}_dynamics")
     return Plant(d, functions["dynamics"], functions["lie"], functions["dynamics_jac_p"],
                   (0.0,) * d.n_params, d.output_indices, d.channel_sizes,
                   tuple(tuple((d.state_index(n), sign) for n, sign in component)
                         for component in d.loop.disturbance),
-                  lagged_index(d), actuator_slots(d))
+                  lagged_index(d), actuator_slots(d), truth)
 
 
 class Indices:
@@ -78,7 +85,7 @@ class Indices:
     """
 
     def __init__(self, structure: Structure, model_name: str) -> None:
-        self.plant = plant_of(model_name)
+        self.plant = plant_of(model_name, structure.plant)
         model = self.plant.definition
         self.net_names, self.net_inputs = net_names(model), net_inputs(model)
         self.n_noise, self.n_metrics = len(noise_channels(model)), len(step_metrics(model))

@@ -99,7 +99,7 @@ def _plant_rhs(x: Sequence[float], u: Sequence[float], p: Sequence[float], t: fl
                prm: Params, plant: Plant) -> list[float]:
     """The true plant: model at p plus the unmodeled additive terms d(t_k) (step 8), each
     component a_k sin(w_k t) entering its states with their signs."""
-    xdot = plant.dynamics(x, u, p)[0]
+    xdot = plant.truth(x, u, p)[0]
     for entries, a, w in zip(plant.disturbance, prm.dist_amp, prm.dist_freq):
         d = a * math.sin(w * t)
         for i, sign in entries:

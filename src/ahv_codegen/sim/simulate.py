@@ -183,8 +183,9 @@ def start_conditions(s: dict[str, Any]) -> tuple[float, ...]:
 
 
 def start_trim(s: dict[str, Any]) -> TrimPoint:
-    """The trim of the scenario's model the run starts at (the paper: at cruise, the default)."""
-    return trim(*start_conditions(s), model=load_model(s["model"]))
+    """The trim the run starts at (the paper: at cruise, the default): of the plant's model
+    (the scenario's `plant`, else its `model`), the system flown."""
+    return trim(*start_conditions(s), model=load_model(s.get("plant") or s["model"]))
 
 
 def divergence_of(acc: np.ndarray, xi: np.ndarray, s: dict[str, Any]) -> Divergence | None:
