@@ -420,11 +420,11 @@ def load(spec: str | Path, overrides: dict[str, Any] | None = None) -> dict[str,
     resolved = _merge(resolved, validate(overrides, model))
     resolved["model"] = key
     if "plant" in resolved:  # the model the plant integrates, the controller's by default
-        plant = model_of({"model": resolved["plant"]})
         try:
+            plant = model_of({"model": resolved["plant"]})
             check_plant(model, plant)
         except InputError as exc:
-            raise ScenarioError(f"plant: {exc}") from None
+            raise ScenarioError(f"plant: {str(exc).removeprefix('model: ')}") from None
         resolved["plant"] = model_key(plant, resolved["plant"])
     # the condition the loop starts trimmed at: the model's operating point by default
     resolved["initial"] = {**dict(zip(model.trim.conditions, model.operating_point)),
