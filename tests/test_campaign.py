@@ -681,7 +681,7 @@ def test_a_campaign_on_the_curved_model_has_its_2_to_the_n_corners() -> None:
     assert len({r.signs for r in runs}) == 64
     assert {r.scenario()["model"] for r in runs} == {"curved"}
     assert all(len(r.signs) == load("curved").n_params for r in runs)
-    with pytest.raises(CampaignError, match="model: got 'flat'"):
+    with pytest.raises(CampaignError, match="model: unknown model 'flat'"):
         CampaignSpec.create(model="flat", corners=True)
 
 

@@ -39,6 +39,7 @@ def loop_refusal(model: ModelDefinition, name: str, asked: list[str]) -> str | N
     if model.loop is None:
         return f"--fmus {' '.join(loop)}: {no_loop_reason(model)}; only its plant FMU exists"
     if name not in BUILTIN:
-        return (f"--fmus {' '.join(loop)}: the closed loop flies builtin models only "
-                f"({', '.join(BUILTIN)}); a model file gives its plant FMU")
+        return (f"--fmus {' '.join(loop)}: the controller and closed-loop FMUs are built for "
+                f"builtin models only ({', '.join(BUILTIN)}); a model file gives its plant FMU "
+                "(its loop flies in sim --model FILE)")
     return None
