@@ -129,7 +129,8 @@ def kernel_values(loop: ClosedLoop) -> dict:
                          width=par["width"] + i, axes=axes))
         factors += n * len(inputs)
         phi += size
-    return dict(nets=nets, n_axis=factors, n_phi=phi, math=math_constants())
+    return dict(nets=nets, n_axis=factors, n_phi=phi, math=math_constants(),
+                two_input=any(len(net["axes"]) == 2 for net in nets))  # b, row: their loops only
 
 
 def _status_doc(model: ModelDefinition) -> str:
