@@ -38,8 +38,8 @@ CASES = {
                    "inputs"),
     "degrees above the states": (ARM.replace('Output("q1", 2,', 'Output("q1", 3,'),
                                  "model 'arm2': its relative degrees sum to 5, above its 4 states"),
-    "B singular at the trim": (SINGULAR, "model 'flat': its decoupling matrix B of (y) is "
-                                         "singular at the trim it starts from"),
+    "B singular at the trim": (SINGULAR, "model 'flat': B = [L_G L_f^0 y] is singular at the "
+                                         "trim at y = 1 m"),  # refused at derive
     "an output named like a reserved key": (
         ARM.replace('"q2"', '"window"').replace("x.q2", "x.window"),
         "model 'arm2': its names make the scenario key track.final_window twice"),

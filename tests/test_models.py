@@ -709,7 +709,11 @@ def test_a_model_given_by_path_gets_texts_of_its_own(tmp_path) -> None:
     assert "/N m" not in header
     definition = load(str(tmp_path / "gimbal.py"))
     description = plant_fmu(str(tmp_path / "gimbal.py")).files["modelDescription.xml"].decode()
-    assert f'stopTime="{definition.stop_time!r}"' in description and definition.stop_time != 200
+    from ahv_codegen.core import scenario
+
+    own = scenario.load("paper", {"model": str(tmp_path / "gimbal.py")})["t_final"]
+    stop = definition.stop_time if definition.loop is None else own
+    assert f'stopTime="{stop!r}"' in description and stop != 200
     (tmp_path / "build" / "gimbal_model.c").write_text("stale")
     done = subprocess.run([sys.executable, "-m", "ahv_codegen.derive", "--model", "gimbal.py",
                            "--out", "build", "--check"], cwd=tmp_path, capture_output=True,

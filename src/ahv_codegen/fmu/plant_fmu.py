@@ -53,7 +53,8 @@ def plant_fmu(model_name: str = DEFAULT, fmi_version: int = 2) -> Fmu:
     if fmi_version not in (2, 3):
         raise ValueError(f"FMI {fmi_version} does not exist (2 or 3)")
     model = load(model_name)
-    paper = scenario.load("paper")
+    paper = scenario.load("paper", {"model": model_name}) if model.loop is not None \
+        else scenario.load("paper")  # the model's own base scenario: its step and run length
     point = trim(*model.operating_point, model=load_model(model_name))
     s = plant_structure(model, list(point.state), list(point.input), paper["dt"],
                         with_time=fmi_version == 3)
