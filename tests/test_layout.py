@@ -20,13 +20,13 @@ SRC = PROJECT_ROOT / "src" / "ahv_codegen"
 DERIVE = PROJECT_ROOT / "derive"
 #: Each subpackage's rank: a module may import its own subpackage and those of lower rank only.
 RANKS = {"core": 0, "compiled": 1, "sim": 2, "oracle": 2.5, "studies": 3, "report": 3, "fmu": 3,
-         "embedded": 3, "cli": 4}
+         "embedded": 3, "tune": 3.5, "cli": 4}
 #: derive's plain tables (no CasADi, no SX): what the runtime may import at the top of a module.
 TABLES = ("ahv_codegen.derive.models", "ahv_codegen.derive.model_def",
           "ahv_codegen.derive.loop_layout")
 #: The old entry points, each an alias of `ahv <command>`: `python -m ahv_codegen.<name>`.
 ALIASES = ("sim", "report", "campaign", "margin", "conditions", "bench", "cruise", "prebuild",
-           "fmu", "derive", "export", "pil", "oracle")
+           "fmu", "derive", "export", "pil", "oracle", "tune")
 MAX_LINES = 500
 
 

@@ -70,6 +70,8 @@ COMMANDS = {
                                         "test, one at a time"),
     "oracle": Command("oracle", "the best any controller could do over a window: optimal "
                                 "control on the true plant (IPOPT), a lower bound"),
+    "tune": Command("tune", "tune a controller's runtime keys by CMA-ES over a declared campaign, "
+                            "resumable"),
     "report": Command("report", "the paper's figures and Table 5 as PNG, PDF and report.md"),
     "fmu": Command("fmu", "a model's plant, controller and closed loop as FMUs (and an SSP)"),
     "derive": Command("derive", "derive a model's exact terms and emit its C (or --check "

@@ -1,0 +1,175 @@
+"""`ahv tune`: CMA-ES over runtime keys on a small seeded objective (short runs, two corners):
+it improves over its start, deterministically; a resumed tune ends where the uninterrupted one
+does; a bad space or objective is one line, exit 2, nothing written."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ahv_codegen.core.paths import PROJECT_ROOT
+from ahv_codegen.cli import main
+
+#: dsc's altitude gains, half of them off the paper's: a start CMA-ES must improve on.
+SPACE = """
+sigma = 0.3
+["gains.c_h"]
+bounds = [0.3, 3.0]
+log = true
+start = 0.5
+["gains.rho_h[0]"]
+bounds = [0.5, 3.0]
+"""
+#: Two corners, 14 s runs switched at 4 s: the re-trim's altitude error is the score.
+OBJECTIVE = """
+aggregate = "worst"
+[metrics]
+rms_h_after = 1.0
+max_abs_h = 0.2
+[[campaign]]
+name = "two corners"
+delta = [0.2]
+corners = [0, 27]
+scenario = { t_final = 14.0, uncertainty = { t_switch = 4.0 }, track = { osc_settle = 4.0, final_window = 4.0 } }
+[[holdout]]
+name = "another corner"
+delta = [0.15]
+corners = [59]
+scenario = { t_final = 14.0, uncertainty = { t_switch = 4.0 }, track = { osc_settle = 4.0, final_window = 4.0 } }
+"""
+
+
+def files(tmp: Path, space: str = SPACE, objective: str = OBJECTIVE) -> tuple[Path, Path]:
+    (tmp / "space.toml").write_text(space)
+    (tmp / "obj.toml").write_text(objective)
+    return tmp / "space.toml", tmp / "obj.toml"
+
+
+def tune(tmp: Path, out: Path, budget: int = 9, extra: tuple[str, ...] = ()) -> int:
+    space, objective = files(tmp)
+    return main(["tune", "--controller", "dsc", "--space", str(space), "--objective",
+                 str(objective), "--budget", str(budget), "--popsize", "4", "--seed", "3",
+                 "--workers", "2", "--out", str(out), "--quiet", *extra])
+
+
+def history(out: Path) -> list[list[str]]:
+    return [line.split(",") for line in (out / "history.csv").read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("tune")
+    assert tune(tmp, tmp / "a") == 0
+    return tmp / "a"
+
+
+def test_tune_improves_over_its_start_and_writes_its_files(reference: Path) -> None:
+    rows = history(reference)
+    header, body = rows[0], rows[1:]
+    score = header.index("score")
+    assert len(body) == 9 and body[0][0] == "0"  # generation 0: the start point alone
+    start, best = float(body[0][score]), min(float(r[score]) for r in body)
+    assert best < 0.9 * start, (start, best)
+    text = (reference / "best.toml").read_text()
+    assert text.startswith("# dsc tuned by `ahv tune`") and "Objective: worst run" in text
+    import tomllib
+
+    overlay = tomllib.loads(text)
+    assert overlay["controller"] == "dsc" and set(overlay["gains"]) == {"c_h", "rho_h"}
+    assert (reference / "convergence.png").stat().st_size > 1000
+    verify = (reference / "verify.json").read_text()
+    assert "another corner" in verify and "held-out runs diverged or lost" in verify
+    # best.toml is a scenario: the tuned keys fly
+    from ahv_codegen.core import scenario as scenarios
+
+    s = scenarios.load(reference / "best.toml")
+    assert s["gains"]["c_h"] == overlay["gains"]["c_h"]
+
+
+def test_the_same_tune_is_the_same_result(reference: Path, tmp_path: Path) -> None:
+    assert tune(tmp_path, tmp_path / "b") == 0
+    assert history(tmp_path / "b") == history(reference)
+    assert (tmp_path / "b" / "best.toml").read_text() == (reference / "best.toml").read_text()
+
+
+def test_a_killed_tune_resumes_to_the_uninterrupted_result(reference: Path,
+                                                           tmp_path: Path) -> None:
+    """Killed after generation 1 was saved: what is on disk then is the tune.json and the
+    states up to gen_0001 (each written atomically); the rerun continues from there."""
+    out = tmp_path / "c"
+    shutil.copytree(reference, out)
+    for name in ("history.csv", "best.toml", "verify.json", "convergence.png"):
+        (out / name).unlink()
+    (out / "state" / "gen_0002.pkl").unlink()
+    assert tune(tmp_path, out) == 0
+    assert history(out) == history(reference)
+    assert (out / "best.toml").read_text() == (reference / "best.toml").read_text()
+
+
+def test_a_tune_killed_by_sigkill_resumes(reference: Path, tmp_path: Path) -> None:
+    """A real kill: the process is SIGKILLed once its first generation is saved."""
+    import signal
+    import time
+
+    space, objective = files(tmp_path)
+    out = tmp_path / "d"
+    argv = [sys.executable, "-m", "ahv_codegen.tune", "--controller", "dsc", "--space",
+            str(space), "--objective", str(objective), "--budget", "9", "--popsize", "4",
+            "--seed", "3", "--workers", "2", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(argv, cwd=PROJECT_ROOT, start_new_session=True)
+    deadline = time.monotonic() + 50
+    while not (out / "state" / "gen_0001.pkl").exists() and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    import os
+
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "best.toml").exists() or proc.returncode == 0
+    assert subprocess.run(argv, cwd=PROJECT_ROOT, timeout=120).returncode == 0
+    assert history(out) == history(reference)
+
+
+BAD_SPACE = {
+    "unknown key": ('["gains.c_x"]\nbounds = [1.0, 2.0]\n', "gains.c_x: unknown key"),
+    "structural key": ('["rbf.centres"]\nbounds = [4, 9]\n', "rbf.centres: structural"),
+    "a condition": ('["delay.measurement"]\nbounds = [0.0, 0.01]\n', "delay.measurement: struct"),
+    "bounds inverted": ('["gains.epsilon"]\nbounds = [2.0, 1.0]\n', "low 2.0 must be below"),
+    "log below 0": ('["gains.epsilon"]\nbounds = [0.0, 1.0]\nlog = true\n', "log scale needs"),
+    "empty": ("sigma = 0.2\n", "no key to tune"),
+}
+BAD_OBJECTIVE = {
+    "empty campaign": ("[metrics]\nrms_h = 1.0\n", "campaign: empty"),
+    "unknown metric": ("[metrics]\nrms_x = 1.0\n[[campaign]]\ncorners = [0]\n",
+                       "metrics.rms_x: unknown metric"),
+    "unknown condition": ('[metrics]\nrms_h = 1.0\n[[campaign]]\ncondition = "fog"\n',
+                          "'fog' is not a row"),
+    "bad corner": ("[metrics]\nrms_h = 1.0\n[[campaign]]\ncorners = [64]\n", "corners: got 64"),
+    "empty corners": ("[metrics]\nrms_h = 1.0\n[[campaign]]\ncorners = []\n",
+                      "corners: an empty list"),
+    "bad scenario key": ("[metrics]\nrms_h = 1.0\n[[campaign]]\nscenario = { dt = -1.0 }\n",
+                         "dt: got -1"),
+}
+
+
+@pytest.mark.parametrize("case", [*BAD_SPACE, *BAD_OBJECTIVE])
+def test_a_bad_space_or_objective_is_one_line_exit_2_nothing_written(case: str, tmp_path: Path
+                                                                      ) -> None:
+    space, objective = SPACE, OBJECTIVE
+    if case in BAD_SPACE:
+        space, expected = BAD_SPACE[case]
+    else:
+        objective, expected = BAD_OBJECTIVE[case]
+    s, o = files(tmp_path, space, objective)
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "ahv_codegen.tune", "--controller", "dsc",
+                           "--space", str(s), "--objective", str(o), "--out", str(out)],
+                          capture_output=True, text=True, timeout=60, cwd=PROJECT_ROOT)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert expected in done.stderr, done.stderr
+    assert not out.exists()
