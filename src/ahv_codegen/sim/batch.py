@@ -103,10 +103,11 @@ def _roll_lanes(loop: BatchLoop, runs: list[_Run], chunks: list[tuple[int, int]]
     return time.perf_counter() - start
 
 
-def _result(r: _Run, wall: float) -> SimResult:
+def _result(r: _Run, wall: float, log: bool) -> SimResult:
     s, acc, xi = r.scenario, r.acc, r.xi
-    return SimResult(scenario=s, trim=r.point, log=np.concatenate(r.pieces), final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s))
+    rows = np.concatenate(r.pieces)
+    return SimResult(scenario=s, trim=r.point, log=rows if log else rows[:0], final_state=xi,
+                     metrics=metrics_from(acc, s, wall, rows), divergence=divergence_of(acc, xi, s))
 
 
 def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_LANES,
@@ -115,8 +116,8 @@ def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_
 
     Runs of one model, one structure and one slicing share calls (a lane's result does not depend on its
     lane nor on the other lanes: a run alone in a call, the other lanes idle, gives the same
-    numbers); lanes = 1 is the scalar rollout. log=False skips the logged rows (each result's
-    log is empty): what a campaign needs, metrics only. A run's wall_seconds is its share of its
+    numbers); lanes = 1 is the scalar rollout. log=False drops the logged rows once the
+    metrics are made (each result's log is empty): what a campaign needs, metrics only. A run's wall_seconds is its share of its
     call's time."""
     if isinstance(lanes, bool) or not isinstance(lanes, int) or not 1 <= lanes <= MAX_LANES:
         raise ValueError(f"lanes: got {lanes!r}; expected an integer in 1..{MAX_LANES}")
@@ -132,9 +133,9 @@ def simulate_batch(scenarios: Sequence[dict[str, Any]], *, lanes: int = DEFAULT_
         loop = load_batch(structure, lanes, model_name)
         for start in range(0, len(members), lanes):
             part = members[start:start + lanes]
-            wall = _roll_lanes(loop, [runs[i] for i in part], list(chunks), log)
+            wall = _roll_lanes(loop, [runs[i] for i in part], list(chunks), True)
             for i in part:
-                results[i] = _result(runs[i], wall / len(part))
+                results[i] = _result(runs[i], wall / len(part), log)
     return results  # type: ignore[return-value]
 
 

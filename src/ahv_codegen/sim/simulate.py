@@ -19,6 +19,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from .cycle import line_ratio
 from ..derive.loop_layout import log_columns, run_layout, status_texts, summary_fields
 from ..derive.model_def import ModelDefinition
 from ..derive.models import load as load_definition
@@ -75,12 +76,16 @@ class SimResult:
 AFTER_SWITCH = ("rms_V_after", "rms_h_after", "max_abs_V_after", "max_abs_h_after")
 
 
-def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, Any]:
-    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators.
+def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float,
+                 log: np.ndarray | None = None) -> dict[str, Any]:
+    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators
+    and the logged rows (osc_line: sim/cycle.py).
 
     A metric without data is None, never 0: the after-switch ones of a run that stopped before
     the switch, the final-window ones of a run that stopped before that window, osc_delta_e
-    without a whole window after the switch, all of them for a run with no step.
+    without a whole window after the switch, osc_line without a spectrum after the settle, all
+    of them for a run with no step. Oscillating: osc_delta_e above its bound and, where the log
+    gives a spectrum, osc_line above its (a line, not noise); without one, osc_delta_e alone.
     """
     a = {name: float(acc[i]) for name, i in summary_index(model_of(s)).items()}
     steps, after = int(a["steps_done"]), int(a["steps_after"])
@@ -100,7 +105,14 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
     lost = not diverged and steps > 0 and (
         a["max_abs_V"] > track["peak_V"] or a["max_abs_h"] > track["peak_h"]
         or a["max_abs_V_final"] > track["final_V"] or a["max_abs_h_final"] > track["final_h"])
-    oscillating = osc is not None and osc > track["osc_delta_e"]
+    line = None
+    if log is not None and len(log) and osc is not None:
+        columns, model = log_columns(model_of(s)), model_of(s)
+        t0 = s["uncertainty"]["t_switch"] + track["osc_settle"]
+        line = line_ratio(log[:, columns.index("t")],
+                          log[:, columns.index(model.loop.lagged_input)], t0)
+    oscillating = osc is not None and osc > track["osc_delta_e"] and (
+        line is None or line > track["osc_line"])
     status = run_status(diverged, lost, oscillating)
     out = {
         "rms_V": rms(a["sum_e_V2"], steps), "rms_h": rms(a["sum_e_h2"], steps),
@@ -113,7 +125,7 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
         "sat_eta_c": ratio(a["sat_eta_c_steps"], steps),
         "sat_delta_e": ratio(a["sat_delta_e_steps"], steps),
         "rbf_off_grid": ratio(a["off_grid_steps"], steps),
-        "osc_delta_e": osc, "max_abs_V_final": a["max_abs_V_final"] if in_final else None,
+        "osc_delta_e": osc, "osc_line": line, "max_abs_V_final": a["max_abs_V_final"] if in_final else None,
         "max_abs_h_final": a["max_abs_h_final"] if in_final else None,
         "guard_steps": int(a["guard_steps"]),
         "t_final": s["t_final"], "dt": s["dt"], "steps": steps,
@@ -274,5 +286,5 @@ def rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: Tri
     acc, xi = io.acc, io.xi
     wall = time.perf_counter() - start
     return SimResult(scenario=s, trim=point, log=io.log[:, :io.rows].T, final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s),
-                     states=states)
+                     metrics=metrics_from(acc, s, wall, io.log[:, :io.rows].T),
+                     divergence=divergence_of(acc, xi, s), states=states)

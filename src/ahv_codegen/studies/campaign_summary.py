@@ -33,7 +33,7 @@ from ..derive.model_def import ModelDefinition
 METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
            "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps",
            "max_abs_V_final", "max_abs_h_final", "sat_eta_c", "sat_delta_e", "osc_delta_e",
-           "rbf_off_grid")
+           "osc_line", "rbf_off_grid")
 DEFINITION_COLUMNS = ("run", "kind", "point", "label", "delta", "controller", "t_switch")
 OUTCOME_COLUMNS = ("steps", "status", "diverged", "diverged_reason", "diverged_time")
 PERCENTILES = (50, 90, 99)

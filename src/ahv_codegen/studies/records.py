@@ -25,6 +25,7 @@ REQUIRED_METRICS = {
 }
 #: Metrics of the newer loop: absent from older records, typed when present.
 OPTIONAL_METRICS = {"sat_eta_c": _NUMBER, "sat_delta_e": _NUMBER, "osc_delta_e": _OR_NULL,
+                    "osc_line": _OR_NULL,
                     "max_abs_V_final": _OR_NULL, "max_abs_h_final": _OR_NULL,
                     "rbf_off_grid": _NUMBER,
                     "oscillating": _BOOL, "lost_track": _BOOL, "status": _STR}
