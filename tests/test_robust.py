@@ -214,6 +214,7 @@ def test_the_noisy_sensor_tuning_flies_noise_lag_rate_limits_and_delay() -> None
     0.5 /s rate limits, a 10 ms delay) at Delta = 20 %: within Table 5's RMS (0.074 m/s,
     0.038 m, with rounding) at the default corner; the observer's previous gains on gamma, alpha
     and q ([2, 2, 5] rad/s) left 0.063 m."""
+    from ahv_codegen.compiled.params import observer_gains
     from ahv_codegen.studies.conditions import CONDITIONS
     from ahv_codegen.derive.models import DEFAULT_MODEL
 
@@ -224,7 +225,7 @@ def test_the_noisy_sensor_tuning_flies_noise_lag_rate_limits_and_delay() -> None
     assert tuned.metrics["rms_V"] < 0.074 and tuned.metrics["rms_h"] < 0.0385
     slower = {"gamma": 2.0, "alpha": 2.0, "q": 5.0}
     observer = [slower.get(n, g) for n, g in zip(DEFAULT_MODEL.state_names,
-                                                 tuned.scenario["robust"]["observer"])]
+                                                 observer_gains(tuned.scenario))]
     combined["robust"]["observer"] = observer
     previous = simulate(combined)
     assert previous.metrics["rms_h"] > 0.05

@@ -96,7 +96,26 @@ def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
             "authority_ref": float(B[authority_channel(model), lagged_index(model)]),
             "authority_law": r["authority"], "authority_rate": r["authority_rate"],
             "limit_authority": r["limit_authority"],
-            "obs_gain": r["observer"], "delay_predict": float(r["predict_delay"])}
+            "obs_gain": observer_gains(s), "delay_predict": float(r["predict_delay"])}
+
+
+def observer_gains(s: dict[str, Any]) -> list[float]:
+    """The observer's gain per state: robust.observer's where it is set (> 0), else the
+    steady-state Kalman gain of a channel whose robust.process_noise is set, from the sigma its
+    sensor declares ([noise]; never the noise realised). Per channel the observer error e' = w - K (e - v): w
+    white of intensity Q = process_noise^2 (the model's error), v the sensor's white noise,
+    sigma^2 per step of dt, intensity R = sigma^2 dt; Kalman-Bucy's steady state gives
+    K = sqrt(Q / R) = process_noise / (sigma sqrt(dt)), capped at 0.5 / dt (forward Euler). A
+    sensor declared perfect (sigma 0) is read as it is: K = 0, the perfect-sensor design."""
+    r, model, dt = s["robust"], model_of(s), s["dt"]
+    noisy = set(noise_channels(model))
+    gains = []
+    for name, given, w in zip(model.state_names, r["observer"], r["process_noise"]):
+        sigma = s["noise"].get(name, 0.0) if name in noisy else 0.0
+        if given == 0 and w > 0:
+            given = min(w / (sigma * math.sqrt(dt)), 0.5 / dt) if sigma > 0 else 0.0
+        gains.append(float(given))
+    return gains
 
 
 def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:

@@ -115,7 +115,7 @@ def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] 
                    "estimator_scale": _f(0, 1e6, n_x), "estimator_box": _f(0, 0.9, positive=True),
                    "authority": _f(0, 4, 2), "authority_rate": _f(0, 1e4, 2),
                    "limit_authority": _f(0, 1, 3),
-                   "observer": _f(0, 1e4, n_x),
+                   "observer": _f(0, 1e4, n_x), "process_noise": _f(0, 1e6, n_x),
                    "predict_delay": Rule("bool"),
                    "tau_v": _f(0, 10, r_v - 1, positive=True),
                    "tau_h": _f(0, 10, r_h - 1, positive=True)},

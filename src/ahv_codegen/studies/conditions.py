@@ -20,8 +20,10 @@ from .pool import process_pool, stop_workers
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
-#: rbf-dsc-robust tuned to those sensors (the other controllers ignore [robust]): the law reads
-#: its observer, slow on h, faster on V, the angles and q [rad/s per state] (gamma above 2 or
+#: rbf-dsc-robust tuned to those sensors (the other controllers ignore [robust]). The law reads
+#: its observer, whose gains follow from the declared sigmas (robust.process_noise: the
+#: steady-state Kalman gain per channel, compiled/params.observer_gains): at these sigmas the
+#: gains tuned by hand, slow on h, faster on V, the angles and q [rad/s per state] (gamma above 2 or
 #: alpha above 3 diverge in the strong-elevator corners, m -, S and rho +, at the switch; the
 #: faster q and alpha follow the re-trim: altitude RMS 0.038 against 0.063 m with [5, 0.2, 2,
 #: 2, 5] in the combined row, mean over ten noise seeds 0.038 against 0.059), and the estimate of p
@@ -31,9 +33,7 @@ NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
 #: limits (noise keeps the elevator's input off its command): with the perfect-sensor altitude
 #: loop 8 of the 64 corners diverge in the combined row after the switch. Its c_h here is the
 #: paper's gains.c_h; jobs() sets it from the base scenario's gains.c_h.
-OBSERVER = {"V": 5.0, "h": 0.2, "gamma": 2.0, "alpha": 3.0, "q": 10.0}  # 0: the other states
 NOISY_SENSORS = {"robust": {
-    "observer": [OBSERVER.get(n, 0.0) for n in DEFAULT_MODEL.state_names],
     "estimator_rate": 5.0,
     "c_h": scenarios.load("paper")["gains"]["c_h"],
     "tau_h": [0.05] * (DEFAULT_MODEL.channel_sizes[-1] - 1),
