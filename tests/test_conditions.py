@@ -253,23 +253,13 @@ def test_the_conditions_table_refuses_bad_arguments_in_one_line(args, capsys) ->
     assert err.count("\n") == 1 and err.startswith("error: ")
 
 
-def test_the_noisy_sensor_rows_fly_the_base_scenarios_altitude_gains(tmp_path: Path) -> None:
-    """The noisy-sensor tuning's robust.c_h is the base scenario's gains.c_h: paper's by
-    default (the table's own value), a --scenario file's when it sets its own."""
+def test_no_condition_carries_a_tuning_of_its_own() -> None:
+    """Every row flies the base scenario's controller keys (rbf-dsc-robust's observer follows
+    the declared noise by itself): the noisy rows resolve to the default [robust] section."""
     from ahv_codegen.studies import conditions
 
-    paper = scenarios.load("paper")["gains"]["c_h"]
-    noisy = [name for name, keys in conditions.CONDITIONS.items() if "robust" in keys]
-    assert noisy == ["sensor noise", "noise, lag, rate limits, delay"]
-    for name in noisy:
-        assert conditions.CONDITIONS[name]["robust"]["c_h"] == paper
-    own = [3.0, 3.5, 3.5, 2.5]
-    file = tmp_path / "own.toml"
-    file.write_text("[gains]\nc_h = [" + ", ".join(map(str, own)) + "]\n")
-    for base, c_h in (("paper", paper), (str(file), own)):
-        todo = conditions.jobs(base, {}, ("rbf-dsc-robust",))
-        for condition, _, s in todo:
-            assert s["gains"]["c_h"] == c_h
-            if condition in noisy:
-                assert s["robust"]["c_h"] == c_h, (base, condition)
-    assert paper != own
+    assert all(set(keys) <= {"reference", "noise", "actuators", "delay", "initial", "envelope"}
+               for keys in conditions.CONDITIONS.values())
+    default = scenarios.load("paper")["robust"]
+    for condition, _, s in conditions.jobs("paper", {}, ("rbf-dsc-robust",)):
+        assert s["robust"] == default, condition

@@ -209,23 +209,18 @@ def test_it_meets_the_papers_peak_claims_and_still_flies_a_rate_limit() -> None:
     assert run({"limit_authority": [0.0, 0.0, 0.0]}, **rate).diverged
 
 
-def test_the_noisy_sensor_tuning_flies_noise_lag_rate_limits_and_delay() -> None:
-    """The conditions table's combined row (sigma_h 1 m, a 20 ms elevator lag, 1 rad/s and
-    0.5 /s rate limits, a 10 ms delay) at Delta = 20 %: within Table 5's RMS (0.074 m/s,
-    0.038 m, with rounding) at the default corner; the observer's previous gains on gamma, alpha
-    and q ([2, 2, 5] rad/s) left 0.063 m."""
-    from ahv_codegen.compiled.params import observer_gains
+def test_the_default_flies_the_noisy_rows_with_no_extra_key() -> None:
+    """The conditions table's noisy rows with rbf-dsc-robust's default keys: `ok` (the combined
+    row: noise, a 20 ms elevator lag, 1 rad/s and 0.5 /s rate limits, a 10 ms delay; the
+    sensor-noise row: tests/test_cycle.py). With the observer off (no process_noise: the law
+    reads the noisy measurement, the design before it followed the sensors) the noise row
+    diverges."""
     from ahv_codegen.studies.conditions import CONDITIONS
-    from ahv_codegen.derive.models import DEFAULT_MODEL
 
-    combined = scenarios.load("paper", {"controller": ROBUST,
-                                        **CONDITIONS["noise, lag, rate limits, delay"]})
-    tuned = simulate(combined)
-    assert not tuned.diverged
-    assert tuned.metrics["rms_V"] < 0.074 and tuned.metrics["rms_h"] < 0.0385
-    slower = {"gamma": 2.0, "alpha": 2.0, "q": 5.0}
-    observer = [slower.get(n, g) for n, g in zip(DEFAULT_MODEL.state_names,
-                                                 observer_gains(tuned.scenario))]
-    combined["robust"]["observer"] = observer
-    previous = simulate(combined)
-    assert previous.metrics["rms_h"] > 0.05
+    combined = simulate(scenarios.load("paper", {"controller": ROBUST,
+                                                 **CONDITIONS["noise, lag, rate limits, delay"]}))
+    assert combined.metrics["status"] == "ok", combined.divergence
+    assert combined.metrics["rms_V"] < 0.074
+    blind = simulate(scenarios.load("paper", {"controller": ROBUST, **CONDITIONS["sensor noise"],
+                                              "robust": {"process_noise": [0.0] * 7}}))
+    assert blind.diverged

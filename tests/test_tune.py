@@ -151,6 +151,8 @@ BAD_OBJECTIVE = {
     "bad corner": ("[metrics]\nrms_h = 1.0\n[[campaign]]\ncorners = [64]\n", "corners: got 64"),
     "empty corners": ("[metrics]\nrms_h = 1.0\n[[campaign]]\ncorners = []\n",
                       "corners: an empty list"),
+    "unknown case metric": ("[metrics]\nrms_h = 1.0\n[[campaign]]\nmetrics = { rms_q = 1.0 }\n",
+                            "metrics.rms_q: unknown metric"),
     "bad scenario key": ("[metrics]\nrms_h = 1.0\n[[campaign]]\nscenario = { dt = -1.0 }\n",
                          "dt: got -1"),
 }
@@ -173,3 +175,13 @@ def test_a_bad_space_or_objective_is_one_line_exit_2_nothing_written(case: str, 
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert expected in done.stderr, done.stderr
     assert not out.exists()
+
+
+def test_a_case_scores_by_its_own_metrics(tmp_path: Path) -> None:
+    from ahv_codegen.tune.objective import load_objective
+
+    _, path = files(tmp_path, objective=OBJECTIVE.replace(
+        'name = "two corners"', 'name = "two corners"\nmetrics = { rms_V = 2.0 }'))
+    objective = load_objective(path)
+    assert objective.weights(objective.campaign) == [{"rms_V": 2.0}] * 2
+    assert objective.weights(objective.holdout) == [{"rms_h_after": 1.0, "max_abs_h": 0.2}]

@@ -14,43 +14,26 @@ from typing import Any
 
 from ..core import controllers
 from ..core import scenario as scenarios
-from ..derive.models import DEFAULT_MODEL
 from ..sim.outputs import fmt
 from .pool import process_pool, stop_workers
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
-#: rbf-dsc-robust tuned to those sensors (the other controllers ignore [robust]). The law reads
-#: its observer, whose gains follow from the declared sigmas (robust.process_noise: the
-#: steady-state Kalman gain per channel, compiled/params.observer_gains): at these sigmas the
-#: gains tuned by hand, slow on h, faster on V, the angles and q [rad/s per state] (gamma above 2 or
-#: alpha above 3 diverge in the strong-elevator corners, m -, S and rho +, at the switch; the
-#: faster q and alpha follow the re-trim: altitude RMS 0.038 against 0.063 m with [5, 0.2, 2,
-#: 2, 5] in the combined row, mean over ten noise seeds 0.038 against 0.059), and the estimate of p
-#: moves slower than with perfect sensors (the noise would drive it: at rate 50, 13 of the 64
-#: corners diverge in the combined row). The altitude loop is the paper's, slower than
-#: the perfect-sensor one, its filters 0.05 s, the authority schedule milder and not cut at the
-#: limits (noise keeps the elevator's input off its command): with the perfect-sensor altitude
-#: loop 8 of the 64 corners diverge in the combined row after the switch. Its c_h here is the
-#: paper's gains.c_h; jobs() sets it from the base scenario's gains.c_h.
-NOISY_SENSORS = {"robust": {
-    "estimator_rate": 5.0,
-    "c_h": scenarios.load("paper")["gains"]["c_h"],
-    "tau_h": [0.05] * (DEFAULT_MODEL.channel_sizes[-1] - 1),
-    "authority": [0.5, 0.3], "limit_authority": [0.0, 0.0, 0.0]}}
-
+#: Every controller flies them with its default tuning: rbf-dsc-robust's observer follows the
+#: sigmas a scenario declares (robust.process_noise, compiled/params.observer_gains), no key is
+#: added per condition.
 CONDITIONS: dict[str, dict[str, Any]] = {
     "paper (50 m/s and 50 m steps)": {},
     **{f"V step {dv:+g} m/s": {"reference": {"dV": dv, "dh": 0.0}}
        for dv in (50.0, -50.0, 100.0, -100.0)},
     **{f"h step {dh:+g} m": {"reference": {"dV": 0.0, "dh": dh}}
        for dh in (200.0, -200.0, 500.0, -500.0)},
-    "sensor noise": {"noise": NOISE, **NOISY_SENSORS},
+    "sensor noise": {"noise": NOISE},
     "elevator lag 20 ms": {"actuators": {"delta_e_bandwidth": 50.0}},
     "rate limits 1 rad/s, 0.5 /s": {"actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}},
     "measurement delay 10 ms": {"delay": {"measurement": 0.01}},
     "noise, lag, rate limits, delay": {
-        "noise": NOISE, **NOISY_SENSORS, "delay": {"measurement": 0.01},
+        "noise": NOISE, "delay": {"measurement": 0.01},
         "actuators": {"delta_e_bandwidth": 50.0, "delta_e_rate": 1.0, "eta_c_rate": 0.5}},
     "start at 3000 m/s, 30 km": {"initial": {"V": 3000.0, "h": 30000.0},
                                  "envelope": {"V": [2500.0, 6000.0]}},
@@ -104,17 +87,10 @@ def oracle_cell(oracle: dict[str, Any]) -> str:
 
 def jobs(base: str, overrides: dict[str, Any], controllers: tuple[str, ...]
          ) -> list[tuple[str, str, dict[str, Any]]]:
-    """(condition, controller, resolved scenario) of each cell; a condition's robust.c_h (the
-    noisy-sensor tuning's altitude loop) is the base scenario's gains.c_h."""
-    c_h = scenarios.load(base, overrides)["gains"]["c_h"]
-    out = []
-    for condition, keys in CONDITIONS.items():
-        if "c_h" in keys.get("robust", {}):
-            keys = {**keys, "robust": {**keys["robust"], "c_h": c_h}}
-        for controller in controllers:
-            merged = {**overrides, **keys, "controller": controller}
-            out.append((condition, controller, scenarios.load(base, merged)))
-    return out
+    """(condition, controller, resolved scenario) of each cell."""
+    return [(condition, controller,
+             scenarios.load(base, {**overrides, **keys, "controller": controller}))
+            for condition, keys in CONDITIONS.items() for controller in controllers]
 
 
 def cell(record: dict[str, Any]) -> str:

@@ -5,8 +5,8 @@ score and their aggregate, and the held-out runs the winner is verified on.
     aggregate = "worst"         # over the runs: "worst", or "mean_worst" (the mean of the worst
     fraction = 0.25             #   fraction of the runs)
     oscillation = 1.0           # an oscillating run's score gains this x osc_delta_e / its bound
-    [metrics]                   # a finished run's score: the sum of weight x metric
-    rms_h_after = 1.0
+    [metrics]                   # a finished run's score: the sum of weight x metric (a case may
+    rms_h_after = 1.0           #   give its own [campaign.metrics])
     max_abs_h = 0.5
     [[campaign]]                # one table per case; every case is runs of the lane-batched
     name = "noise, 3 corners"   #   rollout: delta x corners x seeds
@@ -38,7 +38,7 @@ from .space import TuneError, merged
 
 AGGREGATES = ("worst", "mean_worst")
 TOP_KEYS = ("scenario", "aggregate", "fraction", "oscillation", "metrics", "campaign", "holdout")
-CASE_KEYS = ("name", "delta", "corners", "condition", "seeds", "scenario")
+CASE_KEYS = ("name", "delta", "corners", "condition", "seeds", "scenario", "metrics")
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,7 @@ class Case:
     deltas: tuple[float, ...]
     points: tuple[tuple[int | None, tuple[float, ...]], ...]  # (corner or None, signs)
     seeds: tuple[int | None, ...]  # None: the scenario's own noise seed
+    metrics: Mapping[str, float] | None = None  # this case's weights (None: the objective's)
 
     def __len__(self) -> int:
         return len(self.deltas) * len(self.points) * len(self.seeds)
@@ -72,8 +73,13 @@ class Objective:
                 "oscillation": self.oscillation,
                 **{part: [{"name": c.name, "keys": copy.deepcopy(dict(c.keys)),
                            "deltas": list(c.deltas), "points": [[k, list(s)] for k, s in c.points],
-                           "seeds": list(c.seeds)} for c in getattr(self, part)]
+                           "seeds": list(c.seeds), "metrics": c.metrics}
+                          for c in getattr(self, part)]
                    for part in ("campaign", "holdout")}}
+
+    def weights(self, cases: Sequence[Case]) -> list[Mapping[str, float]]:
+        """The metric weights of each run of cases, in the order of runs()."""
+        return [case.metrics or self.metrics for case in cases for _ in range(len(case))]
 
     def describe(self) -> str:
         weights = " + ".join(f"{w:g} {m}" for m, w in self.metrics.items())
@@ -161,10 +167,23 @@ def _case(table: Any, where: str, base: Mapping[str, Any], source: Path) -> Case
         for s in seeds:
             if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= 2**53:
                 raise TuneError(f"{where}: seeds: got {shown(s)}; expected integers >= 0")
+    weights = _weights(table["metrics"], f"{where}: metrics") if "metrics" in table else None
     name = table.get("name", condition or f"case {where.rsplit('[', 1)[-1].rstrip(']')}")
     if not isinstance(name, str) or not name.strip():
         raise TuneError(f"{where}: name: expected a non-empty string")
-    return Case(name, keys, deltas, points, seeds)
+    return Case(name, keys, deltas, points, seeds, weights)
+
+
+def _weights(metrics: Any, where: str) -> dict[str, float]:
+    """A metrics table: metric = weight, each a metric of metrics.json."""
+    if not isinstance(metrics, dict) or not metrics:
+        raise TuneError(f"{where}: expected a table of metric = weight; metrics: "
+                        f"{', '.join(METRICS)}")
+    for name, weight in metrics.items():
+        if name not in METRICS:
+            raise TuneError(f"{where}.{cut(name)}: unknown metric; one of: {', '.join(METRICS)}")
+        _number(weight, f"{where}.{name}", 0.0, 1e9)
+    return {k: float(v) for k, v in metrics.items()}
 
 
 def load_objective(path: Path, flag: str = "--objective") -> Objective:
@@ -183,15 +202,7 @@ def load_objective(path: Path, flag: str = "--objective") -> Objective:
         base = scenarios.load(source)
     except scenarios.ScenarioError as exc:
         raise TuneError(f"{where}: scenario: {exc}") from None
-    metrics = data.get("metrics")
-    if not isinstance(metrics, dict) or not metrics:
-        raise TuneError(f"{where}: metrics: expected a table of metric = weight; metrics: "
-                        f"{', '.join(METRICS)}")
-    for name, weight in metrics.items():
-        if name not in METRICS:
-            raise TuneError(f"{where}: metrics.{cut(name)}: unknown metric; one of: "
-                            f"{', '.join(METRICS)}")
-        _number(weight, f"{where}: metrics.{name}", 0.0, 1e9)
+    metrics = _weights(data.get("metrics"), f"{where}: metrics")
     aggregate = data.get("aggregate", "worst")
     if aggregate not in AGGREGATES:
         raise TuneError(f"{where}: aggregate: got {shown(aggregate)}; expected one of "
@@ -208,5 +219,5 @@ def load_objective(path: Path, flag: str = "--objective") -> Objective:
     if not parts["campaign"]:
         raise TuneError(f"{where}: campaign: empty; give at least one [[campaign]] case to fly "
                         "the candidates on")
-    return Objective(base, {k: float(v) for k, v in metrics.items()}, aggregate, fraction,
+    return Objective(base, metrics, aggregate, fraction,
                      oscillation, parts["campaign"], parts["holdout"])

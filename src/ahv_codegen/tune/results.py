@@ -67,7 +67,7 @@ def verification(config: TuneConfig, state: State) -> dict[str, Any]:
                           "worst_run": {"definition": s.worst["definition"],
                                         "status": status(s.worst),
                                         **{m: s.worst["metrics"].get(m)
-                                           for m in config.objective.metrics}}})
+                                           for m in case.metrics or config.objective.metrics}}})
     finally:
         executor.shutdown(wait=True, cancel_futures=True)
     failed = sum(c["failed"] for c in cases)

@@ -31,7 +31,8 @@ class Score:
     worst: Mapping[str, Any]  # the record of the worst run
 
 
-def run_score(record: Mapping[str, Any], objective: Objective, spec: Any = None) -> float:
+def run_score(record: Mapping[str, Any], objective: Objective, spec: Any,
+              weights: Mapping[str, float]) -> float:
     m, kind = record["metrics"], status(record)
     if kind == "diverged":
         flown = (record["divergence"] or {}).get("time", 0.0) / m["t_final"]
@@ -39,13 +40,13 @@ def run_score(record: Mapping[str, Any], objective: Objective, spec: Any = None)
     if kind == "lost":
         return FAIL * 1.25
     total = 0.0
-    for name, weight in objective.metrics.items():
+    for name, weight in weights.items():
         value = m.get(name)
         if value is None:
             raise TuneError(f"--objective: metric {name} has no data in a finished run "
                             f"({_where(record)}); choose a metric the runs measure")
         total += weight * float(value)
-    if kind == "oscillating" and spec is not None:
+    if kind == "oscillating":
         total += objective.oscillation * m["osc_delta_e"] / spec.base["track"]["osc_delta_e"]
     return min(total, FAIL / 2)
 
@@ -63,10 +64,10 @@ def aggregate(scores: Sequence[float], objective: Objective) -> float:
     return sum(ordered[:n]) / n
 
 
-def score(records: Sequence[Mapping[str, Any]], specs: Sequence[Any],
-          objective: Objective) -> Score:
-    """The candidate's Score from its records (in the order of specs)."""
-    scores = [run_score(r, objective, s) for r, s in zip(records, specs)]
+def score(records: Sequence[Mapping[str, Any]], specs: Sequence[Any], objective: Objective,
+          weights: Sequence[Mapping[str, float]]) -> Score:
+    """The candidate's Score from its records (in the order of specs, weights per run)."""
+    scores = [run_score(r, objective, s, w) for r, s, w in zip(records, specs, weights)]
     kinds = [status(r) for r in records]
     failed = sum(k in ("diverged", "lost") for k in kinds)
     worst = records[max(range(len(scores)), key=lambda i: (scores[i], -i))]

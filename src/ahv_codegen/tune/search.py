@@ -140,7 +140,8 @@ def evaluate(config: TuneConfig, candidates: list[list[float]], executor: Any, l
                          s.signs, s.base) for k, group in enumerate(per) for s in group]
     _prebuild(specs, lanes)
     records = execute(specs, executor, window=64, lanes=lanes)
-    return [score(records[k * n:(k + 1) * n], per[k], config.objective)
+    weights = config.objective.weights(cases)
+    return [score(records[k * n:(k + 1) * n], per[k], config.objective, weights)
             for k in range(len(candidates))]
 
 
@@ -201,7 +202,8 @@ def _generation(config: TuneConfig, state: State, executor: Any, lanes: int) -> 
     else:
         es = es or _new_es(config)
         units = [list(map(float, x)) for x in es.ask()]
-    values = [config.space.values(u) for u in units]
+    values = [[d.start for d in config.space.dimensions]] if generation == 0 else \
+        [config.space.values(u) for u in units]  # the start exactly, not through the log
     scores = evaluate(config, values, executor, lanes)
     if generation > 0:
         es.tell([np.asarray(u) for u in units], [s.value for s in scores])
