@@ -82,7 +82,13 @@ class Objective:
         return [case.metrics or self.metrics for case in cases for _ in range(len(case))]
 
     def describe(self) -> str:
-        weights = " + ".join(f"{w:g} {m}" for m, w in self.metrics.items())
+        def text(metrics: Mapping[str, float]) -> str:
+            return " + ".join(f"{w:g} {m}" for m, w in metrics.items())
+
+        weights = text(self.metrics)
+        own = [f"{c.name}: {text(c.metrics)}" for c in self.campaign if c.metrics]
+        if own:
+            weights = f"{weights}; {'; '.join(own)}"
         how = "worst run" if self.aggregate == "worst" else \
             f"mean of the worst {self.fraction:g} of the runs"
         return (f"{how} of ({weights}) over {sum(map(len, self.campaign))} runs in "
