@@ -185,3 +185,12 @@ def test_a_case_scores_by_its_own_metrics(tmp_path: Path) -> None:
     objective = load_objective(path)
     assert objective.weights(objective.campaign) == [{"rms_V": 2.0}] * 2
     assert objective.weights(objective.holdout) == [{"rms_h_after": 1.0, "max_abs_h": 0.2}]
+
+
+def test_a_folder_of_another_tune_is_refused_and_left_alone(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "other"
+    out.mkdir()
+    (out / "tune.json").write_text('{"controller": "rbf-dsc"}\n')
+    assert tune(tmp_path, out) == 2
+    assert "holds a tune of another definition" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == [".campaign.lock", "tune.json"]

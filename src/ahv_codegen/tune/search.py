@@ -16,7 +16,7 @@ import json
 import math
 import pickle
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -136,8 +136,7 @@ def evaluate(config: TuneConfig, candidates: list[list[float]], executor: Any, l
     base = config.objective.base
     per = [runs(cases, config.controller, config.space.overlay(v), base) for v in candidates]
     n = len(per[0])
-    specs = [s.__class__(k * n + s.index, s.kind, s.point, s.delta, s.controller, s.t_switch,
-                         s.signs, s.base) for k, group in enumerate(per) for s in group]
+    specs = [replace(s, index=k * n + s.index) for k, group in enumerate(per) for s in group]
     _prebuild(specs, lanes)
     records = execute(specs, executor, window=64, lanes=lanes)
     weights = config.objective.weights(cases)
