@@ -50,6 +50,7 @@ nav:
       - margin: commands/margin.md
       - conditions: commands/conditions.md
       - oracle: commands/oracle.md
+      - tune: commands/tune.md
       - report: commands/report.md
       - fmu: commands/fmu.md
       - export: commands/export.md

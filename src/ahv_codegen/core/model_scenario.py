@@ -88,7 +88,7 @@ def base_scenario(model: ModelDefinition, key: str) -> dict[str, Any]:
         "track": {**{f"peak_{o.state}": 10 * s for o, s in zip(ys, steps)},
                   **{f"final_{o.state}": 0.05 * s for o, s in zip(ys, steps)},
                   "final_window": T_FINAL / 4, f"osc_{lagged}": scale_of(model, lagged),
-                  "osc_settle": 2.0, "osc_window": 1.0, "osc_sample": 0.01},
+                  "osc_line": 30.0, "osc_settle": 2.0, "osc_window": 1.0, "osc_sample": 0.01},
         "limits": {u: _limits(model, u) for u in model.input_names},
         "envelope": _envelope(model),
         "gains": gains,
@@ -106,6 +106,7 @@ def base_scenario(model: ModelDefinition, key: str) -> dict[str, Any]:
                    "estimator_scale": [0.0] * model.n_states, "estimator_box": 0.45,
                    "authority": [0.0, 0.2], "authority_rate": [20.0, 0.2],
                    "limit_authority": [0.0, 0.0, 0.0], "observer": [0.0] * model.n_states,
+                   "process_noise": [0.0] * model.n_states,
                    "predict_delay": True,
                    **{f"tau_{o.short}": gains[f"tau_{o.short}"] for o in ys if o.degree > 1}},
     }

@@ -149,7 +149,8 @@ def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] 
         "track": [(f"peak_{o.state}", _named("track", f"peak_{o.state}")) for o in ys]
         + [(f"final_{o.state}", _named("track", f"final_{o.state}")) for o in ys]
         + [("final_window", _f(0, 1e5, positive=True)),
-           (f"osc_{lagged}", _named("track", f"osc_{lagged}")), ("osc_settle", _f(0, 1e5)),
+           (f"osc_{lagged}", _named("track", f"osc_{lagged}")),
+           ("osc_line", _f(0, 1e12, positive=True)), ("osc_settle", _f(0, 1e5)),
            ("osc_window", _f(0, 1e4, positive=True)), ("osc_sample", _f(0, 100, positive=True))],
         "robust": [("theta_max", _f(0, 1e6, n_nets)), ("proj_eps", _f(0, 10, positive=True)),
                    ("dead_zone", _f(0, 1e6, n_nets)), ("sat_hold", Rule("bool")),
@@ -161,7 +162,8 @@ def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] 
            ("estimator_bandwidth", _f(0, 1e4)), ("estimator_scale", _f(0, 1e6, n_x)),
            ("estimator_box", _f(0, 0.9, positive=True)), ("authority", _f(0, 4, 2)),
            ("authority_rate", _f(0, 1e4, 2)), ("limit_authority", _f(0, 1, 3)),
-           ("observer", _f(0, 1e4, n_x)), ("predict_delay", Rule("bool"))]
+           ("observer", _f(0, 1e4, n_x)), ("process_noise", _f(0, 1e6, n_x)),
+           ("predict_delay", Rule("bool"))]
         + _chain_lists(ys, "tau", 0, 10, True, True),
         "rbf": [("centres", Rule("int", 1, 400, n_nets)), ("span", _f(0, 100, positive=True)),
                 ("width", _f(0, 100, n_nets, positive=True)), ("gamma", _f(0, 1e8, n_nets)),

@@ -19,6 +19,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from .cycle import line_ratio
 from ..derive.loop_layout import log_columns, run_layout, status_texts, summary_fields
 from ..derive.model_def import ModelDefinition
 from ..derive.models import load as load_definition
@@ -77,13 +78,17 @@ def after_switch(model: ModelDefinition) -> tuple[str, ...]:
     return tuple(f"rms_{y}_after" for y in ys) + tuple(f"max_abs_{y}_after" for y in ys)
 
 
-def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, Any]:
-    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators,
-    named by the model's outputs and inputs (the AHV: rms_V, rms_h, tv_eta_c, osc_delta_e).
+def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float,
+                 log: np.ndarray | None = None) -> dict[str, Any]:
+    """The metrics.json keys (SI; error = output - filtered reference) from the accumulators
+    and the logged rows (osc_line: sim/cycle.py), named by the model's outputs and inputs (the
+    AHV: rms_V, rms_h, tv_eta_c, osc_delta_e).
 
     A metric without data is None, never 0: the after-switch ones of a run that stopped before
     the switch, the final-window ones of a run that stopped before that window, osc_<lagged>
-    without a whole window after the switch, all of them for a run with no step.
+    without a whole window after the switch, osc_line without a spectrum after the settle, all
+    of them for a run with no step. Oscillating: osc_<lagged> above its bound and, where the log
+    gives a spectrum, osc_line above its (a line, not noise); without one, osc_<lagged> alone.
     """
     model = model_of(s)
     a = {name: float(acc[i]) for name, i in summary_index(model).items()}
@@ -106,7 +111,13 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
     lost = not diverged and steps > 0 and (
         any(a[f"max_abs_{y}"] > track[f"peak_{y}"] for y in ys)
         or any(a[f"max_abs_{y}_final"] > track[f"final_{y}"] for y in ys))
-    oscillating = osc is not None and osc > track[f"osc_{lagged}"]
+    line = None
+    if log is not None and len(log) and osc is not None:
+        columns = log_columns(model)
+        t0 = s["uncertainty"]["t_switch"] + track["osc_settle"]
+        line = line_ratio(log[:, columns.index("t")], log[:, columns.index(lagged)], t0)
+    oscillating = osc is not None and osc > track[f"osc_{lagged}"] and (
+        line is None or line > track["osc_line"])
     status = run_status(diverged, lost, oscillating)
     out = {
         **{f"rms_{y}": rms(a[f"sum_e_{y}2"], steps) for y in ys},
@@ -116,7 +127,7 @@ def metrics_from(acc: np.ndarray, s: dict[str, Any], wall: float) -> dict[str, A
         **{f"tv_{u}": ratio(a[f"tv_{u}"], duration) for u in us},
         **{f"sat_{u}": ratio(a[f"sat_{u}_steps"], steps) for u in us},
         "rbf_off_grid": ratio(a["off_grid_steps"], steps),
-        f"osc_{lagged}": osc,
+        f"osc_{lagged}": osc, "osc_line": line,
         **{f"max_abs_{y}_final": a[f"max_abs_{y}_final"] if in_final else None for y in ys},
         "guard_steps": int(a["guard_steps"]),
         "t_final": s["t_final"], "dt": s["dt"], "steps": steps,
@@ -280,5 +291,5 @@ def rollout(loop: CompiledLoop, inputs: RunInputs, s: dict[str, Any], point: Tri
     acc, xi = io.acc, io.xi
     wall = time.perf_counter() - start
     return SimResult(scenario=s, trim=point, log=io.log[:, :io.rows].T, final_state=xi,
-                     metrics=metrics_from(acc, s, wall), divergence=divergence_of(acc, xi, s),
-                     states=states)
+                     metrics=metrics_from(acc, s, wall, io.log[:, :io.rows].T),
+                     divergence=divergence_of(acc, xi, s), states=states)
