@@ -342,3 +342,21 @@ def test_a_signal_during_the_solve_is_an_interruption_not_a_failed_answer(
     assert not out.exists() or not any(out.iterdir())
     err = capsys.readouterr().err
     assert "Traceback" not in err and err.count("\n") <= 1
+
+
+@pytest.mark.slow
+def test_the_relaxed_solve_is_the_full_problems_optimum(tmp_path: Path) -> None:
+    """The tracking solve first drops the per-step envelope rows (the nodes keep it); where its
+    answer meets every step it must be the full problem's optimum: corner 27 at Delta = 0.2 over
+    [80, 82] s, the cost of both within 1e-6."""
+    from ahv_codegen.oracle import solve as solving
+    from ahv_codegen.oracle.request import request, scenario_with
+    from ahv_codegen.sim.open_loop import drive
+
+    req = request(scenario_with("paper", 0.2, [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]),
+                  (80.0, 82.0), 0.01, None, None)
+    dr = drive(req.scenario, req.window.start, req.window.n_steps)
+    relaxed = solving.solve(req.scenario, req.window, dr)
+    full = solving._solve(req.scenario, req.window, dr, True, None)
+    assert relaxed.status == full.status == "optimal"
+    assert relaxed.cost == pytest.approx(full.cost, rel=1e-6)

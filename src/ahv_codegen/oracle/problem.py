@@ -129,8 +129,24 @@ def _tight(lo: float, hi: float) -> tuple[float, float]:
     return lo + pad, hi - pad
 
 
-def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
-    """The NLP of window w on scenario s's true plant driven by drive (p, d, references)."""
+def tightened(s: dict[str, Any]) -> dict[str, Any]:
+    """s's envelope tightened as the NLP constrains it (TIGHTEN)."""
+    env = dict(s["envelope"])
+    for lim in model_of(s).envelope:
+        if lim.kind == "range":
+            env[lim.state] = list(_tight(*env[lim.state]))
+        elif lim.kind != "positive":
+            env[lim.field] = _tight(-env[lim.field], env[lim.field])[1]
+    return env
+
+
+def build(s: dict[str, Any], w: Window, drive: Drive, every_step: bool = True) -> Nlp:
+    """The NLP of window w on scenario s's true plant driven by drive (p, d, references).
+
+    every_step False: the envelope only at the nodes, as bounds on their states: a relaxation
+    with a far smaller KKT system (the per-step rows are 3 per step, the nodes' bounds cost
+    nothing), whose optimum is the full problem's wherever it meets the envelope at every step
+    (solve.py checks that)."""
     model = model_of(s)
     n_x, n_u, m, M = model.n_states, model.n_inputs, w.interval, w.n_intervals
     cond = condition_values(s)
@@ -156,13 +172,14 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
         ubg.append(np.broadcast_to(hi, expr.shape[0]))
 
     add(ca.diag(ca.DM(1 / x_scale)) @ (x_end - X[:, 1:]), 0.0, 0.0)  # continuity
-    env = s["envelope"]
+    env = tightened(s)
     lims = [lim for lim in model.envelope if lim.kind != "positive"]
-    bounds = [_tight(*env[lim.state]) if lim.kind == "range"
-              else _tight(-env[lim.field], env[lim.field]) for lim in lims]
-    add(limited, np.tile([b[0] for b in bounds], w.n_steps),
-        np.tile([b[1] for b in bounds], w.n_steps))
-    n_nonlinear = sum(e.shape[0] for e in g)
+    bounds = [env[lim.state] if lim.kind == "range" else (-env[lim.field], env[lim.field])
+              for lim in lims]
+    if every_step:
+        add(limited, np.tile([b[0] for b in bounds], w.n_steps),
+            np.tile([b[1] for b in bounds], w.n_steps))
+    n_nonlinear, n_groups = sum(e.shape[0] for e in g), len(g)
     dU = U[:, 1:] - U[:, :-1]
     for j in range(n_u):
         if cond["rate_step"][j] > 0:
@@ -179,6 +196,10 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
     lbx = np.empty(z.shape[0])
     ubx = np.empty(z.shape[0])
     lbx[:n_x * M], ubx[:n_x * M] = -np.inf, np.inf
+    if not every_step:  # the nodes' states X_1 .. X_M inside the envelope
+        for i, (b_lo, b_hi) in zip(limited_states(model), bounds):
+            lbx[i:n_x * M:n_x] = (b_lo - x0[i]) / x_scale[i]
+            ubx[i:n_x * M:n_x] = (b_hi - x0[i]) / x_scale[i]
     lo, hi = np.array([_tight(*s["limits"][u]) for u in model.input_names]).T
     lbx[n_x * M:] = np.tile((lo - u0) / u_scale, M)
     ubx[n_x * M:] = np.tile((hi - u0) / u_scale, M)
@@ -189,13 +210,17 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
     # g with its nonlinear parts (the intervals' x_end and limited states) zeroed: the rest is
     # linear in z and CasADi's own Jacobian of it is a constant sparse matrix
     g_linear = ca.vertcat(ca.vec(-ca.diag(ca.DM(1 / x_scale)) @ X[:, 1:]),
-                          ca.MX.zeros(n_nonlinear - n_x * M), *g[2:])
+                          ca.MX.zeros(n_nonlinear - n_x * M), *g[n_groups:])
     J_all, _ = local.jac.map(M)(V, *data)
+    if not every_step:
+        J_all = J_all[:n_x, :]
     jac = layout.jacobian(J_all, g_all.shape[0]) + ca.jacobian(g_linear, z)
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g_all.shape[0])
     n_r = r_all.shape[0]
+    lam_limited = (ca.reshape(lam_g[n_x * M:n_x * M + (n_r - n_x) * M], n_r - n_x, M)
+                   if every_step else ca.MX.zeros(n_r - n_x, M))
     lam_r = ca.vertcat(ca.diag(ca.DM(1 / x_scale)) @ ca.reshape(lam_g[:n_x * M], n_x, M),
-                       ca.reshape(lam_g[n_x * M:n_x * M + (n_r - n_x) * M], n_r - n_x, M))
+                       lam_limited)
     H_all = local.hess.map(M)(V, *data, lam_r, lam_f / w.n_steps)
     p = ca.MX.sym("p", 0)
     options = {
@@ -209,6 +234,15 @@ def build(s: dict[str, Any], w: Window, drive: Drive) -> Nlp:
                lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), x_scale=x_scale,
                u_scale=u_scale, u_start=u0,
                inputs=ca.Function("inputs", [z], [per_step_u[:, order]]), options=options)
+
+
+def initial_guess(nlp: Nlp, w: Window, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """z of the states and applied inputs per step x (N, n_x), u (N, n_u), e.g. an earlier
+    answer's: the nodes are the states and inputs at the intervals' last steps."""
+    last = np.arange(1, w.n_intervals + 1) * w.interval - 1
+    zx = (x[last] - w.start.x) / nlp.x_scale
+    zu = (u[last] - nlp.u_start) / nlp.u_scale
+    return np.clip(np.r_[zx.ravel(), zu.ravel()], nlp.lbx, nlp.ubx)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
@@ -22,7 +22,8 @@ from ..compiled.params import condition_values
 from ..core.scenario import model_of
 from ..sim.open_loop import Drive, envelope_violation
 from ..sim.simulate import take_effect
-from .problem import Nlp, Window, build, commands, rollout
+from .problem import (Nlp, Window, build, commands, initial_guess, rollout,
+                      tightened)
 
 #: IPOPT statuses read as an optimum (to IPOPT's tolerance) and as a proof of infeasibility.
 OPTIMAL = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -107,13 +108,35 @@ def interruptible() -> Iterator[list[int]]:
     take_effect(list(dict.fromkeys(noted)), previous)
 
 
-def solve(s: dict[str, Any], w: Window, drive: Drive) -> Solution:
-    """Build and solve the window's NLP; read and check what IPOPT returns."""
-    nlp = build(s, w, drive)
+def solve(s: dict[str, Any], w: Window, drive: Drive,
+          guess: tuple[np.ndarray, np.ndarray] | None = None) -> Solution:
+    """Build and solve the window's NLP; read and check what IPOPT returns.
+
+    First the relaxation with the envelope at the interval nodes only (problem.build): where
+    its optimum meets the envelope, tightened as the full problem's, at every step, it is the
+    full problem's optimum (a relaxation's optimum inside the smaller set is optimal there);
+    only otherwise is the full problem solved, from it. A relaxation found infeasible is the
+    answer: what misses the envelope at the nodes misses it at their steps. guess: the states
+    and inputs per step of an earlier answer to start IPOPT from (default: the start held)."""
+    first = _solve(s, w, drive, False, guess)
+    if first.status == "infeasible" or (first.status == "optimal" and envelope_violation(
+            {**s, "envelope": tightened(s)}, first.x) is None):
+        return first
+    if first.x is not None:
+        guess = (first.x, first.u)
+    second = _solve(s, w, drive, True, guess)
+    return replace(second, iterations=first.iterations + second.iterations,
+                   seconds=first.seconds + second.seconds)
+
+
+def _solve(s: dict[str, Any], w: Window, drive: Drive, every_step: bool,
+           guess: tuple[np.ndarray, np.ndarray] | None) -> Solution:
+    nlp = build(s, w, drive, every_step)
     solver = ca.nlpsol("oracle", "ipopt", nlp.problem, {**IPOPT_OPTIONS, **nlp.options})
     begin = time.perf_counter()
     with interruptible():
-        res = solver(x0=nlp.guess, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        res = solver(x0=nlp.guess if guess is None else initial_guess(nlp, w, *guess),
+                     lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     seconds = time.perf_counter() - begin
     stats = solver.stats()
     ipopt_status, iterations = str(stats["return_status"]), int(stats["iter_count"])
