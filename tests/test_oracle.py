@@ -222,8 +222,9 @@ def test_the_compiled_derivatives_are_casadis(monkeypatch: pytest.MonkeyPatch) -
 @pytest.mark.slow
 def test_the_flyable_ceiling_bisects_over_the_corners(monkeypatch: pytest.MonkeyPatch) -> None:
     """margin --oracle's bisection on a 0.1 s recovery window: Delta 0.45 holds in every corner
-    (nothing leaves the envelope in 0.1 s); with alpha_max below the trim's, Delta 0 fails at
-    its first corner and the rest are cancelled."""
+    (nothing leaves the envelope in 0.1 s: the trim's commands held fly it, replayed); with
+    alpha_max below the trim's, Delta 0.45 and then Delta 0 fail at their first corner (the one
+    that failed first) and no other is started."""
     from concurrent.futures import ThreadPoolExecutor
 
     from ahv_codegen.oracle import recovery
@@ -232,15 +233,16 @@ def test_the_flyable_ceiling_bisects_over_the_corners(monkeypatch: pytest.Monkey
     monkeypatch.setattr(recovery, "RECOVERY", 0.1)
     base = scenarios.load("paper")
     with ThreadPoolExecutor(1) as pool:
-        held = flyable.oracle_ceiling(base, 0.2, (0.0, 0.45), pool, quiet=True)
+        held = flyable.oracle_ceiling(base, 0.2, (0.0, 0.45), pool, 1, quiet=True)
         tight = scenarios.load("paper", {"envelope": {"alpha_max": 0.03}})
-        failed = flyable.oracle_ceiling(tight, 0.2, (0.0, 0.45), pool, quiet=True)
+        failed = flyable.oracle_ceiling(tight, 0.2, (0.0, 0.45), pool, 1, quiet=True)
     assert held["delta_ceiling"] == 0.45 and held["upper_bound"] is None
-    assert len(held["tried"][0]["corners"]) == 64
-    assert all(c["status"] == "optimal" for c in held["tried"][0]["corners"])
+    corners = held["tried"][0]["corners"]
+    assert len(corners) == 64 and all(c["status"] == "feasible" for c in corners)
+    assert all(c["by"] == "replay of the trim's commands held" for c in corners)
     assert failed["delta_ceiling"] is None and failed["upper_bound"] == 0.0
     statuses = [c["status"] for t in failed["tried"] for c in t["corners"]]
-    assert "infeasible" in statuses and len(statuses) < 2 * 64
+    assert statuses == ["infeasible", "infeasible"]
 
 
 def test_the_conditions_oracle_column_is_the_oracles_and_the_ratio_the_controllers(
@@ -342,6 +344,40 @@ def test_a_signal_during_the_solve_is_an_interruption_not_a_failed_answer(
     assert not out.exists() or not any(out.iterdir())
     err = capsys.readouterr().err
     assert "Traceback" not in err and err.count("\n") <= 1
+
+
+@pytest.mark.slow
+def test_a_flyable_window_is_proved_by_its_replay(tmp_path: Path) -> None:
+    """The flyable ceiling's question at Delta = 0.45 (beyond the trim ceiling) in corner 27
+    (+--+--): IPOPT's commands, run through `sim --inputs`, keep the compiled plant inside the
+    envelope at every step of [80, 100] s; given again as a witness they are the proof, after a
+    witness that leaves the envelope (the elevator held at its upper limit) is refused."""
+    from ahv_codegen.oracle.feasible import Witness, flyable
+
+    s = scenarios.load("paper", {"uncertainty": {"delta": 0.45, "signs": json.loads(CORNER_27)}})
+    record, cmd = flyable(s)
+    assert record["status"] == "feasible" and record["by"].startswith("IPOPT, zero cost")
+    assert record["replay"] == "the whole window from the start"
+    scen = tmp_path / "s.toml"
+    scen.write_text(scenarios.dumps(s))
+    path = tmp_path / "inputs.csv"
+    t = 80.0 + 0.001 * np.arange(len(cmd))
+    np.savetxt(path, np.column_stack([t, cmd]), delimiter=",", header="t,eta_c,delta_e",
+               comments="", fmt="%.17g")
+    assert sim(["--scenario", str(scen), "--inputs", str(path), "--t-final", "100",
+                "--out", str(tmp_path / "replay"), "--quiet"]) == 0
+    b, env = _series(tmp_path / "replay"), s["envelope"]
+    assert len(b["t"]) == 20001 and b["t"][-1] == pytest.approx(100.0)
+    assert np.all(np.abs(b["alpha"]) <= env["alpha_max"])
+    assert np.all((b["V"] >= env["V"][0]) & (b["V"] <= env["V"][1]))
+    assert np.all((b["h"] >= env["h"][0]) & (b["h"] <= env["h"][1]))
+
+    banging = cmd.copy()
+    banging[:, 1] = s["limits"]["delta_e"][1]
+    record, again = flyable(s, [Witness("full up elevator", banging), Witness("the answer", cmd)])
+    assert record == {"status": "feasible", "by": "replay of the answer",
+                      "seconds": record["seconds"]}
+    assert again is cmd
 
 
 @pytest.mark.slow

@@ -77,6 +77,16 @@ def rollout(model: ModelDefinition, dt: float, x0: np.ndarray, u: np.ndarray,
     return np.asarray(step(x0, u.T, u.T, drive.p.T, drive.d.T)).T
 
 
+def shooting_states(model: ModelDefinition, dt: float, nodes: np.ndarray, u: np.ndarray,
+                    m: int, drive: Drive) -> np.ndarray:
+    """The states (N, n_x) after each step of each interval of m steps started from its node
+    (nodes (M + 1, n_x)) with the applied inputs u (N, n_u): the trajectory the NLP constrains."""
+    M = len(nodes) - 1
+    step = interval_function(model, dt, 1).mapaccum(m).map(M)
+    x = step(nodes[:-1].T, u.T, u.T, drive.p.T, drive.d.T)  # (n_x, m M), interval-major
+    return np.asarray(x).T
+
+
 def limited_states(model: ModelDefinition) -> tuple[int, ...]:
     """The states the envelope limits (a range or |x| <= limit), in the envelope's order."""
     return tuple(model.state_index(lim.state) for lim in model.envelope if lim.kind != "positive")
@@ -112,6 +122,7 @@ class Nlp:
     u_scale: np.ndarray
     u_start: np.ndarray  # U_0: the inputs last applied before the window
     inputs: ca.Function  # z -> the applied inputs at every step (n_u x N)
+    nodes: ca.Function  # z -> the shooting nodes X_0 .. X_M (n_x x M + 1)
     options: dict[str, ca.Function]  # nlpsol's jac_g, grad_f, hess_lag from compiled.py
 
 
@@ -124,19 +135,19 @@ def lag_state(model: ModelDefinition, act: np.ndarray) -> float:
     return float(act[actuator_slots(model).index(("lag", lagged_index(model)))])
 
 
-def _tight(lo: float, hi: float) -> tuple[float, float]:
-    pad = TIGHTEN * max(abs(lo), abs(hi), 1e-12)
+def _tight(lo: float, hi: float, by: float = TIGHTEN) -> tuple[float, float]:
+    pad = by * max(abs(lo), abs(hi), 1e-12)
     return lo + pad, hi - pad
 
 
-def tightened(s: dict[str, Any]) -> dict[str, Any]:
-    """s's envelope tightened as the NLP constrains it (TIGHTEN)."""
+def tightened(s: dict[str, Any], by: float = TIGHTEN) -> dict[str, Any]:
+    """s's envelope tightened by `by` (relative; default: as the NLP constrains it)."""
     env = dict(s["envelope"])
     for lim in model_of(s).envelope:
         if lim.kind == "range":
-            env[lim.state] = list(_tight(*env[lim.state]))
+            env[lim.state] = list(_tight(*env[lim.state], by))
         elif lim.kind != "positive":
-            env[lim.field] = _tight(-env[lim.field], env[lim.field])[1]
+            env[lim.field] = _tight(-env[lim.field], env[lim.field], by)[1]
     return env
 
 
@@ -233,7 +244,8 @@ def build(s: dict[str, Any], w: Window, drive: Drive, every_step: bool = True) -
                guess=np.zeros(z.shape[0]), lbx=lbx, ubx=ubx,
                lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), x_scale=x_scale,
                u_scale=u_scale, u_start=u0,
-               inputs=ca.Function("inputs", [z], [per_step_u[:, order]]), options=options)
+               inputs=ca.Function("inputs", [z], [per_step_u[:, order]]),
+               nodes=ca.Function("nodes", [z], [X]), options=options)
 
 
 def initial_guess(nlp: Nlp, w: Window, x: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -15,20 +15,28 @@ def window_end(s: dict[str, Any]) -> float:
     return s["uncertainty"]["t_switch"] + RECOVERY
 
 
-def recovery(s: dict[str, Any]) -> dict[str, Any]:
-    """The oracle's record (status, IPOPT's status, seconds; for an optimum the cost and the rms
-    and peak errors) over scenario s's recovery window."""
+def recovery_window(s: dict[str, Any], weights: tuple[float, ...]) -> Any:
+    """The Window over s's recovery window at the default interval, from the trim before the
+    switch (the same for every Delta and corner: p is nominal until the switch)."""
     from ..compiled.params import steps
-    from ..core.scenario import model_of
-    from ..sim.open_loop import drive, trim_start
+    from ..sim.open_loop import trim_start
     from ..sim.simulate import start_trim
     from .problem import Window
-    from .solve import solve
 
     dt, t0 = s["dt"], s["uncertainty"]["t_switch"]
     start = trim_start(s, start_trim(s), steps(t0, dt))
-    w = Window(start, steps(RECOVERY, dt), steps(DEFAULT_INTERVAL, dt), DEFAULT_WEIGHTS)
-    dr = drive(s, start, w.n_steps)
+    return Window(start, steps(RECOVERY, dt), steps(DEFAULT_INTERVAL, dt), weights)
+
+
+def recovery(s: dict[str, Any]) -> dict[str, Any]:
+    """The oracle's record (status, IPOPT's status, seconds; for an optimum the cost and the rms
+    and peak errors) over scenario s's recovery window."""
+    from ..core.scenario import model_of
+    from ..sim.open_loop import drive
+    from .solve import solve
+
+    w = recovery_window(s, DEFAULT_WEIGHTS)
+    dr = drive(s, w.start, w.n_steps)
     sol = solve(s, w, dr)
     out: dict[str, Any] = {"status": sol.status, "ipopt_status": sol.ipopt_status,
                            "iterations": sol.iterations, "solve_seconds": sol.seconds}

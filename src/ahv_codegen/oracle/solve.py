@@ -22,7 +22,7 @@ from ..compiled.params import condition_values
 from ..core.scenario import model_of
 from ..sim.open_loop import Drive, envelope_violation
 from ..sim.simulate import take_effect
-from .problem import (Nlp, Window, build, commands, initial_guess, rollout,
+from .problem import (Nlp, Window, build, commands, initial_guess, rollout, shooting_states,
                       tightened)
 
 #: IPOPT statuses read as an optimum (to IPOPT's tolerance) and as a proof of infeasibility.
@@ -53,6 +53,12 @@ class Solution:
     x: np.ndarray | None = None  # (N, n_x): the state after each step
     u: np.ndarray | None = None  # (N, n_u): the input applied at each step
     cmd: np.ndarray | None = None  # (N, n_u): the commands that apply u
+    #: where IPOPT converged (also when its answer did not hold): the shooting nodes (M + 1,
+    #: n_x) and the states after each step of each interval started from its node (N, n_x),
+    #: the trajectory the NLP constrains, which the plant stepped from the start (x) follows
+    #: only as far as the plant's open-loop instability lets IPOPT's continuity residuals grow
+    nodes: np.ndarray | None = None
+    shooting: np.ndarray | None = None
 
 
 def check(s: dict[str, Any], w: Window, nlp: Nlp, x: np.ndarray, u: np.ndarray,
@@ -113,17 +119,17 @@ def solve(s: dict[str, Any], w: Window, drive: Drive,
     """Build and solve the window's NLP; read and check what IPOPT returns.
 
     First the relaxation with the envelope at the interval nodes only (problem.build): where
-    its optimum meets the envelope, tightened as the full problem's, at every step, it is the
-    full problem's optimum (a relaxation's optimum inside the smaller set is optimal there);
+    its optimum's shooting trajectory (what the full problem constrains) meets the envelope,
+    tightened as the full problem's, at every step, it is the full problem's optimum (a relaxation's optimum inside the smaller set is optimal there);
     only otherwise is the full problem solved, from it. A relaxation found infeasible is the
     answer: what misses the envelope at the nodes misses it at their steps. guess: the states
     and inputs per step of an earlier answer to start IPOPT from (default: the start held)."""
     first = _solve(s, w, drive, False, guess)
-    if first.status == "infeasible" or (first.status == "optimal" and envelope_violation(
-            {**s, "envelope": tightened(s)}, first.x) is None):
+    if first.status == "infeasible" or (first.shooting is not None and envelope_violation(
+            {**s, "envelope": tightened(s)}, first.shooting) is None):
         return first
     if first.x is not None:
-        guess = (first.x, first.u)
+        guess = (first.shooting, first.u)
     second = _solve(s, w, drive, True, guess)
     return replace(second, iterations=first.iterations + second.iterations,
                    seconds=first.seconds + second.seconds)
@@ -151,8 +157,12 @@ def _solve(s: dict[str, Any], w: Window, drive: Drive, every_step: bool,
     cmd = commands(s, w.start, u)
     e = x[:, list(model.output_indices)] - drive.ref
     cost = float(np.mean(e**2 @ np.asarray(w.weights)))
+    nodes = np.asarray(nlp.nodes(res["x"])).T
+    shooting = shooting_states(model, s["dt"], nodes, u, w.interval, drive)
     problem = check(s, w, nlp, x, u, cmd)
     if not np.isfinite(cost) or problem:
         return Solution("failed", ipopt_status, iterations, seconds,
-                        f"the solution does not hold: {problem or 'non-finite cost'}")
-    return Solution("optimal", ipopt_status, iterations, seconds, "", cost, x, u, cmd)
+                        f"the solution does not hold: {problem or 'non-finite cost'}",
+                        None, x, u, cmd, nodes, shooting)
+    return Solution("optimal", ipopt_status, iterations, seconds, "", cost, x, u, cmd, nodes,
+                    shooting)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -283,8 +284,9 @@ def run(config: MarginConfig, *, quiet: bool = False) -> dict[str, Any]:
             if config.oracle:
                 from .flyable import oracle_ceiling
 
-                found["oracle_ceiling"] = oracle_ceiling(base.scenario, config.tol,
-                                                         config.bracket, pool, quiet=quiet)
+                found["oracle_ceiling"] = oracle_ceiling(
+                    base.scenario, config.tol, config.bracket, pool,
+                    config.workers or os.cpu_count() or 1, quiet=quiet)
         except KeyboardInterrupt:
             stop_workers(pool)
             raise
