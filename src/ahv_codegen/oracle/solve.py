@@ -120,8 +120,9 @@ def solve(s: dict[str, Any], w: Window, drive: Drive,
 
     First the relaxation with the envelope at the interval nodes only (problem.build): where
     its optimum's shooting trajectory (what the full problem constrains) meets the envelope,
-    tightened as the full problem's, at every step, it is the full problem's optimum (a relaxation's optimum inside the smaller set is optimal there);
-    only otherwise is the full problem solved, from it. A relaxation found infeasible is the
+    tightened as the full problem's, at every step, it is the full problem's optimum (a
+    relaxation's optimum inside the smaller set is optimal there, whether or not the plant
+    stepped from the start follows it); only otherwise is the full problem solved, from it. A relaxation found infeasible is the
     answer: what misses the envelope at the nodes misses it at their steps. guess: the states
     and inputs per step of an earlier answer to start IPOPT from (default: the start held)."""
     first = _solve(s, w, drive, False, guess)
