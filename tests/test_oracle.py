@@ -396,3 +396,32 @@ def test_the_relaxed_solve_is_the_full_problems_optimum(tmp_path: Path) -> None:
     full = solving._solve(req.scenario, req.window, dr, True, None)
     assert relaxed.status == full.status == "optimal"
     assert relaxed.cost == pytest.approx(full.cost, rel=1e-6)
+
+
+@pytest.mark.slow
+def test_an_open_loop_unstable_corner_is_proved_interval_by_interval(tmp_path: Path) -> None:
+    """Corner 1 (+++++-) at Delta = 0.45: the plant is so unstable open-loop that IPOPT's
+    commands, replayed from the start (`sim --inputs`), leave the envelope before 100 s; each
+    10 ms interval replayed from its shooting node stays inside and meets the next node, and
+    nodes moved by 1e-6 rad of alpha are no such proof."""
+    from ahv_codegen.oracle.feasible import GAP, flies_per_interval
+    from ahv_codegen.oracle.recovery import recovery_window
+    from ahv_codegen.oracle.solve import solve
+    from ahv_codegen.sim.open_loop import drive
+    from ahv_codegen.studies.points import corner_signs
+
+    s = scenarios.load("paper", {"uncertainty": {"delta": 0.45, "signs": list(corner_signs(1, 6))}})
+    w = recovery_window(s, (0.0, 0.0))
+    sol = solve(s, w, drive(s, w.start, w.n_steps))
+    assert sol.ipopt_status == "Solve_Succeeded" and sol.nodes is not None
+    scen, path = tmp_path / "s.toml", tmp_path / "inputs.csv"
+    scen.write_text(scenarios.dumps(s))
+    np.savetxt(path, np.column_stack([80.0 + 0.001 * np.arange(len(sol.cmd)), sol.cmd]),
+               delimiter=",", header="t,eta_c,delta_e", comments="", fmt="%.17g")
+    assert sim(["--scenario", str(scen), "--inputs", str(path), "--t-final", "100",
+                "--out", str(tmp_path / "replay"), "--quiet"]) == 3
+    miss, gap = flies_per_interval(s, w, sol.nodes, sol.u, sol.cmd)
+    assert miss is None and gap <= GAP
+    moved = sol.nodes.copy()
+    moved[1000, 3] += 1e-6
+    assert flies_per_interval(s, w, moved, sol.u, sol.cmd)[1] > GAP
