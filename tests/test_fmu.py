@@ -707,11 +707,13 @@ def test_the_curved_model_exports_its_own_plant_fmu_that_holds_its_own_trim(tmp_
 @pytest.mark.parametrize("name", ["parker", "parker-design"])
 def test_parkers_models_export_their_plant_fmu_alone_valid_and_holding_their_trim(
         tmp_path: Path, name: str) -> None:
-    """A builtin model without a loop: `--model NAME` alone gives its plant FMU (no scenario of
-    another model's lists is asked for); both validators pass it, and the ME FMU started at the
-    model's trim stays there (the vehicle is open-loop unstable: 0.5 s keeps rounding small)."""
-    assert fmu_main(["--out", str(tmp_path), "--model", name]) == 0
+    """The plant without a loop: `--model parker` alone gives its plant FMU (no scenario of
+    another model's lists is asked for); the design model, which has a loop, gives it with
+    `--fmus plant`. Both validators pass it, and the ME FMU started at the model's trim stays
+    there (the vehicle is open-loop unstable: 0.5 s keeps rounding small)."""
     d = load_definition(name)
+    alone = [] if d.loop is None else ["--fmus", "plant"]
+    assert fmu_main(["--out", str(tmp_path), "--model", name, *alone]) == 0
     fmu = tmp_path / f"{d.prefix}_plant.fmu"
     assert sorted(p.name for p in tmp_path.iterdir()) == [fmu.name]
     assert validate_fmu(str(fmu)) == []

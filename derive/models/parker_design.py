@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+from ..model_def import LoopSpec
 from .parker import MODEL as PLANT, ParkerTable, vehicle_equations
 
 
@@ -22,7 +23,14 @@ def equations(m: Any, x: Any, u: Any, p: Any, t: ParkerTable) -> dict[str, Any]:
     return vehicle_equations(m, x, u, p, t, elevator_forces=False)
 
 
-MODEL = replace(PLANT, name="parker-design", prefix="parker_design",
+#: The closed loop's measurements and disturbances are the seed vehicle's (noise on the five
+#: rigid states, additive terms on V', gamma', Q'); the elevator is the lagged input.
+LOOP = LoopSpec(noise_states=("V", "h", "gamma", "theta", "Q"),
+                disturbance=((("V", 1.0),), (("gamma", 1.0),), (("Q", 1.0),)),
+                disturbance_doc="V' [m/s^2], gamma' [rad/s], Q' [rad/s^2]",
+                lagged_input="delta_e")
+
+MODEL = replace(PLANT, name="parker-design", prefix="parker_design", loop=LOOP,
                 summary="Parker et al.'s curve-fit vehicle, control-design model",
                 equations=equations,
                 outputs=tuple(replace(o, degree=r) for o, r in zip(PLANT.outputs, (3, 4))))
