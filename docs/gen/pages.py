@@ -297,11 +297,12 @@ def _oracle_cell(run: dict[str, Any], oracle: dict[str, Any]) -> str:
 
 def oracle_cases(cases: str) -> str:
     """docs/oracle/NAME.json (the oracle) and NAME.CONTROLLER.json (each controller over the same
-    window) as one table; cases: the link from the page to docs/oracle/scenarios."""
+    window) of each case docs/oracle/scenarios/NAME.toml
+    as one table; cases: the link from the page to docs/oracle/scenarios."""
     from ahv_codegen.core import controllers
 
     folder = DOCS / "oracle"
-    names = sorted(p.stem for p in folder.glob("*.json") if "." not in p.stem)
+    names = sorted(p.stem for p in (folder / "scenarios").glob("*.toml"))  # a case: its scenario
     flown = [c for c in controllers.NAMES if any(folder.glob(f"*.{c}.json"))]
     out = ["| case | window [s] | oracle (IPOPT iterations, wall s) | rms V / h | peak V / h | "
            + " | ".join(flown) + " |", "|---|---|---|---|---|" + "---|" * len(flown)]
