@@ -20,6 +20,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..oracle.request import DEFAULT_INTERVAL, RECOVERY
+from ..sim.simulate import held_signals
+from .pool import POLL_SECONDS
 
 
 def corner_flyable(job: tuple[dict[str, Any], int, tuple[Any, ...], Any]
@@ -75,10 +77,15 @@ def oracle_ceiling(base: Mapping[str, Any], tol: float, bracket: tuple[float, fl
         done: list[dict[str, Any]] = []
         failed = False
         while running or (queue and not failed):
-            while queue and not failed and len(running) < workers:
-                c = queue.pop(0)
-                running[executor.submit(corner_flyable, (s, c, witnesses(c, delta), window))] = c
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            with held_signals():  # a signal never lands inside concurrent.futures' locking
+                while queue and not failed and len(running) < workers:
+                    c = queue.pop(0)
+                    running[executor.submit(corner_flyable,
+                                            (s, c, witnesses(c, delta), window))] = c
+            finished: set[Future] = set()
+            while not finished:  # in polls, a signal taking effect between them (pool.gather)
+                with held_signals():
+                    finished, _ = wait(running, POLL_SECONDS, return_when=FIRST_COMPLETED)
             for future in finished:
                 del running[future]
                 record, cmd = future.result()
