@@ -216,3 +216,170 @@ def test_the_fmpy_snippet_runs_the_papers_experiment(tmp_path: Path, monkeypatch
     paper = next(m for m in json.loads((DOCS / "results" / "compare.json").read_text())
                  if m["controller"] == controllers.DEFAULT and m["delta"] == 0.2)
     assert rms_h_after == pytest.approx(paper["rms_h_after"], rel=0.01)
+
+
+# --- numbers quoted in the pages --------------------------------------------------------------
+#
+# A result number (a decimal such as 0.53, 6.2 or 2.3e-5) in a page's prose comes from a
+# `<!-- gen: ... -->` line, or stands inside a block that names where it comes from:
+#
+#     <!-- numbers: docs/results/margin-rbf-dsc.json -->   each number is a value of that file,
+#     ...                                                  to the digits printed
+#     <!-- /numbers -->
+#
+# The source is a committed file (json, csv, toml, txt, md: every number in the block must be
+# one of the file's values rounded as printed), `ahv cruise MODEL...` (the same against what
+# that command prints for each model, which takes a second), a test (`tests/test_x.py::test_name`, which
+# recomputes them), `measured` (a historical measurement: the block says so in words and where
+# it came from), or `spec` (constants and inputs of the model and scenarios, not results).
+# Code, inline code, math, links and HTML comments are not prose. docs/results/ and
+# docs/oracle/ hold what the commands wrote; they are the files, not pages quoting them.
+
+OPEN_NUMBERS, CLOSE_NUMBERS = pages.NUMBERS_OPEN, pages.NUMBERS_CLOSE
+RESULT_NUMBER = re.compile(r"(?<![\w.])(?:\d*\.\d+(?:[eE][-−+]?\d+)?|\d+[eE][-−+]?\d+)(?!\.?\w)(?: ?%)?")
+ANY_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def prose(text: str) -> str:
+    """text without what is not prose (code, inline code, math, link targets, comments)."""
+    for pattern, flags in ((r"```.*?```", re.S), (r"<!--.*?-->", re.S), (r"`[^`\n]*`", 0),
+                           (r"\$\$.*?\$\$", re.S), (r"\$[^$\n]*\$", 0), (r"\]\([^)]*\)", 0),
+                           (r"<[^>\n]*>", 0)):
+        text = re.sub(pattern, "]" if pattern.startswith(r"\]") else " ", text, flags=flags)
+    return text
+
+
+def numbers_in(text: str) -> list[str]:
+    return RESULT_NUMBER.findall(prose(text))
+
+
+def printed_as(value: float, shown: str) -> bool:
+    """value, rounded to the digits of `shown` (0.53, 2.3e-5, 0.016 % of a fraction), is shown
+    (sign aside)."""
+    if shown.endswith("%"):
+        return printed_as(value * 100, shown.rstrip(" %"))
+    mantissa, _, exponent = shown.lower().partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    scale = 10.0 ** int(exponent.replace("−", "-")) if exponent else 1.0
+    return abs(abs(value) - float(mantissa) * scale) <= 0.5 * 10.0 ** -decimals * scale * (1 + 1e-9)
+
+
+def source_values(path: Path) -> list[float]:
+    return [float(x) for x in ANY_NUMBER.findall(path.read_text())]
+
+
+def number_blocks(text: str) -> tuple[list[tuple[str, str]], str, list[str]]:
+    """([(source, block text)], the text outside blocks, problems with the markers)."""
+    blocks, outside, problems = [], [], []
+    source, body = None, []
+    for line in text.splitlines():
+        opened = OPEN_NUMBERS.match(line.strip())
+        if opened:
+            if source is not None:
+                problems.append(f"a numbers block opens inside another ({opened.group(1)})")
+            source, body = opened.group(1), []
+        elif line.strip() == CLOSE_NUMBERS:
+            if source is None:
+                problems.append("a numbers block closes that never opened")
+            else:
+                blocks.append((source, "\n".join(body)))
+            source = None
+        elif source is None:
+            outside.append(line)
+        else:
+            body.append(line)
+    if source is not None:
+        problems.append(f"the numbers block from {source} never closes")
+    return blocks, "\n".join(outside), problems
+
+
+def unbacked_numbers(text: str, root: Path = PROJECT_ROOT) -> list[str]:
+    """Every result number of a page that no generated part, file or test backs (sources
+    relative to root)."""
+    blocks, outside, out = number_blocks(text)
+    out += [f"{n}: not in a generated part or a numbers block" for n in numbers_in(outside)]
+    for source, body in blocks:
+        if source == "spec":
+            continue
+        if source.startswith("measured"):
+            if "measured" not in prose(body).lower():
+                out.append(f"a block of measurements ({source}) that does not say so")
+            continue
+        if source.startswith("ahv cruise "):
+            from ahv_codegen.studies.cruise import cruise_text
+
+            values = [float(x) for name in source.split()[2:]
+                      for x in ANY_NUMBER.findall(cruise_text(name))]
+            out += [f"{n}: not in {source}" for n in numbers_in(body)
+                    if not any(printed_as(v, n) for v in values)]
+            continue
+        path, _, function = source.partition("::")
+        file = root / path
+        if not file.is_file():
+            out.append(f"{source}: no such file")
+        elif function:
+            if not re.search(rf"^def {re.escape(function)}\b", file.read_text(), re.M):
+                out.append(f"{source}: no such test")
+        else:
+            values = source_values(file)
+            out += [f"{n}: not a value of {path}" for n in numbers_in(body)
+                    if not any(printed_as(v, n) for v in values)]
+    return out
+
+
+def page_text(name: str) -> str:
+    """A page's text with its line breaks as spaces and without the numbers markers."""
+    lines = [line for line in (DOCS / name).read_text().splitlines()
+             if not OPEN_NUMBERS.match(line.strip()) and line.strip() != CLOSE_NUMBERS]
+    return " ".join(" ".join(lines).split())
+
+
+def test_the_weak_elevators_input_gains_the_margin_page_quotes_are_the_models() -> None:
+    """docs/commands/margin.md: eig(B_true B_nominal^-1) at corner 27's trim at Delta = 20 %
+    (a trim and two Lie evaluations of the compiled model)."""
+    from ahv_codegen.compiled.model import load_model
+    from ahv_codegen.sim.trim import trim
+    from ahv_codegen.studies.points import corner_signs
+
+    model = load_model()
+    p = 0.2 * np.array(corner_signs(27, model.n_param))
+    x = trim(*model.definition.operating_point, p=p, model=model).state
+    gains = np.linalg.eigvals(model.lie(x, p).B @ np.linalg.inv(model.lie(x).B)).real
+    v, h = sorted(gains, reverse=True)
+    assert f"is {v:.2f} in velocity and {h:.2f} in altitude" in page_text("commands/margin.md")
+
+
+def doc_pages() -> list[Path]:
+    return sorted(p for p in DOCS.rglob("*.md") if p.relative_to(DOCS).parts[0]
+                  not in ("results", "oracle"))
+
+
+def test_no_page_quotes_a_result_number_that_no_file_or_test_backs() -> None:
+    found = [f"{page.relative_to(PROJECT_ROOT)}: {problem}" for page in doc_pages()
+             for problem in unbacked_numbers(page.read_text())]
+    assert found == []
+
+
+def test_a_number_that_nothing_backs_is_found(tmp_path: Path) -> None:
+    """The check above on pages it must refuse: a bare number, a number its file does not hold
+    to the digits printed, a source that is gone, a measurement that does not say so, a block
+    left open; and on what it must let through."""
+    (tmp_path / "r.json").write_text('{"margin": 0.5312, "t": 2.25e3}')
+    assert unbacked_numbers("The margin is 0.53 here.\n") == [
+        "0.53: not in a generated part or a numbers block"]
+    assert unbacked_numbers("`0.53`, $0.53$, ```\n0.53\n``` and [x](a/0.53.md)\n") == []
+    assert unbacked_numbers("<!-- numbers: tests/test_docs.py::test_gone -->\n1.5\n"
+                            "<!-- /numbers -->\n") == ["tests/test_docs.py::test_gone: no such test"]
+    assert unbacked_numbers("<!-- numbers: measured on one machine -->\ntook 1.5 s\n"
+                            "<!-- /numbers -->\n") == [
+        "a block of measurements (measured on one machine) that does not say so"]
+    assert unbacked_numbers("<!-- numbers: spec -->\n0.53\n") == [
+        "the numbers block from spec never closes"]
+    assert printed_as(0.5312, "0.53") and not printed_as(0.5312, "0.54")
+    assert printed_as(2250.0, "2.25e+03") and printed_as(2.3e-5, "2.3e-5")
+    assert not printed_as(2260.0, "2.2e+03")
+    assert printed_as(0.00016, "0.016 %") and not printed_as(0.016, "0.016 %")
+    assert unbacked_numbers("<!-- numbers: r.json -->\n0.531, 2.25e+03 and 0.54\n"
+                            "<!-- /numbers -->\n", tmp_path) == ["0.54: not a value of r.json"]
+    assert unbacked_numbers("<!-- numbers: gone.json -->\n<!-- /numbers -->\n", tmp_path) == [
+        "gone.json: no such file"]

@@ -20,6 +20,11 @@ ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 RESULTS = DOCS / "results"
 MARKER = re.compile(r"^<!-- gen: ([\w-]+)(?: (.+?))? -->$", re.M)
+#: A block of prose quoting numbers opens with `<!-- numbers: SOURCE -->` and closes with
+#: NUMBERS_CLOSE, each on a line of its own inside the paragraph (tests/test_docs.py checks the
+#: numbers against SOURCE); the hook drops both lines so the paragraph stays one.
+NUMBERS_OPEN = re.compile(r"^<!-- numbers: (.+?) -->$")
+NUMBERS_CLOSE = "<!-- /numbers -->"
 
 
 # --- scenario keys ---------------------------------------------------------------------------
@@ -331,7 +336,8 @@ RENDERERS: dict[str, Callable[..., str]] = {
 
 
 def render(markdown: str) -> str:
-    """markdown with every marker replaced; an unknown one is a ValueError."""
+    """markdown with every gen marker replaced and the numbers markers dropped; an unknown gen
+    marker is a ValueError."""
     def one(match: re.Match[str]) -> str:
         name, arg = match.group(1), match.group(2)
         if name not in RENDERERS:
@@ -340,7 +346,9 @@ def render(markdown: str) -> str:
         text = RENDERERS[name](*([arg] if arg else []))
         return f"```text\n$ ahv {arg} --help\n{text}\n```" if name == "help" else text
 
-    return MARKER.sub(one, markdown)
+    kept = [line for line in MARKER.sub(one, markdown).split("\n")
+            if not NUMBERS_OPEN.match(line.strip()) and line.strip() != NUMBERS_CLOSE]
+    return "\n".join(kept)
 
 
 def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
