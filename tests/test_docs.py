@@ -227,8 +227,8 @@ def test_the_fmpy_snippet_runs_the_papers_experiment(tmp_path: Path, monkeypatch
 #     ...                                                  to the digits printed
 #     <!-- /numbers -->
 #
-# The source is a committed file (json, csv, toml, txt, md: every number in the block must be
-# one of the file's values rounded as printed), `ahv cruise MODEL...` (the same against what
+# The source is committed files (json, csv, toml, txt, md, separated by spaces: every number in
+# the block must be one of their values rounded as printed), `ahv cruise MODEL...` (the same against what
 # that command prints for each model, which takes a second), a test (`tests/test_x.py::test_name`, which
 # recomputes them), `measured` (a historical measurement: the block says so in words and where
 # it came from), or `spec` (constants and inputs of the model and scenarios, not results).
@@ -242,7 +242,7 @@ ANY_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
 def prose(text: str) -> str:
     """text without what is not prose (code, inline code, math, link targets, comments)."""
-    for pattern, flags in ((r"```.*?```", re.S), (r"<!--.*?-->", re.S), (r"`[^`\n]*`", 0),
+    for pattern, flags in ((r"```.*?```", re.S), (r"<!--.*?-->", re.S), (r"`[^`]*`", 0),
                            (r"\$\$.*?\$\$", re.S), (r"\$[^$\n]*\$", 0), (r"\]\([^)]*\)", 0),
                            (r"<[^>\n]*>", 0)):
         text = re.sub(pattern, "]" if pattern.startswith(r"\]") else " ", text, flags=flags)
@@ -264,8 +264,8 @@ def printed_as(value: float, shown: str) -> bool:
     return abs(abs(value) - float(mantissa) * scale) <= 0.5 * 10.0 ** -decimals * scale * (1 + 1e-9)
 
 
-def source_values(path: Path) -> list[float]:
-    return [float(x) for x in ANY_NUMBER.findall(path.read_text())]
+def values_of(text: str) -> list[float]:
+    return [float(x) for x in ANY_NUMBER.findall(text)]
 
 
 def number_blocks(text: str) -> tuple[list[tuple[str, str]], str, list[str]]:
@@ -305,25 +305,23 @@ def unbacked_numbers(text: str, root: Path = PROJECT_ROOT) -> list[str]:
             if "measured" not in prose(body).lower():
                 out.append(f"a block of measurements ({source}) that does not say so")
             continue
+        path, _, function = source.partition("::")
+        if function:
+            file = root / path
+            if not file.is_file() or not re.search(rf"^def {re.escape(function)}\b",
+                                                   file.read_text(), re.M):
+                out.append(f"{source}: no such test")
+            continue
         if source.startswith("ahv cruise "):
             from ahv_codegen.studies.cruise import cruise_text
 
-            values = [float(x) for name in source.split()[2:]
-                      for x in ANY_NUMBER.findall(cruise_text(name))]
-            out += [f"{n}: not in {source}" for n in numbers_in(body)
-                    if not any(printed_as(v, n) for v in values)]
-            continue
-        path, _, function = source.partition("::")
-        file = root / path
-        if not file.is_file():
-            out.append(f"{source}: no such file")
-        elif function:
-            if not re.search(rf"^def {re.escape(function)}\b", file.read_text(), re.M):
-                out.append(f"{source}: no such test")
+            values = [v for name in source.split()[2:] for v in values_of(cruise_text(name))]
         else:
-            values = source_values(file)
-            out += [f"{n}: not a value of {path}" for n in numbers_in(body)
-                    if not any(printed_as(v, n) for v in values)]
+            files = [root / name for name in source.split()]
+            out += [f"{f.relative_to(root)}: no such file" for f in files if not f.is_file()]
+            values = [v for f in files if f.is_file() for v in values_of(f.read_text())]
+        out += [f"{n}: not in {source}" for n in numbers_in(body)
+                if not any(printed_as(v, n) for v in values)]
     return out
 
 
@@ -370,6 +368,9 @@ def test_a_number_that_nothing_backs_is_found(tmp_path: Path) -> None:
     assert unbacked_numbers("`0.53`, $0.53$, ```\n0.53\n``` and [x](a/0.53.md)\n") == []
     assert unbacked_numbers("<!-- numbers: tests/test_docs.py::test_gone -->\n1.5\n"
                             "<!-- /numbers -->\n") == ["tests/test_docs.py::test_gone: no such test"]
+    (tmp_path / "s.csv").write_text("t,x\n0.54,1\n")
+    assert unbacked_numbers("<!-- numbers: r.json s.csv -->\n0.531 and 0.54\n"
+                            "<!-- /numbers -->\n", tmp_path) == []
     assert unbacked_numbers("<!-- numbers: measured on one machine -->\ntook 1.5 s\n"
                             "<!-- /numbers -->\n") == [
         "a block of measurements (measured on one machine) that does not say so"]
@@ -380,6 +381,6 @@ def test_a_number_that_nothing_backs_is_found(tmp_path: Path) -> None:
     assert not printed_as(2260.0, "2.2e+03")
     assert printed_as(0.00016, "0.016 %") and not printed_as(0.016, "0.016 %")
     assert unbacked_numbers("<!-- numbers: r.json -->\n0.531, 2.25e+03 and 0.54\n"
-                            "<!-- /numbers -->\n", tmp_path) == ["0.54: not a value of r.json"]
+                            "<!-- /numbers -->\n", tmp_path) == ["0.54: not in r.json"]
     assert unbacked_numbers("<!-- numbers: gone.json -->\n<!-- /numbers -->\n", tmp_path) == [
         "gone.json: no such file"]
