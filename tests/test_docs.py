@@ -347,6 +347,31 @@ def test_the_weak_elevators_input_gains_the_margin_page_quotes_are_the_models() 
     assert f"is {v:.2f} in velocity and {h:.2f} in altitude" in page_text("commands/margin.md")
 
 
+def test_the_elevator_forces_parkers_page_quotes_are_the_plants_at_its_trim() -> None:
+    """docs/parker.md: both models' trims (the elevator in degrees too), the elevator's lift
+    and drag per unit mass at the plant's trim (two trims; the forces in the sources' units, as
+    tests/test_parker_loop.py computes them from a run)."""
+    from ahv_codegen.compiled.model import load_model
+    from ahv_codegen.derive.models.parker import FT, SLUG, TABLE
+    from ahv_codegen.sim.trim import trim
+
+    plant, design = (load_model(name) for name in ("parker", "parker-design"))
+    at, at_design = (trim(*m.definition.operating_point, model=m) for m in (plant, design))
+    de, de_design = at.delta_e, at_design.delta_e
+    a = TABLE.aero
+    qbar_S_over_m = (0.5 * (TABLE.rho0 * FT**3 / SLUG) * (TABLE.V0 / FT) ** 2
+                     * (TABLE.S0 / FT) / (TABLE.m0 * FT / SLUG))
+    lift = qbar_S_over_m * a.CL_de * de * FT
+    drag = qbar_S_over_m * (a.CD_de2 * de**2 + a.CD_de * de) * FT
+    text = page_text("parker.md")
+    for quoted in (f"θ = α = {at.theta:.5f} rad, Φ = {at.Phi:.4f}, δ_e = {de:.4f} rad "
+                   f"({np.degrees(de):.1f}°)", f"θ = {at_design.theta:.5f} rad, Φ = "
+                   f"{at_design.Phi:.4f}, δ_e = {de_design:.4f} rad ({np.degrees(de_design):.1f}°)",
+                   f"= {lift:.2f} m/s² ({lift / FT:.1f} ft/s²)", f"its drag {drag:.2f} m/s²",
+                   f"its h'' = −{lift:.2f} m/s²", f"trims at {np.degrees(de_design):.1f}° of"):
+        assert quoted in text, quoted
+
+
 def doc_pages() -> list[Path]:
     return sorted(p for p in DOCS.rglob("*.md") if p.relative_to(DOCS).parts[0]
                   not in ("results", "oracle"))

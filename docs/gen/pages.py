@@ -184,6 +184,19 @@ def table5(name: str = "compare.json") -> str:
     return "\n".join(out)
 
 
+def runs(name: str) -> str:
+    """A committed compare.json whose runs end early (docs/NAME: Parker's vehicle): per run its
+    status, the time it stopped, the share of steps with the elevator at a limit and its RMS
+    errors over what it flew."""
+    out = ["| controller | Δ | status | flew | δ_e at a limit | rms_V | rms_h |",
+           "|---|---|---|---|---|---|---|"]
+    for m in read_json(DOCS / name):
+        out.append(f"| {m['controller']} | {m['delta'] * 100:g} % | {m['status']} | "
+                   f"{m['steps'] * m['dt']:.3g} s | {m['sat_delta_e'] * 100:.1f} % | "
+                   f"{f4(m['rms_V'])} | {f4(m['rms_h'])} |")
+    return "\n".join(out)
+
+
 #: The paper's peak-error claims for its RBF-DSC (seed section 4): Delta -> (|e_V|, |e_h|) [m/s, m].
 PEAK_CLAIMS = {0.1: (0.05, 0.02), 0.2: (0.08, 0.05)}
 
@@ -331,7 +344,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "exit-code-extras": exit_code_extras,
     "docstring": docstring, "table5": table5, "peaks": peaks, "margins": margins,
     "campaign": campaign, "include": include,
-    "bench": bench, "oracle-cases": oracle_cases, "help": command_help,
+    "runs": runs, "bench": bench, "oracle-cases": oracle_cases, "help": command_help,
 }
 
 
