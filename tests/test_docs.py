@@ -332,19 +332,31 @@ def page_text(name: str) -> str:
     return " ".join(" ".join(lines).split())
 
 
-def test_the_weak_elevators_input_gains_the_margin_page_quotes_are_the_models() -> None:
-    """docs/commands/margin.md: eig(B_true B_nominal^-1) at corner 27's trim at Delta = 20 %
-    (a trim and two Lie evaluations of the compiled model)."""
+def input_gains(corner: int, delta: float) -> list[float]:
+    """eig(B_true B_nominal^-1) at the corner's trim, largest first (a trim and two Lie
+    evaluations of the compiled model)."""
     from ahv_codegen.compiled.model import load_model
     from ahv_codegen.sim.trim import trim
     from ahv_codegen.studies.points import corner_signs
 
     model = load_model()
-    p = 0.2 * np.array(corner_signs(27, model.n_param))
+    p = delta * np.array(corner_signs(corner, model.n_param))
     x = trim(*model.definition.operating_point, p=p, model=model).state
     gains = np.linalg.eigvals(model.lie(x, p).B @ np.linalg.inv(model.lie(x).B)).real
-    v, h = sorted(gains, reverse=True)
+    return sorted(gains, reverse=True)
+
+
+def test_the_weak_elevators_input_gains_the_margin_page_quotes_are_the_models() -> None:
+    """docs/commands/margin.md: the input gains at corner 27's trim at Delta = 20 %."""
+    v, h = input_gains(27, 0.2)
     assert f"is {v:.2f} in velocity and {h:.2f} in altitude" in page_text("commands/margin.md")
+
+
+def test_the_span_of_input_gains_the_closed_loop_page_quotes_is_the_models() -> None:
+    """docs/closed-loop.md: the smallest and largest input gain over the 64 corners at 20 %."""
+    gains = [g for corner in range(64) for g in input_gains(corner, 0.2)]
+    assert (f"eig(B_true B_nom^-1) spans {min(gains):.2f} .. {max(gains):.1f} at Delta = 20 %"
+            in page_text("closed-loop.md"))
 
 
 def test_the_elevator_forces_parkers_page_quotes_are_the_plants_at_its_trim() -> None:
