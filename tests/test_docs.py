@@ -390,7 +390,8 @@ def doc_pages() -> list[Path]:
 
 
 def test_no_page_quotes_a_result_number_that_no_file_or_test_backs() -> None:
-    found = [f"{page.relative_to(PROJECT_ROOT)}: {problem}" for page in doc_pages()
+    """Every page of the site and the README."""
+    found = [f"{page.relative_to(PROJECT_ROOT)}: {problem}" for page in [README, *doc_pages()]
              for problem in unbacked_numbers(page.read_text())]
     assert found == []
 
