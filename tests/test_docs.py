@@ -228,15 +228,18 @@ def test_the_fmpy_snippet_runs_the_papers_experiment(tmp_path: Path, monkeypatch
 #     <!-- /numbers -->
 #
 # The source is committed files (json, csv, toml, txt, md, separated by spaces: every number in
-# the block must be one of their values rounded as printed), `ahv cruise MODEL...` (the same against what
-# that command prints for each model, which takes a second), a test (`tests/test_x.py::test_name`, which
-# recomputes them), `measured` (a historical measurement: the block says so in words and where
-# it came from), or `spec` (constants and inputs of the model and scenarios, not results).
+# the block must be one of their values rounded as printed), `ahv cruise MODEL...` (the same
+# against what that command prints for each model, in a second), a test
+# (`tests/test_x.py::test_name`, which recomputes them), `measured ...` (a past measurement: the
+# block says so in words, the marker where it came from), or `spec` (constants and inputs of the
+# model and scenarios, not results).
 # Code, inline code, math, links and HTML comments are not prose. docs/results/ and
 # docs/oracle/ hold what the commands wrote; they are the files, not pages quoting them.
 
 OPEN_NUMBERS, CLOSE_NUMBERS = pages.NUMBERS_OPEN, pages.NUMBERS_CLOSE
-RESULT_NUMBER = re.compile(r"(?<![\w.])(?:\d*\.\d+(?:[eE][-−+]?\d+)?|\d+[eE][-−+]?\d+)(?!\.?\w)(?: ?%)?")
+#: a decimal or a power of ten, not a part of a dotted name or address (127.0.0.1), with its %
+RESULT_NUMBER = re.compile(r"(?<![\w.])(?:\d*\.\d+(?:[eE][-−+]?\d+)?|\d+[eE][-−+]?\d+)(?!\.?\w)"
+                           r"(?: ?%)?")
 ANY_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
 
@@ -261,7 +264,8 @@ def printed_as(value: float, shown: str) -> bool:
     mantissa, _, exponent = shown.lower().partition("e")
     decimals = len(mantissa.partition(".")[2])
     scale = 10.0 ** int(exponent.replace("−", "-")) if exponent else 1.0
-    return abs(abs(value) - float(mantissa) * scale) <= 0.5 * 10.0 ** -decimals * scale * (1 + 1e-9)
+    half_digit = 0.5 * 10.0 ** -decimals * scale * (1 + 1e-9)
+    return abs(abs(value) - float(mantissa) * scale) <= half_digit
 
 
 def values_of(text: str) -> list[float]:
@@ -376,11 +380,12 @@ def test_the_elevator_forces_parkers_page_quotes_are_the_plants_at_its_trim() ->
     lift = qbar_S_over_m * a.CL_de * de * FT
     drag = qbar_S_over_m * (a.CD_de2 * de**2 + a.CD_de * de) * FT
     text = page_text("parker.md")
+    deg, deg_design = np.degrees(de), np.degrees(de_design)
     for quoted in (f"θ = α = {at.theta:.5f} rad, Φ = {at.Phi:.4f}, δ_e = {de:.4f} rad "
-                   f"({np.degrees(de):.1f}°)", f"θ = {at_design.theta:.5f} rad, Φ = "
-                   f"{at_design.Phi:.4f}, δ_e = {de_design:.4f} rad ({np.degrees(de_design):.1f}°)",
+                   f"({deg:.1f}°)", f"θ = {at_design.theta:.5f} rad, Φ = "
+                   f"{at_design.Phi:.4f}, δ_e = {de_design:.4f} rad ({deg_design:.1f}°)",
                    f"= {lift:.2f} m/s² ({lift / FT:.1f} ft/s²)", f"its drag {drag:.2f} m/s²",
-                   f"its h'' = −{lift:.2f} m/s²", f"trims at {np.degrees(de_design):.1f}° of"):
+                   f"its h'' = −{lift:.2f} m/s²", f"trims at {deg_design:.1f}° of"):
         assert quoted in text, quoted
 
 
@@ -405,7 +410,8 @@ def test_a_number_that_nothing_backs_is_found(tmp_path: Path) -> None:
         "0.53: not in a generated part or a numbers block"]
     assert unbacked_numbers("`0.53`, $0.53$, ```\n0.53\n``` and [x](a/0.53.md)\n") == []
     assert unbacked_numbers("<!-- numbers: tests/test_docs.py::test_gone -->\n1.5\n"
-                            "<!-- /numbers -->\n") == ["tests/test_docs.py::test_gone: no such test"]
+                            "<!-- /numbers -->\n") == [
+        "tests/test_docs.py::test_gone: no such test"]
     (tmp_path / "s.csv").write_text("t,x\n0.54,1\n")
     assert unbacked_numbers("<!-- numbers: r.json s.csv -->\n0.531 and 0.54\n"
                             "<!-- /numbers -->\n", tmp_path) == []
