@@ -11,6 +11,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -361,6 +362,28 @@ def test_the_span_of_input_gains_the_closed_loop_page_quotes_is_the_models() -> 
     gains = [g for corner in range(64) for g in input_gains(corner, 0.2)]
     assert (f"eig(B_true B_nom^-1) spans {min(gains):.2f} .. {max(gains):.1f} at Delta = 20 %"
             in page_text("closed-loop.md"))
+
+
+def test_the_deceleration_the_conditions_page_quotes_is_the_models_and_the_filters() -> None:
+    """docs/commands/conditions.md: V' at cruise with the engine at the throttle's floor (the
+    trim's angles, a trim and one evaluation of the compiled model), and the reference filter's
+    peak rate a0 dV / (r2 - r1) (e^(r1 t*) - e^(r2 t*)) for the -50 and -100 m/s steps."""
+    from ahv_codegen.compiled.model import load_model
+    from ahv_codegen.sim.trim import trim
+
+    paper = tomllib.loads((PROJECT_ROOT / "src/ahv_codegen/scenarios/paper.toml").read_text())
+    floor, a0, a1 = paper["limits"]["eta_c"][0], paper["reference"]["a0"], paper["reference"]["a1"]
+    model = load_model()
+    point = trim(*model.definition.operating_point, model=model)
+    x, u = point.state.copy(), point.input.copy()
+    x[model.definition.state_index("eta")], u[0] = floor, floor
+    decel = -model.dynamics(x, u)[model.definition.state_index("V")]
+    r1, r2 = sorted(np.roots([1.0, a1, a0]).real)  # two real poles
+    t = np.linspace(0.0, 100.0, 100_001)
+    peak = np.max(a0 / (r2 - r1) * (np.exp(r2 * t) - np.exp(r1 * t)))  # per m/s of step
+    assert (f"(η_c = {floor:g}) allows about {decel:.1f} m/s² of deceleration while the paper's "
+            f"reference filter asks up to {50 * peak:.2g} m/s² for −50 m/s and {100 * peak:.2g} "
+            "m/s² for −100 m/s") in page_text("commands/conditions.md")
 
 
 def test_the_elevator_forces_parkers_page_quotes_are_the_plants_at_its_trim() -> None:
