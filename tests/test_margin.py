@@ -75,7 +75,7 @@ def test_the_first_failure_is_the_worst_then_the_earliest() -> None:
                _record(7, "diverged", 12.0), _record(9, "diverged", 4.0), _record(8, "ok")]
     worst = [r["definition"]["point"] for r in m._worst_first(records)]
     assert worst == [9, 7, 5, 3]
-    fail = [m._failure(r) for r in m._worst_first(records)]
+    fail = [m._failure(r, DEFAULT_MODEL) for r in m._worst_first(records)]
     assert fail[0] == {"corner": 9, "label": "x", "status": "diverged",
                        "reason": "|alpha| above limit", "time": 4.0}
     assert fail[2]["reason"].endswith("max_abs_V 1, max_abs_h 900")

@@ -27,6 +27,14 @@ def command_parser(name: str, description: str) -> OneLineParser:
     return OneLineParser(prog=f"ahv {name}", description=description)
 
 
+def add_model_flag(p: argparse.ArgumentParser) -> None:
+    """--model of the commands that fly a loop (sim and the studies)."""
+    from ..derive.models import BUILTIN
+
+    p.add_argument("--model", help=f"model flown: a builtin one ({', '.join(BUILTIN)}) or the "
+                                   "path of a model file (default: the scenario's, ahv)")
+
+
 def quiet_stdout() -> None:
     """Point stdout at /dev/null, so that the interpreter's last flush into a closed pipe does
     not print its own error."""

@@ -10,10 +10,11 @@ from pathlib import Path
 
 from ..core import controllers
 from ..core.errors import InputError, ToolchainError, report
+from ..core.scenario import model_of
 from ..studies.campaign import RunFailed, dask_client, print_table, run_campaign, spec_from_args
 from ..studies.spec import CampaignError
 from . import entry
-from .app import command_parser
+from .app import add_model_flag, command_parser
 
 #: What an interrupted campaign leaves: every finished run's file.
 INTERRUPTED = "finished runs are kept; rerun the same command to resume"
@@ -27,7 +28,7 @@ def parser() -> argparse.ArgumentParser:
                    help="a campaign TOML file (keys: scenario, model, delta, controller, "
                         "t_switch, t_final, corners, samples, seed); flags override its keys")
     p.add_argument("--scenario", help="base scenario: builtin name or TOML file (default: paper)")
-    p.add_argument("--model", help="builtin model flown (default: the scenario's)")
+    add_model_flag(p)
     p.add_argument("--corners", action="store_true", default=None,
                    help="the 2^n sign corners of the model's n uncertainties (the AHV: 64)")
     p.add_argument("--samples", type=int, metavar="N", help="N random points in the box")
@@ -81,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
         if client is not None:
             client.close()
     if not args.quiet:
-        print(print_table(result.summary, out, plots=not args.no_plots), flush=True)
+        print(print_table(result.summary, out, plots=not args.no_plots,
+                          model=model_of(dict(spec.scenario))), flush=True)
     return 0
 
 

@@ -14,7 +14,7 @@ from ..core.atomic import write_atomic
 from ..sim.outputs import check_writable
 from ..studies import conditions
 from . import entry
-from .app import command_parser
+from .app import add_model_flag, command_parser
 
 INTERRUPTED = "nothing written"
 
@@ -26,6 +26,7 @@ def parser() -> argparse.ArgumentParser:
                                      "delay, another flight condition), one at a time, as a "
                                      "markdown table.")
     p.add_argument("--scenario", default="paper", help="base scenario (builtin name or TOML file)")
+    add_model_flag(p)
     p.add_argument("--delta", type=float, help="uncertainty Delta (default: the scenario's)")
     p.add_argument("--controller", nargs="+", default=list(conditions.CONTROLLERS),
                    help=f"controllers (default: {' '.join(conditions.CONTROLLERS)})")
@@ -45,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
             raise scenarios.ScenarioError(f"--controller: got {c!r}; expected one of "
                                           + ", ".join(controllers.NAMES))
     overrides = {} if args.delta is None else {"uncertainty": {"delta": args.delta}}
+    if args.model is not None:
+        overrides["model"] = args.model
     todo = conditions.jobs(args.scenario, overrides, tuple(args.controller))
     if args.out:
         check_writable(args.out)
@@ -55,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
         oracle = {r["condition"]: r for r in conditions.run_all(
             list(first.items()), args.workers, conditions.oracle_condition)}
         windows = conditions.run_all(todo, args.workers, conditions.window_run)
-    table = conditions.markdown(records, tuple(args.controller), oracle, windows)
+    table = conditions.markdown(records, tuple(args.controller), oracle, windows,
+                                scenarios.model_of(todo[0][2]))
     print(table)
     if args.out:
         write_atomic(args.out / "conditions.md", (table + "\n").encode())

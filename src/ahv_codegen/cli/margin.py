@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..studies import margin
 from . import entry
-from .app import command_parser
+from .app import add_model_flag, command_parser
 from .campaign import INTERRUPTED, failure_exit  # noqa: F401 (INTERRUPTED: a margin is campaigns)
 
 
@@ -19,6 +19,7 @@ def parser() -> argparse.ArgumentParser:
                                  "trim ceiling beside it.")
     p.add_argument("--controller", required=True, help="the controller to measure")
     p.add_argument("--scenario", default="paper", help="base scenario: name or TOML file")
+    add_model_flag(p)
     p.add_argument("--tol", type=float, default=margin.DEFAULT_TOL,
                    help=f"bisection tolerance on Delta (default {margin.DEFAULT_TOL:g})")
     p.add_argument("--bracket", type=float, nargs=2, metavar=("LO", "HI"),
@@ -34,7 +35,7 @@ def parser() -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     config = margin.MarginConfig(controller=args.controller, scenario=args.scenario,
-                                 tol=args.tol, bracket=tuple(args.bracket), workers=args.workers,
+                                 model=args.model, tol=args.tol, bracket=tuple(args.bracket), workers=args.workers,
                                  out=args.out, oracle=args.oracle)
     try:
         found = margin.run(config, quiet=args.quiet)

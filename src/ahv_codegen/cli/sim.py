@@ -16,8 +16,8 @@ from ..core import scenario as scenarios
 from ..core.atomic import write_atomic
 from ..core.errors import InputError
 from . import entry
-from .app import command_parser
-from ..derive.models import BUILTIN, DEFAULT
+from .app import add_model_flag, command_parser
+from ..derive.models import DEFAULT
 from ..core.design_rules import broken_rules
 from ..sim.outputs import check_writable, fmt, write_outputs
 from ..compiled.params import step_counts
@@ -39,8 +39,7 @@ def parser() -> argparse.ArgumentParser:
                                  "paper scenario).")
     p.add_argument("--scenario", default="paper",
                    help=f"builtin name ({', '.join(scenarios.builtin_names())}) or a TOML file")
-    p.add_argument("--model", help=f"model flown: a builtin one ({', '.join(BUILTIN)}) or the "
-                                   "path of a model file (default: the scenario's, ahv)")
+    add_model_flag(p)
     p.add_argument("--plant", help="the model the plant integrates, when not the controller's "
                                    "(--model): a builtin name or a model file with its states, "
                                    "inputs and parameters")

@@ -63,6 +63,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from ..core.scenario import model_of
 from ..sim.simulate import held_signals
 from .campaign_summary import print_table, write_plots, write_summary, worst_runs  # noqa: F401
 from .points import (RunSpec, corner_signs, run_batch, run_one, run_series,  # noqa: F401
@@ -217,10 +218,11 @@ def _run_locked(spec: CampaignSpec, out: Path, executor: Executor | Any, workers
                   "run_wall_seconds_total": sum(r["metrics"]["wall_seconds"] for r in records)}
         summary, files = write_summary(out, spec.definition(), records, timing)
         if plots:
-            wanted = worst_runs(summary)
+            model = model_of(dict(spec.scenario))
+            wanted = worst_runs(summary, model)
             series = {r["run"]: r["series"]
                       for r in gather(executor, run_series, [specs[k] for k in wanted])}
-            files += write_plots(out, records, summary, series)
+            files += write_plots(out, records, summary, series, model)
     except KeyboardInterrupt:
         if owned:
             stop_workers(executor)

@@ -29,25 +29,22 @@ from ..core.atomic import write_atomic
 from ..core.scenario import model_of
 from ..core.statuses import STATUSES
 from ..derive.model_def import ModelDefinition
+from ..derive.models import DEFAULT_MODEL
+from . import names
 
-METRICS = ("rms_V", "rms_h", "rms_V_after", "rms_h_after", "max_abs_V", "max_abs_h",
-           "max_abs_V_after", "max_abs_h_after", "tv_eta_c", "tv_delta_e", "guard_steps",
-           "max_abs_V_final", "max_abs_h_final", "sat_eta_c", "sat_delta_e", "osc_delta_e",
-           "osc_line", "rbf_off_grid")
+#: The AHV's metric columns (names.metrics gives any model's).
+METRICS = names.metrics(DEFAULT_MODEL)
 DEFINITION_COLUMNS = ("run", "kind", "point", "label", "delta", "controller", "t_switch")
 OUTCOME_COLUMNS = ("steps", "status", "diverged", "diverged_reason", "diverged_time")
 PERCENTILES = (50, 90, 99)
-SERIES_COLUMNS = ("t", "V", "h", "V_ref", "h_ref", "e_V", "e_h", "eta_c", "delta_e", "alpha")
 GROUP_KEYS = ("delta", "controller", "t_switch")
-LOST_METRICS = ("max_abs_V", "max_abs_h", "max_abs_V_final", "max_abs_h_final", "rms_V_after",
-                "rms_h_after")  # the errors a lost-track bound is set on ([track] peak_*, final_*)
 DIVERGED = "diverged"  # how a value that ranks as +infinity is written
 
 
 def csv_columns(model: ModelDefinition) -> tuple[str, ...]:
     """summary.csv's header: one column per uncertain parameter of model (d_m -> p_m)."""
     params = tuple(f"p_{n.removeprefix('d_')}" for n in model.param_names)
-    return (*DEFINITION_COLUMNS, *params, *METRICS, *OUTCOME_COLUMNS)
+    return (*DEFINITION_COLUMNS, *params, *names.metrics(model), *OUTCOME_COLUMNS)
 
 
 def identical_note(model: ModelDefinition) -> str:
@@ -85,9 +82,10 @@ def _cell(value: Any) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
-def csv_row(record: Mapping[str, Any]) -> list[str]:
+def csv_row(record: Mapping[str, Any], model: ModelDefinition = DEFAULT_MODEL) -> list[str]:
     d, m, stop = record["definition"], record["metrics"], record["divergence"]
-    values = [d[k] for k in DEFINITION_COLUMNS] + list(d["p"]) + [m.get(k) for k in METRICS]
+    values = [d[k] for k in DEFINITION_COLUMNS] + list(d["p"]) + [m.get(k) for k in
+                                                                   names.metrics(model)]
     values += [m["steps"], status(record), m["diverged"], stop and stop["reason"],
                stop and stop["time"]]
     return [_cell(v) for v in values]
@@ -98,7 +96,7 @@ def summary_csv(records: Sequence[Mapping[str, Any]], model: ModelDefinition) ->
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(csv_columns(model))
     for record in sorted(records, key=lambda r: r["run"]):
-        writer.writerow(csv_row(record))
+        writer.writerow(csv_row(record, model))
     return buffer.getvalue()
 
 
@@ -149,11 +147,12 @@ def _metric(records: Sequence[Mapping[str, Any]], name: str) -> dict[str, Any]:
     return out
 
 
-def metric_aggregates(records: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+def metric_aggregates(records: Sequence[Mapping[str, Any]],
+                      model: ModelDefinition = DEFAULT_MODEL) -> dict[str, Any] | None:
     """Each metric present in a record, over every run (diverged = worst, null = listed)."""
     if not records:
         return None
-    present = [name for name in METRICS if any(name in r["metrics"] for r in records)]
+    present = [name for name in names.metrics(model) if any(name in r["metrics"] for r in records)]
     return {name: _metric(records, name) for name in present}
 
 
@@ -161,8 +160,11 @@ def _entry(record: Mapping[str, Any]) -> dict[str, Any]:
     return {"run": record["run"], "case": describe(record), "p": record["definition"]["p"]}
 
 
-def failed_runs(records: Sequence[Mapping[str, Any]]) -> dict[str, list[dict[str, Any]]]:
-    """Diverged (reason, time), lost (the error metrics) and oscillating (osc_delta_e) runs."""
+def failed_runs(records: Sequence[Mapping[str, Any]], model: ModelDefinition = DEFAULT_MODEL
+                ) -> dict[str, list[dict[str, Any]]]:
+    """Diverged (reason, time), lost (the error metrics) and oscillating (osc_<lagged input>)
+    runs."""
+    osc = f"osc_{names.lagged(model)}"
     out: dict[str, list[dict[str, Any]]] = {"diverged": [], "lost": [], "oscillating": []}
     for r in records:
         kind, m = status(r), r["metrics"]
@@ -170,9 +172,9 @@ def failed_runs(records: Sequence[Mapping[str, Any]]) -> dict[str, list[dict[str
             stop = r["divergence"] or {}
             out[kind].append({**_entry(r), "reason": stop.get("reason"), "time": stop.get("time")})
         elif kind == "lost":
-            out[kind].append({**_entry(r), **{k: m.get(k) for k in LOST_METRICS}})
+            out[kind].append({**_entry(r), **{k: m.get(k) for k in names.lost_metrics(model)}})
         elif kind == "oscillating":
-            out[kind].append({**_entry(r), "osc_delta_e": m.get("osc_delta_e")})
+            out[kind].append({**_entry(r), osc: m.get(osc)})
     return out
 
 
@@ -188,11 +190,12 @@ def identical_classes(records: Sequence[Mapping[str, Any]], model: ModelDefiniti
     return [rs for rs in classes.values() if len(rs) > 1]
 
 
-def _largest_difference(records: Sequence[Mapping[str, Any]]) -> float | None:
+def _largest_difference(records: Sequence[Mapping[str, Any]], model: ModelDefinition
+                        ) -> float | None:
     """The largest relative difference of a metric between runs of one class (rounding only
     if the model really is the same)."""
     worst = 0.0
-    for name in METRICS:
+    for name in names.metrics(model):
         values = [r["metrics"].get(name) for r in records]
         if any(v is None for v in values):
             continue
@@ -206,7 +209,7 @@ def identical_corners(records: Sequence[Mapping[str, Any]], model: ModelDefiniti
                       ) -> list[dict[str, Any]]:
     return [{"runs": [r["run"] for r in rs], "labels": [r["definition"]["label"] for r in rs],
              "statuses": [status(r) for r in rs],
-             "largest_relative_metric_difference": _largest_difference(rs)}
+             "largest_relative_metric_difference": _largest_difference(rs, model)}
             for rs in identical_classes(records, model)]
 
 
@@ -225,16 +228,16 @@ def aggregates(definition: Mapping[str, Any], records: Sequence[Mapping[str, Any
     campaign = {k: v for k, v in definition.items() if k != "scenario"}
     campaign["scenario"] = definition["scenario"]["name"]
     model = model_of(definition["scenario"])
-    failed = failed_runs(records)
+    failed = failed_runs(records, model)
     same = identical_corners(records, model)
 
     def group(key: tuple, rs: list) -> dict[str, Any]:
-        f = failed_runs(rs)
+        f = failed_runs(rs, model)
         return {**dict(zip(GROUP_KEYS, key)), "runs": len(rs), "status_counts": _counts(rs),
                 "diverged": len(f["diverged"]),
                 **{f"{k}_runs": [e["run"] for e in v] for k, v in f.items()},
                 "distinct_models": len(rs) - sum(len(c) - 1 for c in identical_classes(rs, model)),
-                "metrics": metric_aggregates(rs)}
+                "metrics": metric_aggregates(rs, model)}
 
     return {
         "campaign": campaign, "runs": len(records), "status_counts": _counts(records),
@@ -244,7 +247,7 @@ def aggregates(definition: Mapping[str, Any], records: Sequence[Mapping[str, Any
         "metrics_over": ("every run; a diverged run ranks above every finished run "
                          "(\"diverged\"); null = no data, listed in null_runs, not ranked; "
                          "percentiles: order statistics, index rounded up; worst = largest"),
-        "metrics": metric_aggregates(records),
+        "metrics": metric_aggregates(records, model),
         "groups": [group(key, rs) for key, rs in groups.items()],
     }
 
@@ -265,11 +268,13 @@ def write_summary(out: Path, definition: Mapping[str, Any], records: Sequence[Ma
 LATE_S = 10.0
 
 
-def _plot_cases(summary: Mapping[str, Any]) -> list[tuple[str, int, str]]:
-    """(file, run, why): the worst finished rms_V / rms_h and the first diverged and lost run
-    (the oscillating one is picked from its trajectory: see sustained_oscillation)."""
+def _plot_cases(summary: Mapping[str, Any], model: ModelDefinition
+                ) -> list[tuple[str, int, str]]:
+    """(file, run, why): the worst finished rms_<output> of each output and the first diverged
+    and lost run (the oscillating one is picked from its trajectory: see
+    sustained_oscillation)."""
     cases = []
-    for m in ("rms_V", "rms_h"):
+    for m in (f"rms_{y}" for y in names.outputs(model)):
         run = (summary["metrics"] or {}).get(m, {}).get("worst_not_diverged_run")
         if run is not None:
             cases.append((f"worst_{m}.png", run, f"worst {m} (not diverged)"))
@@ -279,31 +284,33 @@ def _plot_cases(summary: Mapping[str, Any]) -> list[tuple[str, int, str]]:
     return cases
 
 
-def worst_runs(summary: Mapping[str, Any]) -> list[int]:
+def worst_runs(summary: Mapping[str, Any], model: ModelDefinition = DEFAULT_MODEL) -> list[int]:
     """The runs whose trajectories are simulated again: those plotted and every oscillating run
     (the candidates for the most sustained oscillation)."""
     oscillating = [e["run"] for e in summary["oscillating_runs"]]
-    return list(dict.fromkeys([run for _, run, _ in _plot_cases(summary)] + oscillating))
+    return list(dict.fromkeys([run for _, run, _ in _plot_cases(summary, model)] + oscillating))
 
 
-def sustained_oscillation(series: Mapping[str, Any], late: float = LATE_S) -> float:
-    """Total variation of delta_e per second over the last `late` seconds of the trajectory
-    [rad/s]: a ring that has died out leaves about nothing, a limit cycle its whole rate (the
-    osc_delta_e metric takes the largest window after the switch, which a long ring also fills)."""
+def sustained_oscillation(series: Mapping[str, Any], late: float = LATE_S,
+                          lagged: str = names.lagged(DEFAULT_MODEL)) -> float:
+    """Total variation of the lagged input (the AHV: delta_e) per second over the last `late`
+    seconds of the trajectory: a ring that has died out leaves about nothing, a limit cycle its
+    whole rate (the osc_<lagged> metric takes the largest window after the switch, which a long
+    ring also fills)."""
     import numpy as np
 
-    t, x = np.asarray(series["t"], float), np.asarray(series["delta_e"], float)
+    t, x = np.asarray(series["t"], float), np.asarray(series[lagged], float)
     keep = t >= t[-1] - late
     span = t[keep][-1] - t[keep][0] if keep.sum() > 1 else 0.0
     return float(np.sum(np.abs(np.diff(x[keep]))) / span) if span > 0 else 0.0
 
 
-def _most_sustained(summary: Mapping[str, Any], series: Mapping[int, Mapping[str, Any]]
-                    ) -> list[tuple[str, int, str]]:
+def _most_sustained(summary: Mapping[str, Any], series: Mapping[int, Mapping[str, Any]],
+                    lagged: str = names.lagged(DEFAULT_MODEL)) -> list[tuple[str, int, str]]:
     runs = [e["run"] for e in summary["oscillating_runs"]]
     if not runs:
         return []
-    best = max(runs, key=lambda r: (sustained_oscillation(series[r]), -r))
+    best = max(runs, key=lambda r: (sustained_oscillation(series[r], lagged=lagged), -r))
     return [("most_oscillating.png", best, "the oscillating run most sustained at the end")]
 
 
@@ -314,13 +321,18 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _histograms(records: Sequence[Mapping[str, Any]], plt: Any, np: Any) -> Any:
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+def _histograms(records: Sequence[Mapping[str, Any]], model: ModelDefinition, plt: Any,
+                np: Any) -> Any:
+    ys = names.outputs(model)
+    fig, axes = plt.subplots(1, len(ys), figsize=(5.5 * len(ys), 4), layout="constrained",
+                             squeeze=False)
+    axes = axes[0]
     kept = [r for r in records if status(r) != "diverged"]
     groups: dict[tuple, list] = {}
     for r in kept:
         groups.setdefault(tuple(r["definition"][k] for k in GROUP_KEYS), []).append(r)
-    for ax, name, unit in zip(axes, ("rms_V", "rms_h"), ("m/s", "m")):
+    for ax, y in zip(axes, ys):
+        name, unit = f"rms_{y}", model.unit_of(y)
         values = np.array([r["metrics"][name] for r in kept], dtype=float)
         logscale = values.size and values.min() > 0 and values.max() > 20 * values.min()
         if logscale:
@@ -342,12 +354,16 @@ def _histograms(records: Sequence[Mapping[str, Any]], plt: Any, np: Any) -> Any:
     return fig
 
 
-def _trajectory(record: Mapping[str, Any], series: Mapping[str, Any], why: str, plt: Any,
-                np: Any) -> Any:
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
+def _trajectory(record: Mapping[str, Any], series: Mapping[str, Any], why: str,
+                model: ModelDefinition, plt: Any, np: Any) -> Any:
+    ys, us = names.outputs(model), model.input_names
+    fig, axes = plt.subplots(len(ys) + len(us), 1, figsize=(9, 2.25 * (len(ys) + len(us))),
+                             sharex=True, layout="constrained")
     t = np.asarray(series["t"])
-    rows = (("e_V", 1.0, "e_V [m/s]"), ("e_h", 1.0, "e_h [m]"), ("eta_c", 1.0, "eta_c [-]"),
-            ("delta_e", 180 / np.pi, "delta_e [deg]"))
+    rows = [(f"e_{y}", 1.0, f"e_{y} [{model.unit_of(y)}]") for y in ys]
+    for u in us:
+        scale, unit = names.plotted(model, u)
+        rows.append((u, scale, f"{u} [{unit}]"))
     for ax, (name, scale, label) in zip(axes, rows):
         ax.plot(t, np.asarray(series[name]) * scale, linewidth=1.0)
         ax.axvline(record["definition"]["t_switch"], color="grey", linestyle="--", linewidth=0.8)
@@ -358,14 +374,18 @@ def _trajectory(record: Mapping[str, Any], series: Mapping[str, Any], why: str, 
     kind = status(record)
     note = f"; diverged: {record['divergence']['reason']}" if m["diverged"] else (
         f"; {kind}" if kind != "ok" else "")
-    fig.suptitle(f"{why}: run {record['run']}, {describe(record)}\nrms_V = {m['rms_V']:.4g} m/s, "
-                 f"rms_h = {m['rms_h']:.4g} m{note}; delta_e oscillation in the last "
-                 f"{LATE_S:g} s: {sustained_oscillation(series):.3g} rad/s", fontsize=10)
+    lag = names.lagged(model)
+    rms = ", ".join(f"rms_{y} = {m[f'rms_{y}']:.4g} {model.unit_of(y)}" for y in ys)
+    fig.suptitle(f"{why}: run {record['run']}, {describe(record)}\n{rms}{note}; {lag} "
+                 f"oscillation in the last {LATE_S:g} s: "
+                 f"{sustained_oscillation(series, lagged=lag):.3g} {model.unit_of(lag)}/s",
+                 fontsize=10)
     return fig
 
 
 def write_plots(out: Path, records: Sequence[Mapping[str, Any]], summary: Mapping[str, Any],
-                series: Mapping[int, Mapping[str, Any]]) -> list[Path]:
+                series: Mapping[int, Mapping[str, Any]],
+                model: ModelDefinition = DEFAULT_MODEL) -> list[Path]:
     """plots/hist_rms.png and the worst trajectories (series: time series keyed by run)."""
     import matplotlib
 
@@ -376,9 +396,10 @@ def write_plots(out: Path, records: Sequence[Mapping[str, Any]], summary: Mappin
     folder = out / "plots"
     folder.mkdir(exist_ok=True)
     by_run = {r["run"]: r for r in records}
-    figures = [("hist_rms.png", _histograms(records, plt, np))]
-    for name, run, why in _plot_cases(summary) + _most_sustained(summary, series):
-        figures.append((name, _trajectory(by_run[run], series[run], why, plt, np)))
+    figures = [("hist_rms.png", _histograms(records, model, plt, np))]
+    for name, run, why in (_plot_cases(summary, model)
+                           + _most_sustained(summary, series, names.lagged(model))):
+        figures.append((name, _trajectory(by_run[run], series[run], why, model, plt, np)))
     files = []
     for name, fig in figures:
         files.append(_save(fig, folder / name))
@@ -394,7 +415,9 @@ def shown(value: Any, width: int = 0) -> str:
     return f"{text:>{width}}"
 
 
-def _failure_lines(summary: Mapping[str, Any]) -> list[str]:
+def _failure_lines(summary: Mapping[str, Any], model: ModelDefinition) -> list[str]:
+    ys, lag = names.outputs(model), names.lagged(model)
+    osc = f"osc_{lag}"
     lines = []
     for kind in ("diverged", "lost", "oscillating"):
         entries = summary[f"{kind}_runs"]
@@ -402,11 +425,13 @@ def _failure_lines(summary: Mapping[str, Any]) -> list[str]:
             if kind == "diverged":
                 why = f"{e['reason']} at t = {shown(e['time'])} s"
             elif kind == "lost":
-                why = (f"max |e_V| {shown(e['max_abs_V'])} m/s, max |e_h| "
-                       f"{shown(e['max_abs_h'])} m; in the final window "
-                       f"{shown(e['max_abs_V_final'])} m/s, {shown(e['max_abs_h_final'])} m")
+                peaks = ", max ".join(f"|e_{y}| {shown(e[f'max_abs_{y}'])} {model.unit_of(y)}"
+                                      for y in ys)
+                final = ", ".join(f"{shown(e[f'max_abs_{y}_final'])} {model.unit_of(y)}"
+                                  for y in ys)
+                why = f"max {peaks}; in the final window {final}"
             else:
-                why = f"osc_delta_e = {shown(e['osc_delta_e'])} rad/s"
+                why = f"{osc} = {shown(e[osc])} {model.unit_of(lag)}/s"
             lines.append(f"{kind}: run {e['run']} ({e['case']}): {why}")
         if len(entries) > 10:
             lines.append(f"... and {len(entries) - 10} more {kind} (summary.json)")
@@ -423,8 +448,12 @@ def _identical_line(summary: Mapping[str, Any]) -> list[str]:
     return [f"identical corners (the same run: {note}): runs {shown_pairs}{more}"]
 
 
-def print_table(summary: Mapping[str, Any], out: Path, plots: bool = True) -> str:
+def print_table(summary: Mapping[str, Any], out: Path, plots: bool = True,
+                model: ModelDefinition = DEFAULT_MODEL) -> str:
     """The stdout report: one line per group, worst cases with their runs, every failure."""
+    rms = [f"rms_{y}" for y in names.outputs(model)]
+    wide = {n: max(13, len(n) + 8) for n in rms}
+    p99 = {n: max(11, len(n) + 6) for n in rms}
     t = summary["timing"]
     c = summary["status_counts"]
     rate = f", {t['runs_per_second']:.2f} runs/s" if t["runs_per_second"] else ""
@@ -433,16 +462,16 @@ def print_table(summary: Mapping[str, Any], out: Path, plots: bool = True) -> st
              f"{t['executor']}{rate}; {c['diverged']} diverged, {c['lost']} lost, "
              f"{c['oscillating']} oscillating",
              f"{'controller':16}{'Delta':>8}{'t_switch':>10}{'runs':>6}{'models':>7}{'div.':>6}"
-             f"{'lost':>6}{'osc.':>6}{'worst rms_V':>13}{'(run)':>7}{'worst rms_h':>13}"
-             f"{'(run)':>7}{'p99 rms_V':>11}{'p99 rms_h':>11}"]
+             f"{'lost':>6}{'osc.':>6}"
+             + "".join(f"{'worst ' + n:>{wide[n]}}{'(run)':>7}" for n in rms)
+             + "".join(f"{'p99 ' + n:>{p99[n]}}" for n in rms)]
     for g in summary["groups"]:
         m, gc = g["metrics"], g["status_counts"]
-        tail = (f"{shown(m['rms_V']['worst'], 13)}{m['rms_V']['worst_run']:7d}"
-                f"{shown(m['rms_h']['worst'], 13)}{m['rms_h']['worst_run']:7d}"
-                f"{shown(m['rms_V']['p99'], 11)}{shown(m['rms_h']['p99'], 11)}")
+        tail = ("".join(f"{shown(m[n]['worst'], wide[n])}{m[n]['worst_run']:7d}" for n in rms)
+                + "".join(shown(m[n]['p99'], p99[n]) for n in rms))
         lines.append(f"{g['controller']:16}{g['delta']:>8g}{g['t_switch']:>10g}{g['runs']:>6}"
                      f"{g['distinct_models']:>7}{gc['diverged']:>6}{gc['lost']:>6}"
                      f"{gc['oscillating']:>6}{tail}")
-    lines += _failure_lines(summary) + _identical_line(summary)
+    lines += _failure_lines(summary, model) + _identical_line(summary)
     lines.append(f"wrote {out}/summary.csv, summary.json, runs/" + (", plots/" if plots else ""))
     return "\n".join(lines)

@@ -2,10 +2,15 @@
 time, as a table (the command: `ahv conditions`).
 
 Each condition is a set of scenario keys over the base scenario (default: the paper's, at its
-Delta and signs): reference steps of +-50 and +-100 m/s alone and +-200 and +-500 m alone,
-sensor noise, a 20 ms elevator lag, rate limits, a 10 ms measurement delay, and a start at
-another flight condition. Every run is an ordinary closed-loop run; its status is that of
-metrics.json (ok, oscillating, lost, diverged).
+Delta and signs): for the AHV, reference steps of +-50 and +-100 m/s alone and +-200 and +-500 m
+alone, sensor noise, a 20 ms elevator lag, rate limits, a 10 ms measurement delay, and a start
+at another flight condition (CONDITIONS). Another model's rows (model_conditions) are sized
+from its base scenario: each output's step alone at 1 and 2 times the base step, both signs;
+noise of 1 % of each noise state's scale; a 20 ms lag of its lagged input; each input's rate
+limited to its scale per second; a 10 ms measurement delay (whole steps); all of them at once.
+A start elsewhere has no row there: where another model may start is not in its definition.
+Every run is an ordinary closed-loop run; its status is that of metrics.json (ok, oscillating,
+lost, diverged).
 """
 
 from __future__ import annotations
@@ -14,9 +19,12 @@ from typing import Any
 
 from ..core import controllers
 from ..core import scenario as scenarios
+from ..core.model_scenario import scale_of
+from ..derive.model_def import ModelDefinition
+from ..derive.models import DEFAULT_MODEL
 from ..sim.outputs import fmt
+from . import names
 from .pool import gather, process_pool, stop_workers
-from .spec import paper_vehicle_only
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
@@ -41,6 +49,44 @@ CONDITIONS: dict[str, dict[str, Any]] = {
         "initial": {"V": 3000.0, "h": 30000.0}, "envelope": {"V": [2500.0, 6000.0]}},
 }
 CONTROLLERS = controllers.PAPER
+#: Another model's rows: the lag of its lagged input [rad/s] (20 ms), the measurement delay [s],
+#: the noise as a fraction of each noise state's scale.
+LAG_BANDWIDTH, DELAY, NOISE_FRACTION = 50.0, 0.01, 0.01
+
+
+def model_conditions(model: ModelDefinition, base: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The rows of a model that is not the paper's vehicle, sized from its base scenario."""
+    ys, lag = names.outputs(model), names.lagged(model)
+    steps = {y: base["reference"][f"d{y}"] or 0.1 * scale_of(model, y) for y in ys}
+    unit = {q: model.unit_of(q) for q in (*ys, *model.input_names)}
+    still = {f"d{y}": 0.0 for y in ys}
+    rows: dict[str, dict[str, Any]] = {
+        "base scenario (" + ", ".join(f"{y} {base['reference'][f'd{y}']:+.3g} {unit[y]}"
+                                      for y in ys) + " steps)": {}}
+    for y, step in steps.items():
+        for k in (1, -1, 2, -2):
+            rows[f"{y} step {k * step:+.3g} {unit[y]}"] = {
+                "reference": {**still, f"d{y}": k * step}}
+    noise = {"seed": 1, **{n: NOISE_FRACTION * scale_of(model, n)
+                           for n in model.loop.noise_states}}
+    lagged = {f"{lag}_bandwidth": LAG_BANDWIDTH}
+    rates = {f"{u}_rate": scale_of(model, u) for u in model.input_names}
+    delay = base["dt"] * max(1, round(DELAY / base["dt"]))
+    rows["sensor noise (1 % of each noise state's scale)"] = {"noise": noise}
+    rows[f"{lag} lag {1000 / LAG_BANDWIDTH:g} ms"] = {"actuators": lagged}
+    rows["rate limits " + ", ".join(f"{u} {scale_of(model, u):.3g} {unit[u]}/s"
+                                    for u in model.input_names)] = {"actuators": rates}
+    rows[f"measurement delay {1000 * delay:g} ms"] = {"delay": {"measurement": delay}}
+    rows["noise, lag, rate limits, delay"] = {"noise": noise, "delay": {"measurement": delay},
+                                              "actuators": {**lagged, **rates}}
+    return rows
+
+
+def conditions_of(base: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The rows of the base scenario's model: the AHV's (and its variants') CONDITIONS, else
+    model_conditions."""
+    model = scenarios.model_of(base)
+    return CONDITIONS if scenarios.same_vehicle(model) else model_conditions(model, base)
 
 
 def run_condition(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
@@ -71,61 +117,70 @@ def window_run(job: tuple[str, str, dict[str, Any]]) -> dict[str, Any]:
     return run_condition((condition, controller, s))
 
 
-def ratio_text(run: dict[str, Any], oracle: dict[str, Any]) -> str:
-    """'; x a, b the oracle's rms (V, h)' for a run that flew the window, '' otherwise."""
+def ratio_text(run: dict[str, Any], oracle: dict[str, Any],
+               model: ModelDefinition = DEFAULT_MODEL) -> str:
+    """'; x a, b the oracle's rms (per output: V, h)' for a run that flew the window, ''
+    otherwise."""
     if oracle["status"] != "optimal" or run["status"] == "diverged":
         return ""
     ratios = [run[f"rms_{y}_after"] / oracle[f"rms_{y}"] if oracle[f"rms_{y}"] > 0 else None
-              for y in ("V", "h")]
+              for y in names.outputs(model)]
     return "; rms x " + ", ".join(fmt(r, ".3g").strip() for r in ratios) + " the oracle's"
 
 
-def oracle_cell(oracle: dict[str, Any]) -> str:
+def _peaks(record: dict[str, Any], model: ModelDefinition) -> str:
+    """'peak 1.2 m/s, 3.4 m': the largest error of each output."""
+    return "peak " + ", ".join(f"{record[f'max_abs_{y}']:.2g} {model.unit_of(y)}"
+                               for y in names.outputs(model))
+
+
+def oracle_cell(oracle: dict[str, Any], model: ModelDefinition = DEFAULT_MODEL) -> str:
     if oracle["status"] != "optimal":
         return f"{oracle['status']} ({oracle['ipopt_status']})"
-    return (f"peak {oracle['max_abs_V']:.2g} m/s, {oracle['max_abs_h']:.2g} m; "
-            f"RMS {oracle['rms_V']:.2g}, {oracle['rms_h']:.2g}")
+    return (f"{_peaks(oracle, model)}; RMS "
+            + ", ".join(f"{oracle[f'rms_{y}']:.2g}" for y in names.outputs(model)))
 
 
 def jobs(base: str, overrides: dict[str, Any], controllers: tuple[str, ...]
          ) -> list[tuple[str, str, dict[str, Any]]]:
     """(condition, controller, resolved scenario) of each cell."""
-    refusal = paper_vehicle_only(scenarios.load(base, overrides))
-    if refusal:
-        raise scenarios.ScenarioError(refusal)
+    rows = conditions_of(scenarios.load(base, overrides))
     return [(condition, controller,
              scenarios.load(base, {**overrides, **keys, "controller": controller}))
-            for condition, keys in CONDITIONS.items() for controller in controllers]
+            for condition, keys in rows.items() for controller in controllers]
 
 
-def cell(record: dict[str, Any]) -> str:
+def cell(record: dict[str, Any], model: ModelDefinition = DEFAULT_MODEL) -> str:
     """One table cell: the status, and the peak errors or when and how the run diverged."""
     if record["status"] == "diverged":
         d = record["divergence"]
         return f"diverged at {d['time']:.1f} s ({d['reason']})"
-    text = (f"{record['status']}: peak {record['max_abs_V']:.2g} m/s, {record['max_abs_h']:.2g} m;"
-            f" RMS after {fmt(record['rms_V_after'], '.2g')}, {fmt(record['rms_h_after'], '.2g')}")
-    saturated = [f"{name} {record[key]:.1%}" for name, key in (("eta_c", "sat_eta_c"),
-                                                              ("delta_e", "sat_delta_e"))
-                 if record[key] >= 0.001]
+    ys = names.outputs(model)
+    text = (f"{record['status']}: {_peaks(record, model)}; RMS after "
+            + ", ".join(fmt(record[f"rms_{y}_after"], ".2g") for y in ys))
+    saturated = [f"{u} {record[f'sat_{u}']:.1%}" for u in model.input_names
+                 if record[f"sat_{u}"] >= 0.001]
     return text + ("; at a limit " + ", ".join(saturated) if saturated else "")
 
 
 def markdown(records: list[dict[str, Any]], controllers: tuple[str, ...],
              oracle: dict[str, dict[str, Any]] | None = None,
-             windows: list[dict[str, Any]] = ()) -> str:
-    """The table; with the oracle's records (by condition) its column over [t_switch, t_switch
-    + 20 s] and each controller's ratio to it over the same window (windows: those runs)."""
+             windows: list[dict[str, Any]] = (),
+             model: ModelDefinition = DEFAULT_MODEL) -> str:
+    """The table, a row per condition of records (in their order); with the oracle's records
+    (by condition) its column over [t_switch, t_switch + 20 s] and each controller's ratio to it
+    over the same window (windows: those runs)."""
     by = {(r["condition"], r["controller"]): r for r in records}
     window = {(r["condition"], r["controller"]): r for r in windows}
     extra = " oracle (switch + 20 s) |" if oracle else ""
     lines = ["| condition (Delta, signs, switch of the scenario) | " + " | ".join(controllers)
              + " |" + extra, "|---|" + "---|" * (len(controllers) + bool(oracle))]
-    for condition in CONDITIONS:
-        cells = [cell(by[condition, c]) + (ratio_text(window[condition, c], oracle[condition])
-                                            if oracle else "") for c in controllers]
+    for condition in dict.fromkeys(r["condition"] for r in records):
+        cells = [cell(by[condition, c], model)
+                 + (ratio_text(window[condition, c], oracle[condition], model) if oracle else "")
+                 for c in controllers]
         if oracle:
-            cells.append(oracle_cell(oracle[condition]))
+            cells.append(oracle_cell(oracle[condition], model))
         lines.append(f"| {condition} | " + " | ".join(x.replace("|", "\\|") for x in cells)
                      + " |")
     return "\n".join(lines)

@@ -36,7 +36,8 @@ from .campaign import run_campaign
 from ..core.scenario import model_of
 from ..core.statuses import STATUSES
 from ..derive.model_def import ModelDefinition
-from .campaign_summary import LOST_METRICS, model_key, shown, status
+from . import names
+from .campaign_summary import model_key, shown, status
 from .margin_figure import write_margin_figure
 from .points import corner_signs, signs_label
 from .pool import process_pool, stop_workers
@@ -55,6 +56,7 @@ class MarginConfig:
 
     controller: str
     scenario: str = "paper"
+    model: str | None = None  # a builtin name or a model file's path (default: the scenario's)
     tol: float = DEFAULT_TOL
     bracket: tuple[float, float] = DEFAULT_BRACKET
     workers: int | None = None
@@ -66,8 +68,8 @@ class MarginConfig:
         return self.out or Path("results") / "margin" / self.controller
 
     def spec(self, delta: float) -> CampaignSpec:
-        return CampaignSpec.create(scenario=self.scenario, corners=True, delta=delta,
-                                   controller=self.controller, where=_flag)
+        return CampaignSpec.create(scenario=self.scenario, model=self.model, corners=True,
+                                   delta=delta, controller=self.controller, where=_flag)
 
 
 def _flag(key: str) -> str:
@@ -140,16 +142,18 @@ def bisect(holds: Callable[[float], bool], lo: float, hi: float, tol: float,
 _SEVERITY = {s: i for i, s in enumerate(STATUSES)}
 
 
-def _failure(record: Mapping[str, Any]) -> dict[str, Any]:
+def _failure(record: Mapping[str, Any], model: ModelDefinition) -> dict[str, Any]:
     """How one corner failed: status, reason and time (null where the status has none)."""
+    osc, lag = f"osc_{names.lagged(model)}", names.lagged(model)
     m, stop, kind = record["metrics"], record["divergence"], status(record)
     if kind == "diverged":
         reason, time = (stop or {}).get("reason"), (stop or {}).get("time")
     elif kind == "lost":
         reason, time = ("tracking error above the bound: " + ", ".join(
-            f"{k} {shown(m.get(k))}" for k in LOST_METRICS if k in m)), None
+            f"{k} {shown(m.get(k))}" for k in names.lost_metrics(model) if k in m)), None
     else:
-        reason, time = f"osc_delta_e = {shown(m.get('osc_delta_e'))} rad/s above the bound", None
+        reason, time = (f"{osc} = {shown(m.get(osc))} {model.unit_of(lag)}/s above the bound",
+                        None)
     d = record["definition"]
     return {"corner": d["point"], "label": d["label"], "status": kind, "reason": reason,
             "time": time}
@@ -206,7 +210,7 @@ def margin(config: MarginConfig, executor: Any, model: ModelDefinition, *, quiet
         folder = config.folder / f"runs_delta_{delta!r}"
         result = run_campaign(config.spec(delta), folder, executor, plots=False,
                               progress=progress)
-        failures = [_failure(r) for r in _worst_first(result.records)]
+        failures = [_failure(r, model) for r in _worst_first(result.records)]
         tried[delta] = {"delta": delta, "holds": not failures, "campaign": folder.name,
                         "status_counts": _counts([status(r) for r in result.records]),
                         "failures": failures}

@@ -7,7 +7,7 @@ import copy
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
-from .campaign_summary import SERIES_COLUMNS
+from . import names
 from .records import sealed
 
 
@@ -109,6 +109,10 @@ def run_series(spec: RunSpec) -> dict[str, Any]:
     """Simulate one run again and return the time series the plots need (numpy arrays)."""
     from ..sim.simulate import simulate
 
-    result = simulate(spec.scenario())
-    return {"run": spec.index, "series": {c: result[c].copy() for c in SERIES_COLUMNS}}
+    from ..core.scenario import model_of
+
+    s = spec.scenario()
+    result = simulate(s)
+    return {"run": spec.index,
+            "series": {c: result[c].copy() for c in names.series_columns(model_of(s))}}
 

@@ -8,6 +8,8 @@ from typing import Any, Mapping
 
 from ..core.errors import shown
 from ..core.statuses import STATUSES
+from ..derive.model_def import ModelDefinition
+from ..derive.models import DEFAULT_MODEL
 
 
 RECORD_KEYS = frozenset({"run", "definition", "metrics", "divergence", "checksum"})
@@ -15,20 +17,35 @@ DEFINITION_KEYS = frozenset({"run", "kind", "point", "label", "delta", "controll
                              "signs", "p"})
 _NUMBER, _OR_NULL, _INT, _BOOL, _STR = "a number", "a number or null", "an integer", "a bool", \
     "a string"
-#: The metrics a record must have, by type; the checksum covers every other key too.
-REQUIRED_METRICS = {
-    **dict.fromkeys(("rms_V", "rms_h", "max_abs_V", "max_abs_h", "tv_eta_c", "tv_delta_e",
-                     "t_final", "dt", "delta", "wall_seconds"), _NUMBER),
-    **dict.fromkeys(("rms_V_after", "rms_h_after", "max_abs_V_after", "max_abs_h_after"),
-                    _OR_NULL),
-    "guard_steps": _INT, "steps": _INT, "diverged": _BOOL, "controller": _STR,
-}
-#: Metrics of the newer loop: absent from older records, typed when present.
-OPTIONAL_METRICS = {"sat_eta_c": _NUMBER, "sat_delta_e": _NUMBER, "osc_delta_e": _OR_NULL,
-                    "osc_line": _OR_NULL,
-                    "max_abs_V_final": _OR_NULL, "max_abs_h_final": _OR_NULL,
-                    "rbf_off_grid": _NUMBER,
-                    "oscillating": _BOOL, "lost_track": _BOOL, "status": _STR}
+
+
+def required_metrics(model: ModelDefinition) -> dict[str, str]:
+    """The metrics a record of model must have, by type (named by its outputs and inputs); the
+    checksum covers every other key too."""
+    ys, us = [o.state for o in model.outputs], model.input_names
+    return {
+        **dict.fromkeys((*(f"rms_{y}" for y in ys), *(f"max_abs_{y}" for y in ys),
+                         *(f"tv_{u}" for u in us), "t_final", "dt", "delta", "wall_seconds"),
+                        _NUMBER),
+        **dict.fromkeys((*(f"rms_{y}_after" for y in ys), *(f"max_abs_{y}_after" for y in ys)),
+                        _OR_NULL),
+        "guard_steps": _INT, "steps": _INT, "diverged": _BOOL, "controller": _STR,
+    }
+
+
+def optional_metrics(model: ModelDefinition) -> dict[str, str]:
+    """Metrics of the newer loop: absent from older records, typed when present."""
+    ys, us = [o.state for o in model.outputs], model.input_names
+    return {**dict.fromkeys((f"sat_{u}" for u in us), _NUMBER),
+            f"osc_{model.loop.lagged_input}": _OR_NULL, "osc_line": _OR_NULL,
+            **dict.fromkeys((f"max_abs_{y}_final" for y in ys), _OR_NULL),
+            "rbf_off_grid": _NUMBER,
+            "oscillating": _BOOL, "lost_track": _BOOL, "status": _STR}
+
+
+#: The AHV's (the schema of the paper's vehicle's records).
+REQUIRED_METRICS = required_metrics(DEFAULT_MODEL)
+OPTIONAL_METRICS = optional_metrics(DEFAULT_MODEL)
 
 
 def _is(value: Any, kind: str) -> bool:
@@ -52,7 +69,7 @@ def sealed(record: dict[str, Any]) -> dict[str, Any]:
     return {**record, "checksum": checksum(json_normal(record))}
 
 
-def _schema_problem(record: Any) -> str | None:
+def _schema_problem(record: Any, model: ModelDefinition) -> str | None:
     if not isinstance(record, dict):
         return f"holds a JSON {type(record).__name__}, not a run record"
     if set(record) != RECORD_KEYS:
@@ -65,8 +82,9 @@ def _schema_problem(record: Any) -> str | None:
         return "run is not the definition's run number"
     if not isinstance(m, dict):
         return "metrics is not an object"
-    for key, kind in [*REQUIRED_METRICS.items(), *OPTIONAL_METRICS.items()]:
-        if (key in REQUIRED_METRICS or key in m) and not _is(m.get(key, ...), kind):
+    required = required_metrics(model)
+    for key, kind in [*required.items(), *optional_metrics(model).items()]:
+        if (key in required or key in m) and not _is(m.get(key, ...), kind):
             return f"metrics.{key}: " + (f"got {shown(m[key])}; expected {kind}" if key in m
                                          else "missing")
     if "status" in m and m["status"] not in STATUSES:
@@ -82,9 +100,9 @@ def _schema_problem(record: Any) -> str | None:
     return None
 
 
-def record_problem(record: Any) -> str | None:
-    """Why a parsed run file cannot be trusted (schema, then checksum), or None."""
-    problem = _schema_problem(record)
+def record_problem(record: Any, model: ModelDefinition = DEFAULT_MODEL) -> str | None:
+    """Why a parsed run file of model cannot be trusted (schema, then checksum), or None."""
+    problem = _schema_problem(record, model)
     if problem is None and record["checksum"] != checksum(record):
         problem = "checksum does not match its content (edited or damaged)"
     return problem

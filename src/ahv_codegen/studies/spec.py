@@ -19,6 +19,9 @@ from .points import RunSpec, corner_signs, sample_signs
 KEYS = ("scenario", "model", "delta", "controller", "t_switch", "t_final", "corners", "samples",
         "seed")
 MAX_SAMPLES = 10**7
+#: The most uncertain parameters whose sign corners are run: 2^12 = 4096 runs per Delta (the AHV
+#: has 6, 64 corners); beyond, the box is sampled.
+MAX_CORNER_PARAMS = 12
 
 
 class CampaignError(InputError):
@@ -168,15 +171,16 @@ def _normalise(raw: Mapping[str, Any], where: Callable[[str], str]) -> dict[str,
     return out
 
 
-def paper_vehicle_only(s: dict[str, Any]) -> str:
-    """Why a study (campaign, margin, conditions) does not fly s's model: its summaries, plots
-    and conditions are the AHV's columns and keys; "" for the AHV and its variants."""
+def too_many_corners(s: dict[str, Any]) -> str:
+    """Why the sign corners of s's model are not run (a campaign's --corners, a margin's every
+    bisection step and trim ceiling): more than 2^MAX_CORNER_PARAMS; "" when they are not."""
     model = scenarios.model_of(s)
-    if scenarios.same_vehicle(model):
+    n = model.n_params
+    if n <= MAX_CORNER_PARAMS:
         return ""
-    return (f"model {model.name!r}: campaigns, margins and conditions summarise the paper's "
-            "vehicle's outputs (rms_V, rms_h) and fly it and its variants only; fly this model "
-            "with sim")
+    return (f"model {model.name!r} has {n} uncertain parameters: its 2^{n} = {2 ** n} sign "
+            f"corners are more than {2 ** MAX_CORNER_PARAMS} (2^{MAX_CORNER_PARAMS}); sample the "
+            "box with --samples N instead")
 
 
 def _resolve(values: Mapping[str, Any], where: Callable[[str], str]) -> CampaignSpec:
@@ -191,9 +195,9 @@ def _resolve(values: Mapping[str, Any], where: Callable[[str], str]) -> Campaign
     except scenarios.ScenarioError as exc:
         text = str(exc).removeprefix("--scenario: ")
         raise CampaignError(f"{where('scenario')}: {text}") from None
-    refusal = paper_vehicle_only(base)
+    refusal = too_many_corners(base) if values.get("corners") else ""
     if refusal:
-        raise CampaignError(f"{where('model')}: {refusal}")
+        raise CampaignError(f"{where('corners')}: {refusal}")
     unc = base["uncertainty"]
     spec = CampaignSpec(scenario=base,
                         deltas=tuple(values.get("delta", (unc["delta"],))),

@@ -99,7 +99,10 @@ def prepare_folder(out: Path, spec: CampaignSpec) -> None:
 def finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[int, dict[str, Any]]:
     """The records already in DIR/runs: a record that is unreadable, breaks the schema or its
     checksum is run again (one warning line); a sound one of another campaign is refused."""
+    from ..core.scenario import model_of
+
     done: dict[int, dict[str, Any]] = {}
+    model = model_of(dict(specs[0].base)) if specs else None
     for spec in specs:
         path = run_path(out, spec.index)
         try:
@@ -109,7 +112,7 @@ def finished_runs(out: Path, specs: Sequence[RunSpec]) -> dict[int, dict[str, An
         except (OSError, ValueError, RecursionError):
             print(f"warning: {path} is unreadable; running it again", file=sys.stderr)
             continue
-        problem = record_problem(record)
+        problem = record_problem(record, model)
         if problem:
             print(f"warning: {path}: {problem}; running it again", file=sys.stderr)
             continue
