@@ -157,3 +157,122 @@ def test_the_gimbal_loop_equals_the_numpy_reference(tmp_path: Path) -> None:
     (tmp_path / "gimbal.py").write_text(tutorial_model_source())
     assert_equal_within_1e_9(*both(scenarios.load("paper", {"model": str(tmp_path / "gimbal.py"),
                                                            **EXERCISED})))
+
+
+# --------------------------------------------------------------------------- the studies
+
+#: a short arm run: the uncertainty on at 2 s of 4 (the studies' numbers are not the point)
+SHORT_ARM = 't_final = 4.0\n[uncertainty]\nt_switch = 2.0\n'
+
+
+def _arm_scenario(folder: Path) -> Path:
+    """A scenario file naming the arm by path (`model = "FILE"`)."""
+    path = folder / "arm-short.toml"
+    path.write_text(f'model = "{FILES["arm2"]}"\n' + SHORT_ARM)
+    return path
+
+
+def test_a_campaign_over_the_arms_corners_by_path_names_its_columns_from_its_outputs(
+        tmp_path: Path, capsys) -> None:
+    """`campaign --model FILE --corners`: the 2^2 corners of the arm's d_m2, d_b, summary.csv's
+    columns and summary.json's metrics named from its outputs and inputs (rms_q1, tv_tau2,
+    osc_tau2), each cell the run file's number, the plots per output; a rerun resumes (its run
+    files pass the arm's record schema)."""
+    from ahv_codegen.cli.campaign import main as campaign
+    from ahv_codegen.studies.campaign_summary import csv_columns
+    from ahv_codegen.studies.names import metrics
+
+    arm = model_of({"model": FILES["arm2"]})
+    out = tmp_path / "c"
+    argv = ["--model", FILES["arm2"], "--corners", "--delta", "0.2", "--t-final", "4",
+            "--t-switch", "2", "--workers", "2", "--out", str(out)]
+    assert campaign(argv) == 0
+    table = capsys.readouterr().out
+    assert "worst rms_q1" in table and "worst rms_q2" in table and "rms_V" not in table
+    rows = (out / "summary.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    assert tuple(header) == csv_columns(arm)
+    assert {"p_m2", "p_b", "rms_q1", "rms_q2", "tv_tau1", "sat_tau2", "osc_tau2"} <= set(header)
+    assert not {"rms_V", "rms_h", "p_rho"} & set(header) and len(rows) == 1 + 4
+    for row in rows[1:]:
+        cells = dict(zip(header, row.split(",")))
+        record = json.loads((out / "runs" / f"{int(cells['run']):06d}.json").read_text())
+        for name in ("rms_q1", "rms_q2", "max_abs_q2"):
+            assert float(cells[name]) == record["metrics"][name] > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["metrics"]) == [m for m in metrics(arm) if m in summary["metrics"]]
+    assert summary["metrics"]["rms_q2"]["worst_run"] in range(4)
+    assert {"worst_rms_q1.png", "worst_rms_q2.png", "hist_rms.png"} <= \
+        {p.name for p in (out / "plots").iterdir()}
+    assert campaign([*argv, "--no-plots"]) == 0
+    assert "(0 run now, 4 already done)" in capsys.readouterr().out
+
+
+def test_margin_on_the_arm_returns_a_margin_statement(tmp_path: Path) -> None:
+    """`margin` on a scenario naming the arm by path: the bisection over its 4 corners and the
+    trim ceiling of its pose, in margin.json; a failure's reason is in the arm's errors."""
+    from ahv_codegen.cli.margin import main as margin
+
+    out = tmp_path / "m"
+    assert margin(["--controller", "rbf-dsc", "--scenario", str(_arm_scenario(tmp_path)),
+                   "--tol", "0.2", "--bracket", "0", "0.4", "--workers", "2", "--quiet",
+                   "--out", str(out)]) == 0
+    report = json.loads((out / "margin.json").read_text())
+    assert re.fullmatch(r"(margin >= 0\.4 .*|margin < 0 .*|[0-9.]+ <= margin < [0-9.]+)",
+                        report["statement"]), report["statement"]
+    assert report["criterion"].startswith("all 4 corners status ok")
+    assert all(sum(t["status_counts"].values()) == 4 for t in report["tried"])
+    ceiling = report["trim_ceiling"]
+    assert (ceiling["q1"], ceiling["q2"]) == (0.6, 0.4)  # the arm's pose, its trim conditions
+    assert "trim ceiling" in ceiling["statement"]
+    failure = report["first_failure"]
+    if failure and failure["status"] == "lost":
+        assert "max_abs_q1" in failure["reason"] and "V" not in failure["reason"]
+    assert (out / "margin.png").stat().st_size > 0
+
+
+def test_conditions_on_the_arm_gives_its_rows(tmp_path: Path, capsys) -> None:
+    """`conditions --model FILE`: a step of each output alone (both signs, 1 and 2 times the
+    base step), noise on its noise states, a lag of its lagged input, rate limits of each input,
+    a measurement delay and all at once, each an ordinary run with the arm's metrics."""
+    from ahv_codegen.cli.conditions import main as conditions
+    from ahv_codegen.studies.conditions import CONDITIONS
+
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT_ARM)
+    out = tmp_path / "t"
+    assert conditions(["--model", FILES["arm2"], "--scenario", str(scenario), "--controller",
+                       "rbf-dsc", "--workers", "2", "--out", str(out)]) == 0
+    table = capsys.readouterr().out
+    records = json.loads((out / "conditions.json").read_text())
+    rows = list(dict.fromkeys(r["condition"] for r in records))
+    ahv_only = [r for r in CONDITIONS if "step" in r or "elevator" in r or "start" in r]
+    assert not set(rows) & set(ahv_only)  # none of the AHV's steps, elevator or start
+    base = scenarios.load(str(scenario), {"model": FILES["arm2"]})
+    for y in ("q1", "q2"):
+        step = base["reference"][f"d{y}"]
+        assert [r for r in rows if r.startswith(f"{y} step ")] == \
+            [f"{y} step {k * step:+.3g} rad" for k in (1, -1, 2, -2)]
+    assert "tau2 lag 20 ms" in rows and "measurement delay 10 ms" in rows
+    assert any(r.startswith("rate limits tau1 ") and ", tau2 " in r for r in rows)
+    assert any(r.startswith("sensor noise") for r in rows) and len(rows) == 1 + 8 + 5
+    for r in records:
+        assert r["status"] in ("ok", "lost", "oscillating", "diverged")
+        assert {"rms_q1_after", "max_abs_q2", "sat_tau1"} <= set(r) and "rms_V" not in r
+        assert f"| {r['condition']} | {r['status']}" in table
+    assert (out / "conditions.md").read_text().strip() == table.strip()
+
+
+def test_too_many_corners_are_refused_in_one_line(monkeypatch, capsys) -> None:
+    """More uncertain parameters than MAX_CORNER_PARAMS: --corners is refused (exit 2, one
+    line naming the count and --samples); samples of the same model still run."""
+    from ahv_codegen.cli.campaign import main as campaign
+    from ahv_codegen.studies import spec
+
+    monkeypatch.setattr(spec, "MAX_CORNER_PARAMS", 1)  # the arm's 2 are then too many
+    assert campaign(["--model", FILES["arm2"], "--corners", "--out", "never"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "2 uncertain parameters" in err
+    assert "--corners" in err and "--samples" in err and not Path("never").exists()
+    assert len(spec.CampaignSpec.create(model=FILES["arm2"], samples=3, t_final=4.0,
+                                        t_switch=2.0)) == 3
