@@ -35,8 +35,8 @@ def parser() -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     config = margin.MarginConfig(controller=args.controller, scenario=args.scenario,
-                                 model=args.model, tol=args.tol, bracket=tuple(args.bracket), workers=args.workers,
-                                 out=args.out, oracle=args.oracle)
+                                 model=args.model, tol=args.tol, bracket=tuple(args.bracket),
+                                 workers=args.workers, out=args.out, oracle=args.oracle)
     try:
         found = margin.run(config, quiet=args.quiet)
     except Exception as exc:
