@@ -104,7 +104,7 @@ def test_a_killed_tune_resumes_to_the_uninterrupted_result(reference: Path,
     shutil.copytree(reference, out)
     for name in ("history.csv", "best.toml", "verify.json", "convergence.png"):
         (out / name).unlink()
-    (out / "state" / "gen_0002.pkl").unlink()
+    (out / "state" / "gen_0002.json").unlink()
     assert tune(tmp_path, out) == 0
     assert history(out) == history(reference)
     assert (out / "best.toml").read_text() == (reference / "best.toml").read_text()
@@ -122,7 +122,7 @@ def test_a_tune_killed_by_sigkill_resumes(reference: Path, tmp_path: Path) -> No
             "--seed", "3", "--workers", "2", "--out", str(out), "--quiet"]
     proc = subprocess.Popen(argv, cwd=PROJECT_ROOT, start_new_session=True)
     deadline = time.monotonic() + 50
-    while not (out / "state" / "gen_0001.pkl").exists() and proc.poll() is None:
+    while not (out / "state" / "gen_0001.json").exists() and proc.poll() is None:
         assert time.monotonic() < deadline
         time.sleep(0.05)
     import os
@@ -193,4 +193,4 @@ def test_a_folder_of_another_tune_is_refused_and_left_alone(tmp_path: Path, caps
     (out / "tune.json").write_text('{"controller": "rbf-dsc"}\n')
     assert tune(tmp_path, out) == 2
     assert "holds a tune of another definition" in capsys.readouterr().err
-    assert sorted(p.name for p in out.iterdir()) == [".campaign.lock", "tune.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["tune.json"]  # nothing added, no lock left

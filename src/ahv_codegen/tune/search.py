@@ -2,11 +2,13 @@
 flown together through the lane-batched rollout on the objective's campaign.
 
 Generation 0 is the start point alone (the base scenario's values, or the space's starts), so
-the history shows what the tune improved on. After each generation the whole state (CMA-ES
-with its own random generator, the best so far, the history) is pickled to
-DIR/state/gen_NNNN.pkl, written to a temporary name and renamed: a killed tune rerun with the
-same command continues from its last generation, and, the runs being deterministic, ends with
-the same result as one never stopped. DIR/tune.json records the definition; a DIR holding a
+the history shows what the tune improved on. After each generation the state (every
+generation's candidates and scores as CMA-ES was told them, the best so far, the history) is
+written as JSON to DIR/state/gen_NNNN.json, under a temporary name and renamed. A killed tune
+rerun with the same command rebuilds CMA-ES from the seed and tells it the recorded
+generations again (data only, nothing of the folder is executed: no pickle), then continues
+from its last generation; the search and the runs being deterministic, it ends with the same
+result as one never stopped. DIR/tune.json records the definition; a DIR holding a
 tune of another definition is refused (--budget may grow: the search then goes on).
 """
 
@@ -14,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import pickle
 import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -60,13 +61,18 @@ class TuneConfig:
 
 @dataclass
 class State:
-    """Everything a resumed tune needs (pickled after each generation)."""
+    """Everything a resumed tune needs (written as JSON after each generation; es is rebuilt)."""
 
     generation: int
     evaluations: int
-    es: Any  # cma.CMAEvolutionStrategy, None before generation 1
+    es: Any  # cma.CMAEvolutionStrategy, None before generation 1 (not written)
     best: dict[str, Any] | None
     rows: list[dict[str, Any]] = field(default_factory=list)  # the history
+    told: list[list[Any]] = field(default_factory=list)  # per generation >= 1: [units, scores]
+
+    def record(self) -> dict[str, Any]:
+        return {"generation": self.generation, "evaluations": self.evaluations,
+                "best": self.best, "rows": self.rows, "told": self.told}
 
 
 def check_config(config: TuneConfig) -> None:
@@ -81,7 +87,7 @@ def check_config(config: TuneConfig) -> None:
 def _new_es(config: TuneConfig) -> Any:
     import cma
 
-    rng = np.random.RandomState(config.seed)  # its own, pickled with it: resume is exact
+    rng = np.random.RandomState(config.seed)  # its own: a replay of the told draws the same
     opts = {"bounds": [0.0, 1.0], "popsize": config.popsize, "seed": config.seed,
             "randn": rng.randn, "verbose": -9, "verb_disp": 0, "verb_log": 0,
             "verb_filenameprefix": str(config.out / STATE_DIR / "cma-"), "tolfun": 0,
@@ -104,19 +110,34 @@ def _prepare(folder: Path, config: TuneConfig) -> State:
     else:
         write_atomic(recorded, (json.dumps(definition, indent=1) + "\n").encode())
     (folder / STATE_DIR).mkdir(exist_ok=True)
-    for path in sorted((folder / STATE_DIR).glob("gen_*.pkl"), reverse=True):
+    for path in sorted((folder / STATE_DIR).glob("gen_*.json"), reverse=True):
         try:
-            with path.open("rb") as fh:
-                return pickle.load(fh)
-        except Exception:  # a file that does not load: the one before it
+            r = json.loads(path.read_text())
+            return State(int(r["generation"]), int(r["evaluations"]), _replayed(config, r["told"]),
+                         r["best"], list(r["rows"]), list(r["told"]))
+        except (OSError, ValueError, KeyError, TypeError):  # does not load: the one before it
             print(f"warning: {path} does not load; resuming from the generation before",
                   file=sys.stderr)
     return State(generation=-1, evaluations=0, es=None, best=None)
 
 
+def _replayed(config: TuneConfig, told: list[list[Any]]) -> Any:
+    """CMA-ES as it was after the told generations: new from the seed, each generation asked
+    (its random draws) and told the recorded candidates and scores."""
+    if not told:
+        return None
+    es = _new_es(config)
+    for units, values in told:
+        asked = es.ask()
+        if len(asked) != len(units):
+            raise ValueError("a generation of another population size")
+        es.tell([np.asarray(u, dtype=float) for u in units], [float(v) for v in values])
+    return es
+
+
 def _save(folder: Path, state: State) -> None:
-    write_atomic(folder / STATE_DIR / f"gen_{state.generation:04d}.pkl",
-                 pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+    write_atomic(folder / STATE_DIR / f"gen_{state.generation:04d}.json",
+                 (json.dumps(json_normal(state.record())) + "\n").encode())
 
 
 def _prebuild(specs: list, lanes: int) -> None:
@@ -204,8 +225,10 @@ def _generation(config: TuneConfig, state: State, executor: Any, lanes: int) -> 
     values = [[d.start for d in config.space.dimensions]] if generation == 0 else \
         [config.space.values(u) for u in units]  # the start exactly, not through the log
     scores = evaluate(config, values, executor, lanes)
+    told = state.told
     if generation > 0:
         es.tell([np.asarray(u) for u in units], [s.value for s in scores])
+        told = [*told, [units, [s.value for s in scores]]]
     rows = [*state.rows, *(_row(config, generation, k, v, s)
                            for k, (v, s) in enumerate(zip(values, scores)))]
     best = state.best
@@ -213,4 +236,4 @@ def _generation(config: TuneConfig, state: State, executor: Any, lanes: int) -> 
         if best is None or s.value < best["score"]:
             best = {"score": s.value, "generation": generation, "candidate": k,
                     "values": values[k], "failed": s.failed, "worst_run": worst_text(config, s)}
-    return State(generation, state.evaluations + len(units), es, best, rows)
+    return State(generation, state.evaluations + len(units), es, best, rows, told)
