@@ -792,21 +792,27 @@ def curved_built() -> Path:
     return _exported("--model", "curved")
 
 
-@pytest.mark.parametrize("name", [n for n in CURVED_FILES if n.endswith(".fmu")])
-def test_every_curved_fmu_validates_and_exports_exactly_the_fmi_api(name: str, tmp_path: Path) -> None:
-    out = curved_built()
-    assert sorted(p.name for p in out.iterdir()) == CURVED_FILES
-    fmu = out / name
+def valid_fmu_of(fmu: Path, summary: str, tmp_path: Path) -> Path:
+    """fmu, which both validators pass, is identified by its file's name, describes the model
+    by summary (not the AHV's) and exports exactly the FMI API: the folder it is extracted to."""
     assert validate_fmu(str(fmu)) == []
     done = _fmutool_check(fmu)
     assert done.returncode == 0 and "ERROR" not in done.stdout + done.stderr, done.stdout + done.stderr
     unzipped = Path(extract(str(fmu), str(tmp_path)))
     md = read_model_description(str(unzipped))
-    assert md.coSimulation.modelIdentifier == name.removesuffix(".fmu")
-    assert "curved-earth" in md.description and "hypersonic" not in md.description
+    assert md.coSimulation.modelIdentifier == fmu.name.removesuffix(".fmu")
+    assert summary in md.description and "hypersonic" not in md.description
     (binary,) = (unzipped / "binaries").glob("*/*")
     assert exported(binary) == fmi2_api(unzipped)
-    source = (unzipped / "sources" / f"{md.coSimulation.modelIdentifier}_fmu.c").read_text()
+    return unzipped
+
+
+@pytest.mark.parametrize("name", [n for n in CURVED_FILES if n.endswith(".fmu")])
+def test_every_curved_fmu_validates_and_exports_exactly_the_fmi_api(name: str, tmp_path: Path) -> None:
+    out = curved_built()
+    assert sorted(p.name for p in out.iterdir()) == CURVED_FILES
+    unzipped = valid_fmu_of(out / name, "curved-earth", tmp_path)
+    source = (unzipped / "sources" / f"{name.removesuffix('.fmu')}_fmu.c").read_text()
     assert not re.search(r"\bahv_(cl|ctrl)_|\bAHV_(XI|P|CS|CP)_", source)  # the curved loop's names only
 
 
@@ -836,12 +842,12 @@ def test_the_curved_plant_cs_driven_by_the_curved_loops_commands_reproduces_its_
 
 def test_the_tutorials_model_file_exports_a_plant_fmu_that_holds_its_trim(tmp_path: Path) -> None:
     """docs/extending.md's gimbal (torque in N m, voltage in V): its plant FMU validates and,
-    started at its trim, stays there under Model Exchange; its controller does not exist."""
+    started at its trim, stays there under Model Exchange."""
     from conftest import tutorial_model_source
 
     model = tmp_path / "gimbal.py"
     model.write_text(tutorial_model_source())
-    assert fmu_main(["--out", str(tmp_path), "--model", str(model)]) == 0
+    assert fmu_main(["--out", str(tmp_path), "--model", str(model), "--fmus", "plant"]) == 0
     fmu = tmp_path / "gimbal_plant.fmu"
     assert validate_fmu(str(fmu)) == [] and sorted(p.name for p in tmp_path.glob("*.fmu")) == [
         "gimbal_plant.fmu"]
@@ -850,4 +856,3 @@ def test_the_tutorials_model_file_exports_a_plant_fmu_that_holds_its_trim(tmp_pa
     result = fmpy.simulate_fmu(str(fmu), fmi_type="ModelExchange", stop_time=1.0,
                                output=list(start))
     np.testing.assert_allclose([result[-1][n] for n in start], list(start.values()), atol=1e-12)
-    assert fmu_main(["--out", str(tmp_path), "--model", str(model), "--fmus", "controller"]) == 2

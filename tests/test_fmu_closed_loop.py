@@ -13,9 +13,10 @@ pytest.importorskip("fmpy")
 from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
-from test_fmu import STATE, _fmutool_check, curved_built  # noqa: E402
+from test_fmu import STATE, _exported, _fmutool_check, curved_built, valid_fmu_of  # noqa: E402
 
 from ahv_codegen.core import scenario  # noqa: E402
+from ahv_codegen.core.scenario import model_of  # noqa: E402
 from ahv_codegen.cli.fmu import main as fmu_main  # noqa: E402
 from ahv_codegen.sim.simulate import simulate  # noqa: E402
 
@@ -31,8 +32,9 @@ def loop_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _stepped(fmu_path: Path, tmp_path: Path, s: dict, n: int,
              start: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The closed-loop FMU (parameters at their start values, or start) stepped n times by dt with
-    the uncertainty switch at k_switch: states (n + 1 rows) and errors after each step."""
+    """The closed-loop FMU of s's model (parameters at their start values, or start) stepped n
+    times by dt with the uncertainty switch at k_switch: states (n + 1 rows) and errors after
+    each step."""
     unzipped = extract(str(fmu_path), str(tmp_path))
     md = read_model_description(unzipped)
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -45,12 +47,15 @@ def _stepped(fmu_path: Path, tmp_path: Path, s: dict, n: int,
         fmu.setReal([vr[k] for k in start], list(start.values()))
     fmu.exitInitializationMode()
     dt, k_switch = s["dt"], round(s["uncertainty"]["t_switch"] / s["dt"])
-    states, out, errors = [vr[n_] for n_ in STATE], [fmu.getReal([vr[n_] for n_ in STATE])], []
+    model = model_of(s)
+    states = [vr[n_] for n_ in model.state_names]
+    error_vrs = [vr[f"e_{o.state}"] for o in model.outputs]
+    out, errors = [fmu.getReal(states)], []
     for k in range(n):
         fmu.setReal([vr["uncertainty_on"]], [1.0 if k >= k_switch else 0.0])
         fmu.doStep(k * dt, dt)
         out.append(fmu.getReal(states))
-        errors.append(fmu.getReal([vr["e_V"], vr["e_h"]]))
+        errors.append(fmu.getReal(error_vrs))
     fmu.terminate()
     fmu.freeInstance()
     return np.array(out), np.array(errors)
@@ -180,3 +185,42 @@ def test_the_curved_closed_loop_fmu_reproduces_the_compiled_curved_loop(tmp_path
     flat = simulate(scenario.load("paper", {"t_final": 3.0, "log_interval": 0.001, "uncertainty": {"t_switch": 1.0},
                                             "initial": s["initial"]}))
     assert np.abs(flat["h"] - r["h"]).max() > 1e3 * np.abs(out[:, 1] - logged[:, 1]).max()
+
+
+#: The two-link arm of the generic-loop tests, a model file with a loop (not builtin).
+ARM2 = str(Path(__file__).parent / "models" / "arm2.py")
+ARM2_FILES = ["arm2_closed_loop.fmu", "arm2_controller.fmu", "arm2_loop.ssp", "arm2_plant.fmu"]
+
+
+@pytest.mark.parametrize("name", [n for n in ARM2_FILES if n.endswith(".fmu")])
+def test_a_model_file_with_a_loop_exports_every_fmu_valid_with_the_fmi_api_alone(name: str, tmp_path: Path) -> None:
+    """`fmu --model arm2.py`: the plant, controller and closed loop and their SSP, like a builtin
+    model with a loop; each passes both validators, is named from the model (its prefix, its
+    summary) and exports the FMI API only."""
+    out = _exported("--model", ARM2)
+    assert sorted(p.name for p in out.iterdir()) == ARM2_FILES
+    valid_fmu_of(out / name, "two-link arm", tmp_path)
+
+
+def test_a_model_files_closed_loop_fmu_reproduces_sim_of_that_file(tmp_path: Path) -> None:
+    """The arm's closed-loop FMU, stepped by fmpy over 3 s, is `sim --model arm2.py` (the same
+    file's base scenario, its loop generated on demand) to 1e-9 of each state's range, the errors
+    too; its default experiment is the base scenario's run; the run moves far beyond that
+    tolerance (the reference steps)."""
+    fmu = _exported("--model", ARM2) / "arm2_closed_loop.fmu"
+    s = scenario.load("paper", {"model": ARM2, "t_final": 3.0, "log_interval": 0.001})
+    r = simulate(s)
+    assert not r.diverged
+    model = model_of(s)
+    logged = np.column_stack([r[c] for c in model.state_names])
+    out, errors = _stepped(fmu, tmp_path, s, len(logged) - 1)
+    worst = np.abs(out - logged).max(axis=0) / np.abs(logged).max(axis=0)
+    assert np.all(worst <= 1e-9), dict(zip(model.state_names, worst))
+    e = np.column_stack([r[f"e_{o.state}"] for o in model.outputs])[1:]
+    assert np.abs(errors - e).max() <= 1e-9 * np.abs(e).max()
+    assert np.abs(logged - logged[0]).max(axis=0).min() > 1e6 * np.abs(out - logged).max()
+    md = read_model_description(str(fmu))
+    base = scenario.load("paper", {"model": ARM2})
+    assert float(md.defaultExperiment.stopTime) == base["t_final"] != 200.0
+    assert float(md.defaultExperiment.stepSize) == base["dt"]
+    print(f"worst {dict(zip(model.state_names, worst))}")

@@ -1,8 +1,8 @@
 """`ahv fmu --out DIR [--model NAME|FILE]`: build a model's FMUs (and the SSP of plant and
 controller) into DIR (exit codes: ahv_codegen.cli).
 
---model sets the scenario's model (its lists and operating point); a model without a loop, or a
-model file (the scenario's model key names builtin models only), has its plant FMU alone.
+--model sets the scenario's model (its lists, operating point and base scenario), a builtin
+name or a model file; a model without a loop has its plant FMU alone.
 Everything is built in memory first; only then is DIR created and each FMU written under a
 temporary name and renamed into place: an --out one cannot make or write is 2, a disk that
 fills up while they are written 1.
@@ -38,7 +38,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--fmi", type=int, default=2, choices=FMI_VERSIONS, help="FMI version (default 2)")
     p.add_argument("--model", help=f"model to export: a builtin one ({', '.join(BUILTIN)}) or the "
                    f"path of a model file (default: the scenario's, {DEFAULT}); a model without a "
-                   "loop, or a model file, has its plant FMU only")
+                   "loop has its plant FMU only")
     p.add_argument("--fmus", nargs="+", choices=list(BUILDERS),
                    help="which FMUs to build (default: all the model has; plant and controller in "
                         "FMI 2 also give the SSP)")
@@ -58,15 +58,15 @@ def chosen(args: Any) -> tuple[dict[str, Any], ModelDefinition, dict[str, Fmu]]:
         named = load_model_definition(args.model) if args.model else None
     except ModelDefinitionError as e:
         raise InputError(f"--model: {e}") from None
-    flown = args.model in BUILTIN and named.loop is not None
-    try:  # a builtin --model with a loop is the scenario's model: its lists, its operating point
+    flown = named is not None and named.loop is not None
+    try:  # a --model with a loop is the scenario's model: its lists, its operating point
         s = load(args.scenario, {"model": args.model} if flown else None)
     except ScenarioError as e:
         raise InputError(str(e) if str(e).startswith("--scenario") else f"--scenario: {e}") from None
     name = args.model or s["model"]
     model = named or load_model_definition(name)
-    which = args.fmus or (["plant"] if loop_refusal(model, name, list(BUILDERS)) else list(BUILDERS))
-    refusal = loop_refusal(model, name, which)
+    which = args.fmus or (["plant"] if loop_refusal(model, list(BUILDERS)) else list(BUILDERS))
+    refusal = loop_refusal(model, which)
     if refusal:
         raise InputError(refusal)
     return s, model, build_all(args.fmi, s, which, name)
