@@ -1,7 +1,7 @@
 """The closed-loop FMU: the emitted closed loop of the scenario's model (<prefix>_closed_loop.c)
 as one Co-Simulation FMU, parameters from a scenario. A scenario with other RBF centres,
-transport delays or sensor noise gets its loop generated in memory for that structure
-(generated/ is never written); with noise the wrapper draws each step's samples as the compiled
+transport delays or sensor noise, or a model file, gets its loop generated on demand into the
+build cache (compiled.sources; generated/ is never written); with noise the wrapper draws each step's samples as the compiled
 rollout does."""
 
 from __future__ import annotations

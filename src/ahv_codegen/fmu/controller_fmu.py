@@ -3,8 +3,8 @@ Co-Simulation API.
 
 Parameters start from a scenario (a builtin name or a TOML file, resolved over `paper`): its
 model, gains, widths, rates and the controller choice (use_rbf, damping). A scenario whose RBF
-centres differ from the generated controller's gets its controller generated in memory for that
-structure (generated/ is never written).
+centres differ from the generated controller's, or a model file, gets its controller generated
+on demand into the build cache (compiled.sources; generated/ is never written).
 """
 
 from __future__ import annotations
