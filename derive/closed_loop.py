@@ -9,20 +9,24 @@ import casadi as ca
 
 from .controller import ControlLaw, Controller, fields_of
 from .loop_layout import (Structure, actuator_slots, chains, check_plant, lagged_index, loop_param_layout,
-                          loop_spec, loop_state_layout)
+                          loop_spec, loop_state_layout, state_map_function)
 from .model_def import ModelDefinition
 from .models import load as load_definition
 from .terms import Derivation, dense_function, derive
 
 
-def plant_function(design: ModelDefinition, plant_name: str) -> ca.Function:
-    """x' of the plant model plant_name, which the loop integrates while the controller is
-    derived from design: it must have the design's states, inputs and parameters (by name, in
-    order), so the controller reads its state and drives its inputs as they are."""
+def plant_functions(design: ModelDefinition, plant_name: str
+                    ) -> tuple[ca.Function, ca.Function | None]:
+    """(x' of the plant model plant_name, which the loop integrates while the controller is
+    derived from design, the design's state from the plant's or None for a plant with the
+    design's states): the plant takes the design's inputs and parameters (by name, in order)
+    and has its states or a declared state_map."""
     plant = load_definition(plant_name)
     check_plant(design, plant)
     m = derive(plant).model
-    return ca.Function(f"{plant.prefix}_plant_rhs", [m.x, m.u, m.p], [m.xdot])
+    return (ca.Function(f"{plant.prefix}_plant_rhs", [m.x, m.u, m.p], [m.xdot]),
+            None if plant.state_names == design.state_names
+            else state_map_function(design, plant))
 
 
 class ClosedLoop:
@@ -40,7 +44,8 @@ class ClosedLoop:
         m = derivation.model
         # the controller's model (its predictor, its nominal terms) and what the plant integrates
         self.plant = ca.Function(f"{model.prefix}_plant_rhs", [m.x, m.u, m.p], [m.xdot])
-        self.truth = plant_function(model, structure.plant) if structure.plant else self.plant
+        self.truth, self.read = (plant_functions(model, structure.plant) if structure.plant
+                                 else (self.plant, None))
         self.xi = ca.SX.sym("xi", self.state_layout.size)
         self.P = ca.SX.sym("P", self.param_layout.size)
         self.t = ca.SX.sym("t")
@@ -59,12 +64,18 @@ class ClosedLoop:
         without delay) plus sensor noise sigma_j n_j on the loop's noise states (in a structure
         with noise; without, the noise input is unused)."""
         delay = self.structure.delay_measurement
-        seen = self.fields["meas_buf"][self.n_x * (delay - 1):] if delay else self.x
+        seen = self.design_state(self.fields["meas_buf"][self.n_x * (delay - 1):] if delay
+                                 else self.x)
         if not self.structure.noise:
             return seen
         noise = self.par["noise_sigma"] * self.noise
         where = {self.model.state_index(n): j for j, n in enumerate(loop_spec(self.model).noise_states)}
         return seen + ca.vertcat(*[noise[where[i]] if i in where else 0 for i in range(self.n_x)])
+
+    def design_state(self, x: ca.SX) -> ca.SX:
+        """The controller's model's state from the plant's x: x itself, or by the design's
+        state_map when the plant's states differ."""
+        return x if self.read is None else self.read(x)
 
     def actuate(self, u_cmd: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """(what the plant receives, next actuator state, next command buffer) from the
@@ -134,7 +145,7 @@ class ClosedLoop:
 
     def errors(self) -> ca.SX:
         """Tracking errors of the true outputs: y_i - y_i,d."""
-        x, ref = self.x, self.ref
+        x, ref = self.design_state(self.x), self.ref
         return ca.vertcat(*[x[j] - ref[2 * i] for i, j in enumerate(self.model.output_indices)])
 
     def predicted(self, x: ca.SX) -> ca.SX:
@@ -208,11 +219,17 @@ class ClosedLoop:
         law, x, ref = self.law, self.x, self.ref
         u = self.actuate(law.u)[0]
         p = self.active * self.par["p_true"]
-        z_nominal = ca.substitute(self.derivation.nominal_channel_states, m.x, x)
+        xd = self.design_state(x)
+        z_nominal = ca.substitute(self.derivation.nominal_channel_states, m.x, xd)
         grad = ca.jacobian(z_nominal, x)
         f_true = self._field(x, ref, u, p, self._disturbance(self.t))[0]
-        f_nominal = self.plant(x, u, ca.SX.zeros(self.model.n_params))
-        true_terms = ca.mtimes(grad, f_true - f_nominal)
+        f_nominal = self.plant(xd, u, ca.SX.zeros(self.model.n_params))
+        if self.read is None:
+            true_terms = ca.mtimes(grad, f_true - f_nominal)
+        else:  # the plant's rates along the chains minus the design's, each in its own state
+            grad_design = ca.substitute(ca.jacobian(self.derivation.nominal_channel_states, m.x),
+                                        m.x, xd)
+            true_terms = ca.mtimes(grad, f_true) - ca.mtimes(grad_design, f_nominal)
         st = fields_of(self.cstate, self.controller.state_layout)
         thetas = [st[f"theta_{n}"] for n in self.controller.nets]
         wnorm = ca.vertcat(*[ca.norm_2(th) for th in thetas])
@@ -226,7 +243,7 @@ class ClosedLoop:
             lyapunov.append((ca.sumsqr(s[c[0]:c[-1] + 1])
                              + ca.sumsqr(y[filtered:filtered + len(c) - 1])) / 2)
             filtered += len(c) - 1
-        row = ca.vertcat(self.t, x, *[ref[2 * i] for i in range(len(spans))], self.errors(), u,
+        row = ca.vertcat(self.t, xd, *[ref[2 * i] for i in range(len(spans))], self.errors(), u,
                          law.u, law.u_raw, law.rbf, true_terms, wnorm, *lyapunov,
                          *[sum(energy[c[0]:c[-1] + 1]) for c in spans], law.guard)
         inputs, names = self._inputs()
@@ -236,10 +253,11 @@ class ClosedLoop:
         """(x0, u0, P) -> xi0: reference at x0, actuators and delay buffers holding the trim
         (x0, u0) as if flown so before t = 0, weights zero, DSC filters at their inputs."""
         x0, u0 = ca.SX.sym("x0", self.n_x), ca.SX.sym("u0", self.n_u)
-        ref0 = ca.vertcat(*[e for j in self.model.output_indices for e in (x0[j], 0)])
+        xd0 = self.design_state(x0)  # x0: the plant's start
+        ref0 = ca.vertcat(*[e for j in self.model.output_indices for e in (xd0[j], 0)])
         s = self.structure
         xi0 = ca.vertcat(x0, ref0, *[u0[j] for _kind, j in actuator_slots(self.model)],
                          ca.repmat(x0, s.delay_measurement, 1), ca.repmat(u0, s.delay_command, 1),
                          ca.repmat(u0, s.delay_measurement if s.estimator else 0, 1),
-                         self.controller.initial_state(x0, ref0, self.P))
+                         self.controller.initial_state(xd0, ref0, self.P))
         return dense_function(f"{self.model.prefix}_cl_init", [x0, u0, self.P], [xi0], ["x0", "u0", "P"], ["xi0"])

@@ -110,6 +110,10 @@ class LoopSpec:
     disturbance: tuple[tuple[tuple[str, float], ...], ...]
     disturbance_doc: str  # "V' [m/s^2], gamma' [rad/s], q' [rad/s^2]"
     lagged_input: str  # the input behind a first-order actuator lag
+    #: (m, x, c) -> {state name: its value from a plant's states x.<name>}: how the controller
+    #: reads this model's states off a plant whose states differ (scenario key plant); None:
+    #: only a plant with this model's states
+    state_map: Callable[..., dict[str, Any]] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -321,6 +325,28 @@ def state_derivative(model: ModelDefinition, math: Any, x: Any, u: Any, p: Any) 
         raise ModelDefinitionError(f"model {model.name!r}: equations must give one derivative per "
                                    f"state; missing {missing}, unknown {extra}")
     return [rhs[n] for n in model.state_names]
+
+
+def mapped_states(design: ModelDefinition, plant: ModelDefinition, math: Any, x: Any) -> list:
+    """design's states in order from the plant's states x (a vector of any algebra), by the
+    design's LoopSpec.state_map."""
+    spec = design.loop
+    try:
+        values = spec.state_map(math, variables(plant.states, x), design.constants)
+    except AttributeError as exc:
+        if exc.name is None or exc.name.startswith("_") or exc.obj is design.constants:
+            raise ModelDefinitionError(f"model {design.name!r}: its state_map raised "
+                                       f"AttributeError: {exc}") from None
+        raise ModelDefinitionError(
+            f"model {design.name!r}: its state_map reads state {exc.name!r}, which plant "
+            f"{plant.name!r} does not have (its states: {', '.join(plant.state_names)})") from None
+    except (KeyError, NameError, TypeError, ValueError, ZeroDivisionError) as exc:
+        raise ModelDefinitionError(f"model {design.name!r}: its state_map raised "
+                                   f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(values, Mapping) or set(values) != set(design.state_names):
+        raise ModelDefinitionError(f"model {design.name!r}: state_map must return a dict with "
+                                   f"one entry per state ({', '.join(design.state_names)})")
+    return [values[n] for n in design.state_names]
 
 
 def unit_suffix(model: ModelDefinition, name: str) -> str:

@@ -15,7 +15,7 @@ import numpy as np
 from ..core import controllers
 from ..derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, authority_channel,
                                  axis_points, chains, lagged_index, loop_param_layout, net_inputs,
-                                 net_names, noise_channels, run_layout)
+                                 net_names, noise_channels, plant_start, run_layout)
 from ..derive.model_def import ModelDefinition
 from ..core.design_rules import tuned
 from ..core.errors import InputError
@@ -29,7 +29,7 @@ class RunInputs:
     structure: Structure
     P: np.ndarray
     run: np.ndarray
-    x0: np.ndarray
+    x0: np.ndarray  # the plant's start: the trim, or the state a state_map maps onto it
     u0: np.ndarray
     n_steps: int
     log_every: int
@@ -239,4 +239,5 @@ def run_inputs(s: dict[str, Any], x0: np.ndarray, u0: np.ndarray) -> RunInputs:
                             "k_osc": k_switch + steps(track["osc_settle"], dt),
                             "osc_sample": osc_sample, "osc_window": osc_window})
     return RunInputs(structure, pack(loop_param_layout(structure, model=model), values), run,
-                     np.asarray(x0, float), np.asarray(u0, float), n_steps, log_every, k_switch)
+                     np.asarray(plant_start(model, structure.plant, x0), float),
+                     np.asarray(u0, float), n_steps, log_every, k_switch)

@@ -15,7 +15,8 @@ import numpy as np
 
 from ..compiled.sources import emitted_folder  # a builtin model's without CasADi
 from ..derive.loop_layout import (Structure, actuator_slots, chains, check_plant, lagged_index, loop_param_layout, loop_state_layout,
-                                 net_inputs, net_names, noise_channels, step_metrics)
+                                 net_inputs, net_names, noise_channels, state_map_function,
+                                 step_metrics)
 from ..derive.model_def import ModelDefinition
 from ..derive.models import DEFAULT
 from ..derive.models import load as load_definition
@@ -52,6 +53,13 @@ class Plant:
     lagged: int  # index of the input behind the actuator lag (the AHV: delta_e)
     slots: tuple[tuple[str, int], ...]  # the actuator state's entries (loop_layout.actuator_slots)
     truth: Callable  # what the plant integrates: dynamics, or the structure's plant model's
+    #: the controller's model's state from the plant's, when the plant's states differ (its
+    #: state_map, evaluated by CasADi: only on that path); None: the plant's state itself
+    read: Callable | None = None
+
+    def design_state(self, x: list[float]) -> list[float]:
+        """x, or the design's state the state_map computes from the plant's x."""
+        return x if self.read is None else self.read(x).elements()
 
     @property
     def n_x(self) -> int:
@@ -64,17 +72,19 @@ def plant_of(model_name: str = DEFAULT, plant_name: str = "") -> Plant:
     module = load_model_module(d, emitted_folder(model_name))
     functions = {n: getattr(module, f"{d.prefix}_{n}") for n in ("dynamics", "lie",
                                                                  "dynamics_jac_p")}
-    truth = functions["dynamics"]
+    truth, read = functions["dynamics"], None
     if plant_name:
         plant = load_definition(plant_name)
         check_plant(d, plant)
         truth = getattr(load_model_module(plant, emitted_folder(plant_name)),
                         f"{plant.prefix}_dynamics")
+        if plant.state_names != d.state_names:
+            read = state_map_function(d, plant)
     return Plant(d, functions["dynamics"], functions["lie"], functions["dynamics_jac_p"],
                   (0.0,) * d.n_params, d.output_indices, d.channel_sizes,
                   tuple(tuple((d.state_index(n), sign) for n, sign in component)
                         for component in d.loop.disturbance),
-                  lagged_index(d), actuator_slots(d), truth)
+                  lagged_index(d), actuator_slots(d), truth, read)
 
 
 class Indices:

@@ -147,7 +147,8 @@ def _rk4(rhs: Callable[[list[float], float], list[float]], x: list[float], t: fl
 def _measured(xi: np.ndarray, prm: Params, idx: Indices, noise: Sequence[float]) -> list[float]:
     """What the controller reads: x delay steps ago (buffer newest first), plus sensor noise."""
     n_x = idx.plant.n_x
-    seen = (xi[idx.meas_buf][-n_x:] if idx.delay_meas else xi[idx.x]).tolist()
+    seen = idx.plant.design_state(
+        (xi[idx.meas_buf][-n_x:] if idx.delay_meas else xi[idx.x]).tolist())
     if idx.noise:
         for j, (sigma, n) in enumerate(zip(prm.noise_sigma, noise)):
             seen[j] += sigma * n
@@ -355,7 +356,8 @@ def _step(xi: np.ndarray, prm: Params, idx: Indices, t: float, active: bool,
                                          plant)
     xi_next[idx.theta] = keep * theta + learn * phi
     # tracking errors of the true state (the controller's surfaces see the measured one)
-    errors = [x[j] - ref[2 * i] for i, j in enumerate(plant.outputs)]
+    true = plant.design_state(x)
+    errors = [true[j] - ref[2 * i] for i, j in enumerate(plant.outputs)]
     return xi_next, (*errors, *u, guard, *pseudo, *cmd, *saturated, off_grid)
 
 
@@ -378,13 +380,14 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
     if len(x) != plant.n_x or len(u) != n_u:
         raise ValueError(f"x0 must be the {plant.n_x} plant states and u0 the {n_u} inputs, got "
                          f"{len(x)}, {len(u)}")
-    ref = [v for i in plant.outputs for v in (x[i], 0.0)]  # each output's filter at rest
-    *zs, _, _ = plant.lie(x, plant.nominal)
+    xd = plant.design_state(x)  # x: the plant's start
+    ref = [v for i in plant.outputs for v in (xd[i], 0.0)]  # each output's filter at rest
+    *zs, _, _ = plant.lie(xd, plant.nominal)
     xi = np.zeros(idx.n_xi)
     xi[idx.x], xi[idx.ref], xi[idx.act] = x, ref, [u[j] for _kind, j in plant.slots]
     xi[idx.gain_est] = 1.0
     if idx.estimator:  # p_hat = 0, the predictor at x0, the tuned gains
-        xi[idx.x_hat], xi[idx.authority], xi[idx.x_obs] = x, 1.0, x
+        xi[idx.x_hat], xi[idx.authority], xi[idx.x_obs] = xd, 1.0, xd
     xi[idx.meas_buf] = x * idx.delay_meas
     xi[idx.cmd_buf] = u * idx.delay_cmd
     xi[idx.u_buf] = u * (idx.delay_meas if idx.estimator else 0)
