@@ -8,10 +8,11 @@ from __future__ import annotations
 import casadi as ca
 
 from .controller import ControlLaw, Controller, fields_of
-from .loop_layout import (Structure, actuator_slots, chains, check_plant, lagged_index, loop_param_layout,
-                          loop_spec, loop_state_layout, state_map_function)
+from .loop_layout import (Structure, actuator_slots, chains, lagged_index, loop_param_layout, loop_spec,
+                          loop_state_layout)
 from .model_def import ModelDefinition
 from .models import load as load_definition
+from .plant_map import check_plant, state_map_function
 from .terms import Derivation, dense_function, derive
 
 

@@ -24,7 +24,7 @@ RANKS = {"core": 0, "compiled": 1, "sim": 2, "oracle": 2.5, "studies": 3, "repor
 #: derive's plain tables (no CasADi, no SX): what the runtime may import at the top of a module.
 TABLES = ("ahv_codegen.derive.models", "ahv_codegen.derive.model_def",
           "ahv_codegen.derive.loop_layout", "ahv_codegen.derive.trim_solve",
-          "ahv_codegen.derive.allocation")
+          "ahv_codegen.derive.allocation", "ahv_codegen.derive.plant_map")
 #: The old entry points, each an alias of `ahv <command>`: `python -m ahv_codegen.<name>`.
 ALIASES = ("sim", "report", "campaign", "margin", "conditions", "bench", "cruise", "prebuild",
            "fmu", "derive", "export", "pil", "oracle", "tune")

@@ -15,8 +15,9 @@ import numpy as np
 from ..core import controllers
 from ..derive.loop_layout import (DEFAULT_STRUCTURE, Layout, Structure, authority_channel,
                                  axis_points, chains, lagged_index, loop_param_layout, net_inputs,
-                                 net_names, noise_channels, plant_start, run_layout)
+                                 net_names, noise_channels, run_layout)
 from ..derive.model_def import ModelDefinition
+from ..derive.plant_map import plant_start
 from ..core.design_rules import tuned
 from ..core.errors import InputError
 from ..core.scenario import model_of

@@ -18,7 +18,8 @@ from typing import Any
 import tomli_w
 
 from ..derive.model_def import ModelDefinition
-from ..derive.loop_layout import check_plant, loop_spec, net_inputs, net_names, no_loop_reason
+from ..derive.loop_layout import loop_spec, net_inputs, net_names, no_loop_reason
+from ..derive.plant_map import check_plant
 from ..derive.models import DEFAULT, DEFAULT_MODEL, is_builtin
 from ..derive.models import load as load_definition
 from . import controllers

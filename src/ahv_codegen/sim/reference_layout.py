@@ -14,12 +14,12 @@ from types import ModuleType
 import numpy as np
 
 from ..compiled.sources import emitted_folder  # a builtin model's without CasADi
-from ..derive.loop_layout import (Structure, actuator_slots, chains, check_plant, lagged_index, loop_param_layout, loop_state_layout,
-                                 net_inputs, net_names, noise_channels, state_map_function,
-                                 step_metrics)
+from ..derive.loop_layout import (Structure, actuator_slots, chains, lagged_index, loop_param_layout, loop_state_layout,
+                                 net_inputs, net_names, noise_channels, step_metrics)
 from ..derive.model_def import ModelDefinition
 from ..derive.models import DEFAULT
 from ..derive.models import load as load_definition
+from ..derive.plant_map import check_plant, state_map_function
 
 #: What the emitted Python model raises where the C would return inf or nan.
 ARITHMETIC_FAULTS = (ZeroDivisionError, OverflowError, ValueError)
