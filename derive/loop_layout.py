@@ -40,18 +40,6 @@ def no_loop_reason(model: ModelDefinition) -> str:
             "closed loop flies it")
 
 
-def check_plant(design: ModelDefinition, plant: ModelDefinition) -> None:
-    """A plant the controller derived from design can fly: the design's states, inputs and
-    parameters, by name and in order (the controller reads its state, drives its inputs)."""
-    for what in ("state_names", "input_names", "param_names"):
-        if getattr(plant, what) != getattr(design, what):
-            raise ModelDefinitionError(
-                f"plant {plant.name!r} has the {what.split('_')[0]}s "
-                f"({', '.join(getattr(plant, what))}), the controller's model {design.name!r} "
-                f"({', '.join(getattr(design, what))}): a plant takes the design model's states, "
-                "inputs and parameters")
-
-
 def loop_spec(model: ModelDefinition) -> LoopSpec:
     """The model's loop needs, once its shape is the one the RBF-DSC design handles."""
     if model.loop is None:
