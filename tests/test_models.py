@@ -241,11 +241,11 @@ def excursion(d: ModelDefinition, point: TrimPoint, dx: np.ndarray) -> tuple[flo
 
 
 def simulate(compiled: CompiledModel, point: TrimPoint, p: np.ndarray,
-             gain: np.ndarray | None = None) -> Trajectory:
+             gain: np.ndarray | None = None, scale: float = 1.0) -> Trajectory:
     """From the trim, inputs a percent of their bounds around the trim's, sines of 0.7, 1.3, ..
     rad/s, minus gain dx when a gain holds the state near the trim."""
     d = compiled.definition
-    amplitude = 0.01 * input_scales(d)
+    amplitude = 0.01 * scale * input_scales(d)
     omega = 0.7 + 0.6 * np.arange(d.n_inputs)
     feedback = np.zeros((d.n_inputs, d.n_states)) if gain is None else gain
 
@@ -272,8 +272,16 @@ def trajectory_near_trim(compiled: CompiledModel, point: TrimPoint, p: np.ndarra
             f"{d.name}: the open-loop trajectory from the trim diverged (its fastest mode grows "
             f"at {growth:.3g}/s): the excitation, a percent of trim.bounds, is too strong")
         return tr
-    held = simulate(compiled, point, p, holding_gain(d, point, p))
+    gain = holding_gain(d, point, p)
+    held = simulate(compiled, point, p, gain)
     worst, state = excursion(d, point, held.dx)
+    scale = 1.0
+    for _ in range(4):  # nearly linear near the trim: a smaller excitation, a smaller excursion
+        if worst <= 1.0 or not np.isfinite(worst):
+            break
+        scale *= 0.5 / worst
+        held = simulate(compiled, point, p, gain, scale)
+        worst, state = excursion(d, point, held.dx)
     assert worst <= 1.0, (
         f"{d.name}: the trim is unstable (growth rate {growth:.3g}/s) and held by state "
         f"feedback {state} still reached {worst:.3g} times its sample spread: the trajectory "
