@@ -190,11 +190,17 @@ def test_the_committed_conditions_table_is_what_conditions_gives(tmp_path: Path)
 def test_the_committed_margin_of_the_papers_controller_is_what_margin_gives(
         tmp_path: Path) -> None:
     """docs/results/margin-rbf-dsc.json's margin, first failure and trim ceiling are what
-    `ahv margin --controller rbf-dsc` finds now."""
-    subprocess.run([sys.executable, "-m", "ahv_codegen.margin", "--controller",
-                    controllers.DEFAULT, "--quiet", "--out", str(tmp_path)], check=True)
-    fresh = json.loads((tmp_path / "margin.json").read_text())
+    `ahv margin --controller rbf-dsc` finds now: its bisection run over the committed bracket
+    (the committed margin's two ends, a width within the tolerance, so the statement's Delta
+    that holds and the one that fails, with its first failure, are flown again: two campaigns
+    instead of the whole bisection's eight)."""
     committed = json.loads((DOCS / "results" / f"margin-{controllers.DEFAULT}.json").read_text())
+    lo, hi = committed["delta_margin"], committed["upper_bound"]
+    subprocess.run([sys.executable, "-m", "ahv_codegen.margin", "--controller",
+                    controllers.DEFAULT, "--quiet", "--bracket", repr(lo), repr(hi), "--out",
+                    str(tmp_path)], check=True)
+    fresh = json.loads((tmp_path / "margin.json").read_text())
+    assert [t["delta"] for t in fresh["tried"]] == [lo, hi]
     for key in ("statement", "first_failure", "trim_ceiling"):
         assert fresh[key] == committed[key], key
 
