@@ -45,10 +45,14 @@ def generate_or_check(model: str | None, out: Path | None, check: bool = False) 
                 sys.stdout.write(diff)
             stale += len(diffs)
         n = sum(len(files) for _, files in targets)
-        where = "generated/" if model is None or is_builtin(load(model)) else str(out)
+        elsewhere = out is not None and model is not None  # the folder _targets compared
+        where = str(out) if elsewhere else "generated/"
         if stale:
-            command = ("`make generate`" if model is None
-                       else regenerate_command(load(model), out or GENERATED_DIR))
+            command = "`make generate`"
+            if elsewhere:
+                definition = load(model)
+                command = (f"`python -m ahv_codegen.derive --model {definition.name} --out {out}`"
+                           if is_builtin(definition) else regenerate_command(definition, out))
             print(f"{where} is stale: {stale} file(s) differ; run {command}", file=sys.stderr)
             return 1
         print(f"{where} is up to date ({n} files)")

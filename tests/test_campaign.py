@@ -734,6 +734,9 @@ def test_the_oscillation_plot_shows_the_sustained_limit_cycle_not_a_ring_that_di
     assert sustained_oscillation(series[3]) < 1e-6  # died out
     assert sustained_oscillation(series[7]) == pytest.approx(4 * 3.0 * 0.005, rel=0.05)
     assert [run for _, run, _ in _most_sustained(s, series)] == [7]
+    sparse = {"t": [0.0, 200.0], "delta_e": [0.0, 0.1]}  # one logged sample in the last 10 s
+    assert sustained_oscillation(sparse) is None  # no data, not 0
+    assert [run for _, run, _ in _most_sustained(s, {**series, 7: sparse})] == [3]
 
 
 def test_a_finished_campaign_leaves_no_lock_file(reference: Path, tmp_path: Path) -> None:

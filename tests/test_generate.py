@@ -44,6 +44,20 @@ def test_check_mode_fails_on_a_stale_file(tmp_path: Path) -> None:
     assert "ahv_model.h" in done.stdout and "make generate" in done.stderr
 
 
+def test_check_of_one_builtin_model_in_another_folder_names_that_folder(tmp_path: Path) -> None:
+    """`derive --model curved --out X --check` compares X: a stale X says X and the derive
+    command that rewrites it, not generated/ and `make generate` (which never writes X)."""
+    command = [sys.executable, "-m", "ahv_codegen.derive", "--model", "curved", "--out",
+               str(tmp_path)]
+    subprocess.run(command, check=True, capture_output=True, cwd=PROJECT_ROOT)
+    stale = tmp_path / "ahv_curved_model.h"
+    stale.write_text(stale.read_text() + "\n")
+    done = subprocess.run([*command, "--check"], capture_output=True, text=True, cwd=PROJECT_ROOT)
+    assert done.returncode == 1
+    assert done.stderr.startswith(f"{tmp_path} is stale") and "make generate" not in done.stderr
+    assert f"--model curved --out {tmp_path}`" in done.stderr
+
+
 def test_generated_files_carry_the_do_not_edit_preamble_without_timestamps() -> None:
     for name, text in generated_files().items():
         assert "do not edit" in text.splitlines()[0], name

@@ -371,5 +371,5 @@ def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
 
     try:
         return render(markdown)
-    except (FileNotFoundError, ValueError) as exc:
+    except (FileNotFoundError, ValueError, KeyError, ZeroDivisionError) as exc:  # one line
         raise PluginError(f"{page.file.src_uri}: {exc}") from None

@@ -302,7 +302,7 @@ def sustained_oscillation(series: Mapping[str, Any], late: float = LATE_S,
     t, x = np.asarray(series["t"], float), np.asarray(series[lagged], float)
     keep = t >= t[-1] - late
     span = t[keep][-1] - t[keep][0] if keep.sum() > 1 else 0.0
-    return float(np.sum(np.abs(np.diff(x[keep]))) / span) if span > 0 else 0.0
+    return float(np.sum(np.abs(np.diff(x[keep]))) / span) if span > 0 else None  # no data
 
 
 def _most_sustained(summary: Mapping[str, Any], series: Mapping[int, Mapping[str, Any]],
@@ -310,7 +310,11 @@ def _most_sustained(summary: Mapping[str, Any], series: Mapping[int, Mapping[str
     runs = [e["run"] for e in summary["oscillating_runs"]]
     if not runs:
         return []
-    best = max(runs, key=lambda r: (sustained_oscillation(series[r], lagged=lagged), -r))
+    def rank(r: int) -> tuple[float, int]:  # a run without the late samples ranks last
+        late = sustained_oscillation(series[r], lagged=lagged)
+        return (-float("inf") if late is None else late, -r)
+
+    best = max(runs, key=rank)
     return [("most_oscillating.png", best, "the oscillating run most sustained at the end")]
 
 
@@ -375,10 +379,12 @@ def _trajectory(record: Mapping[str, Any], series: Mapping[str, Any], why: str,
     note = f"; diverged: {record['divergence']['reason']}" if m["diverged"] else (
         f"; {kind}" if kind != "ok" else "")
     lag = names.lagged(model)
+    late = sustained_oscillation(series, lagged=lag)
     rms = ", ".join(f"rms_{y} = {m[f'rms_{y}']:.4g} {model.unit_of(y)}" for y in ys)
     fig.suptitle(f"{why}: run {record['run']}, {describe(record)}\n{rms}{note}; {lag} "
                  f"oscillation in the last {LATE_S:g} s: "
-                 f"{sustained_oscillation(series, lagged=lag):.3g} {model.unit_of(lag)}/s",
+                 + (f"{late:.3g} {model.unit_of(lag)}/s" if late is not None
+                    else "n/a (under two logged samples)"),
                  fontsize=10)
     return fig
 

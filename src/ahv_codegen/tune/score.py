@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+from ..core.scenario import model_of
 from ..studies.campaign_summary import status
 from .objective import Objective
 from .space import TuneError
@@ -47,7 +48,8 @@ def run_score(record: Mapping[str, Any], objective: Objective, spec: Any,
                             f"({_where(record)}); choose a metric the runs measure")
         total += weight * float(value)
     if kind == "oscillating":
-        total += objective.oscillation * m["osc_delta_e"] / spec.base["track"]["osc_delta_e"]
+        osc = f"osc_{model_of(spec.base).loop.lagged_input}"  # the AHV: osc_delta_e
+        total += objective.oscillation * m[osc] / spec.base["track"][osc]
     return min(total, FAIL / 2)
 
 

@@ -101,7 +101,7 @@ def _prepare(folder: Path, config: TuneConfig) -> State:
     if recorded.exists():
         try:
             old = json.loads(recorded.read_text())
-        except (OSError, ValueError):
+        except ValueError:  # not JSON: another file; a read fault is the disk's, one line
             old = None
         if old != definition:
             raise TuneError(f"--out {folder}: holds a tune of another definition (controller, "
