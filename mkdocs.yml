@@ -44,6 +44,7 @@ nav:
       - Scenarios: guide/scenarios.md
       - Embedding the C: guide/embedding.md
       - Models: guide/models.md
+      - Layout: guide/layout.md
       - Parker's vehicle: parker.md
   - Commands:
       - sim: commands/sim.md
