@@ -227,15 +227,16 @@ def margin(config: MarginConfig, executor: Any, model: ModelDefinition, *, quiet
 
 
 def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) -> dict[str, Any]:
-    """The largest Delta with a trim of the scenario's model at the start point (the AHV: level
-    flight at V, h) in every corner."""
+    """The largest Delta with a trim of the vehicle flown at the start point (the AHV: level
+    flight at V, h) in every corner: of the scenario's plant where it has one (Parker et al.'s:
+    `parker`, not the controller's design model), else of its model."""
     import numpy as np
 
     from ..compiled.model import load_model
     from ..sim.simulate import start_conditions
     from ..sim.trim import TrimError, trim
 
-    model = load_model(base["model"])
+    model = load_model(base.get("plant") or base["model"])
     conditions = start_conditions(base)
     n = model.definition.n_params
     tried: dict[float, list[dict[str, Any]]] = {}
