@@ -240,7 +240,6 @@ def test_a_second_compute_reads_the_cache(built, monkeypatch) -> None:
         raise AssertionError("simulated although the run is cached")
 
     monkeypatch.setattr(report_data, "simulate", no_simulation)
-    monkeypatch.setattr(report_data, "replay_weights", no_simulation)
     again = compute(out / "runs", SHORT)
     for key, run in data.runs.items():
         np.testing.assert_array_equal(again.runs[key].log, run.log)
@@ -279,14 +278,53 @@ def test_main_computes_into_out_runs_and_writes_there(built, tmp_path, monkeypat
     """The CLI's wiring (the real CLI runs the 200 s scenario, see the module docstring)."""
     _, data, _ = built
     calls = []
-    monkeypatch.setattr(report, "compute", lambda cache, overrides=None, *, fresh=False,
-                        progress=None: calls.append(("compute", cache, fresh)) or data)
+    monkeypatch.setattr(report, "compute", lambda cache, overrides=None, *, scenario, fresh=False,
+                        progress=None: calls.append(("compute", cache, scenario, fresh)) or data)
     monkeypatch.setattr(report, "write_report", lambda out, d, figures=None:
                         calls.append(("write", out, d)) or [out / report.REPORT])
     out = tmp_path / "r"
     assert report_cli.main(["--out", str(out), "--fresh"]) == 0
-    assert calls == [("compute", out / "runs", True), ("write", out, data)]
+    assert calls == [("compute", out / "runs", "paper", True), ("write", out, data)]
     assert f"wrote {out / report.REPORT}" in capsys.readouterr().out
+
+
+#: The paper report's figures, in order: what `--scenario` (another scenario's Figures 1-4)
+#: must leave as it is.
+PAPER_STEMS = ["fig01_velocity_altitude", "fig02_tracking_errors", "fig03_controls",
+               "fig04_alpha_gamma", "fig05_rbf_v1", "fig06_rbf_v2", "fig07_rbf_v3",
+               "fig08_rbf_h1", "fig09_rbf_h2", "fig10_rbf_h3", "fig11_rbf_h4",
+               "fig12_weights_v1", "fig13_weights_v2", "fig14_weights_v3", "fig15_variants_v1",
+               "fig16_variants_v2", "fig17_variants_v3", "fig18_lyapunov", "fig19_controllers",
+               "fig20_after_switch", "fig21_rbf_error"]
+
+
+def test_the_paper_report_is_the_paper_s_with_the_scenario_flag(built) -> None:
+    """The paper scenario's report (the default, or --scenario paper) keeps its 21 figures and
+    its text: none of another scenario's report is in it."""
+    out, data, extra = built
+    assert data.paper and data.base["name"] == "paper"
+    assert [s.stem for s in report.figure_specs(data)] == PAPER_STEMS == list(extra["figures"])
+    text = (out / report.REPORT).read_text()
+    assert text == report.report_markdown(data)
+    assert text.startswith("# The paper's figures and Table 5, reproduced\n")
+    assert "Figures 5-21" not in text and "for scenario" not in text
+    assert report_cli.parser().parse_args([]).scenario == "paper"
+
+
+def test_a_replayed_run_is_flown_twice_not_three_times(monkeypatch) -> None:
+    """An RBF-DSC run of the report keeps its weights at the snapshot steps of the run itself;
+    only its per-step peaks need it flown once more (every flight starts with its trim)."""
+    from ahv_codegen.sim import simulate as sim_module
+
+    trims = []
+    real = sim_module.trim
+    monkeypatch.setattr(sim_module, "trim", lambda *a, **k: trims.append(a) or real(*a, **k))
+    _, specs = report_data.plan({"t_final": 2.0, "uncertainty": {"t_switch": 1.0}})
+    spec = next(s for s in specs if s.weights)
+    run = report_data._simulate(spec)
+    assert len(trims) == 2
+    np.testing.assert_array_equal(run.weight_xi[-1], run.final_state)
+    assert run.weight_t[0] == 0.0 and run.weight_t[-1] == 2.0
 
 
 def test_a_diverged_run_is_reported_and_exits_3(built, tmp_path, monkeypatch, capsys) -> None:

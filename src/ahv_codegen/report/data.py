@@ -2,20 +2,25 @@
 
 This is step (1) of the report: simulate into a `ReportData`, which the plotting functions of
 `figures.py` only read. Runs are cached in a folder as one .npz per run, named by the sha256 of
-the resolved scenario, the replay schedule and the closed loop's generation key, so a second
-report reuses them and a change of scenario or of the controller's derivation re-simulates.
+the resolved scenario, what is kept beyond the log and the closed loop's generation key, so a
+second report reuses them and a change of scenario or of the controller's derivation
+re-simulates.
 
-The log holds only the norms of the RBF weights. The components over time come from a replay of
-the same run in short chunks: the compiled driver carries its whole state (and its metric
-accumulators) across calls, so the chunked trajectory is the very same run, and the loop state
-between two chunks holds every weight. The replay stops at every logged row during the first
-`DENSE_S` seconds after the start and after the parameter switch (the transients), and at
-every `SPARSE_ROWS`-th logged row elsewhere.
+The log holds only the norms of the RBF weights. The components over time come from the loop
+state at snapshot steps of the same run: the compiled driver carries its whole state (and its
+metric accumulators) across calls, so a run cut into calls at those steps is the very same run,
+and the loop state between two calls holds every weight. The snapshots are taken at every logged
+row during the first `DENSE_S` seconds after the start and after the parameter switch (the
+transients), and at every `SPARSE_ROWS`-th logged row elsewhere.
 
 The log samples every `log_interval`; the elevator's swing at the switch lasts a few steps, so a
 figure drawn from the log alone misses its extremes. The RBF-DSC runs are therefore also run once
 with a row per step, kept only as the smallest and largest value of each of `PEAK_COLUMNS` in
 every log interval, in time order (`Run.peaks`): a line through them passes every extreme.
+
+Another scenario than the paper's (`plan_scenario`) gets the paper's controllers at `DELTAS`
+only, every run with the peaks of every column its Figures 1-4 draw (responses.py), so a run
+that diverges is drawn up to the step it stopped at.
 """
 
 from __future__ import annotations
@@ -34,20 +39,21 @@ import numpy as np
 from ..core import controllers
 from ..core import scenario as scenarios
 from ..core.atomic import WriteError, describe, write_atomic
-from ..derive.loop_layout import (Structure, axis_points, loop_state_layout, net_inputs,
-                                 net_names, run_layout)
-from ..compiled.loop_library import load_loop
+from ..derive.loop_layout import Structure, axis_points, loop_state_layout, net_inputs, net_names
 from ..compiled.sources import generation_key
 from ..sim.outputs import metrics_record
-from ..compiled.params import grid_axes, run_inputs, steps, structure_of
+from ..compiled.params import grid_axes, step_counts, steps, structure_of
 from ..core.scenario import model_of
-from ..sim.simulate import simulate, start_trim, summary_index
+from ..sim.simulate import simulate
+from . import responses
 
-CACHE_VERSION = 2
+CACHE_VERSION = 3
+#: The scenario whose report is the paper's (every figure); any other gets Figures 1-4.
+PAPER = "paper"
 DELTAS = (0.1, 0.2)
 CONTROLLERS = controllers.PAPER
 #: The model the report's runs fly (the paper scenario's) and its nets.
-MODEL = scenarios.model_of(scenarios.load("paper"))
+MODEL = scenarios.model_of(scenarios.load(PAPER))
 NET_NAMES = net_names(MODEL)
 NET_INPUTS = net_inputs(MODEL)
 VELOCITY_NETS = NET_NAMES[:3]
@@ -191,6 +197,8 @@ class ReportData:
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)  # name -> rbf overrides
     #: what the runs are: a hash of their cache keys ("": not known, nothing is reused)
     digest: str = ""
+    base: dict[str, Any] = field(default_factory=dict)  # the scenario resolved, before the runs'
+    paper: bool = True  # the paper scenario's report (all figures), else Figures 1-4 only
 
     def run(self, controller: str, delta: float, variant: str | None = None) -> Run:
         return self.runs[run_key(controller, delta, variant)]
@@ -242,7 +250,7 @@ def approx_errors(data: ReportData, nets: tuple[str, ...] = NET_NAMES,
 # ---------------------------------------------------------------- simulation and replay
 
 def snapshot_steps(n_steps: int, log_every: int, k_switch: int, dt: float) -> list[int]:
-    """Steps at which the replay stops to read the weights (on the log's grid, both ends)."""
+    """Steps at which the weights are read (on the log's grid, both ends)."""
     dense = round(DENSE_S / dt)
     steps = []
     for row, k in enumerate(range(0, n_steps + 1, log_every)):
@@ -253,36 +261,25 @@ def snapshot_steps(n_steps: int, log_every: int, k_switch: int, dt: float) -> li
     return steps
 
 
-def replay_weights(s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """(times, loop states) at the snapshot steps of a chunked rollout of scenario s."""
-    point = start_trim(s)
-    inputs = run_inputs(s, point.state, point.input)
-    loop = load_loop(inputs.structure, s["model"])
-    xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
-    at, layout = summary_index(model_of(s)), run_layout(model_of(s))
-    acc = np.zeros(len(at))
-    run = inputs.run.copy()
-    steps = snapshot_steps(inputs.n_steps, inputs.log_every, inputs.k_switch, s["dt"])
-    times, states = [0.0], [xi]
-    status = at["status"]
-    for k_start, k_end in zip(steps[:-1], steps[1:]):
-        run[layout.slice("k_start")] = k_start
-        run[layout.slice("k_end")] = k_end
-        run[layout.slice("log_end")] = 1.0 if k_end == inputs.n_steps else 0.0
-        _, xi_out, acc_out = loop.rollout(xi, inputs.P, run, acc)  # the log is not read
-        acc = acc_out.full().ravel()
-        xi = xi_out.full().ravel()
-        if acc[status]:
-            break
-        times.append(k_end * s["dt"])
-        states.append(xi)
-    return np.array(times), np.array(states)
+@dataclass(frozen=True)
+class RunSpec:
+    """One run the report needs: what it is, its resolved scenario and what it keeps beyond the
+    log (the loop state at the snapshot steps; the per-step extremes of some columns)."""
+
+    key: str
+    controller: str
+    delta: float
+    variant: str | None
+    scenario: dict[str, Any]
+    weights: bool = False
+    peaks: tuple[str, ...] = ()
 
 
-def cache_key(s: dict[str, Any], replay: bool) -> str:
-    record = {"version": CACHE_VERSION, "scenario": s, "replay": replay,
-              "schedule": [DENSE_S, SPARSE_ROWS, PEAK_COLUMNS] if replay else None,
-              "loop": generation_key(structure_of(s), s["model"])}
+def cache_key(spec: RunSpec) -> str:
+    record = {"version": CACHE_VERSION, "scenario": spec.scenario, "replay": spec.weights,
+              "schedule": [DENSE_S, SPARSE_ROWS] if spec.weights else None,
+              "peaks": list(spec.peaks),
+              "loop": generation_key(structure_of(spec.scenario), spec.scenario["model"])}
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:24]
 
 
@@ -299,12 +296,12 @@ def _save(path: Path, run: Run) -> None:
     write_atomic(path, buffer.getvalue())
 
 
-def _load(path: Path, key: str, controller: str, delta: float, variant: str | None) -> Run | None:
+def _load(path: Path, spec: RunSpec) -> Run | None:
     try:
         with np.load(path, allow_pickle=False) as z:
-            return Run(key, controller, delta, variant, json.loads(str(z["scenario"])),
-                       tuple(str(c) for c in z["columns"]), z["log"],
-                       json.loads(str(z["metrics"])), z["final_state"],
+            return Run(spec.key, spec.controller, spec.delta, spec.variant,
+                       json.loads(str(z["scenario"])), tuple(str(c) for c in z["columns"]),
+                       z["log"], json.loads(str(z["metrics"])), z["final_state"],
                        z["weight_t"] if "weight_t" in z else None,
                        z["weight_xi"] if "weight_xi" in z else None,
                        {name.removeprefix("peaks_"): z[name] for name in z.files
@@ -315,7 +312,9 @@ def _load(path: Path, key: str, controller: str, delta: float, variant: str | No
 
 def interval_peaks(t: np.ndarray, values: np.ndarray, every: int) -> np.ndarray:
     """(t, value) rows: the smallest and the largest value in each block of every samples
-    (the last block may be shorter), the two in the order they occur."""
+    (the last block may be shorter), the two in the order they occur, and the last sample if
+    it is neither (a line through them ends where the samples end: at the step a run that
+    diverged stopped before)."""
     n = len(values)
     blocks = -(-n // every)
     padded = np.full(blocks * every, np.nan)
@@ -325,6 +324,8 @@ def interval_peaks(t: np.ndarray, values: np.ndarray, every: int) -> np.ndarray:
     lo, hi = base + np.nanargmin(grid, axis=1), base + np.nanargmax(grid, axis=1)
     first, second = np.minimum(lo, hi), np.maximum(lo, hi)
     index = np.stack([first, second], axis=1).ravel()
+    if index[-1] != n - 1:
+        index = np.append(index, n - 1)
     return np.stack([t[index], values[index]], axis=1)
 
 
@@ -335,62 +336,83 @@ def step_peaks(s: dict[str, Any], columns: tuple[str, ...] = PEAK_COLUMNS) -> di
     return {c: interval_peaks(dense["t"], dense[c], every) for c in columns}
 
 
-def _simulate(key: str, controller: str, delta: float, variant: str | None,
-              s: dict[str, Any], replay: bool) -> Run:
-    r = simulate(s)
-    weight_t = weight_xi = peaks = None
-    if replay:
-        weight_t, weight_xi = replay_weights(s)
-        peaks = step_peaks(s)
-    return Run(key, controller, delta, variant, s, r.columns, r.log, metrics_record(r),
-               r.final_state, weight_t, weight_xi, peaks)
+def _simulate(spec: RunSpec) -> Run:
+    """The run, its loop state kept at the snapshot steps if its weights are wanted; once more
+    with a row per step if it keeps peaks."""
+    s = spec.scenario
+    snapshots = tuple(snapshot_steps(*step_counts(s), s["dt"])) if spec.weights else ()
+    r = simulate(s, state_steps=snapshots)
+    weight_t = weight_xi = None
+    if spec.weights:
+        taken = sorted(r.states)
+        weight_t = np.array([k * s["dt"] for k in taken])
+        weight_xi = np.array([r.states[k] for k in taken])
+    peaks = step_peaks(s, spec.peaks) if spec.peaks else None
+    return Run(spec.key, spec.controller, spec.delta, spec.variant, s, r.columns, r.log,
+               metrics_record(r), r.final_state, weight_t, weight_xi, peaks)
 
 
-def plan(overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[tuple]]:
-    """The resolved base scenario and the runs.
-
-    Each run is (key, controller, delta, variant, resolved scenario, replay for the weights).
-    """
+def plan(overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[RunSpec]]:
+    """The paper scenario resolved and the runs of its report."""
     base_over = overrides or {}
-    base = scenarios.load("paper", base_over)
+    base = scenarios.load(PAPER, base_over)
     specs = []
     for delta in DELTAS:
         for controller in CONTROLLERS:
-            s = scenarios.load("paper", merge(base_over, {"controller": controller,
-                                                          "uncertainty": {"delta": delta}}))
-            specs.append((run_key(controller, delta), controller, delta, None, s,
-                          controller == controllers.DEFAULT))
+            s = scenarios.load(PAPER, merge(base_over, {"controller": controller,
+                                                        "uncertainty": {"delta": delta}}))
+            replay = controller == controllers.DEFAULT
+            specs.append(RunSpec(run_key(controller, delta), controller, delta, None, s,
+                                 weights=replay, peaks=PEAK_COLUMNS if replay else ()))
     for name in VARIANT_FACTORS:
-        s = scenarios.load("paper", merge(base_over, {"controller": controllers.DEFAULT,
-                                                      "uncertainty": {"delta": VARIANT_DELTA}},
-                                          variant_overrides(base, name)))
-        specs.append((run_key(controllers.DEFAULT, VARIANT_DELTA, name), controllers.DEFAULT, VARIANT_DELTA, name,
-                      s, False))
+        s = scenarios.load(PAPER, merge(base_over, {"controller": controllers.DEFAULT,
+                                                    "uncertainty": {"delta": VARIANT_DELTA}},
+                                        variant_overrides(base, name)))
+        specs.append(RunSpec(run_key(controllers.DEFAULT, VARIANT_DELTA, name),
+                             controllers.DEFAULT, VARIANT_DELTA, name, s))
     return base, specs
 
 
-def compute(cache: Path | None, overrides: dict[str, Any] | None = None, *, fresh: bool = False,
+def plan_scenario(spec: str | Path,
+                  overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[RunSpec]]:
+    """Another scenario resolved and the runs of its Figures 1-4: the paper's controllers at
+    DELTAS, each keeping the per-step extremes of every column the figures draw."""
+    base_over = overrides or {}
+    base = scenarios.load(spec, base_over)
+    drawn = responses.columns(model_of(base))
+    specs = [RunSpec(run_key(controller, delta), controller, delta, None,
+                     scenarios.load(spec, merge(base_over, {"controller": controller,
+                                                            "uncertainty": {"delta": delta}})),
+                     peaks=drawn)
+             for delta in DELTAS for controller in CONTROLLERS]
+    return base, specs
+
+
+def compute(cache: Path | None, overrides: dict[str, Any] | None = None, *,
+            scenario: str | Path = PAPER, fresh: bool = False,
             progress: Callable[[str], None] | None = None) -> ReportData:
-    """Run (or read back from cache) every run of the report; cache=None caches nothing. Fresh
-    or uncached data has no digest, so its figures are all drawn again."""
-    base, specs = plan(overrides)
+    """Run (or read back from cache) every run of the report of scenario (the paper's: all its
+    figures; another: its Figures 1-4); cache=None caches nothing. Fresh or uncached data has no
+    digest, so its figures are all drawn again."""
+    paper = str(scenario) == PAPER
+    base, specs = plan(overrides) if paper else plan_scenario(scenario, overrides)
     if cache is not None:
         try:
             cache.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise WriteError(describe(cache, exc, "choose another --out")) from None
     runs: dict[str, Run] = {}
-    keys = [cache_key(s, replay) for *_, s, replay in specs]
-    for (key, controller, delta, variant, s, replay), name in zip(specs, keys):
+    keys = [cache_key(spec) for spec in specs]
+    for spec, name in zip(specs, keys):
         path = cache / f"{name}.npz" if cache is not None else None
-        run = None if fresh or path is None else _load(path, key, controller, delta, variant)
+        run = None if fresh or path is None else _load(path, spec)
         if run is None:
             if progress:
-                progress(f"simulating {key}")
-            run = _simulate(key, controller, delta, variant, s, replay)
+                progress(f"simulating {spec.key}")
+            run = _simulate(spec)
             if path is not None:
                 _save(path, run)
-        runs[key] = run
+        runs[spec.key] = run
     t_final, t_switch = base["t_final"], base["uncertainty"]["t_switch"]
     settle = min(SETTLE_S, max(t_final - t_switch, 0.0) / 2)
     return ReportData(runs=runs, t_final=t_final, t_switch=t_switch,
@@ -398,6 +420,7 @@ def compute(cache: Path | None, overrides: dict[str, Any] | None = None, *, fres
                       end_window=(max(t_switch + settle, t_final - END_S), t_final),
                       zoom_from=max(0.0, t_switch - ZOOM_LEAD_S),
                       variants={name: variant_overrides(base, name)["rbf"]
-                                for name in VARIANT_FACTORS},
+                                for name in VARIANT_FACTORS} if paper else {},
                       digest="" if fresh or cache is None
-                      else hashlib.sha256(" ".join(keys).encode()).hexdigest())
+                      else hashlib.sha256(" ".join(keys).encode()).hexdigest(),
+                      base=base, paper=paper)

@@ -30,8 +30,8 @@ from .captions import (caption_controllers, caption_lyapunov, caption_net, capti
                        caption_response, caption_variants, caption_weights)
 from .data import (CONTROLLERS, DELTAS, NET_NAMES, NET_TERMS, PEAK_COLUMNS, VARIANT_DELTA,
                    VARIANT_FACTORS, VELOCITY_NETS, ReportData, Run, approx_errors, run_key)
-from .labels import (COMPONENTS, DELTA_COLOURS, NET_LABEL, REF_STYLE, SCALE, STYLE, T_LABEL,
-                     TRUE_STYLE, VARIANT_LABELS, pct)
+from .labels import (COMPONENTS, DELTA_COLOURS, NET_LABEL, REF_STYLE, SCALE, STYLE,
+                     SWITCH_STYLE, T_LABEL, TRUE_STYLE, VARIANT_LABELS, pct)
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -49,17 +49,19 @@ def _line(ax: Axes, run: Run, column: str, *, t_from: float | None = None, **sty
     return line
 
 
-def _peak_line(ax: Axes, run: Run, column: str, **style) -> Line2D:
-    """Draw column through its extremes over every step (Run.peaks), tagged "peaks_<column>"."""
+def _peak_line(ax: Axes, run: Run, column: str, scale: float | None = None, **style) -> Line2D:
+    """Draw column through its extremes over every step (Run.peaks), tagged "peaks_<column>",
+    in the units of SCALE (or times scale)."""
     rows = run.peaks[column]
-    (line,) = ax.plot(rows[:, 0], rows[:, 1] * SCALE.get(column, 1.0), **style)
+    factor = SCALE.get(column, 1.0) if scale is None else scale
+    (line,) = ax.plot(rows[:, 0], rows[:, 1] * factor, **style)
     line.set_gid(f"{run.key}|peaks_{column}")
     return line
 
 
 def _switch(ax: Axes, data: ReportData, label: bool = True) -> None:
     """Mark the time the parameter uncertainty switches on (a legend entry if label)."""
-    ax.axvline(data.t_switch, color="0.45", linestyle=":", linewidth=1.0, zorder=0,
+    ax.axvline(data.t_switch, **SWITCH_STYLE, zorder=0,
                label=f"Δ switched on (t = {data.t_switch:g} s)" if label else "_nolegend_")
 
 

@@ -25,6 +25,8 @@ DELTA_COLOURS = {0.1: "tab:blue", 0.2: "tab:red"}
 VARIANT_LABELS = {"narrow": "width −30 %, centres +30 %", "wide": "width +30 %, centres −30 %"}
 TRUE_STYLE = {"color": "black", "linewidth": 1.6, "alpha": 0.8}
 REF_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.0}
+#: the line at the time the uncertainty switches on
+SWITCH_STYLE = {"color": "0.45", "linestyle": ":", "linewidth": 1.0}
 T_LABEL = "t [s]"
 COMPONENTS = 4  # weight components drawn over time (the largest at the end)
 NET_LABEL = {n: f"f_{n[0]}{n[1]}" for n in NET_NAMES}
