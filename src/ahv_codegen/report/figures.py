@@ -34,7 +34,7 @@ from .labels import (COMPONENTS, DELTA_COLOURS, NET_LABEL, REF_STYLE, SCALE, STY
                      SWITCH_STYLE, T_LABEL, TRUE_STYLE, VARIANT_LABELS, pct)
 
 
-def _figure(width: float, height: float) -> Figure:
+def new_figure(width: float, height: float) -> Figure:
     return Figure(figsize=(width, height), layout="constrained")
 
 
@@ -49,7 +49,7 @@ def _line(ax: Axes, run: Run, column: str, *, t_from: float | None = None, **sty
     return line
 
 
-def _peak_line(ax: Axes, run: Run, column: str, scale: float | None = None, **style) -> Line2D:
+def peak_line(ax: Axes, run: Run, column: str, scale: float | None = None, **style) -> Line2D:
     """Draw column through its extremes over every step (Run.peaks), tagged "peaks_<column>",
     in the units of SCALE (or times scale)."""
     rows = run.peaks[column]
@@ -59,7 +59,7 @@ def _peak_line(ax: Axes, run: Run, column: str, scale: float | None = None, **st
     return line
 
 
-def _switch(ax: Axes, data: ReportData, label: bool = True) -> None:
+def mark_switch(ax: Axes, data: ReportData, label: bool = True) -> None:
     """Mark the time the parameter uncertainty switches on (a legend entry if label)."""
     ax.axvline(data.t_switch, **SWITCH_STYLE, zorder=0,
                label=f"Δ switched on (t = {data.t_switch:g} s)" if label else "_nolegend_")
@@ -72,7 +72,7 @@ def _legend(ax: Axes, **kwargs) -> None:
     ax.legend([handles[i] for i in order], [labels[i] for i in order], loc="best", **kwargs)
 
 
-def _finish(fig: Figure, title: str) -> Figure:
+def finish(fig: Figure, title: str) -> Figure:
     fig.suptitle(title, fontsize=10.5)
     return fig
 
@@ -89,23 +89,23 @@ def styled(plot: Callable[..., Figure]) -> Callable[..., Figure]:
 
 def _responses(data: ReportData, rows: list[tuple[str, str, str | None]], title: str) -> Figure:
     """Rows of (column, y label, reference column) for the rbf-dsc runs at both Deltas."""
-    fig = _figure(7.5, 2.4 * len(rows))
+    fig = new_figure(7.5, 2.4 * len(rows))
     axes = fig.subplots(len(rows), 1, sharex=True)
     for ax, (column, ylabel, ref) in zip(axes, rows):
         for delta in reversed(DELTAS):  # the smaller Delta on top: before the switch they agree
             run = data.run(controllers.DEFAULT, delta)
             style = {"color": DELTA_COLOURS[delta], "label": f"Δ = {pct(delta)}"}
             if column in PEAK_COLUMNS:
-                _peak_line(ax, run, column, **style)
+                peak_line(ax, run, column, **style)
             else:
                 _line(ax, run, column, **style)
         if ref:
             _line(ax, data.run(controllers.DEFAULT, DELTAS[-1]), ref, label="reference", **REF_STYLE)
-        _switch(ax, data)
+        mark_switch(ax, data)
         ax.set_ylabel(ylabel)
         _legend(ax)
     axes[-1].set_xlabel(T_LABEL)
-    return _finish(fig, title)
+    return finish(fig, title)
 
 
 # ------------------------------------------------------------------ Figures 5-11: RBF nets
@@ -117,7 +117,7 @@ def _net_ylabel(net: str) -> str:
 
 def _approximation(data: ReportData, net: str, number: int) -> Figure:
     """Left: the whole run; right: the settled window the approximation error is measured on."""
-    fig = _figure(10.0, 5.0)
+    fig = new_figure(10.0, 5.0)
     axes = fig.subplots(len(DELTAS), 2, sharex="col", width_ratios=(1.6, 1.0))
     unit = NET_TERMS[net][1]
     for row, delta in enumerate(DELTAS):
@@ -128,7 +128,7 @@ def _approximation(data: ReportData, net: str, number: int) -> Figure:
             _line(ax, run, f"rbf_{net}", t_from=t_from, color=DELTA_COLOURS[delta],
                   linestyle="--", label="RBF net output")
             if col == 0:
-                _switch(ax, data)
+                mark_switch(ax, data)
                 ax.set_title(f"({'ab'[row]}) Δ = {pct(delta)}, whole run", loc="left")
                 ax.set_ylabel(f"{NET_LABEL[net]} [{unit}]")
                 ax.legend(loc="best")
@@ -140,7 +140,7 @@ def _approximation(data: ReportData, net: str, number: int) -> Figure:
     for ax in axes[-1]:
         ax.set_xlabel(T_LABEL)
     term = NET_TERMS[net][0]
-    return _finish(fig, f"Figure {number}: RBF approximation of {NET_LABEL[net]} "
+    return finish(fig, f"Figure {number}: RBF approximation of {NET_LABEL[net]} "
                         f"(true minus nominal {term})")
 
 
@@ -161,7 +161,7 @@ def _centre_text(run: Run, net: str, k: int) -> str:
 
 
 def _weights(data: ReportData, net: str, number: int) -> Figure:
-    fig = _figure(10.0, 5.6)
+    fig = new_figure(10.0, 5.6)
     grid = fig.add_gridspec(2, 2, width_ratios=(1.55, 1.0))
     ax_norm = fig.add_subplot(grid[0, 0])
     ax_comp = fig.add_subplot(grid[1, 0], sharex=ax_norm)
@@ -171,7 +171,7 @@ def _weights(data: ReportData, net: str, number: int) -> Figure:
         _line(ax_norm, run, f"wnorm_{net}", color=DELTA_COLOURS[delta], label=f"Δ = {pct(delta)}")
     ax_norm.set_ylabel(f"|θ_{net}| [–]")
     ax_norm.set_title("(a) weight norm |θ| (from the log)", loc="left")
-    _switch(ax_norm, data)
+    mark_switch(ax_norm, data)
     _legend(ax_norm)
 
     big = data.run(controllers.DEFAULT, DELTAS[-1])
@@ -197,10 +197,10 @@ def _weights(data: ReportData, net: str, number: int) -> Figure:
     ax_comp.set_title(f"(b) the {COMPONENTS} largest components (centre in normalised inputs)",
                       loc="left")
     ax_comp.legend(loc="best", ncols=2, fontsize=7)
-    _switch(ax_comp, data, label=False)
+    mark_switch(ax_comp, data, label=False)
 
     _final_weights(ax_final, fig, data, net)
-    return _finish(fig, f"Figure {number}: adaptive weights θ of net {NET_LABEL[net]} "
+    return finish(fig, f"Figure {number}: adaptive weights θ of net {NET_LABEL[net]} "
                         "(velocity channel, RBF-DSC)")
 
 
@@ -250,7 +250,7 @@ def _input_names(net: str) -> tuple[str, ...]:
 # ------------------------------------------------------------------ Figures 15-17: variants
 
 def _variants(data: ReportData, net: str, number: int) -> Figure:
-    fig = _figure(10.0, 5.2)
+    fig = new_figure(10.0, 5.2)
     axes = fig.subplots(2, len(VARIANT_FACTORS), sharey="row")
     default = data.run(controllers.DEFAULT, VARIANT_DELTA)
     for col, name in enumerate(VARIANT_FACTORS):
@@ -262,7 +262,7 @@ def _variants(data: ReportData, net: str, number: int) -> Figure:
         _line(top, variant, f"rbf_{net}", color="tab:orange", linestyle=":", linewidth=1.5,
               label=f"RBF, {VARIANT_LABELS[name]}")
         top.set_title(f"({'ab'[col]}) {VARIANT_LABELS[name]}", loc="left")
-        _switch(top, data)
+        mark_switch(top, data)
         top.legend(loc="best")
         for run, colour, label in ((default, "tab:blue", "default net"),
                                    (variant, "tab:orange", VARIANT_LABELS[name])):
@@ -278,7 +278,7 @@ def _variants(data: ReportData, net: str, number: int) -> Figure:
     unit = NET_TERMS[net][1]
     axes[0, 0].set_ylabel(f"{NET_LABEL[net]} [{unit}]")
     axes[1, 0].set_ylabel(f"RBF − true [{unit}]")
-    return _finish(fig, f"Figure {number}: RBF approximation of {NET_LABEL[net]} with other "
+    return finish(fig, f"Figure {number}: RBF approximation of {NET_LABEL[net]} with other "
                         f"widths and centre counts (Δ = {pct(VARIANT_DELTA)})")
 
 
@@ -287,7 +287,7 @@ def _variants(data: ReportData, net: str, number: int) -> Figure:
 @styled
 def plot_lyapunov(data: ReportData) -> Figure:
     """The computable Lyapunov parts L_v, L_h on a log scale."""
-    fig = _figure(7.5, 4.8)
+    fig = new_figure(7.5, 4.8)
     axes = fig.subplots(2, 1, sharex=True)
     for ax, column, text in zip(axes, ("L_v", "L_h"), ("velocity", "altitude")):
         for delta in reversed(DELTAS):
@@ -297,10 +297,10 @@ def plot_lyapunov(data: ReportData) -> Figure:
         ax.set_ylim(bottom=_log_floor(data, column))
         ax.set_ylabel(f"{column} [SI, mixed]")
         ax.set_title(f"{text} channel: ½ Σ (surface² + filter error²)", loc="left")
-        _switch(ax, data)
+        mark_switch(ax, data)
         _legend(ax)
     axes[-1].set_xlabel(T_LABEL)
-    return _finish(fig, "Figure 18: Lyapunov function of each channel (seed eq. 30, L1 + L2)")
+    return finish(fig, "Figure 18: Lyapunov function of each channel (seed eq. 30, L1 + L2)")
 
 
 def _log_floor(data: ReportData, column: str) -> float:
@@ -311,7 +311,7 @@ def _log_floor(data: ReportData, column: str) -> float:
 
 
 def _controllers(data: ReportData, title: str, t_from: float | None) -> Figure:
-    fig = _figure(10.0, 5.2)
+    fig = new_figure(10.0, 5.2)
     axes = fig.subplots(2, len(DELTAS), sharex=True, sharey="row")
     for col, delta in enumerate(DELTAS):
         for row, (column, ylabel) in enumerate((("e_V", "e_V [m/s]"), ("e_h", "e_h [m]"))):
@@ -320,7 +320,7 @@ def _controllers(data: ReportData, title: str, t_from: float | None) -> Figure:
                 _line(ax, data.run(controller, delta), column, t_from=t_from,
                       color=controllers.spec(controller).colour, label=controllers.spec(controller).label,
                       linewidth=1.4 if controller == controllers.DEFAULT else 1.1)
-            _switch(ax, data, label=row == 0)
+            mark_switch(ax, data, label=row == 0)
             if row == 0:
                 ax.set_title(f"Δ = {pct(delta)}", loc="left")
             if col == 0:
@@ -330,7 +330,7 @@ def _controllers(data: ReportData, title: str, t_from: float | None) -> Figure:
     axes[0, 0].legend(loc="best")
     if t_from is not None:
         axes[0, 0].set_xlim(t_from, data.t_final)
-    return _finish(fig, title)
+    return finish(fig, title)
 
 
 @styled
@@ -351,7 +351,7 @@ def plot_after_switch(data: ReportData) -> Figure:
 def plot_rbf_error(data: ReportData) -> Figure:
     """Normalised RMS approximation error per net after convergence."""
     errors = approx_errors(data)
-    fig = _figure(7.5, 3.4)
+    fig = new_figure(7.5, 3.4)
     ax = fig.subplots()
     nets = [n for n in NET_NAMES if all(errors[run_key(controllers.DEFAULT, d), n].normalised
                                         for d in DELTAS)]
@@ -385,7 +385,7 @@ def plot_rbf_error(data: ReportData) -> Figure:
     heights = [errors[run_key(controllers.DEFAULT, d), n].value for d in DELTAS for n in nets]
     ax.set_ylim(min(heights) / 3, max(max(heights), 1.0) * 30)  # room for the upright labels
     ax.legend(loc="upper center", ncols=2)
-    return _finish(fig, "Figure 21: RBF approximation error after convergence (RBF-DSC)")
+    return finish(fig, "Figure 21: RBF approximation error after convergence (RBF-DSC)")
 
 
 # ------------------------------------------------------------------ the figures, from their specs

@@ -17,7 +17,7 @@ from matplotlib.lines import Line2D
 from ..core import controllers
 from ..core.scenario import model_of
 from .data import CONTROLLERS, DELTAS, ReportData, Run
-from .figures import FigureSpec, _figure, _finish, _peak_line, _switch, styled
+from .figures import FigureSpec, finish, mark_switch, new_figure, peak_line, styled
 from .labels import REF_STYLE, SWITCH_STYLE, T_LABEL, pct
 from .responses import Response, Row, responses
 from .scenario_captions import caption
@@ -43,9 +43,9 @@ def _run_lines(ax: Axes, run: Run, row: Row) -> None:
     """The row's column of run (a cross at its end if the run stopped) and its command."""
     stop = ({**STOP, "markevery": [len(run.peaks[row.column]) - 1]}
             if run.metrics["diverged"] else {})
-    _peak_line(ax, run, row.column, row.scale, **_style(run.controller), **stop)
+    peak_line(ax, run, row.column, row.scale, **_style(run.controller), **stop)
     if row.command:
-        _peak_line(ax, run, row.command, row.scale, **{**_style(run.controller), **COMMAND})
+        peak_line(ax, run, row.command, row.scale, **{**_style(run.controller), **COMMAND})
 
 
 def _legend(fig: Figure, data: ReportData, response: Response, switch: bool) -> None:
@@ -59,15 +59,15 @@ def _legend(fig: Figure, data: ReportData, response: Response, switch: bool) -> 
         entries.append((Line2D([], [], color="0.3", linestyle="none", **STOP),
                         "where a run diverged"))
     if switch:
-        entries.append((Line2D([], [], **SWITCH_STYLE), f"Δ switched on (t = {data.t_switch:g} s)"))
-    fig.legend(*zip(*entries), loc="outside lower center", ncols=3,
-               fontsize=8)
+        entries.append((Line2D([], [], **SWITCH_STYLE),
+                        f"Δ switched on (t = {data.t_switch:g} s)"))
+    fig.legend(*zip(*entries), loc="outside lower center", ncols=3, fontsize=8)
 
 
 def plot_response(data: ReportData, response: Response) -> Figure:
     """The response's rows (top to bottom) at each Delta (left to right)."""
     rows = response.rows
-    fig = _figure(10.0, 1.4 + 2.0 * len(rows))
+    fig = new_figure(10.0, 1.4 + 2.0 * len(rows))
     axes = fig.subplots(len(rows), len(DELTAS), sharex=True, squeeze=False)
     switch = False
     for col, delta in enumerate(DELTAS):
@@ -78,9 +78,9 @@ def plot_response(data: ReportData, response: Response) -> Figure:
             for run in runs:
                 _run_lines(ax, run, row)
             if row.reference:
-                _peak_line(ax, longest, row.reference, row.scale, **REF_STYLE)
+                peak_line(ax, longest, row.reference, row.scale, **REF_STYLE)
             if reached(longest, row.column) >= data.t_switch:
-                _switch(ax, data, label=False)
+                mark_switch(ax, data, label=False)
                 switch = True
             ax.set_title(f"{row.what}, Δ = {pct(delta)}", loc="left")
             if col == 0:
@@ -88,7 +88,7 @@ def plot_response(data: ReportData, response: Response) -> Figure:
     for ax in axes[-1]:
         ax.set_xlabel(T_LABEL)
     _legend(fig, data, response, switch)
-    return _finish(fig, f"Figure {response.number}: {response.title.lower()}, scenario "
+    return finish(fig, f"Figure {response.number}: {response.title.lower()}, scenario "
                         f"{data.base['name']} (the paper's controllers)")
 
 

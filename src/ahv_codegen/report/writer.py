@@ -165,7 +165,7 @@ def scenario_blocks(data: ReportData) -> list[Block]:
                   f"paper's three controllers at Δ = {' and '.join(pct(d) for d in DELTAS)}, "
                   f"{data.t_final:g} s each unless a run diverges. Each figure is also in the "
                   "folder as PDF."),
-            Block("p", f"Figures {', '.join(map(str, numbers))} only: they are made of what "
+            Block("p", f"Figures {numbers[0]}-{numbers[-1]} only: they are made of what "
                   "every model's loop logs (its outputs and their references, the tracking "
                   "errors, its inputs and the commands, its states), named as its definition "
                   "names them; Figures 5-21 (the RBF nets against their terms, the weights, "
