@@ -1,5 +1,5 @@
 """`ahv report --scenario`: Figures 1-4 of another scenario than the paper's, derived from its
-model, for the paper's controllers at both Deltas; a run that diverges is drawn up to its stop.
+model, for every controller at both Deltas; a run that diverges is drawn up to its stop.
 
 Fast: the parker scenario cut to 1 s (a copy of its file with t_final = 1; its gains are its
 own, whatever they are), and that copy once more with an envelope every run must leave.
@@ -22,7 +22,7 @@ from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.core.scenario import model_of
 from ahv_codegen.derive.models import load as load_definition
 from ahv_codegen.report import writer
-from ahv_codegen.report.data import CONTROLLERS, DELTAS, ReportData, compute, run_key
+from ahv_codegen.report.data import SCENARIO_CONTROLLERS as CONTROLLERS, DELTAS, ReportData, compute, run_key
 from ahv_codegen.report.responses import responses
 from ahv_codegen.sim.simulate import simulate
 
@@ -70,7 +70,7 @@ def diverging(tmp_path_factory) -> tuple[Path, ReportData, dict]:
 
 def test_it_writes_four_figures_report_md_and_index_html(parker) -> None:
     out, data, figures = parker
-    assert not data.paper and data.base["name"] == "parker" and len(data.runs) == 6
+    assert not data.paper and data.base["name"] == "parker" and len(data.runs) == len(CONTROLLERS) * len(DELTAS)
     assert set(data.runs) == {run_key(c, d) for c in CONTROLLERS for d in DELTAS}
     stems = [spec.stem for spec in writer.figure_specs(data)]
     assert len(stems) == 4 and list(figures) == stems
@@ -166,7 +166,7 @@ def _marked(gid: str | None) -> bool:
 
 def test_a_run_that_diverges_is_drawn_to_its_stop_and_captioned(diverging) -> None:
     out, data, figures = diverging
-    assert len(data.diverged) == len(data.runs) == 6
+    assert len(data.diverged) == len(data.runs) == len(CONTROLLERS) * len(DELTAS)
     captions = [spec.caption(data) for spec in writer.figure_specs(data)]
     text = (out / writer.REPORT).read_text()
     assert "**Diverged runs:**" in text

@@ -52,6 +52,9 @@ CACHE_VERSION = 3
 PAPER = "paper"
 DELTAS = (0.1, 0.2)
 CONTROLLERS = controllers.PAPER
+#: Another scenario's Figures 1-4 fly every controller: on another vehicle the paper's may be
+#: lost where this project's robust one flies (Parker et al.'s).
+SCENARIO_CONTROLLERS = controllers.NAMES
 #: The model the report's runs fly (the paper scenario's) and its nets.
 MODEL = scenarios.model_of(scenarios.load(PAPER))
 NET_NAMES = net_names(MODEL)
@@ -375,8 +378,8 @@ def plan(overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[
 
 def plan_scenario(spec: str | Path,
                   overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[RunSpec]]:
-    """Another scenario resolved and the runs of its Figures 1-4: the paper's controllers at
-    DELTAS, each keeping the per-step extremes of every column the figures draw."""
+    """Another scenario resolved and the runs of its Figures 1-4: every controller at DELTAS,
+    each keeping the per-step extremes of every column the figures draw."""
     base_over = overrides or {}
     base = scenarios.load(spec, base_over)
     drawn = responses.columns(model_of(base))
@@ -384,7 +387,7 @@ def plan_scenario(spec: str | Path,
                      scenarios.load(spec, merge(base_over, {"controller": controller,
                                                             "uncertainty": {"delta": delta}})),
                      peaks=drawn)
-             for delta in DELTAS for controller in CONTROLLERS]
+             for delta in DELTAS for controller in SCENARIO_CONTROLLERS]
     return base, specs
 
 

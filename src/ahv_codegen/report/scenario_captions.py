@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.scenario import model_of
 from ..derive.model_def import unit_suffix
-from .data import CONTROLLERS, DELTAS, ReportData, Run
+from .data import DELTAS, SCENARIO_CONTROLLERS as CONTROLLERS, ReportData, Run
 from .labels import pct
 from .responses import NO_UNIT, Response, Row, responses
 

@@ -16,7 +16,7 @@ from matplotlib.lines import Line2D
 
 from ..core import controllers
 from ..core.scenario import model_of
-from .data import CONTROLLERS, DELTAS, ReportData, Run
+from .data import DELTAS, SCENARIO_CONTROLLERS as CONTROLLERS, ReportData, Run
 from .figures import FigureSpec, finish, mark_switch, new_figure, peak_line, styled
 from .labels import REF_STYLE, SWITCH_STYLE, T_LABEL, pct
 from .responses import Response, Row, responses
@@ -89,7 +89,7 @@ def plot_response(data: ReportData, response: Response) -> Figure:
         ax.set_xlabel(T_LABEL)
     _legend(fig, data, response, switch)
     return finish(fig, f"Figure {response.number}: {response.title.lower()}, scenario "
-                        f"{data.base['name']} (the paper's controllers)")
+                        f"{data.base['name']} (every controller)")
 
 
 def specs(data: ReportData) -> tuple[FigureSpec, ...]:
