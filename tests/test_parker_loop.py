@@ -9,6 +9,7 @@ import pytest
 
 from ahv_codegen.core import scenario as scenarios
 from ahv_codegen.derive.models.parker import FT, SLUG, TABLE
+from ahv_codegen.sim.linearised import loop_rates
 from ahv_codegen.sim.simulate import simulate
 from test_loop_any_model import both  # noqa: E402
 
@@ -43,8 +44,6 @@ def test_compiled_equals_numpy_on_the_plant_it_was_not_designed_on(controller: s
     assert np.max(err / scale) <= 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason="every controller derived from parker-design loses the "
-                   "plant's pitch within a second of the start (docs/parker.md, 'What fails')")
 def test_the_robust_controller_flies_the_plant_at_delta_0_2() -> None:
     """The issue's target: rbf-dsc-robust at Delta 0.2, default corner, RMS errors after the
     switch below 1 % of each step."""
@@ -52,3 +51,36 @@ def test_the_robust_controller_flies_the_plant_at_delta_0_2() -> None:
     m, ref = run.metrics, run.scenario["reference"]
     assert m["status"] == "ok"
     assert m["rms_V_after"] < 0.01 * ref["dV"] and m["rms_h_after"] < 0.01 * ref["dh"]
+
+
+#: The AHV's gains (the paper's), which every controller lost the plant's pitch with within a
+#: second of the start before parker.toml's own.
+PAPER_GAINS = {"c_v": [3.0] * 3, "c_h": [2.0, 2.5, 2.5, 1.5], "tau_v": [0.02] * 2,
+               "tau_h": [0.02] * 3}
+
+
+def test_with_the_paper_gains_the_elevators_lift_makes_a_mode_grow_hundreds_of_times_a_second(
+        ) -> None:
+    """The linearised loop at its start (sim/linearised.py), dsc with the AHV's gains: on the
+    plant a real mode grows faster than 100 /s (the run loses the pitch within a second); on the
+    design model, which leaves the elevator's lift out, its fastest grows below 50 /s (that
+    loop flies: saturation holds the start's kick); with the scenario's own gains none grows."""
+    def fastest(**over) -> float:
+        return float(loop_rates(scenarios.load("parker", {"controller": "dsc", **over}))[0].real)
+
+    plant, design = fastest(gains=PAPER_GAINS), fastest(gains=PAPER_GAINS, plant="parker-design")
+    assert plant > 100.0 and design < 50.0
+    assert round(plant, -1) == 450.0 and round(design, -1) == 20.0  # docs/parker.md quotes them
+    assert fastest() <= 1e-6
+
+
+def test_the_conditions_noise_row_measures_parkers_states_as_the_ahvs_sensors() -> None:
+    """Its noise row: V, h, gamma, theta, Q with the AHV's sigmas for their units (0.1 m/s, 1 m,
+    1e-4 rad, 1e-4 rad/s), not 1 % of their scales (23 m/s, 259 m), which no sensor is."""
+    from ahv_codegen.studies.conditions import model_conditions
+
+    base = scenarios.load("parker")
+    rows = model_conditions(scenarios.model_of(base), base)
+    (noise,) = [v["noise"] for k, v in rows.items() if k.startswith("sensor noise")]
+    assert {k: noise[k] for k in ("V", "h", "gamma", "theta", "Q")} == {
+        "V": 0.1, "h": 1.0, "gamma": 1e-4, "theta": 1e-4, "Q": 1e-4}

@@ -166,34 +166,22 @@ def table5_rows(records: list[dict[str, Any]]) -> list[tuple[str, str, list[str]
             for m in records]
 
 
-def table5(name: str = "compare.json") -> str:
-    """Table 5 (`ahv sim --compare --out docs/results`): every run of the committed compare.json,
-    the paper's RMS errors beside its controllers at Delta = 20 % (the AHV's file only: the
-    paper flew no other model)."""
+def table5(name: str = "results/compare.json") -> str:
+    """Table 5 (`ahv sim --compare --out docs/FOLDER`): every run of a committed compare.json
+    (docs/NAME), the paper's RMS errors beside its controllers at Delta = 20 % (the AHV's file
+    only: the paper flew no other model)."""
     from ahv_codegen.core import controllers
 
     out = ["| controller | Δ | rms_V | rms_h | rms_V after | rms_h after | max \\|e_V\\| "
            "| max \\|e_h\\| | status | paper (Table 5, Δ = 20 %: rms_V / rms_h) |",
            "|---|---|---|---|---|---|---|---|---|---|"]
-    records = read_json(RESULTS / name)
+    records = read_json(DOCS / name)
     for (controller, delta, numbers), m in zip(table5_rows(records), records):
         paper = controllers.spec(controller).paper
         note = (f"{paper.rms_V:.3f} / {paper.rms_h:.3f}" if paper and m["delta"] == 0.2
-                and name == "compare.json" else "" if paper else "this project's, not the paper's")
+                and name == "results/compare.json" else "" if paper
+                else "this project's, not the paper's")
         out.append(f"| {controller} | {delta} | {' | '.join(numbers)} | {m['status']} | {note} |")
-    return "\n".join(out)
-
-
-def runs(name: str) -> str:
-    """A committed compare.json whose runs end early (docs/NAME: Parker's vehicle): per run its
-    status, the time it stopped, the share of steps with the elevator at a limit and its RMS
-    errors over what it flew."""
-    out = ["| controller | Δ | status | flew | δ_e at a limit | rms_V | rms_h |",
-           "|---|---|---|---|---|---|---|"]
-    for m in read_json(DOCS / name):
-        out.append(f"| {m['controller']} | {m['delta'] * 100:g} % | {m['status']} | "
-                   f"{m['steps'] * m['dt']:.3g} s | {m['sat_delta_e'] * 100:.1f} % | "
-                   f"{f4(m['rms_V'])} | {f4(m['rms_h'])} |")
     return "\n".join(out)
 
 
@@ -218,16 +206,16 @@ def peaks() -> str:
     return "\n".join(out)
 
 
-def margins() -> str:
+def margins(folder: str = "results") -> str:
     """Each controller's margin and the trim ceiling, from the committed margin files
-    (`ahv margin --controller NAME`, its margin.json copied to docs/results/margin-NAME.json)."""
+    (`ahv margin --controller NAME`, its margin.json copied to docs/FOLDER/margin-NAME.json)."""
     from ahv_codegen.core import controllers
 
     out = ["| controller | margin | first failure just above it |", "|---|---|---|"]
-    files = [RESULTS / f"margin-{c}.json" for c in controllers.NAMES
-             if (RESULTS / f"margin-{c}.json").is_file()]
+    files = [DOCS / folder / f"margin-{c}.json" for c in controllers.NAMES
+             if (DOCS / folder / f"margin-{c}.json").is_file()]
     if not files:
-        raise FileNotFoundError("no docs/results/margin-*.json")
+        raise FileNotFoundError(f"no docs/{folder}/margin-*.json")
     for path in files:
         found = read_json(path)
         ff = found["first_failure"]
@@ -259,8 +247,9 @@ def campaign(name: str) -> str:
 
 
 def include(name: str) -> str:
-    """A committed result file that a command wrote as markdown (conditions.md), verbatim."""
-    return result_text(RESULTS / name).rstrip()
+    """A committed result file that a command wrote as markdown (docs/NAME: a conditions.md),
+    verbatim."""
+    return result_text(DOCS / name).rstrip()
 
 
 BENCH_ROWS = (
@@ -344,7 +333,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "exit-code-extras": exit_code_extras,
     "docstring": docstring, "table5": table5, "peaks": peaks, "margins": margins,
     "campaign": campaign, "include": include,
-    "runs": runs, "bench": bench, "oracle-cases": oracle_cases, "help": command_help,
+    "bench": bench, "oracle-cases": oracle_cases, "help": command_help,
 }
 
 

@@ -6,7 +6,8 @@ Delta and signs): for the AHV, reference steps of +-50 and +-100 m/s alone and +
 alone, sensor noise, a 20 ms elevator lag, rate limits, a 10 ms measurement delay, and a start
 at another flight condition (CONDITIONS). Another model's rows (model_conditions) are sized
 from its base scenario: each output's step alone at 1 and 2 times the base step, both signs;
-noise of 1 % of each noise state's scale; a 20 ms lag of its lagged input; each input's rate
+noise of the AHV's sensors for a state of their unit (0.1 m/s, 1 m, 1e-4 rad, 1e-4 rad/s: a
+flight vehicle's), else of 1 % of the state's scale; a 20 ms lag of its lagged input; each input's rate
 limited to its scale per second; a 10 ms measurement delay (whole steps); all of them at once.
 A start elsewhere has no row there: where another model may start is not in its definition.
 Every run is an ordinary closed-loop run; its status is that of metrics.json (ok, oscillating,
@@ -50,8 +51,11 @@ CONDITIONS: dict[str, dict[str, Any]] = {
 }
 CONTROLLERS = controllers.PAPER
 #: Another model's rows: the lag of its lagged input [rad/s] (20 ms), the measurement delay [s],
-#: the noise as a fraction of each noise state's scale.
+#: the noise as a fraction of each noise state's scale where SENSOR_SIGMA has none for its unit.
 LAG_BANDWIDTH, DELAY, NOISE_FRACTION = 50.0, 0.01, 0.01
+#: The AHV's sensors (NOISE) by unit: what another vehicle's states of these units are measured
+#: with (Parker et al.'s V, h, gamma, theta, Q).
+SENSOR_SIGMA = {"m/s": NOISE["V"], "m": NOISE["h"], "rad": NOISE["gamma"], "rad/s": NOISE["q"]}
 
 
 def model_conditions(model: ModelDefinition, base: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -67,12 +71,13 @@ def model_conditions(model: ModelDefinition, base: dict[str, Any]) -> dict[str, 
         for k in (1, -1, 2, -2):
             rows[f"{y} step {k * step:+.3g} {unit[y]}"] = {
                 "reference": {**still, f"d{y}": k * step}}
-    noise = {"seed": 1, **{n: NOISE_FRACTION * scale_of(model, n)
+    noise = {"seed": 1, **{n: SENSOR_SIGMA.get(model.unit_of(n), NOISE_FRACTION * scale_of(model, n))
                            for n in model.loop.noise_states}}
     lagged = {f"{lag}_bandwidth": LAG_BANDWIDTH}
     rates = {f"{u}_rate": scale_of(model, u) for u in model.input_names}
     delay = base["dt"] * max(1, round(DELAY / base["dt"]))
-    rows["sensor noise (1 % of each noise state's scale)"] = {"noise": noise}
+    rows["sensor noise (" + ", ".join(f"{n} {noise[n]:.3g}" for n in model.loop.noise_states)
+         + ")"] = {"noise": noise}
     rows[f"{lag} lag {1000 / LAG_BANDWIDTH:g} ms"] = {"actuators": lagged}
     rows["rate limits " + ", ".join(f"{u} {scale_of(model, u):.3g} {unit[u]}/s"
                                     for u in model.input_names)] = {"actuators": rates}
