@@ -22,9 +22,14 @@ import casadi as ca
 from ..compiled.build import LibrarySpec, ensure_library
 from ..derive.model_def import ModelDefinition
 
-#: The interval's functions are large straight-line code: -O1 compiles them in about a minute
-#: (once: the library is cached) and runs them near -O3's speed.
-FLAGS = ("-O1", "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
+#: The interval's functions are large straight-line code (5 MB of C, the Hessian 130,000 lines):
+#: at -O1 gcc's register allocator spends minutes on the Hessian of Parker's vehicle (its values
+#: live across hundreds of sin/cos calls that clobber every vector register), 4 times the
+#: AHV's; -Og skips the passes that make that costly and compiles either in about half a
+#: minute of CPU, its code as fast as -O1's. Neither level reorders or fuses floating-point
+#: operations (-ffp-contract=off explicit: clang contracts by default), so the values are
+#: -O1's bit for bit (docs/oracle.md, "The parker build").
+FLAGS = ("-Og", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared", "-std=c99")
 NAMES = ("local", "local_grad", "local_jac", "local_hess")
 
 
@@ -60,12 +65,14 @@ def local_sx(shooting: ca.Function) -> tuple[ca.Function, ...]:
 
 
 @functools.lru_cache(maxsize=8)
-def local_functions(model: ModelDefinition, dt: float, m: int) -> LocalFunctions:
-    """The compiled interval functions of model at dt over m steps (built on first use)."""
+def local_functions(model: ModelDefinition, plant: ModelDefinition, dt: float, m: int
+                    ) -> LocalFunctions:
+    """The compiled interval functions of plant (with model's unmodeled terms) at dt over m
+    steps (built on first use)."""
     from ..compiled.sources import generated_source
     from .problem import shooting_function
 
-    functions = local_sx(shooting_function(model, dt, m))
+    functions = local_sx(shooting_function(model, plant, dt, m))
     gen = ca.CodeGenerator("oracle_interval.c", {"with_header": False})
     for f in (*functions, functions[0].reverse(1)):
         gen.add(f)
