@@ -191,9 +191,9 @@ def test_the_compiled_derivatives_are_casadis(monkeypatch: pytest.MonkeyPatch) -
 
     real = problem.local_functions
 
-    def with_sx_values(model, dt, m):
-        sx = compiled.local_sx(problem.shooting_function(model, dt, m))[0]
-        return dataclasses.replace(real(model, dt, m), local=sx)
+    def with_sx_values(model, plant, dt, m):
+        sx = compiled.local_sx(problem.shooting_function(model, plant, dt, m))[0]
+        return dataclasses.replace(real(model, plant, dt, m), local=sx)
 
     monkeypatch.setattr(problem, "local_functions", with_sx_values)
     s = scenarios.load("paper", {"uncertainty": {"signs": list(corner_signs(27, 6))},

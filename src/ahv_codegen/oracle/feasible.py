@@ -89,6 +89,18 @@ def flies_per_interval(s: dict[str, Any], w: Any, nodes: np.ndarray, u: np.ndarr
     return where, float(gap.max())
 
 
+def interval_replay(s: dict[str, Any], w: Any, nodes: np.ndarray, u: np.ndarray,
+                    cmd: np.ndarray) -> tuple[str, str]:
+    """(how flies_per_interval proves the shooting trajectory of commands, "") where it holds,
+    else ("", why not): the proof for commands that leave the envelope from the start."""
+    miss, gap = flies_per_interval(s, w, nodes, u, cmd)
+    if miss is None and gap <= GAP:
+        return (f"each {w.interval * s['dt']:g} s interval from its shooting node (largest gap "
+                f"{gap:.1e}, relative); from the start it leaves the envelope: open-loop "
+                "unstable"), ""
+    return "", miss or f"a gap of {gap:.1e} at a node"
+
+
 def trim_held(s: dict[str, Any], w: Any) -> Witness:
     """The commands holding the start's trim (exact for the nominal plant)."""
     from .problem import commands, last_applied
@@ -130,14 +142,10 @@ def flyable(s: dict[str, Any], witnesses: Sequence[Witness] = (), window: Any = 
         if miss is None:
             record.update(status="feasible", replay="the whole window from the start")
             break
-        miss, gap = flies_per_interval(s, w, sol.nodes, sol.u, sol.cmd)
-        if miss is None and gap <= GAP:
-            record.update(status="feasible", replay=(
-                f"each {w.interval * s['dt']:g} s interval from its shooting node (largest "
-                f"gap {gap:.1e}, relative); from the start it leaves the envelope: open-loop "
-                f"unstable"))
+        proof, why = interval_replay(s, w, sol.nodes, sol.u, sol.cmd)
+        if proof:
+            record.update(status="feasible", replay=proof)
             break
-        record.update(status="failed", reason=f"IPOPT's answer does not hold in the replay: "
-                                              f"{miss or f'a gap of {gap:.1e} at a node'}")
+        record.update(status="failed", reason=f"IPOPT's answer does not hold in the replay: {why}")
     record["seconds"] = time.perf_counter() - begin
     return record, sol.cmd if record["status"] == "feasible" else None

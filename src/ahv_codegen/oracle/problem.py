@@ -25,7 +25,7 @@ from ..derive.loop_layout import actuator_slots, lagged_index
 from ..derive.model_def import ModelDefinition
 from ..compiled.params import condition_values
 from ..core.scenario import model_of
-from ..sim.open_loop import Drive, Start, disturbed, rk4
+from ..sim.open_loop import Drive, Start, disturbed, plant_model, rk4
 from .compiled import local_functions
 
 #: Constraints of the NLP are tightened by this much (relative) so that the replay of a solution,
@@ -48,12 +48,14 @@ class Window:
 
 
 @functools.lru_cache(maxsize=8)
-def interval_function(model: ModelDefinition, dt: float, m: int) -> ca.Function:
-    """(x, u_a, u_b, P (n_p x m), D (n_d x m)) -> the states after each of m RK4 steps (n_x x m),
+def interval_function(model: ModelDefinition, plant: ModelDefinition, dt: float, m: int
+                      ) -> ca.Function:
+    """(x, u_a, u_b, P (n_p x m), D (n_d x m)) -> the states after each of m RK4 steps (n_x x m)
+    of plant's equations with model's unmodeled terms (open_loop.plant_model: the same states),
     the applied input going linearly from u_a to u_b (reaching u_b at the last step)."""
     from ..derive.symbolic import build_model  # the symbolic side, where the NLP is made
 
-    sym = build_model(model)
+    sym = build_model(plant)
     f = ca.Function("xdot", [sym.x, sym.u, sym.p], [sym.xdot])
     n_d = len(model.loop.disturbance)
     x = ca.SX.sym("x", model.n_states)
@@ -67,22 +69,22 @@ def interval_function(model: ModelDefinition, dt: float, m: int) -> ca.Function:
     return ca.Function("interval", [x, ua, ub, P, D], [ca.horzcat(*states)])
 
 
-def rollout(model: ModelDefinition, dt: float, x0: np.ndarray, u: np.ndarray,
-            drive: Drive) -> np.ndarray:
+def rollout(model: ModelDefinition, plant: ModelDefinition, dt: float, x0: np.ndarray,
+            u: np.ndarray, drive: Drive) -> np.ndarray:
     """The states (N, n_x) after each step from x0 with the applied inputs u (N, n_u) held over
     their steps: the plant itself (one interval of one step, accumulated), not the shooting
     nodes, so a solution's trajectory is what its inputs do whatever IPOPT's tolerance left
     in the continuity constraints."""
-    step = interval_function(model, dt, 1).mapaccum(len(u))
+    step = interval_function(model, plant, dt, 1).mapaccum(len(u))
     return np.asarray(step(x0, u.T, u.T, drive.p.T, drive.d.T)).T
 
 
-def shooting_states(model: ModelDefinition, dt: float, nodes: np.ndarray, u: np.ndarray,
-                    m: int, drive: Drive) -> np.ndarray:
+def shooting_states(model: ModelDefinition, plant: ModelDefinition, dt: float,
+                    nodes: np.ndarray, u: np.ndarray, m: int, drive: Drive) -> np.ndarray:
     """The states (N, n_x) after each step of each interval of m steps started from its node
     (nodes (M + 1, n_x)) with the applied inputs u (N, n_u): the trajectory the NLP constrains."""
     M = len(nodes) - 1
-    step = interval_function(model, dt, 1).mapaccum(m).map(M)
+    step = interval_function(model, plant, dt, 1).mapaccum(m).map(M)
     x = step(nodes[:-1].T, u.T, u.T, drive.p.T, drive.d.T)  # (n_x, m M), interval-major
     return np.asarray(x).T
 
@@ -93,11 +95,12 @@ def limited_states(model: ModelDefinition) -> tuple[int, ...]:
 
 
 @functools.lru_cache(maxsize=8)
-def shooting_function(model: ModelDefinition, dt: float, m: int) -> ca.Function:
+def shooting_function(model: ModelDefinition, plant: ModelDefinition, dt: float, m: int
+                      ) -> ca.Function:
     """One shooting interval as the NLP sees it, all in SX so the mapped NLP stays small:
     (x, u_a, u_b, P, D, R (n_y x m references), W (n_y weights)) -> (x at the interval's end,
     the limited states after each step (n_limited x m), the sum of the weighted squared errors)."""
-    inner = interval_function(model, dt, m)
+    inner = interval_function(model, plant, dt, m)
     n_y = len(model.outputs)
     args = [ca.SX.sym(n, *inner.sparsity_in(i).shape) for i, n in enumerate(inner.name_in())]
     R, W = ca.SX.sym("R", n_y, m), ca.SX.sym("W", n_y)
@@ -169,7 +172,7 @@ def build(s: dict[str, Any], w: Window, drive: Drive, every_step: bool = True) -
     zu = ca.reshape(z[n_x * M:], n_u, M)
     X = ca.horzcat(ca.DM(x0), ca.repmat(ca.DM(x0), 1, M) + ca.diag(ca.DM(x_scale)) @ zx)
     U = ca.horzcat(ca.DM(u0), ca.repmat(ca.DM(u0), 1, M) + ca.diag(ca.DM(u_scale)) @ zu)
-    local = local_functions(model, s["dt"], m)
+    local = local_functions(model, plant_model(s), s["dt"], m)
     V = ca.vertcat(X[:, :-1], U[:, :-1], U[:, 1:])
     data = (drive.p.T, drive.d.T, drive.ref.T, ca.DM(w.weights))
     r_all, costs = local.local.map(M)(V, *data)

@@ -84,7 +84,7 @@ def request(s: dict[str, Any], window: Sequence[float] | None, interval: float,
 
 def summary(answer: Answer) -> str:
     r = answer.record()
-    head = (f"oracle on {r['scenario']} ({r['model']}), Delta = {r['delta']:g}, window "
+    head = (f"oracle on {r['scenario']} ({r.get('plant', r['model'])}), Delta = {r['delta']:g}, window "
             f"[{r['window'][0]:g}, {r['window'][1]:g}] s at {r['interval']:g} s intervals: "
             f"{r['status']} (IPOPT: {r['ipopt_status']}, {r['iterations']} iterations, "
             f"{r['solve_seconds']:.1f} s)")

@@ -53,6 +53,7 @@ class Answer:
             "interval": w.interval * dt, "dt": dt, "steps": w.n_steps,
             "scenario": s["name"], "model": s["model"], "delta": s["uncertainty"]["delta"],
             "signs": list(self.signs), "start": self.start,
+            **({"plant": s["plant"]} if "plant" in s else {}),
             "weights": {o.state: wt for o, wt in zip(model.outputs, w.weights)},
             "cost_definition": "mean over the window's steps of sum_y weight_y * e_y^2, e_y = y "
                                "- y_ref at the state after each step",
@@ -64,6 +65,8 @@ class Answer:
         e = self.errors()
         out["cost"] = sol.cost
         out["lower_bound"] = BOUND
+        if sol.replay:  # the trajectory is the shooting one: the plant too unstable open-loop
+            out["replay"] = sol.replay
         for i, o in enumerate(model.outputs):
             out[f"rms_{o.state}"] = float(np.sqrt(np.mean(e[:, i] ** 2)))
             out[f"max_abs_{o.state}"] = float(np.abs(e[:, i]).max())

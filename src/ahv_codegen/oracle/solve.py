@@ -20,8 +20,9 @@ import numpy as np
 
 from ..compiled.params import condition_values
 from ..core.scenario import model_of
-from ..sim.open_loop import Drive, envelope_violation
+from ..sim.open_loop import Drive, envelope_violation, plant_model
 from ..sim.simulate import take_effect
+from .feasible import interval_replay
 from .problem import (Nlp, Window, build, commands, initial_guess, rollout, shooting_states,
                       tightened)
 
@@ -50,7 +51,10 @@ class Solution:
     seconds: float
     reason: str  # why failed ("" otherwise)
     cost: float | None = None
-    x: np.ndarray | None = None  # (N, n_x): the state after each step
+    #: (N, n_x): the state after each step: of the plant stepped from the start, or, where
+    #: that leaves the envelope and the intervals stepped from their nodes do not (`replay`),
+    #: of the shooting trajectory
+    x: np.ndarray | None = None
     u: np.ndarray | None = None  # (N, n_u): the input applied at each step
     cmd: np.ndarray | None = None  # (N, n_u): the commands that apply u
     #: where IPOPT converged (also when its answer did not hold): the shooting nodes (M + 1,
@@ -59,6 +63,9 @@ class Solution:
     #: only as far as the plant's open-loop instability lets IPOPT's continuity residuals grow
     nodes: np.ndarray | None = None
     shooting: np.ndarray | None = None
+    #: "" where x is the plant stepped from the start; else how the shooting trajectory was
+    #: proved (feasible.interval_replay: the plant too unstable open-loop to follow the window)
+    replay: str = ""
 
 
 def check(s: dict[str, Any], w: Window, nlp: Nlp, x: np.ndarray, u: np.ndarray,
@@ -152,18 +159,22 @@ def _solve(s: dict[str, Any], w: Window, drive: Drive, every_step: bool,
     if ipopt_status not in OPTIMAL:
         return Solution("failed", ipopt_status, iterations, seconds,
                         f"IPOPT stopped: {ipopt_status}")
-    model = model_of(s)
+    model, plant = model_of(s), plant_model(s)
     u = np.asarray(nlp.inputs(res["x"])).T
-    x = rollout(model, s["dt"], w.start.x, u, drive)
+    x = rollout(model, plant, s["dt"], w.start.x, u, drive)
     cmd = commands(s, w.start, u)
+    nodes = np.asarray(nlp.nodes(res["x"])).T
+    shooting = shooting_states(model, plant, s["dt"], nodes, u, w.interval, drive)
+    problem, replay = check(s, w, nlp, x, u, cmd), ""
+    if envelope_violation(s, x) is not None and not check(s, w, nlp, shooting, u, cmd):
+        replay = interval_replay(s, w, nodes, u, cmd)[0]
+        if replay:
+            x, problem = shooting, ""
     e = x[:, list(model.output_indices)] - drive.ref
     cost = float(np.mean(e**2 @ np.asarray(w.weights)))
-    nodes = np.asarray(nlp.nodes(res["x"])).T
-    shooting = shooting_states(model, s["dt"], nodes, u, w.interval, drive)
-    problem = check(s, w, nlp, x, u, cmd)
     if not np.isfinite(cost) or problem:
         return Solution("failed", ipopt_status, iterations, seconds,
                         f"the solution does not hold: {problem or 'non-finite cost'}",
                         None, x, u, cmd, nodes, shooting)
     return Solution("optimal", ipopt_status, iterations, seconds, "", cost, x, u, cmd, nodes,
-                    shooting)
+                    shooting, replay)

@@ -82,6 +82,20 @@ def reference_track(ref0: np.ndarray, cmd: np.ndarray, s: dict[str, Any], n: int
     return out
 
 
+def plant_model(s: dict[str, Any]) -> ModelDefinition:
+    """The model whose equations the scenario's plant integrates: its `plant`, else its
+    `model` (the controller's). The plant runs without a controller here, so the model's names
+    (outputs, envelope, actuators, unmodeled terms) are read on the plant's states: a plant in
+    other states than the model's (a state_map) is refused, in one line."""
+    model = model_of(s)
+    plant = model_of({"model": s.get("plant") or s["model"]})
+    if plant.state_names != model.state_names:
+        raise InputError(f"plant {s['plant']}: its states ({', '.join(plant.state_names)}) are "
+                         f"not those of {s['model']} ({', '.join(model.state_names)}); an open-"
+                         "loop run or the oracle steps a plant in its controller's states only")
+    return plant
+
+
 def trim_start(s: dict[str, Any], point: TrimPoint, k0: int) -> Start:
     """The trim at step k0 where the references are then: the references filtered from t = 0
     (at rest at the start trim point's outputs), the plant trimmed (nominal p) at their values
@@ -89,7 +103,7 @@ def trim_start(s: dict[str, Any], point: TrimPoint, k0: int) -> Start:
     from ..compiled.model import load_model
     from .trim import trim
 
-    model = model_of(s)
+    model, plant = model_of(s), plant_model(s)
     x = point.state
     cmd = np.array([x[i] + s["reference"][f"d{o.state}"]
                     for o, i in zip(model.outputs, model.output_indices)])
@@ -97,7 +111,8 @@ def trim_start(s: dict[str, Any], point: TrimPoint, k0: int) -> Start:
     ref = reference_track(ref0, cmd, s, k0)[-1]
     at = dict(zip(point.definition.trim.conditions, point.conditions))
     at.update({o.state: ref[2 * i] for i, o in enumerate(model.outputs)})
-    there = trim(*(at[c] for c in model.trim.conditions), model=load_model(s["model"]))
+    there = trim(*(at[c] for c in plant.trim.conditions),
+                 model=load_model(s.get("plant") or s["model"]))
     act = np.array([there.input[j] for _kind, j in actuator_slots(model)])
     return Start(k0, there.state.copy(), act, ref, cmd)
 
@@ -187,7 +202,7 @@ def compiled_step(s: dict[str, Any]) -> ca.Function:
     from ..compiled.model import load_model
 
     model = model_of(s)
-    dyn = load_model(s["model"]).function("dynamics")
+    dyn = load_model(s.get("plant") or s["model"]).function("dynamics")
     x, cmd = ca.MX.sym("x", model.n_states), ca.MX.sym("cmd", model.n_inputs)
     act = ca.MX.sym("act", len(actuator_slots(model)))
     p, d = ca.MX.sym("p", model.n_params), ca.MX.sym("d", len(model.loop.disturbance))
