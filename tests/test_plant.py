@@ -118,3 +118,18 @@ def test_a_map_reading_a_state_the_plant_lacks_is_refused(tmp_path: Path, capsys
     line = _refused(["--model", DESIGN, "--plant", str(other)], tmp_path / "out", capsys)
     assert ("state_map reads state 'omega', which plant 'pendulum_rate2' does not have (its "
             "states: theta, rate)") in line
+
+
+def test_the_oracle_refuses_a_plant_in_other_states_in_one_line(tmp_path: Path, capsys) -> None:
+    """The oracle steps the plant with its controller's model's outputs, envelope and actuators
+    read by state name: a plant in other states (a state_map) is bad input, nothing written."""
+    from ahv_codegen.cli.oracle import main as oracle
+
+    scen = tmp_path / "mapped.toml"
+    scen.write_text(f'model = "{DESIGN}"\nplant = "{PLANT}"\n')
+    out = tmp_path / "out"
+    assert oracle(["--scenario", str(scen), "--window", "0", "0.1", "--weights", "1",
+                   "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "its states (theta, omega) are not those of" in err[0]
+    assert not out.exists()
