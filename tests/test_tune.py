@@ -194,3 +194,123 @@ def test_a_folder_of_another_tune_is_refused_and_left_alone(tmp_path: Path, caps
     assert tune(tmp_path, out) == 2
     assert "holds a tune of another definition" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["tune.json"]  # nothing added, no lock left
+
+
+# --- a space that keeps the paper's design rules (design_rules = true) -----------------------
+#
+# rbf-dsc's paper gains with r = 0.001: c_v = 3 (floors 1.501, 2.001, 1.001), c_h = 2, 2.5,
+# 2.5, 1.5 (floors 1.501, 2.001, 2.001, 1.001), the filters 0.02 s (1/tau >= 0.501), the leaks
+# at 2 r / gamma (net h2: gamma 0.5, leak 0.004).
+
+#: Each box lets a candidate break one rule; the words the refusal must say.
+BREAKING_SPACES = {
+    "a surface gain below its floor": (
+        '["gains.c_h[1]"]\nbounds = [1.9, 3.0]\n',
+        "gains.c_h[1]'s low bound 1.9 lets a candidate break a design rule: "
+        "gains.c_h[1] (ch2) = 1.9 breaks c >= 2 + r = 2.001"),
+    "a factor's low end takes one entry below its floor": (
+        '["gains.c_v"]\nbounds = [0.6, 1.2]\n',
+        "gains.c_v's low bound 0.6 lets a candidate break a design rule: gains.c_v[1] (c2)"),
+    "a filter too slow": (
+        '["gains.tau_h"]\nbounds = [0.5, 150.0]\nlog = true\n',
+        "gains.tau_h's high bound 150 lets a candidate break a design rule: gains.tau_h[0]"),
+    # each end of each key holds with the other key at its start; both low do not
+    "a leak and its net's gain both low": (
+        '["rbf.leak[4]"]\nbounds = [0.004, 0.02]\nstart = 0.01\n'
+        '["rbf.gamma[4]"]\nbounds = [0.4, 2.0]\n',
+        "rbf.leak[4]'s low bound 0.004 with rbf.gamma[4]'s low bound 0.4 lets a candidate break "
+        "a design rule: rbf.leak[4] (net h2) = 0.004 breaks eta >= 2 r / gamma = 0.005"),
+    # both low ends and both high ends hold; the gain low with the margin high does not
+    "a gain low with the margin high": (
+        '["gains.c_h[3]"]\nbounds = [1.0007, 3.0]\n["gains.design_r"]\nbounds = [0.0005, 0.001]\n',
+        "gains.c_h[3]'s low bound 1.0007 with gains.design_r's high bound 0.001 lets a candidate"),
+    "a gain from 0": (
+        '["rbf.gamma[5]"]\nbounds = [0.0, 1.0]\n',
+        "rbf.gamma[5]'s low bound 0 (just above it) lets a candidate break a design rule: "
+        "rbf.leak[5] (net h3) = 0.02 breaks eta >= 2 r / gamma = 2e+06"),
+}
+
+#: Every bound at or inside its rule: the surface gains down to their floors, the h2 net's
+#: gain down to where its leak (searched too, from its floor there) still meets it.
+KEEPING_SPACE = """
+design_rules = true
+sigma = 0.6
+["gains.c_h[1]"]
+bounds = [2.001, 3.0]
+start = 2.001
+["gains.c_v"]
+bounds = [0.667, 1.5]
+start = 0.667
+["rbf.gamma[4]"]
+bounds = [0.2, 2.0]
+log = true
+["rbf.leak[4]"]
+bounds = [0.01, 0.05]
+log = true
+start = 0.01
+["gains.tau_h"]
+bounds = [0.5, 2.0]
+"""
+
+
+def run_tune(space: Path, objective: Path, out: Path, *extra: str
+             ) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ahv_codegen.tune", "--controller", "rbf-dsc",
+                           "--space", str(space), "--objective", str(objective), "--out",
+                           str(out), *extra], capture_output=True, text=True, timeout=120,
+                          cwd=PROJECT_ROOT)
+
+
+@pytest.mark.parametrize("case", BREAKING_SPACES)
+def test_a_space_whose_box_breaks_a_design_rule_is_refused(case: str, tmp_path: Path) -> None:
+    """One line, exit 2, nothing written; with design_rules off the same box is a tune."""
+    box, expected = BREAKING_SPACES[case]
+    space, objective = files(tmp_path, "design_rules = true\n" + box)
+    done = run_tune(space, objective, tmp_path / "out")
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert expected in done.stderr, done.stderr
+    assert not (tmp_path / "out").exists()
+    from ahv_codegen.tune.space import load_space
+    from ahv_codegen.core import scenario as scenarios
+
+    space.write_text(box)  # the rules not declared: the box is only checked as scenarios
+    assert load_space(space, scenarios.load("paper", {"controller": "rbf-dsc"})).dimensions
+
+
+def test_a_base_that_breaks_a_rule_no_key_moves_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "base.toml").write_text("[gains]\nc_v = [1.2, 3.0, 3.0]\n")
+    space, objective = files(tmp_path, 'design_rules = true\n["gains.rho_h"]\nbounds = [0.5, 2.0]\n',
+                             'scenario = "base.toml"\n' + OBJECTIVE)
+    done = run_tune(space, objective, tmp_path / "out")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert ("the base scenario breaks a design rule no key of the space moves: gains.c_v[0] (c1) "
+            "= 1.2 breaks" in done.stderr), done.stderr
+
+
+def test_every_candidate_of_a_tune_within_the_rules_keeps_them(tmp_path: Path) -> None:
+    """A small tune from the floors: every candidate's scenario keeps broken_rules() == [];
+    the start sits on three floors, and CMA-ES's candidates come within 1 % of one."""
+    import csv
+
+    from ahv_codegen.core import scenario as scenarios
+    from ahv_codegen.core.design_rules import broken_rules
+    from ahv_codegen.tune.objective import load_objective
+    from ahv_codegen.tune.space import load_space, merged
+
+    space_file, objective_file = files(tmp_path, KEEPING_SPACE)
+    done = run_tune(space_file, objective_file, tmp_path / "out", "--budget", "9", "--popsize",
+                    "4", "--seed", "2", "--workers", "2", "--quiet")
+    assert done.returncode == 0, done.stderr
+    objective = load_objective(objective_file)
+    base = scenarios.load("paper", merged(objective.base, {"controller": "rbf-dsc"}))
+    space = load_space(space_file, base)
+    rows = list(csv.DictReader((tmp_path / "out" / "history.csv").open()))
+    assert len(rows) == 9
+    near = []
+    for row in rows:
+        values = [float(row[d.key]) for d in space.dimensions]
+        s = scenarios.load("paper", merged(base, space.overlay(values)))
+        assert broken_rules(s) == [], row
+        near.append(sum(v <= d.lo * 1.01 for d, v in zip(space.dimensions, values)))
+    assert near[0] == 3 and max(near[1:]) >= 1, near

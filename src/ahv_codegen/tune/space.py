@@ -2,6 +2,8 @@
 within which bounds, on which scale.
 
     sigma = 0.25                        # optional: CMA-ES's first step, a share of the box
+    design_rules = true                 # optional: every candidate keeps the paper's design
+                                        #   rules (a box that lets one break them is refused)
     ["robust.estimator_rate"]           # a number key: its value is searched
     bounds = [2.0, 50.0]
     log = true                          # searched on a log scale (bounds > 0)
@@ -58,10 +60,14 @@ class Dimension:
         return (value - self.lo) / (self.hi - self.lo)
 
     def from_unit(self, u: float) -> float:
+        """[0, 1] to the value, within [lo, hi] to the last digit (a bound at a design rule's
+        floor is a candidate that keeps it)."""
         u = min(1.0, max(0.0, float(u)))
         if self.log:
-            return math.exp(math.log(self.lo) + u * (math.log(self.hi) - math.log(self.lo)))
-        return self.lo + u * (self.hi - self.lo)
+            value = math.exp(math.log(self.lo) + u * (math.log(self.hi) - math.log(self.lo)))
+        else:
+            value = self.lo + u * (self.hi - self.lo)
+        return min(self.hi, max(self.lo, value))
 
 
 @dataclass(frozen=True)
@@ -69,6 +75,7 @@ class Space:
     dimensions: tuple[Dimension, ...]
     sigma: float
     base: Mapping[str, Any]  # the resolved base scenario the values apply to
+    design_rules: bool = False  # its box keeps the paper's design rules (tune/rules.py)
 
     def overlay(self, values: Sequence[float]) -> dict[str, dict[str, Any]]:
         """The scenario keys of one point (values: one per dimension, in their units)."""
@@ -147,6 +154,10 @@ def load_space(path: Path, base: Mapping[str, Any], flag: str = "--space") -> Sp
     sigma = data.pop("sigma", DEFAULT_SIGMA)
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0 < sigma <= 1:
         raise TuneError(f"{where}: sigma: got {shown(sigma)}; expected a number in (0, 1]")
+    design_rules = data.pop("design_rules", False)
+    if not isinstance(design_rules, bool):
+        raise TuneError(f"{where}: design_rules: got {shown(design_rules)}; expected true or "
+                        "false")
     dims = tuple(_dimension(k, v, base, where) for k, v in data.items())
     if not dims:
         raise TuneError(f"{where}: no key to tune; list at least one [\"SECTION.KEY\"] table")
@@ -157,7 +168,7 @@ def load_space(path: Path, base: Mapping[str, Any], flag: str = "--space") -> Sp
                             "cannot both be tuned")
         if d.key in [e.key for e in dims[:i]]:
             raise TuneError(f"{where}: {d.key}: given twice")
-    space = Space(dims, float(sigma), base)
+    space = Space(dims, float(sigma), base, design_rules)
     for end in ("lo", "hi"):
         values = [getattr(d, end) for d in dims]
         try:
@@ -165,6 +176,10 @@ def load_space(path: Path, base: Mapping[str, Any], flag: str = "--space") -> Sp
         except scenarios.ScenarioError as exc:
             raise TuneError(f"{where}: the bounds' {'low' if end == 'lo' else 'high'} ends "
                             f"are not a valid scenario: {exc}") from None
+    if design_rules:
+        from .rules import check_rules  # it reads the space's dimensions
+
+        check_rules(space, where)
     return space
 
 
