@@ -187,18 +187,21 @@ def test_the_committed_conditions_table_is_what_conditions_gives(tmp_path: Path)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("name", [f"margin-{controllers.DEFAULT}.json",
+                                  f"margin-{controllers.DEFAULT}-tuned.json"])
 def test_the_committed_margin_of_the_papers_controller_is_what_margin_gives(
-        tmp_path: Path) -> None:
-    """docs/results/margin-rbf-dsc.json's margin, first failure and trim ceiling are what
-    `ahv margin --controller rbf-dsc` finds now: its bisection run over the committed bracket
-    (the committed margin's two ends, a width within the tolerance, so the statement's Delta
-    that holds and the one that fails, with its first failure, are flown again: two campaigns
-    instead of the whole bisection's eight)."""
-    committed = json.loads((DOCS / "results" / f"margin-{controllers.DEFAULT}.json").read_text())
+        name: str, tmp_path: Path) -> None:
+    """docs/results/margin-rbf-dsc.json's margin, first failure and trim ceiling (and those of
+    the paper's law tuned, margin-rbf-dsc-tuned.json, scenario paper-tuned) are what `ahv margin
+    --controller rbf-dsc [--scenario paper-tuned]` finds now: its bisection run over the
+    committed bracket (the committed margin's two ends, a width within the tolerance, so the
+    statement's Delta that holds and the one that fails, with its first failure, are flown
+    again: two campaigns instead of the whole bisection's eight)."""
+    committed = json.loads((DOCS / "results" / name).read_text())
     lo, hi = committed["delta_margin"], committed["upper_bound"]
     subprocess.run([sys.executable, "-m", "ahv_codegen.margin", "--controller",
-                    controllers.DEFAULT, "--quiet", "--bracket", repr(lo), repr(hi), "--out",
-                    str(tmp_path)], check=True)
+                    committed["controller"], "--scenario", committed["scenario"], "--quiet",
+                    "--bracket", repr(lo), repr(hi), "--out", str(tmp_path)], check=True)
     fresh = json.loads((tmp_path / "margin.json").read_text())
     assert [t["delta"] for t in fresh["tried"]] == [lo, hi]
     for key in ("statement", "first_failure", "trim_ceiling"):
@@ -457,3 +460,18 @@ def test_a_number_that_nothing_backs_is_found(tmp_path: Path) -> None:
                             "<!-- /numbers -->\n", tmp_path) == ["0.54: not in r.json"]
     assert unbacked_numbers("<!-- numbers: gone.json -->\n<!-- /numbers -->\n", tmp_path) == [
         "gone.json: no such file"]
+
+
+def test_the_tuned_laws_errors_the_tune_page_quotes_are_what_it_flies() -> None:
+    """docs/commands/tune.md, "The paper's law, tuned": Table 5's errors of the paper scenario
+    flown with the paper's gains and with paper-tuned, at Delta 10 and 20 %."""
+    from ahv_codegen.core import scenario as scenarios
+    from ahv_codegen.sim.simulate import simulate
+
+    text = page_text("commands/tune.md")
+    for delta in (0.1, 0.2):
+        for name in ("paper", "paper-tuned"):
+            m = simulate(scenarios.load(name, {"uncertainty": {"delta": delta}})).metrics
+            cells = [f"{m[k]:.4f}" for k in ("rms_V", "rms_h", "max_abs_V", "max_abs_h")]
+            row = f"| `{name}` | {delta * 100:g} % | {' | '.join(cells)} | {m['status']} |"
+            assert row in text, row

@@ -314,3 +314,40 @@ def test_every_candidate_of_a_tune_within_the_rules_keeps_them(tmp_path: Path) -
         assert broken_rules(s) == [], row
         near.append(sum(v <= d.lo * 1.01 for d, v in zip(space.dimensions, values)))
     assert near[0] == 3 and max(near[1:]) >= 1, near
+
+
+def test_the_paper_tuned_scenario_is_a_candidate_of_the_committed_space() -> None:
+    """scenarios/paper-tuned.toml (the paper's law tuned for its margin) is rbf-dsc over the
+    paper scenario with only the keys of scenarios/tune/paper-law-space.toml changed, each
+    within its bounds, and it keeps the design rules; the paper scenario keeps its gains."""
+    from ahv_codegen.core import scenario as scenarios
+    from ahv_codegen.core.design_rules import broken_rules
+    from ahv_codegen.tune.space import load_space
+
+    assert "paper-tuned" in scenarios.builtin_names()
+    tuned, paper = scenarios.load("paper-tuned"), scenarios.load("paper")
+    assert tuned["controller"] == paper["controller"] == "rbf-dsc"
+    folder = PROJECT_ROOT / "src" / "ahv_codegen" / "scenarios" / "tune"
+    space = load_space(folder / "paper-law-space.toml", paper)
+    assert space.design_rules and broken_rules(tuned) == []
+    moved = {(d.section, d.name) for d in space.dimensions}
+    for section, keys in paper.items():
+        if section == "name":
+            continue
+        if not isinstance(keys, dict):
+            assert tuned[section] == keys, section
+            continue
+        for key, value in keys.items():
+            if (section, key) not in moved:
+                assert tuned[section][key] == value, f"{section}.{key}"
+    for d in space.dimensions:
+        value, base = tuned[d.section][d.name], paper[d.section][d.name]
+        if d.factor:
+            factors = {round(v / b, 12) for v, b in zip(value, base)}
+            assert len(factors) == 1 and d.lo <= factors.pop() <= d.hi, d.key
+        else:
+            assert d.lo <= (value[d.index] if d.index is not None else value) <= d.hi, d.key
+    entries = {(d.section, d.name, d.index) for d in space.dimensions if d.index is not None}
+    for section, name, _ in entries:  # a list's entries no dimension moves: the paper's
+        for i, (v, b) in enumerate(zip(tuned[section][name], paper[section][name], strict=True)):
+            assert (section, name, i) in entries or v == b, f"{section}.{name}[{i}]"

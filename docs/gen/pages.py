@@ -220,21 +220,23 @@ def peaks() -> str:
 
 def margins() -> str:
     """Each controller's margin and the trim ceiling, from the committed margin files
-    (`ahv margin --controller NAME`, its margin.json copied to docs/results/margin-NAME.json)."""
+    (`ahv margin --controller NAME`, its margin.json copied to docs/results/margin-NAME.json;
+    with `--scenario S`, another tuning of NAME, margin-NAME-TAG.json, in the row after it)."""
     from ahv_codegen.core import controllers
 
     out = ["| controller | margin | first failure just above it |", "|---|---|---|"]
-    files = [RESULTS / f"margin-{c}.json" for c in controllers.NAMES
-             if (RESULTS / f"margin-{c}.json").is_file()]
-    if not files:
+    found = [read_json(path) for path in sorted(RESULTS.glob("margin-*.json"))]
+    if not found:
         raise FileNotFoundError("no docs/results/margin-*.json")
-    for path in files:
-        found = read_json(path)
-        ff = found["first_failure"]
+    found.sort(key=lambda m: (controllers.NAMES.index(m["controller"]), m["scenario"] != "paper"))
+    for margin in found:
+        ff = margin["first_failure"]
         failure = (f"Δ = {ff['delta']:g}: corner {ff['corner']} ({ff['label']}) {ff['status']}: "
                    f"{ff['reason']}" if ff else "none")
-        out.append(f"| {found['controller']} | {found['statement']} | {_cell(failure)} |")
-    trim = found["trim_ceiling"]  # the same in every file: the model's, not a controller's
+        name = margin["controller"] + ("" if margin["scenario"] == "paper"
+                                       else f" (scenario {margin['scenario']})")
+        out.append(f"| {name} | {margin['statement']} | {_cell(failure)} |")
+    trim = found[-1]["trim_ceiling"]  # the same in every file: the model's, not a controller's
     out.append(f"| trim ceiling | {trim['statement']} | {len(trim['failures_at_upper_bound'])} "
                f"corners without a trim at Δ = {trim['upper_bound']:g} |")
     return "\n".join(out)
