@@ -208,21 +208,25 @@ def peaks() -> str:
 
 def margins(folder: str = "results") -> str:
     """Each controller's margin and the trim ceiling, from the committed margin files
-    (`ahv margin --controller NAME`, its margin.json copied to docs/FOLDER/margin-NAME.json)."""
+    (`ahv margin --controller NAME`, its margin.json copied to docs/FOLDER/margin-NAME.json;
+    with `--scenario S`, another tuning of NAME, margin-NAME-TAG.json, in the row after it)."""
     from ahv_codegen.core import controllers
 
     out = ["| controller | margin | first failure just above it |", "|---|---|---|"]
-    files = [DOCS / folder / f"margin-{c}.json" for c in controllers.NAMES
-             if (DOCS / folder / f"margin-{c}.json").is_file()]
-    if not files:
+    paths = sorted((DOCS / folder).glob("margin-*.json"))
+    if not paths:
         raise FileNotFoundError(f"no docs/{folder}/margin-*.json")
-    for path in files:
-        found = read_json(path)
-        ff = found["first_failure"]
+    found = [(read_json(path), path.stem) for path in paths]
+    found.sort(key=lambda f: (controllers.NAMES.index(f[0]["controller"]),
+                              f[1] != f"margin-{f[0]['controller']}"))
+    for margin, stem in found:
+        ff = margin["first_failure"]
         failure = (f"Δ = {ff['delta']:g}: corner {ff['corner']} ({ff['label']}) {ff['status']}: "
                    f"{ff['reason']}" if ff else "none")
-        out.append(f"| {found['controller']} | {found['statement']} | {_cell(failure)} |")
-    trim = found["trim_ceiling"]  # the same in every file: the model's, not a controller's
+        name = margin["controller"] + ("" if stem == f"margin-{margin['controller']}"
+                                       else f" (scenario {margin['scenario']})")
+        out.append(f"| {name} | {margin['statement']} | {_cell(failure)} |")
+    trim = found[-1][0]["trim_ceiling"]  # the same in every file: the model's, not a controller's
     out.append(f"| trim ceiling | {trim['statement']} | {len(trim['failures_at_upper_bound'])} "
                f"corners without a trim at Δ = {trim['upper_bound']:g} |")
     return "\n".join(out)
