@@ -382,6 +382,12 @@ def _builtin(name: str) -> dict[str, Any]:
     return _read_toml(path.read_text(), f"scenario {name!r}")
 
 
+def plant_key(s: dict[str, Any]) -> str:
+    """The model the resolved scenario's plant integrates: its `plant`, else its `model` (the
+    controller's)."""
+    return s.get("plant") or s["model"]
+
+
 def model_key(model: ModelDefinition, given: str) -> str:
     """How a resolved scenario names its model: the builtin name, or the model file's path."""
     return model.name if is_builtin(model) else str(Path(given).resolve())

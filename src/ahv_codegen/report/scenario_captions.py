@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..core.scenario import model_of
+from ..core.scenario import model_of, plant_key
 from ..derive.model_def import unit_suffix
 from .data import DELTAS, SCENARIO_CONTROLLERS as CONTROLLERS, ReportData, Run
 from .labels import pct
@@ -48,7 +48,7 @@ def _duration(run: Run) -> float:
 def setting(data: ReportData) -> str:
     """The scenario in a sentence or two: what flies what, from where, towards what."""
     s, model = data.base, model_of(data.base)
-    plant = s.get("plant") or s["model"]
+    plant = plant_key(s)
     flown = (f"the controllers derived from model `{s['model']}` fly the plant `{plant}`"
              if plant != s["model"] else f"the controllers fly model `{s['model']}`")
     start = ", ".join(f"{c} = {v:g}{unit_suffix(model, c)}" for c, v in s["initial"].items())

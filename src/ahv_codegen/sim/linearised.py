@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..compiled.params import run_inputs
+from ..core.scenario import model_of
 from .reference_loop import initial_loop_state, reference_step
 from .simulate import start_trim
 
@@ -28,8 +29,8 @@ STEP = 1e-7
 def loop_rates(scenario: dict[str, Any]) -> np.ndarray:
     """The modes' rates [1/s] of the resolved scenario's loop at its start, largest real part
     first (a positive real part: a mode that grows)."""
-    s = {**scenario, "reference": {**scenario["reference"],
-                                   **{k: 0.0 for k in scenario["reference"] if k.startswith("d")}}}
+    steps = {f"d{o.state}": 0.0 for o in model_of(scenario).outputs}
+    s = {**scenario, "reference": {**scenario["reference"], **steps}}
     point = start_trim(s)
     inputs = run_inputs(s, point.state, point.input)
     xi0 = initial_loop_state(inputs.x0, inputs.u0, inputs.P, inputs.structure, s["model"])

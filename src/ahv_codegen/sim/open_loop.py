@@ -22,7 +22,7 @@ import numpy as np
 from ..derive.loop_layout import actuator_slots, lagged_index, log_columns
 from ..derive.model_def import ModelDefinition
 from ..core.errors import InputError
-from ..core.scenario import model_of
+from ..core.scenario import model_of, plant_key
 from ..compiled.params import condition_values, steps
 from .trim import TrimPoint
 
@@ -88,7 +88,7 @@ def plant_model(s: dict[str, Any]) -> ModelDefinition:
     (outputs, envelope, actuators, unmodeled terms) are read on the plant's states: a plant in
     other states than the model's (a state_map) is refused, in one line."""
     model = model_of(s)
-    plant = model_of({"model": s.get("plant") or s["model"]})
+    plant = model_of({"model": plant_key(s)})
     if plant.state_names != model.state_names:
         raise InputError(f"plant {s['plant']}: its states ({', '.join(plant.state_names)}) are "
                          f"not those of {s['model']} ({', '.join(model.state_names)}); an open-"
@@ -112,7 +112,7 @@ def trim_start(s: dict[str, Any], point: TrimPoint, k0: int) -> Start:
     at = dict(zip(point.definition.trim.conditions, point.conditions))
     at.update({o.state: ref[2 * i] for i, o in enumerate(model.outputs)})
     there = trim(*(at[c] for c in plant.trim.conditions),
-                 model=load_model(s.get("plant") or s["model"]))
+                 model=load_model(plant_key(s)))
     act = np.array([there.input[j] for _kind, j in actuator_slots(model)])
     return Start(k0, there.state.copy(), act, ref, cmd)
 
@@ -202,7 +202,7 @@ def compiled_step(s: dict[str, Any]) -> ca.Function:
     from ..compiled.model import load_model
 
     model = model_of(s)
-    dyn = load_model(s.get("plant") or s["model"]).function("dynamics")
+    dyn = load_model(plant_key(s)).function("dynamics")
     x, cmd = ca.MX.sym("x", model.n_states), ca.MX.sym("cmd", model.n_inputs)
     act = ca.MX.sym("act", len(actuator_slots(model)))
     p, d = ca.MX.sym("p", model.n_params), ca.MX.sym("d", len(model.loop.disturbance))

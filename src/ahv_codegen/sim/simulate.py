@@ -26,7 +26,7 @@ from ..derive.models import load as load_definition
 from ..compiled.loop_library import CompiledLoop, load_loop
 from ..compiled.model import load_model
 from ..compiled.params import RunInputs, run_inputs, step_counts
-from ..core.scenario import model_of
+from ..core.scenario import model_of, plant_key
 from ..core.statuses import run_status
 from ..compiled.params import steps as steps_of
 from .trim import TrimPoint, trim
@@ -198,7 +198,7 @@ def start_conditions(s: dict[str, Any]) -> tuple[float, ...]:
 def start_trim(s: dict[str, Any]) -> TrimPoint:
     """The trim the run starts at (the paper: at cruise, the default): of the plant's model
     (the scenario's `plant`, else its `model`), the system flown."""
-    return trim(*start_conditions(s), model=load_model(s.get("plant") or s["model"]))
+    return trim(*start_conditions(s), model=load_model(plant_key(s)))
 
 
 def divergence_of(acc: np.ndarray, xi: np.ndarray, s: dict[str, Any]) -> Divergence | None:

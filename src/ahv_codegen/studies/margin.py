@@ -33,7 +33,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ..core.atomic import write_atomic
 from .campaign import run_campaign
-from ..core.scenario import model_of
+from ..core.scenario import model_of, plant_key
 from ..core.statuses import STATUSES
 from ..derive.model_def import ModelDefinition
 from . import names
@@ -236,7 +236,7 @@ def trim_ceiling(base: Mapping[str, Any], tol: float, *, quiet: bool = False) ->
     from ..sim.simulate import start_conditions
     from ..sim.trim import TrimError, trim
 
-    model = load_model(base.get("plant") or base["model"])
+    model = load_model(plant_key(base))
     conditions = start_conditions(base)
     n = model.definition.n_params
     tried: dict[float, list[dict[str, Any]]] = {}
