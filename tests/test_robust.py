@@ -13,7 +13,8 @@ ROBUST = "rbf-dsc-robust"
 EVERY_STEP = {"log_interval": 0.001}
 PAPER = scenarios.load("paper")
 #: the estimator and the authority schedule off (p_hat stays 0, sigma_h 1, also at a limit)
-NO_ESTIMATE = {"estimator_rate": 0.0, "authority": [0.0, 0.3], "limit_authority": [0.0] * 3}
+NO_ESTIMATE = {"estimator_rate": 0.0, "authority": [0.0, 0.3], "limit_authority": [0.0] * 3,
+               "rate_authority": 0.0}
 OFF = {"theta_max": [0.0] * 7, "dead_zone": [0.0] * 7, "sat_hold": False, "priority": False,
        "follow_reference": False, "kappa_rate": [0.0, 0.0],
        "c_h": PAPER["gains"]["c_h"], "rho_h": PAPER["gains"]["rho_h"],  # the paper's
@@ -160,7 +161,7 @@ def test_the_estimate_finds_what_the_model_terms_depend_on() -> None:
     rho S / m, the moment on rho S cbar / Iyy and its product with ce), those combinations are:
     at the end of the run they are within 2 % of the true ones at rate 50. The moment's are
     excited only in the re-trim (at trim the moment is 0 whatever its scale): at the default
-    rate 20 they stop 6 % short, the force's is found all the same. With the rate 0, p_hat
+    rate 10.9 they stop 13 % short, the force's is found all the same. With the rate 0, p_hat
     stays 0."""
     corner = {"uncertainty": {"delta": 0.35, "signs": WEAK_ELEVATOR}}
 
@@ -169,7 +170,7 @@ def test_the_estimate_finds_what_the_model_terms_depend_on() -> None:
         return np.array([rho * S / m, rho * S * cbar / Iyy, rho * S * cbar * ce / Iyy])
 
     true = combinations(0.35 * np.array(WEAK_ELEVATOR))
-    for rate, rtol in ((50.0, [0.02] * 3), (None, [0.02, 0.07, 0.07])):
+    for rate, rtol in ((50.0, [0.02] * 3), (None, [0.02, 0.15, 0.15])):
         r = run({} if rate is None else {"estimator_rate": rate}, **corner)
         assert r.metrics["status"] == "ok"
         found = combinations(_estimator_state(r, "p_hat"))
@@ -192,21 +193,17 @@ def test_without_the_estimate_or_the_authority_schedule_the_weak_corner_diverges
     assert run({"authority": [0.0, 0.3]}, **corner).diverged
 
 
-def test_it_meets_the_papers_peak_claims_and_still_flies_a_rate_limit() -> None:
-    """Its altitude loop (1.875 times the paper's gains): within the paper's peak claims at
-    10 % and 20 %, which the previous tuning (the paper's gains, filters 0.05 s) missed; a 1 rad/s
-    elevator rate limit is flown only with the gain cut while the elevator lags its command
-    (limit_authority), without it the loop diverges."""
+def test_it_keeps_the_papers_peak_claim_at_20_percent() -> None:
+    """The tuned default (scenarios/tune/robust.toml): within the paper's peak claim at 20 %
+    (|e_V| < 0.08 m/s, |e_h| < 0.05 m), which the tuning before the estimator (the paper's gains,
+    filters 0.05 s, estimator rate 50) missed. At 10 % it misses the 0.02 m claim (0.035 m):
+    the price of flying every corner of the combined and rate-limit rows, README says so."""
     previous = {"c_h": PAPER["gains"]["c_h"], "tau_h": [0.05] * 3, "authority": [0.5, 0.3],
-                "limit_authority": [0.0] * 3, "estimator_rate": 50.0}
-    for delta, (claim_V, claim_h) in ((0.1, (0.05, 0.02)), (0.2, (0.08, 0.05))):
-        r = run(uncertainty={"delta": delta})
-        assert r.metrics["status"] == "ok"
-        assert r.metrics["max_abs_V"] < claim_V and r.metrics["max_abs_h"] < claim_h, delta
-        assert run(previous, uncertainty={"delta": delta}).metrics["max_abs_h"] > claim_h
-    rate = {"actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}}
-    assert run(**rate).metrics["status"] == "ok"
-    assert run({"limit_authority": [0.0, 0.0, 0.0]}, **rate).diverged
+                "authority_knee": 1.0, "limit_authority": [0.0] * 3, "estimator_rate": 50.0}
+    r = run(uncertainty={"delta": 0.2})
+    assert r.metrics["status"] == "ok"
+    assert r.metrics["max_abs_V"] < 0.08 and r.metrics["max_abs_h"] < 0.05
+    assert run(previous, uncertainty={"delta": 0.2}).metrics["max_abs_h"] > 0.05
 
 
 def test_the_default_flies_the_noisy_rows_with_no_extra_key() -> None:
@@ -224,3 +221,41 @@ def test_the_default_flies_the_noisy_rows_with_no_extra_key() -> None:
     blind = simulate(scenarios.load("paper", {"controller": ROBUST, **CONDITIONS["sensor noise"],
                                               "robust": {"process_noise": [0.0] * 7}}))
     assert blind.diverged
+
+
+def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_else() -> None:
+    """rate_authority R: with a declared elevator rate limit r the altitude gains and damping
+    are the tuned ones times max(floor, min(1, r / R)); the velocity loop, the filters and every
+    other field are untouched, and without a declared limit (or R = 0) nothing changes."""
+    from ahv_codegen.compiled.params import controller_values
+
+    x0 = np.array([4590.29, 33528.0, 0.0, 0.03, 0.0, 0.2, 0.0])  # near the trim
+
+    def values(rate: float, full: float) -> dict:
+        s = scenarios.load("paper", {"controller": ROBUST, "robust": {"rate_authority": full},
+                                     "actuators": {"delta_e_rate": rate}})
+        return controller_values(s, x0)
+
+    free = values(0.0, 0.0)
+    for rate, full in ((0.0, 3.0), (1.0, 0.0), (4.0, 2.0)):  # no limit, off, a fast elevator
+        same = values(rate, full)
+        for key, value in free.items():
+            np.testing.assert_array_equal(np.asarray(same[key]), np.asarray(value), err_msg=key)
+    floor = PAPER["robust"]["authority"][1]
+    for rate, full, factor in ((1.0, 2.0, 0.5), (1.0, 100.0, floor)):
+        slow = values(rate, full)
+        np.testing.assert_allclose(slow["c_h"], factor * np.asarray(free["c_h"]), rtol=1e-15)
+        np.testing.assert_allclose(slow["damping"][3:], factor * free["damping"][3:], rtol=1e-15)
+        for key in set(free) - {"c_h", "damping"}:
+            np.testing.assert_array_equal(np.asarray(slow[key]), np.asarray(free[key]), err_msg=key)
+        np.testing.assert_array_equal(slow["damping"][:3], free["damping"][:3])
+
+
+def test_the_altitude_loop_slowed_for_a_declared_rate_limit_flies_the_weak_corner() -> None:
+    """The rate-limit row (1 rad/s, 0.5 /s) at the weak-elevator corner, Delta 0.2: with the
+    gains scaled from the declared elevator rate (rate_authority) it is flown; with full gains
+    (rate_authority 0) the rate-limited elevator cannot follow the re-trim after the switch."""
+    corner = {"uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR},
+              "actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}}
+    assert run(**corner).metrics["status"] == "ok"
+    assert run({"rate_authority": 0.0}, **corner).metrics["status"] in ("lost", "diverged")

@@ -93,7 +93,9 @@ def plant_of(s: dict[str, Any]) -> str:
 def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     """The estimator's and the authority schedule's fields of P (rbf-dsc-robust's structure):
     est_weight = 1 / scale^2 per state (0 where the scale is 0), the reference authority (the
-    AHV: b22) the nominal one at the initial trim: the last channel's gain on the lagged input."""
+    AHV: b22) robust.authority_knee times the nominal one at the initial trim (the last
+    channel's gain on the lagged input): the gains are kept while the authority stays above
+    that share of the nominal, and scaled by the authority law below it."""
     from .model import load_model  # the compiled model, already loaded for the trim
 
     r, model = s["robust"], model_of(s)
@@ -102,7 +104,8 @@ def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     B = load_model(s["model"]).lie(x0).B
     return {"est_rate": r["estimator_rate"], "est_bandwidth": r["estimator_bandwidth"],
             "est_weight": weight, "est_box": r["estimator_box"],
-            "authority_ref": float(B[authority_channel(model), lagged_index(model)]),
+            "authority_ref": r["authority_knee"]
+            * float(B[authority_channel(model), lagged_index(model)]),
             "authority_law": r["authority"], "authority_rate": r["authority_rate"],
             "limit_authority": r["limit_authority"],
             "obs_gain": observer_gains(s), "delay_predict": float(r["predict_delay"])}
@@ -125,6 +128,20 @@ def observer_gains(s: dict[str, Any]) -> list[float]:
             given = min(w / (sigma * math.sqrt(dt)), 0.5 / dt) if sigma > 0 else 0.0
         gains.append(float(given))
     return gains
+
+
+def rate_authority(s: dict[str, Any]) -> float:
+    """The scheduled chain's gain factor (the AHV: the altitude loop's c_h and damping) from the
+    rate limit the scenario declares for the lagged input (the elevator's data sheet, never its
+    motion): min(1, rate / robust.rate_authority), not below the authority floor; 1 without a
+    declared limit or with rate_authority 0. A loop asking an amplitude A at a frequency w needs
+    a rate A w, so a slower actuator is given a proportionally slower loop from the start rather
+    than when it falls behind (limit_authority)."""
+    r, model = s["robust"], model_of(s)
+    full, rate = r["rate_authority"], s["actuators"][f"{model.loop.lagged_input}_rate"]
+    if full <= 0 or rate <= 0:
+        return 1.0
+    return max(r["authority"][1], min(1.0, rate / full))
 
 
 def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:
@@ -166,10 +183,14 @@ def controller_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     g, rbf, ref, model = s["gains"], s["rbf"], s["reference"], model_of(s)
     c = controllers.spec(s["controller"])
     robust = c.estimator
-    rho = np.array([r for o in model.outputs for r in tuned(s, f"rho_{o.short}")[1]])
+    scaled = authority_channel(model)
+    factor = rate_authority(s) if robust else 1.0
+    rho = np.array([r * math.sqrt(factor if i == scaled else 1.0)
+                    for i, o in enumerate(model.outputs) for r in tuned(s, f"rho_{o.short}")[1]])
     values: dict[str, Any] = {
         "dt": s["dt"],
-        **{f"c_{o.short}": tuned(s, f"c_{o.short}")[1] for o in model.outputs},
+        **{f"c_{o.short}": np.asarray(tuned(s, f"c_{o.short}")[1], float)
+           * (factor if i == scaled else 1.0) for i, o in enumerate(model.outputs)},
         **{f"tau_{o.short}": tuned(s, f"tau_{o.short}")[1] if o.degree > 1 else []
            for o in model.outputs},
         "damping": rho**2 / (2 * g["epsilon"]) if c.damped else 0.0,

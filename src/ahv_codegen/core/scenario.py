@@ -162,7 +162,9 @@ def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] 
         + [("gamma", _f(0, 1e8, n_nets)), ("estimator_rate", _f(0, 1e6)),
            ("estimator_bandwidth", _f(0, 1e4)), ("estimator_scale", _f(0, 1e6, n_x)),
            ("estimator_box", _f(0, 0.9, positive=True)), ("authority", _f(0, 4, 2)),
+           ("authority_knee", _f(0, 1, positive=True)),
            ("authority_rate", _f(0, 1e4, 2)), ("limit_authority", _f(0, 1, 3)),
+           ("rate_authority", _f(0, 1e4)),
            ("observer", _f(0, 1e4, n_x)), ("process_noise", _f(0, 1e6, n_x)),
            ("predict_delay", Rule("bool"))]
         + _chain_lists(ys, "tau", 0, 10, True, True),
