@@ -259,3 +259,24 @@ def test_the_altitude_loop_slowed_for_a_declared_rate_limit_flies_the_weak_corne
               "actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}}
     assert run(**corner).metrics["status"] == "ok"
     assert run({"rate_authority": 0.0}, **corner).metrics["status"] in ("lost", "diverged")
+
+
+def test_the_authority_knee_keeps_the_altitude_gains_while_the_elevator_keeps_its_share() -> None:
+    """authority_knee k: the law acts on b22(p_hat) / (k b22_0), so a weak elevator that keeps
+    more than k of its nominal authority keeps the fast altitude gains. At the weak corner at
+    Delta 0.2 the default's knee lowers the altitude error after the switch by more than a third
+    against k = 1 (the gains scaled from any loss of authority); a knee of 1 packs the nominal
+    b22 as the reference."""
+    from ahv_codegen.compiled.params import estimator_values
+
+    corner = {"uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
+    knee = PAPER["robust"]["authority_knee"]
+    assert knee < 1
+    kept = run(**corner).metrics
+    scaled = run({"authority_knee": 1.0}, **corner).metrics
+    assert kept["status"] == scaled["status"] == "ok"
+    assert kept["rms_h_after"] < (2 / 3) * scaled["rms_h_after"]
+    x0 = np.array([4590.29, 33528.0, 0.0, 0.03, 0.0, 0.2, 0.0])
+    s = scenarios.load("paper", {"controller": ROBUST})
+    one = scenarios.load("paper", {"controller": ROBUST, "robust": {"authority_knee": 1.0}})
+    assert estimator_values(s, x0)["authority_ref"] == knee * estimator_values(one, x0)["authority_ref"]
