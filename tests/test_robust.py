@@ -225,7 +225,7 @@ def test_the_default_flies_the_noisy_rows_with_no_extra_key() -> None:
 
 def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_else() -> None:
     """rate_authority R: with a declared elevator rate limit r the altitude gains and damping
-    are the tuned ones times max(floor, min(1, r / R)); the velocity loop, the filters and every
+    are the tuned ones times max(rate_floor, min(1, r / R)); the velocity loop, the filters and every
     other field are untouched, and without a declared limit (or R = 0) nothing changes."""
     from ahv_codegen.compiled.params import controller_values
 
@@ -241,7 +241,7 @@ def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_els
         same = values(rate, full)
         for key, value in free.items():
             np.testing.assert_array_equal(np.asarray(same[key]), np.asarray(value), err_msg=key)
-    floor = PAPER["robust"]["authority"][1]
+    floor = PAPER["robust"]["rate_floor"]
     for rate, full, factor in ((1.0, 2.0, 0.5), (1.0, 100.0, floor)):
         slow = values(rate, full)
         np.testing.assert_allclose(slow["c_h"], factor * np.asarray(free["c_h"]), rtol=1e-15)
@@ -259,6 +259,22 @@ def test_the_altitude_loop_slowed_for_a_declared_rate_limit_flies_the_weak_corne
               "actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}}
     assert run(**corner).metrics["status"] == "ok"
     assert run({"rate_authority": 0.0}, **corner).metrics["status"] in ("lost", "diverged")
+
+
+def test_the_rate_floor_keeps_a_slow_elevators_altitude_loop_fast_enough_to_hold_it() -> None:
+    """rate_floor: with a 0.5 rad/s elevator (the issue's combination: sensor noise, 10 ms
+    measurement and 5 ms command delay, 20 ms lag, 0.5 /s throttle rate) the rate alone would
+    scale the altitude gains by 0.5 / rate_authority; the floor keeps them at rate_floor, and
+    the default corner at cruise is flown. Without the floor the slowed loop loses it."""
+    from ahv_codegen.studies.conditions import CONDITIONS
+
+    combination = {**CONDITIONS["noise, lag, rate limits, delay"]}
+    combination["actuators"] = {**combination["actuators"], "delta_e_rate": 0.5}
+    combination["delay"] = {"measurement": 0.01, "command": 0.005}
+    rate, floor = PAPER["robust"]["rate_authority"], PAPER["robust"]["rate_floor"]
+    assert 0.5 / rate < floor  # the floor is what acts here
+    assert run(**combination).metrics["status"] == "ok"
+    assert run({"rate_floor": 0.0}, **combination).metrics["status"] in ("lost", "diverged")
 
 
 def test_the_authority_knee_keeps_the_altitude_gains_while_the_elevator_keeps_its_share() -> None:

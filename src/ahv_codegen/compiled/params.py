@@ -133,15 +133,17 @@ def observer_gains(s: dict[str, Any]) -> list[float]:
 def rate_authority(s: dict[str, Any]) -> float:
     """The scheduled chain's gain factor (the AHV: the altitude loop's c_h and damping) from the
     rate limit the scenario declares for the lagged input (the elevator's data sheet, never its
-    motion): min(1, rate / robust.rate_authority), not below the authority floor; 1 without a
+    motion): min(1, rate / robust.rate_authority), not below robust.rate_floor; 1 without a
     declared limit or with rate_authority 0. A loop asking an amplitude A at a frequency w needs
     a rate A w, so a slower actuator is given a proportionally slower loop from the start rather
-    than when it falls behind (limit_authority)."""
+    than when it falls behind (limit_authority); but a loop slowed below the floor no longer
+    holds the vehicle (the AHV with a 0.5 rad/s elevator: its altitude lost at the factor 0.35,
+    flown at 0.5)."""
     r, model = s["robust"], model_of(s)
     full, rate = r["rate_authority"], s["actuators"][f"{model.loop.lagged_input}_rate"]
     if full <= 0 or rate <= 0:
         return 1.0
-    return max(r["authority"][1], min(1.0, rate / full))
+    return max(r["rate_floor"], min(1.0, rate / full))
 
 
 def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:
