@@ -25,6 +25,8 @@ BEFORE = {**NO_ESTIMATE, "c_h": PAPER["gains"]["c_h"], "gamma": PAPER["rbf"]["ga
           "tau_v": PAPER["gains"]["tau_v"], "tau_h": PAPER["gains"]["tau_h"]}
 #: the corner whose elevator is weakest (m +, S -, rho -, Iyy +, cbar -, ce -)
 WEAK_ELEVATOR = [1.0, -1.0, -1.0, 1.0, -1.0, -1.0]
+#: a state near the cruise trim, where the packed parameters are read
+NEAR_TRIM = np.array([4590.29, 33528.0, 0.0, 0.03, 0.0, 0.2, 0.0])
 
 
 def run(robust: dict | None = None, **overrides):
@@ -229,12 +231,10 @@ def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_els
     other field are untouched, and without a declared limit (or R = 0) nothing changes."""
     from ahv_codegen.compiled.params import controller_values
 
-    x0 = np.array([4590.29, 33528.0, 0.0, 0.03, 0.0, 0.2, 0.0])  # near the trim
-
     def values(rate: float, full: float) -> dict:
         s = scenarios.load("paper", {"controller": ROBUST, "robust": {"rate_authority": full},
                                      "actuators": {"delta_e_rate": rate}})
-        return controller_values(s, x0)
+        return controller_values(s, NEAR_TRIM)
 
     free = values(0.0, 0.0)
     for rate, full in ((0.0, 3.0), (1.0, 0.0), (4.0, 2.0)):  # no limit, off, a fast elevator
@@ -242,7 +242,8 @@ def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_els
         for key, value in free.items():
             np.testing.assert_array_equal(np.asarray(same[key]), np.asarray(value), err_msg=key)
     floor = PAPER["robust"]["rate_floor"]
-    for rate, full, factor in ((1.0, 2.0, 0.5), (1.0, 100.0, floor)):
+    assert 0 < floor < 0.8  # the proportional case below is above the floor
+    for rate, full, factor in ((1.0, 1.25, 0.8), (1.0, 100.0, floor)):
         slow = values(rate, full)
         np.testing.assert_allclose(slow["c_h"], factor * np.asarray(free["c_h"]), rtol=1e-15)
         np.testing.assert_allclose(slow["damping"][3:], factor * free["damping"][3:], rtol=1e-15)
@@ -292,7 +293,7 @@ def test_the_authority_knee_keeps_the_altitude_gains_while_the_elevator_keeps_it
     scaled = run({"authority_knee": 1.0}, **corner).metrics
     assert kept["status"] == scaled["status"] == "ok"
     assert kept["rms_h_after"] < (2 / 3) * scaled["rms_h_after"]
-    x0 = np.array([4590.29, 33528.0, 0.0, 0.03, 0.0, 0.2, 0.0])
     s = scenarios.load("paper", {"controller": ROBUST})
     one = scenarios.load("paper", {"controller": ROBUST, "robust": {"authority_knee": 1.0}})
-    assert estimator_values(s, x0)["authority_ref"] == knee * estimator_values(one, x0)["authority_ref"]
+    assert (estimator_values(s, NEAR_TRIM)["authority_ref"]
+            == knee * estimator_values(one, NEAR_TRIM)["authority_ref"])
