@@ -148,8 +148,9 @@ class Controller:
         use_rbf = par["use_rbf"]
         fhat = [use_rbf * dots[i] for i in range(n_nets)]
         damping = par["damping"]
-        # authority scheduling: the altitude chain's gains (and damping) times sigma_h
-        scale_h = st["authority"] if self.structure.estimator else None
+        # authority scheduling: the altitude chain's gains (and damping) times sigma_h, boosted
+        # towards sigma_h = 1 (a faster loop while the elevator keeps its authority)
+        scale_h = self.boosted(st["authority"], par) if self.structure.estimator else None
         scaled_chain = authority_channel(self.model)
 
         def chain(c, y_d, y_d_dot, gains, taus, filters, drift, scaled):
@@ -181,6 +182,16 @@ class Controller:
         if len(outputs) == 2:
             return self._allocate_two(terms, dots, phis, par, st, fhat, channels, drift)
         return self._allocate(terms, dots, phis, par, st, fhat, channels, drift)
+
+    @staticmethod
+    def boosted(sigma: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+        """sigma (1 + (ratio - 1) w^exponent), w = clip((sigma - floor) / (1 - floor), 0, 1):
+        the gains a ratio faster at full authority and sigma's own at its floor, so the nominal
+        loop and the weak elevator's loop are set apart (ratio 1: sigma itself)."""
+        ratio, exponent = par["authority_boost"][0], par["authority_boost"][1]
+        floor = par["authority_law"][1]
+        w = ca.fmin(ca.fmax((sigma - floor) / ca.fmax(1 - floor, 1e-9), 0), 1)
+        return sigma * (1 + (ratio - 1) * w ** exponent)
 
     def _allocate_two(self, terms, dots, phis, par, st, fhat, channels, drift) -> ControlLaw:
         """The 2x2 allocation written out (the paper's vehicle: its emitted C is this text),

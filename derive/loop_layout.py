@@ -409,6 +409,9 @@ def controller_param_layout(s: Structure, *, model: ModelDefinition = DEFAULT_MO
                                       f"{model.inputs[i].unit}]"),
             Field("authority_law", 2, f"{sigma} target = clip(({b}(p_hat) / ref)^exponent, "
                                       "floor, 1): exponent (0: off), floor"),
+            Field("authority_boost", 2, f"the {a.label} gains times 1 + (ratio - 1) w^exponent "
+                                        f"over {sigma}'s, w = ({sigma} - floor) / (1 - floor) "
+                                        "in [0, 1]: ratio (1: off), exponent"),
             Field("authority_rate", 2, f"rates at which {sigma} moves to its target, down, up "
                                        "[1/s]"),
             Field("limit_authority", 3, f"{sigma} target <= [0] while the {lag.doc} command is "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -12,9 +14,10 @@ from ahv_codegen.sim.simulate import simulate
 ROBUST = "rbf-dsc-robust"
 EVERY_STEP = {"log_interval": 0.001}
 PAPER = scenarios.load("paper")
-#: the estimator and the authority schedule off (p_hat stays 0, sigma_h 1, also at a limit)
+#: the estimator and the authority schedule off (p_hat stays 0, sigma_h 1, also at a limit,
+#: and no boost of the gains at sigma_h 1)
 NO_ESTIMATE = {"estimator_rate": 0.0, "authority": [0.0, 0.3], "limit_authority": [0.0] * 3,
-               "rate_authority": 0.0}
+               "rate_authority": 0.0, "authority_boost": [1.0, 4.0]}
 OFF = {"theta_max": [0.0] * 7, "dead_zone": [0.0] * 7, "sat_hold": False, "priority": False,
        "follow_reference": False, "kappa_rate": [0.0, 0.0],
        "c_h": PAPER["gains"]["c_h"], "rho_h": PAPER["gains"]["rho_h"],  # the paper's
@@ -195,17 +198,66 @@ def test_without_the_estimate_or_the_authority_schedule_the_weak_corner_diverges
     assert run({"authority": [0.0, 0.3]}, **corner).diverged
 
 
-def test_it_keeps_the_papers_peak_claim_at_20_percent() -> None:
-    """The tuned default (scenarios/tune/robust.toml): within the paper's peak claim at 20 %
-    (|e_V| < 0.08 m/s, |e_h| < 0.05 m), which the tuning before the estimator (the paper's gains,
-    filters 0.05 s, estimator rate 50) missed. At 10 % it misses the 0.02 m claim (0.035 m):
-    the price of flying every corner of the combined and rate-limit rows, README says so."""
+def test_it_keeps_the_papers_peak_claims() -> None:
+    """The tuned default (scenarios/tune/robust.toml): within the paper's peak claims at 10 and
+    20 % (|e_V| < 0.05 / 0.08 m/s, |e_h| < 0.02 / 0.05 m), which the tuning before the estimator
+    (the paper's gains, filters 0.05 s, estimator rate 50) missed at 20 %. At 10 % it is the
+    authority boost that keeps the claim: without it (ratio 1) the altitude loop the weak
+    corners need misses 0.02 m."""
     previous = {"c_h": PAPER["gains"]["c_h"], "tau_h": [0.05] * 3, "authority": [0.5, 0.3],
-                "authority_knee": 1.0, "limit_authority": [0.0] * 3, "estimator_rate": 50.0}
-    r = run(uncertainty={"delta": 0.2})
-    assert r.metrics["status"] == "ok"
-    assert r.metrics["max_abs_V"] < 0.08 and r.metrics["max_abs_h"] < 0.05
+                "authority_knee": 1.0, "limit_authority": [0.0] * 3, "estimator_rate": 50.0,
+                "authority_boost": [1.0, 4.0]}
+    for delta, bound_V, bound_h in ((0.1, 0.05, 0.02), (0.2, 0.08, 0.05)):
+        r = run(uncertainty={"delta": delta})
+        assert r.metrics["status"] == "ok"
+        assert r.metrics["max_abs_V"] < bound_V and r.metrics["max_abs_h"] < bound_h, delta
     assert run(previous, uncertainty={"delta": 0.2}).metrics["max_abs_h"] > 0.05
+    unboosted = run({"authority_boost": [1.0, 4.0]}, uncertainty={"delta": 0.1})
+    assert unboosted.metrics["max_abs_h"] > 0.02
+
+
+def test_the_boost_is_bounded_by_a_declared_elevator_rate() -> None:
+    """authority_boost [ratio, exponent]: the ratio packed is min(ratio, r / rate_authority),
+    not below 1, for a declared elevator rate r (the whole ratio without one), so an elevator
+    slower than rate_authority gets no boost and its loop is the one rate_authority sets."""
+    from ahv_codegen.compiled.params import estimator_values
+
+    ratio, exponent = PAPER["robust"]["authority_boost"]
+    full = PAPER["robust"]["rate_authority"]
+    assert ratio > 1 and full > 0
+
+    def packed(rate: float) -> list[float]:
+        s = scenarios.load("paper", {"controller": ROBUST, "actuators": {"delta_e_rate": rate}})
+        return list(estimator_values(s, NEAR_TRIM)["authority_boost"])
+
+    assert packed(0.0) == [ratio, exponent]  # no declared limit
+    assert packed(0.5 * full) == [1.0, exponent]
+    middle = 0.5 * (1 + ratio) * full
+    assert packed(middle) == pytest.approx([middle / full, exponent], rel=1e-15)
+    assert packed(2 * ratio * full) == [ratio, exponent]
+
+
+def test_the_boost_acts_at_full_authority_and_not_at_the_floor() -> None:
+    """The scheduled chain's factor sigma (1 + (ratio - 1) w^exponent), w = (sigma - floor) /
+    (1 - floor) clipped to [0, 1], in the numpy reference: ratio at sigma = 1, sigma itself at
+    and below the floor, monotone between; ratio 1 is sigma exactly."""
+    from ahv_codegen.compiled.params import run_inputs
+    from ahv_codegen.sim.reference_loop import boosted, params_of
+
+    s = scenarios.load("paper", {"controller": ROBUST, "t_final": 0.1})
+    trim = simulate(s).trim
+    inputs = run_inputs(s, trim.state, trim.input)
+    prm = params_of(inputs.P, inputs.structure)
+    ratio, floor = prm.authority_boost[0], prm.authority_law[1]
+    assert ratio == PAPER["robust"]["authority_boost"][0] and 0 < floor < 1
+    assert boosted(1.0, prm) == pytest.approx(ratio, rel=1e-15)
+    assert boosted(floor, prm) == floor and boosted(0.5 * floor, prm) == 0.5 * floor
+    grid = np.linspace(floor, 1.0, 101)
+    factors = np.array([boosted(g, prm) for g in grid])
+    assert np.all(np.diff(factors) > 0)
+    assert np.all(factors >= grid) and np.all(factors <= ratio * grid)
+    off = dataclasses.replace(prm, authority_boost=[1.0, prm.authority_boost[1]])
+    assert all(boosted(g, off) == g for g in grid)
 
 
 def test_the_default_flies_the_noisy_rows_with_no_extra_key() -> None:
@@ -228,7 +280,8 @@ def test_the_default_flies_the_noisy_rows_with_no_extra_key() -> None:
 def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_else() -> None:
     """rate_authority R: with a declared elevator rate limit r the altitude gains and damping
     are the tuned ones times max(rate_floor, min(1, r / R)); the velocity loop, the filters and every
-    other field are untouched, and without a declared limit (or R = 0) nothing changes."""
+    other field but the boost's ratio (test_the_boost_is_bounded_by_a_declared_elevator_rate)
+    is untouched, and without a declared limit (or R = 0) nothing changes."""
     from ahv_codegen.compiled.params import controller_values
 
     def values(rate: float, full: float) -> dict:
@@ -247,7 +300,7 @@ def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_els
         slow = values(rate, full)
         np.testing.assert_allclose(slow["c_h"], factor * np.asarray(free["c_h"]), rtol=1e-15)
         np.testing.assert_allclose(slow["damping"][3:], factor * free["damping"][3:], rtol=1e-15)
-        for key in set(free) - {"c_h", "damping"}:
+        for key in set(free) - {"c_h", "damping", "authority_boost"}:
             np.testing.assert_array_equal(np.asarray(slow[key]), np.asarray(free[key]), err_msg=key)
         np.testing.assert_array_equal(slow["damping"][:3], free["damping"][:3])
 

@@ -106,7 +106,8 @@ def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
             "est_weight": weight, "est_box": r["estimator_box"],
             "authority_ref": r["authority_knee"]
             * float(B[authority_channel(model), lagged_index(model)]),
-            "authority_law": r["authority"], "authority_rate": r["authority_rate"],
+            "authority_law": r["authority"], "authority_boost": authority_boost(s),
+            "authority_rate": r["authority_rate"],
             "limit_authority": r["limit_authority"],
             "obs_gain": observer_gains(s), "delay_predict": float(r["predict_delay"])}
 
@@ -144,6 +145,20 @@ def rate_authority(s: dict[str, Any]) -> float:
     if full <= 0 or rate <= 0:
         return 1.0
     return max(r["rate_floor"], min(1.0, rate / full))
+
+
+def authority_boost(s: dict[str, Any]) -> list[float]:
+    """[ratio, exponent] of the scheduled chain's boost at full authority (robust.authority_boost),
+    the ratio bounded by the declared rate limit of the lagged input as rate_authority bounds the
+    gains: min(ratio, rate / rate_authority), not below 1. An elevator slower than rate_authority
+    gets no boost, one faster than ratio times it the whole of it (a faster loop needs a
+    proportionally faster actuator)."""
+    r, model = s["robust"], model_of(s)
+    ratio, exponent = r["authority_boost"]
+    full, rate = r["rate_authority"], s["actuators"][f"{model.loop.lagged_input}_rate"]
+    if full > 0 and rate > 0:
+        ratio = max(1.0, min(ratio, rate / full))
+    return [ratio, exponent]
 
 
 def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:

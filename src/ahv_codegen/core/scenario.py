@@ -162,6 +162,7 @@ def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] 
         + [("gamma", _f(0, 1e8, n_nets)), ("estimator_rate", _f(0, 1e6)),
            ("estimator_bandwidth", _f(0, 1e4)), ("estimator_scale", _f(0, 1e6, n_x)),
            ("estimator_box", _f(0, 0.9, positive=True)), ("authority", _f(0, 4, 2)),
+           ("authority_boost", _f(0, 10, 2)),
            ("authority_knee", _f(0, 1, positive=True)),
            ("authority_rate", _f(0, 1e4, 2)), ("limit_authority", _f(0, 1, 3)),
            ("rate_authority", _f(0, 1e4)), ("rate_floor", _f(0, 1)),

@@ -177,6 +177,7 @@ class Params:
     est_box: float
     authority_ref: float
     authority_law: list[float]
+    authority_boost: list[float]
     authority_rate: list[float]
     limit_authority: list[float]
     obs_gain: list[float]
@@ -197,7 +198,7 @@ def params_of(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) ->
     absent = np.zeros(idx.plant.n_x)  # estimator fields of a structure without one
     est = {name: field.get(name, absent) for name in (
         "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
-        "authority_rate", "limit_authority", "obs_gain", "delay_predict")}
+        "authority_boost", "authority_rate", "limit_authority", "obs_gain", "delay_predict")}
     return Params(
         dt=float(field["dt"][0]),
         c=[field[f"c_{o.short}"].tolist() for o in idx.plant.definition.outputs],
@@ -220,6 +221,7 @@ def params_of(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) ->
         est_weight=est["est_weight"].copy(), est_box=float(est["est_box"][0]),
         authority_ref=float(est["authority_ref"][0]),
         authority_law=est["authority_law"][:2].tolist(),
+        authority_boost=est["authority_boost"][:2].tolist(),
         authority_rate=est["authority_rate"][:2].tolist(),
         limit_authority=est["limit_authority"][:3].tolist(), obs_gain=est["obs_gain"].tolist(),
         delay_predict=bool(est["delay_predict"][0] > 0))

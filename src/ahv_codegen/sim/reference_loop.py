@@ -226,6 +226,15 @@ def seen_state(y: list[float], x_obs: list[float], u_buf: list[float], p_hat: Se
     return z
 
 
+def boosted(sigma: float, prm: Params) -> float:
+    """sigma (1 + (ratio - 1) w^exponent), w = clip((sigma - floor) / (1 - floor), 0, 1): the
+    scheduled chain's gain factor, a ratio faster at full authority and sigma at its floor."""
+    ratio, exponent = prm.authority_boost
+    floor = prm.authority_law[1]
+    w = min(max((sigma - floor) / max(1.0 - floor, 1e-9), 0.0), 1.0)
+    return sigma * (1.0 + (ratio - 1.0) * w ** exponent)
+
+
 def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[float],
               y: list[float], u: Sequence[float], b22: float, lag_cmd: float,
               at_limit: bool, prm: Params, plant: Plant
@@ -305,7 +314,8 @@ def _step(xi: np.ndarray, prm: Params, idx: Indices, t: float, active: bool,
         k_i, c_i = k[span], prm.c[i]
         if idx.estimator and i == m - 1:  # authority scheduling: the last chain's gains times sigma
             sigma = float(xi[idx.authority][0])
-            k_i, c_i = [0.0] * len(k_i), [sigma * (d + c) for d, c in zip(k_i, c_i)]
+            scale = boosted(sigma, prm)
+            k_i, c_i = [0.0] * len(k_i), [scale * (d + c) for d, c in zip(k_i, c_i)]
         s_i, dots_i, u_i = _channel(zs[i], ref[2 * i], ref[2 * i + 1], filters[i], fhat[span],
                                     k_i, c_i, prm.tau[i], f[i])
         s_all.append(s_i)
