@@ -217,9 +217,10 @@ def test_it_keeps_the_papers_peak_claims() -> None:
 
 
 def test_the_boost_is_bounded_by_a_declared_elevator_rate() -> None:
-    """authority_boost [ratio, exponent]: the ratio packed is min(ratio, r / rate_authority),
-    not below 1, for a declared elevator rate r (the whole ratio without one), so an elevator
-    slower than rate_authority gets no boost and its loop is the one rate_authority sets."""
+    """authority_boost [ratio, exponent]: the ratio packed is min(ratio, max(1, r /
+    rate_authority)) for a declared elevator rate r (the whole ratio without one), so an
+    elevator slower than rate_authority gets no boost and its loop is the one rate_authority
+    sets; a ratio below 1 is kept."""
     from ahv_codegen.compiled.params import estimator_values
 
     ratio, exponent = PAPER["robust"]["authority_boost"]
@@ -235,6 +236,9 @@ def test_the_boost_is_bounded_by_a_declared_elevator_rate() -> None:
     middle = 0.5 * (1 + ratio) * full
     assert packed(middle) == pytest.approx([middle / full, exponent], rel=1e-15)
     assert packed(2 * ratio * full) == [ratio, exponent]
+    s = scenarios.load("paper", {"controller": ROBUST, "actuators": {"delta_e_rate": 0.5 * full},
+                                 "robust": {"authority_boost": [0.8, exponent]}})
+    assert list(estimator_values(s, NEAR_TRIM)["authority_boost"]) == [0.8, exponent]
 
 
 def test_the_boost_acts_at_full_authority_and_not_at_the_floor() -> None:

@@ -150,14 +150,14 @@ def rate_authority(s: dict[str, Any]) -> float:
 def authority_boost(s: dict[str, Any]) -> list[float]:
     """[ratio, exponent] of the scheduled chain's boost at full authority (robust.authority_boost),
     the ratio bounded by the declared rate limit of the lagged input as rate_authority bounds the
-    gains: min(ratio, rate / rate_authority), not below 1. An elevator slower than rate_authority
-    gets no boost, one faster than ratio times it the whole of it (a faster loop needs a
-    proportionally faster actuator)."""
+    gains: min(ratio, max(1, rate / rate_authority)). An elevator slower than rate_authority gets
+    no boost, one faster than ratio times it the whole of it (a faster loop needs a
+    proportionally faster actuator); a ratio below 1 (a slower nominal loop) is kept."""
     r, model = s["robust"], model_of(s)
     ratio, exponent = r["authority_boost"]
     full, rate = r["rate_authority"], s["actuators"][f"{model.loop.lagged_input}_rate"]
     if full > 0 and rate > 0:
-        ratio = max(1.0, min(ratio, rate / full))
+        ratio = min(ratio, max(1.0, rate / full))
     return [ratio, exponent]
 
 
