@@ -146,3 +146,21 @@ def test_oscillation_measure_agrees(runs) -> None:
     # differences of delta_e samples: rounding of the commands shows at 1e-9 of a quiet window
     np.testing.assert_allclose(compiled.metrics["osc_delta_e"], worst / track["osc_window"],
                                rtol=1e-6)
+
+
+def test_the_robust_run_crosschecks_the_authority_boost(runs) -> None:
+    """The robust run compares the boosted altitude gains, not sigma_h alone: the boost is packed
+    (a declared 3 rad/s elevator is faster than rate_authority times the ratio) and sigma_h ends
+    strictly between its floor and 1, where both the ratio and the exponent enter the gains."""
+    from ahv_codegen.compiled.params import structure_of
+    from ahv_codegen.sim.reference_loop import params_of
+
+    compiled, _reference, inputs = runs
+    if not inputs.structure.estimator:
+        pytest.skip("no authority schedule")
+    prm = params_of(inputs.P, inputs.structure)
+    assert prm.authority_boost[0] > 1 and prm.authority_boost[0] == pytest.approx(
+        compiled.scenario["robust"]["authority_boost"][0], rel=1e-15)
+    sigma = compiled.final_state[loop_state_layout(structure_of(compiled.scenario)).slice(
+        "authority")][0]
+    assert prm.authority_law[1] < sigma < 1
