@@ -140,11 +140,8 @@ def rate_authority(s: dict[str, Any]) -> float:
     than when it falls behind (limit_authority); but a loop slowed below the floor no longer
     holds the vehicle (the AHV with a 0.5 rad/s elevator: its altitude lost at the factor 0.35,
     flown at 0.5)."""
-    r, model = s["robust"], model_of(s)
-    full, rate = r["rate_authority"], s["actuators"][f"{model.loop.lagged_input}_rate"]
-    if full <= 0 or rate <= 0:
-        return 1.0
-    return max(r["rate_floor"], min(1.0, rate / full))
+    share = declared_rate_share(s)
+    return 1.0 if share is None else max(s["robust"]["rate_floor"], min(1.0, share))
 
 
 def authority_boost(s: dict[str, Any]) -> list[float]:
@@ -153,12 +150,18 @@ def authority_boost(s: dict[str, Any]) -> list[float]:
     gains: min(ratio, max(1, rate / rate_authority)). An elevator slower than rate_authority gets
     no boost, one faster than ratio times it the whole of it (a faster loop needs a
     proportionally faster actuator); a ratio below 1 (a slower nominal loop) is kept."""
-    r, model = s["robust"], model_of(s)
-    ratio, exponent = r["authority_boost"]
-    full, rate = r["rate_authority"], s["actuators"][f"{model.loop.lagged_input}_rate"]
-    if full > 0 and rate > 0:
-        ratio = min(ratio, max(1.0, rate / full))
-    return [ratio, exponent]
+    ratio, exponent = s["robust"]["authority_boost"]
+    share = declared_rate_share(s)
+    return [ratio if share is None else min(ratio, max(1.0, share)), exponent]
+
+
+def declared_rate_share(s: dict[str, Any]) -> float | None:
+    """The lagged input's declared rate limit over robust.rate_authority, what both the gains'
+    factor and the boost's ratio are bounded by; None without a declared limit or with
+    rate_authority 0 (neither bounded)."""
+    full = s["robust"]["rate_authority"]
+    rate = s["actuators"][f"{model_of(s).loop.lagged_input}_rate"]
+    return rate / full if full > 0 and rate > 0 else None
 
 
 def robust_values(r: dict[str, Any] | None) -> dict[str, Any]:
