@@ -33,7 +33,8 @@ class ControlLaw:
 
     terms: ca.SX  # (terms_layout) the nominal terms the law was computed from
     u: ca.SX  # (inputs) saturated commands
-    saturated: ca.SX  # (inputs) 1 where the allocated command was outside its position limits
+    saturated: ca.SX  # (inputs) 1 where the allocated command was outside its limits (position,
+    #                   and with the estimator the rate window)
     u_raw: ca.SX  # (outputs) pseudo-controls u_v, u_h
     guard: ca.SX  # 1 when the B guard acted
     filters_dot: ca.SX  # (filters) DSC filter derivatives
@@ -214,7 +215,7 @@ class Controller:
         v_fb = (u_v + f_v + fhat[last_v], u_h + f_h + fhat[last_h])
         a_v, a_h = u_v + (kappa[0] - 1) * v_fb[0], u_h + (kappa[1] - 1) * v_fb[1]
         raw = ca.vertcat((b22 * a_v - b12 * a_h) / det_used, (-b21 * a_v + b11 * a_h) / det_used)
-        u_min, u_max = par["u_min"], par["u_max"]
+        u_min, u_max = self.limits(par, st)
         u = ca.fmin(ca.fmax(raw, u_min), u_max)
         saturated = ca.logic_or(raw < u_min, raw > u_max)
         # priority allocation: with one input at a limit, the other solves its own row with it
@@ -254,7 +255,7 @@ class Controller:
         a = [ch[3] + (kappa[i] - 1) * v_fb[i] for i, ch in enumerate(channels)]
         adj = adjugate(B)
         raw = ca.vertcat(*[sum(adj[j][i] * a[i] for i in range(m)) / det_used for j in range(m)])
-        u_min, u_max = par["u_min"], par["u_max"]
+        u_min, u_max = self.limits(par, st)
         u = ca.fmin(ca.fmax(raw, u_min), u_max)
         saturated = ca.logic_or(raw < u_min, raw > u_max)
         learning = [self.adaptation(i, surfaces[i], dots[i], dots[n_nets + i],
@@ -268,6 +269,22 @@ class Controller:
                           phis=phis, learning=learning, dots=dots, theta_max=par["theta_max"],
                           rbf=ca.vertcat(*fhat), surfaces=ca.vertcat(*surfaces),
                           filter_errors=ca.vertcat(*[e for ch in channels for e in ch[2]]))
+
+    def limits(self, par: dict[str, ca.SX], st: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
+        """(lower, upper) limits of the commands: the position limits, with the estimator
+        narrowed to the rate window cmd_last -+ cmd_window where cmd_window > 0. A rate limit
+        the controller knows (the data sheet) is then a limit of its allocation, so the other
+        input solves its own row with what the limited one will reach (the priority
+        allocation) instead of with a command the actuator cannot follow."""
+        lo, hi = par["u_min"], par["u_max"]
+        if not self.structure.estimator:
+            return lo, hi
+        w, last = par["cmd_window"], st["cmd_last"]
+        n = self.model.n_inputs
+        return (ca.vertcat(*[ca.if_else(w[j] > 0, ca.fmax(lo[j], last[j] - w[j]), lo[j])
+                             for j in range(n)]),
+                ca.vertcat(*[ca.if_else(w[j] > 0, ca.fmin(hi[j], last[j] + w[j]), hi[j])
+                             for j in range(n)]))
 
     @staticmethod
     def adaptation(i: int, s: ca.SX, dot: ca.SX, norm2: ca.SX, saturated: ca.SX,
@@ -330,6 +347,10 @@ class Controller:
                 offset = layout.offsets[name] + k
                 law = self.law(x, ref, cstate, P)
                 cstate[offset] = cstate[offset] - law.filter_errors[offset - first]
+        if self.structure.estimator:  # the last command: the first one, without the window
+            unbounded = ca.SX(P)
+            unbounded[self.param_layout.slice("cmd_window")] = 0
+            cstate[layout.slice("cmd_last")] = self.law(x, ref, cstate, unbounded).u
         return cstate
 
     def next_filters(self, cstate: ca.SX, law: ControlLaw, P: ca.SX, y: ca.SX,
@@ -348,8 +369,9 @@ class Controller:
 
     def next_estimates(self, st: dict[str, ca.SX], law: ControlLaw, par: dict[str, ca.SX],
                        y: ca.SX, u: ca.SX) -> ca.SX:
-        """(p_hat, x_hat, sigma_h, x_obs) at the next sample (docs/closed-loop.md, "Robust
-        adaptation": online estimate of p, authority-scheduled gains, observer).
+        """(p_hat, x_hat, sigma_h, x_obs, cmd_last) at the next sample (docs/closed-loop.md,
+        "Robust adaptation": online estimate of p, authority-scheduled gains, observer, the
+        rate window's centre).
 
         Series-parallel predictor x_hat' = F(y, u, p_hat) - L (x_hat - y) and the gradient law
         p_hat' = -rate J^T W (x_hat - y), J = dF/dp at (y, u, p_hat): with e = x_hat - y and a
@@ -387,7 +409,7 @@ class Controller:
         gain, x_obs = par["obs_gain"], st["x_obs"]
         observed = self.plant_and_regressor(x_obs, u, p_hat)[0]
         obs_next = ca.if_else(gain > 0, x_obs + dt * (observed - gain * (x_obs - y)), y)
-        return ca.vertcat(p_next, x_next, sigma_next, obs_next)
+        return ca.vertcat(p_next, x_next, sigma_next, obs_next, law.u)
 
     @staticmethod
     def weight_factors(law: ControlLaw, dt: ca.SX) -> list[tuple[ca.SX, ca.SX]]:

@@ -324,7 +324,9 @@ def controller_state_layout(s: Structure, *, model: ModelDefinition = DEFAULT_MO
                    Field("authority", 1, f"{a.label} gain scale sigma_{a.short} in (0, 1] (1: the "
                                          "tuned gains)"),
                    Field("x_obs", model.n_states, "the observer's state: what the law reads where "
-                                                  "obs_gain is on")]
+                                                  "obs_gain is on"),
+                   Field("cmd_last", model.n_inputs, "the commands of the last sample (the "
+                                                     "centre of the rate window, cmd_window)")]
     fields += [Field(f"theta_{n}", c, f"RBF weights of net {n}")
                for n, c in zip(net_names(model), s.centres)]
     return Layout(fields)
@@ -422,6 +424,9 @@ def controller_param_layout(s: Structure, *, model: ModelDefinition = DEFAULT_MO
                                               "the measurement of that state"),
             Field("delay_predict", 1, "1: the law reads the state carried over the measurement "
                                       "delay by the model (with a delay in the structure)"),
+            Field("cmd_window", model.n_inputs, "largest change per sample of each command "
+                                                "(a rate limit the allocation treats as a moving "
+                                                "position limit around cmd_last); 0: none"),
         ]
     return Layout(fields)
 

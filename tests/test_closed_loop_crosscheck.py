@@ -164,3 +164,23 @@ def test_the_robust_run_crosschecks_the_authority_boost(runs) -> None:
     sigma = compiled.final_state[loop_state_layout(structure_of(compiled.scenario)).slice(
         "authority")][0]
     assert prm.authority_law[1] < sigma < 1
+
+
+def test_the_robust_run_crosschecks_the_rate_window(runs) -> None:
+    """The robust run's declared 0.5 /s throttle is the allocation's moving limit (cmd_window
+    packed for the throttle only: the elevator's limit acts behind its lag), and it binds: the
+    throttle command moves by exactly the window in some steps, inside its position limits,
+    and never by more."""
+    from ahv_codegen.sim.reference_loop import params_of
+
+    compiled, reference, inputs = runs
+    if not inputs.structure.estimator:
+        pytest.skip("no rate window")
+    prm = params_of(inputs.P, inputs.structure)
+    window = 0.5 * compiled.scenario["dt"]
+    assert prm.cmd_window == pytest.approx([window, 0.0], rel=1e-15)
+    cmd = reference.metrics[:, STEP_METRICS.index("eta_c_cmd")]
+    step = np.abs(np.diff(cmd))
+    inside = (cmd[1:] > prm.u_min[0]) & (cmd[1:] < prm.u_max[0])
+    assert step.max() <= window * (1 + 1e-9)
+    assert np.sum(inside & np.isclose(step, window, rtol=1e-9)) > 10

@@ -103,10 +103,10 @@ def test_priority_allocation_meets_the_altitude_row_with_the_throttle_held() -> 
 
     B = (3325.9, 157.94, -70.53, 670.65)  # column-major b11, b21, b12, b22
     uv, uh = -500.0, 20.0
-    eta, de = prioritised(0.05, 0.01, (1.0, 0.0), uv, uh, B, P)
+    eta, de = prioritised(0.05, 0.01, (1.0, 0.0), uv, uh, B, P, P.u_min, P.u_max)
     assert eta == 0.05 and B[1] * eta + B[3] * de == pytest.approx(uh)
     P.priority = False
-    assert prioritised(0.05, 0.01, (1.0, 0.0), uv, uh, B, P) == (0.05, 0.01)
+    assert prioritised(0.05, 0.01, (1.0, 0.0), uv, uh, B, P, P.u_min, P.u_max) == (0.05, 0.01)
 
 
 def test_scales_that_follow_the_reference_keep_a_200_m_step_on_the_grid() -> None:
@@ -310,10 +310,11 @@ def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_els
 
 
 def test_the_altitude_loop_slowed_for_a_declared_rate_limit_flies_the_weak_corner() -> None:
-    """The rate-limit row (1 rad/s, 0.5 /s) at the weak-elevator corner, Delta 0.2: with the
-    gains scaled from the declared elevator rate (rate_authority) it is flown; with full gains
-    (rate_authority 0) the rate-limited elevator cannot follow the re-trim after the switch."""
-    corner = {"uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR},
+    """The rate-limit row (1 rad/s, 0.5 /s) at corner 35 (-+++--), Delta 0.2: with the gains
+    scaled from the declared elevator rate (rate_authority) it is flown; with full gains
+    (rate_authority 0) the rate-limited elevator cannot follow the re-trim after the switch.
+    (The weak-elevator corner 27 once needed it too; the throttle's rate window flies it now.)"""
+    corner = {"uncertainty": {"delta": 0.2, "signs": [-1.0, 1.0, 1.0, 1.0, -1.0, -1.0]},
               "actuators": {"delta_e_rate": 1.0, "eta_c_rate": 0.5}}
     assert run(**corner).metrics["status"] == "ok"
     assert run({"rate_authority": 0.0}, **corner).metrics["status"] in ("lost", "diverged")
@@ -333,6 +334,24 @@ def test_the_rate_floor_keeps_a_slow_elevators_altitude_loop_fast_enough_to_hold
     assert 0.5 / rate < floor  # the floor is what acts here
     assert run(**combination).metrics["status"] == "ok"
     assert run({"rate_floor": 0.0}, **combination).metrics["status"] in ("lost", "diverged")
+
+
+def test_the_rate_window_flies_the_combination_from_30_km_in_the_lift_deficit_corner() -> None:
+    """rate_window: the issue's combination (sensor noise, 10 + 5 ms delays, 20 ms lag, a 1 rad/s
+    elevator, a 0.5 /s throttle) from 3000 m/s / 30 km in corner 27 at Delta 0.2, where the
+    switch asks the throttle for a step its rate limit stretches over a second and more. With
+    the throttle's window the elevator is solved for the throttle it will get and the corner is
+    flown; without it the elevator bangs between its limits and the run diverges."""
+    from ahv_codegen.studies.conditions import CONDITIONS
+
+    combination = {**CONDITIONS["noise, lag, rate limits, delay"]}
+    combination["delay"] = {"measurement": 0.01, "command": 0.005}
+    combination |= {"initial": {"V": 3000.0, "h": 30000.0}, "envelope": {"V": [2500.0, 6000.0]},
+                    "uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
+    assert combination["actuators"]["eta_c_rate"] == 0.5
+    assert PAPER["robust"]["rate_window"]
+    assert run(**combination).metrics["status"] == "ok"
+    assert run({"rate_window": False}, **combination).metrics["status"] in ("lost", "diverged")
 
 
 def test_the_authority_knee_keeps_the_altitude_gains_while_the_elevator_keeps_its_share() -> None:

@@ -109,7 +109,19 @@ def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
             "authority_law": r["authority"], "authority_boost": authority_boost(s),
             "authority_rate": r["authority_rate"],
             "limit_authority": r["limit_authority"],
-            "obs_gain": observer_gains(s), "delay_predict": float(r["predict_delay"])}
+            "obs_gain": observer_gains(s), "delay_predict": float(r["predict_delay"]),
+            "cmd_window": rate_window(s)}
+
+
+def rate_window(s: dict[str, Any]) -> list[float]:
+    """Per input, the largest change per sample the controller gives its own command
+    (robust.rate_window): the declared rate limit times dt for an input the actuator reaches
+    directly, 0 for the lagged one (its limit acts behind the lag, which its command may
+    outrun) and without a declared limit or with the window off."""
+    model, act = model_of(s), s["actuators"]
+    on = s["robust"]["rate_window"]
+    return [act[f"{u}_rate"] * s["dt"] if on and u != model.loop.lagged_input else 0.0
+            for u in model.input_names]
 
 
 def observer_gains(s: dict[str, Any]) -> list[float]:

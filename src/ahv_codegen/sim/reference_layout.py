@@ -113,9 +113,9 @@ class Indices:
         self.spans = tuple(slice(c[0], c[-1] + 1) for c in chains(model))  # each chain's nets
         self.gain_est = xl.slice("gain_est")
         self.estimator = structure.estimator
-        self.p_hat, self.x_hat, self.authority, self.x_obs = (
-            (xl.slice("p_hat"), xl.slice("x_hat"), xl.slice("authority"), xl.slice("x_obs"))
-            if self.estimator else (slice(0, 0),) * 4)
+        self.p_hat, self.x_hat, self.authority, self.x_obs, self.cmd_last = (
+            (xl.slice("p_hat"), xl.slice("x_hat"), xl.slice("authority"), xl.slice("x_obs"),
+             xl.slice("cmd_last")) if self.estimator else (slice(0, 0),) * 5)
         self.theta = np.r_[tuple(xl.slice(f"theta_{n}") for n in self.net_names)]  # in order
         self.p = {f.name: pl.slice(f.name) for f in pl.fields}
         counts = np.array(structure.centres)
@@ -182,6 +182,7 @@ class Params:
     limit_authority: list[float]
     obs_gain: list[float]
     delay_predict: bool
+    cmd_window: list[float]
 
 
 def params_of(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) -> Params:
@@ -198,7 +199,8 @@ def params_of(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) ->
     absent = np.zeros(idx.plant.n_x)  # estimator fields of a structure without one
     est = {name: field.get(name, absent) for name in (
         "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
-        "authority_boost", "authority_rate", "limit_authority", "obs_gain", "delay_predict")}
+        "authority_boost", "authority_rate", "limit_authority", "obs_gain", "delay_predict",
+        "cmd_window")}
     return Params(
         dt=float(field["dt"][0]),
         c=[field[f"c_{o.short}"].tolist() for o in idx.plant.definition.outputs],
@@ -224,7 +226,8 @@ def params_of(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) ->
         authority_boost=est["authority_boost"][:2].tolist(),
         authority_rate=est["authority_rate"][:2].tolist(),
         limit_authority=est["limit_authority"][:3].tolist(), obs_gain=est["obs_gain"].tolist(),
-        delay_predict=bool(est["delay_predict"][0] > 0))
+        delay_predict=bool(est["delay_predict"][0] > 0),
+        cmd_window=est["cmd_window"][:idx.plant.definition.n_inputs].tolist())
 
 
 def grid_centres(axes: np.ndarray, n_inputs: int) -> np.ndarray:

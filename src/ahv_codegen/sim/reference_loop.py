@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -156,15 +156,26 @@ def _measured(xi: np.ndarray, prm: Params, idx: Indices, noise: Sequence[float])
 
 
 def prioritised(eta_c: float, delta_e: float, saturated: Sequence[float], uv: float, uh: float,
-                B: Sequence[float], prm: Params) -> tuple[float, float]:
+                B: Sequence[float], prm: Params, lo: Sequence[float], hi: Sequence[float]
+                ) -> tuple[float, float]:
     """With priority allocation and exactly one input at a limit, the other input solves its
-    own channel's row of B u = (u_v, u_h) with the limited one held."""
+    own channel's row of B u = (u_v, u_h) with the limited one held (within lo, hi)."""
     if not prm.priority or saturated[0] == saturated[1]:
         return eta_c, delta_e
     b11, b21, b12, b22 = B
     if saturated[0]:
-        return eta_c, min(max((uh - b21 * eta_c) / b22, prm.u_min[1]), prm.u_max[1])
-    return min(max((uv - b12 * delta_e) / b11, prm.u_min[0]), prm.u_max[0]), delta_e
+        return eta_c, min(max((uh - b21 * eta_c) / b22, lo[1]), hi[1])
+    return min(max((uv - b12 * delta_e) / b11, lo[0]), hi[0]), delta_e
+
+
+def limits(prm: Params, cmd_last: Sequence[float]) -> tuple[list[float], list[float]]:
+    """The commands' limits: the position limits, narrowed to the rate window cmd_last -+
+    cmd_window where cmd_window > 0 (the estimator's structure; cmd_last empty elsewhere)."""
+    lo, hi = list(prm.u_min), list(prm.u_max)
+    for j, (w, last) in enumerate(zip(prm.cmd_window, cmd_last)):
+        if w > 0:
+            lo[j], hi[j] = max(lo[j], last - w), min(hi[j], last + w)
+    return lo, hi
 
 
 def adaptation(i: int, s: float, dot: float, norm2: float, saturated: bool,
@@ -325,12 +336,12 @@ def _step(xi: np.ndarray, prm: Params, idx: Indices, t: float, active: bool,
     # adaptive allocation: kappa scales the feedback part v = u + f + fhat of each pseudo-control
     v_fb = [pseudo[i] + f[i] + fhat[span.stop - 1] for i, span in enumerate(idx.spans)]
     a = [pseudo[i] + (kappa[i] - 1) * v_fb[i] for i in range(m)]
+    lo, hi = limits(prm, xi[idx.cmd_last].tolist())
     if m == 2:
-        eta_c, delta_e, guard, saturated = allocate(a[0], a[1], B, prm.det_floor, prm.u_min,
-                                                    prm.u_max)
-        cmd = list(prioritised(eta_c, delta_e, saturated, a[0], a[1], B, prm))
+        eta_c, delta_e, guard, saturated = allocate(a[0], a[1], B, prm.det_floor, lo, hi)
+        cmd = list(prioritised(eta_c, delta_e, saturated, a[0], a[1], B, prm, lo, hi))
     else:
-        cmd, guard, saturated = allocate_m(a, B, prm.det_floor, prm.u_min, prm.u_max)
+        cmd, guard, saturated = allocate_m(a, B, prm.det_floor, lo, hi)
     surfaces = [v for s_i in s_all for v in s_i]
     channel = [i for i, s_i in enumerate(s_all) for _ in s_i]
     learning = np.array([adaptation(i, surfaces[i], dots[i], norms2[i],
@@ -359,6 +370,7 @@ def _step(xi: np.ndarray, prm: Params, idx: Indices, t: float, active: bool,
         held = u_buf[-n_u:] if u_buf else list(u)  # the input applied when the measured state was
         xi_next[idx.u_buf] = (list(u) + u_buf[:-n_u]) if u_buf else []
         a_b = B[(m - 1) * m + m - 1]  # the last channel's gain on its own input
+        xi_next[idx.cmd_last] = cmd
         (xi_next[idx.p_hat], xi_next[idx.x_hat], xi_next[idx.authority],
          xi_next[idx.x_obs]) = estimates(p_hat, xi[idx.x_hat].tolist(), sigma,
                                          xi[idx.x_obs].tolist(), y, held, a_b,
@@ -404,6 +416,11 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
     for i, (where, span) in enumerate(zip(idx.filters, idx.spans)):
         xi[where] = _initial_filters(zs[i], ref[2 * i], ref[2 * i + 1], prm.damping[span],
                                      prm.c[i])
+    if idx.estimator:  # the last command: the first one, without the window
+        first = _step(xi, replace(prm, cmd_window=[0.0] * n_u), idx, 0.0, False,
+                      (0.0,) * idx.n_noise)[1]
+        start = 2 * len(plant.outputs) + n_u + 1  # errors, inputs, guard, pseudo-controls
+        xi[idx.cmd_last] = first[start:start + n_u]
     return xi
 
 
