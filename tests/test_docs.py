@@ -475,3 +475,19 @@ def test_the_tuned_laws_errors_the_tune_page_quotes_are_what_it_flies() -> None:
             cells = [f"{m[k]:.4f}" for k in ("rms_V", "rms_h", "max_abs_V", "max_abs_h")]
             row = f"| `{name}` | {delta * 100:g} % | {' | '.join(cells)} | {m['status']} |"
             assert row in text, row
+
+
+def test_every_controller_run_of_the_oracle_cases_stops_at_the_oracles_window_end() -> None:
+    """docs/oracle/NAME.CONTROLLER.json holds a controller's after-switch metrics over the oracle's
+    window, so its run stops at the window's end: a run to the scenario's t_final instead
+    averages the settled tail in and shrinks the RMS (2.45 x for [80, 100] s of a 200 s run)."""
+    folder = DOCS / "oracle"
+    checked = 0
+    for case in sorted((folder / "scenarios").glob("*.toml")):
+        window = json.loads((folder / f"{case.stem}.json").read_text())["window"]
+        for c in controllers.NAMES:
+            path = folder / f"{case.stem}.{c}.json"
+            if path.exists():
+                assert json.loads(path.read_text())["t_final"] == window[1], path.name
+                checked += 1
+    assert checked >= 12

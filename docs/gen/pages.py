@@ -300,7 +300,8 @@ def _oracle_cell(run: dict[str, Any], oracle: dict[str, Any]) -> str:
         return f"diverges at {run['divergence']['time']:.1f} s"
     cost = run["rms_V_after"] ** 2 * oracle["weights"]["V"] \
         + run["rms_h_after"] ** 2 * oracle["weights"]["h"]
-    return (f"rms_h {run['rms_h_after']:.2g} m (× {run['rms_h_after'] / oracle['rms_h']:.3g}), "
+    status = "" if run["status"] == "ok" else f"{run['status']} at the window's end: "
+    return (f"{status}rms_h {run['rms_h_after']:.2g} m (× {run['rms_h_after'] / oracle['rms_h']:.3g}), "
             f"peak h {run['max_abs_h_after']:.2g} m "
             f"(× {run['max_abs_h_after'] / oracle['max_abs_h']:.3g}), "
             f"cost × {cost / oracle['cost']:.3g}")
@@ -319,8 +320,14 @@ def oracle_cases(cases: str) -> str:
            + " | ".join(flown) + " |", "|---|---|---|---|---|" + "---|" * len(flown)]
     for name in names:
         o = read_json(folder / f"{name}.json")
-        cells = [_oracle_cell(read_json(folder / f"{name}.{c}.json"), o) for c in flown]
         w0, w1 = o["window"]
+        runs = {c: read_json(folder / f"{name}.{c}.json") for c in flown}
+        for c, run in runs.items():  # after-switch metrics over the window: stopped at its end
+            if run["t_final"] != w1:
+                raise ValueError(f"docs/oracle/{name}.{c}.json: flown to {run['t_final']:g} s, not "
+                                 f"to the end of the oracle's window [{w0:g}, {w1:g}] s "
+                                 f"(ahv sim --t-final {w1:g})")
+        cells = [_oracle_cell(run, o) for run in runs.values()]
         signs = "".join("+" if x > 0 else "-" for x in o["signs"])
         out.append(f"| [`{name}`](CASES/{name}.toml): Δ = {o['delta']:g}, signs {signs} | "
                    f"{w0:g}-{w1:g} | {o['status']} "
