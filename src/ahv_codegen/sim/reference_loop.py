@@ -17,7 +17,7 @@ import numpy as np
 
 from ..core.sensor_noise import noise_key, standard_normals
 from ..derive.allocation import adjugate, determinant, row_norms, rows_of
-from ..derive.loop_layout import Structure
+from ..derive.loop_layout import Structure, step_metrics
 from ..derive.models import DEFAULT
 from .reference_layout import (ARITHMETIC_FAULTS, Indices, Params, Plant, features, indices_of,
                                normalised, params_of)
@@ -419,8 +419,8 @@ def initial_loop_state(x0: np.ndarray, u0: np.ndarray, P: np.ndarray,
     if idx.estimator:  # the last command: the first one, without the window
         first = _step(xi, replace(prm, cmd_window=[0.0] * n_u), idx, 0.0, False,
                       (0.0,) * idx.n_noise)[1]
-        start = 2 * len(plant.outputs) + n_u + 1  # errors, inputs, guard, pseudo-controls
-        xi[idx.cmd_last] = first[start:start + n_u]
+        names = step_metrics(plant.definition)
+        xi[idx.cmd_last] = [first[names.index(f"{u}_cmd")] for u in plant.definition.input_names]
     return xi
 
 
