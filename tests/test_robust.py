@@ -354,6 +354,47 @@ def test_the_rate_window_flies_the_combination_from_30_km_in_the_lift_deficit_co
     assert run({"rate_window": False}, **combination).metrics["status"] in ("lost", "diverged")
 
 
+def test_a_declared_elevator_rate_limit_slows_the_estimator_and_nothing_else() -> None:
+    """rate_estimator R: with a declared elevator rate limit r the estimator's rate is the
+    tuned one times min(1, r / R); every other estimator field but the boost's ratio
+    (test_the_boost_is_bounded_by_a_declared_elevator_rate) is untouched, and without a
+    declared limit, with R = 0 or with an elevator at least R fast the rate is the tuned one."""
+    from ahv_codegen.compiled.params import estimator_values
+
+    def values(rate: float, full: float) -> dict:
+        s = scenarios.load("paper", {"controller": ROBUST, "robust": {"rate_estimator": full},
+                                     "actuators": {"delta_e_rate": rate}})
+        return estimator_values(s, NEAR_TRIM)
+
+    free = values(0.0, 0.0)
+    assert free["est_rate"] == PAPER["robust"]["estimator_rate"]
+    for rate, full in ((0.0, 2.0), (0.5, 0.0), (3.0, 2.0)):  # no limit, off, a fast elevator
+        assert values(rate, full)["est_rate"] == free["est_rate"]
+    slow = values(0.5, 2.0)
+    assert slow["est_rate"] == pytest.approx(0.25 * free["est_rate"], rel=1e-15)
+    for key in set(free) - {"est_rate", "authority_boost"}:
+        np.testing.assert_array_equal(np.asarray(slow[key]), np.asarray(free[key]), err_msg=key)
+
+
+def test_the_estimator_slowed_for_a_slow_elevator_flies_the_combination_from_30_km() -> None:
+    """rate_estimator: the issue's combination with a 0.5 rad/s elevator (sensor noise, 10 + 5
+    ms delays, 20 ms lag, a 0.5 /s throttle) from 3000 m/s / 30 km in corner 27 at Delta 0.2.
+    At the switch the moving estimate of p asks the elevator for steps it takes at 0.5 rad/s;
+    with the estimator's rate scaled from the declared rate (rate_estimator 2 rad/s: a quarter)
+    the corner is flown, at the full rate (rate_estimator 0, the default: it slows every
+    rate-limited run) the altitude loop oscillates through the rate limit and diverges."""
+    from ahv_codegen.studies.conditions import CONDITIONS
+
+    combination = {**CONDITIONS["noise, lag, rate limits, delay"]}
+    combination["actuators"] = {**combination["actuators"], "delta_e_rate": 0.5}
+    combination["delay"] = {"measurement": 0.01, "command": 0.005}
+    combination |= {"initial": {"V": 3000.0, "h": 30000.0}, "envelope": {"V": [2500.0, 6000.0]},
+                    "uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
+    assert PAPER["robust"]["rate_estimator"] == 0
+    assert run({"rate_estimator": 2.0}, **combination).metrics["status"] == "ok"
+    assert run(**combination).metrics["status"] in ("lost", "diverged")
+
+
 def test_the_authority_knee_keeps_the_altitude_gains_while_the_elevator_keeps_its_share() -> None:
     """authority_knee k: the law acts on b22(p_hat) / (k b22_0), so a weak elevator that keeps
     more than k of its nominal authority keeps the fast altitude gains. At the weak corner at

@@ -102,7 +102,8 @@ def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     scale = np.asarray(r["estimator_scale"], float)
     weight = np.divide(1.0, scale**2, out=np.zeros_like(scale), where=scale > 0)
     B = load_model(s["model"]).lie(x0).B
-    return {"est_rate": r["estimator_rate"], "est_bandwidth": r["estimator_bandwidth"],
+    return {"est_rate": r["estimator_rate"] * rate_estimator(s),
+            "est_bandwidth": r["estimator_bandwidth"],
             "est_weight": weight, "est_box": r["estimator_box"],
             "authority_ref": r["authority_knee"]
             * float(B[authority_channel(model), lagged_index(model)]),
@@ -154,6 +155,19 @@ def rate_authority(s: dict[str, Any]) -> float:
     flown at 0.5)."""
     share = declared_rate_share(s)
     return 1.0 if share is None else max(s["robust"]["rate_floor"], min(1.0, share))
+
+
+def rate_estimator(s: dict[str, Any]) -> float:
+    """The estimator's rate factor from the lagged input's declared rate limit r (the data
+    sheet, never its motion): min(1, r / robust.rate_estimator), 1 without a declared limit or
+    with rate_estimator 0. At the switch the estimate of p moves, the model terms of the law
+    move with it and the elevator is asked for that step at once: an elevator too slow for it
+    is given a proportionally slower estimate, whose steps it can follow (the AHV with a
+    0.5 rad/s elevator: the combination from 3000 m/s / 30 km diverges in three lift-deficit
+    corners at the full rate, none at a quarter of it)."""
+    full = s["robust"]["rate_estimator"]
+    rate = s["actuators"][f"{model_of(s).loop.lagged_input}_rate"]
+    return min(1.0, rate / full) if full > 0 and rate > 0 else 1.0
 
 
 def authority_boost(s: dict[str, Any]) -> list[float]:
