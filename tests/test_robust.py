@@ -320,16 +320,30 @@ def test_the_altitude_loop_slowed_for_a_declared_rate_limit_flies_the_weak_corne
     assert run({"rate_authority": 0.0}, **corner).metrics["status"] in ("lost", "diverged")
 
 
+def issue_combination(delta_e_rate: float | None = None, from_30_km: bool = False) -> dict:
+    """The issue's combination: the conditions table's combined row (sensor noise, 20 ms lag,
+    1 rad/s and 0.5 /s rate limits) with 10 ms measurement and 5 ms command delays; optionally
+    another elevator rate, and the start at 3000 m/s / 30 km in the weak-elevator corner at
+    Delta 0.2."""
+    from ahv_codegen.studies.conditions import CONDITIONS
+
+    combination = {**CONDITIONS["noise, lag, rate limits, delay"]}
+    if delta_e_rate is not None:
+        combination["actuators"] = {**combination["actuators"], "delta_e_rate": delta_e_rate}
+    combination["delay"] = {"measurement": 0.01, "command": 0.005}
+    if from_30_km:
+        combination |= {"initial": {"V": 3000.0, "h": 30000.0},
+                        "envelope": {"V": [2500.0, 6000.0]},
+                        "uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
+    return combination
+
+
 def test_the_rate_floor_keeps_a_slow_elevators_altitude_loop_fast_enough_to_hold_it() -> None:
     """rate_floor: with a 0.5 rad/s elevator (the issue's combination: sensor noise, 10 ms
     measurement and 5 ms command delay, 20 ms lag, 0.5 /s throttle rate) the rate alone would
     scale the altitude gains by 0.5 / rate_authority; the floor keeps them at rate_floor, and
     the default corner at cruise is flown. Without the floor the slowed loop loses it."""
-    from ahv_codegen.studies.conditions import CONDITIONS
-
-    combination = {**CONDITIONS["noise, lag, rate limits, delay"]}
-    combination["actuators"] = {**combination["actuators"], "delta_e_rate": 0.5}
-    combination["delay"] = {"measurement": 0.01, "command": 0.005}
+    combination = issue_combination(delta_e_rate=0.5)
     rate, floor = PAPER["robust"]["rate_authority"], PAPER["robust"]["rate_floor"]
     assert 0.5 / rate < floor  # the floor is what acts here
     assert run(**combination).metrics["status"] == "ok"
@@ -342,12 +356,7 @@ def test_the_rate_window_flies_the_combination_from_30_km_in_the_lift_deficit_co
     switch asks the throttle for a step its rate limit stretches over a second and more. With
     the throttle's window the elevator is solved for the throttle it will get and the corner is
     flown; without it the elevator bangs between its limits and the run diverges."""
-    from ahv_codegen.studies.conditions import CONDITIONS
-
-    combination = {**CONDITIONS["noise, lag, rate limits, delay"]}
-    combination["delay"] = {"measurement": 0.01, "command": 0.005}
-    combination |= {"initial": {"V": 3000.0, "h": 30000.0}, "envelope": {"V": [2500.0, 6000.0]},
-                    "uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
+    combination = issue_combination(from_30_km=True)
     assert combination["actuators"]["eta_c_rate"] == 0.5
     assert PAPER["robust"]["rate_window"]
     assert run(**combination).metrics["status"] == "ok"
@@ -383,13 +392,7 @@ def test_the_estimator_slowed_for_a_slow_elevator_flies_the_combination_from_30_
     with the estimator's rate scaled from the declared rate (rate_estimator 2 rad/s: a quarter)
     the corner is flown, at the full rate (rate_estimator 0, the default: it slows every
     rate-limited run) the altitude loop oscillates through the rate limit and diverges."""
-    from ahv_codegen.studies.conditions import CONDITIONS
-
-    combination = {**CONDITIONS["noise, lag, rate limits, delay"]}
-    combination["actuators"] = {**combination["actuators"], "delta_e_rate": 0.5}
-    combination["delay"] = {"measurement": 0.01, "command": 0.005}
-    combination |= {"initial": {"V": 3000.0, "h": 30000.0}, "envelope": {"V": [2500.0, 6000.0]},
-                    "uncertainty": {"delta": 0.2, "signs": WEAK_ELEVATOR}}
+    combination = issue_combination(delta_e_rate=0.5, from_30_km=True)
     assert PAPER["robust"]["rate_estimator"] == 0
     assert run({"rate_estimator": 2.0}, **combination).metrics["status"] == "ok"
     assert run(**combination).metrics["status"] in ("lost", "diverged")

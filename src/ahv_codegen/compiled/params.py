@@ -165,9 +165,8 @@ def rate_estimator(s: dict[str, Any]) -> float:
     is given a proportionally slower estimate, whose steps it can follow (the AHV with a
     0.5 rad/s elevator: the combination from 3000 m/s / 30 km diverges in three lift-deficit
     corners at the full rate, none at a quarter of it)."""
-    full = s["robust"]["rate_estimator"]
-    rate = s["actuators"][f"{model_of(s).loop.lagged_input}_rate"]
-    return min(1.0, rate / full) if full > 0 and rate > 0 else 1.0
+    share = declared_rate_share(s, "rate_estimator")
+    return 1.0 if share is None else min(1.0, share)
 
 
 def authority_boost(s: dict[str, Any]) -> list[float]:
@@ -181,11 +180,11 @@ def authority_boost(s: dict[str, Any]) -> list[float]:
     return [ratio if share is None else min(ratio, max(1.0, share)), exponent]
 
 
-def declared_rate_share(s: dict[str, Any]) -> float | None:
-    """The lagged input's declared rate limit over robust.rate_authority, what both the gains'
-    factor and the boost's ratio are bounded by; None without a declared limit or with
-    rate_authority 0 (neither bounded)."""
-    full = s["robust"]["rate_authority"]
+def declared_rate_share(s: dict[str, Any], key: str = "rate_authority") -> float | None:
+    """The lagged input's declared rate limit over robust.<key> (rate_authority: what both the
+    gains' factor and the boost's ratio are bounded by; rate_estimator: the estimator's rate);
+    None without a declared limit or with the key 0 (nothing bounded)."""
+    full = s["robust"][key]
     rate = s["actuators"][f"{model_of(s).loop.lagged_input}_rate"]
     return rate / full if full > 0 and rate > 0 else None
 
