@@ -150,8 +150,9 @@ def test_oscillation_measure_agrees(runs) -> None:
 
 def test_the_robust_run_crosschecks_the_authority_boost(runs) -> None:
     """The robust run compares the boosted altitude gains, not sigma_h alone: the boost is packed
-    (a declared 3 rad/s elevator is faster than rate_authority times the ratio) and sigma_h ends
-    strictly between its floor and 1, where both the ratio and the exponent enter the gains."""
+    (a declared 3 rad/s elevator is faster than rate_authority times the ratio; the 50 rad/s lag
+    bounds it to 50 / lag_boost) and sigma_h ends strictly between its floor and 1, where both
+    the ratio and the exponent enter the gains."""
     from ahv_codegen.compiled.params import structure_of
     from ahv_codegen.sim.reference_loop import params_of
 
@@ -159,8 +160,10 @@ def test_the_robust_run_crosschecks_the_authority_boost(runs) -> None:
     if not inputs.structure.estimator:
         pytest.skip("no authority schedule")
     prm = params_of(inputs.P, inputs.structure)
+    robust = compiled.scenario["robust"]
+    assert 50.0 / robust["lag_boost"] < robust["authority_boost"][0]
     assert prm.authority_boost[0] > 1 and prm.authority_boost[0] == pytest.approx(
-        compiled.scenario["robust"]["authority_boost"][0], rel=1e-15)
+        50.0 / robust["lag_boost"], rel=1e-15)
     sigma = compiled.final_state[loop_state_layout(structure_of(compiled.scenario)).slice(
         "authority")][0]
     assert prm.authority_law[1] < sigma < 1

@@ -164,10 +164,10 @@ def _estimator_state(r, name: str) -> np.ndarray:
 def test_the_estimate_finds_what_the_model_terms_depend_on() -> None:
     """Corner (+--+--) at Delta = 35 %: p itself is not identifiable (the forces depend on
     rho S / m, the moment on rho S cbar / Iyy and its product with ce), those combinations are:
-    at the end of the run they are within 2 % of the true ones at rate 50. The moment's are
-    excited only in the re-trim (at trim the moment is 0 whatever its scale): at the default
-    rate 10.9 they stop 13 % short, the force's is found all the same. With the rate 0, p_hat
-    stays 0."""
+    at the end of the run they are within 2 % of the true ones at rate 50 (the predictor's
+    correction at 10 rad/s). The moment's are excited only in the re-trim (at trim the moment is
+    0 whatever its scale): at the default rate and bandwidth (15, 15) they stop 12 % short, the
+    force's is found all the same. With the rate 0, p_hat stays 0."""
     corner = {"uncertainty": {"delta": 0.35, "signs": WEAK_ELEVATOR}}
 
     def combinations(p: np.ndarray) -> np.ndarray:
@@ -176,7 +176,8 @@ def test_the_estimate_finds_what_the_model_terms_depend_on() -> None:
 
     true = combinations(0.35 * np.array(WEAK_ELEVATOR))
     for rate, rtol in ((50.0, [0.02] * 3), (None, [0.02, 0.15, 0.15])):
-        r = run({} if rate is None else {"estimator_rate": rate}, **corner)
+        r = run({} if rate is None else {"estimator_rate": rate, "estimator_bandwidth": 10.0},
+                **corner)
         assert r.metrics["status"] == "ok"
         found = combinations(_estimator_state(r, "p_hat"))
         assert np.all(np.abs(found / true - 1) <= rtol), (rate, found / true - 1)
@@ -239,6 +240,59 @@ def test_the_boost_is_bounded_by_a_declared_elevator_rate() -> None:
     s = scenarios.load("paper", {"controller": ROBUST, "actuators": {"delta_e_rate": 0.5 * full},
                                  "robust": {"authority_boost": [0.8, exponent]}})
     assert list(estimator_values(s, NEAR_TRIM)["authority_boost"]) == [0.8, exponent]
+
+
+def test_the_boost_is_bounded_by_a_declared_elevator_lag_and_altimeter_noise() -> None:
+    """The ratio packed is also at most b / lag_boost for a declared elevator lag of bandwidth b
+    and noise_boost / sigma_h for a declared altimeter sigma (the data sheet, the smallest of
+    the shares with the rate's): a lag or an altimeter noise the loop at full authority cannot
+    take gets no boost, a slight one the whole of it; the other sensors' sigmas do not count."""
+    from ahv_codegen.compiled.params import estimator_values
+
+    ratio, exponent = PAPER["robust"]["authority_boost"]
+    lag, noise = PAPER["robust"]["lag_boost"], PAPER["robust"]["noise_boost"]
+    assert ratio > 1.2 and lag > 0 and noise > 0
+
+    def packed(bandwidth: float = 0.0, sigma_h: float = 0.0, sigma_v: float = 0.0,
+               robust: dict | None = None) -> float:
+        s = scenarios.load("paper", {"controller": ROBUST,
+                                     "actuators": {"delta_e_bandwidth": bandwidth},
+                                     "noise": {"h": sigma_h, "V": sigma_v},
+                                     "robust": robust or {}})
+        return estimator_values(s, NEAR_TRIM)["authority_boost"][0]
+
+    assert packed() == ratio
+    assert packed(bandwidth=0.5 * lag) == 1.0 and packed(sigma_h=2 * noise) == 1.0
+    assert packed(bandwidth=1.2 * lag) == pytest.approx(1.2, rel=1e-15)
+    assert packed(sigma_h=noise / 1.2) == pytest.approx(1.2, rel=1e-15)
+    assert packed(bandwidth=10 * ratio * lag) == ratio and packed(sigma_h=noise / 10) == ratio
+    assert packed(bandwidth=1.3 * lag, sigma_h=noise / 1.2) == pytest.approx(1.2, rel=1e-15)
+    assert packed(sigma_v=10.0) == ratio  # the velocity sensor is not the scheduled chain's
+    assert packed(bandwidth=0.5 * lag, robust={"lag_boost": 0.0}) == ratio
+    assert packed(sigma_h=2 * noise, robust={"noise_boost": 0.0}) == ratio
+
+
+def test_the_boost_bounded_by_a_declared_lag_keeps_the_lag_row_free_of_a_limit_cycle() -> None:
+    """lag_boost: with the 20 ms elevator lag of the conditions table, corner 5 (+++-+-) at
+    Delta 0.2 flies `ok` with the boost the lag's bandwidth allows; with the whole boost (the
+    lag not bounding it) the faster loop loses the lag's phase and the elevator cycles."""
+    from ahv_codegen.studies.conditions import CONDITIONS
+
+    lagged = {**CONDITIONS["elevator lag 20 ms"],
+              "uncertainty": {"delta": 0.2, "signs": [1.0, 1.0, 1.0, -1.0, 1.0, -1.0]}}
+    assert run(**lagged).metrics["status"] == "ok"
+    assert run({"lag_boost": 0.0}, **lagged).metrics["status"] == "oscillating"
+
+
+def test_the_boost_bounded_by_a_declared_altimeter_noise_keeps_the_noise_rms_target() -> None:
+    """noise_boost: under the conditions table's sensor noise (sigma_h 1 m; seed 2) the
+    altitude RMS is within the issue's 0.040 m with the boost the declared sigma allows; with the
+    whole boost the faster loop passes more of the altimeter's noise and misses it."""
+    from ahv_codegen.studies.conditions import CONDITIONS
+
+    noisy = {"noise": {**CONDITIONS["sensor noise"]["noise"], "seed": 2}}
+    assert run(**noisy).metrics["rms_h"] < 0.040
+    assert run({"noise_boost": 0.0}, **noisy).metrics["rms_h"] > 0.040
 
 
 def test_the_boost_acts_at_full_authority_and_not_at_the_floor() -> None:

@@ -171,13 +171,31 @@ def rate_estimator(s: dict[str, Any]) -> float:
 
 def authority_boost(s: dict[str, Any]) -> list[float]:
     """[ratio, exponent] of the scheduled chain's boost at full authority (robust.authority_boost),
-    the ratio bounded by the declared rate limit of the lagged input as rate_authority bounds the
-    gains: min(ratio, max(1, rate / rate_authority)). An elevator slower than rate_authority gets
-    no boost, one faster than ratio times it the whole of it (a faster loop needs a
-    proportionally faster actuator); a ratio below 1 (a slower nominal loop) is kept."""
+    the ratio bounded by what the scenario declares of the lagged input and of the scheduled
+    output's sensor (boost_shares): min(ratio, max(1, the smallest share)). A faster loop needs a
+    proportionally faster actuator and passes more of its sensor's noise: an elevator slower
+    than rate_authority, one lagging with a bandwidth below lag_boost or an altimeter noisier
+    than noise_boost gets no boost, a perfect one the whole of it; a ratio below 1 (a slower
+    nominal loop) is kept."""
     ratio, exponent = s["robust"]["authority_boost"]
-    share = declared_rate_share(s)
-    return [ratio if share is None else min(ratio, max(1.0, share)), exponent]
+    shares = boost_shares(s)
+    return [min(ratio, max(1.0, min(shares))) if shares else ratio, exponent]
+
+
+def boost_shares(s: dict[str, Any]) -> list[float]:
+    """Each declared imperfection's share of the boost, where it is declared and its key set:
+    the lagged input's rate limit over robust.rate_authority, its lag's bandwidth over
+    robust.lag_boost, robust.noise_boost over the scheduled output's sensor sigma (the data
+    sheet, never the motion or the noise realised)."""
+    r, model = s["robust"], model_of(s)
+    lagged = model.loop.lagged_input
+    output = model.outputs[authority_channel(model)].state
+    sigma = s["noise"].get(output, 0.0) if output in noise_channels(model) else 0.0
+    bandwidth = s["actuators"][f"{lagged}_bandwidth"]
+    shares = [declared_rate_share(s),
+              bandwidth / r["lag_boost"] if bandwidth > 0 and r["lag_boost"] > 0 else None,
+              r["noise_boost"] / sigma if sigma > 0 and r["noise_boost"] > 0 else None]
+    return [x for x in shares if x is not None]
 
 
 def declared_rate_share(s: dict[str, Any], key: str = "rate_authority") -> float | None:

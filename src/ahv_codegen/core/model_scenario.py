@@ -105,7 +105,7 @@ def base_scenario(model: ModelDefinition, key: str) -> dict[str, Any]:
                    "estimator_rate": 0.0, "estimator_bandwidth": 10.0,
                    "estimator_scale": [0.0] * model.n_states, "estimator_box": 0.45,
                    "authority": [0.0, 0.2], "authority_boost": [1.0, 2.0],
-                   "authority_knee": 1.0, "authority_rate": [20.0, 0.2],
+                   "lag_boost": 0.0, "noise_boost": 0.0, "authority_knee": 1.0, "authority_rate": [20.0, 0.2],
                    "limit_authority": [0.0, 0.0, 0.0], "rate_authority": 0.0,
                    "rate_floor": 0.0, "rate_estimator": 0.0, "rate_window": True,
                    "observer": [0.0] * model.n_states,
