@@ -161,9 +161,10 @@ def test_the_robust_run_crosschecks_the_authority_boost(runs) -> None:
         pytest.skip("no authority schedule")
     prm = params_of(inputs.P, inputs.structure)
     robust = compiled.scenario["robust"]
-    assert 50.0 / robust["lag_boost"] < robust["authority_boost"][0]
-    assert prm.authority_boost[0] > 1 and prm.authority_boost[0] == pytest.approx(
-        50.0 / robust["lag_boost"], rel=1e-15)
+    lag_share = CONDITIONS["actuators"]["delta_e_bandwidth"] / robust["lag_boost"]
+    assert lag_share < robust["authority_boost"][0]
+    assert prm.authority_boost[0] > 1 and prm.authority_boost[0] == pytest.approx(lag_share,
+                                                                                 rel=1e-15)
     sigma = compiled.final_state[loop_state_layout(structure_of(compiled.scenario)).slice(
         "authority")][0]
     assert prm.authority_law[1] < sigma < 1

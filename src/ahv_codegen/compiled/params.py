@@ -134,14 +134,19 @@ def observer_gains(s: dict[str, Any]) -> list[float]:
     K = sqrt(Q / R) = process_noise / (sigma sqrt(dt)), capped at 0.5 / dt (forward Euler). A
     sensor declared perfect (sigma 0) is read as it is: K = 0, the perfect-sensor design."""
     r, model, dt = s["robust"], model_of(s), s["dt"]
-    noisy = set(noise_channels(model))
     gains = []
     for name, given, w in zip(model.state_names, r["observer"], r["process_noise"]):
-        sigma = s["noise"].get(name, 0.0) if name in noisy else 0.0
+        sigma = declared_sigma(s, name)
         if given == 0 and w > 0:
             given = min(w / (sigma * math.sqrt(dt)), 0.5 / dt) if sigma > 0 else 0.0
         gains.append(float(given))
     return gains
+
+
+def declared_sigma(s: dict[str, Any], state: str) -> float:
+    """The noise sigma the scenario declares for a state's sensor ([noise], the data sheet), 0
+    for a state without a noisy sensor in the model."""
+    return s["noise"].get(state, 0.0) if state in noise_channels(model_of(s)) else 0.0
 
 
 def rate_authority(s: dict[str, Any]) -> float:
@@ -188,10 +193,8 @@ def boost_shares(s: dict[str, Any]) -> list[float]:
     robust.lag_boost, robust.noise_boost over the scheduled output's sensor sigma (the data
     sheet, never the motion or the noise realised)."""
     r, model = s["robust"], model_of(s)
-    lagged = model.loop.lagged_input
-    output = model.outputs[authority_channel(model)].state
-    sigma = s["noise"].get(output, 0.0) if output in noise_channels(model) else 0.0
-    bandwidth = s["actuators"][f"{lagged}_bandwidth"]
+    sigma = declared_sigma(s, model.outputs[authority_channel(model)].state)
+    bandwidth = s["actuators"][f"{model.loop.lagged_input}_bandwidth"]
     shares = [declared_rate_share(s),
               bandwidth / r["lag_boost"] if bandwidth > 0 and r["lag_boost"] > 0 else None,
               r["noise_boost"] / sigma if sigma > 0 and r["noise_boost"] > 0 else None]
