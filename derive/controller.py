@@ -376,7 +376,8 @@ class Controller:
         Series-parallel predictor x_hat' = F(y, u, p_hat) - L (x_hat - y) and the gradient law
         p_hat' = -rate J^T W (x_hat - y), J = dF/dp at (y, u, p_hat): with e = x_hat - y and a
         constant J, V = e^T W e / 2 + |p_hat - p|^2 / (2 rate) has V' = -L e^T W e <= 0.
-        Projected onto the box |p_hat_i| <= est_box after the Euler step. sigma_h moves towards
+        Projected onto the box |p_hat_i| <= est_box after the Euler step; p_hat holds while the
+        lagged input is more than est_gate behind its command (0: never). sigma_h moves towards
         clip((b22(p_hat) / b22_ref)^exponent, floor, 1), fast down, slowly up.
         """
         dt = par["dt"]
@@ -384,7 +385,13 @@ class Controller:
         xdot, regressor = self.plant_and_regressor(y, u, p_hat)
         error = x_hat - y
         x_next = x_hat + dt * (xdot - par["est_bandwidth"] * error)
-        step = par["est_rate"] * ca.mtimes(regressor.T, par["est_weight"] * error)
+        # the gate: while a slow elevator is behind its command, a moving estimate would move
+        # the law's model terms under a command the elevator has not reached yet
+        lag = lagged_index(self.model)
+        gate = par["est_gate"]
+        held = ca.logic_and(gate > 0, ca.fabs(law.u[lag] - u[lag]) > gate)
+        step = (ca.if_else(held, 0, par["est_rate"])
+                * ca.mtimes(regressor.T, par["est_weight"] * error))
         box = par["est_box"]
         p_next = ca.fmin(ca.fmax(p_hat - dt * step, -box), box)
         exponent, floor = par["authority_law"][0], par["authority_law"][1]
@@ -396,7 +403,6 @@ class Controller:
         # limit-triggered gain reduction: a slower altitude loop while the elevator cannot
         # follow its command (at a position limit, or lagging it by more than the threshold)
         lim = par["limit_authority"]  # cap at a position limit, threshold, cap behind
-        lag = lagged_index(self.model)
         at_limit = ca.logic_and(lim[0] > 0, law.saturated[lag])
         behind = ca.logic_and(ca.logic_and(lim[1] > 0, lim[2] > 0),
                               ca.fabs(law.u[lag] - u[lag]) > lim[1])

@@ -406,6 +406,8 @@ def controller_param_layout(s: Structure, *, model: ModelDefinition = DEFAULT_MO
             Field("est_weight", model.n_states, "weight of each state's prediction error "
                                                 "(1/scale^2; 0: unused)"),
             Field("est_box", 1, "projection of the estimate onto |p_hat_i| <= est_box"),
+            Field("est_gate", 1, f"p_hat holds while the {lag.doc}'s input differs from its "
+                                 f"command by more than this [{lag.unit}]; 0: never"),
             Field("authority_ref", 1, f"{b} the {a.label} gains are tuned for (nominal, at the "
                                       f"initial trim) [{output_unit(model, i, a.degree)}/"
                                       f"{model.inputs[i].unit}]"),

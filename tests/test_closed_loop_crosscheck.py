@@ -44,8 +44,13 @@ ROBUST = {**CONDITIONS, "reference": {"dV": -50.0, "dh": 200.0},
                                         "rbf-dsc-robust+robust"])
 def runs(request):
     controller, _, extra = request.param.partition("+")
-    s = scenarios.load("paper", {**OVERRIDES, "controller": controller,
-                                 **{"": {}, "conditions": CONDITIONS, "robust": ROBUST}[extra]})
+    return compiled_and_reference(scenarios.load("paper", {
+        **OVERRIDES, "controller": controller,
+        **{"": {}, "conditions": CONDITIONS, "robust": ROBUST}[extra]}))
+
+
+def compiled_and_reference(s: dict):
+    """(the compiled run, the numpy reference's from the same inputs, the inputs) of s."""
     compiled = simulate(s)
     inputs = run_inputs(s, compiled.trim.state, compiled.trim.input)
     xi0 = initial_loop_state(inputs.x0, inputs.u0, inputs.P, inputs.structure)
@@ -188,3 +193,43 @@ def test_the_robust_run_crosschecks_the_rate_window(runs) -> None:
     inside = (cmd[1:] > prm.u_min[0]) & (cmd[1:] < prm.u_max[0])
     assert step.max() <= window * (1 + 1e-9)
     assert np.sum(inside & np.isclose(step, window, rtol=1e-9)) > 10
+
+
+def test_the_estimate_held_behind_a_slow_elevator_agrees_with_the_reference() -> None:
+    """rbf-dsc-robust behind a 0.5 rad/s elevator (the estimator's gate packed: the gains'
+    factor at its floor) in a lift-deficit corner at Delta 0.2, the switch at 8 s: every 5th
+    compiled step from 7.9 to 12 s equals the reference's step from the same loop state, and the
+    gate acts in some of them (the estimate's step differs from the one with the gate off).
+    Step by step, not over the run: behind the rate limit the gated loop amplifies rounding
+    differences of 1e-14 to 1e-4 within 8 s (the single steps agree to 1e-12)."""
+    from ahv_codegen.compiled.params import structure_of
+    from ahv_codegen.derive.loop_layout import loop_param_layout
+    from ahv_codegen.sim.reference_loop import reference_step
+
+    quiet = {k: 0.0 for k in ("V", "h", "gamma", "alpha", "q")}
+    s = scenarios.load("paper", {
+        **OVERRIDES, **CONDITIONS, "controller": "rbf-dsc-robust", "noise": quiet,
+        "actuators": {**CONDITIONS["actuators"], "delta_e_rate": 0.5},
+        "uncertainty": {"t_switch": 8.0, "delta": 0.2,
+                        "signs": [1.0, -1.0, -1.0, 1.0, 1.0, -1.0]}})
+    trim = simulate({**s, "t_final": 0.1}).trim
+    inputs = run_inputs(s, trim.state, trim.input)
+    structure, loop = inputs.structure, load_loop(structure_of(s))
+    gate = loop_param_layout(structure).slice("est_gate")
+    assert inputs.P[gate][0] == s["robust"]["estimator_gate"] > 0
+    free = inputs.P.copy()
+    free[gate] = 0.0
+    p_hat = loop_state_layout(structure).slice("p_hat")
+    xi = np.asarray(loop.init(inputs.x0, inputs.u0, inputs.P)).ravel()
+    dt, compared, held = s["dt"], 0, 0
+    for k in range(round(12.0 / dt)):
+        t, active = k * dt, k >= inputs.k_switch
+        xi_next = np.asarray(loop.step(xi, inputs.P, t, float(active), np.zeros(5))[0]).ravel()
+        if k >= round(7.9 / dt) and k % 5 == 0:
+            expected, _ = reference_step(xi, inputs.P, structure, t, active)
+            np.testing.assert_allclose(xi_next, expected, rtol=1e-10, atol=1e-12)
+            unheld = np.asarray(loop.step(xi, free, t, float(active), np.zeros(5))[0]).ravel()
+            held += not np.array_equal(unheld[p_hat], xi_next[p_hat])
+            compared += 1
+        xi = xi_next
+    assert compared > 800 and 10 < held < compared

@@ -339,7 +339,9 @@ def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_els
     """rate_authority R: with a declared elevator rate limit r the altitude gains and damping
     are the tuned ones times max(rate_floor, min(1, r / R)); the velocity loop, the filters and every
     other field but the boost's ratio (test_the_boost_is_bounded_by_a_declared_elevator_rate)
-    is untouched, and without a declared limit (or R = 0) nothing changes."""
+    and, at the floor, the estimator's gate (test_the_estimator_gate_is_packed_only_for_an_
+    elevator_at_the_rate_floor) is untouched, and without a declared limit (or R = 0) nothing
+    changes."""
     from ahv_codegen.compiled.params import controller_values
 
     def values(rate: float, full: float) -> dict:
@@ -358,9 +360,11 @@ def test_a_declared_elevator_rate_limit_scales_the_altitude_loop_and_nothing_els
         slow = values(rate, full)
         np.testing.assert_allclose(slow["c_h"], factor * np.asarray(free["c_h"]), rtol=1e-15)
         np.testing.assert_allclose(slow["damping"][3:], factor * free["damping"][3:], rtol=1e-15)
-        for key in set(free) - {"c_h", "damping", "authority_boost"}:
+        for key in set(free) - {"c_h", "damping", "authority_boost", "est_gate"}:
             np.testing.assert_array_equal(np.asarray(slow[key]), np.asarray(free[key]), err_msg=key)
         np.testing.assert_array_equal(slow["damping"][:3], free["damping"][:3])
+        at_floor = factor == floor
+        assert slow["est_gate"] == (PAPER["robust"]["estimator_gate"] if at_floor else 0.0)
 
 
 def test_the_altitude_loop_slowed_for_a_declared_rate_limit_flies_the_weak_corner() -> None:
@@ -396,12 +400,16 @@ def test_the_rate_floor_keeps_a_slow_elevators_altitude_loop_fast_enough_to_hold
     """rate_floor: with a 0.5 rad/s elevator (the issue's combination: sensor noise, 10 ms
     measurement and 5 ms command delay, 20 ms lag, 0.5 /s throttle rate) the rate alone would
     scale the altitude gains by 0.5 / rate_authority; the floor keeps them at rate_floor, and
-    the default corner at cruise is flown. Without the floor the slowed loop loses it."""
+    the default corner at cruise is flown. Without the floor the slowed loop loses it (both
+    with the estimate free: a floor of 0 also turns the estimator's gate off)."""
     combination = issue_combination(delta_e_rate=0.5)
     rate, floor = PAPER["robust"]["rate_authority"], PAPER["robust"]["rate_floor"]
     assert 0.5 / rate < floor  # the floor is what acts here
+    free = {"estimator_gate": 0.0}
     assert run(**combination).metrics["status"] == "ok"
-    assert run({"rate_floor": 0.0}, **combination).metrics["status"] in ("lost", "diverged")
+    assert run(free, **combination).metrics["status"] == "ok"
+    assert run({**free, "rate_floor": 0.0}, **combination).metrics["status"] in ("lost",
+                                                                                 "diverged")
 
 
 def test_the_rate_window_flies_the_combination_from_30_km_in_the_lift_deficit_corner() -> None:
@@ -417,39 +425,53 @@ def test_the_rate_window_flies_the_combination_from_30_km_in_the_lift_deficit_co
     assert run({"rate_window": False}, **combination).metrics["status"] in ("lost", "diverged")
 
 
-def test_a_declared_elevator_rate_limit_slows_the_estimator_and_nothing_else() -> None:
-    """rate_estimator R: with a declared elevator rate limit r the estimator's rate is the
-    tuned one times min(1, r / R); every other estimator field but the boost's ratio
-    (test_the_boost_is_bounded_by_a_declared_elevator_rate) is untouched, and without a
-    declared limit, with R = 0 or with an elevator at least R fast the rate is the tuned one."""
+def test_the_estimator_gate_is_packed_only_for_an_elevator_at_the_rate_floor() -> None:
+    """estimator_gate d: packed as the threshold of the estimate's hold only for a declared
+    elevator rate limit r with r / rate_authority below rate_floor (the gains' factor at its
+    floor); without a declared limit, for a faster elevator, with rate_authority 0 or with
+    d = 0 nothing is held (0), and no other estimator field but the boost's ratio
+    (test_the_boost_is_bounded_by_a_declared_elevator_rate) moves with r."""
     from ahv_codegen.compiled.params import estimator_values
 
-    def values(rate: float, full: float) -> dict:
-        s = scenarios.load("paper", {"controller": ROBUST, "robust": {"rate_estimator": full},
+    robust = PAPER["robust"]
+    floor_rate = robust["rate_floor"] * robust["rate_authority"]  # 0.72 rad/s
+
+    def values(rate: float, **keys) -> dict:
+        s = scenarios.load("paper", {"controller": ROBUST, "robust": keys,
                                      "actuators": {"delta_e_rate": rate}})
         return estimator_values(s, NEAR_TRIM)
 
-    free = values(0.0, 0.0)
-    assert free["est_rate"] == PAPER["robust"]["estimator_rate"]
-    for rate, full in ((0.0, 2.0), (0.5, 0.0), (3.0, 2.0)):  # no limit, off, a fast elevator
-        assert values(rate, full)["est_rate"] == free["est_rate"]
-    slow = values(0.5, 2.0)
-    assert slow["est_rate"] == pytest.approx(0.25 * free["est_rate"], rel=1e-15)
-    for key in set(free) - {"est_rate", "authority_boost"}:
+    gate = robust["estimator_gate"]
+    assert gate > 0
+    free = values(0.0)
+    assert free["est_gate"] == 0.0
+    for slow in (0.5, 0.7, 0.99 * floor_rate):
+        assert values(slow)["est_gate"] == gate
+    for rate, keys in ((1.01 * floor_rate, {}), (1.0, {}), (3.0, {}),
+                       (0.5, {"rate_authority": 0.0}), (0.5, {"estimator_gate": 0.0})):
+        assert values(rate, **keys)["est_gate"] == 0.0, (rate, keys)
+    slow = values(0.5)
+    for key in set(free) - {"est_gate", "authority_boost"}:
         np.testing.assert_array_equal(np.asarray(slow[key]), np.asarray(free[key]), err_msg=key)
 
 
-def test_the_estimator_slowed_for_a_slow_elevator_flies_the_combination_from_30_km() -> None:
-    """rate_estimator: the issue's combination with a 0.5 rad/s elevator (sensor noise, 10 + 5
-    ms delays, 20 ms lag, a 0.5 /s throttle) from 3000 m/s / 30 km in corner 27 at Delta 0.2.
-    At the switch the moving estimate of p asks the elevator for steps it takes at 0.5 rad/s;
-    with the estimator's rate scaled from the declared rate (rate_estimator 2 rad/s: a quarter)
-    the corner is flown, at the full rate (rate_estimator 0, the default: it slows every
-    rate-limited run) the altitude loop oscillates through the rate limit and diverges."""
+#: corner 25 (+--++-), a lift-deficit corner where the combination from 30 km with a 0.5 rad/s
+#: elevator diverged with the free estimate
+CORNER_25 = [1.0, -1.0, -1.0, 1.0, 1.0, -1.0]
+
+
+def test_the_estimate_held_behind_a_slow_elevator_flies_the_combination_from_30_km() -> None:
+    """estimator_gate: the issue's combination with a 0.5 rad/s elevator (sensor noise, 10 + 5
+    ms delays, 20 ms lag, a 0.5 /s throttle) from 3000 m/s / 30 km in corner 25 at Delta 0.2.
+    At the switch the moving estimate of p moves the law's model terms, and with them the
+    elevator command, while the elevator is still on its way at 0.5 rad/s; holding the estimate
+    while the elevator lags the command by more than the gate, the corner is flown, with the
+    estimate free (gate 0) the altitude loop oscillates through the rate limit and diverges."""
     combination = issue_combination(delta_e_rate=0.5, from_30_km=True)
-    assert PAPER["robust"]["rate_estimator"] == 0
-    assert run({"rate_estimator": 2.0}, **combination).metrics["status"] == "ok"
-    assert run(**combination).metrics["status"] in ("lost", "diverged")
+    combination["uncertainty"] = {**combination["uncertainty"], "signs": CORNER_25}
+    assert PAPER["robust"]["estimator_gate"] > 0
+    assert run(**combination).metrics["status"] == "ok"
+    assert run({"estimator_gate": 0.0}, **combination).metrics["status"] == "diverged"
 
 
 def test_the_authority_knee_keeps_the_altitude_gains_while_the_elevator_keeps_its_share() -> None:

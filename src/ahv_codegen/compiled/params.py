@@ -102,7 +102,7 @@ def estimator_values(s: dict[str, Any], x0: np.ndarray) -> dict[str, Any]:
     scale = np.asarray(r["estimator_scale"], float)
     weight = np.divide(1.0, scale**2, out=np.zeros_like(scale), where=scale > 0)
     B = load_model(s["model"]).lie(x0).B
-    return {"est_rate": r["estimator_rate"] * rate_estimator(s),
+    return {"est_rate": r["estimator_rate"], "est_gate": estimator_gate(s),
             "est_bandwidth": r["estimator_bandwidth"],
             "est_weight": weight, "est_box": r["estimator_box"],
             "authority_ref": r["authority_knee"]
@@ -162,16 +162,20 @@ def rate_authority(s: dict[str, Any]) -> float:
     return 1.0 if share is None else max(s["robust"]["rate_floor"], min(1.0, share))
 
 
-def rate_estimator(s: dict[str, Any]) -> float:
-    """The estimator's rate factor from the lagged input's declared rate limit r (the data
-    sheet, never its motion): min(1, r / robust.rate_estimator), 1 without a declared limit or
-    with rate_estimator 0. At the switch the estimate of p moves, the model terms of the law
-    move with it and the elevator is asked for that step at once: an elevator too slow for it
-    is given a proportionally slower estimate, whose steps it can follow (the AHV with a
-    0.5 rad/s elevator: the combination from 3000 m/s / 30 km diverges in three lift-deficit
-    corners at the full rate, none at a quarter of it)."""
-    share = declared_rate_share(s, "rate_estimator")
-    return 1.0 if share is None else min(1.0, share)
+def estimator_gate(s: dict[str, Any]) -> float:
+    """How far the lagged input may fall behind its command before the estimate of p holds
+    (robust.estimator_gate), for an input whose declared rate limit (the data sheet, never its
+    motion) puts rate_authority's factor at its floor; 0 (never held) for a faster one or
+    without a declared limit. At the switch the estimate moves, the model terms of the law move
+    with it and the elevator is asked for that step at once: one too slow for it lags, and an
+    estimate moving on under the lag moves the command away before the elevator reaches it (the
+    AHV with a 0.5 rad/s elevator: the combination from 3000 m/s / 30 km diverges in two
+    lift-deficit corners). Faster elevators keep the free estimate: held behind a 1 rad/s one
+    the combination's altitude error doubles at the default corner and corner 25 diverges from
+    30 km."""
+    share = declared_rate_share(s)
+    slow = share is not None and share < s["robust"]["rate_floor"]
+    return float(s["robust"]["estimator_gate"]) if slow else 0.0
 
 
 def authority_boost(s: dict[str, Any]) -> list[float]:
@@ -201,11 +205,11 @@ def boost_shares(s: dict[str, Any]) -> list[float]:
     return [x for x in shares if x is not None]
 
 
-def declared_rate_share(s: dict[str, Any], key: str = "rate_authority") -> float | None:
-    """The lagged input's declared rate limit over robust.<key> (rate_authority: what both the
-    gains' factor and the boost's ratio are bounded by; rate_estimator: the estimator's rate);
-    None without a declared limit or with the key 0 (nothing bounded)."""
-    full = s["robust"][key]
+def declared_rate_share(s: dict[str, Any]) -> float | None:
+    """The lagged input's declared rate limit over robust.rate_authority (what the gains' factor,
+    the boost's ratio and the estimator's gate follow); None without a declared limit or with
+    rate_authority 0 (nothing bounded)."""
+    full = s["robust"]["rate_authority"]
     rate = s["actuators"][f"{model_of(s).loop.lagged_input}_rate"]
     return rate / full if full > 0 and rate > 0 else None
 

@@ -108,7 +108,7 @@ def base_scenario(model: ModelDefinition, key: str) -> dict[str, Any]:
                    "lag_boost": 0.0, "noise_boost": 0.0, "authority_knee": 1.0,
                    "authority_rate": [20.0, 0.2],
                    "limit_authority": [0.0, 0.0, 0.0], "rate_authority": 0.0,
-                   "rate_floor": 0.0, "rate_estimator": 0.0, "rate_window": True,
+                   "rate_floor": 0.0, "estimator_gate": 0.0, "rate_window": True,
                    "observer": [0.0] * model.n_states,
                    "process_noise": [0.0] * model.n_states,
                    "predict_delay": True,

@@ -167,7 +167,7 @@ def schema(model: ModelDefinition = DEFAULT_MODEL) -> dict[str, dict[str, Rule] 
            ("authority_knee", _f(0, 1, positive=True)),
            ("authority_rate", _f(0, 1e4, 2)), ("limit_authority", _f(0, 1, 3)),
            ("rate_authority", _f(0, 1e4)), ("rate_floor", _f(0, 1)),
-           ("rate_estimator", _f(0, 1e4)),
+           ("estimator_gate", _f(0, 1)),
            ("rate_window", Rule("bool")),
            ("observer", _f(0, 1e4, n_x)), ("process_noise", _f(0, 1e6, n_x)),
            ("predict_delay", Rule("bool"))]

@@ -175,6 +175,7 @@ class Params:
     est_bandwidth: float
     est_weight: np.ndarray
     est_box: float
+    est_gate: float
     authority_ref: float
     authority_law: list[float]
     authority_boost: list[float]
@@ -198,9 +199,9 @@ def params_of(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) ->
     width = field["width"][idx.net_of_row]
     absent = np.zeros(idx.plant.n_x)  # estimator fields of a structure without one
     est = {name: field.get(name, absent) for name in (
-        "est_rate", "est_bandwidth", "est_weight", "est_box", "authority_ref", "authority_law",
-        "authority_boost", "authority_rate", "limit_authority", "obs_gain", "delay_predict",
-        "cmd_window")}
+        "est_rate", "est_bandwidth", "est_weight", "est_box", "est_gate", "authority_ref",
+        "authority_law", "authority_boost", "authority_rate", "limit_authority", "obs_gain",
+        "delay_predict", "cmd_window")}
     return Params(
         dt=float(field["dt"][0]),
         c=[field[f"c_{o.short}"].tolist() for o in idx.plant.definition.outputs],
@@ -221,6 +222,7 @@ def params_of(P: np.ndarray, structure: Structure, model_name: str = DEFAULT) ->
         kappa_range=field["kappa_range"].tolist(),
         est_rate=float(est["est_rate"][0]), est_bandwidth=float(est["est_bandwidth"][0]),
         est_weight=est["est_weight"].copy(), est_box=float(est["est_box"][0]),
+        est_gate=float(est["est_gate"][0]),
         authority_ref=float(est["authority_ref"][0]),
         authority_law=est["authority_law"][:2].tolist(),
         authority_boost=est["authority_boost"][:2].tolist(),

@@ -252,7 +252,8 @@ def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[
               ) -> tuple[list[float], list[float], float, list[float]]:
     """(p_hat, x_hat, sigma_h, x_obs) at the next sample: the series-parallel predictor
     x_hat' = F(y, u, p_hat) - L (x_hat - y), the gradient law p_hat' = -rate J^T W (x_hat - y)
-    projected onto the box, sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1) (b22: the
+    projected onto the box and held while the lagged input is more than est_gate behind its
+    command (0: never), sigma_h moving to clip((b22 / b22_ref)^exponent, floor, 1) (b22: the
     last channel's gain on its own input, lag_cmd the lagged input's command), and the
     observer x_obs' = F(x_obs, u, p_hat) - K (x_obs - y) (holding y where K is 0)."""
     dt = prm.dt
@@ -260,7 +261,8 @@ def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[
     J = np.array(plant.jac_p(y, u, p_hat)[0]).reshape(len(p_hat), plant.n_x)  # row j: dx'/dp_j
     error = np.array(x_hat) - np.array(y)
     x_next = [xh + dt * (xd - prm.est_bandwidth * e) for xh, xd, e in zip(x_hat, xdot, error)]
-    step = prm.est_rate * (J @ (prm.est_weight * error))
+    held = prm.est_gate > 0 and abs(lag_cmd - u[plant.lagged]) > prm.est_gate
+    step = (0.0 if held else prm.est_rate) * (J @ (prm.est_weight * error))
     p_next = [min(max(ph - dt * g, -prm.est_box), prm.est_box) for ph, g in zip(p_hat, step)]
     exponent, floor = prm.authority_law
     target = (min(max(max(b22 / prm.authority_ref, 1e-6) ** exponent, floor), 1.0)
