@@ -388,8 +388,9 @@ class Controller:
         # the gate: while a slow elevator is behind its command, a moving estimate would move
         # the law's model terms under a command the elevator has not reached yet
         lag = lagged_index(self.model)
+        gap = ca.fabs(law.u[lag] - u[lag])  # how far the lagged input is behind its command
         gate = par["est_gate"]
-        held = ca.logic_and(gate > 0, ca.fabs(law.u[lag] - u[lag]) > gate)
+        held = ca.logic_and(gate > 0, gap > gate)
         step = (ca.if_else(held, 0, par["est_rate"])
                 * ca.mtimes(regressor.T, par["est_weight"] * error))
         box = par["est_box"]
@@ -404,8 +405,7 @@ class Controller:
         # follow its command (at a position limit, or lagging it by more than the threshold)
         lim = par["limit_authority"]  # cap at a position limit, threshold, cap behind
         at_limit = ca.logic_and(lim[0] > 0, law.saturated[lag])
-        behind = ca.logic_and(ca.logic_and(lim[1] > 0, lim[2] > 0),
-                              ca.fabs(law.u[lag] - u[lag]) > lim[1])
+        behind = ca.logic_and(ca.logic_and(lim[1] > 0, lim[2] > 0), gap > lim[1])
         target = ca.if_else(at_limit, ca.fmin(target, lim[0]), target)
         target = ca.if_else(behind, ca.fmin(target, lim[2]), target)
         down, up = par["authority_rate"][0], par["authority_rate"][1]

@@ -261,7 +261,8 @@ def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[
     J = np.array(plant.jac_p(y, u, p_hat)[0]).reshape(len(p_hat), plant.n_x)  # row j: dx'/dp_j
     error = np.array(x_hat) - np.array(y)
     x_next = [xh + dt * (xd - prm.est_bandwidth * e) for xh, xd, e in zip(x_hat, xdot, error)]
-    held = prm.est_gate > 0 and abs(lag_cmd - u[plant.lagged]) > prm.est_gate
+    gap = abs(lag_cmd - u[plant.lagged])  # how far the lagged input is behind its command
+    held = prm.est_gate > 0 and gap > prm.est_gate
     step = (0.0 if held else prm.est_rate) * (J @ (prm.est_weight * error))
     p_next = [min(max(ph - dt * g, -prm.est_box), prm.est_box) for ph, g in zip(p_hat, step)]
     exponent, floor = prm.authority_law
@@ -270,7 +271,7 @@ def estimates(p_hat: list[float], x_hat: list[float], sigma: float, x_obs: list[
     cap_limit, threshold, cap_behind = prm.limit_authority
     if cap_limit > 0 and at_limit:  # the elevator command at a position limit
         target = min(target, cap_limit)
-    if threshold > 0 and cap_behind > 0 and abs(lag_cmd - u[plant.lagged]) > threshold:
+    if threshold > 0 and cap_behind > 0 and gap > threshold:
         target = min(target, cap_behind)  # the elevator held back (rate limit, lag)
     rate = prm.authority_rate[0] if target < sigma else prm.authority_rate[1]
     observed = plant.dynamics(x_obs, u, p_hat)[0]
