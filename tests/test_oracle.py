@@ -146,8 +146,19 @@ def test_an_alpha_limit_below_the_trim_alpha_is_infeasible(tmp_path: Path, capsy
     (["--corner", "64"], "--corner"),
     (["--window", "80", "80.5", "--weights", "1"], "--weights"),
     (["--signs", "1", "1"], "--signs"),
+    (["--corners", "64"], "--corners"),
+    (["--corners", "x"], "--corners"),
+    (["--corners", "3", "3"], "--corners"),
+    (["--corners", "all", "--window", "80", "100"], "--window"),
+    (["--corners", "all", "--interval", "0.02"], "--interval"),
+    (["--corners", "all", "--workers", "0"], "--workers"),
+    (["--corners", "1", "--controller", "pid"], "--controller"),
+    (["--corner", "3", "--workers", "2"], "--workers"),
+    (["--corner", "3", "--controller", "dsc"], "--controller"),
 ], ids=["window-outside", "interval-not-steps", "interval-not-dividing", "corner", "weights",
-        "signs"])
+        "signs", "corners-64", "corners-not-a-number", "corners-twice", "corners-window",
+        "corners-interval", "corners-workers-0", "corners-controller",
+        "workers-without-corners", "controller-without-corners"])
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys, flags: list[str],
                                           says: str) -> None:
     out = tmp_path / "out"
@@ -425,3 +436,34 @@ def test_an_open_loop_unstable_corner_is_proved_interval_by_interval(tmp_path: P
     moved = sol.nodes.copy()
     moved[1000, 3] += 1e-6
     assert flies_per_interval(s, w, moved, sol.u, sol.cmd)[1] > GAP
+
+
+@pytest.mark.slow
+def test_the_bound_is_the_trajectory_ipopt_optimised_where_its_commands_drift(
+        tmp_path: Path) -> None:
+    """Corner 1 (+++++-) at Delta = 0.2: the plant is open-loop unstable, and IPOPT's commands
+    replayed from the start stay in the envelope but drift from its trajectory (0.61 m of rms
+    altitude error against its 0.0018 m). The bound is the trajectory it optimised, proved
+    interval by interval, and it lies below rbf-dsc-robust's run over the window, which the
+    drift's cost did not."""
+    from ahv_codegen.oracle.problem import rollout
+    from ahv_codegen.oracle.recovery import recovery_window
+    from ahv_codegen.oracle.request import DEFAULT_WEIGHTS
+    from ahv_codegen.oracle.solve import solve, window_cost
+    from ahv_codegen.sim.open_loop import drive, plant_model
+    from ahv_codegen.studies.points import corner_signs
+
+    signs = list(corner_signs(1, 6))
+    s = scenarios.load("paper", {"uncertainty": {"delta": 0.2, "signs": signs}})
+    w = recovery_window(s, DEFAULT_WEIGHTS)
+    dr = drive(s, w.start, w.n_steps)
+    sol = solve(s, w, dr)
+    model = scenarios.model_of(s)
+    assert sol.status == "optimal" and "interval from its shooting node" in sol.replay
+    np.testing.assert_array_equal(sol.x, sol.shooting)
+    assert sol.cost == pytest.approx(window_cost(model, sol.shooting, dr, w), rel=1e-12)
+    drifted = rollout(model, plant_model(s), s["dt"], w.start.x, sol.u, dr)
+    assert window_cost(model, drifted, dr, w) > 100 * sol.cost
+    t0 = s["uncertainty"]["t_switch"]
+    controller = controller_window_cost(tmp_path, "rbf-dsc-robust", str(signs), t0 + 20.0, t0)
+    assert sol.cost <= controller * (1 + DISCRETISATION_TOL)

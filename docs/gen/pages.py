@@ -337,6 +337,14 @@ def oracle_cases(cases: str) -> str:
     return "\n".join(out).replace("CASES", cases)
 
 
+def oracle_corners(name: str) -> str:
+    """docs/oracle/NAME.json, the table `ahv oracle --corners all` wrote: each controller's
+    worst corner against the bound, then every corner's bound and ratios."""
+    from ahv_codegen.studies import oracle_corners as corners
+
+    return corners.markdown(read_json(DOCS / "oracle" / f"{name}.json"))
+
+
 # --- the hook --------------------------------------------------------------------------------
 
 RENDERERS: dict[str, Callable[..., str]] = {
@@ -344,7 +352,8 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "exit-code-extras": exit_code_extras,
     "docstring": docstring, "table5": table5, "peaks": peaks, "margins": margins,
     "campaign": campaign, "include": include,
-    "bench": bench, "oracle-cases": oracle_cases, "help": command_help,
+    "bench": bench, "oracle-cases": oracle_cases, "oracle-corners": oracle_corners,
+    "help": command_help,
 }
 
 

@@ -90,14 +90,14 @@ def flies_per_interval(s: dict[str, Any], w: Any, nodes: np.ndarray, u: np.ndarr
 
 
 def interval_replay(s: dict[str, Any], w: Any, nodes: np.ndarray, u: np.ndarray,
-                    cmd: np.ndarray) -> tuple[str, str]:
+                    cmd: np.ndarray, departs: str = "it leaves the envelope") -> tuple[str, str]:
     """(how flies_per_interval proves the shooting trajectory of commands, "") where it holds,
-    else ("", why not): the proof for commands that leave the envelope from the start."""
+    else ("", why not): the proof for commands that, stepped from the start, depart from it
+    (departs: how)."""
     miss, gap = flies_per_interval(s, w, nodes, u, cmd)
     if miss is None and gap <= GAP:
         return (f"each {w.interval * s['dt']:g} s interval from its shooting node (largest gap "
-                f"{gap:.1e}, relative); from the start it leaves the envelope: open-loop "
-                "unstable"), ""
+                f"{gap:.1e}, relative); from the start {departs}: open-loop unstable"), ""
     return "", miss or f"a gap of {gap:.1e} at a node"
 
 

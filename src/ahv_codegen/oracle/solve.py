@@ -31,6 +31,11 @@ OPTIMAL = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 INFEASIBLE = ("Infeasible_Problem_Detected",)
 #: How far a checked solution may miss a limit or continuity (relative): IPOPT's tolerance.
 CHECK_TOL = 1e-7
+#: The plant stepped from the start departs from IPOPT's trajectory when its window cost is
+#: above that trajectory's by more than this (relative): an open-loop unstable plant amplifies
+#: IPOPT's continuity residuals, and the bound is the trajectory IPOPT optimised, proved
+#: interval by interval, not the drift of its commands replayed open loop.
+DRIFT = 1e-6
 
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                  "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 500,
@@ -66,6 +71,12 @@ class Solution:
     #: "" where x is the plant stepped from the start; else how the shooting trajectory was
     #: proved (feasible.interval_replay: the plant too unstable open-loop to follow the window)
     replay: str = ""
+
+
+def window_cost(model: Any, x: np.ndarray, drive: Drive, w: Window) -> float:
+    """The weighted mean squared output errors of the per-step states x over the window."""
+    e = x[:, list(model.output_indices)] - drive.ref
+    return float(np.mean(e**2 @ np.asarray(w.weights)))
 
 
 def check(s: dict[str, Any], w: Window, nlp: Nlp, x: np.ndarray, u: np.ndarray,
@@ -166,12 +177,14 @@ def _solve(s: dict[str, Any], w: Window, drive: Drive, every_step: bool,
     nodes = np.asarray(nlp.nodes(res["x"])).T
     shooting = shooting_states(model, plant, s["dt"], nodes, u, w.interval, drive)
     problem, replay = check(s, w, nlp, x, u, cmd), ""
-    if envelope_violation(s, x) is not None and not check(s, w, nlp, shooting, u, cmd):
-        replay = interval_replay(s, w, nodes, u, cmd)[0]
+    departs = ("it leaves the envelope" if envelope_violation(s, x) is not None
+               else "its cost is above the trajectory's" if window_cost(model, x, drive, w)
+               > window_cost(model, shooting, drive, w) * (1 + DRIFT) else "")
+    if departs and not check(s, w, nlp, shooting, u, cmd):
+        replay = interval_replay(s, w, nodes, u, cmd, departs)[0]
         if replay:
             x, problem = shooting, ""
-    e = x[:, list(model.output_indices)] - drive.ref
-    cost = float(np.mean(e**2 @ np.asarray(w.weights)))
+    cost = window_cost(model, x, drive, w)
     if not np.isfinite(cost) or problem:
         return Solution("failed", ipopt_status, iterations, seconds,
                         f"the solution does not hold: {problem or 'non-finite cost'}",

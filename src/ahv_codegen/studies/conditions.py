@@ -25,7 +25,7 @@ from ..derive.model_def import ModelDefinition
 from ..derive.models import DEFAULT_MODEL
 from ..sim.outputs import fmt
 from . import names
-from .pool import gather, process_pool, stop_workers
+from .pool import run_on_pool
 
 #: The issue's noise levels: sigma_V 0.1 m/s, sigma_h 1 m, angles 1e-4 rad, q 1e-4 rad/s.
 NOISE = {"seed": 1, "V": 0.1, "h": 1.0, "gamma": 1e-4, "alpha": 1e-4, "q": 1e-4}
@@ -196,12 +196,4 @@ def run_all(todo: list[tuple], workers: int | None = None, job: Any = None
     """job (default run_condition) of every item of todo on a process pool of `workers`
     (default: all cores), in order; on Ctrl-C the workers end at once (nothing is waited for,
     nothing is written)."""
-    job = job or run_condition
-    pool = process_pool(workers)  # its workers leave Ctrl-C to this process
-    try:
-        return gather(pool, job, todo)
-    except KeyboardInterrupt:
-        stop_workers(pool)
-        raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    return run_on_pool(job or run_condition, todo, workers)

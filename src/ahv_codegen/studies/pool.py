@@ -86,21 +86,43 @@ def stop_workers(executor: Any) -> None:
                 process.join()
 
 
-def gather(executor: Any, fn: Callable[[Any], Any], items: Iterable[Any]) -> list[Any]:
+def gather(executor: Any, fn: Callable[[Any], Any], items: Iterable[Any],
+           each: Callable[[Any], None] | None = None) -> list[Any]:
     """fn of every item on executor, the results in order (the first task's error raised, as
-    Executor.map), waited for in polls with SIGINT and SIGTERM held."""
+    Executor.map), waited for in polls with SIGINT and SIGTERM held; each (if given) is called
+    with every result as it arrives, so a caller can keep what finished before a stop."""
     futures: list[Future] = []
     try:
         with held_signals():
             futures = [executor.submit(fn, item) for item in items]
+        seen: set[int] = set()
         while True:
             with held_signals():
-                if not wait(futures, POLL_SECONDS).not_done:
+                pending = wait(futures, POLL_SECONDS).not_done
+                for i, future in enumerate(futures):
+                    if each is not None and i not in seen and future.done():
+                        seen.add(i)
+                        each(future.result())
+                if not pending:
                     return [future.result() for future in futures]
     finally:
         with held_signals():
             for future in futures:
                 future.cancel()
+
+
+def run_on_pool(job: Callable[[Any], Any], todo: list[Any], workers: int | None = None,
+                each: Callable[[Any], None] | None = None) -> list[Any]:
+    """job of every item of todo on a process pool of `workers` (default: all cores), in
+    order (each: as gather's); on Ctrl-C the workers end at once (nothing is waited for)."""
+    pool = process_pool(workers)  # its workers leave Ctrl-C to this process
+    try:
+        return gather(pool, job, todo, each)
+    except KeyboardInterrupt:
+        stop_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def quiet_resource_tracker() -> None:
