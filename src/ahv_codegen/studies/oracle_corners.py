@@ -11,7 +11,6 @@ ratio. Solved bounds are kept one file per corner, so a stopped sweep resumes wh
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
