@@ -95,14 +95,13 @@ def gather(executor: Any, fn: Callable[[Any], Any], items: Iterable[Any],
     try:
         with held_signals():
             futures = [executor.submit(fn, item) for item in items]
-        seen: set[int] = set()
+        unseen = list(futures) if each is not None else []
         while True:
             with held_signals():
                 pending = wait(futures, POLL_SECONDS).not_done
-                for i, future in enumerate(futures):
-                    if each is not None and i not in seen and future.done():
-                        seen.add(i)
-                        each(future.result())
+                for future in [f for f in unseen if f.done()]:
+                    unseen.remove(future)
+                    each(future.result())  # type: ignore[misc]
                 if not pending:
                     return [future.result() for future in futures]
     finally:
