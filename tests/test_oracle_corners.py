@@ -14,6 +14,7 @@ import pytest
 from ahv_codegen.cli.oracle import main as oracle
 from ahv_codegen.cli.sim import main as sim
 from ahv_codegen.compiled.model import load_model
+from ahv_codegen.core.errors import InputError
 from ahv_codegen.derive.models import DEFAULT_MODEL
 from ahv_codegen.studies import oracle_corners
 from ahv_codegen.studies.points import corner_signs
@@ -82,6 +83,23 @@ def test_the_sweep_is_the_oracles_bound_and_the_controllers_ratio(
     monkeypatch.setattr(oracle_corners, "_solve", solve_again)
     assert oracle_corners.corner_table("paper", 0.2, [8, 16, 27], [controller], cache,
                                        1) == table
+
+    (cache / "c8.json").write_text("{not json")
+    with pytest.raises(InputError, match="c8.json: not a kept solve"):
+        oracle_corners.corner_table("paper", 0.2, [8], [controller], cache, 1)
+
+
+def test_a_failed_solve_is_not_kept(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failed solve is in the table (no bound) but not in the cache: a rerun tries it again."""
+    monkeypatch.setattr(oracle_corners, "_solve", lambda job: {
+        "corner": job[2], "status": "failed", "ipopt_status": "Maximum_Iterations_Exceeded",
+        "iterations": 500, "solve_seconds": 1.0})
+    monkeypatch.setattr(oracle_corners, "fly", lambda spec, delta, corners, cs: {
+        c: {k: {"status": "ok", "rms_V_after": 0.01, "rms_h_after": 0.1} for k in corners}
+        for c in cs})
+    table = oracle_corners.corner_table("paper", 0.2, [3], ["rbf-dsc"], tmp_path / "c", 1)
+    assert table["worst"]["rbf-dsc"]["h"]["unbounded"] == 1
+    assert not (tmp_path / "c").exists()
 
 
 def _row(corner: int, status: str, rms_h: float, bound: str = "optimal",

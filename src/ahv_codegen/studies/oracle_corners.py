@@ -16,11 +16,11 @@ from typing import Any, Sequence
 
 from ..core import scenario as scenarios
 from ..core.atomic import write_atomic
+from ..core.errors import InputError
 from ..derive.model_def import ModelDefinition
 from ..oracle.request import DEFAULT_WEIGHTS
 from ..sim.outputs import fmt
 from . import names
-from .campaign_summary import model_key
 from .points import corner_signs, signs_label
 from .pool import run_on_pool
 
@@ -30,48 +30,58 @@ FAILED = ("diverged", "lost")
 
 def representatives(corners: Sequence[int], delta: float, model: ModelDefinition
                     ) -> dict[int, int]:
-    """Each corner's representative: the lowest corner (of all 2^n) with the same model at
-    Delta, whose solve it shares."""
-    n = model.n_params
-    first: dict[tuple[float, ...], int] = {}
-    for c in range(2 ** n):
-        first.setdefault(model_key([delta * s for s in corner_signs(c, n)], model), c)
-    return {c: first[model_key([delta * s for s in corner_signs(c, n)], model)]
-            for c in corners}
+    """Each corner's representative: the lowest corner with the same model at Delta
+    (margin.identical_to), whose solve it shares."""
+    from .margin import identical_to
+
+    return {c: min(i["corner"] for i in identical_to(c, delta, model)) for c in corners}
 
 
-def corner_scenario(spec: str, delta: float, corner: int, controller: str | None = None
-                    ) -> dict[str, Any]:
-    """The scenario spec at Delta and the corner's signs (and the controller, if given)."""
-    n = scenarios.model_of(scenarios.load(spec)).n_params
-    over: dict[str, Any] = {"uncertainty": {"delta": delta,
-                                            "signs": list(corner_signs(corner, n))}}
+def corner_scenario(spec: str, delta: float, signs: Sequence[float],
+                    controller: str | None = None) -> dict[str, Any]:
+    """The scenario spec at Delta and a corner's signs (and the controller, if given)."""
+    over: dict[str, Any] = {"uncertainty": {"delta": delta, "signs": list(signs)}}
     if controller is not None:
         over["controller"] = controller
     return scenarios.load(spec, over)
 
 
-def _solve(job: tuple[str, float, int]) -> dict[str, Any]:
+def _solve(job: tuple[str, float, int, int]) -> dict[str, Any]:
     """The oracle's record over one corner's recovery window (a pool job)."""
     from ..oracle.recovery import recovery
 
-    spec, delta, corner = job
-    return {"corner": corner, **recovery(corner_scenario(spec, delta, corner))}
+    spec, delta, corner, n = job
+    return {"corner": corner, **recovery(corner_scenario(spec, delta, corner_signs(corner, n)))}
 
 
-def solve_bounds(spec: str, delta: float, corners: Sequence[int], cache: Path,
+def _cached(path: Path) -> dict[str, Any]:
+    """A kept solve; one that is not a solve's record is named, never a traceback."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a kept solve ({exc}); delete it to solve again") \
+            from None
+    if not isinstance(record, dict) or "status" not in record:
+        raise InputError(f"{path}: not a kept solve; delete it to solve again")
+    return record
+
+
+def solve_bounds(spec: str, delta: float, corners: Sequence[int], n: int, cache: Path,
                  workers: int | None) -> dict[int, dict[str, Any]]:
     """The oracle's record of each representative corner, solved where cache holds none
-    (cache/cK.json, written as each solve ends: a stopped sweep keeps what it solved)."""
-    done = {c: json.loads((cache / f"c{c}.json").read_text()) for c in corners
+    (cache/cK.json, written as each solve ends: a stopped sweep keeps what it solved; a
+    failed solve is not kept, a rerun tries it again)."""
+    done = {c: _cached(cache / f"c{c}.json") for c in corners
             if (cache / f"c{c}.json").is_file()}
-    todo = [(spec, delta, c) for c in corners if c not in done]
+    todo = [(spec, delta, c, n) for c in corners if c not in done]
 
     def keep(record: dict[str, Any]) -> None:
+        done[record["corner"]] = record
+        if record["status"] == "failed":
+            return
         cache.mkdir(parents=True, exist_ok=True)
         write_atomic(cache / f"c{record['corner']}.json",
                      (json.dumps(record, indent=1) + "\n").encode())
-        done[record["corner"]] = record
 
     if todo and workers == 1:  # in this process: no pool to start
         for job in todo:
@@ -89,10 +99,11 @@ def fly(spec: str, delta: float, corners: Sequence[int], controllers: Sequence[s
     from ..sim.batch import simulate_batch
     from ..sim.outputs import metrics_record
 
+    n = scenarios.model_of(scenarios.load(spec)).n_params
     runs = []
     for c in controllers:
         for k in corners:
-            s = corner_scenario(spec, delta, k, c)
+            s = corner_scenario(spec, delta, corner_signs(k, n), c)
             runs.append({**s, "t_final": window_end(s)})
     results = iter(simulate_batch(runs, log=False))
     return {c: {k: metrics_record(next(results)) for k in corners} for c in controllers}
@@ -149,7 +160,8 @@ def corner_table(spec: str, delta: float, corners: Sequence[int],
     run and ratios; per controller and output its worst corner."""
     model = scenarios.model_of(scenarios.load(spec))
     rep = representatives(corners, delta, model)
-    bounds = solve_bounds(spec, delta, sorted(set(rep.values())), cache, workers)
+    bounds = solve_bounds(spec, delta, sorted(set(rep.values())), model.n_params, cache,
+                          workers)
     runs = fly(spec, delta, corners, controllers)
     keep = ("status", "rms_V_after", "rms_h_after", "max_abs_h_after", "divergence")
     outputs = list(names.outputs(model))
